@@ -1,0 +1,1 @@
+"""Ground-station tools (``heli-gcs``) and the fleet launcher (``heli-fleet``)."""

@@ -1,0 +1,54 @@
+"""Optional just-in-time compilation of the numerical kernels.
+
+Every kernel in the project is written once, as plain Python on float64 NumPy arrays with
+explicit scalar loops. That source is the reference definition. When numba is installed (the
+``fast`` extra) and ``HELIFORM_JIT`` is not ``0``, :func:`kernel` compiles it with
+``numba.njit(cache=True)``; otherwise the same function runs as ordinary Python. Tests run
+both paths and compare them (``tests/test_jit_paths.py``).
+
+``fastmath`` stays off, so the compiled code follows IEEE semantics of the Python code.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import TypeVar
+
+F = TypeVar("F", bound=Callable)
+
+_REQUESTED = os.environ.get("HELIFORM_JIT", "1").strip().lower() not in ("0", "false", "no", "off")
+
+try:  # pragma: no cover - depends on the environment
+    if not _REQUESTED:
+        raise ImportError("disabled by HELIFORM_JIT=0")
+    import numba as _numba
+except ImportError:  # pragma: no cover
+    _numba = None
+
+#: True when kernels are compiled by numba.
+ENABLED: bool = _numba is not None
+
+
+def kernel(fn: F) -> F:
+    """Compile ``fn`` with numba when available; return it unchanged otherwise.
+
+    Parameters
+    ----------
+    fn : callable
+        A function that uses only scalar float arithmetic, ``math`` functions and
+        indexing of float64 NumPy arrays (the subset numba's nopython mode accepts).
+
+    Returns
+    -------
+    callable
+        The compiled dispatcher, or ``fn`` itself.
+    """
+    if _numba is None:
+        return fn
+    return _numba.njit(cache=True, fastmath=False, nogil=True)(fn)  # type: ignore[return-value]
+
+
+def backend() -> str:
+    """Name of the kernel backend in use: ``"numba"`` or ``"python"``."""
+    return "numba" if ENABLED else "python"
