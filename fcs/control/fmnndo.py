@@ -1,0 +1,250 @@
+"""Finite-time multivariable RBF-neural-network disturbance observer, FMNNDO (theory 5).
+
+For a second-order plant ``x1' = x2, x2' = f + G u + D`` with x2 measured and D in R^3 unknown:
+
+.. code-block:: text
+
+    e      = x2 - z
+    z'     = f + G u + W_hat^T h(xi) + k1 e/|e|^(1/2) + k3 e + zeta
+    zeta'  = (k2 + rho_hat) e/|e| + k4 e
+    W_hat' = Gamma (h(xi) e^T - sigma_W W_hat)
+    rho'   = gamma_rho (|e| - sigma_rho rho_hat)
+    D_hat  = W_hat^T h(xi) + zeta
+
+The componentwise variant replaces ``e/|e|^(1/2)`` with ``sig^(1/2)(e)`` and ``e/|e|`` with
+``sign(e)``.
+
+Discretisation (explicit Euler, one call pair per sample), split so that the control of
+sample k uses the estimate of sample k (theory 13.1, "observer sample order"):
+
+1. :meth:`Fmnndo.correct` with the new measurement x2_k: form e_k, advance the integral
+   states (zeta, W_hat, rho_hat) with it, and return ``D_hat_k``;
+2. the controller computes u_k with ``D_hat_k``;
+3. :meth:`Fmnndo.predict` with ``f + G u_k``: advance z to sample k+1.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fcs.control.rbf import RbfNetwork, rbf_features
+from fcs.control.sig import sig
+from heliform.jit import kernel
+
+__all__ = ["Fmnndo", "ObserverGains", "fmnndo_correct", "fmnndo_predict"]
+
+# Packed observer state: z (3), zeta (3), rho_hat, e (3), initialised flag.
+S_Z, S_ZETA, S_RHO, S_E, S_INIT, N_STATE = 0, 3, 6, 7, 10, 11
+# Packed gains.
+G_K1, G_K2, G_K3, G_K4, G_GAMMA, G_SIGMA_W, G_GAMMA_RHO, G_SIGMA_RHO, G_MULTIVARIABLE, N_GAINS = range(10)
+
+_EPS = 1e-12
+
+
+@dataclass(frozen=True)
+class ObserverGains:
+    """Gains of one FMNNDO (theory 5.5).
+
+    Parameters
+    ----------
+    k1, k2 : float
+        Finite-time (super-twisting) gains, > 0.
+    k3, k4 : float
+        Linear gains, >= 0.
+    Gamma : float
+        NN adaptation rate, >= 0 (0 switches the network off: the ``no-nn`` baseline).
+    sigma_W : float
+        Leakage of W_hat, >= 0.
+    gamma_rho, sigma_rho : float
+        Adaptation rate and leakage of rho_hat, >= 0.
+    multivariable : bool
+        Norm-based (True) or componentwise (False) finite-time terms.
+    """
+
+    k1: float
+    k2: float
+    k3: float = 0.0
+    k4: float = 0.0
+    Gamma: float = 0.0
+    sigma_W: float = 0.05
+    gamma_rho: float = 1.0
+    sigma_rho: float = 0.1
+    multivariable: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("k1", "k2"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"observer {name} = {value}: must be > 0 (theory 10 item 9)")
+        for name in ("k3", "k4", "Gamma", "sigma_W", "gamma_rho", "sigma_rho"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"observer {name} = {value}: must be >= 0")
+
+    def vector(self) -> np.ndarray:
+        """Packed ``(N_GAINS,)`` form for the kernels."""
+        g = np.zeros(N_GAINS)
+        g[G_K1], g[G_K2], g[G_K3], g[G_K4] = self.k1, self.k2, self.k3, self.k4
+        g[G_GAMMA], g[G_SIGMA_W] = self.Gamma, self.sigma_W
+        g[G_GAMMA_RHO], g[G_SIGMA_RHO] = self.gamma_rho, self.sigma_rho
+        g[G_MULTIVARIABLE] = 1.0 if self.multivariable else 0.0
+        return g
+
+
+@kernel
+def fmnndo_correct(state, W, h, x2, xi, centres, inv_two_b2, gains, dt, d_hat) -> None:
+    """Correct step: take measurement x2_k, advance the integral states, output D_hat_k.
+
+    Parameters
+    ----------
+    state : (N_STATE,) float
+        Packed observer state, updated in place.
+    W : (N, 3) float
+        NN output weights W_hat, updated in place.
+    h : (N,) float
+        Receives h(xi_k).
+    x2 : (3,) float
+        Measured rate state.
+    xi : (6,) float
+        NN input.
+    centres : (N, 6) float
+        RBF centres.
+    inv_two_b2 : float
+        RBF ``1/(2 b^2)``.
+    gains : (N_GAINS,) float
+        Packed gains.
+    dt : float
+        Sample period, s.
+    d_hat : (3,) float
+        Receives D_hat_k.
+    """
+    if state[S_INIT] == 0.0:
+        for k in range(3):
+            state[S_Z + k] = x2[k]
+        state[S_INIT] = 1.0
+    norm = 0.0
+    for k in range(3):
+        e = x2[k] - state[S_Z + k]
+        state[S_E + k] = e
+        norm += e * e
+    norm = math.sqrt(norm)
+    ne = norm + _EPS
+    rbf_features(xi, centres, inv_two_b2, h)
+    k2 = gains[G_K2] + state[S_RHO]
+    k4 = gains[G_K4]
+    multivariable = gains[G_MULTIVARIABLE] != 0.0
+    for k in range(3):
+        e = state[S_E + k]
+        unit = e / ne if multivariable else sig(e, 0.0)
+        state[S_ZETA + k] += dt * (k2 * unit + k4 * e)
+    rate = gains[G_GAMMA]
+    if rate != 0.0:
+        leak = gains[G_SIGMA_W]
+        for j in range(W.shape[0]):
+            for k in range(3):
+                W[j, k] += dt * rate * (h[j] * state[S_E + k] - leak * W[j, k])
+    state[S_RHO] += dt * gains[G_GAMMA_RHO] * (norm - gains[G_SIGMA_RHO] * state[S_RHO])
+    for k in range(3):
+        acc = state[S_ZETA + k]
+        for j in range(W.shape[0]):
+            acc += W[j, k] * h[j]
+        d_hat[k] = acc
+
+
+@kernel
+def fmnndo_predict(state, f_plus_Gu, d_hat, gains, dt) -> None:
+    """Predict step: advance z to the next sample with the model term ``f + G u_k``.
+
+    Parameters
+    ----------
+    state : (N_STATE,) float
+        Packed observer state (after :func:`fmnndo_correct` of this sample), updated in place.
+    f_plus_Gu : (3,) float
+        Known part of x2' with the input actually applied at sample k.
+    d_hat : (3,) float
+        D_hat_k from the correct step.
+    gains : (N_GAINS,) float
+        Packed gains.
+    dt : float
+        Sample period, s.
+    """
+    norm = 0.0
+    for k in range(3):
+        norm += state[S_E + k] * state[S_E + k]
+    root = math.sqrt(math.sqrt(norm) + _EPS)
+    multivariable = gains[G_MULTIVARIABLE] != 0.0
+    for k in range(3):
+        e = state[S_E + k]
+        sqrt_term = e / root if multivariable else sig(e, 0.5)
+        state[S_Z + k] += dt * (f_plus_Gu[k] + d_hat[k] + gains[G_K1] * sqrt_term + gains[G_K3] * e)
+
+
+class Fmnndo:
+    """One FMNNDO with its RBF network: a plain object with a correct/predict contract.
+
+    Parameters
+    ----------
+    gains : ObserverGains
+        Observer gains.
+    network : RbfNetwork
+        Layout of the RBF network (the input dimension must match ``xi``).
+    dt : float
+        Sample period, s.
+
+    Notes
+    -----
+    Per sample: ``d_hat = obs.correct(x2, xi)``, compute the control, then
+    ``obs.predict(f_plus_Gu)``. The arrays ``state``, ``W``, ``h`` and ``gains_vec`` are the
+    packed state that composite kernels (``formation``, ``attitude``) drive directly.
+    """
+
+    def __init__(self, gains: ObserverGains, network: RbfNetwork, dt: float) -> None:
+        if not dt > 0:
+            raise ValueError(f"observer dt = {dt}: must be > 0")
+        self.gains = gains
+        self.network = network
+        self.dt = float(dt)
+        self.gains_vec = gains.vector()
+        self.centres = network.centres()
+        self.inv_two_b2 = network.inv_two_b2()
+        self.state = np.zeros(N_STATE)
+        self.W = np.zeros((network.nodes, 3))
+        self.h = np.zeros(network.nodes)
+        self.d_hat = np.zeros(3)
+
+    def reset(self) -> None:
+        """Back to the initial condition (z taken from the next measurement, W = zeta = rho = 0)."""
+        self.state[:] = 0.0
+        self.W[:] = 0.0
+        self.h[:] = 0.0
+        self.d_hat[:] = 0.0
+
+    def correct(self, x2: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        """Take the measurement of this sample; return D_hat (3,) (an internal buffer)."""
+        fmnndo_correct(
+            self.state, self.W, self.h, np.asarray(x2, float), np.asarray(xi, float),
+            self.centres, self.inv_two_b2, self.gains_vec, self.dt, self.d_hat,
+        )
+        return self.d_hat
+
+    def predict(self, f_plus_Gu: np.ndarray) -> None:
+        """Advance z with ``f + G u`` of this sample."""
+        fmnndo_predict(self.state, np.asarray(f_plus_Gu, float), self.d_hat, self.gains_vec, self.dt)
+
+    @property
+    def e(self) -> np.ndarray:
+        """``(3,)`` last observation error x2 - z."""
+        return self.state[S_E:S_E + 3]
+
+    @property
+    def zeta(self) -> np.ndarray:
+        """``(3,)`` super-twisting integral state."""
+        return self.state[S_ZETA:S_ZETA + 3]
+
+    @property
+    def rho_hat(self) -> float:
+        """Adaptive bound estimate."""
+        return float(self.state[S_RHO])

@@ -1,0 +1,223 @@
+"""Controller parameters as validated data.
+
+The reference set lives in ``fcs/control/data/reference.toml``; a scenario or a fleet file
+overrides any field through a table of the same shape (merged key by key). Every value is
+checked on load (theory 10 item 9) and an error names the field and its line.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from importlib import resources
+from typing import Any
+
+import numpy as np
+
+from fcs.control.fmnndo import ObserverGains
+from fcs.control.nftsm import NftsmGains
+from fcs.control.rbf import RbfNetwork
+from heliform.config import ConfigError, Table
+
+__all__ = ["ControllerConfig", "PidGains", "Rates", "Saturation", "load_controller_config", "merge"]
+
+VARIANTS = ("fmnndo", "no-observer", "no-nn", "pid")
+
+
+@dataclass(frozen=True)
+class Rates:
+    """Loop rates, Hz. Each period must be a whole number of microseconds."""
+
+    inner_hz: float = 500.0
+    outer_hz: float = 200.0
+    filter_hz: float = 1000.0
+
+    def periods_us(self) -> tuple[int, int, int]:
+        """(inner, outer, filter) periods in whole microseconds."""
+        return tuple(int(round(1e6 / hz)) for hz in (self.inner_hz, self.outer_hz, self.filter_hz))  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class Saturation:
+    """Outer-loop limits (theory 3.2): specific force in units of g, tilt in rad."""
+
+    xy_max_g: float = 0.5
+    z_min_g: float = -2.0
+    z_max_g: float = -0.3
+    tilt_max_rad: float = 0.6
+
+
+@dataclass(frozen=True)
+class PidGains:
+    """Cascaded PID baseline (theory 13.2)."""
+
+    kp: float = 27.0
+    ki: float = 27.0
+    kd: float = 9.0
+    integrator_limit_mps2: float = 3.0
+    attitude_p: tuple[float, float, float] = (12.0, 12.0, 7.2)
+    rate_p: tuple[float, float, float] = (60.0, 60.0, 36.0)
+    rate_i_over_p: float = 2.5
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything a follower's controller needs besides the airframe and the graph.
+
+    Attributes
+    ----------
+    variant : str
+        ``fmnndo`` (the method), ``no-observer`` (estimates forced to 0), ``no-nn``
+        (Gamma = 0 in both observers) or ``pid`` (the cascaded baseline).
+    """
+
+    rates: Rates
+    outer_nftsm: NftsmGains
+    outer_observer: ObserverGains
+    outer_rbf: RbfNetwork
+    saturation: Saturation
+    inner_nftsm: NftsmGains
+    inner_observer: ObserverGains
+    inner_rbf: RbfNetwork
+    filter_L: tuple[float, float, float]
+    pid: PidGains
+    variant: str = "fmnndo"
+
+    @property
+    def use_observer(self) -> bool:
+        return self.variant in ("fmnndo", "no-nn")
+
+    def filter_L_array(self) -> np.ndarray:
+        return np.array(self.filter_L, dtype=float)
+
+
+def merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """Deep-merge ``override`` into a copy of ``base`` (tables merge, values replace)."""
+    out = copy.deepcopy(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _reference_text() -> str:
+    return (resources.files("fcs.control") / "data" / "reference.toml").read_text(encoding="utf-8")
+
+
+def _nftsm(t: Table) -> NftsmGains:
+    keys = ("c1", "c2", "gamma1", "gamma2", "k1", "k2", "rho")
+    t.reject_unknown(set(keys))
+    values = {k: t.number(k) for k in keys}
+    try:
+        return NftsmGains(**values)
+    except ValueError as exc:
+        field = str(exc).split()[1]
+        raise t.error(field if field in t else keys[0], str(exc)) from None
+
+
+def _observer(t: Table) -> ObserverGains:
+    keys = ("k1", "k2", "k3", "k4", "Gamma", "sigma_W", "gamma_rho", "sigma_rho")
+    t.reject_unknown({*keys, "multivariable"})
+    values: dict[str, Any] = {k: t.number(k) for k in keys}
+    values["multivariable"] = t.boolean("multivariable", default=True)
+    try:
+        return ObserverGains(**values)
+    except ValueError as exc:
+        field = str(exc).split()[1]
+        raise t.error(field if field in t else "k1", str(exc)) from None
+
+
+def _rbf(t: Table) -> RbfNetwork:
+    t.reject_unknown({"nodes", "low", "high", "width"})
+    low = t.number("low")
+    return RbfNetwork(
+        nodes=t.integer("nodes", ge=1), low=low, high=t.number("high", ge=low), width=t.number("width", gt=0.0)
+    )
+
+
+def parse_controller(root: Table, variant: str = "fmnndo") -> ControllerConfig:
+    """Validate a complete controller table (reference merged with overrides)."""
+    if variant not in VARIANTS:
+        raise ConfigError(root.source, None, "controller", f"unknown variant {variant!r} (one of {', '.join(VARIANTS)})")
+    root.reject_unknown({"rates", "outer", "inner", "filter", "pid", "variant"})
+    r = root.table("rates")
+    r.reject_unknown({"inner_hz", "outer_hz", "filter_hz"})
+    rates = Rates(r.number("inner_hz", gt=0.0), r.number("outer_hz", gt=0.0), r.number("filter_hz", gt=0.0))
+    for key, hz in (("inner_hz", rates.inner_hz), ("outer_hz", rates.outer_hz), ("filter_hz", rates.filter_hz)):
+        if abs(1e6 / hz - round(1e6 / hz)) > 1e-6:
+            raise r.error(key, f"= {hz}: the period must be a whole number of microseconds")
+    outer, inner = root.table("outer"), root.table("inner")
+    outer.reject_unknown({"nftsm", "observer", "rbf", "saturation"})
+    inner.reject_unknown({"nftsm", "observer", "rbf"})
+    s = outer.table("saturation")
+    s.reject_unknown({"xy_max_g", "z_min_g", "z_max_g", "tilt_max_rad"})
+    z_min = s.number("z_min_g", lt=0.0)
+    saturation = Saturation(
+        s.number("xy_max_g", gt=0.0), z_min, s.number("z_max_g", lt=0.0, gt=z_min), s.number("tilt_max_rad", gt=0.0, lt=1.5)
+    )
+    f = root.table("filter")
+    f.reject_unknown({"L"})
+    L = f.vector("L", length=3)
+    if min(L) <= 0:
+        raise f.error("L", f"= {L}: bounds must be > 0")
+    p = root.table("pid")
+    p.reject_unknown({"kp", "ki", "kd", "integrator_limit_mps2", "attitude_p", "rate_p", "rate_i_over_p"})
+    pid = PidGains(
+        p.number("kp", ge=0.0), p.number("ki", ge=0.0), p.number("kd", ge=0.0), p.number("integrator_limit_mps2", ge=0.0),
+        tuple(p.vector("attitude_p", 3)), tuple(p.vector("rate_p", 3)), p.number("rate_i_over_p", ge=0.0),  # type: ignore[arg-type]
+    )
+    outer_observer = _observer(outer.table("observer"))
+    inner_observer = _observer(inner.table("observer"))
+    if variant == "no-nn":
+        outer_observer = _replace(outer_observer, Gamma=0.0)
+        inner_observer = _replace(inner_observer, Gamma=0.0)
+    outer_rbf = _rbf(outer.table("rbf"))
+    inner_rbf = _rbf(inner.table("rbf"))
+    return ControllerConfig(
+        rates=rates,
+        outer_nftsm=_nftsm(outer.table("nftsm")),
+        outer_observer=outer_observer,
+        outer_rbf=outer_rbf,
+        saturation=saturation,
+        inner_nftsm=_nftsm(inner.table("nftsm")),
+        inner_observer=inner_observer,
+        inner_rbf=inner_rbf,
+        filter_L=(L[0], L[1], L[2]),
+        pid=pid,
+        variant=variant,
+    )
+
+
+def _replace(gains: ObserverGains, **changes: Any) -> ObserverGains:
+    from dataclasses import replace
+
+    return replace(gains, **changes)
+
+
+def load_controller_config(
+    override: Table | None = None, variant: str | None = None
+) -> ControllerConfig:
+    """The reference parameters, with an optional override table merged on top.
+
+    Parameters
+    ----------
+    override : Table, optional
+        A table of the same shape as ``reference.toml`` (e.g. a scenario's ``[controller]``);
+        its positions are used in error messages.
+    variant : str, optional
+        Controller variant; defaults to the override's ``variant`` field or ``fmnndo``.
+    """
+    reference = Table.from_text(_reference_text(), source="fcs/control/data/reference.toml")
+    if override is None:
+        return parse_controller(reference, variant or "fmnndo")
+    chosen = variant or override.string("variant", default="fmnndo", choices=VARIANTS)
+    data = merge(dict(reference.data), {k: v for k, v in override.data.items() if k != "variant"})
+    # Fields from the override keep their file positions, the rest point at the reference.
+    lines = {f"{k}": v for k, v in reference.lines.items()}
+    prefix = override.path + "." if override.path else ""
+    for key, line in override.lines.items():
+        if key.startswith(prefix):
+            lines[key[len(prefix):]] = line
+    return parse_controller(Table(data, override.source, lines), chosen)

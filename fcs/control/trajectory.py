@@ -1,0 +1,106 @@
+"""Reference trajectories of the virtual leader, as data.
+
+Each trajectory is a pure function of time returning position, velocity and acceleration
+in NED plus a heading. Built from a TOML table by :func:`trajectory_from_table`:
+
+.. code-block:: toml
+
+    [leader]
+    type = "arc"            # theory 9.2: p0 = [R sin(w t), R (1 - cos(w t)), z0 + vz t]
+    radius_m = 8.0
+    omega_rad_s = 0.1
+    z0_m = -10.0
+    climb_rate_mps = 0.2    # positive climbs (z decreases)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from heliform.config import Table
+
+__all__ = ["ArcTrajectory", "FigureEightTrajectory", "HoverTrajectory", "Trajectory", "trajectory_from_table"]
+
+
+class Trajectory:
+    """Interface: ``sample(t) -> (9,)`` [p_ned (m), v_ned (m/s), a_ned (m/s^2)] and ``heading(t)`` (rad)."""
+
+    def sample(self, t: float) -> np.ndarray:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def heading(self, t: float) -> float:
+        return 0.0
+
+
+@dataclass(frozen=True)
+class ArcTrajectory(Trajectory):
+    """The paper scenario's gentle climbing arc (theory 9.2)."""
+
+    radius_m: float = 8.0
+    omega_rad_s: float = 0.1
+    z0_m: float = -10.0
+    climb_rate_mps: float = 0.2
+
+    def sample(self, t: float) -> np.ndarray:
+        R, w = self.radius_m, self.omega_rad_s
+        s, c = math.sin(w * t), math.cos(w * t)
+        return np.array([
+            R * s, R * (1.0 - c), self.z0_m - self.climb_rate_mps * t,
+            R * w * c, R * w * s, -self.climb_rate_mps,
+            -R * w * w * s, R * w * w * c, 0.0,
+        ])
+
+
+@dataclass(frozen=True)
+class FigureEightTrajectory(Trajectory):
+    """A level lemniscate ``p0 = [A sin(w t), (B/2) sin(2 w t), z0]``: aggressive when A w is large."""
+
+    a_m: float = 10.0
+    b_m: float = 6.0
+    omega_rad_s: float = 0.3
+    z0_m: float = -10.0
+
+    def sample(self, t: float) -> np.ndarray:
+        A, B, w = self.a_m, self.b_m, self.omega_rad_s
+        s1, c1 = math.sin(w * t), math.cos(w * t)
+        s2, c2 = math.sin(2 * w * t), math.cos(2 * w * t)
+        return np.array([
+            A * s1, 0.5 * B * s2, self.z0_m,
+            A * w * c1, B * w * c2, 0.0,
+            -A * w * w * s1, -2.0 * B * w * w * s2, 0.0,
+        ])
+
+
+@dataclass(frozen=True)
+class HoverTrajectory(Trajectory):
+    """A fixed point, NED."""
+
+    position_ned_m: tuple[float, float, float] = (0.0, 0.0, -10.0)
+
+    def sample(self, t: float) -> np.ndarray:
+        out = np.zeros(9)
+        out[0:3] = self.position_ned_m
+        return out
+
+
+def trajectory_from_table(t: Table) -> Trajectory:
+    """Build a leader trajectory from a ``[leader]`` table (field errors name their line)."""
+    kind = t.string("type", choices=("arc", "figure8", "hover"))
+    if kind == "arc":
+        t.reject_unknown({"type", "radius_m", "omega_rad_s", "z0_m", "climb_rate_mps"})
+        return ArcTrajectory(
+            t.number("radius_m", 8.0, ge=0.0), t.number("omega_rad_s", 0.1), t.number("z0_m", -10.0),
+            t.number("climb_rate_mps", 0.2),
+        )
+    if kind == "figure8":
+        t.reject_unknown({"type", "a_m", "b_m", "omega_rad_s", "z0_m"})
+        return FigureEightTrajectory(
+            t.number("a_m", 10.0, ge=0.0), t.number("b_m", 6.0, ge=0.0), t.number("omega_rad_s", 0.3),
+            t.number("z0_m", -10.0),
+        )
+    t.reject_unknown({"type", "position_ned_m"})
+    p = t.vector("position_ned_m", 3, default=[0.0, 0.0, -10.0])
+    return HoverTrajectory((p[0], p[1], p[2]))

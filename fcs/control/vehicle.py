@@ -1,0 +1,158 @@
+"""One follower's multi-rate controller: the object both heli-fcs and the in-process runner step.
+
+Per plant sample at integer time ``t_us``, :meth:`FollowerController.step` runs whichever
+loops are due (their periods divide ``t_us``), in the order of theory 11:
+
+1. outer (formation law + outer FMNNDO) -> T_M, phi_d, theta_d       every outer period
+2. filter (Levant) on Theta_d = [phi_d, theta_d, psi_d]              every filter period
+3. inner (attitude NFTSM + inner FMNNDO + allocation) -> a, b, T_T   every inner period
+
+and returns the held input ``u = [T_M (N), T_T (N), a (rad), b (rad)]``. Time is an
+argument, never read from a clock, so the same object runs under lockstep or wall time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fcs.control.attitude import AttitudeController
+from fcs.control.formation import FormationLaw
+from fcs.control.gains import ControllerConfig
+from fcs.control.graph import CommGraph
+from fcs.control.levant import LevantFilter
+from fcs.control.offsets import FormationSlots
+from fcs.control.pid import PidAttitude, PidFormation
+from heliform.airframe import Airframe
+
+__all__ = ["FollowerController", "NEIGHBOUR_FIELDS", "LEADER_FIELDS"]
+
+#: A neighbour's shared state: p_ned (3), v_ned (3), commanded acceleration (3).
+NEIGHBOUR_FIELDS = 9
+#: The leader's shared state: p_ned (3), v_ned (3), a_ned (3), heading (1).
+LEADER_FIELDS = 10
+
+
+class FollowerController:
+    """The complete controller of follower ``index`` (0-based).
+
+    Parameters
+    ----------
+    config : ControllerConfig
+        Gains, rates and variant.
+    nominal : Airframe
+        The controller's model of the helicopter.
+    index : int
+        This follower's index in the graph and the slots.
+    graph : CommGraph
+        Communication graph (only row ``index`` is used).
+    slots : FormationSlots
+        Offsets of all followers over time.
+
+    Attributes
+    ----------
+    u : (4,) float
+        Held input [T_M, T_T, a, b].
+    theta_d : (3,) float
+        Latest raw attitude command [phi_d, theta_d, psi_d], rad.
+    ref : (3, 3) float
+        Latest filter output per axis (value, rate, acceleration).
+    a_cmd : (3,) float
+        Commanded acceleration ``u_i + g e3`` (m/s^2, NED), shared with neighbours.
+    """
+
+    def __init__(
+        self, config: ControllerConfig, nominal: Airframe, index: int, graph: CommGraph, slots: FormationSlots
+    ) -> None:
+        self.config = config
+        self.index = index
+        self.slots = slots
+        self.g = nominal.g_mps2
+        self.inner_us, self.outer_us, self.filter_us = config.rates.periods_us()
+        self.pid = config.variant == "pid"
+        if self.pid:
+            self.outer: FormationLaw | PidFormation = PidFormation(config, nominal.mass_kg, self.g)
+            self.inner: AttitudeController | PidAttitude = PidAttitude(config, nominal)
+        else:
+            self.outer = FormationLaw(config, nominal.mass_kg, self.g)
+            self.inner = AttitudeController(config, nominal)
+        self.filter = LevantFilter(config.filter_L_array(), self.filter_us * 1e-6, angle_axes=[1.0, 1.0, 1.0])
+        self.set_graph(graph)
+        self.u = np.array([nominal.mass_kg * self.g, 0.0, 0.0, 0.0])
+        self.theta_d = np.zeros(3)
+        self.ref = np.zeros((3, 3))
+        self.a_cmd = np.zeros(3)
+        self._own = np.zeros(12)
+        self._nb = np.zeros((len(self.neighbours), 12))
+        self._nb_acc = np.zeros((len(self.neighbours), 3))
+
+    def set_graph(self, graph: CommGraph) -> None:
+        """Use row ``index`` of a (new) graph: in-neighbours, their weights and the leader weight."""
+        if graph.n != self.slots.n:
+            raise ValueError(f"graph has {graph.n} followers, slots have {self.slots.n}")
+        self.neighbours = graph.in_neighbours(self.index)
+        self.nb_w = np.ascontiguousarray(graph.adjacency[self.index, self.neighbours], dtype=float)
+        self.a_i0 = float(graph.leader[self.index])
+        self._nb = np.zeros((len(self.neighbours), 12))
+        self._nb_acc = np.zeros((len(self.neighbours), 3))
+
+    def due(self, t_us: int) -> tuple[bool, bool, bool]:
+        """Which of (outer, filter, inner) run at ``t_us``."""
+        return t_us % self.outer_us == 0, t_us % self.filter_us == 0, t_us % self.inner_us == 0
+
+    def outer_due(self, t_us: int) -> bool:
+        """True when the outer loop (which needs neighbour states) runs at ``t_us``."""
+        return t_us % self.outer_us == 0
+
+    def step(self, t_us: int, x, neighbours=None, leader=None) -> np.ndarray:
+        """Advance the controller to sample ``t_us`` and return the input to hold.
+
+        Parameters
+        ----------
+        t_us : int
+            Sample time, microseconds (simulated in lockstep, wall clock in real time).
+        x : (12,) float
+            Own state [p_ned, v_ned, euler, omega_b].
+        neighbours : (k, NEIGHBOUR_FIELDS) float, optional
+            In-neighbours' shared states, in the order of ``self.neighbours``; required
+            when the outer loop is due.
+        leader : (LEADER_FIELDS,) float, optional
+            Leader state; required when the outer loop is due.
+
+        Returns
+        -------
+        (4,) float
+            [T_M (N), T_T (N), a (rad), b (rad)] (internal buffer).
+        """
+        run_outer, run_filter, run_inner = self.due(t_us)
+        if run_outer:
+            if neighbours is None or leader is None:
+                raise ValueError("the outer loop is due: neighbour and leader states are required")
+            self._outer(t_us * 1e-6, x, neighbours, leader)
+        if run_filter:
+            self.ref[:] = self.filter.step(self.theta_d)
+        if run_inner:
+            ua = self.inner.step(x[6:9], x[9:12], self.ref, self.u[0], self.u[1])
+            self.u[1], self.u[2], self.u[3] = ua[2], ua[0], ua[1]
+        return self.u
+
+    def _outer(self, t: float, x, neighbours, leader) -> None:
+        delta, delta_dot, _ = self.slots.sample(t)
+        own = self._own
+        own[0:6] = x[0:6]
+        own[6:9] = delta[self.index]
+        own[9:12] = delta_dot[self.index]
+        nb = self._nb
+        if len(self.neighbours):
+            nb[:, 0:6] = neighbours[:, 0:6]
+            nb[:, 6:9] = delta[self.neighbours]
+            nb[:, 9:12] = delta_dot[self.neighbours]
+        psi_d = float(leader[9])
+        if self.pid:
+            self._nb_acc[:] = neighbours[:, 6:9]
+            cmd = self.outer.step(own, nb, self._nb_acc, self.nb_w, self.a_i0, leader[0:6], leader[6:9], psi_d)
+        else:
+            cmd = self.outer.step(own, nb, self.nb_w, self.a_i0, leader[0:6], psi_d)
+        self.u[0] = cmd[0]
+        self.theta_d[0], self.theta_d[1], self.theta_d[2] = cmd[1], cmd[2], psi_d
+        self.a_cmd[:] = self.outer.u
+        self.a_cmd[2] += self.g
