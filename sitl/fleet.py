@@ -1,0 +1,150 @@
+"""The plant of a fleet: N helicopters on one simulated clock.
+
+:class:`FleetPlant` owns the true states, the actuators and the disturbance, and advances all
+vehicles together by fixed RK4 steps (theory 9.2: 1 ms). Per step: actuators -> disturbance sample
+at the current time and state -> one RK4 step with inputs and disturbance held -> ``t += dt``.
+Pure computation: no clock, no sockets; whoever calls :meth:`FleetPlant.step` owns time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from heliform.airframe import Airframe
+from sitl.actuators import Actuators
+from sitl.disturbances import Disturbance, DisturbanceSample
+from sitl.model import N_STATES, derivative, rk4_step_fleet, rk4_work
+from sitl.trim import hover_trim
+
+__all__ = ["FleetPlant"]
+
+
+class FleetPlant:
+    """N vehicles, their actuators and their disturbance, stepped together.
+
+    Parameters
+    ----------
+    airframes : list of Airframe
+        The true airframe of each vehicle (N of them).
+    x0 : (N, 12) float
+        Initial states ``[p_ned m, v_ned m/s, euler rad, omega_b rad/s]``.
+    dt : float
+        Integration step, s.
+    disturbance : Disturbance, optional
+        External disturbance; None for none.
+    t0 : float
+        Initial time, s.
+    u0 : (N, 4) float, optional
+        Inputs assumed applied before ``t0`` (fills the servo delay line and the slew and lag
+        states); defaults to each airframe's hover trim.
+
+    Attributes
+    ----------
+    t : float
+        Current time, s (``t0 + k dt`` after k steps).
+    x : (N, 12) float
+        Current states; updated in place (keep the reference, do not write to it).
+    u_applied : (N, 4) float
+        Inputs applied during the last step, ``[T_M N, T_T N, a rad, b rad]``.
+    last_disturbance : DisturbanceSample
+        The disturbance held during the last step (zeros before the first).
+    prm : (N, N_PARAMS) float
+        Airframe vectors.
+    steps : int
+        Number of steps taken.
+    """
+
+    def __init__(
+        self,
+        airframes: list[Airframe],
+        x0: np.ndarray,
+        dt: float = 1e-3,
+        disturbance: Disturbance | None = None,
+        t0: float = 0.0,
+        u0: np.ndarray | None = None,
+    ) -> None:
+        self.airframes = list(airframes)
+        n = len(self.airframes)
+        x0 = np.array(x0, dtype=np.float64)
+        if x0.shape != (n, N_STATES):
+            raise ValueError(f"x0 has shape {x0.shape}, expected ({n}, {N_STATES}) for {n} airframes")
+        if not np.all(np.isfinite(x0)):
+            raise ValueError("x0 must be finite")
+        if not dt > 0.0:
+            raise ValueError(f"dt = {dt}: must be > 0")
+        self.dt = float(dt)
+        self.t0 = float(t0)
+        self.t = self.t0
+        self.steps = 0
+        self.x = x0
+        self.prm = np.stack([a.vector() for a in self.airframes])
+        self.actuators = Actuators(self.airframes, self.dt)
+        if u0 is None:
+            u0 = np.stack([hover_trim(a).inputs() for a in self.airframes])
+        self.actuators.reset(u0)
+        self.u_applied = self.actuators.applied
+        self.disturbance = disturbance
+        if disturbance is not None:
+            disturbance.check_step(self.dt, n)
+        self.last_disturbance = DisturbanceSample.zeros(n)
+        self._now = DisturbanceSample.zeros(n)
+        self._work = rk4_work()
+        self._p = self.x[:, 0:3]
+        self._v = self.x[:, 3:6]
+
+    @property
+    def n_vehicles(self) -> int:
+        """Number of vehicles N."""
+        return self.x.shape[0]
+
+    def step(self, u_cmd: np.ndarray) -> None:
+        """Advance every vehicle by one step ``dt``.
+
+        Parameters
+        ----------
+        u_cmd : (N, 4) float
+            Commanded inputs ``[T_M N, T_T N, a rad, b rad]`` (through :class:`Actuators`).
+        """
+        u = self.actuators.apply(u_cmd)
+        d = self.last_disturbance
+        if self.disturbance is not None:
+            self.disturbance.sample(self.t, self._p, self._v, d)
+        rk4_step_fleet(self.x, u, self.prm, d.acc_ned, d.tau_b, d.wind_ned, self.dt, self._work)
+        self.steps += 1
+        self.t = self.t0 + self.steps * self.dt
+
+    def disturbance_now(self) -> DisturbanceSample:
+        """The disturbance at the current time and state (what the next step will hold).
+
+        Returns
+        -------
+        DisturbanceSample
+            A buffer owned by the plant, overwritten by the next call.
+        """
+        if self.disturbance is None:
+            self._now.clear()
+            return self._now
+        return self.disturbance.sample(self.t, self._p, self._v, self._now)
+
+    def derivative_now(self, u: np.ndarray | None = None) -> np.ndarray:
+        """State derivative at the current state and disturbance.
+
+        Parameters
+        ----------
+        u : (N, 4) float, optional
+            Inputs to evaluate with; defaults to :attr:`u_applied` (those of the last step).
+
+        Returns
+        -------
+        (N, 12) float
+            dx/dt, a new array; ``[:, 3:6]`` is the true acceleration (m/s^2, NED) and
+            ``[:, 9:12]`` the true angular acceleration (rad/s^2, body).
+        """
+        u = self.u_applied if u is None else np.asarray(u, dtype=np.float64)
+        if u.shape != (self.n_vehicles, 4):
+            raise ValueError(f"u has shape {u.shape}, expected ({self.n_vehicles}, 4)")
+        d = self.disturbance_now()
+        out = np.empty_like(self.x)
+        for i in range(self.n_vehicles):
+            derivative(self.x[i], u[i], self.prm[i], d.acc_ned[i], d.tau_b[i], d.wind_ned[i], out[i])
+        return out
