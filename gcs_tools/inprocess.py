@@ -8,8 +8,7 @@ meet without a link. Per plant step k (time ``t_us = k * plant_period_us``):
    state is sampled;
 2. each follower's :class:`fcs.control.vehicle.FollowerController` runs the loops due at
    ``t_us`` and returns its held input;
-3. the true state derivative is evaluated where an observer sampled (for the estimation
-   metrics), and the plant takes one RK4 step.
+3. the plant takes one RK4 step.
 
 Everything is recorded in preallocated arrays; :mod:`gcs_tools.metrics` turns them into
 the report's numbers.
@@ -48,20 +47,20 @@ class Recording:
         True states at each sample (before the step).
     u : (K, N, 4) float
         Inputs commanded at each sample.
-    theta_d : (K, N, 3) float
-        Raw attitude command (outer-loop output), rad.
-    theta_ref : (K, N, 3) float
-        Filtered attitude command z0, rad.
+    theta_d : (Ko, N, 3) float
+        Raw attitude command (outer-loop output) at the outer samples, rad.
+    theta_ref : (Ki, N, 3) float
+        Filtered attitude command z0 used by the inner samples, rad.
     leader : (K, 9) float
         Leader p, v, a.
-    delta, delta_ddot : (K, N, 3) float
-        Formation slots and their second derivative.
+    delta, delta_dot : (K, N, 3) float
+        Formation slots and their rate.
     outer_k, inner_k : (Ko,), (Ki,) int
         Sample indices of the outer and inner observer samples.
-    outer_d_hat, outer_fgu, outer_acc : (Ko, N, 3) float
-        Outer estimate of Delta_i, its model term c_i (u_i + g e3), and the true accelerations.
-    inner_d_hat, inner_fgu, inner_omega_dot : (Ki, N, 3) float
-        Inner estimate of D_Theta, its model term, and the true angular accelerations.
+    outer_d_hat, outer_fgu : (Ko, N, 3) float
+        Outer estimate of Delta_i and its model term c_i (u_i + g e3).
+    inner_d_hat, inner_fgu : (Ki, N, 3) float
+        Inner estimate of D_Theta and its model term f_Theta + G tau.
     outer_w_norm, outer_rho, inner_w_norm, inner_rho : (Ko, N) float
         Adaptive parameters |W_hat|_F and rho_hat (sampled at the outer rate).
     """
@@ -73,15 +72,13 @@ class Recording:
     theta_ref: np.ndarray
     leader: np.ndarray
     delta: np.ndarray
-    delta_ddot: np.ndarray
+    delta_dot: np.ndarray
     outer_k: np.ndarray
     inner_k: np.ndarray
     outer_d_hat: np.ndarray
     outer_fgu: np.ndarray
-    outer_acc: np.ndarray
     inner_d_hat: np.ndarray
     inner_fgu: np.ndarray
-    inner_omega_dot: np.ndarray
     outer_w_norm: np.ndarray
     outer_rho: np.ndarray
     inner_w_norm: np.ndarray
@@ -89,6 +86,7 @@ class Recording:
     graph: CommGraph
     limits: dict[str, tuple[float, float]]
     inner_period_s: float
+    outer_period_s: float
     wall_s: float = 0.0
     info: dict = field(default_factory=dict)
 
@@ -183,21 +181,19 @@ def run_inprocess(
     neighbour_index = [c.neighbours for c in controllers]
 
     steps = int(round(duration / dt))
-    inner_us, outer_us, _ = config.rates.periods_us()
+    inner_us, outer_us, filter_us = config.rates.periods_us()
     outer_samples = [k for k in range(steps) if (k * plant_us) % outer_us == 0]
     inner_samples = [k for k in range(steps) if (k * plant_us) % inner_us == 0]
     K, Ko, Ki = steps, len(outer_samples), len(inner_samples)
     rec_x = np.empty((K, n, 12))
     rec_u = np.empty((K, n, 4))
-    rec_theta_d = np.empty((K, n, 3))
-    rec_theta_ref = np.empty((K, n, 3))
+    rec_theta_d = np.empty((Ko, n, 3))
+    rec_theta_ref = np.empty((Ki, n, 3))
     rec_leader = np.empty((K, 9))
     out_dhat = np.zeros((Ko, n, 3))
     out_fgu = np.zeros((Ko, n, 3))
-    out_acc = np.zeros((Ko, n, 3))
     in_dhat = np.zeros((Ki, n, 3))
     in_fgu = np.zeros((Ki, n, 3))
-    in_wdot = np.zeros((Ki, n, 3))
     out_wn = np.zeros((Ko, n))
     out_rho = np.zeros((Ko, n))
     in_wn = np.zeros((Ko, n))
@@ -220,36 +216,33 @@ def run_inprocess(
             shared[:, 0:6] = x[:, 0:6]
             for i in range(n):
                 shared[i, 6:9] = controllers[i].a_cmd
-        for i in range(n):
-            nb = shared[neighbour_index[i]] if outer_due else None
-            u_cmd[i] = controllers[i].step(t_us, x[i], nb, leader)
+        if outer_due or inner_due or t_us % filter_us == 0:  # otherwise every input is held
+            for i in range(n):
+                nb = shared[neighbour_index[i]] if outer_due else None
+                u_cmd[i] = controllers[i].step(t_us, x[i], nb, leader)
         rec_x[k] = x
         rec_u[k] = u_cmd
         rec_leader[k] = leader[0:9]
-        for i in range(n):
-            rec_theta_d[k, i] = controllers[i].theta_d
-            rec_theta_ref[k, i] = controllers[i].ref[:, 0]
         if outer_due or inner_due:
-            xdot = plant.derivative_now(u_cmd) if variant != "pid" else None
             if outer_due:
                 for i in range(n):
                     c = controllers[i]
+                    rec_theta_d[ko, i] = c.theta_d
                     if variant != "pid":
                         out_dhat[ko, i] = c.outer.d_hat
                         out_fgu[ko, i] = c.outer.f_plus_Gu
-                        out_wn[ko, i] = np.linalg.norm(c.outer.observer.W)
+                        out_wn[ko, i] = np.sqrt(np.vdot(c.outer.observer.W, c.outer.observer.W))
                         out_rho[ko, i] = c.outer.observer.rho_hat
-                        in_wn[ko, i] = np.linalg.norm(c.inner.observer.W)
+                        in_wn[ko, i] = np.sqrt(np.vdot(c.inner.observer.W, c.inner.observer.W))
                         in_rho[ko, i] = c.inner.observer.rho_hat
-                if xdot is not None:
-                    out_acc[ko] = xdot[:, 3:6]
                 ko += 1
             if inner_due:
-                if xdot is not None:
+                for i in range(n):
+                    rec_theta_ref[ki, i] = controllers[i].ref[:, 0]
+                if variant != "pid":
                     for i in range(n):
                         in_dhat[ki, i] = controllers[i].inner.d_hat
                         in_fgu[ki, i] = controllers[i].inner.f_plus_Gu
-                    in_wdot[ki] = xdot[:, 9:12]
                 ki += 1
         plant.step(u_cmd)
         if progress is not None and k % report_every == 0:
@@ -260,11 +253,11 @@ def run_inprocess(
 
     t_axis = np.arange(K) * dt
     delta = np.empty((K, n, 3))
-    delta_ddot = np.empty((K, n, 3))
+    delta_dot = np.empty((K, n, 3))
     for k in range(K):
-        d, _, dd = slots.sample(t_axis[k])
+        d, dd, _ = slots.sample(t_axis[k])
         delta[k] = d
-        delta_ddot[k] = dd
+        delta_dot[k] = dd
     a = scenario.true_airframe
     limits = {
         "T_M_N": (a.T_M_min_N, a.T_M_max_N),
@@ -274,12 +267,12 @@ def run_inprocess(
     }
     return Recording(
         t=t_axis, x=rec_x, u=rec_u, theta_d=rec_theta_d, theta_ref=rec_theta_ref, leader=rec_leader,
-        delta=delta, delta_ddot=delta_ddot,
+        delta=delta, delta_dot=delta_dot,
         outer_k=np.array(outer_samples, dtype=int), inner_k=np.array(inner_samples, dtype=int),
-        outer_d_hat=out_dhat, outer_fgu=out_fgu, outer_acc=out_acc,
-        inner_d_hat=in_dhat, inner_fgu=in_fgu, inner_omega_dot=in_wdot,
+        outer_d_hat=out_dhat, outer_fgu=out_fgu,
+        inner_d_hat=in_dhat, inner_fgu=in_fgu,
         outer_w_norm=out_wn, outer_rho=out_rho, inner_w_norm=in_wn, inner_rho=in_rho,
-        graph=graph, limits=limits, inner_period_s=inner_us * 1e-6, wall_s=wall,
+        graph=graph, limits=limits, inner_period_s=inner_us * 1e-6, outer_period_s=outer_us * 1e-6, wall_s=wall,
         info={"variant": variant, "seed": seed, "duration_s": duration, "plant_dt_s": dt,
               "rates_hz": {"inner": config.rates.inner_hz, "outer": config.rates.outer_hz,
                            "filter": config.rates.filter_hz}},

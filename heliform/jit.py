@@ -7,17 +7,46 @@ explicit scalar loops. That source is the reference definition. When numba is in
 both paths and compare them (``tests/test_jit_paths.py``).
 
 ``fastmath`` stays off, so the compiled code follows IEEE semantics of the Python code.
+
+Compiled kernels are cached on disk. numba's own cache notices a change to a kernel's file
+but not to the files of the kernels it calls (a caller compiled with an old callee would be
+reused), so unless ``NUMBA_CACHE_DIR`` is set, the cache lives in a directory named by a hash
+of every source file of the kernel packages: any edit starts a fresh cache.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 from collections.abc import Callable
+from pathlib import Path
 from typing import TypeVar
 
 F = TypeVar("F", bound=Callable)
 
 _REQUESTED = os.environ.get("HELIFORM_JIT", "1").strip().lower() not in ("0", "false", "no", "off")
+
+_KERNEL_PACKAGES = ("heliform", "fcs", "sitl")
+
+
+def _source_digest() -> str:
+    """Hash of every ``.py`` file of the packages that define kernels."""
+    root = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha1()
+    for package in _KERNEL_PACKAGES:
+        for path in sorted((root / package).rglob("*.py")):
+            digest.update(str(path.relative_to(root)).encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _cache_dir() -> str:
+    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    return str(base / "heliform" / f"numba-{_source_digest()}")
+
+
+if _REQUESTED and "NUMBA_CACHE_DIR" not in os.environ:
+    os.environ["NUMBA_CACHE_DIR"] = _cache_dir()
 
 try:  # pragma: no cover - depends on the environment
     if not _REQUESTED:

@@ -104,7 +104,10 @@ class LevantFilter:
         """Forget the state; the next sample initialises it."""
         self.z[:] = np.nan
 
-    def step(self, f) -> np.ndarray:
-        """Feed one sample ``f (m,)``; return ``(m, 3)`` [f_hat, f_dot, f_ddot] (internal buffer)."""
-        levant_step(self.z, np.asarray(f, dtype=float), self.L, self.angle_axes, self.dt, self.out)
+    def step(self, f: np.ndarray) -> np.ndarray:
+        """Feed one sample ``f (m,)`` (float64); return :attr:`out`, ``(m, 3)`` [f_hat, f_dot, f_ddot].
+
+        :attr:`out` is the same array on every call, so a caller may keep a reference to it.
+        """
+        levant_step(self.z, f, self.L, self.angle_axes, self.dt, self.out)
         return self.out

@@ -38,7 +38,11 @@ class FormationSlots:
         self.initial = np.array(initial_ned_m, dtype=float)
         if self.initial.ndim != 2 or self.initial.shape[1] != 3:
             raise ValueError(f"slots must have shape (n, 3), got {self.initial.shape}")
-        self.reshapes = sorted(reshapes or [], key=lambda r: r.start_s)
+        self.reshapes = sorted(
+            (Reshape(r.start_s, r.duration_s, np.array(r.slots_ned_m, dtype=float)) for r in reshapes or []),
+            key=lambda r: r.start_s,
+        )
+        self._zero = np.zeros_like(self.initial)
         end = -np.inf
         for r in self.reshapes:
             if r.start_s < end:
@@ -54,20 +58,21 @@ class FormationSlots:
         return int(self.initial.shape[0])
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(delta, delta_dot, delta_ddot)``, each ``(n, 3)``, at time t (s)."""
+        """``(delta, delta_dot, delta_ddot)``, each ``(n, 3)``, at time t (s).
+
+        Outside a transition the arrays returned are shared and must not be written to.
+        """
         current = self.initial
         for r in self.reshapes:
             if t < r.start_s:
                 break
-            target = np.asarray(r.slots_ned_m, dtype=float)
             tau = (t - r.start_s) / r.duration_s
             if tau >= 1.0:
-                current = target
+                current = r.slots_ned_m
                 continue
             s = tau**3 * (10 - 15 * tau + 6 * tau * tau)
             ds = 30 * tau**2 * (1 - tau) ** 2 / r.duration_s
             dds = 60 * tau * (1 - tau) * (1 - 2 * tau) / r.duration_s**2
-            diff = target - current
+            diff = r.slots_ned_m - current
             return current + s * diff, ds * diff, dds * diff
-        zero = np.zeros_like(current)
-        return current, zero, zero
+        return current, self._zero, self._zero

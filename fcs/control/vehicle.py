@@ -79,7 +79,7 @@ class FollowerController:
         self.set_graph(graph)
         self.u = np.array([nominal.mass_kg * self.g, 0.0, 0.0, 0.0])
         self.theta_d = np.zeros(3)
-        self.ref = np.zeros((3, 3))
+        self.ref = self.filter.out
         self.a_cmd = np.zeros(3)
         self._own = np.zeros(12)
         self._nb = np.zeros((len(self.neighbours), 12))
@@ -129,7 +129,7 @@ class FollowerController:
                 raise ValueError("the outer loop is due: neighbour and leader states are required")
             self._outer(t_us * 1e-6, x, neighbours, leader)
         if run_filter:
-            self.ref[:] = self.filter.step(self.theta_d)
+            self.filter.step(self.theta_d)
         if run_inner:
             ua = self.inner.step(x[6:9], x[9:12], self.ref, self.u[0], self.u[1])
             self.u[1], self.u[2], self.u[3] = ua[2], ua[0], ua[1]

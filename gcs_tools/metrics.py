@@ -1,0 +1,170 @@
+"""The numbers of a run report, computed from a :class:`gcs_tools.inprocess.Recording`.
+
+Definitions (also in ``docs/report.md``):
+
+- formation error of follower i: ``|p_i - delta_i - p_0|`` at every plant sample;
+  ``formation_error_max_after_15s_m`` is its maximum over followers and t > 15 s,
+  ``formation_error_rms_after_15s_m`` the RMS over followers and t > 15 s;
+- ``time_to_0p1m_s`` / ``time_to_0p02m_s``: the time after which the maximum over followers
+  stays below the bound until the end (0 if never above, null if above at the end);
+- ``attitude_error_max_after_15s_rad``: max over followers, axes and inner samples after 15 s
+  of ``|Theta - Theta_d_hat|``, the attitude against the filtered command the inner loop
+  tracks (``attitude_command_error_max_after_15s_rad``: against the raw outer-loop command);
+- disturbance estimation errors: the true lumped disturbance is what the observer's model
+  leaves unexplained over each sample interval, ``(x2(t_k+1) - x2(t_k)) / T - (f + G u)_k``,
+  from the recorded true states (x2 = e_v outer, Theta_dot inner). Both it and the estimate
+  carry sample-rate chattering, so they are compared as 50 ms running means (theory 9.3);
+  ``*_rms`` is the RMS of the norm of the difference over t >= 5 s, ``*_max_10_12s`` its
+  maximum over t in [10, 12] s;
+- ``chattering_*``: mean absolute change of a, b and T_T between consecutive inner samples;
+- ``inputs_within_limits``: every commanded input inside the airframe's limits and T_M > 0
+  after the first second.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gcs_tools.inprocess import Recording
+from sitl.model import euler_rate_matrix
+
+__all__ = ["compute_metrics", "formation_errors", "settle_time"]
+
+
+def formation_errors(rec: Recording) -> np.ndarray:
+    """``(K, N)`` distance of every follower from its slot, m."""
+    return np.linalg.norm(rec.x[:, :, 0:3] - rec.delta - rec.leader[:, None, 0:3], axis=2)
+
+
+def settle_time(t: np.ndarray, e: np.ndarray, bound: float) -> float | None:
+    """Time after which ``e`` stays below ``bound``; None if it ends above, 0 if never above."""
+    above = np.flatnonzero(e >= bound)
+    if above.size == 0:
+        return 0.0
+    last = above[-1]
+    if last == e.size - 1:
+        return None
+    return float(t[last + 1])
+
+
+def running_mean(x: np.ndarray, window: int) -> np.ndarray:
+    """Trailing running mean over ``window`` samples along axis 0 (first samples: shorter window)."""
+    c = np.cumsum(x, axis=0)
+    out = np.empty_like(c)
+    out[:window] = c[:window] / np.arange(1, min(window, len(x)) + 1).reshape((-1,) + (1,) * (x.ndim - 1))
+    out[window:] = (c[window:] - c[:-window]) / window
+    return out
+
+
+def outer_true_disturbance(rec: Recording) -> np.ndarray:
+    """``(Ko, N, 3)`` true Delta_i over each outer sample interval.
+
+    ``(e_v(t_k+1) - e_v(t_k)) / T - c_i (u_i + g e3)``: the disturbance averaged over the
+    interval in which the control of sample k is held, from the recorded true states. The
+    last sample repeats the one before it.
+    """
+    k = rec.outer_k
+    v_rel = rec.x[:, :, 3:6] - rec.delta_dot
+    e_v = np.einsum("ij,kjc->kic", rec.graph.H, v_rel[k]) - rec.graph.leader[None, :, None] * rec.leader[k, None, 3:6]
+    out = np.empty_like(rec.outer_fgu)
+    out[:-1] = np.diff(e_v, axis=0) / rec.outer_period_s - rec.outer_fgu[:-1]
+    out[-1] = out[-2]
+    return out
+
+
+def inner_true_disturbance(rec: Recording) -> np.ndarray:
+    """``(Ki, N, 3)`` true D_Theta over each inner sample interval.
+
+    ``(Theta_dot(t_k+1) - Theta_dot(t_k)) / T - (f_Theta + G tau)_k`` with ``Theta_dot = W omega``
+    from the recorded true states.
+    """
+    x = rec.x[rec.inner_k]
+    rates = np.empty(x.shape[:2] + (3,))
+    W = np.zeros((3, 3))
+    for a in range(x.shape[0]):
+        for i in range(x.shape[1]):
+            euler_rate_matrix(x[a, i, 6], x[a, i, 7], W)
+            rates[a, i] = W @ x[a, i, 9:12]
+    out = np.empty_like(rec.inner_fgu)
+    out[:-1] = np.diff(rates, axis=0) / rec.inner_period_s - rec.inner_fgu[:-1]
+    out[-1] = out[-2]
+    return out
+
+
+def _estimation(t: np.ndarray, d_hat: np.ndarray, d_true: np.ndarray, period_s: float) -> tuple[float, float]:
+    window = max(1, int(round(0.05 / period_s)))
+    diff = np.linalg.norm(running_mean(d_hat, window) - running_mean(d_true, window), axis=2)
+    late = t >= 5.0
+    mid = (t >= 10.0) & (t <= 12.0)
+    rms = float(np.sqrt(np.mean(diff[late] ** 2))) if late.any() else math.nan
+    peak = float(diff[mid].max()) if mid.any() else math.nan
+    return rms, peak
+
+
+def _none_if_nan(x: float) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def compute_metrics(rec: Recording, observers: bool = True) -> dict:
+    """The ``metrics`` table of ``report.json`` (see the module docstring for definitions).
+
+    Parameters
+    ----------
+    rec : Recording
+        A finished run.
+    observers : bool
+        False for controllers without observers (PID): the estimation metrics are null.
+    """
+    t = rec.t
+    e = formation_errors(rec)
+    e_max = e.max(axis=1)
+    late = t > 15.0
+    metrics: dict = {
+        "formation_error_max_after_15s_m": float(e_max[late].max()) if late.any() else None,
+        "formation_error_rms_after_15s_m": float(np.sqrt(np.mean(e[late] ** 2))) if late.any() else None,
+        "formation_error_final_m": float(e_max[-1]),
+        "time_to_0p1m_s": settle_time(t, e_max, 0.1),
+        "time_to_0p02m_s": settle_time(t, e_max, 0.02),
+    }
+    ti = t[rec.inner_k]
+    att = np.abs(wrap_pi_array(rec.x[rec.inner_k, :, 6:9] - rec.theta_ref))
+    to = t[rec.outer_k]
+    att_cmd = np.abs(wrap_pi_array(rec.x[rec.outer_k, :, 6:9] - rec.theta_d))
+    metrics["attitude_error_max_after_15s_rad"] = float(att[ti > 15.0].max()) if (ti > 15.0).any() else None
+    metrics["attitude_command_error_max_after_15s_rad"] = (
+        float(att_cmd[to > 15.0].max()) if (to > 15.0).any() else None
+    )
+    if observers:
+        o_rms, o_peak = _estimation(to, rec.outer_d_hat, outer_true_disturbance(rec), rec.outer_period_s)
+        i_rms, i_peak = _estimation(ti, rec.inner_d_hat, inner_true_disturbance(rec), rec.inner_period_s)
+    else:
+        o_rms = o_peak = i_rms = i_peak = math.nan
+    metrics["outer_disturbance_estimation_error_rms"] = _none_if_nan(o_rms)
+    metrics["outer_disturbance_estimation_error_max_10_12s"] = _none_if_nan(o_peak)
+    metrics["inner_disturbance_estimation_error_rms"] = _none_if_nan(i_rms)
+    metrics["inner_disturbance_estimation_error_max_10_12s"] = _none_if_nan(i_peak)
+    u_inner = rec.u[rec.inner_k]
+    step = np.abs(np.diff(u_inner, axis=0)).mean(axis=(0, 1))
+    metrics["chattering_a_rad"] = float(step[2])
+    metrics["chattering_b_rad"] = float(step[3])
+    metrics["chattering_T_T_N"] = float(step[1])
+    ranges = {}
+    inside = True
+    for j, name in enumerate(("T_M_N", "T_T_N", "a_rad", "b_rad")):
+        lo, hi = rec.limits[name]
+        vmin, vmax = float(rec.u[:, :, j].min()), float(rec.u[:, :, j].max())
+        ranges[name] = [vmin, vmax]
+        inside &= lo - 1e-9 <= vmin and vmax <= hi + 1e-9
+    after_1s = t > 1.0
+    inside &= bool(np.all(rec.u[after_1s, :, 0] > 0.0)) if after_1s.any() else True
+    metrics["inputs_within_limits"] = bool(inside)
+    metrics["input_ranges"] = ranges
+    return metrics
+
+
+def wrap_pi_array(x: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [-pi, pi), elementwise (the rule of ``fcs.control.levant.wrap_pi``)."""
+    return (x + math.pi) % (2.0 * math.pi) - math.pi
+
