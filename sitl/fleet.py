@@ -8,9 +8,11 @@ Pure computation: no clock, no sockets; whoever calls :meth:`FleetPlant.step` ow
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
-from heliform.airframe import Airframe
+from heliform.airframe import P_DRAG, Airframe
 from sitl.actuators import Actuators
 from sitl.disturbances import Disturbance, DisturbanceSample
 from sitl.model import N_STATES, derivative, rk4_step_fleet, rk4_work
@@ -31,7 +33,8 @@ class FleetPlant:
     dt : float
         Integration step, s.
     disturbance : Disturbance, optional
-        External disturbance; None for none.
+        External disturbance; None for none. Wind acts through drag only: a wind-making
+        disturbance on airframes without drag raises a warning.
     t0 : float
         Initial time, s.
     u0 : (N, 4) float, optional
@@ -86,6 +89,11 @@ class FleetPlant:
         self.disturbance = disturbance
         if disturbance is not None:
             disturbance.check_step(self.dt, n)
+            if disturbance.makes_wind and not np.any(self.prm[:, P_DRAG] > 0.0):
+                warnings.warn(
+                    "the disturbance makes wind, but no airframe has drag (drag_kg_per_m = 0): no effect",
+                    stacklevel=2,
+                )
         self.last_disturbance = DisturbanceSample.zeros(n)
         self._now = DisturbanceSample.zeros(n)
         self._work = rk4_work()

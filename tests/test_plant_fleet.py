@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -138,3 +139,14 @@ def test_bad_construction_is_rejected_with_a_reason(kwargs, message):
     args = {"airframes": [AIRFRAME] * N, "x0": np.stack([TRIM.state()] * N)} | kwargs
     with pytest.raises(ValueError, match=message):
         FleetPlant(**args)
+
+
+def test_wind_on_airframes_without_drag_warns_that_it_has_no_effect():
+    x0 = np.stack([TRIM.state()] * N)
+    with pytest.warns(UserWarning, match="no effect"):
+        FleetPlant([AIRFRAME] * N, x0, disturbance=SteadyWind([5.0, 0.0, 0.0]))
+    draggy = dataclasses.replace(AIRFRAME, drag_kg_per_m=0.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        FleetPlant([draggy] * N, x0, disturbance=SteadyWind([5.0, 0.0, 0.0]))
+        FleetPlant([AIRFRAME] * N, x0, disturbance=PaperGust())
