@@ -140,7 +140,8 @@ class ShapingFilter:
         B = np.asarray(B, dtype=float)
         C = np.array(C, dtype=float)
         self.dt = float(dt)
-        self.Ad, self.Qd = discretize_noise(A, B, self.dt)
+        Ad, self.Qd = discretize_noise(A, B, self.dt)
+        self.Ad = np.ascontiguousarray(Ad)
         self.P = scipy.linalg.solve_discrete_lyapunov(self.Ad, self.Qd)
         self.P = 0.5 * (self.P + self.P.T)
         if output_std is not None:
