@@ -1,0 +1,113 @@
+"""Figures of a run, from its ``timeseries.npz`` (matplotlib, the ``plots`` extra).
+
+The set a reader of the paper expects (theory 9.2): 3-D trajectories, formation error on a
+log axis, attitude against command, inputs, disturbance against estimate (outer and inner,
+50 ms running means) and the adaptive parameters.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from gcs_tools.metrics import running_mean
+
+__all__ = ["plot_run"]
+
+AXES = ("x", "y", "z")
+ANGLES = ("phi", "theta", "psi")
+
+
+def plot_run(npz_path: Path, out_dir: Path, title: str) -> list[Path]:
+    """Write the PNG figures of a run; return their paths.
+
+    Raises
+    ------
+    ImportError
+        When matplotlib is not installed.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d = np.load(npz_path)
+    t = d["t"]
+    n = d["p_ned"].shape[1]
+    written: list[Path] = []
+
+    def save(fig, name: str) -> None:
+        fig.suptitle(f"{title}: {name.replace('_', ' ')}")
+        fig.tight_layout()
+        path = out_dir / f"{name}.png"
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        written.append(path)
+
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(d["leader"][:, 1], d["leader"][:, 0], -d["leader"][:, 2], "k--", label="leader")
+    for i in range(n):
+        p = d["p_ned"][:, i]
+        ax.plot(p[:, 1], p[:, 0], -p[:, 2], label=f"follower {i + 1}")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_zlabel("altitude (m)")
+    ax.legend(fontsize=7)
+    save(fig, "trajectories_3d")
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for i in range(n):
+        ax.semilogy(t, np.maximum(d["formation_error"][:, i], 1e-9), label=f"follower {i + 1}")
+    ax.axhline(0.1, color="grey", lw=0.5)
+    ax.axhline(0.02, color="grey", lw=0.5)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("|p_i - delta_i - p_0| (m)")
+    ax.legend(fontsize=7)
+    ax.grid(True, which="both", alpha=0.3)
+    save(fig, "formation_error")
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for k in range(3):
+        axes[k].plot(t, d["euler"][:, 0, k], label="attitude (follower 1)")
+        axes[k].plot(t, d["theta_d"][:, 0, k], "--", label="command")
+        axes[k].set_ylabel(f"{ANGLES[k]} (rad)")
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("t (s)")
+    save(fig, "attitude_tracking")
+
+    fig, axes = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
+    for j, label in enumerate(("T_M (N)", "T_T (N)", "a (rad)", "b (rad)")):
+        for i in range(n):
+            axes[j].plot(t, d["u"][:, i, j], lw=0.7)
+        axes[j].set_ylabel(label)
+    axes[-1].set_xlabel("t (s)")
+    save(fig, "inputs")
+
+    if "outer_d_hat" in d:
+        for loop, tt, window_s in (("outer", t, 0.05), ("inner", d["t_inner"], 0.05)):
+            period = float(tt[1] - tt[0])
+            w = max(1, int(round(window_s / period)))
+            est = running_mean(d[f"{loop}_d_hat"], w)
+            true = running_mean(d[f"{loop}_d_true"], w)
+            fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+            for k in range(3):
+                axes[k].plot(tt, true[:, 0, k], label="true (follower 1)")
+                axes[k].plot(tt, est[:, 0, k], "--", label="estimate")
+                axes[k].set_ylabel(AXES[k] if loop == "outer" else ANGLES[k])
+            axes[0].legend(fontsize=7)
+            axes[-1].set_xlabel("t (s), 50 ms running means")
+            save(fig, f"disturbance_{loop}")
+        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        for i in range(n):
+            axes[0].plot(t, d["outer_w_norm"][:, i], label=f"outer {i + 1}")
+            axes[0].plot(t, d["inner_w_norm"][:, i], "--", label=f"inner {i + 1}")
+            axes[1].plot(t, d["outer_rho"][:, i])
+            axes[1].plot(t, d["inner_rho"][:, i], "--")
+        axes[0].set_ylabel("|W_hat|_F")
+        axes[1].set_ylabel("rho_hat")
+        axes[0].legend(fontsize=6, ncol=2)
+        axes[-1].set_xlabel("t (s)")
+        save(fig, "adaptive_parameters")
+    return written
