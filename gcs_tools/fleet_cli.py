@@ -8,7 +8,6 @@ and writes ``DIR/report.json``, ``DIR/timeseries.npz`` and PNG plots.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -63,7 +62,8 @@ def _sim(args: argparse.Namespace) -> int:
         try:
             from gcs_tools.plots import plot_run
 
-            extra["plots"] = [p.name for p in plot_run(out / "timeseries.npz", out, f"{scenario.name} / {args.controller}")]
+            figures = plot_run(out / "timeseries.npz", out, f"{scenario.name} / {args.controller}")
+            extra["plots"] = [p.name for p in figures]
         except ImportError as exc:
             extra["plots_skipped"] = f"matplotlib not installed ({exc}); pip install 'heliform[plots]'"
     report = build_report(scenario.name, args.controller, "inprocess", rec, metrics, extra)

@@ -166,7 +166,7 @@ def run_inprocess(
     slots = build_slots(scenario)
     trajectory = trajectory_from_table(scenario.table("leader"))
     n = scenario.n
-    plant_us = int(round(1e6 / scenario.plant_rate_hz))
+    plant_us = round(1e6 / scenario.plant_rate_hz)
     dt = plant_us * 1e-6
     for name, period in zip(("inner", "outer", "filter"), config.rates.periods_us(), strict=True):
         if period % plant_us:
@@ -180,7 +180,7 @@ def run_inprocess(
     controllers = [FollowerController(config, scenario.nominal, i, graph, slots) for i in range(n)]
     neighbour_index = [c.neighbours for c in controllers]
 
-    steps = int(round(duration / dt))
+    steps = round(duration / dt)
     inner_us, outer_us, filter_us = config.rates.periods_us()
     outer_samples = [k for k in range(steps) if (k * plant_us) % outer_us == 0]
     inner_samples = [k for k in range(steps) if (k * plant_us) % inner_us == 0]

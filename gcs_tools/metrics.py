@@ -81,7 +81,7 @@ def inner_true_disturbance(rec: Recording) -> np.ndarray:
     from the recorded true states.
     """
     x = rec.x[rec.inner_k]
-    rates = np.empty(x.shape[:2] + (3,))
+    rates = np.empty((*x.shape[:2], 3))
     W = np.zeros((3, 3))
     for a in range(x.shape[0]):
         for i in range(x.shape[1]):
@@ -94,7 +94,7 @@ def inner_true_disturbance(rec: Recording) -> np.ndarray:
 
 
 def _estimation(t: np.ndarray, d_hat: np.ndarray, d_true: np.ndarray, period_s: float) -> tuple[float, float]:
-    window = max(1, int(round(0.05 / period_s)))
+    window = max(1, round(0.05 / period_s))
     diff = np.linalg.norm(running_mean(d_hat, window) - running_mean(d_true, window), axis=2)
     late = t >= 5.0
     mid = (t >= 10.0) & (t <= 12.0)

@@ -88,7 +88,7 @@ def plot_run(npz_path: Path, out_dir: Path, title: str) -> list[Path]:
     if "outer_d_hat" in d:
         for loop, tt, window_s in (("outer", t, 0.05), ("inner", d["t_inner"], 0.05)):
             period = float(tt[1] - tt[0])
-            w = max(1, int(round(window_s / period)))
+            w = max(1, round(window_s / period))
             est = running_mean(d[f"{loop}_d_hat"], w)
             true = running_mean(d[f"{loop}_d_true"], w)
             fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)

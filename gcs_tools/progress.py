@@ -37,7 +37,7 @@ class ProgressBar:
         sim = fraction * self.total_s
         speed = f"{sim / elapsed:5.1f}x real time" if elapsed > 0 else ""
         if self.tty:
-            filled = int(round(self.width * fraction))
+            filled = round(self.width * fraction)
             bar = "#" * filled + "." * (self.width - filled)
             self.stream.write(f"\r{self.label} [{bar}] {100 * fraction:5.1f}%  t = {sim:6.1f} s  {speed}")
             if fraction >= 1.0:

@@ -250,7 +250,8 @@ def _check_physical(a: Airframe, source: str, root: Table | None = None) -> None
     if a.T_T_max_N <= a.T_T_min_N:
         fail("limits", "T_T_max_N", f"= {a.T_T_max_N}: must exceed T_T_min_N = {a.T_T_min_N}")
     if a.T_M_max_N <= a.mass_kg * a.g_mps2:
-        fail("limits", "T_M_max_N", f"= {a.T_M_max_N} N cannot lift {a.mass_kg} kg (needs > {a.mass_kg * a.g_mps2:.2f} N)")
+        weight = a.mass_kg * a.g_mps2
+        fail("limits", "T_M_max_N", f"= {a.T_M_max_N} N cannot lift {a.mass_kg} kg (needs > {weight:.2f} N)")
     J = (a.Jx_kgm2, a.Jy_kgm2, a.Jz_kgm2)
     names = ("Jx_kgm2", "Jy_kgm2", "Jz_kgm2")
     for i in range(3):
@@ -281,4 +282,5 @@ def load_airframe(name_or_path: str | Path = "xcell60") -> Airframe:
         raise ConfigError(
             str(name_or_path), None, "", f"unknown airframe (shipped: {', '.join(available_airframes())})"
         )
-    return parse_airframe(Table.from_text(resource.read_text(encoding="utf-8"), source=f"airframes/{name_or_path}.toml"))
+    text = resource.read_text(encoding="utf-8")
+    return parse_airframe(Table.from_text(text, source=f"airframes/{name_or_path}.toml"))

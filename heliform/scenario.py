@@ -198,5 +198,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         return parse_scenario(Table.from_file(candidate))
     resource = resources.files("heliform") / "scenarios" / f"{name_or_path}.toml"
     if not resource.is_file():
-        raise ConfigError(str(name_or_path), None, "", f"unknown scenario (shipped: {', '.join(available_scenarios())})")
-    return parse_scenario(Table.from_text(resource.read_text(encoding="utf-8"), source=f"scenarios/{name_or_path}.toml"))
+        shipped = ", ".join(available_scenarios())
+        raise ConfigError(str(name_or_path), None, "", f"unknown scenario (shipped: {shipped})")
+    text = resource.read_text(encoding="utf-8")
+    return parse_scenario(Table.from_text(text, source=f"scenarios/{name_or_path}.toml"))

@@ -48,6 +48,7 @@ from heliform.airframe import (
     P_YM,
 )
 from heliform.jit import kernel
+from heliform.kinematics import euler_rate_matrix, euler_rate_matrix_dot, rotation
 
 __all__ = [
     "IX_EULER",
@@ -124,92 +125,6 @@ def _torque(T_M: float, T_T: float, a: float, b: float, prm: np.ndarray) -> tupl
 
 
 # -- public array kernels ------------------------------------------------------------------------
-@kernel
-def rotation(phi: float, theta: float, psi: float, out33: np.ndarray) -> None:
-    """Rotation matrix body -> NED, ``R = Rz(psi) Ry(theta) Rx(phi)`` (theory 1.3).
-
-    Parameters
-    ----------
-    phi, theta, psi : float
-        Roll, pitch, yaw, rad (Z-Y-X).
-    out33 : (3, 3) float
-        Written with R; ``v_ned = R @ v_body``.
-    """
-    cf = math.cos(phi)
-    sf = math.sin(phi)
-    ct = math.cos(theta)
-    st = math.sin(theta)
-    cp = math.cos(psi)
-    sp = math.sin(psi)
-    out33[0, 0] = ct * cp
-    out33[0, 1] = sf * st * cp - cf * sp
-    out33[0, 2] = cf * st * cp + sf * sp
-    out33[1, 0] = ct * sp
-    out33[1, 1] = sf * st * sp + cf * cp
-    out33[1, 2] = cf * st * sp - sf * cp
-    out33[2, 0] = -st
-    out33[2, 1] = sf * ct
-    out33[2, 2] = cf * ct
-
-
-@kernel
-def euler_rate_matrix(phi: float, theta: float, out33: np.ndarray) -> None:
-    """Euler-rate matrix W with ``Theta_dot = W omega_b`` (theory 1.4).
-
-    Parameters
-    ----------
-    phi, theta : float
-        Roll and pitch, rad; singular at ``theta = +-pi/2``.
-    out33 : (3, 3) float
-        Written with W, 1/1 (rad/s per rad/s).
-    """
-    cf = math.cos(phi)
-    sf = math.sin(phi)
-    ct = math.cos(theta)
-    tt = math.tan(theta)
-    out33[0, 0] = 1.0
-    out33[0, 1] = sf * tt
-    out33[0, 2] = cf * tt
-    out33[1, 0] = 0.0
-    out33[1, 1] = cf
-    out33[1, 2] = -sf
-    out33[2, 0] = 0.0
-    out33[2, 1] = sf / ct
-    out33[2, 2] = cf / ct
-
-
-@kernel
-def euler_rate_matrix_dot(
-    phi: float, theta: float, phidot: float, thetadot: float, out33: np.ndarray
-) -> None:
-    """Analytic time derivative of W (theory 1.4), needed for ``Theta_ddot``.
-
-    Parameters
-    ----------
-    phi, theta : float
-        Roll and pitch, rad.
-    phidot, thetadot : float
-        Their rates, rad/s.
-    out33 : (3, 3) float
-        Written with dW/dt, 1/s.
-    """
-    cf = math.cos(phi)
-    sf = math.sin(phi)
-    ct = math.cos(theta)
-    st = math.sin(theta)
-    tt = st / ct
-    sec2 = 1.0 / (ct * ct)
-    out33[0, 0] = 0.0
-    out33[0, 1] = cf * phidot * tt + sf * sec2 * thetadot
-    out33[0, 2] = -sf * phidot * tt + cf * sec2 * thetadot
-    out33[1, 0] = 0.0
-    out33[1, 1] = -sf * phidot
-    out33[1, 2] = -cf * phidot
-    out33[2, 0] = 0.0
-    out33[2, 1] = (cf * phidot + sf * tt * thetadot) / ct
-    out33[2, 2] = (-sf * phidot + cf * tt * thetadot) / ct
-
-
 @kernel
 def body_force(u: np.ndarray, prm: np.ndarray, out3: np.ndarray) -> None:
     """Rotor force in the body frame, ``f^b = [X_M, Y_M + Y_T, Z_M]`` (theory 2.2).

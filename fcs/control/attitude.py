@@ -26,6 +26,7 @@ from fcs.control.levant import wrap_pi
 from fcs.control.nftsm import nftsm_reaching
 from heliform.airframe import P_JX, P_JY, P_JZ, Airframe
 from heliform.jit import kernel
+from heliform.kinematics import euler_rate_matrix, euler_rate_matrix_dot
 
 __all__ = ["AttitudeController", "attitude_dynamics", "attitude_step"]
 
@@ -34,7 +35,7 @@ A_E, A_EDOT, A_S, A_NU, A_DHAT, A_F, A_TAU, A_TAUR, A_FGU, A_UA, N_WORK = 0, 3, 
 
 
 @kernel
-def attitude_dynamics(euler, omega, prm, theta_dot, f_theta, W) -> None:
+def attitude_dynamics(euler, omega, prm, theta_dot, f_theta, W, W_dot) -> None:
     """Euler-angle kinematics and the drift term of the attitude equation.
 
     Parameters
@@ -46,45 +47,34 @@ def attitude_dynamics(euler, omega, prm, theta_dot, f_theta, W) -> None:
     prm : (N_PARAMS,) float
         Nominal airframe vector (inertias).
     theta_dot : (3,) float
-        Receives ``W omega``.
+        Receives ``W omega``, rad/s.
     f_theta : (3,) float
-        Receives ``W_dot omega - W J^-1 (omega x J omega)``.
-    W : (3, 3) float
-        Receives W(Theta).
+        Receives ``W_dot omega - W J^-1 (omega x J omega)``, rad/s^2.
+    W, W_dot : (3, 3) float
+        Receive W(Theta) and its time derivative.
     """
-    sp, cp = math.sin(euler[0]), math.cos(euler[0])
-    st, ct = math.sin(euler[1]), math.cos(euler[1])
-    tt = st / ct
-    W[0, 0], W[0, 1], W[0, 2] = 1.0, sp * tt, cp * tt
-    W[1, 0], W[1, 1], W[1, 2] = 0.0, cp, -sp
-    W[2, 0], W[2, 1], W[2, 2] = 0.0, sp / ct, cp / ct
+    euler_rate_matrix(euler[0], euler[1], W)
     for r in range(3):
         theta_dot[r] = W[r, 0] * omega[0] + W[r, 1] * omega[1] + W[r, 2] * omega[2]
-    phid, thed = theta_dot[0], theta_dot[1]
-    sec2 = 1.0 / (ct * ct)
-    # W_dot, entry by entry (theory 1.4).
-    wd01 = cp * tt * phid + sp * sec2 * thed
-    wd02 = -sp * tt * phid + cp * sec2 * thed
-    wd11 = -sp * phid
-    wd12 = -cp * phid
-    wd21 = cp / ct * phid + sp * st * sec2 * thed
-    wd22 = -sp / ct * phid + cp * st * sec2 * thed
+    euler_rate_matrix_dot(euler[0], euler[1], theta_dot[0], theta_dot[1], W_dot)
     Jx, Jy, Jz = prm[P_JX], prm[P_JY], prm[P_JZ]
     p, q, r_ = omega[0], omega[1], omega[2]
     # J^-1 (omega x J omega)
     g0 = (q * Jz * r_ - r_ * Jy * q) / Jx
     g1 = (r_ * Jx * p - p * Jz * r_) / Jy
     g2 = (p * Jy * q - q * Jx * p) / Jz
-    f_theta[0] = wd01 * q + wd02 * r_ - (W[0, 0] * g0 + W[0, 1] * g1 + W[0, 2] * g2)
-    f_theta[1] = wd11 * q + wd12 * r_ - (W[1, 1] * g1 + W[1, 2] * g2)
-    f_theta[2] = wd21 * q + wd22 * r_ - (W[2, 1] * g1 + W[2, 2] * g2)
+    for k in range(3):
+        f_theta[k] = (
+            W_dot[k, 0] * p + W_dot[k, 1] * q + W_dot[k, 2] * r_
+            - (W[k, 0] * g0 + W[k, 1] * g1 + W[k, 2] * g2)
+        )
 
 
 @kernel
 def attitude_step(
     euler, omega, ref, T_M, T_T_prev, prm,
     obs_state, obs_W, obs_h, centres, inv_two_b2, obs_gains, use_observer,
-    nftsm_gains, dt, W, A, B, work,
+    nftsm_gains, dt, W, W_dot, A, B, work,
 ) -> None:
     """One sample of the inner loop.
 
@@ -108,20 +98,21 @@ def attitude_step(
         Packed inner NFTSM gains.
     dt : float
         Inner sample period, s.
-    W, A, B : (3, 3), (3, 3), (3,) float
+    W, W_dot, A, B : (3, 3), (3, 3), (3, 3), (3,) float
         Work arrays.
     work : (N_WORK,) float
         Receives every intermediate; ``work[A_UA:A_UA+3]`` = [a (rad), b (rad), T_T (N)].
     """
     theta_dot = work[A_FGU:A_FGU + 3]  # borrowed until f+Gu is formed
     f_theta = work[A_F:A_F + 3]
-    attitude_dynamics(euler, omega, prm, theta_dot, f_theta, W)
+    attitude_dynamics(euler, omega, prm, theta_dot, f_theta, W, W_dot)
     for k in range(3):
         work[A_E + k] = wrap_pi(euler[k] - ref[k, 0])
         work[A_EDOT + k] = theta_dot[k] - ref[k, 1]
     d_hat = work[A_DHAT:A_DHAT + 3]
     if use_observer != 0.0:
-        fmnndo_correct(obs_state, obs_W, obs_h, theta_dot, work[A_E:A_EDOT + 3], centres, inv_two_b2, obs_gains, dt, d_hat)
+        xi = work[A_E:A_EDOT + 3]
+        fmnndo_correct(obs_state, obs_W, obs_h, theta_dot, xi, centres, inv_two_b2, obs_gains, dt, d_hat)
     else:
         for k in range(3):
             d_hat[k] = 0.0
@@ -166,6 +157,7 @@ class AttitudeController:
         self.use_observer = 1.0 if config.use_observer else 0.0
         self.nftsm = config.inner_nftsm.vector()
         self.W = np.zeros((3, 3))
+        self.W_dot = np.zeros((3, 3))
         self.A = np.zeros((3, 3))
         self.B = np.zeros(3)
         self.work = np.zeros(N_WORK)
@@ -190,7 +182,7 @@ class AttitudeController:
         attitude_step(
             euler, omega, ref, T_M, T_T_prev, self.prm,
             o.state, o.W, o.h, o.centres, o.inv_two_b2, o.gains_vec, self.use_observer,
-            self.nftsm, self.dt, self.W, self.A, self.B, self.work,
+            self.nftsm, self.dt, self.W, self.W_dot, self.A, self.B, self.work,
         )
         return self.work[A_UA:A_UA + 3]
 

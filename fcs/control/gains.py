@@ -34,7 +34,7 @@ class Rates:
 
     def periods_us(self) -> tuple[int, int, int]:
         """(inner, outer, filter) periods in whole microseconds."""
-        return tuple(int(round(1e6 / hz)) for hz in (self.inner_hz, self.outer_hz, self.filter_hz))  # type: ignore[return-value]
+        return tuple(round(1e6 / hz) for hz in (self.inner_hz, self.outer_hz, self.filter_hz))  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -140,7 +140,8 @@ def _rbf(t: Table) -> RbfNetwork:
 def parse_controller(root: Table, variant: str = "fmnndo") -> ControllerConfig:
     """Validate a complete controller table (reference merged with overrides)."""
     if variant not in VARIANTS:
-        raise ConfigError(root.source, None, "controller", f"unknown variant {variant!r} (one of {', '.join(VARIANTS)})")
+        choices = ", ".join(VARIANTS)
+        raise ConfigError(root.source, None, "controller", f"unknown variant {variant!r} (one of {choices})")
     root.reject_unknown({"rates", "outer", "inner", "filter", "pid", "variant"})
     r = root.table("rates")
     r.reject_unknown({"inner_hz", "outer_hz", "filter_hz"})
@@ -155,7 +156,10 @@ def parse_controller(root: Table, variant: str = "fmnndo") -> ControllerConfig:
     s.reject_unknown({"xy_max_g", "z_min_g", "z_max_g", "tilt_max_rad"})
     z_min = s.number("z_min_g", lt=0.0)
     saturation = Saturation(
-        s.number("xy_max_g", gt=0.0), z_min, s.number("z_max_g", lt=0.0, gt=z_min), s.number("tilt_max_rad", gt=0.0, lt=1.5)
+        s.number("xy_max_g", gt=0.0),
+        z_min,
+        s.number("z_max_g", lt=0.0, gt=z_min),
+        s.number("tilt_max_rad", gt=0.0, lt=1.5),
     )
     f = root.table("filter")
     f.reject_unknown({"L"})
@@ -165,7 +169,10 @@ def parse_controller(root: Table, variant: str = "fmnndo") -> ControllerConfig:
     p = root.table("pid")
     p.reject_unknown({"kp", "ki", "kd", "integrator_limit_mps2", "attitude_p", "rate_p", "rate_i_over_p"})
     pid = PidGains(
-        p.number("kp", ge=0.0), p.number("ki", ge=0.0), p.number("kd", ge=0.0), p.number("integrator_limit_mps2", ge=0.0),
+        p.number("kp", ge=0.0),
+        p.number("ki", ge=0.0),
+        p.number("kd", ge=0.0),
+        p.number("integrator_limit_mps2", ge=0.0),
         tuple(p.vector("attitude_p", 3)), tuple(p.vector("rate_p", 3)), p.number("rate_i_over_p", ge=0.0),  # type: ignore[arg-type]
     )
     outer_observer = _observer(outer.table("observer"))

@@ -101,9 +101,9 @@ R_WD, R_INT, R_ALPHA, R_TAU, R_TAUR, R_TD, R_F, R_UA, N_RWORK = 0, 3, 6, 9, 12, 
 
 
 @kernel
-def pid_attitude_step(euler, omega, ref, T_M, T_T_prev, prm, katt, krate, ki_ratio, dt, W, A, B, work) -> None:
+def pid_attitude_step(euler, omega, ref, T_M, T_T_prev, prm, katt, krate, ki_ratio, dt, W, W_dot, A, B, work) -> None:
     """One inner PID sample; ``work[R_UA:R_UA+3]`` receives [a, b, T_T]."""
-    attitude_dynamics(euler, omega, prm, work[R_TD:R_TD + 3], work[R_F:R_F + 3], W)
+    attitude_dynamics(euler, omega, prm, work[R_TD:R_TD + 3], work[R_F:R_F + 3], W, W_dot)
     # Euler-angle P with rate feed-forward -> Euler-rate command -> body-rate command (W^-1).
     ed0 = ref[0, 1] + katt[0] * wrap_pi(ref[0, 0] - euler[0])
     ed1 = ref[1, 1] + katt[1] * wrap_pi(ref[1, 0] - euler[1])
@@ -124,7 +124,9 @@ def pid_attitude_step(euler, omega, ref, T_M, T_T_prev, prm, katt, krate, ki_rat
     tau[2] = J2 * work[R_ALPHA + 2] + (p * J1 * q - q * J0 * p)
     ua = work[R_UA:R_UA + 3]
     allocate(tau, T_M, T_T_prev, prm, A, B, ua, work[R_TAUR:R_TAUR + 3])
-    saturated = abs(ua[0]) >= prm[P_A_MAX] or abs(ua[1]) >= prm[P_B_MAX] or ua[2] >= prm[P_TT_MAX] or ua[2] <= prm[P_TT_MIN]
+    saturated = (
+        abs(ua[0]) >= prm[P_A_MAX] or abs(ua[1]) >= prm[P_B_MAX] or ua[2] >= prm[P_TT_MAX] or ua[2] <= prm[P_TT_MIN]
+    )
     if not saturated:
         for k in range(3):
             work[R_INT + k] += dt * (work[R_WD + k] - omega[k])
@@ -140,6 +142,7 @@ class PidAttitude:
         self.krate = np.array(config.pid.rate_p, dtype=float)
         self.ki_ratio = float(config.pid.rate_i_over_p)
         self.W = np.zeros((3, 3))
+        self.W_dot = np.zeros((3, 3))
         self.A = np.zeros((3, 3))
         self.B = np.zeros(3)
         self.work = np.zeros(N_RWORK)
@@ -147,6 +150,6 @@ class PidAttitude:
     def step(self, euler, omega, ref, T_M: float, T_T_prev: float) -> np.ndarray:
         pid_attitude_step(
             euler, omega, ref, T_M, T_T_prev, self.prm, self.katt, self.krate, self.ki_ratio, self.dt,
-            self.W, self.A, self.B, self.work,
+            self.W, self.W_dot, self.A, self.B, self.work,
         )
         return self.work[R_UA:R_UA + 3]

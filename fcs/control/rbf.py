@@ -72,7 +72,10 @@ class RbfNetwork:
 
     def centres(self) -> np.ndarray:
         """``(N, d)`` centres."""
-        cbar = np.linspace(self.low, self.high, self.nodes) if self.nodes > 1 else np.array([0.5 * (self.low + self.high)])
+        if self.nodes == 1:
+            cbar = np.array([0.5 * (self.low + self.high)])
+        else:
+            cbar = np.linspace(self.low, self.high, self.nodes)
         return np.repeat(cbar[:, None], self.input_dim, axis=1).astype(float)
 
     def inv_two_b2(self) -> float:

@@ -24,7 +24,7 @@ from fcs.control.offsets import FormationSlots
 from fcs.control.pid import PidAttitude, PidFormation
 from heliform.airframe import Airframe
 
-__all__ = ["FollowerController", "NEIGHBOUR_FIELDS", "LEADER_FIELDS"]
+__all__ = ["LEADER_FIELDS", "NEIGHBOUR_FIELDS", "FollowerController"]
 
 #: A neighbour's shared state: p_ned (3), v_ned (3), commanded acceleration (3).
 NEIGHBOUR_FIELDS = 9
