@@ -118,6 +118,9 @@ def parse_scenario(root: Table) -> Scenario:
     head = root.table("scenario")
     head.reject_unknown({"name", "description", "duration_s", "seed", "airframe", "plant_rate_hz"})
     name = head.string("name")
+    description = head.string("description", default="")
+    duration = head.number("duration_s", gt=0.0)
+    seed = head.integer("seed", default=0, ge=0)
     airframe_name = head.string("airframe", default="xcell60")
     try:
         nominal = load_airframe(airframe_name)
@@ -170,9 +173,9 @@ def parse_scenario(root: Table) -> Scenario:
     )
     return Scenario(
         name=name,
-        description=head.string("description", default=""),
-        duration_s=head.number("duration_s", gt=0.0),
-        seed=head.integer("seed", default=0, ge=0),
+        description=description,
+        duration_s=duration,
+        seed=seed,
         plant_rate_hz=plant_rate,
         adjacency=adjacency,
         leader_links=leader_links,

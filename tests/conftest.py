@@ -1,0 +1,49 @@
+"""Shared fixtures: closed-loop runs are cached per session (each is ~1-2 s with numba)."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@functools.cache
+def scenario_run(name: str, variant: str = "fmnndo", overrides: tuple = (), plant_rate_hz: float | None = None):
+    """Fly a shipped scenario in process; return (recording, metrics). ``overrides`` are
+    ``(field, value)`` pairs applied to the ControllerConfig with ``dataclasses.replace``."""
+    from gcs_tools.inprocess import controller_config, run_inprocess
+    from gcs_tools.metrics import compute_metrics
+    from heliform.config import Table
+    from heliform.scenario import load_scenario, parse_scenario
+
+    scenario = load_scenario(name)
+    if plant_rate_hz is not None:
+        text = (ROOT / "heliform" / "scenarios" / f"{name}.toml").read_text()
+        text = text.replace("plant_rate_hz = 1000.0", f"plant_rate_hz = {plant_rate_hz}")
+        scenario = parse_scenario(Table.from_text(text, source=f"{name}@{plant_rate_hz}Hz"))
+    config = controller_config(scenario, variant)
+    if overrides:
+        config = dataclasses.replace(config, **dict(overrides))
+    rec = run_inprocess(scenario, variant, config=config)
+    return rec, compute_metrics(rec, observers=variant != "pid")
+
+
+@pytest.fixture
+def run_cli():
+    """Run a console entry point as a real subprocess; return the CompletedProcess."""
+
+    def run(*args: str, timeout: float = 300, env: dict | None = None) -> subprocess.CompletedProcess:
+        full_env = dict(os.environ)
+        full_env.update(env or {})
+        return subprocess.run(
+            [sys.executable, "-m", *args], capture_output=True, text=True, timeout=timeout, env=full_env, cwd=ROOT
+        )
+
+    return run
