@@ -22,11 +22,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fcs.control.attitude import A_DHAT, A_FGU
+from fcs.control.fmnndo import S_RHO
+from fcs.control.formation import W_DHAT, W_FGU
 from fcs.control.gains import ControllerConfig, load_controller_config
 from fcs.control.graph import CommGraph, GraphError
 from fcs.control.offsets import FormationSlots, Reshape
 from fcs.control.trajectory import Trajectory, trajectory_from_table
-from fcs.control.vehicle import LEADER_FIELDS, NEIGHBOUR_FIELDS, FollowerController
+from fcs.control.vehicle import LEADER_FIELDS, NEIGHBOUR_FIELDS, FleetBuffers, FollowerController
 from heliform.config import ConfigError
 from heliform.scenario import Scenario
 from sitl.disturbances import disturbance_from_table
@@ -177,7 +180,8 @@ def run_inprocess(
     if x0_perturbation is not None:
         x0 = x0 + x0_perturbation
     plant = FleetPlant([scenario.true_airframe] * n, x0, dt=dt, disturbance=disturbance)
-    controllers = [FollowerController(config, scenario.nominal, i, graph, slots) for i in range(n)]
+    buffers = FleetBuffers.allocate(n, config)
+    controllers = [FollowerController(config, scenario.nominal, i, graph, slots, buffers) for i in range(n)]
     neighbour_index = [c.neighbours for c in controllers]
 
     steps = round(duration / dt)
@@ -189,61 +193,60 @@ def run_inprocess(
     rec_u = np.empty((K, n, 4))
     rec_theta_d = np.empty((Ko, n, 3))
     rec_theta_ref = np.empty((Ki, n, 3))
-    rec_leader = np.empty((K, 9))
     out_dhat = np.zeros((Ko, n, 3))
     out_fgu = np.zeros((Ko, n, 3))
     in_dhat = np.zeros((Ki, n, 3))
     in_fgu = np.zeros((Ki, n, 3))
-    out_wn = np.zeros((Ko, n))
+    out_w2 = np.zeros((Ko, n))  # sum of squares of W_hat (its norm is taken after the run)
     out_rho = np.zeros((Ko, n))
-    in_wn = np.zeros((Ko, n))
+    in_w2 = np.zeros((Ko, n))
     in_rho = np.zeros((Ko, n))
 
     shared = np.zeros((n, NEIGHBOUR_FIELDS))
     leader = np.zeros(LEADER_FIELDS)
-    u_cmd = np.zeros((n, 4))
+    u_cmd = buffers.u  # every controller holds its input in its row
     x = plant.x
+    observers = variant != "pid"
+    outer_d_hat = buffers.outer_work[:, W_DHAT:W_DHAT + 3]
+    outer_fgu = buffers.outer_work[:, W_FGU:W_FGU + 3]
+    inner_d_hat = buffers.inner_work[:, A_DHAT:A_DHAT + 3]
+    inner_fgu = buffers.inner_work[:, A_FGU:A_FGU + 3]
+    outer_W = buffers.outer_W.reshape(n, -1)  # views: W_hat of every follower, flattened
+    inner_W = buffers.inner_W.reshape(n, -1)
     report_every = max(1, steps // 100)
     ko = ki = 0
     start = time.perf_counter()
     for k in range(steps):
         t_us = k * plant_us
-        t = t_us * 1e-6
         outer_due = t_us % outer_us == 0
         inner_due = t_us % inner_us == 0
-        leader_vector(trajectory, t, leader)
         if outer_due:
+            leader_vector(trajectory, t_us * 1e-6, leader)
             shared[:, 0:6] = x[:, 0:6]
             for i in range(n):
                 shared[i, 6:9] = controllers[i].a_cmd
         if outer_due or inner_due or t_us % filter_us == 0:  # otherwise every input is held
             for i in range(n):
                 nb = shared[neighbour_index[i]] if outer_due else None
-                u_cmd[i] = controllers[i].step(t_us, x[i], nb, leader)
+                controllers[i].step(t_us, x[i], nb, leader)
         rec_x[k] = x
         rec_u[k] = u_cmd
-        rec_leader[k] = leader[0:9]
-        if outer_due or inner_due:
-            if outer_due:
-                for i in range(n):
-                    c = controllers[i]
-                    rec_theta_d[ko, i] = c.theta_d
-                    if variant != "pid":
-                        out_dhat[ko, i] = c.outer.d_hat
-                        out_fgu[ko, i] = c.outer.f_plus_Gu
-                        out_wn[ko, i] = np.sqrt(np.vdot(c.outer.observer.W, c.outer.observer.W))
-                        out_rho[ko, i] = c.outer.observer.rho_hat
-                        in_wn[ko, i] = np.sqrt(np.vdot(c.inner.observer.W, c.inner.observer.W))
-                        in_rho[ko, i] = c.inner.observer.rho_hat
-                ko += 1
-            if inner_due:
-                for i in range(n):
-                    rec_theta_ref[ki, i] = controllers[i].ref[:, 0]
-                if variant != "pid":
-                    for i in range(n):
-                        in_dhat[ki, i] = controllers[i].inner.d_hat
-                        in_fgu[ki, i] = controllers[i].inner.f_plus_Gu
-                ki += 1
+        if outer_due:
+            rec_theta_d[ko] = buffers.theta_d
+            if observers:
+                out_dhat[ko] = outer_d_hat
+                out_fgu[ko] = outer_fgu
+                np.einsum("ij,ij->i", outer_W, outer_W, out=out_w2[ko])
+                out_rho[ko] = buffers.outer_state[:, S_RHO]
+                np.einsum("ij,ij->i", inner_W, inner_W, out=in_w2[ko])
+                in_rho[ko] = buffers.inner_state[:, S_RHO]
+            ko += 1
+        if inner_due:
+            rec_theta_ref[ki] = buffers.ref[:, :, 0]
+            if observers:
+                in_dhat[ki] = inner_d_hat
+                in_fgu[ki] = inner_fgu
+            ki += 1
         plant.step(u_cmd)
         if progress is not None and k % report_every == 0:
             progress(k / steps)
@@ -252,6 +255,7 @@ def run_inprocess(
         progress(1.0)
 
     t_axis = np.arange(K) * dt
+    rec_leader = trajectory.sample(t_axis)
     delta = np.empty((K, n, 3))
     delta_dot = np.empty((K, n, 3))
     for k in range(K):
@@ -271,7 +275,7 @@ def run_inprocess(
         outer_k=np.array(outer_samples, dtype=int), inner_k=np.array(inner_samples, dtype=int),
         outer_d_hat=out_dhat, outer_fgu=out_fgu,
         inner_d_hat=in_dhat, inner_fgu=in_fgu,
-        outer_w_norm=out_wn, outer_rho=out_rho, inner_w_norm=in_wn, inner_rho=in_rho,
+        outer_w_norm=np.sqrt(out_w2), outer_rho=out_rho, inner_w_norm=np.sqrt(in_w2), inner_rho=in_rho,
         graph=graph, limits=limits, inner_period_s=inner_us * 1e-6, outer_period_s=outer_us * 1e-6, wall_s=wall,
         info={"variant": variant, "seed": seed, "duration_s": duration, "plant_dt_s": dt,
               "rates_hz": {"inner": config.rates.inner_hz, "outer": config.rates.outer_hz,

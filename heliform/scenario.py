@@ -152,14 +152,14 @@ def parse_scenario(root: Table) -> Scenario:
     for r in f.tables("reshape"):
         r.reject_unknown({"start_s", "duration_s", "slots_ned_m"})
         start = r.number("start_s", ge=0.0)
-        duration = r.number("duration_s", gt=0.0)
+        span = r.number("duration_s", gt=0.0)
         target = np.array(r.matrix("slots_ned_m"))
         if target.shape != (n, 3):
             raise r.error("slots_ned_m", f"has shape {target.shape}, expected ({n}, 3)")
         if start < last_end:
             raise r.error("start_s", f"= {start}: overlaps the previous reshape (ends at {last_end})")
-        last_end = start + duration
-        reshapes.append(ReshapeSpec(start, duration, target))
+        last_end = start + span
+        reshapes.append(ReshapeSpec(start, span, target))
 
     u = root.table("uncertainty", required=False)
     u.reject_unknown({"mass", "inertia", "h_M", "k_beta", "CQ_M", "drag_kg_per_m"})

@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from fcs.control.allocation import allocate
+from fcs.control.buffers import buffer
 from fcs.control.fmnndo import Fmnndo, fmnndo_correct, fmnndo_predict
 from fcs.control.gains import ControllerConfig
 from fcs.control.levant import wrap_pi
@@ -148,19 +149,24 @@ class AttitudeController:
         Gains and the inner rate.
     nominal : Airframe
         The controller's model of the helicopter.
+    work, obs_state, obs_W : ndarray, optional
+        Caller-owned buffers (:mod:`fcs.control.buffers`).
     """
 
-    def __init__(self, config: ControllerConfig, nominal: Airframe) -> None:
+    def __init__(
+        self, config: ControllerConfig, nominal: Airframe,
+        work: np.ndarray | None = None, obs_state: np.ndarray | None = None, obs_W: np.ndarray | None = None,
+    ) -> None:
         self.dt = 1.0 / config.rates.inner_hz
         self.prm = nominal.vector()
-        self.observer = Fmnndo(config.inner_observer, config.inner_rbf, self.dt)
+        self.observer = Fmnndo(config.inner_observer, config.inner_rbf, self.dt, obs_state, obs_W)
         self.use_observer = 1.0 if config.use_observer else 0.0
         self.nftsm = config.inner_nftsm.vector()
         self.W = np.zeros((3, 3))
         self.W_dot = np.zeros((3, 3))
         self.A = np.zeros((3, 3))
         self.B = np.zeros(3)
-        self.work = np.zeros(N_WORK)
+        self.work = buffer(work, (N_WORK,))
 
     def step(self, euler, omega, ref, T_M: float, T_T_prev: float) -> np.ndarray:
         """Run one inner sample; return [a (rad), b (rad), T_T (N)] (internal buffer).

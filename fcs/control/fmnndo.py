@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fcs.control.buffers import buffer
 from fcs.control.rbf import RbfNetwork, rbf_features
 from fcs.control.sig import sig
 from heliform.jit import kernel
@@ -193,6 +194,8 @@ class Fmnndo:
         Layout of the RBF network (the input dimension must match ``xi``).
     dt : float
         Sample period, s.
+    state, W : ndarray, optional
+        Caller-owned buffers for the packed state ``(N_STATE,)`` and ``W_hat (N, 3)``.
 
     Notes
     -----
@@ -201,7 +204,10 @@ class Fmnndo:
     packed state that composite kernels (``formation``, ``attitude``) drive directly.
     """
 
-    def __init__(self, gains: ObserverGains, network: RbfNetwork, dt: float) -> None:
+    def __init__(
+        self, gains: ObserverGains, network: RbfNetwork, dt: float,
+        state: np.ndarray | None = None, W: np.ndarray | None = None,
+    ) -> None:
         if not dt > 0:
             raise ValueError(f"observer dt = {dt}: must be > 0")
         self.gains = gains
@@ -210,8 +216,8 @@ class Fmnndo:
         self.gains_vec = gains.vector()
         self.centres = network.centres()
         self.inv_two_b2 = network.inv_two_b2()
-        self.state = np.zeros(N_STATE)
-        self.W = np.zeros((network.nodes, 3))
+        self.state = buffer(state, (N_STATE,))
+        self.W = buffer(W, (network.nodes, 3))
         self.h = np.zeros(network.nodes)
         self.d_hat = np.zeros(3)
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fcs.control.buffers import buffer
 from fcs.control.fmnndo import Fmnndo, fmnndo_correct, fmnndo_predict
 from fcs.control.gains import ControllerConfig
 from fcs.control.nftsm import nftsm_reaching
@@ -33,33 +34,39 @@ O_G, O_MHAT, O_XY, O_ZMIN, O_ZMAX, O_TILT, O_USE_OBS, N_OUTER = range(8)
 
 
 @kernel
-def formation_errors(own, nb, nb_w, a_i0: float, leader, work) -> None:
+def formation_errors(x_i, i, delta, delta_dot, nb, nb_idx, nb_w, a_i0: float, leader, work) -> None:
     """Distributed formation errors e_p, e_v into ``work[0:6]``.
 
     Parameters
     ----------
-    own : (12,) float
-        [p_i (m, NED), v_i (m/s), delta_i (m), delta_dot_i (m/s)].
-    nb : (k, 12) float
-        The same for each in-neighbour j.
+    x_i : (>= 6,) float
+        Own [p_i (m, NED), v_i (m/s, NED), ...].
+    i : int
+        Own index into the slot arrays.
+    delta, delta_dot : (n, 3) float
+        Every follower's slot (m) and its rate (m/s), NED, relative to the leader.
+    nb : (k, >= 6) float
+        Each in-neighbour's [p_j, v_j, ...].
+    nb_idx : (k,) int
+        Each in-neighbour's index into the slot arrays.
     nb_w : (k,) float
         Edge weights a_ij.
     a_i0 : float
         Leader weight.
-    leader : (6,) float
-        [p_0, v_0] of the leader.
+    leader : (>= 6,) float
+        [p_0, v_0, ...] of the leader.
     work : (N_WORK,) float
         Receives e_p in [0:3] and e_v in [3:6].
     """
     for k in range(3):
         ep = 0.0
         ev = 0.0
-        pi = own[k] - own[6 + k]
-        vi = own[3 + k] - own[9 + k]
+        pi = x_i[k] - delta[i, k]
+        vi = x_i[3 + k] - delta_dot[i, k]
         for j in range(nb.shape[0]):
             w = nb_w[j]
-            ep += w * (pi - (nb[j, k] - nb[j, 6 + k]))
-            ev += w * (vi - (nb[j, 3 + k] - nb[j, 9 + k]))
+            ep += w * (pi - (nb[j, k] - delta[nb_idx[j], k]))
+            ev += w * (vi - (nb[j, 3 + k] - delta_dot[nb_idx[j], k]))
         ep += a_i0 * (pi - leader[k])
         ev += a_i0 * (vi - leader[3 + k])
         work[W_EP + k] = ep
@@ -68,7 +75,7 @@ def formation_errors(own, nb, nb_w, a_i0: float, leader, work) -> None:
 
 @kernel
 def formation_step(
-    own, nb, nb_w, a_i0, c_i, leader, psi_d,
+    x_i, i, delta, delta_dot, nb, nb_idx, nb_w, a_i0, c_i, leader, psi_d,
     obs_state, obs_W, obs_h, centres, inv_two_b2, obs_gains,
     nftsm_gains, prm, dt, work,
 ) -> None:
@@ -76,7 +83,7 @@ def formation_step(
 
     Parameters
     ----------
-    own, nb, nb_w, a_i0, leader
+    x_i, i, delta, delta_dot, nb, nb_idx, nb_w, a_i0, leader
         As in :func:`formation_errors`.
     c_i : float
         ``sum_j a_ij + a_i0`` (> 0 on a valid graph).
@@ -93,7 +100,7 @@ def formation_step(
     work : (N_WORK,) float
         Receives every intermediate; ``work[W_CMD:W_CMD+3]`` = [T_M (N), phi_d, theta_d (rad)].
     """
-    formation_errors(own, nb, nb_w, a_i0, leader, work)
+    formation_errors(x_i, i, delta, delta_dot, nb, nb_idx, nb_w, a_i0, leader, work)
     ep = work[W_EP:W_EP + 3]
     ev = work[W_EV:W_EV + 3]
     d_hat = work[W_DHAT:W_DHAT + 3]
@@ -132,11 +139,16 @@ class FormationLaw:
         Nominal mass, kg.
     g : float
         Gravity, m/s^2.
+    work, obs_state, obs_W : ndarray, optional
+        Caller-owned buffers (:mod:`fcs.control.buffers`).
     """
 
-    def __init__(self, config: ControllerConfig, m_hat: float, g: float) -> None:
+    def __init__(
+        self, config: ControllerConfig, m_hat: float, g: float,
+        work: np.ndarray | None = None, obs_state: np.ndarray | None = None, obs_W: np.ndarray | None = None,
+    ) -> None:
         self.dt = 1.0 / config.rates.outer_hz
-        self.observer = Fmnndo(config.outer_observer, config.outer_rbf, self.dt)
+        self.observer = Fmnndo(config.outer_observer, config.outer_rbf, self.dt, obs_state, obs_W)
         self.nftsm = config.outer_nftsm.vector()
         sat = config.saturation
         self.prm = np.zeros(N_OUTER)
@@ -144,32 +156,38 @@ class FormationLaw:
         self.prm[O_XY], self.prm[O_ZMIN], self.prm[O_ZMAX] = sat.xy_max_g, sat.z_min_g, sat.z_max_g
         self.prm[O_TILT] = sat.tilt_max_rad
         self.prm[O_USE_OBS] = 1.0 if config.use_observer else 0.0
-        self.work = np.zeros(N_WORK)
+        self.work = buffer(work, (N_WORK,))
 
-    def step(self, own, nb, nb_w, a_i0: float, leader, psi_d: float = 0.0) -> np.ndarray:
+    def step(self, x_i, i: int, delta, delta_dot, nb, nb_idx, nb_w, a_i0: float, leader, psi_d: float = 0.0):
         """Run one outer sample; return [T_M (N), phi_d (rad), theta_d (rad)] (internal buffer).
 
         Parameters
         ----------
-        own : (12,) float
-            [p_i, v_i, delta_i, delta_dot_i], NED.
-        nb : (k, 12) float
-            Same for each in-neighbour.
+        x_i : (>= 6,) float
+            Own state; [0:3] p_i (m), [3:6] v_i (m/s), NED.
+        i : int
+            Own index into the slots.
+        delta, delta_dot : (n, 3) float
+            All slots and their rates, NED.
+        nb : (k, >= 6) float
+            In-neighbours' [p_j, v_j, ...].
+        nb_idx : (k,) int
+            In-neighbours' indices into the slots.
         nb_w : (k,) float
             Edge weights a_ij.
         a_i0 : float
             Leader weight.
-        leader : (6,) float
-            [p_0, v_0], NED.
+        leader : (>= 6,) float
+            [p_0, v_0, ...], NED.
         psi_d : float
             Commanded yaw, rad.
         """
-        c_i = float(np.sum(nb_w)) + a_i0
+        c_i = float(nb_w.sum()) + a_i0
         if c_i <= 0.0:
             raise ValueError("follower has neither neighbours nor the leader: c_i = 0")
         o = self.observer
         formation_step(
-            own, nb, nb_w, a_i0, c_i, leader, psi_d,
+            x_i, i, delta, delta_dot, nb, nb_idx, nb_w, a_i0, c_i, leader, psi_d,
             o.state, o.W, o.h, o.centres, o.inv_two_b2, o.gains_vec,
             self.nftsm, self.prm, self.dt, self.work,
         )

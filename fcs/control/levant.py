@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 
+from fcs.control.buffers import buffer
 from fcs.control.sig import sig
 from heliform.jit import kernel
 
@@ -85,9 +86,11 @@ class LevantFilter:
         Step, s.
     angle_axes : (m,) array_like of bool, optional
         Axes to treat as angles (wrapped).
+    out : (m, 3) ndarray, optional
+        Caller-owned buffer for the outputs (:mod:`fcs.control.buffers`).
     """
 
-    def __init__(self, L, dt: float, angle_axes=None) -> None:
+    def __init__(self, L, dt: float, angle_axes=None, out: np.ndarray | None = None) -> None:
         self.L = np.asarray(L, dtype=float).reshape(-1)
         if not np.all(self.L > 0):
             raise ValueError(f"filter L = {self.L}: must be > 0")
@@ -98,7 +101,7 @@ class LevantFilter:
         flags = np.zeros(m) if angle_axes is None else np.asarray(angle_axes, dtype=float).reshape(-1)
         self.angle_axes = flags
         self.z = np.full((m, 3), np.nan)
-        self.out = np.zeros((m, 3))
+        self.out = buffer(out, (m, 3))
 
     def reset(self) -> None:
         """Forget the state; the next sample initialises it."""

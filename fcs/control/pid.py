@@ -27,6 +27,7 @@ import numpy as np
 
 from fcs.control.allocation import allocate
 from fcs.control.attitude import attitude_dynamics
+from fcs.control.buffers import buffer
 from fcs.control.formation import formation_errors
 from fcs.control.gains import ControllerConfig
 from fcs.control.levant import wrap_pi
@@ -43,16 +44,16 @@ Q_KP, Q_KI, Q_KD, Q_ILIM, Q_G, Q_MHAT, Q_XY, Q_ZMIN, Q_ZMAX, Q_TILT, N_QPRM = ra
 
 
 @kernel
-def pid_formation_step(own, nb, nb_acc, nb_w, a_i0, c_i, leader, leader_acc, psi_d, prm, dt, work) -> None:
-    """One outer PID sample. Arrays as in :func:`fcs.control.formation.formation_step`;
-    ``nb_acc (k, 3)`` neighbours' last commanded accelerations, ``leader_acc (3,)`` p0''."""
-    formation_errors(own, nb, nb_w, a_i0, leader, work)
+def pid_formation_step(x_i, i, delta, delta_dot, nb, nb_idx, nb_w, a_i0, c_i, leader, psi_d, prm, dt, work) -> None:
+    """One outer PID sample. Arrays as in :func:`fcs.control.formation.formation_step`, with
+    ``nb[:, 6:9]`` the neighbours' last commanded accelerations and ``leader[6:9]`` p0''."""
+    formation_errors(x_i, i, delta, delta_dot, nb, nb_idx, nb_w, a_i0, leader, work)
     g = prm[Q_G]
     u = work[Q_U:Q_U + 3]
     for k in range(3):
-        ff = a_i0 * leader_acc[k]
+        ff = a_i0 * leader[6 + k]
         for j in range(nb.shape[0]):
-            ff += nb_w[j] * nb_acc[j, k]
+            ff += nb_w[j] * nb[j, 6 + k]
         integral = work[Q_INT + k]
         u[k] = (-(prm[Q_KP] * work[Q_EP + k] + prm[Q_KI] * integral + prm[Q_KD] * work[Q_EV + k]) + ff) / c_i
     u[2] -= g
@@ -71,20 +72,23 @@ class PidFormation:
     """Outer PID loop of one follower (same contract as :class:`fcs.control.formation.FormationLaw`,
     plus the neighbours' and leader's accelerations)."""
 
-    def __init__(self, config: ControllerConfig, m_hat: float, g: float) -> None:
+    def __init__(self, config: ControllerConfig, m_hat: float, g: float, work: np.ndarray | None = None) -> None:
         self.dt = 1.0 / config.rates.outer_hz
         p, s = config.pid, config.saturation
         self.prm = np.array([
             p.kp, p.ki, p.kd, p.integrator_limit_mps2, g, m_hat, s.xy_max_g, s.z_min_g, s.z_max_g, s.tilt_max_rad,
         ])
-        self.work = np.zeros(N_QWORK)
+        self.work = buffer(work, (N_QWORK,))
 
-    def step(self, own, nb, nb_acc, nb_w, a_i0: float, leader, leader_acc, psi_d: float = 0.0) -> np.ndarray:
-        """One sample; returns [T_M, phi_d, theta_d] (internal buffer)."""
-        c_i = float(np.sum(nb_w)) + a_i0
+    def step(self, x_i, i: int, delta, delta_dot, nb, nb_idx, nb_w, a_i0: float, leader, psi_d: float = 0.0):
+        """One sample; returns [T_M, phi_d, theta_d] (internal buffer). ``nb`` (k, 9) and ``leader``
+        (>= 9,) carry the accelerations in columns 6:9."""
+        c_i = float(nb_w.sum()) + a_i0
         if c_i <= 0.0:
             raise ValueError("follower has neither neighbours nor the leader: c_i = 0")
-        pid_formation_step(own, nb, nb_acc, nb_w, a_i0, c_i, leader, leader_acc, psi_d, self.prm, self.dt, self.work)
+        pid_formation_step(
+            x_i, i, delta, delta_dot, nb, nb_idx, nb_w, a_i0, c_i, leader, psi_d, self.prm, self.dt, self.work
+        )
         return self.work[Q_CMD:Q_CMD + 3]
 
     @property
@@ -135,7 +139,7 @@ def pid_attitude_step(euler, omega, ref, T_M, T_T_prev, prm, katt, krate, ki_rat
 class PidAttitude:
     """Inner PID loop (same contract as :class:`fcs.control.attitude.AttitudeController`)."""
 
-    def __init__(self, config: ControllerConfig, nominal: Airframe) -> None:
+    def __init__(self, config: ControllerConfig, nominal: Airframe, work: np.ndarray | None = None) -> None:
         self.dt = 1.0 / config.rates.inner_hz
         self.prm = nominal.vector()
         self.katt = np.array(config.pid.attitude_p, dtype=float)
@@ -145,7 +149,7 @@ class PidAttitude:
         self.W_dot = np.zeros((3, 3))
         self.A = np.zeros((3, 3))
         self.B = np.zeros(3)
-        self.work = np.zeros(N_RWORK)
+        self.work = buffer(work, (N_RWORK,))
 
     def step(self, euler, omega, ref, T_M: float, T_T_prev: float) -> np.ndarray:
         pid_attitude_step(

@@ -15,7 +15,6 @@ in NED plus a heading. Built from a TOML table by :func:`trajectory_from_table`:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,9 +25,10 @@ __all__ = ["ArcTrajectory", "FigureEightTrajectory", "HoverTrajectory", "Traject
 
 
 class Trajectory:
-    """Interface: ``sample(t) -> (9,)`` [p_ned (m), v_ned (m/s), a_ned (m/s^2)] and ``heading(t)`` (rad)."""
+    """Interface: ``sample(t) -> (..., 9)`` [p_ned (m), v_ned (m/s), a_ned (m/s^2)] for a time or an
+    array of times (s), and ``heading(t)`` (rad)."""
 
-    def sample(self, t: float) -> np.ndarray:  # pragma: no cover - interface
+    def sample(self, t: float | np.ndarray) -> np.ndarray:  # pragma: no cover - interface
         raise NotImplementedError
 
     def heading(self, t: float) -> float:
@@ -44,14 +44,16 @@ class ArcTrajectory(Trajectory):
     z0_m: float = -10.0
     climb_rate_mps: float = 0.2
 
-    def sample(self, t: float) -> np.ndarray:
+    def sample(self, t: float | np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
         R, w = self.radius_m, self.omega_rad_s
-        s, c = math.sin(w * t), math.cos(w * t)
-        return np.array([
+        s, c = np.sin(w * t), np.cos(w * t)
+        one = np.ones_like(t)
+        return np.stack([
             R * s, R * (1.0 - c), self.z0_m - self.climb_rate_mps * t,
-            R * w * c, R * w * s, -self.climb_rate_mps,
-            -R * w * w * s, R * w * w * c, 0.0,
-        ])
+            R * w * c, R * w * s, -self.climb_rate_mps * one,
+            -R * w * w * s, R * w * w * c, 0.0 * one,
+        ], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -63,15 +65,17 @@ class FigureEightTrajectory(Trajectory):
     omega_rad_s: float = 0.3
     z0_m: float = -10.0
 
-    def sample(self, t: float) -> np.ndarray:
+    def sample(self, t: float | np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
         A, B, w = self.a_m, self.b_m, self.omega_rad_s
-        s1, c1 = math.sin(w * t), math.cos(w * t)
-        s2, c2 = math.sin(2 * w * t), math.cos(2 * w * t)
-        return np.array([
-            A * s1, 0.5 * B * s2, self.z0_m,
-            A * w * c1, B * w * c2, 0.0,
-            -A * w * w * s1, -2.0 * B * w * w * s2, 0.0,
-        ])
+        s1, c1 = np.sin(w * t), np.cos(w * t)
+        s2, c2 = np.sin(2 * w * t), np.cos(2 * w * t)
+        zero = np.zeros_like(t)
+        return np.stack([
+            A * s1, 0.5 * B * s2, self.z0_m + zero,
+            A * w * c1, B * w * c2, zero,
+            -A * w * w * s1, -2.0 * B * w * w * s2, zero,
+        ], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -80,9 +84,9 @@ class HoverTrajectory(Trajectory):
 
     position_ned_m: tuple[float, float, float] = (0.0, 0.0, -10.0)
 
-    def sample(self, t: float) -> np.ndarray:
-        out = np.zeros(9)
-        out[0:3] = self.position_ned_m
+    def sample(self, t: float | np.ndarray) -> np.ndarray:
+        out = np.zeros((*np.shape(t), 9))
+        out[..., 0:3] = self.position_ned_m
         return out
 
 

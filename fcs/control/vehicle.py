@@ -13,23 +13,77 @@ argument, never read from a clock, so the same object runs under lockstep or wal
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from fcs.control.attitude import N_WORK as N_INNER_WORK
 from fcs.control.attitude import AttitudeController
+from fcs.control.buffers import buffer
+from fcs.control.fmnndo import N_STATE
+from fcs.control.formation import N_WORK as N_OUTER_WORK
 from fcs.control.formation import FormationLaw
 from fcs.control.gains import ControllerConfig
 from fcs.control.graph import CommGraph
 from fcs.control.levant import LevantFilter
 from fcs.control.offsets import FormationSlots
-from fcs.control.pid import PidAttitude, PidFormation
+from fcs.control.pid import N_QWORK, N_RWORK, PidAttitude, PidFormation
 from heliform.airframe import Airframe
 
-__all__ = ["LEADER_FIELDS", "NEIGHBOUR_FIELDS", "FollowerController"]
+__all__ = ["LEADER_FIELDS", "NEIGHBOUR_FIELDS", "FleetBuffers", "FollowerController"]
 
 #: A neighbour's shared state: p_ned (3), v_ned (3), commanded acceleration (3).
 NEIGHBOUR_FIELDS = 9
 #: The leader's shared state: p_ned (3), v_ned (3), a_ned (3), heading (1).
 LEADER_FIELDS = 10
+
+
+@dataclass
+class FleetBuffers:
+    """Fleet-wide arrays whose rows hold each follower's controller state (caller-owned buffers).
+
+    Attributes
+    ----------
+    u : (n, 4) float
+        Held inputs [T_M, T_T, a, b].
+    theta_d : (n, 3) float
+        Raw attitude commands, rad.
+    ref : (n, 3, 3) float
+        Filter outputs per axis (value, rate, acceleration).
+    outer_work, inner_work : (n, ...) float
+        Work vectors of the outer and inner loops (layouts of ``formation``/``attitude``, or
+        of ``pid`` for the PID variant).
+    outer_state, inner_state : (n, N_STATE) float
+        Packed observer states (unused by PID).
+    outer_W, inner_W : (n, nodes, 3) float
+        NN weights (unused by PID).
+    """
+
+    u: np.ndarray
+    theta_d: np.ndarray
+    ref: np.ndarray
+    outer_work: np.ndarray
+    inner_work: np.ndarray
+    outer_state: np.ndarray
+    inner_state: np.ndarray
+    outer_W: np.ndarray
+    inner_W: np.ndarray
+
+    @classmethod
+    def allocate(cls, n: int, config: ControllerConfig) -> FleetBuffers:
+        """Zeroed buffers for n followers flying ``config``."""
+        pid = config.variant == "pid"
+        return cls(
+            u=np.zeros((n, 4)),
+            theta_d=np.zeros((n, 3)),
+            ref=np.zeros((n, 3, 3)),
+            outer_work=np.zeros((n, N_QWORK if pid else N_OUTER_WORK)),
+            inner_work=np.zeros((n, N_RWORK if pid else N_INNER_WORK)),
+            outer_state=np.zeros((n, N_STATE)),
+            inner_state=np.zeros((n, N_STATE)),
+            outer_W=np.zeros((n, config.outer_rbf.nodes, 3)),
+            inner_W=np.zeros((n, config.inner_rbf.nodes, 3)),
+        )
 
 
 class FollowerController:
@@ -47,6 +101,9 @@ class FollowerController:
         Communication graph (only row ``index`` is used).
     slots : FormationSlots
         Offsets of all followers over time.
+    buffers : FleetBuffers, optional
+        Fleet-wide arrays to keep this follower's state in (row ``index``); by default the
+        controller allocates its own.
 
     Attributes
     ----------
@@ -61,29 +118,41 @@ class FollowerController:
     """
 
     def __init__(
-        self, config: ControllerConfig, nominal: Airframe, index: int, graph: CommGraph, slots: FormationSlots
+        self,
+        config: ControllerConfig,
+        nominal: Airframe,
+        index: int,
+        graph: CommGraph,
+        slots: FormationSlots,
+        buffers: FleetBuffers | None = None,
     ) -> None:
         self.config = config
         self.index = index
         self.slots = slots
         self.g = nominal.g_mps2
         self.inner_us, self.outer_us, self.filter_us = config.rates.periods_us()
-        self.pid = config.variant == "pid"
-        if self.pid:
-            self.outer: FormationLaw | PidFormation = PidFormation(config, nominal.mass_kg, self.g)
-            self.inner: AttitudeController | PidAttitude = PidAttitude(config, nominal)
+
+        def row(name: str) -> np.ndarray | None:
+            """This follower's row of a fleet buffer, or None: the block allocates its own."""
+            return None if buffers is None else getattr(buffers, name)[index]
+
+        if config.variant == "pid":
+            self.outer: FormationLaw | PidFormation = PidFormation(config, nominal.mass_kg, self.g, row("outer_work"))
+            self.inner: AttitudeController | PidAttitude = PidAttitude(config, nominal, row("inner_work"))
         else:
-            self.outer = FormationLaw(config, nominal.mass_kg, self.g)
-            self.inner = AttitudeController(config, nominal)
-        self.filter = LevantFilter(config.filter_L_array(), self.filter_us * 1e-6, angle_axes=[1.0, 1.0, 1.0])
+            self.outer = FormationLaw(
+                config, nominal.mass_kg, self.g, row("outer_work"), row("outer_state"), row("outer_W")
+            )
+            self.inner = AttitudeController(config, nominal, row("inner_work"), row("inner_state"), row("inner_W"))
+        self.filter = LevantFilter(
+            config.filter_L_array(), self.filter_us * 1e-6, angle_axes=[1.0, 1.0, 1.0], out=row("ref")
+        )
         self.set_graph(graph)
-        self.u = np.array([nominal.mass_kg * self.g, 0.0, 0.0, 0.0])
-        self.theta_d = np.zeros(3)
+        self.u = buffer(row("u"), (4,))
+        self.u[0] = nominal.mass_kg * self.g
+        self.theta_d = buffer(row("theta_d"), (3,))
         self.ref = self.filter.out
         self.a_cmd = np.zeros(3)
-        self._own = np.zeros(12)
-        self._nb = np.zeros((len(self.neighbours), 12))
-        self._nb_acc = np.zeros((len(self.neighbours), 3))
 
     def set_graph(self, graph: CommGraph) -> None:
         """Use row ``index`` of a (new) graph: in-neighbours, their weights and the leader weight."""
@@ -92,8 +161,6 @@ class FollowerController:
         self.neighbours = graph.in_neighbours(self.index)
         self.nb_w = np.ascontiguousarray(graph.adjacency[self.index, self.neighbours], dtype=float)
         self.a_i0 = float(graph.leader[self.index])
-        self._nb = np.zeros((len(self.neighbours), 12))
-        self._nb_acc = np.zeros((len(self.neighbours), 3))
 
     def due(self, t_us: int) -> tuple[bool, bool, bool]:
         """Which of (outer, filter, inner) run at ``t_us``."""
@@ -137,21 +204,10 @@ class FollowerController:
 
     def _outer(self, t: float, x, neighbours, leader) -> None:
         delta, delta_dot, _ = self.slots.sample(t)
-        own = self._own
-        own[0:6] = x[0:6]
-        own[6:9] = delta[self.index]
-        own[9:12] = delta_dot[self.index]
-        nb = self._nb
-        if len(self.neighbours):
-            nb[:, 0:6] = neighbours[:, 0:6]
-            nb[:, 6:9] = delta[self.neighbours]
-            nb[:, 9:12] = delta_dot[self.neighbours]
         psi_d = float(leader[9])
-        if self.pid:
-            self._nb_acc[:] = neighbours[:, 6:9]
-            cmd = self.outer.step(own, nb, self._nb_acc, self.nb_w, self.a_i0, leader[0:6], leader[6:9], psi_d)
-        else:
-            cmd = self.outer.step(own, nb, self.nb_w, self.a_i0, leader[0:6], psi_d)
+        cmd = self.outer.step(
+            x, self.index, delta, delta_dot, neighbours, self.neighbours, self.nb_w, self.a_i0, leader, psi_d
+        )
         self.u[0] = cmd[0]
         self.theta_d[0], self.theta_d[1], self.theta_d[2] = cmd[1], cmd[2], psi_d
         self.a_cmd[:] = self.outer.u

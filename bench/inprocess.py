@@ -1,0 +1,110 @@
+"""Benchmark of the in-process fleet simulation: real-time factor and where the time goes.
+
+Usage::
+
+    python bench/inprocess.py            # a table
+    python bench/inprocess.py --json     # JSON: {"runs": [...], "blocks": [...]}
+
+``runs``: the ``paper`` scenario (4 followers, plant 1 kHz, inner 500 Hz, outer 200 Hz,
+filter 500 Hz) flown for 30 s by each controller after a warm-up run (numba compilation
+excluded), ``--repeats`` times; ``real_time_factor`` = simulated / wall seconds of the
+stepping loop (recording included, metrics and files excluded), best and median.
+
+``blocks``: microseconds per call of each block on its own, for one vehicle (the plant for
+the whole fleet of 4), best of several repeats: the plant step, the follower controller on
+a sample where only the filter and inner loop run, and on an outer sample (all loops).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from fcs.control.vehicle import LEADER_FIELDS, FollowerController
+from gcs_tools.inprocess import build_graph, build_slots, controller_config, initial_states, run_inprocess
+from heliform import jit
+from heliform.scenario import load_scenario
+from sitl.disturbances import disturbance_from_table
+from sitl.fleet import FleetPlant
+
+VARIANTS = ("fmnndo", "no-observer", "no-nn", "pid")
+
+
+def _best(fn, calls: int, repeats: int = 5) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        best = min(best, (time.perf_counter() - start) / calls)
+    return best * 1e6
+
+
+def blocks() -> list[dict]:
+    scenario = load_scenario("paper")
+    config = controller_config(scenario, "fmnndo")
+    from fcs.control.trajectory import trajectory_from_table
+
+    trajectory = trajectory_from_table(scenario.table("leader"))
+    x0 = initial_states(scenario, trajectory)
+    plant = FleetPlant([scenario.true_airframe] * 4, x0, disturbance=disturbance_from_table(scenario.root, 4, 1))
+    u = np.tile(plant.u_applied[0], (4, 1))
+    controller = FollowerController(config, scenario.nominal, 2, build_graph(scenario), build_slots(scenario))
+    x = x0[2].copy()
+    nb = np.zeros((2, 9))
+    nb[:, 0:6] = x0[[0, 1], 0:6]
+    leader = np.zeros(LEADER_FIELDS)
+    leader[0:9] = trajectory.sample(0.0)
+    controller.step(0, x, nb, leader)
+    inner_us, outer_us, _ = config.rates.periods_us()
+    t_inner = inner_us  # filter + inner only (2000 us is not a multiple of 5000 us)
+    t_outer = outer_us * inner_us  # every loop is due
+    return [
+        {"block": "FleetPlant.step (4 vehicles, paper disturbances)",
+         "us_per_call": _best(lambda: plant.step(u), 2000)},
+        {"block": "FollowerController.step, filter + inner", "us_per_call":
+            _best(lambda: controller.step(t_inner, x, nb, leader), 2000)},
+        {"block": "FollowerController.step, outer + filter + inner", "us_per_call":
+            _best(lambda: controller.step(t_outer, x, nb, leader), 2000)},
+    ]
+
+
+def runs(duration: float, repeats: int) -> list[dict]:
+    scenario = load_scenario("paper")
+    out = []
+    for variant in VARIANTS:
+        run_inprocess(scenario, variant, duration_s=0.2)  # warm-up: compile or load the kernels
+        walls = sorted(run_inprocess(scenario, variant, duration_s=duration).wall_s for _ in range(repeats))
+        out.append({
+            "scenario": "paper", "controller": variant, "vehicles": 4, "duration_s": duration,
+            "wall_s_best": walls[0], "wall_s_median": walls[len(walls) // 2],
+            "real_time_factor": duration / walls[0], "real_time_factor_median": duration / walls[len(walls) // 2],
+            "repeats": repeats, "backend": jit.backend(),
+        })
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--duration", type=float, default=30.0)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args(argv)
+    result = {"runs": runs(args.duration, args.repeats), "blocks": blocks()}
+    if args.json:
+        print(json.dumps(result, indent=1))
+        return 0
+    for r in result["runs"]:
+        print(f"{r['controller']:12s} RTF best {r['real_time_factor']:6.1f}, median {r['real_time_factor_median']:6.1f}"
+              f"  ({r['duration_s']} s simulated, {r['backend']})")
+    for b in result["blocks"]:
+        print(f"{b['block']:52s} {b['us_per_call']:7.2f} us")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
