@@ -6,11 +6,12 @@ Follower i sees only its in-neighbours j (weights a_ij) and, where a_i0 > 0, the
 
     e_p = sum_j a_ij [(p_i - d_i) - (p_j - d_j)] + a_i0 [(p_i - d_i) - p_0]
     e_v = sum_j a_ij [(v_i - dd_i) - (v_j - dd_j)] + a_i0 [(v_i - dd_i) - v_0]
-    e_v' = c_i (u_i + g e3) + Delta_i,     c_i = sum_j a_ij + a_i0
-    u_i = -g e3 + (nu_i - Delta_hat_i) / c_i        (then saturated)
+    e_v' = c_i (u_i + g e3) + kappa_i + Delta_i,     c_i = sum_j a_ij + a_i0
+    kappa_i = -c_i dd_i + sum_j a_ij dd_j            (moving slots: known, see slot_motion)
+    u_i = -g e3 + (nu_i - Delta_hat_i - kappa_i) / c_i        (then saturated)
 
 Delta_hat_i comes from an FMNNDO with ``x2 = e_v``, ``xi = [e_p; e_v]`` and
-``f + G u = c_i (u_i + g e3)``. The specific force u_i becomes (T_M, phi_d, theta_d) by
+``f + G u = c_i (u_i + g e3) + kappa_i``. The specific force u_i becomes (T_M, phi_d, theta_d) by
 :mod:`fcs.control.thrust`.
 """
 
@@ -28,7 +29,8 @@ from heliform.jit import kernel
 __all__ = ["FormationLaw", "formation_errors", "formation_step"]
 
 # Work vector layout: e_p | e_v (contiguous: the NN input) | s | nu | u | D_hat | f+Gu | [T_M, phi_d, theta_d]
-W_EP, W_EV, W_S, W_NU, W_U, W_DHAT, W_FGU, W_CMD, N_WORK = 0, 3, 6, 9, 12, 15, 18, 21, 24
+# | slot-motion term of e_v'
+W_EP, W_EV, W_S, W_NU, W_U, W_DHAT, W_FGU, W_CMD, W_SLOT, N_WORK = 0, 3, 6, 9, 12, 15, 18, 21, 24, 27
 # Outer parameter vector: g, m_hat, saturation (4), use_observer.
 O_G, O_MHAT, O_XY, O_ZMIN, O_ZMAX, O_TILT, O_USE_OBS, N_OUTER = range(8)
 
@@ -74,8 +76,34 @@ def formation_errors(x_i, i, delta, delta_dot, nb, nb_idx, nb_w, a_i0: float, le
 
 
 @kernel
+def slot_motion(i, delta_ddot, nb_idx, nb_w, c_i: float, out) -> None:
+    """The part of e_v' that moving slots contribute: ``-c_i dd_i + sum_j a_ij dd_j`` (theory 4.4).
+
+    It is known exactly, so the law cancels it instead of leaving it to the observer.
+
+    Parameters
+    ----------
+    i : int
+        Own index.
+    delta_ddot : (n, 3) float
+        Slot accelerations, m/s^2, NED.
+    nb_idx, nb_w : (k,) int, (k,) float
+        In-neighbours' indices and edge weights.
+    c_i : float
+        ``sum_j a_ij + a_i0``.
+    out : (3,) float
+        Receives the term, m/s^2.
+    """
+    for k in range(3):
+        acc = -c_i * delta_ddot[i, k]
+        for j in range(nb_idx.shape[0]):
+            acc += nb_w[j] * delta_ddot[nb_idx[j], k]
+        out[k] = acc
+
+
+@kernel
 def formation_step(
-    x_i, i, delta, delta_dot, nb, nb_idx, nb_w, a_i0, c_i, leader, psi_d,
+    x_i, i, delta, delta_dot, delta_ddot, nb, nb_idx, nb_w, a_i0, c_i, leader, psi_d,
     obs_state, obs_W, obs_h, centres, inv_two_b2, obs_gains,
     nftsm_gains, prm, dt, work,
 ) -> None:
@@ -85,6 +113,8 @@ def formation_step(
     ----------
     x_i, i, delta, delta_dot, nb, nb_idx, nb_w, a_i0, leader
         As in :func:`formation_errors`.
+    delta_ddot : (n, 3) float
+        Slot accelerations, m/s^2 (:func:`slot_motion`).
     c_i : float
         ``sum_j a_ij + a_i0`` (> 0 on a valid graph).
     psi_d : float
@@ -114,14 +144,16 @@ def formation_step(
     nu = work[W_NU:W_NU + 3]
     nftsm_reaching(ep, ev, nftsm_gains, s, nu)
     g = prm[O_G]
+    known = work[W_SLOT:W_SLOT + 3]
+    slot_motion(i, delta_ddot, nb_idx, nb_w, c_i, known)
     u = work[W_U:W_U + 3]
     for k in range(3):
-        u[k] = (nu[k] - d_hat[k]) / c_i
+        u[k] = (nu[k] - d_hat[k] - known[k]) / c_i
     u[2] -= g
     saturate_specific_force(u, g, prm[O_XY], prm[O_ZMIN], prm[O_ZMAX])
     fgu = work[W_FGU:W_FGU + 3]
     for k in range(3):
-        fgu[k] = c_i * u[k]
+        fgu[k] = c_i * u[k] + known[k]
     fgu[2] += c_i * g
     if use_observer:
         fmnndo_predict(obs_state, fgu, d_hat, obs_gains, dt)
@@ -158,7 +190,9 @@ class FormationLaw:
         self.prm[O_USE_OBS] = 1.0 if config.use_observer else 0.0
         self.work = buffer(work, (N_WORK,))
 
-    def step(self, x_i, i: int, delta, delta_dot, nb, nb_idx, nb_w, a_i0: float, leader, psi_d: float = 0.0):
+    def step(
+        self, x_i, i: int, delta, delta_dot, delta_ddot, nb, nb_idx, nb_w, a_i0: float, leader, psi_d: float = 0.0
+    ):
         """Run one outer sample; return [T_M (N), phi_d (rad), theta_d (rad)] (internal buffer).
 
         Parameters
@@ -167,8 +201,8 @@ class FormationLaw:
             Own state; [0:3] p_i (m), [3:6] v_i (m/s), NED.
         i : int
             Own index into the slots.
-        delta, delta_dot : (n, 3) float
-            All slots and their rates, NED.
+        delta, delta_dot, delta_ddot : (n, 3) float
+            All slots and their first and second derivatives, NED.
         nb : (k, >= 6) float
             In-neighbours' [p_j, v_j, ...].
         nb_idx : (k,) int
@@ -187,7 +221,7 @@ class FormationLaw:
             raise ValueError("follower has neither neighbours nor the leader: c_i = 0")
         o = self.observer
         formation_step(
-            x_i, i, delta, delta_dot, nb, nb_idx, nb_w, a_i0, c_i, leader, psi_d,
+            x_i, i, delta, delta_dot, delta_ddot, nb, nb_idx, nb_w, a_i0, c_i, leader, psi_d,
             o.state, o.W, o.h, o.centres, o.inv_two_b2, o.gains_vec,
             self.nftsm, self.prm, self.dt, self.work,
         )

@@ -6,9 +6,10 @@ leader's acceleration as feed-forward:
 
 .. code-block:: text
 
-    u = -g e3 + [ -(Kp e_p + Ki int(e_p) + Kd e_v) + sum_j a_ij a_hat_j + a_i0 p0'' ] / c_i
+    u = -g e3 + [ -(Kp e_p + Ki int(e_p) + Kd e_v) + sum_j a_ij a_hat_j + a_i0 p0'' - kappa_i ] / c_i
 
-with ``Kp, Ki, Kd = 27, 27, 9`` (triple pole at 3 rad/s), the integral term clamped to
+(kappa_i: the known slot-motion term, as in the NFTSM law) with ``Kp, Ki, Kd = 27, 27, 9``
+(triple pole at 3 rad/s), the integral term clamped to
 3 m/s^2 and frozen on a saturated axis. Inner (attitude -> rate -> torque): Euler-angle P
 (12, 12, 7.2 1/s) with the filtered command rate as feed-forward, body-rate PI (Kp 60, 60,
 36; Ki = 2.5 Kp) frozen while the allocation saturates, ``tau = J_hat alpha + omega x J_hat
@@ -28,7 +29,7 @@ import numpy as np
 from fcs.control.allocation import allocate
 from fcs.control.attitude import attitude_dynamics
 from fcs.control.buffers import buffer
-from fcs.control.formation import formation_errors
+from fcs.control.formation import formation_errors, slot_motion
 from fcs.control.gains import ControllerConfig
 from fcs.control.levant import wrap_pi
 from fcs.control.thrust import saturate_specific_force, thrust_attitude
@@ -37,21 +38,25 @@ from heliform.jit import kernel
 
 __all__ = ["PidAttitude", "PidFormation"]
 
-# Outer work layout: e_p | e_v | integral | u | f+Gu (unused) | cmd
-Q_EP, Q_EV, Q_INT, Q_U, Q_CMD, N_QWORK = 0, 3, 6, 9, 12, 15
+# Outer work layout: e_p | e_v | integral | u | cmd | slot-motion term
+Q_EP, Q_EV, Q_INT, Q_U, Q_CMD, Q_SLOT, N_QWORK = 0, 3, 6, 9, 12, 15, 18
 # Outer parameters: kp, ki, kd, int_limit, g, m_hat, xy, zmin, zmax, tilt
 Q_KP, Q_KI, Q_KD, Q_ILIM, Q_G, Q_MHAT, Q_XY, Q_ZMIN, Q_ZMAX, Q_TILT, N_QPRM = range(11)
 
 
 @kernel
-def pid_formation_step(x_i, i, delta, delta_dot, nb, nb_idx, nb_w, a_i0, c_i, leader, psi_d, prm, dt, work) -> None:
+def pid_formation_step(
+    x_i, i, delta, delta_dot, delta_ddot, nb, nb_idx, nb_w, a_i0, c_i, leader, psi_d, prm, dt, work
+) -> None:
     """One outer PID sample. Arrays as in :func:`fcs.control.formation.formation_step`, with
     ``nb[:, 6:9]`` the neighbours' last commanded accelerations and ``leader[6:9]`` p0''."""
     formation_errors(x_i, i, delta, delta_dot, nb, nb_idx, nb_w, a_i0, leader, work)
     g = prm[Q_G]
+    known = work[Q_SLOT:Q_SLOT + 3]
+    slot_motion(i, delta_ddot, nb_idx, nb_w, c_i, known)
     u = work[Q_U:Q_U + 3]
     for k in range(3):
-        ff = a_i0 * leader[6 + k]
+        ff = a_i0 * leader[6 + k] - known[k]
         for j in range(nb.shape[0]):
             ff += nb_w[j] * nb[j, 6 + k]
         integral = work[Q_INT + k]
@@ -80,14 +85,17 @@ class PidFormation:
         ])
         self.work = buffer(work, (N_QWORK,))
 
-    def step(self, x_i, i: int, delta, delta_dot, nb, nb_idx, nb_w, a_i0: float, leader, psi_d: float = 0.0):
+    def step(
+        self, x_i, i: int, delta, delta_dot, delta_ddot, nb, nb_idx, nb_w, a_i0: float, leader, psi_d: float = 0.0
+    ):
         """One sample; returns [T_M, phi_d, theta_d] (internal buffer). ``nb`` (k, 9) and ``leader``
         (>= 9,) carry the accelerations in columns 6:9."""
         c_i = float(nb_w.sum()) + a_i0
         if c_i <= 0.0:
             raise ValueError("follower has neither neighbours nor the leader: c_i = 0")
         pid_formation_step(
-            x_i, i, delta, delta_dot, nb, nb_idx, nb_w, a_i0, c_i, leader, psi_d, self.prm, self.dt, self.work
+            x_i, i, delta, delta_dot, delta_ddot, nb, nb_idx, nb_w, a_i0, c_i, leader, psi_d, self.prm, self.dt,
+            self.work,
         )
         return self.work[Q_CMD:Q_CMD + 3]
 

@@ -203,10 +203,11 @@ class FollowerController:
         return self.u
 
     def _outer(self, t: float, x, neighbours, leader) -> None:
-        delta, delta_dot, _ = self.slots.sample(t)
+        delta, delta_dot, delta_ddot = self.slots.sample(t)
         psi_d = float(leader[9])
         cmd = self.outer.step(
-            x, self.index, delta, delta_dot, neighbours, self.neighbours, self.nb_w, self.a_i0, leader, psi_d
+            x, self.index, delta, delta_dot, delta_ddot, neighbours, self.neighbours, self.nb_w, self.a_i0, leader,
+            psi_d,
         )
         self.u[0] = cmd[0]
         self.theta_d[0], self.theta_d[1], self.theta_d[2] = cmd[1], cmd[2], psi_d
