@@ -121,6 +121,18 @@ def test_gusty_pid_does_as_well_or_better_than_fmnndo_as_theory_measured() -> No
     assert 0.3 < ratio < 1.2
 
 
+def test_gusty_retune_with_a_faster_filter_and_a_larger_switching_gain_beats_pid() -> None:
+    # The gust's rate exceeds the observer's switching gain: raise it (k2 = 12, k1 = 1.5 sqrt(k2)) and
+    # let the filter follow the faster command (L = 150), at the cost of ~2x the chattering budget.
+    from fcs.control.fmnndo import ObserverGains
+
+    observer = ObserverGains(k1=5.2, k2=12.0, k3=3.0, Gamma=2.0)
+    _, retuned = scenario_run("gusty", overrides=(("filter_L", (150.0, 150.0, 150.0)), ("outer_observer", observer)))
+    _, pid = scenario_run("gusty", "pid")
+    assert pid["formation_error_rms_after_15s_m"] >= 2.0 * retuned["formation_error_rms_after_15s_m"]
+    assert retuned["inputs_within_limits"]
+
+
 def test_drag_network_beats_no_network_by_one_and_a_half_times() -> None:
     _, fmnndo = scenario_run("drag")
     _, no_nn = scenario_run("drag", "no-nn")
