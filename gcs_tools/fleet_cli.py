@@ -69,11 +69,11 @@ def _sim(args: argparse.Namespace) -> int:
     report = build_report(scenario.name, args.controller, "inprocess", rec, metrics, extra)
     write_json_atomic(out / "report.json", report)
     m = metrics
-    def fmt(x: float | None, unit: str) -> str:
-        return "never" if x is None else f"{x:.3g} {unit}"
+    def fmt(x: float | None, unit: str, missing: str = "never") -> str:
+        return missing if x is None else f"{x:.3g} {unit}"
     print(f"{scenario.name} / {args.controller}: {report['vehicles']} followers, {report['duration_s']:.1f} s "
           f"simulated in {rec.wall_s:.2f} s ({report['real_time_factor']:.1f}x real time)")
-    print(f"  max formation error after 15 s: {fmt(m['formation_error_max_after_15s_m'], 'm')}, "
+    print(f"  max formation error after 15 s: {fmt(m['formation_error_max_after_15s_m'], 'm', 'n/a (shorter run)')}, "
           f"time to 0.1 m: {fmt(m['time_to_0p1m_s'], 's')}, to 0.02 m: {fmt(m['time_to_0p02m_s'], 's')}")
     print(f"  report: {out / 'report.json'}")
     return 0
