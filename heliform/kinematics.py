@@ -13,7 +13,7 @@ import numpy as np
 
 from heliform.jit import kernel
 
-__all__ = ["euler_rate_matrix", "euler_rate_matrix_dot", "rotation"]
+__all__ = ["euler_rate_matrix", "euler_rate_matrix_dot", "euler_to_quaternion", "quaternion_to_euler", "rotation"]
 
 
 @kernel
@@ -100,3 +100,28 @@ def euler_rate_matrix_dot(
     out33[2, 0] = 0.0
     out33[2, 1] = (cf * phidot + sf * tt * thetadot) / ct
     out33[2, 2] = (-sf * phidot + cf * tt * thetadot) / ct
+
+
+def euler_to_quaternion(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
+    """Unit quaternion ``(w, x, y, z)`` of the Z-Y-X Euler angles (rotation body -> NED, MAVLink order)."""
+    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
+    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
+    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+def quaternion_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """Z-Y-X Euler angles ``(phi, theta, psi)`` of a quaternion ``(w, x, y, z)`` (normalised first)."""
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if not norm > 0.0:
+        raise ValueError("quaternion of zero norm")
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    phi = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    theta = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return phi, theta, psi

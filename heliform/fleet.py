@@ -1,0 +1,179 @@
+"""Fleet files (FLEET.toml): how a SITL fleet's processes find and talk to each other.
+
+A fleet file names a scenario (what is flown: graph, slots, leader path, disturbances,
+uncertainty, controller gains) and says how the processes are wired::
+
+    [fleet]
+    name = "demo"                 # Zenoh key prefix heliform/<name>/...
+    scenario = "paper"            # shipped name or path (relative to this file)
+    clock = "lockstep"            # or "realtime" (paced by the wall clock, never waiting)
+    speed = 0.0                   # lockstep pacing: 0 = as fast as possible, X = X times real time
+    seed = 1                      # disturbance seed (default: the scenario's)
+
+    [world]                       # heli-sitl serve
+    host = "127.0.0.1"            # address the world listens on
+    transport = "tcp"             # "tcp" or "udp"
+    base_port = 4560              # vehicle with system id S listens at base_port + S - 1 (PX4: 4560 + i)
+    step_timeout_s = 2.0          # lockstep: wall seconds to wait for a vehicle's answer
+    on_timeout = "fail"           # "fail": end the run naming the vehicle; "drop": it falls, the rest go on
+    hil_sensor_hz = 250.0         # HIL_SENSOR rate (ODOMETRY goes out at every exchange)
+    hil_gps_hz = 10.0
+    hil_state_hz = 50.0           # HIL_STATE_QUATERNION (PX4-compatible ground truth)
+
+    [zenoh]
+    connect = ["tcp/127.0.0.1:7447"]   # every process connects as a client to these routers
+    router_listen = ["tcp/127.0.0.1:7447"]   # what the launcher's embedded router listens on
+
+    [gcs]
+    endpoints = ["udp:127.0.0.1:14550"]   # every vehicle streams here ...
+    api_base_port = 14540                 # ... and to 127.0.0.1:(api_base_port + S)
+    bind_host = "127.0.0.1"
+    home_lat_deg = 47.397742
+    home_lon_deg = 8.545594
+    home_alt_m = 488.0
+
+    [leader]
+    system_id = 100
+
+    [storage]
+    params_dir = "params"         # per-vehicle parameter files (relative to this file)
+
+System ids: followers are 1..n (``heli-fcs --id I``), the leader ``leader.system_id``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from heliform.config import ConfigError, Table
+from heliform.scenario import Scenario, load_scenario
+
+__all__ = ["Fleet", "load_fleet", "parse_fleet"]
+
+
+@dataclass(frozen=True)
+class Fleet:
+    """A validated fleet file.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        What the fleet flies.
+    n : int
+        Number of followers (system ids 1..n).
+    """
+
+    source: str
+    name: str
+    scenario: Scenario
+    clock: str
+    speed: float
+    seed: int
+    world_host: str
+    transport: str
+    base_port: int
+    step_timeout_s: float
+    on_timeout: str
+    hil_sensor_hz: float
+    hil_gps_hz: float
+    hil_state_hz: float
+    zenoh_connect: tuple[str, ...]
+    zenoh_router_listen: tuple[str, ...]
+    gcs_endpoints: tuple[str, ...]
+    api_base_port: int
+    gcs_bind_host: str
+    home_lat_deg: float
+    home_lon_deg: float
+    home_alt_m: float
+    leader_system_id: int
+    params_dir: Path
+
+    @property
+    def n(self) -> int:
+        return self.scenario.n
+
+    @property
+    def system_ids(self) -> list[int]:
+        """Follower system ids, 1..n."""
+        return list(range(1, self.n + 1))
+
+    def plant_port(self, system_id: int) -> int:
+        """World port of the vehicle (or the leader) with ``system_id``."""
+        return self.base_port + system_id - 1
+
+    def key_prefix(self) -> str:
+        """Zenoh key prefix of this fleet."""
+        return f"heliform/{self.name}"
+
+
+def _strings(t: Table, key: str, default: list[str]) -> tuple[str, ...]:
+    value = t.data.get(key, default)
+    if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
+        raise t.error(key, f"= {value!r}: must be an array of non-empty strings")
+    return tuple(value)
+
+
+def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
+    """Validate a fleet file; relative paths resolve against ``base_dir``."""
+    base = base_dir or Path(root.source).resolve().parent
+    root.reject_unknown({"fleet", "world", "zenoh", "gcs", "leader", "storage"})
+    f = root.table("fleet")
+    f.reject_unknown({"name", "scenario", "clock", "speed", "seed"})
+    name = f.string("name", default="demo")
+    if not name.replace("-", "").replace("_", "").isalnum():
+        raise f.error("name", f"= {name!r}: use letters, digits, - and _ only (it is a Zenoh key chunk)")
+    scenario_ref = f.string("scenario")
+    candidate = base / scenario_ref
+    try:
+        scenario = load_scenario(candidate if candidate.suffix == ".toml" else scenario_ref)
+    except ConfigError as exc:
+        if exc.source == scenario_ref:  # an unknown shipped name: the fleet file's fault
+            raise f.error("scenario", exc.message) from None
+        raise
+    w = root.table("world", required=False)
+    w.reject_unknown({"host", "transport", "base_port", "step_timeout_s", "on_timeout", "hil_sensor_hz",
+                      "hil_gps_hz", "hil_state_hz"})
+    z = root.table("zenoh", required=False)
+    z.reject_unknown({"connect", "router_listen"})
+    g = root.table("gcs", required=False)
+    g.reject_unknown({"endpoints", "api_base_port", "bind_host", "home_lat_deg", "home_lon_deg", "home_alt_m"})
+    ld = root.table("leader", required=False)
+    ld.reject_unknown({"system_id"})
+    s = root.table("storage", required=False)
+    s.reject_unknown({"params_dir"})
+    leader_id = ld.integer("system_id", default=100, ge=1, le=254)
+    if leader_id <= scenario.n:
+        raise ld.error("system_id", f"= {leader_id}: collides with a follower id (1..{scenario.n})")
+    return Fleet(
+        source=root.source,
+        name=name,
+        scenario=scenario,
+        clock=f.string("clock", default="lockstep", choices=("lockstep", "realtime")),
+        speed=f.number("speed", 0.0, ge=0.0),
+        seed=f.integer("seed", default=scenario.seed, ge=0),
+        world_host=w.string("host", default="127.0.0.1"),
+        transport=w.string("transport", default="tcp", choices=("tcp", "udp")),
+        base_port=w.integer("base_port", default=4560, ge=1024, le=65000),
+        step_timeout_s=w.number("step_timeout_s", 2.0, gt=0.0),
+        on_timeout=w.string("on_timeout", default="fail", choices=("fail", "drop")),
+        hil_sensor_hz=w.number("hil_sensor_hz", 250.0, gt=0.0),
+        hil_gps_hz=w.number("hil_gps_hz", 10.0, gt=0.0),
+        hil_state_hz=w.number("hil_state_hz", 50.0, gt=0.0),
+        zenoh_connect=_strings(z, "connect", ["tcp/127.0.0.1:7447"]),
+        zenoh_router_listen=_strings(z, "router_listen", ["tcp/127.0.0.1:7447"]),
+        gcs_endpoints=_strings(g, "endpoints", ["udp:127.0.0.1:14550"]),
+        api_base_port=g.integer("api_base_port", default=14540, ge=1024, le=65000),
+        gcs_bind_host=g.string("bind_host", default="127.0.0.1"),
+        home_lat_deg=g.number("home_lat_deg", 47.397742, ge=-90.0, le=90.0),
+        home_lon_deg=g.number("home_lon_deg", 8.545594, ge=-180.0, le=180.0),
+        home_alt_m=g.number("home_alt_m", 488.0),
+        leader_system_id=leader_id,
+        params_dir=base / s.string("params_dir", default="params"),
+    )
+
+
+def load_fleet(path: str | Path) -> Fleet:
+    """Read and validate a fleet file."""
+    path = Path(path)
+    return parse_fleet(Table.from_file(path), path.resolve().parent)
