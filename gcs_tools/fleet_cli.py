@@ -46,7 +46,8 @@ def _sim(args: argparse.Namespace) -> int:
     from gcs_tools.inprocess import run_inprocess
     from gcs_tools.metrics import compute_metrics
     from gcs_tools.progress import ProgressBar
-    from gcs_tools.report import build_report, write_json_atomic, write_timeseries
+    from gcs_tools.report import build_report, write_timeseries
+    from heliform.atomic import write_json_atomic
 
     scenario = load_scenario(args.scenario)
     duration = args.duration or scenario.duration_s
