@@ -148,11 +148,24 @@ class FollowerController:
             config.filter_L_array(), self.filter_us * 1e-6, angle_axes=[1.0, 1.0, 1.0], out=row("ref")
         )
         self.set_graph(graph)
+        self.solo = False
+        self._no_nb = np.zeros((0, NEIGHBOUR_FIELDS))
+        self._no_idx = np.zeros(0, dtype=np.int64)
+        self._no_w = np.zeros(0)
+        self._solo_leader = np.zeros(LEADER_FIELDS)
         self.u = buffer(row("u"), (4,))
         self.u[0] = nominal.mass_kg * self.g
         self.theta_d = buffer(row("theta_d"), (3,))
         self.ref = self.filter.out
         self.a_cmd = np.zeros(3)
+
+    def set_solo(self, solo: bool) -> None:
+        """Fly the vehicle's own reference (``leader`` argument of :meth:`step`) with no neighbours.
+
+        Used by the TAKEOFF, HOLD and LAND modes: the formation law with c_i = 1 and the
+        reference as its leader is an NFTSM position controller with its FMNNDO.
+        """
+        self.solo = solo
 
     def set_graph(self, graph: CommGraph) -> None:
         """Use row ``index`` of a (new) graph: in-neighbours, their weights and the leader weight."""
@@ -181,9 +194,10 @@ class FollowerController:
             Own state [p_ned, v_ned, euler, omega_b].
         neighbours : (k, NEIGHBOUR_FIELDS) float, optional
             In-neighbours' shared states, in the order of ``self.neighbours``; required
-            when the outer loop is due.
+            when the outer loop is due (ignored in solo mode).
         leader : (LEADER_FIELDS,) float, optional
-            Leader state; required when the outer loop is due.
+            Leader state; required when the outer loop is due. In solo mode
+            (:meth:`set_solo`): the vehicle's own reference p, v, a and heading.
 
         Returns
         -------
@@ -192,7 +206,7 @@ class FollowerController:
         """
         run_outer, run_filter, run_inner = self.due(t_us)
         if run_outer:
-            if neighbours is None or leader is None:
+            if leader is None or (neighbours is None and not self.solo):
                 raise ValueError("the outer loop is due: neighbour and leader states are required")
             self._outer(t_us * 1e-6, x, neighbours, leader)
         if run_filter:
@@ -205,10 +219,20 @@ class FollowerController:
     def _outer(self, t: float, x, neighbours, leader) -> None:
         delta, delta_dot, delta_ddot = self.slots.sample(t)
         psi_d = float(leader[9])
-        cmd = self.outer.step(
-            x, self.index, delta, delta_dot, delta_ddot, neighbours, self.neighbours, self.nb_w, self.a_i0, leader,
-            psi_d,
-        )
+        if self.solo:  # the reference is this vehicle's own: shift it by the slot the law subtracts
+            ref = self._solo_leader
+            ref[:] = leader
+            ref[0:3] += delta[self.index]
+            ref[3:6] += delta_dot[self.index]
+            ref[6:9] += delta_ddot[self.index]
+            cmd = self.outer.step(
+                x, self.index, delta, delta_dot, delta_ddot, self._no_nb, self._no_idx, self._no_w, 1.0, ref, psi_d
+            )
+        else:
+            cmd = self.outer.step(
+                x, self.index, delta, delta_dot, delta_ddot, neighbours, self.neighbours, self.nb_w, self.a_i0,
+                leader, psi_d,
+            )
         self.u[0] = cmd[0]
         self.theta_d[0], self.theta_d[1], self.theta_d[2] = cmd[1], cmd[2], psi_d
         self.a_cmd[:] = self.outer.u
