@@ -19,7 +19,7 @@ from fcs.control.nftsm import NftsmGains
 from fcs.control.rbf import RbfNetwork
 from heliform.config import ConfigError, Table
 
-__all__ = ["ControllerConfig", "PidGains", "Rates", "Saturation", "load_controller_config", "merge"]
+__all__ = ["ControllerConfig", "PidGains", "Rates", "Saturation", "controller_tree", "load_controller_config", "merge"]
 
 VARIANTS = ("fmnndo", "no-observer", "no-nn", "pid")
 
@@ -201,6 +201,14 @@ def _replace(gains: ObserverGains, **changes: Any) -> ObserverGains:
     from dataclasses import replace
 
     return replace(gains, **changes)
+
+
+def controller_tree(override: Table | None = None) -> dict[str, Any]:
+    """The reference table with ``override`` merged on top, as plain data (no validation)."""
+    reference = Table.from_text(_reference_text(), source="fcs/control/data/reference.toml")
+    if override is None:
+        return dict(reference.data)
+    return merge(dict(reference.data), {k: v for k, v in override.data.items() if k != "variant"})
 
 
 def load_controller_config(

@@ -1,0 +1,116 @@
+"""The ground-station side of a MAVLink node: one UDP socket, streams out, commands in.
+
+Like PX4 and ArduPilot SITL, a node sends its stream from one UDP socket to configured
+endpoints (every vehicle to the shared GCS port 14550, and each to its own API port) and
+answers whoever sends to it on the same socket. Bytes that do not parse are counted and
+dropped; no packet can raise out of :meth:`GcsLink.receive`.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+__all__ = ["GcsLink", "parse_endpoint"]
+
+
+def parse_endpoint(text: str) -> tuple[str, int]:
+    """``"udp:HOST:PORT"`` (or ``"HOST:PORT"``) -> (host, port)."""
+    body = text[4:] if text.startswith("udp:") else text
+    host, _, port = body.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"endpoint {text!r}: expected udp:HOST:PORT")
+    return host, int(port)
+
+
+@dataclass
+class GcsCounters:
+    received: int = 0
+    malformed: int = 0
+    sent: int = 0
+    send_errors: int = 0
+
+
+class GcsLink:
+    """UDP MAVLink endpoint of one node.
+
+    Parameters
+    ----------
+    system_id : int
+        The node's system id (component 1).
+    bind_host : str
+        Local address to bind (port chosen by the OS unless ``bind_port`` is given).
+    endpoints : list of (host, port)
+        Where the stream goes.
+    """
+
+    def __init__(self, system_id: int, bind_host: str, endpoints: list[tuple[str, int]], bind_port: int = 0) -> None:
+        self.system_id = system_id
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((bind_host, bind_port))
+        self.sock.setblocking(False)
+        self.endpoints = list(endpoints)
+        self.peers: dict[tuple[str, int], float] = {}  # who talked to us, and when (wall)
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
+        self.mav.robust_parsing = True
+        self._parsers: dict[tuple[str, int], mavlink.MAVLink] = {}
+        self.counters = GcsCounters()
+        self.last_gcs_heartbeat = 0.0
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        return self.sock.getsockname()
+
+    def send(self, msg, to: tuple[str, int] | None = None) -> None:
+        """Send to one address, or to every endpoint and every peer heard in the last 10 s."""
+        data = msg.pack(self.mav)
+        if to is not None:
+            targets = [to]
+        else:
+            now = time.monotonic()
+            targets = list(dict.fromkeys([*self.endpoints, *(a for a, t in self.peers.items() if now - t < 10.0)]))
+        for address in targets:
+            try:
+                self.sock.sendto(data, address)
+                self.counters.sent += 1
+            except OSError:
+                self.counters.send_errors += 1
+
+    def receive(self) -> list[tuple[object, tuple[str, int]]]:
+        """Every message that arrived, with its sender's address."""
+        out = []
+        while True:
+            try:
+                data, address = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # e.g. ICMP port unreachable reported on a later call
+                continue
+            parser = self._parsers.get(address)
+            if parser is None:
+                if len(self._parsers) > 256:
+                    self._parsers.clear()
+                parser = self._parsers[address] = mavlink.MAVLink(None)
+                parser.robust_parsing = True
+            try:
+                messages = parser.parse_buffer(data) or []
+            except Exception:
+                self.counters.malformed += 1
+                continue
+            for msg in messages:
+                if msg.get_type() == "BAD_DATA":
+                    self.counters.malformed += 1
+                    continue
+                self.counters.received += 1
+                self.peers[address] = time.monotonic()
+                out.append((msg, address))
+        return out
+
+    def close(self) -> None:
+        self.sock.close()

@@ -1,0 +1,292 @@
+"""What every heliform MAVLink node does: plant link, GCS face, telemetry scheduling.
+
+A node (a follower's flight controller, or the virtual leader) is one single-threaded loop:
+
+1. wait (select) for the plant link and the GCS socket;
+2. for every state from the world: run the node's control step on that sample and answer
+   with HIL_ACTUATOR_CONTROLS for the same time (lockstep);
+3. for every GCS message: answer it (COMMAND_ACK for every command, PARAM_VALUE for
+   every parameter request, TIMESYNC, ...);
+4. send the telemetry streams that are due on the link's clock: simulated time while the
+   world is stepping; the wall clock when no state has arrived for half a second, so a
+   ground station still sees the heartbeat of a vehicle whose plant link is down.
+
+The heartbeat comes from this loop, never from a thread that does not know whether the
+controller is healthy (conventions.md section 3).
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import signal
+import sys
+import time
+from typing import TextIO
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from fcs.gcs_link import GcsLink, parse_endpoint
+from fcs.plant_link import PlantLink, PlantSample
+from heliform.airframe import Airframe
+from heliform.fleet import Fleet
+from heliform.geodesy import ned_to_geodetic
+
+__all__ = ["MavlinkNode", "Shutdown"]
+
+MSG = mavlink
+RESULT_TEXT = {0: "accepted", 1: "temporarily rejected", 2: "denied", 3: "unsupported", 4: "failed"}
+
+#: Default stream periods (microseconds of the link clock); MAV_CMD_SET_MESSAGE_INTERVAL changes them.
+DEFAULT_STREAMS_US = {
+    MSG.MAVLINK_MSG_ID_HEARTBEAT: 1_000_000,
+    MSG.MAVLINK_MSG_ID_SYS_STATUS: 1_000_000,
+    MSG.MAVLINK_MSG_ID_ATTITUDE: 100_000,
+    MSG.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 100_000,
+    MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 200_000,
+}
+
+
+class Shutdown(Exception):  # noqa: N818 - a request, not an error
+    """Raised inside the loop by SIGTERM/SIGINT so every exit path runs the same cleanup."""
+
+
+class MavlinkNode:
+    """Base class of the vehicle and leader services.
+
+    Parameters
+    ----------
+    fleet : Fleet
+        The fleet file.
+    system_id : int
+        This node's MAVLink system id.
+    airframe : Airframe
+        Actuator scaling on the plant link.
+    log : file, optional
+        Event log (default stderr); flushed on every line.
+    """
+
+    mav_type = MSG.MAV_TYPE_HELICOPTER
+
+    def __init__(self, fleet: Fleet, system_id: int, airframe: Airframe, log: TextIO | None = None) -> None:
+        self.fleet = fleet
+        self.system_id = system_id
+        self.log_stream = log or sys.stderr
+        self.plant = PlantLink(fleet.world_host, fleet.plant_port(system_id), fleet.transport, system_id, airframe)
+        endpoints = [parse_endpoint(e) for e in fleet.gcs_endpoints]
+        endpoints.append(("127.0.0.1", fleet.api_base_port + system_id))
+        self.gcs = GcsLink(system_id, fleet.gcs_bind_host, endpoints)
+        self.streams_us = dict(DEFAULT_STREAMS_US)
+        self.next_due_us: dict[int, int] = {}
+        self.clock_us = 0  # the link clock
+        self._clock_wall = time.monotonic()
+        self._wall_base_us = 0
+        self.started_wall = time.monotonic()
+        self.errors: dict[str, int] = {"commands_refused": 0, "commands_unsupported": 0, "not_for_us": 0}
+        self.overruns = 0
+        self.load_permille = 0
+        self.running = True
+
+    # -- logging ---------------------------------------------------------------------------
+    def log(self, text: str) -> None:
+        self.log_stream.write(f"[{self.clock_us / 1e6:10.3f} s] sys {self.system_id}: {text}\n")
+        self.log_stream.flush()
+
+    def statustext(self, text: str, severity: int = MSG.MAV_SEVERITY_INFO) -> None:
+        """Send a STATUSTEXT to the ground (and log it)."""
+        self.log(text)
+        self.gcs.send(MSG.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50]))
+
+    # -- hooks for subclasses --------------------------------------------------------------
+    def on_sample(self, sample: PlantSample) -> tuple[list[float], bool]:  # pragma: no cover - interface
+        """Control step on one state; return (inputs [T_M, T_T, a, b], armed)."""
+        raise NotImplementedError
+
+    def heartbeat_modes(self) -> tuple[int, int, int]:  # pragma: no cover - interface
+        """(base_mode, custom_mode, system_status)."""
+        raise NotImplementedError
+
+    def telemetry(self, msg_id: int, time_boot_ms: int):  # pragma: no cover - interface
+        """The message for stream ``msg_id`` now, or None."""
+        return None
+
+    def on_command(self, command: int, params: list[float], msg) -> tuple[int, str]:
+        """Handle a COMMAND_LONG/INT not handled here; return (MAV_RESULT, reason)."""
+        return MSG.MAV_RESULT_UNSUPPORTED, f"command {command} is not supported"
+
+    def on_message(self, msg, address) -> None:
+        """Any other GCS message."""
+
+    def on_tick(self) -> None:
+        """Called once per loop iteration (after samples and messages)."""
+
+    # -- the loop --------------------------------------------------------------------------
+    def run(self, duration_s: float | None = None, connect_timeout_s: float = 60.0) -> int:
+        """Serve until shut down (SIGTERM/SIGINT), the plant link ends, or ``duration_s`` of link time."""
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._signal)
+        try:
+            self.log(f"plant link: connecting to {self.plant.transport}://{self.plant.address[0]}:{self.plant.address[1]}")
+            if not self.plant.connect(connect_timeout_s):
+                self.statustext("plant link: world not reachable", MSG.MAV_SEVERITY_CRITICAL)
+            else:
+                self.log("plant link up")
+            while self.running:
+                self._iterate()
+                if duration_s is not None and self.clock_us >= duration_s * 1e6:
+                    break
+            return 0
+        except Shutdown:
+            self.log("shutdown requested")
+            return 0
+        finally:
+            self.close()
+
+    def _signal(self, signum, frame) -> None:
+        raise Shutdown()
+
+    def _iterate(self) -> None:
+        sockets = [self.gcs.sock]
+        if self.plant.sock is not None:
+            sockets.append(self.plant.sock)
+        readable, _, _ = select.select(sockets, [], [], 0.02)
+        if self.plant.sock is not None and self.plant.sock in readable:
+            for sample in self.plant.receive():
+                self._sample(sample)
+            if self.plant.sock is None:
+                self.statustext("plant link lost", MSG.MAV_SEVERITY_CRITICAL)
+        elif self.plant.sock is None and self.running and self.plant.connect(0.0):
+            self.log("plant link up")
+        if self.gcs.sock in readable:
+            for msg, address in self.gcs.receive():
+                self._gcs_message(msg, address)
+        self._advance_wall_clock()
+        self.on_tick()
+        self._send_due_telemetry()
+
+    def _sample(self, sample: PlantSample) -> None:
+        start = time.perf_counter()
+        self.clock_us = sample.t_us
+        self._clock_wall = time.monotonic()
+        u, armed = self.on_sample(sample)
+        self.plant.send_controls(sample.t_us, u, armed)
+        spent = time.perf_counter() - start
+        self.load_permille = int(min(1000, 1000 * spent / 1e-3))
+        if spent > 1e-3:
+            self.overruns += 1
+        self._send_due_telemetry()
+
+    def _advance_wall_clock(self) -> None:
+        """With no state for 0.5 s, let the link clock follow the wall clock (heartbeats go on)."""
+        now = time.monotonic()
+        if now - self._clock_wall > 0.5:
+            self.clock_us += int((now - self._clock_wall) * 1e6)
+            self._clock_wall = now
+
+    def _send_due_telemetry(self) -> None:
+        t = self.clock_us
+        boot_ms = t // 1000
+        for msg_id, period in self.streams_us.items():
+            if period <= 0:
+                continue
+            due = self.next_due_us.get(msg_id, 0)
+            if t < due:
+                continue
+            self.next_due_us[msg_id] = (t // period + 1) * period
+            msg = self._heartbeat() if msg_id == MSG.MAVLINK_MSG_ID_HEARTBEAT else self.telemetry(msg_id, boot_ms)
+            if msg is not None:
+                self.gcs.send(msg)
+
+    def _heartbeat(self):
+        base_mode, custom_mode, status = self.heartbeat_modes()
+        return MSG.MAVLink_heartbeat_message(
+            self.mav_type, MSG.MAV_AUTOPILOT_GENERIC, base_mode, custom_mode, status, 3
+        )
+
+    def global_position(self, time_boot_ms: int, p_ned, v_ned, heading_rad: float):
+        """GLOBAL_POSITION_INT of a local state, around the fleet's home (flat earth)."""
+        f = self.fleet
+        lat, lon, alt = ned_to_geodetic(p_ned, f.home_lat_deg, f.home_lon_deg, f.home_alt_m)
+        heading = round(math.degrees(heading_rad) % 360.0 * 100) % 36000
+        return MSG.MAVLink_global_position_int_message(
+            time_boot_ms, round(lat * 1e7), round(lon * 1e7), round(alt * 1000), round(-p_ned[2] * 1000),
+            *(round(v * 100) for v in v_ned), heading,
+        )
+
+    # -- GCS messages ----------------------------------------------------------------------
+    def _gcs_message(self, msg, address) -> None:
+        kind = msg.get_type()
+        try:
+            if kind in ("COMMAND_LONG", "COMMAND_INT"):
+                self._command(msg, address)
+            elif kind == "HEARTBEAT":
+                self.gcs.last_gcs_heartbeat = time.monotonic()
+            elif kind == "TIMESYNC":
+                if msg.tc1 == 0:
+                    now_ns = int(self.clock_us * 1000)
+                    self.gcs.send(MSG.MAVLink_timesync_message(now_ns, msg.ts1), to=address)
+            else:
+                self.on_message(msg, address)
+        except Exception as exc:  # a message must never take the node down
+            self.errors["handler_errors"] = self.errors.get("handler_errors", 0) + 1
+            self.log(f"error handling {kind}: {exc!r}")
+
+    def _command(self, msg, address) -> None:
+        if msg.target_system not in (0, self.system_id):
+            self.errors["not_for_us"] += 1
+            return
+        if msg.get_type() == "COMMAND_LONG":
+            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+        else:
+            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z]
+        command = msg.command
+        if command == MSG.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result, reason = self._set_interval(params)
+        elif command == MSG.MAV_CMD_REQUEST_MESSAGE:
+            result, reason = self._request_message(params)
+        else:
+            result, reason = self.on_command(command, params, msg)
+        ack = MSG.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        self.gcs.send(ack, to=address)
+        if result != MSG.MAV_RESULT_ACCEPTED:
+            key = "commands_unsupported" if result == MSG.MAV_RESULT_UNSUPPORTED else "commands_refused"
+            self.errors[key] += 1
+            self.statustext(reason or f"command {command} {RESULT_TEXT.get(result, result)}", MSG.MAV_SEVERITY_WARNING)
+
+    def _set_interval(self, params: list[float]) -> tuple[int, str]:
+        msg_id, interval = params[0], params[1]
+        if not (math.isfinite(msg_id) and math.isfinite(interval)) or msg_id != int(msg_id):
+            return MSG.MAV_RESULT_DENIED, "set message interval: invalid message id or interval"
+        msg_id = int(msg_id)
+        if msg_id not in DEFAULT_STREAMS_US:
+            return MSG.MAV_RESULT_DENIED, f"set message interval: message {msg_id} is not streamed"
+        if interval == -1:
+            self.streams_us[msg_id] = 0
+        elif interval == 0:
+            self.streams_us[msg_id] = DEFAULT_STREAMS_US[msg_id]
+        elif interval < 1000 or interval > 60_000_000:
+            return MSG.MAV_RESULT_DENIED, f"set message interval: {interval:g} us outside [1000, 6e7]"
+        else:
+            self.streams_us[msg_id] = int(interval)
+        self.next_due_us[msg_id] = self.clock_us
+        return MSG.MAV_RESULT_ACCEPTED, ""
+
+    def _request_message(self, params: list[float]) -> tuple[int, str]:
+        msg_id = params[0]
+        if not math.isfinite(msg_id) or msg_id != int(msg_id):
+            return MSG.MAV_RESULT_DENIED, "request message: invalid message id"
+        msg_id = int(msg_id)
+        if msg_id == MSG.MAVLINK_MSG_ID_HEARTBEAT:
+            msg = self._heartbeat()
+        else:
+            msg = self.telemetry(msg_id, self.clock_us // 1000)
+        if msg is None:
+            return MSG.MAV_RESULT_DENIED, f"request message: {msg_id} not available"
+        self.gcs.send(msg)
+        return MSG.MAV_RESULT_ACCEPTED, ""
+
+    def close(self) -> None:
+        self.running = False
+        self.plant.close()
+        self.gcs.close()
+        self.log_stream.flush()

@@ -1,0 +1,292 @@
+"""heli-fcs for one follower: the Part 2 controller behind the MAVLink face a GCS expects.
+
+Per state from the world (lockstep: simulated time; real time: the wall clock):
+
+1. automatic mode transitions (takeoff complete, landed);
+2. at every outer-loop tick, publish the own state (p, v at this tick, commanded
+   acceleration of the previous outer sample) over Zenoh; in FORMATION then wait, bounded,
+   for the in-neighbours' and the leader's states of the *same* tick (lockstep rule, so a
+   run is reproducible bit for bit);
+3. run :class:`fcs.control.vehicle.FollowerController` unchanged: on the fleet's graph in
+   FORMATION, on the vehicle's own reference in TAKEOFF, HOLD and LAND;
+4. answer with the inputs (zeros while disarmed).
+
+Parameters (``fcs.params``) cover every gain and rate; commands follow conventions.md
+section 3 (one COMMAND_ACK each; refusals carry a STATUSTEXT saying why).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TextIO
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from fcs.control.gains import controller_tree
+from fcs.control.graph import CommGraph
+from fcs.control.offsets import FormationSlots, Reshape
+from fcs.control.vehicle import LEADER_FIELDS, FollowerController
+from fcs.modes import Mode, ModeMachine, RefusedError
+from fcs.neighbours import NeighbourLink
+from fcs.node import MavlinkNode
+from fcs.params import ParamError, ParamStore
+from fcs.plant_link import PlantSample
+from heliform.fleet import Fleet
+
+__all__ = ["VehicleService"]
+
+MSG = mavlink
+STATUS_ARMED, STATUS_FORMATION, STATUS_HOLDING = 1, 2, 4
+
+
+class VehicleService(MavlinkNode):
+    """The flight controller of follower ``system_id`` (1..n).
+
+    Parameters
+    ----------
+    fleet : Fleet
+        The fleet file.
+    system_id : int
+        MAVLink system id = follower index + 1.
+    autostart : str, optional
+        ``"formation"``: armed and in FORMATION from the first sample (scenario runs, whose
+        initial state is airborne).
+    log : file, optional
+        Event log.
+    """
+
+    def __init__(self, fleet: Fleet, system_id: int, autostart: str | None = None, log: TextIO | None = None) -> None:
+        scenario = fleet.scenario
+        if not 1 <= system_id <= scenario.n:
+            raise ValueError(f"--id {system_id}: the fleet has followers 1..{scenario.n}")
+        super().__init__(fleet, system_id, scenario.nominal, log)
+        self.index = system_id - 1
+        self.nominal = scenario.nominal
+        override = scenario.table("controller") if "controller" in scenario.root else None
+        self.params = ParamStore(controller_tree(override), fleet.params_dir / f"vehicle_{system_id}.json")
+        self.graph = CommGraph(scenario.adjacency, scenario.leader_links)
+        self.slots = FormationSlots(
+            scenario.slots_ned_m, [Reshape(r.start_s, r.duration_s, r.slots_ned_m) for r in scenario.reshapes]
+        )
+        self.modes = ModeMachine(formation_ready=self._formation_ready)
+        self.controller = self._new_controller()
+        self.neighbour_ids = [int(j) + 1 for j in self.graph.in_neighbours(self.index)]
+        self.uses_leader = bool(self.graph.leader[self.index] > 0)
+        self.link = NeighbourLink(system_id, fleet)
+        self.link.subscribe(self.neighbour_ids, self.uses_leader)
+        self.x = np.zeros(12)
+        self.u = np.zeros(4)
+        self.ref = np.zeros(LEADER_FIELDS)
+        self.heading_hold = 0.0
+        self.setpoint: np.ndarray | None = None
+        self.neighbour_waits_failed = 0
+        if autostart == "formation":
+            self.modes.force_formation()
+            self.log("autostart: armed, in FORMATION")
+        elif autostart is not None:
+            raise ValueError(f"autostart {autostart!r}: only 'formation'")
+
+    # -- controller ------------------------------------------------------------------------
+    def _new_controller(self) -> FollowerController:
+        """A fresh controller with the current parameters (observers start from the next sample)."""
+        return FollowerController(self.params.config, self.nominal, self.index, self.graph, self.slots)
+
+    def _formation_ready(self) -> tuple[bool, str]:
+        if not self.plant.up:
+            return False, "plant link down"
+        return True, ""
+
+    def _start_solo(self) -> None:
+        if not self.controller.solo:
+            self.controller.set_solo(True)
+
+    # -- per sample ------------------------------------------------------------------------
+    def on_sample(self, sample: PlantSample) -> tuple[np.ndarray, bool]:
+        t_us, x = sample.t_us, sample.x
+        self.x = x
+        t = t_us * 1e-6
+        message = self.modes.update(t, x[0:3], x[3:6])
+        if message:
+            self.statustext(message)
+        controller = self.controller
+        outer_due = controller.outer_due(t_us)
+        if outer_due:
+            shared = np.concatenate([x[0:6], controller.a_cmd])
+            self.link.publish(t_us, shared, self._status_bits())
+        mode = self.modes.mode
+        if mode == Mode.FORMATION:
+            controller.solo = False
+            neighbours = leader = None
+            if outer_due:
+                timeout = self.params.service("neighbour_timeout_s")
+                if self.link.wait_for(t_us, timeout):
+                    neighbours = self.link.neighbour_array(self.neighbour_ids)
+                    leader = self.link.leader_array() if self.uses_leader else np.zeros(LEADER_FIELDS)
+                else:
+                    self.neighbour_waits_failed += 1
+                    missing = ", ".join(str(m) for m in self.link.missing())
+                    self._hold_here(t, x, f"neighbour states missing at t={t:.3f} s ({missing}): holding")
+            if self.modes.mode == Mode.FORMATION:
+                self.u = controller.step(t_us, x, neighbours, leader)
+                return self.u, True
+        if self.modes.solo:
+            self._start_solo()
+            p, v, a = self.modes.reference(t)
+            self.ref[0:3], self.ref[3:6], self.ref[6:9], self.ref[9] = p, v, a, self.heading_hold
+            self.u = controller.step(t_us, x, None, self.ref)
+            return self.u, True
+        self.u = np.zeros(4)
+        return self.u, self.modes.armed
+
+    def _status_bits(self) -> int:
+        bits = STATUS_ARMED if self.modes.armed else 0
+        if self.modes.mode == Mode.FORMATION:
+            bits |= STATUS_FORMATION
+        if self.modes.mode == Mode.HOLD:
+            bits |= STATUS_HOLDING
+        return bits
+
+    def _hold_here(self, t: float, x: np.ndarray, why: str) -> None:
+        self.controller.set_solo(True)
+        self.modes.hold(t, x[0:3])
+        self.heading_hold = float(x[8])
+        self.statustext(why, MSG.MAV_SEVERITY_WARNING)
+
+    # -- commands --------------------------------------------------------------------------
+    def on_command(self, command: int, params: list[float], msg) -> tuple[int, str]:
+        t = self.clock_us * 1e-6
+        altitude = -float(self.x[2])
+        try:
+            if command == MSG.MAV_CMD_COMPONENT_ARM_DISARM:
+                if params[0] == 1.0:
+                    self.modes.arm(self.plant.up)
+                    self.controller = self._new_controller()
+                elif params[0] == 0.0:
+                    self.modes.disarm(altitude, force=params[1] == 21196.0)
+                else:
+                    return MSG.MAV_RESULT_DENIED, f"arm/disarm: param1 must be 0 or 1, got {params[0]}"
+            elif command == MSG.MAV_CMD_NAV_TAKEOFF:
+                target = params[6] if math.isfinite(params[6]) and params[6] != 0.0 else None
+                if target is None and not math.isnan(params[6]):
+                    target = self.params.service("takeoff_alt_m")
+                if target is None:
+                    return MSG.MAV_RESULT_DENIED, "takeoff refused: altitude is NaN"
+                if self.modes.mode == Mode.ARMED:
+                    self.controller = self._new_controller()
+                self.modes.takeoff(t, self.x[0:3], float(target), self.params.service("takeoff_speed_mps"))
+                self.heading_hold = float(self.x[8])
+            elif command == MSG.MAV_CMD_NAV_LAND:
+                self.modes.land(t, self.x[0:3], self.params.service("land_speed_mps"))
+                self.heading_hold = float(self.x[8])
+            elif command == MSG.MAV_CMD_DO_SET_MODE:
+                return self._set_mode(params, t)
+            else:
+                return MSG.MAV_RESULT_UNSUPPORTED, f"command {command} is not supported"
+        except RefusedError as refusal:
+            return MSG.MAV_RESULT_DENIED, str(refusal)
+        return MSG.MAV_RESULT_ACCEPTED, ""
+
+    def _set_mode(self, params: list[float], t: float) -> tuple[int, str]:
+        custom = params[1]
+        if not math.isfinite(custom) or custom != int(custom) or int(custom) not in Mode._value2member_map_:
+            return MSG.MAV_RESULT_DENIED, f"set mode: unknown custom mode {custom}"
+        mode = Mode(int(custom))
+        if mode == Mode.HOLD:
+            self.modes.hold(t, self.x[0:3])
+            self.heading_hold = float(self.x[8])
+        elif mode == Mode.FORMATION:
+            self.modes.formation()
+        elif mode == Mode.LAND:
+            self.modes.land(t, self.x[0:3], self.params.service("land_speed_mps"))
+        else:
+            return MSG.MAV_RESULT_DENIED, f"set mode {mode.name}: use arm/disarm or takeoff"
+        return MSG.MAV_RESULT_ACCEPTED, ""
+
+    # -- other GCS messages ----------------------------------------------------------------
+    def on_message(self, msg, address) -> None:
+        kind = msg.get_type()
+        if kind == "PARAM_REQUEST_LIST" and msg.target_system in (0, self.system_id):
+            for name in self.params.names():
+                self._param_value(name, address)
+        elif kind == "PARAM_REQUEST_READ" and msg.target_system in (0, self.system_id):
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+            names = self.params.names()
+            if msg.param_index >= 0:
+                if msg.param_index < len(names):
+                    self._param_value(names[msg.param_index], address)
+                else:
+                    self.statustext(f"param read: index {msg.param_index} out of range", MSG.MAV_SEVERITY_WARNING)
+            elif name.rstrip("\x00") in names:
+                self._param_value(name.rstrip("\x00"), address)
+            else:
+                self.statustext(f"param read: unknown parameter {name!r}", MSG.MAV_SEVERITY_WARNING)
+        elif kind == "PARAM_SET" and msg.target_system in (0, self.system_id):
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+            name = name.rstrip("\x00")
+            try:
+                self.params.set(name, float(msg.param_value), self.modes.armed)
+                self.controller = self._new_controller() if not self.modes.armed else self.controller
+                self.log(f"param {name} = {self.params.value(name):g}")
+            except ParamError as exc:
+                self.statustext(f"param refused: {exc}"[:50], MSG.MAV_SEVERITY_WARNING)
+                self.log(f"param refused: {exc}")
+            if name in self.params.names():
+                self._param_value(name, address)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED" and msg.target_system in (0, self.system_id):
+            target = np.array([msg.x, msg.y, msg.z], dtype=float)
+            if msg.coordinate_frame != MSG.MAV_FRAME_LOCAL_NED or (msg.type_mask & 0b111):
+                self.statustext("setpoint refused: only LOCAL_NED positions", MSG.MAV_SEVERITY_WARNING)
+                return
+            try:
+                self.modes.hold(self.clock_us * 1e-6, self.x[0:3], target, self.params.service("takeoff_speed_mps"))
+            except RefusedError as refusal:
+                self.statustext(str(refusal), MSG.MAV_SEVERITY_WARNING)
+                return
+            self.setpoint = target
+            self.heading_hold = float(self.x[8])
+            self.gcs.send(MSG.MAVLink_position_target_local_ned_message(
+                self.clock_us // 1000, MSG.MAV_FRAME_LOCAL_NED, msg.type_mask, *target, 0, 0, 0, 0, 0, 0, 0, 0))
+
+    def _param_value(self, name: str, address) -> None:
+        names = self.params.names()
+        value = MSG.MAVLink_param_value_message(
+            name.encode(), self.params.value(name), MSG.MAV_PARAM_TYPE_REAL32, len(names), names.index(name)
+        )
+        self.gcs.send(value, to=address)
+
+    # -- telemetry -------------------------------------------------------------------------
+    def heartbeat_modes(self) -> tuple[int, int, int]:
+        base = MSG.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.modes.armed:
+            base |= MSG.MAV_MODE_FLAG_SAFETY_ARMED
+        status = MSG.MAV_STATE_ACTIVE if self.modes.armed else MSG.MAV_STATE_STANDBY
+        if not self.plant.up:
+            status = MSG.MAV_STATE_CRITICAL if self.modes.armed else MSG.MAV_STATE_UNINIT
+        return base, int(self.modes.mode), status
+
+    def telemetry(self, msg_id: int, time_boot_ms: int):
+        x = self.x
+        if msg_id == MSG.MAVLINK_MSG_ID_ATTITUDE:
+            return MSG.MAVLink_attitude_message(time_boot_ms, *x[6:9], *x[9:12])
+        if msg_id == MSG.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return MSG.MAVLink_local_position_ned_message(time_boot_ms, *x[0:6])
+        if msg_id == MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            return self.global_position(time_boot_ms, x[0:3], x[3:6], x[8])
+        if msg_id == MSG.MAVLINK_MSG_ID_SYS_STATUS:
+            errors = self.plant.counters.malformed + self.gcs.counters.malformed
+            sensors = MSG.MAV_SYS_STATUS_SENSOR_3D_GYRO | MSG.MAV_SYS_STATUS_SENSOR_GPS
+            health = sensors if self.plant.up else 0
+            return MSG.MAVLink_sys_status_message(
+                sensors, sensors, health, self.load_permille, 0, -1, -1, 0, min(errors, 65535),
+                min(self.overruns, 65535), min(self.neighbour_waits_failed, 65535),
+                min(self.link.counters().rejected_total, 65535), min(self.errors["commands_refused"], 65535))
+        return None
+
+    def close(self) -> None:
+        try:
+            self.link.close()
+        finally:
+            super().close()
+
+

@@ -1,0 +1,102 @@
+"""Flight modes: what a pilot may ask when, and the references each mode flies."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fcs.modes import Mode, ModeMachine, RefusedError, SmoothMove
+
+GROUND = np.zeros(3)
+
+
+def flying(t: float = 0.0) -> ModeMachine:
+    m = ModeMachine()
+    m.arm(plant_link_up=True)
+    m.takeoff(t, GROUND, 10.0, 1.0)
+    return m
+
+
+def test_arming_with_the_plant_link_down_is_refused_and_the_vehicle_stays_disarmed() -> None:
+    m = ModeMachine()
+    with pytest.raises(RefusedError, match="plant link down"):
+        m.arm(plant_link_up=False)
+    assert m.mode == Mode.STANDBY and not m.armed
+
+
+@pytest.mark.parametrize("altitude", [-5.0, 0.0, math.nan, math.inf, 1000.0])
+def test_takeoff_to_a_bad_altitude_is_refused(altitude: float) -> None:
+    m = ModeMachine()
+    m.arm(True)
+    with pytest.raises(RefusedError, match="takeoff refused"):
+        m.takeoff(0.0, GROUND, altitude, 1.0)
+    assert m.mode == Mode.ARMED
+
+
+def test_takeoff_climbs_smoothly_to_the_altitude_then_holds() -> None:
+    m = flying()
+    p, v, a = m.reference(0.0)
+    assert np.allclose(p, GROUND) and np.allclose(v, 0) and np.allclose(a, 0)
+    duration = m.move.duration
+    assert duration == pytest.approx(1.875 * 10.0 / 1.0)
+    p, v, _ = m.reference(duration / 2)
+    assert p[2] == pytest.approx(-5.0) and v[2] == pytest.approx(-1.0)  # peak climb = the takeoff speed
+    assert m.update(duration + 0.01, np.array([0, 0, -10.0]), np.zeros(3)) is not None
+    assert m.mode == Mode.HOLD
+
+
+def test_formation_and_hold_need_a_flying_vehicle() -> None:
+    m = ModeMachine()
+    m.arm(True)
+    with pytest.raises(RefusedError, match="take off first"):
+        m.formation()
+    with pytest.raises(RefusedError, match="take off first"):
+        m.hold(0.0, GROUND)
+
+
+def test_formation_is_refused_when_not_ready_with_the_reason() -> None:
+    m = ModeMachine(formation_ready=lambda: (False, "no valid graph"))
+    m.arm(True)
+    m.takeoff(0.0, GROUND, 5.0, 1.0)
+    with pytest.raises(RefusedError, match="no valid graph"):
+        m.formation()
+    assert m.mode == Mode.TAKEOFF
+
+
+def test_disarm_in_the_air_is_refused_unless_forced() -> None:
+    m = flying()
+    with pytest.raises(RefusedError, match="airborne"):
+        m.disarm(altitude_m=8.0)
+    m.disarm(altitude_m=8.0, force=True)
+    assert m.mode == Mode.STANDBY
+
+
+def test_land_descends_and_disarms_one_second_after_touchdown() -> None:
+    m = flying()
+    m.land(20.0, np.array([1.0, 2.0, -10.0]), 0.7)
+    assert m.mode == Mode.LAND
+    assert m.update(40.0, np.array([1.0, 2.0, -0.01]), np.zeros(3)) is None
+    assert m.update(40.5, np.array([1.0, 2.0, -0.01]), np.zeros(3)) is None
+    assert m.update(41.0, np.array([1.0, 2.0, -0.01]), np.zeros(3)) == "landed: disarmed"
+    assert m.mode == Mode.STANDBY
+
+
+def test_repeated_commands_are_harmless() -> None:
+    m = flying()
+    move = m.move
+    m.takeoff(0.5, GROUND, 10.0, 1.0)
+    assert m.move is move
+    m.arm(True)
+    assert m.mode == Mode.TAKEOFF
+
+
+def test_smooth_move_is_rest_to_rest() -> None:
+    move = SmoothMove(np.zeros(3), np.array([3.0, 4.0, 0.0]), 1.0, 2.0)
+    p0, v0, _ = move.sample(1.0)
+    p1, v1, a1 = move.sample(1.0 + move.duration)
+    assert np.allclose(p0, 0) and np.allclose(v0, 0)
+    assert np.allclose(p1, [3, 4, 0]) and np.allclose(v1, 0) and np.allclose(a1, 0)
+    speeds = [np.linalg.norm(move.sample(1.0 + f * move.duration)[1]) for f in np.linspace(0, 1, 101)]
+    assert max(speeds) == pytest.approx(2.0, rel=1e-3)
