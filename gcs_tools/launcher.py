@@ -8,6 +8,7 @@ SIGTERM, then SIGKILL after a grace period. Each process's output goes to
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -89,10 +90,8 @@ class FleetProcesses:
     def stop(self, record: ProcessRecord, grace_s: float = 5.0) -> None:
         if record.process.poll() is None:
             record.stopped_by_launcher = True
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 os.killpg(record.process.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
             try:
                 record.process.wait(grace_s)
             except subprocess.TimeoutExpired:
