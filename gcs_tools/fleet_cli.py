@@ -37,8 +37,18 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--seed", type=int, help="seed of the stochastic disturbances (default: the scenario's)")
     sim.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
-    for name in ("up", "demo", "compose"):
-        sub.add_parser(name, help="(not built yet: issues 4 and 7)")
+    up = sub.add_parser("up", help="start a SITL fleet as separate processes (router, world, leader, heli-fcs)")
+    up.add_argument("--scenario", help="fly this scenario (shipped name or TOML file)")
+    up.add_argument("--fleet", type=Path, help="use this fleet file instead of generating one")
+    up.add_argument("--out", type=Path, default=Path("runs/up"), help="run directory")
+    up.add_argument("--vehicles", type=int, help="number of followers (must match the scenario)")
+    up.add_argument("--duration", type=_positive, help="simulated seconds (default: the scenario's)")
+    up.add_argument("--speed", default="max", help="lockstep pacing: X times real time, or max (default)")
+    up.add_argument("--realtime", action="store_true", help="paced by the wall clock, never waiting")
+    up.add_argument("--seed", type=int)
+    up.add_argument("--port-offset", type=int, default=0, help="shift every standard port by this much")
+    for name in ("demo", "compose"):
+        sub.add_parser(name, help="(not built yet: issue 7)")
     return parser
 
 
@@ -80,19 +90,58 @@ def _sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _up(args: argparse.Namespace) -> int:
+    from gcs_tools.fleet_up import prepare_fleet_file, run_fleet
+    from gcs_tools.progress import ProgressBar
+    from heliform.fleet import load_fleet
+
+    out: Path = args.out
+    if args.fleet is not None:
+        fleet_path = args.fleet
+    else:
+        if args.scenario is None:
+            print("heli-fleet up: an idle fleet (no --scenario) is not built yet; give --scenario", file=sys.stderr)
+            return 2
+        scenario = args.scenario
+        if scenario.endswith(".toml"):
+            scenario = str(Path(scenario).resolve())
+        speed = 0.0 if args.speed == "max" else _positive(args.speed)
+        fleet_path = prepare_fleet_file(out, scenario, "realtime" if args.realtime else "lockstep", speed,
+                                        args.seed, args.port_offset)
+    fleet = load_fleet(fleet_path)
+    if args.vehicles is not None and args.vehicles != fleet.n:
+        print(f"heli-fleet up: scenario {fleet.scenario.name!r} has {fleet.n} followers, not {args.vehicles}",
+              file=sys.stderr)
+        return 2
+    duration = args.duration or fleet.scenario.duration_s
+    bar = ProgressBar(f"{fleet.scenario.name}/{fleet.clock}", duration)
+    report = run_fleet(fleet_path, out, duration, progress=bar)
+    m = report.get("metrics", {})
+    print(f"{report['scenario']} / {report['mode']}: {report['vehicles']} followers, ended by {report['ended_by']}, "
+          f"real-time factor {report.get('real_time_factor')}")
+    if m:
+        print(f"  max formation error after 15 s: {m.get('formation_error_max_after_15s_m')}, "
+              f"time to 0.1 m: {m.get('time_to_0p1m_s')}")
+    print(f"  report: {out / 'report.json'}")
+    return 0 if report["ended_by"] == "duration" else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``heli-fleet``."""
     args = _parser().parse_args(argv)
     try:
         if args.command == "sim":
             return _sim(args)
+        if args.command == "up":
+            return _up(args)
     except ConfigError as exc:
         print(f"heli-fleet: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("heli-fleet: interrupted", file=sys.stderr)
         return 130
-    print(f"heli-fleet {args.command}: not built yet (issues 4 and 7); use `heli-fleet sim`", file=sys.stderr)
+    print(f"heli-fleet {args.command}: not built yet (issue 7); use `heli-fleet sim` or `heli-fleet up`",
+          file=sys.stderr)
     return 2
 
 

@@ -129,13 +129,14 @@ def compute_metrics(rec: Recording, observers: bool = True) -> dict:
         "time_to_0p02m_s": settle_time(t, e_max, 0.02),
     }
     ti = t[rec.inner_k]
-    att = np.abs(wrap_pi_array(rec.x[rec.inner_k, :, 6:9] - rec.theta_ref))
     to = t[rec.outer_k]
-    att_cmd = np.abs(wrap_pi_array(rec.x[rec.outer_k, :, 6:9] - rec.theta_d))
-    metrics["attitude_error_max_after_15s_rad"] = float(att[ti > 15.0].max()) if (ti > 15.0).any() else None
-    metrics["attitude_command_error_max_after_15s_rad"] = (
-        float(att_cmd[to > 15.0].max()) if (to > 15.0).any() else None
-    )
+    metrics["attitude_error_max_after_15s_rad"] = None
+    metrics["attitude_command_error_max_after_15s_rad"] = None
+    if rec.theta_ref is not None and (ti > 15.0).any():  # the controllers' commands were recorded
+        att = np.abs(wrap_pi_array(rec.x[rec.inner_k, :, 6:9] - rec.theta_ref))
+        att_cmd = np.abs(wrap_pi_array(rec.x[rec.outer_k, :, 6:9] - rec.theta_d))
+        metrics["attitude_error_max_after_15s_rad"] = float(att[ti > 15.0].max())
+        metrics["attitude_command_error_max_after_15s_rad"] = float(att_cmd[to > 15.0].max())
     if observers:
         o_rms, o_peak = _estimation(to, rec.outer_d_hat, outer_true_disturbance(rec), rec.outer_period_s)
         i_rms, i_peak = _estimation(ti, rec.inner_d_hat, inner_true_disturbance(rec), rec.inner_period_s)
