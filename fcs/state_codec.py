@@ -34,14 +34,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fcs.control.vehicle import LEADER_FIELDS, NEIGHBOUR_FIELDS
-
 __all__ = [
     "HEADER",
     "KIND_LEADER",
     "KIND_VEHICLE",
+    "LEADER_FIELDS",
     "LEADER_SIZE",
     "MAGIC",
+    "NEIGHBOUR_FIELDS",
     "REASONS",
     "STATUS_ARMED",
     "STATUS_HOLDING",
@@ -54,6 +54,14 @@ __all__ = [
     "encode_leader",
     "encode_vehicle",
 ]
+
+#: Fields of a vehicle sample in version 1 (= ``fcs.control.vehicle.NEIGHBOUR_FIELDS``). The wire
+#: layout is fixed by the version, not imported from the controller: if the controller's count
+#: ever changes, ``tests/test_state_codec.py`` fails until the version is bumped. (Not importing
+#: the controller also keeps this module, the router and the tools light: no numba, no scipy.)
+NEIGHBOUR_FIELDS = 9
+#: Fields of a leader sample in version 1 (= ``fcs.control.vehicle.LEADER_FIELDS``).
+LEADER_FIELDS = 10
 
 MAGIC = b"HF"
 VERSION = 1

@@ -14,7 +14,9 @@ from fcs.state_codec import (
     HEADER,
     KIND_LEADER,
     KIND_VEHICLE,
+    LEADER_FIELDS,
     LEADER_SIZE,
+    NEIGHBOUR_FIELDS,
     REASONS,
     STATUS_ARMED,
     STATUS_HOLDING,
@@ -34,6 +36,12 @@ def reason_of(payload: bytes, key_sender: int | None = None, kind: int | None = 
     with pytest.raises(DecodeError) as info:
         decode(payload, key_sender, kind)
     return info.value.reason
+
+
+def test_the_wire_field_counts_are_the_controllers_9_and_10():
+    from fcs.control import vehicle
+
+    assert (NEIGHBOUR_FIELDS, LEADER_FIELDS) == (vehicle.NEIGHBOUR_FIELDS, vehicle.LEADER_FIELDS) == (9, 10)
 
 
 def test_a_vehicle_sample_is_92_bytes_and_a_leader_sample_100():
