@@ -1,0 +1,729 @@
+"""The neighbour-state layer over Eclipse Zenoh: share your state, get your neighbours' states.
+
+One :class:`NeighbourLink` per process (a follower or the leader). It opens one Zenoh session
+(client mode by default, connecting to the fleet's routers, scouting off) and uses three kinds
+of key under the fleet prefix ``heliform/<fleet>``::
+
+    heliform/<fleet>/vehicle/<id>/state    a follower's state (fcs.state_codec, 92 bytes)
+    heliform/<fleet>/leader/state          the leader's state (100 bytes)
+    heliform/<fleet>/alive/<id>            liveliness token of every process (followers and leader)
+
+Lockstep rule (``clock = "lockstep"``): at an outer tick ``t_us`` every process first publishes
+its own state for ``t_us`` (:meth:`~NeighbourLink.publish`), then waits for a sample stamped
+exactly ``t_us`` from every sender it subscribed to (:meth:`~NeighbourLink.wait_for`), then
+reads them (:meth:`~NeighbourLink.neighbour_array`, :meth:`~NeighbourLink.leader_array`). The
+world does not advance past ``t_us`` until every vehicle has answered, so nobody can be more
+than one tick ahead; a sample that arrives early (for ``t_us`` + one tick) waits in a small
+per-sender buffer keyed by time and is never used for ``t_us``. Real-time mode
+(``clock = "realtime"``) reads the newest sample and its age instead
+(:meth:`~NeighbourLink.latest`).
+
+Startup: :meth:`~NeighbourLink.subscribe` declares the subscribers first and the liveliness token
+after them. Declarations travel in order over the one link to the router, so a publisher that
+sees a subscriber's token knows that subscriber's subscriptions are in place. Samples published
+before that are lost, by design of pub/sub: before the first tick every process must
+:meth:`~NeighbourLink.wait_alive` for every process that subscribes to it (simplest: every
+other process of the fleet, followers and leader). Waiting for your *in*-neighbours is not
+enough: it is the publisher that has to know its subscribers exist.
+
+Callbacks run on Zenoh's threads; all shared state is guarded by one condition variable, on
+which :meth:`~NeighbourLink.wait_for` sleeps (no polling).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+import zenoh
+
+from fcs.state_codec import (
+    KIND_LEADER,
+    KIND_VEHICLE,
+    LEADER_FIELDS,
+    NEIGHBOUR_FIELDS,
+    REASONS,
+    DecodeError,
+    StateSample,
+    decode,
+    encode_leader,
+    encode_vehicle,
+)
+
+if TYPE_CHECKING:
+    from heliform.fleet import Fleet
+
+__all__ = [
+    "DEFAULT_BUFFER_LEN",
+    "DEFAULT_LEADER_ID",
+    "DEFAULT_LEASE_MS",
+    "Latest",
+    "LinkCounters",
+    "Liveliness",
+    "NeighbourLink",
+    "alive_key",
+    "leader_key",
+    "vehicle_key",
+    "zenoh_config",
+]
+
+#: Transport lease advertised by every session, ms. A process that stops answering is declared
+#: gone (its liveliness token deleted) after about this long; Zenoh's default is 10000.
+DEFAULT_LEASE_MS = 1000
+#: Samples kept per sender (distinct times); older times are evicted first.
+DEFAULT_BUFFER_LEN = 16
+#: The leader's system id when no fleet file says otherwise (``[leader] system_id``).
+DEFAULT_LEADER_ID = 100
+
+_HALF = 1 << 31
+_U32 = 1 << 32
+
+
+def vehicle_key(prefix: str, system_id: int) -> str:
+    """Key of follower ``system_id``'s state: ``<prefix>/vehicle/<id>/state``."""
+    return f"{prefix}/vehicle/{system_id}/state"
+
+
+def leader_key(prefix: str) -> str:
+    """Key of the leader's state: ``<prefix>/leader/state``."""
+    return f"{prefix}/leader/state"
+
+
+def alive_key(prefix: str, system_id: int | str) -> str:
+    """Liveliness token of process ``system_id`` (``"*"`` matches all): ``<prefix>/alive/<id>``."""
+    return f"{prefix}/alive/{system_id}"
+
+
+def zenoh_config(
+    mode: str,
+    *,
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    lease_ms: int = DEFAULT_LEASE_MS,
+    connect_timeout_s: float = 0.0,
+) -> zenoh.Config:
+    """A Zenoh session configuration with scouting off and every endpoint explicit.
+
+    Parameters
+    ----------
+    mode : {"client", "peer", "router"}
+        Session mode.
+    listen : sequence of str
+        Endpoints to listen on, e.g. ``"tcp/127.0.0.1:7447"``. Always explicit (Zenoh's default
+        binds every interface); empty for a client.
+    connect : sequence of str
+        Endpoints to connect to (the routers, for a client).
+    lease_ms : int
+        Transport lease this session advertises, ms (``transport.link.tx.lease``). Its peers
+        close the link, and delete its liveliness tokens, when nothing arrived for this long.
+        Keep-alives go out every lease / 4.
+    connect_timeout_s : float
+        0: fail at once when no ``connect`` endpoint answers. Otherwise keep retrying (every
+        50 ms growing to 500 ms) for this long, s, before failing.
+
+    Returns
+    -------
+    zenoh.Config
+    """
+    if mode not in ("client", "peer", "router"):
+        raise ValueError(f"mode {mode!r}: use client, peer or router")
+    if lease_ms < 100:
+        raise ValueError(f"lease_ms {lease_ms} below 100 ms")
+    conn: dict[str, object] = {"endpoints": list(connect)}
+    if connect_timeout_s > 0.0:
+        conn.update(
+            timeout_ms=max(1, round(connect_timeout_s * 1000)),
+            exit_on_failure=True,
+            retry={"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 1.5},
+        )
+    doc = {
+        "mode": mode,
+        "listen": {"endpoints": list(listen)},
+        "connect": conn,
+        # delay 0: with scouting off there is nothing to wait for (a router otherwise waits 0.5 s)
+        "scouting": {"delay": 0, "multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": {"link": {"tx": {"lease": int(lease_ms)}}},
+    }
+    return zenoh.Config.from_json5(json.dumps(doc))
+
+
+@dataclass
+class LinkCounters:
+    """Counters of one link (a snapshot).
+
+    Attributes
+    ----------
+    published : int
+        Own samples put.
+    received : int
+        Samples accepted into a buffer.
+    duplicates : int
+        A sequence number seen twice in a row, or a second sample for a time already buffered
+        (the first one is kept).
+    out_of_order : int
+        A sequence number older than the newest seen from that sender (still buffered if its
+        time is new and not stale).
+    stale : int
+        Samples for a time before the one last waited for (dropped).
+    evicted : int
+        Buffered samples dropped unused because the buffer was full.
+    timeouts : int
+        :meth:`NeighbourLink.wait_for` calls that returned False.
+    rejected : dict of str to int
+        Payloads that failed :func:`fcs.state_codec.decode`, by reason (every reason present).
+    """
+
+    published: int = 0
+    received: int = 0
+    duplicates: int = 0
+    out_of_order: int = 0
+    stale: int = 0
+    evicted: int = 0
+    timeouts: int = 0
+    rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REASONS, 0))
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
+
+
+@dataclass(frozen=True)
+class Liveliness:
+    """What a link knows about one process's liveliness token.
+
+    Attributes
+    ----------
+    alive : bool
+        The token is present.
+    since_s : float
+        ``time.monotonic()`` of the last change, s.
+    lost_at_s : float or None
+        ``time.monotonic()`` when the token was last deleted (lost), s; None if never.
+    losses : int
+        How many times the token was lost.
+    """
+
+    alive: bool
+    since_s: float
+    lost_at_s: float | None
+    losses: int
+
+
+@dataclass(frozen=True, eq=False)
+class Latest:
+    """The newest sample of one sender (real-time mode).
+
+    Attributes
+    ----------
+    sample : StateSample
+        The sample (``fields``, ``t_us``, ``seq``, ``status``).
+    age_s : float
+        Wall time since it arrived, s.
+    """
+
+    sample: StateSample
+    age_s: float
+
+
+class _Sender:
+    __slots__ = ("buffer", "key", "kind", "last_seq", "latest", "latest_at", "subscriber")
+
+    def __init__(self, kind: int, key: str):
+        self.kind = kind
+        self.key = key
+        self.buffer: dict[int, StateSample] = {}
+        self.last_seq: int | None = None
+        self.latest: StateSample | None = None
+        self.latest_at = 0.0
+        self.subscriber = None
+
+
+class NeighbourLink:
+    """One process's view of the shared states (see the module docstring).
+
+    Parameters
+    ----------
+    system_id : int
+        Own system id: a follower 1..n, or the leader's id (then this link publishes leader
+        samples on the leader key).
+    fleet : Fleet, optional
+        Gives the key prefix (``fleet.key_prefix()``), the routers (``fleet.zenoh_connect``) and
+        the leader's id. Explicit arguments below override it.
+    prefix : str, optional
+        Key prefix, e.g. ``"heliform/demo"`` (required without ``fleet``).
+    connect : sequence of str, optional
+        Endpoints to connect to (required in client mode without ``fleet``).
+    leader_id : int, optional
+        The leader's system id (default ``fleet.leader_system_id``, else 100).
+    mode : {"client", "peer"}
+        Client (the deployment: every process connects to the routers) or peer (tests, two
+        processes without a router; give ``listen`` on one side).
+    listen : sequence of str
+        Endpoints to listen on (peer mode).
+    lease_ms : int
+        Transport lease, ms (see :func:`zenoh_config`).
+    connect_timeout_s : float
+        How long to retry when no router answers yet, s (0: fail at once).
+    buffer_len : int
+        Distinct sample times kept per sender.
+
+    Raises
+    ------
+    zenoh.ZError
+        No router answered within ``connect_timeout_s``, or a listen endpoint is in use.
+    """
+
+    def __init__(
+        self,
+        system_id: int,
+        fleet: Fleet | None = None,
+        *,
+        prefix: str | None = None,
+        connect: Sequence[str] | None = None,
+        leader_id: int | None = None,
+        mode: str = "client",
+        listen: Sequence[str] = (),
+        lease_ms: int = DEFAULT_LEASE_MS,
+        connect_timeout_s: float = 5.0,
+        buffer_len: int = DEFAULT_BUFFER_LEN,
+    ):
+        if mode not in ("client", "peer"):
+            raise ValueError(f"mode {mode!r}: a NeighbourLink is a client or a peer")
+        if buffer_len < 2:
+            raise ValueError("buffer_len must be at least 2 (this tick and the next)")
+        if prefix is None:
+            if fleet is None:
+                raise ValueError("give a fleet or a key prefix")
+            prefix = fleet.key_prefix()
+        if connect is None:
+            connect = fleet.zenoh_connect if fleet is not None else ()
+        if mode == "client" and not connect:
+            raise ValueError("a client needs connect endpoints")
+        if leader_id is None:
+            leader_id = fleet.leader_system_id if fleet is not None else DEFAULT_LEADER_ID
+        if not 1 <= system_id <= 0xFFFF:
+            raise ValueError(f"system id {system_id} outside 1..65535")
+        self.system_id = int(system_id)
+        self.prefix = prefix.rstrip("/")
+        self.leader_id = int(leader_id)
+        self.is_leader = self.system_id == self.leader_id
+        self.buffer_len = int(buffer_len)
+        self._kind = KIND_LEADER if self.is_leader else KIND_VEHICLE
+        self._encode = encode_leader if self.is_leader else encode_vehicle
+        self._own_key = leader_key(self.prefix) if self.is_leader else vehicle_key(self.prefix, self.system_id)
+
+        self._cond = threading.Condition(threading.Lock())
+        self._announce_lock = threading.Lock()
+        self._senders: dict[int, _Sender] = {}
+        self._counters = LinkCounters()
+        self._live: dict[int, Liveliness] = {}
+        self._floor_t: int | None = None  # the time last waited for; older samples are stale
+        self._seq = 0
+        self._closed = False
+        self._token = None
+
+        config = zenoh_config(
+            mode, listen=listen, connect=connect, lease_ms=lease_ms, connect_timeout_s=connect_timeout_s
+        )
+        self._session = zenoh.open(config)
+        try:
+            self._publisher = self._session.declare_publisher(
+                self._own_key,
+                congestion_control=zenoh.CongestionControl.BLOCK,  # lockstep: never drop a sample
+                reliability=zenoh.Reliability.RELIABLE,
+                priority=zenoh.Priority.INTERACTIVE_HIGH,
+                express=True,  # no batching delay
+            )
+            self._live_sub = self._session.liveliness().declare_subscriber(
+                alive_key(self.prefix, "*"), self._on_liveliness, history=True
+            )
+        except BaseException:
+            self._session.close()
+            raise
+
+    # ------------------------------------------------------------------ declarations
+
+    def subscribe(self, ids: Sequence[int], leader: bool = False) -> None:
+        """Declare which senders this process needs, then announce it (liveliness token).
+
+        Parameters
+        ----------
+        ids : sequence of int
+            Follower system ids (the in-neighbours).
+        leader : bool
+            Also subscribe to the leader's state.
+
+        Notes
+        -----
+        May be called again to add senders; :meth:`wait_for` waits for all of them.
+        """
+        wanted = [(int(i), KIND_VEHICLE, vehicle_key(self.prefix, int(i))) for i in ids]
+        if leader:
+            wanted.append((self.leader_id, KIND_LEADER, leader_key(self.prefix)))
+        for sender, kind, key in wanted:
+            if sender == self.system_id:
+                raise ValueError(f"system id {sender} is this process")
+            with self._cond:
+                if self._closed:
+                    raise RuntimeError("link closed")
+                if sender in self._senders:
+                    continue
+                state = _Sender(kind, key)
+                self._senders[sender] = state
+            state.subscriber = self._session.declare_subscriber(
+                key, lambda s, sender=sender, kind=kind: self._on_sample(sender, kind, s)
+            )
+        self.announce()
+
+    def announce(self) -> None:
+        """Declare this process's liveliness token ``<prefix>/alive/<id>`` (idempotent)."""
+        with self._announce_lock:  # not the condition's lock: Zenoh may call back while declaring
+            if self._token is not None or self._closed:
+                return
+            self._token = self._session.liveliness().declare_token(alive_key(self.prefix, self.system_id))
+
+    @property
+    def subscribed(self) -> list[int]:
+        """System ids this link waits for (the leader's included if subscribed), sorted."""
+        with self._cond:
+            return sorted(self._senders)
+
+    # ------------------------------------------------------------------ publishing
+
+    def publish(self, t_us: int, fields: np.ndarray, status: int = 0) -> None:
+        """Put this process's state for simulated time ``t_us``.
+
+        Parameters
+        ----------
+        t_us : int
+            Simulated time of the state, microseconds.
+        fields : (9,) or (10,) array_like of float
+            A follower's p_ned (m), v_ned (m/s), commanded acceleration (m/s^2); or the leader's
+            p_ned, v_ned, a_ned and heading (rad).
+        status : int
+            Status bits (``fcs.state_codec.STATUS_*``).
+
+        Raises
+        ------
+        ValueError
+            Wrong number of fields, a NaN or infinite field, unknown status bits (nothing is
+            sent and the sequence number does not move).
+        RuntimeError
+            The link is closed.
+        """
+        if self._token is None:
+            self.announce()
+        with self._cond:
+            if self._closed:
+                raise RuntimeError("link closed")
+            payload = self._encode(self.system_id, self._seq, int(t_us), fields, status)  # raises before seq moves
+            self._seq = (self._seq + 1) % _U32
+        self._publisher.put(payload)
+        with self._cond:
+            self._counters.published += 1
+
+    # ------------------------------------------------------------------ callbacks (Zenoh threads)
+
+    def _on_sample(self, sender: int, kind: int, sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        arrived = time.monotonic()
+        try:
+            state = decode(sample.payload.to_bytes(), key_sender=sender, kind=kind)
+        except DecodeError as exc:
+            with self._cond:
+                self._counters.rejected[exc.reason] += 1
+            return
+        with self._cond:
+            entry = self._senders.get(sender)
+            if entry is None or self._closed:
+                return
+            c = self._counters
+            if entry.last_seq is None:
+                entry.last_seq = state.seq
+            else:
+                ahead = (state.seq - entry.last_seq) % _U32
+                if ahead == 0:
+                    c.duplicates += 1
+                    return
+                if ahead >= _HALF:
+                    c.out_of_order += 1
+                else:
+                    entry.last_seq = state.seq
+            if state.t_us in entry.buffer:
+                c.duplicates += 1
+                return
+            if self._floor_t is not None and state.t_us < self._floor_t:
+                c.stale += 1
+                return
+            entry.buffer[state.t_us] = state
+            if len(entry.buffer) > self.buffer_len:
+                del entry.buffer[min(entry.buffer)]
+                c.evicted += 1
+            if entry.latest is None or state.t_us >= entry.latest.t_us:
+                entry.latest = state
+                entry.latest_at = arrived
+            c.received += 1
+            self._cond.notify_all()
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        try:
+            sender = int(str(sample.key_expr).rsplit("/", 1)[1])
+        except (IndexError, ValueError):
+            return
+        if sender == self.system_id:
+            return
+        now = time.monotonic()
+        with self._cond:
+            old = self._live.get(sender)
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._live[sender] = Liveliness(True, now, old.lost_at_s if old else None, old.losses if old else 0)
+            else:
+                self._live[sender] = Liveliness(False, now, now, (old.losses if old else 0) + 1)
+                entry = self._senders.get(sender)
+                if entry is not None:
+                    entry.last_seq = None  # a restarted sender counts from 0 again
+            self._cond.notify_all()
+
+    # ------------------------------------------------------------------ lockstep
+
+    def wait_for(self, t_us: int, timeout_s: float) -> bool:
+        """Block until every subscribed sender's sample stamped exactly ``t_us`` has arrived.
+
+        Parameters
+        ----------
+        t_us : int
+            Simulated time, microseconds. Calls must not go back in time: samples for earlier
+            times are dropped from the buffers (and later arrivals for them counted ``stale``).
+        timeout_s : float
+            Wall time to wait at most, s.
+
+        Returns
+        -------
+        bool
+            True when all are there; False on timeout (see :meth:`missing`) or when closed.
+        """
+        t_us = int(t_us)
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            if self._floor_t is not None and t_us < self._floor_t:
+                raise ValueError(f"wait_for({t_us}) after wait_for({self._floor_t}): time runs forward")
+            self._floor_t = t_us
+            for entry in self._senders.values():
+                for t in [t for t in entry.buffer if t < t_us]:
+                    del entry.buffer[t]
+            while not self._closed:
+                if all(t_us in entry.buffer for entry in self._senders.values()):
+                    return True
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    break
+                self._cond.wait(remaining)
+            self._counters.timeouts += 1
+            return False
+
+    def missing(self, t_us: int | None = None) -> list[int]:
+        """Subscribed senders without a sample for ``t_us`` (default: the time last waited for)."""
+        with self._cond:
+            t = self._time(t_us)
+            return sorted(s for s, entry in self._senders.items() if t not in entry.buffer)
+
+    def has(self, sender: int, t_us: int | None = None) -> bool:
+        """Whether ``sender``'s sample for ``t_us`` (default: the time last waited for) is buffered."""
+        with self._cond:
+            entry = self._senders.get(sender)
+            return entry is not None and self._time(t_us) in entry.buffer
+
+    def neighbour_array(self, ids: Sequence[int], t_us: int | None = None, out: np.ndarray | None = None) -> np.ndarray:
+        """The followers' states for ``t_us``, one row per id, in the order of ``ids``.
+
+        Parameters
+        ----------
+        ids : sequence of int
+            Subscribed follower ids.
+        t_us : int, optional
+            Simulated time, microseconds (default: the time last waited for).
+        out : (k, 9) float64 ndarray, optional
+            Filled in place and returned.
+
+        Returns
+        -------
+        (k, 9) float64 ndarray
+            p_ned (m), v_ned (m/s), commanded acceleration (m/s^2), bit-exact as published.
+
+        Raises
+        ------
+        LookupError
+            A sender has no sample for ``t_us`` (or is not subscribed).
+        """
+        rows = np.empty((len(ids), NEIGHBOUR_FIELDS)) if out is None else out
+        if rows.shape != (len(ids), NEIGHBOUR_FIELDS):
+            raise ValueError(f"out has shape {rows.shape}, expected {(len(ids), NEIGHBOUR_FIELDS)}")
+        with self._cond:
+            t = self._time(t_us)
+            for row, sender in enumerate(ids):
+                rows[row] = self._sample(sender, t, KIND_VEHICLE).fields
+        return rows
+
+    def leader_array(self, t_us: int | None = None, out: np.ndarray | None = None) -> np.ndarray:
+        """The leader's state for ``t_us`` (default: the time last waited for).
+
+        Returns
+        -------
+        (10,) float64 ndarray
+            p_ned (m), v_ned (m/s), a_ned (m/s^2), heading (rad), bit-exact as published.
+
+        Raises
+        ------
+        LookupError
+            No leader sample for ``t_us`` (or the leader is not subscribed).
+        """
+        value = np.empty(LEADER_FIELDS) if out is None else out
+        with self._cond:
+            value[...] = self._sample(self.leader_id, self._time(t_us), KIND_LEADER).fields
+        return value
+
+    def sample(self, sender: int, t_us: int | None = None) -> StateSample:
+        """The buffered sample of ``sender`` for ``t_us`` (with its status and sequence number)."""
+        with self._cond:
+            entry = self._senders.get(sender)
+            return self._sample(sender, self._time(t_us), entry.kind if entry else KIND_VEHICLE)
+
+    def _time(self, t_us: int | None) -> int:
+        if t_us is not None:
+            return int(t_us)
+        if self._floor_t is None:
+            raise LookupError("no time given and wait_for was never called")
+        return self._floor_t
+
+    def _sample(self, sender: int, t_us: int, kind: int) -> StateSample:
+        entry = self._senders.get(sender)
+        if entry is None or entry.kind != kind:
+            what = "the leader" if kind == KIND_LEADER else f"vehicle {sender}"
+            raise LookupError(f"{what} is not subscribed")
+        state = entry.buffer.get(t_us)
+        if state is None:
+            raise LookupError(f"no sample from {sender} for t = {t_us} us")
+        return state
+
+    # ------------------------------------------------------------------ real time
+
+    def latest(self, sender: int) -> Latest | None:
+        """The newest sample of ``sender`` (by simulated time) and its age; None if none arrived."""
+        with self._cond:
+            entry = self._senders.get(sender)
+            if entry is None or entry.latest is None:
+                return None
+            return Latest(entry.latest, time.monotonic() - entry.latest_at)
+
+    def latest_neighbours(self, ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """The newest states of followers ``ids`` and their ages.
+
+        Returns
+        -------
+        states : (k, 9) float64 ndarray
+            Rows in the order of ``ids``; NaN for a sender never heard from.
+        ages_s : (k,) float64 ndarray
+            Wall time since each row's sample arrived, s; inf for a sender never heard from.
+        """
+        states = np.full((len(ids), NEIGHBOUR_FIELDS), math.nan)
+        ages = np.full(len(ids), math.inf)
+        for row, sender in enumerate(ids):
+            last = self.latest(sender)
+            if last is not None:
+                states[row] = last.sample.fields
+                ages[row] = last.age_s
+        return states, ages
+
+    def latest_leader(self) -> tuple[np.ndarray, float]:
+        """The newest leader state (NaN if none) and its age, s (inf if none)."""
+        last = self.latest(self.leader_id)
+        if last is None:
+            return np.full(LEADER_FIELDS, math.nan), math.inf
+        return last.sample.fields.copy(), last.age_s
+
+    # ------------------------------------------------------------------ liveliness, counters
+
+    def liveliness(self) -> dict[int, Liveliness]:
+        """Every other process whose token this link has seen, by system id."""
+        with self._cond:
+            return dict(self._live)
+
+    def alive(self, sender: int) -> bool:
+        """Whether ``sender``'s liveliness token is present."""
+        with self._cond:
+            state = self._live.get(sender)
+            return state is not None and state.alive
+
+    def wait_alive(self, ids: Sequence[int], timeout_s: float) -> bool:
+        """Block until every process in ``ids`` has its liveliness token up (or timeout, s)."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while not self._closed:
+                if all(self._live.get(i) is not None and self._live[i].alive for i in ids):
+                    return True
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    return False
+                self._cond.wait(remaining)
+            return False
+
+    def wait_lost(self, sender: int, timeout_s: float) -> bool:
+        """Block until ``sender``'s token is deleted (or timeout, s); True if it is lost."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while not self._closed:
+                state = self._live.get(sender)
+                if state is not None and not state.alive:
+                    return True
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    return False
+                self._cond.wait(remaining)
+            return False
+
+    def counters(self) -> LinkCounters:
+        """A snapshot of the counters."""
+        with self._cond:
+            c = self._counters
+            return LinkCounters(
+                published=c.published,
+                received=c.received,
+                duplicates=c.duplicates,
+                out_of_order=c.out_of_order,
+                stale=c.stale,
+                evicted=c.evicted,
+                timeouts=c.timeouts,
+                rejected=dict(c.rejected),
+            )
+
+    # ------------------------------------------------------------------ lifetime
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (idempotent); wakes any waiter."""
+        with self._cond:
+            if self._closed:
+                return
+            self._closed = True
+            self._cond.notify_all()
+        self._session.close()  # undeclares the token (peers see it deleted at once), subscribers, publisher
+
+    def __enter__(self) -> NeighbourLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        role = "leader" if self.is_leader else "vehicle"
+        return f"NeighbourLink({role} {self.system_id} on {self.prefix!r}, senders {self.subscribed})"
