@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 import math
 import os
 import signal
@@ -356,6 +357,49 @@ def test_a_restarted_neighbour_is_alive_again_and_its_sequence_restarts_without_
         assert one.wait_lost(2, 2.0)
     assert one.liveliness()[2].losses == 2
     assert one.counters().out_of_order == 0
+
+
+def test_a_router_restart_loses_every_token_at_once_and_the_clients_are_back_within_2_s():
+    endpoint = free_endpoint()
+    prefix = "heliform/restart"
+    router = start_router([endpoint])
+    try:
+        with (
+            NeighbourLink(1, prefix=prefix, connect=[endpoint]) as one,
+            NeighbourLink(2, prefix=prefix, connect=[endpoint]) as two,
+        ):
+            one.subscribe([2])
+            two.subscribe([1])
+            handshake(one, two)
+            start = time.monotonic()
+            router.close()
+            assert one.wait_lost(2, 2.0) and two.wait_lost(1, 2.0)
+            assert one.liveliness()[2].lost_at_s - start < 0.2
+            router = start_router([endpoint])
+            start = time.monotonic()
+            handshake(one, two)  # the clients reconnect by themselves and redeclare everything
+            assert time.monotonic() - start < 2.0
+            two.publish(0, vehicle_state(2, 0))
+            assert one.wait_for(0, 2.0)
+            assert one.neighbour_array([2]).tobytes() == vehicle_state(2, 0).tobytes()
+    finally:
+        router.close()
+
+
+def test_the_benchmark_prints_one_way_and_round_trip_latencies_as_json():
+    result = subprocess.run(
+        [sys.executable, "bench/neighbours.py", "--json", "--samples", "100"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
+    assert result.returncode == 0, result.stderr
+    values = json.loads(result.stdout)
+    assert values["samples"] == 100 and values["payload_bytes"] == 92
+    one_way, round_trip = values["processes"]["one_way_us"], values["processes"]["round_trip_us"]
+    assert 0.0 < one_way["median"] <= one_way["p99"] <= one_way["max"]
+    assert one_way["median"] < round_trip["median"] < 20_000.0  # well inside a 5 ms outer tick on loopback
 
 
 def test_two_peers_exchange_states_without_a_router():
