@@ -120,12 +120,16 @@ class MavlinkNode:
     def on_tick(self) -> None:
         """Called once per loop iteration (after samples and messages)."""
 
+    def before_connect(self) -> None:
+        """Called before the plant link connects (the world starts stepping once all are connected)."""
+
     # -- the loop --------------------------------------------------------------------------
     def run(self, duration_s: float | None = None, connect_timeout_s: float = 60.0) -> int:
         """Serve until shut down (SIGTERM/SIGINT), the plant link ends, or ``duration_s`` of link time."""
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, self._signal)
         try:
+            self.before_connect()
             self.log(f"plant link: connecting to {self.plant.transport}://{self.plant.address[0]}:{self.plant.address[1]}")
             if not self.plant.connect(connect_timeout_s):
                 self.statustext("plant link: world not reachable", MSG.MAV_SEVERITY_CRITICAL)

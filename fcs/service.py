@@ -283,6 +283,17 @@ class VehicleService(MavlinkNode):
                 min(self.link.counters().rejected_total, 65535), min(self.errors["commands_refused"], 65535))
         return None
 
+    def before_connect(self) -> None:
+        """Wait until every other member of the fleet is subscribed (its liveliness token is up).
+
+        A sample published before a subscriber is declared is lost, so nobody may join the
+        lockstep (which starts when all are connected to the world) before all have subscribed.
+        """
+        others = [i for i in [*self.fleet.system_ids, self.fleet.leader_system_id] if i != self.system_id]
+        if not self.link.wait_alive(others, 60.0):
+            missing = [i for i in others if not self.link.alive(i)]
+            self.statustext(f"fleet members not on the neighbour network: {missing}", mavlink.MAV_SEVERITY_WARNING)
+
     def close(self) -> None:
         try:
             self.link.close()

@@ -1,0 +1,71 @@
+"""A minimal ground station for the integration tests: real UDP, real MAVLink 2 (pymavlink)."""
+
+from __future__ import annotations
+
+import socket
+import time
+from collections import defaultdict
+
+from pymavlink.dialects.v20 import common as mavlink
+
+
+class GroundStation:
+    """Binds the fleet's GCS port, remembers where each system id streams from, sends to it."""
+
+    def __init__(self, port: int, system_id: int = 255) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(0.05)
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=190)
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.addresses: dict[int, tuple[str, int]] = {}
+        self.log: list[tuple[float, object]] = []
+        self.by_type: dict[str, list] = defaultdict(list)
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def pump(self, seconds: float) -> None:
+        """Receive for ``seconds`` of wall time."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                data, address = self.sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            for msg in self.parser.parse_buffer(data) or []:
+                if msg.get_type() == "BAD_DATA":
+                    continue
+                self.addresses[msg.get_srcSystem()] = address
+                self.log.append((time.monotonic(), msg))
+                self.by_type[msg.get_type()].append(msg)
+
+    def wait_for(self, predicate, timeout: float):
+        """Pump until a received message satisfies ``predicate``; return it (or None)."""
+        end = time.monotonic() + timeout
+        seen = len(self.log)
+        while time.monotonic() < end:
+            self.pump(0.05)
+            for _, msg in self.log[seen:]:
+                if predicate(msg):
+                    return msg
+            seen = len(self.log)
+        return None
+
+    def send(self, system_id: int, msg) -> None:
+        self.sock.sendto(msg.pack(self.mav), self.addresses[system_id])
+
+    def command(self, system_id: int, command: int, *params: float, timeout: float = 5.0):
+        """COMMAND_LONG with retries (as GCSs do); return the COMMAND_ACK."""
+        values = [*params, *([0.0] * (7 - len(params)))]
+        for _ in range(3):
+            self.send(system_id, mavlink.MAVLink_command_long_message(system_id, 1, command, 0, *values))
+            ack = self.wait_for(lambda m: m.get_type() == "COMMAND_ACK" and m.get_srcSystem() == system_id
+                                and m.command == command, timeout / 3)
+            if ack is not None:
+                return ack
+        return None
+
+    def statustexts(self, system_id: int) -> list[str]:
+        return [m.text for m in self.by_type["STATUSTEXT"] if m.get_srcSystem() == system_id]
