@@ -2,7 +2,8 @@
 
 :class:`FleetPlant` owns the true states, the actuators and the disturbance, and advances all
 vehicles together by fixed RK4 steps (theory 9.2: 1 ms). Per step: actuators -> disturbance sample
-at the current time and state -> one RK4 step with inputs and disturbance held -> ``t += dt``.
+at the current time and state -> one RK4 step with inputs and disturbance held -> the ground
+contact (optional, :mod:`sitl.ground`) -> ``t += dt``.
 Pure computation: no clock, no sockets; whoever calls :meth:`FleetPlant.step` owns time.
 """
 
@@ -15,6 +16,7 @@ import numpy as np
 from heliform.airframe import P_DRAG, Airframe
 from sitl.actuators import Actuators
 from sitl.disturbances import Disturbance, DisturbanceSample
+from sitl.ground import ground_contact
 from sitl.model import N_STATES, derivative, rk4_step_fleet, rk4_work
 from sitl.trim import hover_trim
 
@@ -40,6 +42,9 @@ class FleetPlant:
     u0 : (N, 4) float, optional
         Inputs assumed applied before ``t0`` (fills the servo delay line and the slew and lag
         states); defaults to each airframe's hover trim.
+    ground : bool
+        Apply the ground contact of :mod:`sitl.ground` (flat ground at ``z_ned = 0``) after every
+        step and once at construction. False (the default) leaves the fleet in free flight.
 
     Attributes
     ----------
@@ -55,6 +60,8 @@ class FleetPlant:
         Airframe vectors.
     steps : int
         Number of steps taken.
+    on_ground : (N,) bool
+        Vehicles in contact with the ground after the last step (all False without ``ground``).
     """
 
     def __init__(
@@ -65,6 +72,7 @@ class FleetPlant:
         disturbance: Disturbance | None = None,
         t0: float = 0.0,
         u0: np.ndarray | None = None,
+        ground: bool = False,
     ) -> None:
         self.airframes = list(airframes)
         n = len(self.airframes)
@@ -99,6 +107,11 @@ class FleetPlant:
         self._work = rk4_work()
         self._p = self.x[:, 0:3]
         self._v = self.x[:, 3:6]
+        self.ground = bool(ground)
+        self.on_ground = np.zeros(n, dtype=np.bool_)
+        self._x_before = np.empty_like(self.x) if self.ground else None
+        if self.ground:
+            ground_contact(self.x, self.x, self.u_applied, self.prm, self.on_ground)
 
     @property
     def n_vehicles(self) -> int:
@@ -117,7 +130,11 @@ class FleetPlant:
         d = self.last_disturbance
         if self.disturbance is not None:
             self.disturbance.sample(self.t, self._p, self._v, d)
+        if self.ground:
+            self._x_before[:] = self.x
         rk4_step_fleet(self.x, u, self.prm, d.acc_ned, d.tau_b, d.wind_ned, self.dt, self._work)
+        if self.ground:
+            ground_contact(self.x, self._x_before, u, self.prm, self.on_ground)
         self.steps += 1
         self.t = self.t0 + self.steps * self.dt
 
