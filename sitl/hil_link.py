@@ -1,0 +1,748 @@
+"""The MAVLink HIL link of one vehicle: the world's server end (contract: :mod:`heliform.hil`).
+
+PX4's convention: the simulator is the server, the flight controller the client; the controller
+sends a ``HEARTBEAT`` first and the link counts as *up* once the world has seen one.
+
+- TCP (default): listen on ``host:port``, accept one controller; a new connection replaces the
+  old one (the controller may reconnect).
+- UDP: bind ``host:port`` and reply to the last sender of a valid frame.
+
+World -> controller (:meth:`HilLink.tick`, one ``send`` per exchange): ``HIL_SENSOR``,
+``HIL_GPS`` and ``HIL_STATE_QUATERNION`` when due, then ``ODOMETRY`` (every exchange, last, so a
+controller that steps on ``ODOMETRY`` has the sensors of the same instant). All stamped with
+``time_usec`` = simulated time (us). Frames: positions and velocities NED, attitude the body (FRD)
+-> NED quaternion ``(w, x, y, z)``, rates and sensors body FRD.
+
+Controller -> world: ``HIL_ACTUATOR_CONTROLS`` (decoded with the generated class's own
+``struct`` layout and CRC extra), ``HEARTBEAT``; anything else is counted and ignored.
+
+Bytes in are split into frames by :class:`FrameReader`: a frame counts only with a valid CRC;
+on a bad CRC, an unknown message id or a bad header it resynchronises one byte later (unlike
+pymavlink's parser, which would swallow the claimed length and with it a good frame behind
+a bogus one). Malformed bytes, bad CRCs, unknown ids and non-finite controls are counted in
+:class:`LinkCounters` and dropped; no exception leaves the link.
+
+Encoding uses ``pymavlink.dialects.v20.common.MAVLink(file=None)`` (about 7 us per message);
+``ODOMETRY``, sent at every exchange, is packed with the generated class's own ``struct`` layout
+and CRC extra directly (about 2 us, byte-identical to pymavlink's, a test checks it). Every
+frame advances the link's sequence number (pymavlink's ``pack`` alone does not).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import re
+import socket
+import struct
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from fastcrc import crc16
+from pymavlink.dialects.v20 import common as mavlink
+
+from heliform.hil import MAV_FRAME_LOCAL_NED
+from heliform.kinematics import euler_to_quaternion, rotation
+
+__all__ = [
+    "MAG_NED_GAUSS",
+    "WORLD_COMPONENT_ID",
+    "WORLD_SYSTEM_ID",
+    "FrameReader",
+    "HilLink",
+    "Home",
+    "LinkCounters",
+    "encode_hil_gps",
+    "encode_hil_sensor",
+    "encode_hil_state_quaternion",
+    "encode_odometry",
+    "isa_pressure_hpa",
+    "ned_to_geodetic",
+    "pack_message",
+    "specific_force_body",
+]
+
+#: System and component id of the world on every link (HIL and GCS).
+WORLD_SYSTEM_ID = 250
+WORLD_COMPONENT_ID = 1
+#: The fixed earth magnetic field, gauss, NED (about that of the default home, Zurich).
+MAG_NED_GAUSS = (0.21523, 0.00771, 0.42741)
+#: Sphere radius of the flat-earth conversion, m (WGS-84 equatorial radius).
+EARTH_RADIUS_M = 6378137.0
+#: HIL_SENSOR fields_updated: accel 0x7, gyro 0x38, mag 0x1C0, abs pressure 0x200,
+#: pressure altitude 0x800, temperature 0x1000.
+HIL_SENSOR_FIELDS = 0x7 | 0x38 | 0x1C0 | 0x200 | 0x800 | 0x1000
+
+MSG_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+MSG_HIL_ACTUATOR_CONTROLS = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+_HAC = mavlink.MAVLink_hil_actuator_controls_message
+_HAC_SIZE = _HAC.unpacker.size
+_UNKNOWN_COVARIANCE = [math.nan] + [0.0] * 20  # MAVLink: NaN first element = unknown
+_ODO = mavlink.MAVLink_odometry_message
+_ODO_HEAD = struct.Struct("<Q13f")  # time_usec, x, y, z, q[4], vx, vy, vz, rollspeed, pitchspeed, yawspeed
+# the rest of the ODOMETRY payload never changes: covariances unknown, both frames LOCAL_NED,
+# reset_counter 0, estimator_type 0 (unknown), quality 100 (ground truth)
+_ODO_TAIL = struct.pack("<42f5B", *_UNKNOWN_COVARIANCE, *_UNKNOWN_COVARIANCE, MAV_FRAME_LOCAL_NED,
+                        MAV_FRAME_LOCAL_NED, 0, 0, 100)
+assert _ODO_HEAD.size + len(_ODO_TAIL) == _ODO.unpacker.size
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_MARKERS = re.compile(rb"[\xfd\xfe]")
+_CRC_EXTRA = {msgid: cls.crc_extra for msgid, cls in mavlink.mavlink_map.items()}
+_MAX_BUFFER = 8192  # bytes kept while waiting for the rest of a frame
+_MAX_BACKLOG = 1 << 20  # bytes queued for a slow TCP reader before new data is dropped
+
+
+@dataclass(frozen=True)
+class Home:
+    """Geodetic origin of the NED frame (the fleet's ``[gcs]`` home fields).
+
+    Attributes
+    ----------
+    lat_deg, lon_deg : float
+        WGS-84 latitude and longitude of ``p_ned = 0``, degrees.
+    alt_m : float
+        Altitude above mean sea level of ``p_ned = 0``, m (``z_ned = 0`` is the ground).
+    """
+
+    lat_deg: float = 47.397742
+    lon_deg: float = 8.545594
+    alt_m: float = 488.0
+
+
+@dataclass
+class LinkCounters:
+    """What a link received and sent, and what it dropped (all counts).
+
+    ``malformed`` counts runs of discarded bytes between good frames (``garbage_bytes`` their
+    length); a bad frame may be counted again when bytes before it are still incomplete.
+    """
+
+    rx_bytes: int = 0
+    rx_frames: int = 0
+    malformed: int = 0
+    garbage_bytes: int = 0
+    bad_crc: int = 0
+    unknown_id: int = 0
+    ignored: int = 0
+    heartbeats: int = 0
+    controls: int = 0
+    stale: int = 0
+    duplicate: int = 0
+    nan_controls: int = 0
+    before_heartbeat: int = 0
+    wrong_sysid: int = 0
+    tx_frames: int = 0
+    tx_bytes: int = 0
+    tx_dropped: int = 0
+    connects: int = 0
+    disconnects: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        """The counters as a plain dict."""
+        return asdict(self)
+
+
+class FrameReader:
+    """Split bytes into CRC-checked MAVLink 1/2 frames.
+
+    Parameters
+    ----------
+    counters : LinkCounters
+        Updated with ``rx_frames``, ``malformed``, ``garbage_bytes``, ``bad_crc``, ``unknown_id``.
+    """
+
+    def __init__(self, counters: LinkCounters) -> None:
+        self.counters = counters
+        self._buf = bytearray()
+
+    def reset(self) -> None:
+        """Forget buffered bytes (a new connection)."""
+        self._buf = bytearray()
+
+    def feed(self, data: bytes, datagram: bool = False) -> list[tuple[int, int, bytes]]:
+        """Add bytes; return the complete valid frames.
+
+        Parameters
+        ----------
+        data : bytes
+            Bytes received.
+        datagram : bool
+            The bytes are one UDP datagram: nothing is carried over to the next call.
+
+        Returns
+        -------
+        list of (msgid, sysid, payload)
+            Payloads as sent (MAVLink 2 may have truncated trailing zeros).
+        """
+        c = self.counters
+        buf = self._buf
+        buf += data
+        n = len(buf)
+        out = []
+        pos = 0  # first byte not yet consumed by a good frame
+        keep = -1  # first incomplete candidate after pos
+        search = _MARKERS.search
+        i = 0
+        while True:
+            m = search(buf, i)
+            if m is None:
+                break
+            j = m.start()
+            i = j + 1
+            if buf[j] == 0xFD:
+                if n - j < 10:
+                    if keep < 0:
+                        keep = j
+                    continue
+                length = buf[j + 1]
+                flags = buf[j + 2]
+                if flags & 0xFE:
+                    continue
+                hdr = 10
+                total = 12 + length + (13 if flags & 1 else 0)
+                msgid = buf[j + 7] | (buf[j + 8] << 8) | (buf[j + 9] << 16)
+                sysid = buf[j + 5]
+            else:
+                if n - j < 6:
+                    if keep < 0:
+                        keep = j
+                    continue
+                length = buf[j + 1]
+                hdr = 6
+                total = 8 + length
+                msgid = buf[j + 5]
+                sysid = buf[j + 3]
+            if n - j < total:
+                if keep < 0:
+                    keep = j
+                continue
+            extra = _CRC_EXTRA.get(msgid)
+            if extra is None:
+                c.unknown_id += 1
+                continue
+            end = j + hdr + length
+            crc = crc16.mcrf4xx(bytes(buf[j + 1:end]), 0xFFFF)
+            crc = crc16.mcrf4xx(bytes((extra,)), crc)
+            if crc != buf[end] | (buf[end + 1] << 8):
+                c.bad_crc += 1
+                continue
+            if j > pos:
+                c.malformed += 1
+                c.garbage_bytes += j - pos
+            c.rx_frames += 1
+            out.append((msgid, sysid, bytes(buf[j + hdr:end])))
+            pos = i = j + total
+            keep = -1
+        if datagram or keep < 0:
+            if n > pos:
+                c.malformed += 1
+                c.garbage_bytes += n - pos
+            self._buf = bytearray()
+        else:
+            if keep > pos:
+                c.malformed += 1
+                c.garbage_bytes += keep - pos
+            if n - keep > _MAX_BUFFER:
+                c.malformed += 1
+                c.garbage_bytes += n - keep
+                self._buf = bytearray()
+            else:
+                self._buf = buf[keep:]
+        return out
+
+
+def decode_actuator_controls(payload: bytes) -> tuple[int, tuple[float, ...], int, int]:
+    """``HIL_ACTUATOR_CONTROLS`` payload -> ``(time_usec us, controls[16], mode, flags)``.
+
+    Uses the generated class's ``struct`` layout; MAVLink 2's truncated trailing zeros are
+    restored first.
+    """
+    if len(payload) < _HAC_SIZE:
+        payload = payload + bytes(_HAC_SIZE - len(payload))
+    fields = _HAC.unpacker.unpack(payload[:_HAC_SIZE])
+    return fields[0], fields[2:18], fields[18], fields[1]
+
+
+# -- state -> messages ------------------------------------------------------------------------------
+def pack_message(mav: mavlink.MAVLink, msg: mavlink.MAVLink_message) -> bytes:
+    """Pack with pymavlink and advance the sequence number (as ``MAVLink.send`` would)."""
+    data = msg.pack(mav)
+    mav.seq = (mav.seq + 1) & 0xFF
+    return data
+
+
+def _frame(mav: mavlink.MAVLink, msgid: int, crc_extra: int, payload: bytes) -> bytes:
+    """A MAVLink 2 frame of a packed payload: trailing zeros cut (as pymavlink), header, CRC."""
+    payload = payload.rstrip(b"\0") or payload[:1]
+    seq = mav.seq
+    mav.seq = (seq + 1) & 0xFF
+    body = _HEADER_V2.pack(0xFD, len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent,
+                           msgid & 0xFFFF, msgid >> 16) + payload
+    crc = crc16.mcrf4xx(body[1:] + bytes((crc_extra,)), 0xFFFF)
+    return body + crc.to_bytes(2, "little")
+
+
+def _int(value: float, lo: int, hi: int) -> int:
+    """Round and clamp to an integer field; a non-finite value becomes 0."""
+    if not math.isfinite(value):
+        return 0
+    return int(min(hi, max(lo, round(value))))
+
+
+def specific_force_body(x: Sequence[float], a_ned: Sequence[float], g: float, out33: np.ndarray
+                        ) -> tuple[float, float, float]:
+    """What an accelerometer reads: ``R^T (a_ned - g e3)``, m/s^2, body FRD.
+
+    Parameters
+    ----------
+    x : (12,) float
+        State; the attitude ``x[6:9]`` is used.
+    a_ned : (3,) float
+        True acceleration, m/s^2, NED (zero for a vehicle resting on the ground).
+    g : float
+        Gravity, m/s^2.
+    out33 : (3, 3) float
+        Scratch, written with R (body -> NED).
+    """
+    rotation(x[6], x[7], x[8], out33)
+    R = out33.tolist()
+    ax, ay, az = a_ned[0], a_ned[1], a_ned[2] - g
+    return (
+        R[0][0] * ax + R[1][0] * ay + R[2][0] * az,
+        R[0][1] * ax + R[1][1] * ay + R[2][1] * az,
+        R[0][2] * ax + R[1][2] * ay + R[2][2] * az,
+    )
+
+
+def isa_pressure_hpa(altitude_m: float) -> float:
+    """Static pressure of the ISA troposphere at an altitude above mean sea level, hPa."""
+    return 1013.25 * (1.0 - 2.25577e-5 * altitude_m) ** 5.25588
+
+
+def ned_to_geodetic(north_m: float, east_m: float, down_m: float, home: Home) -> tuple[float, float, float]:
+    """Flat-earth conversion of a NED position to ``(lat deg, lon deg, alt m MSL)`` around ``home``."""
+    lat = home.lat_deg + math.degrees(north_m / EARTH_RADIUS_M)
+    lon = home.lon_deg + math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))))
+    return lat, lon, home.alt_m - down_m
+
+
+def encode_odometry(mav: mavlink.MAVLink, t_us: int, x: Sequence[float]) -> bytes:
+    """``ODOMETRY`` of a state row: float32 p_ned, v_ned, quaternion and omega_b (heliform.hil).
+
+    Parameters
+    ----------
+    mav : MAVLink
+        Packer (its sequence number advances).
+    t_us : int
+        Simulated time, us.
+    x : (12,) float
+        ``[p_ned m, v_ned m/s, (phi, theta, psi) rad, omega_b rad/s]``.
+    """
+    w, qx, qy, qz = euler_to_quaternion(x[6], x[7], x[8])
+    payload = _ODO_HEAD.pack(t_us, x[0], x[1], x[2], w, qx, qy, qz, x[3], x[4], x[5], x[9], x[10], x[11])
+    return _frame(mav, _ODO.id, _ODO.crc_extra, payload + _ODO_TAIL)
+
+
+def encode_hil_sensor(mav: mavlink.MAVLink, t_us: int, x: Sequence[float], a_ned: Sequence[float],
+                      home: Home, g: float, scratch33: np.ndarray) -> bytes:
+    """``HIL_SENSOR``: accelerometer (specific force), gyro, magnetometer, barometer; body FRD.
+
+    Parameters
+    ----------
+    a_ned : (3,) float
+        True acceleration, m/s^2, NED.
+    home : Home
+        ``home.alt_m - z`` is the pressure altitude, m.
+    g : float
+        Gravity, m/s^2.
+    scratch33 : (3, 3) float
+        Scratch for the rotation.
+    """
+    f = specific_force_body(x, a_ned, g, scratch33)
+    R = scratch33.tolist()
+    mn, me, md = MAG_NED_GAUSS
+    mag = [R[0][k] * mn + R[1][k] * me + R[2][k] * md for k in range(3)]
+    h = home.alt_m - x[2]
+    msg = mav.hil_sensor_encode(
+        t_us, f[0], f[1], f[2], x[9], x[10], x[11], mag[0], mag[1], mag[2],
+        isa_pressure_hpa(h), 0.0, h, 15.0 - 0.0065 * h, HIL_SENSOR_FIELDS, 0,
+    )
+    return pack_message(mav, msg)
+
+
+def encode_hil_gps(mav: mavlink.MAVLink, t_us: int, x: Sequence[float], home: Home) -> bytes:
+    """``HIL_GPS``: 3D fix, lat/lon 1e-7 deg, alt mm MSL, NED velocity cm/s (flat earth)."""
+    lat, lon, alt = ned_to_geodetic(x[0], x[1], x[2], home)
+    vn, ve, vd = 100.0 * x[3], 100.0 * x[4], 100.0 * x[5]
+    cog = math.degrees(math.atan2(ve, vn)) % 360.0 if math.isfinite(vn + ve) else 0.0
+    msg = mav.hil_gps_encode(
+        t_us, 3, _int(lat * 1e7, -(2**31), 2**31 - 1), _int(lon * 1e7, -(2**31), 2**31 - 1),
+        _int(alt * 1000.0, -(2**31), 2**31 - 1), 100, 100, _int(math.hypot(vn, ve), 0, 65534),
+        _int(vn, -32768, 32767), _int(ve, -32768, 32767), _int(vd, -32768, 32767),
+        _int(100.0 * cog, 0, 35999), 10, 0, 0,
+    )
+    return pack_message(mav, msg)
+
+
+def encode_hil_state_quaternion(mav: mavlink.MAVLink, t_us: int, x: Sequence[float], a_ned: Sequence[float],
+                                home: Home, g: float, scratch33: np.ndarray) -> bytes:
+    """``HIL_STATE_QUATERNION``: PX4-style ground truth (attitude, rates, lat/lon/alt, cm/s, mG)."""
+    q = euler_to_quaternion(x[6], x[7], x[8])
+    lat, lon, alt = ned_to_geodetic(x[0], x[1], x[2], home)
+    f = specific_force_body(x, a_ned, g, scratch33)
+    speed = 100.0 * math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5])
+    mg = 1000.0 / g
+    msg = mav.hil_state_quaternion_encode(
+        t_us, q, x[9], x[10], x[11],
+        _int(lat * 1e7, -(2**31), 2**31 - 1), _int(lon * 1e7, -(2**31), 2**31 - 1),
+        _int(alt * 1000.0, -(2**31), 2**31 - 1),
+        _int(100.0 * x[3], -32768, 32767), _int(100.0 * x[4], -32768, 32767), _int(100.0 * x[5], -32768, 32767),
+        _int(speed, 0, 65535), _int(speed, 0, 65535),
+        _int(f[0] * mg, -32768, 32767), _int(f[1] * mg, -32768, 32767), _int(f[2] * mg, -32768, 32767),
+    )
+    return pack_message(mav, msg)
+
+
+# -- the link ---------------------------------------------------------------------------------------
+class HilLink:
+    """The world's end of one vehicle's (or the leader's) HIL link.
+
+    Parameters
+    ----------
+    system_id : int
+        MAVLink system id of the controller on this link (1..n, or the leader's).
+    host : str
+        Address to listen on (``Fleet.world_host``).
+    port : int
+        Port (``Fleet.plant_port(system_id)``).
+    transport : {"tcp", "udp"}
+    home : Home
+        Geodetic origin for ``HIL_GPS`` / ``HIL_STATE_QUATERNION`` and the barometer.
+    g : float
+        Gravity, m/s^2 (for the accelerometer).
+    name : str, optional
+        For messages, e.g. ``"vehicle 3"``.
+    on_change : callable, optional
+        ``on_change()``: the set of sockets to read changed.
+    on_up : callable, optional
+        ``on_up(link)``: a first HEARTBEAT arrived on a new connection (or from a new UDP peer).
+    log : callable, optional
+        ``log(text)`` for connection events.
+
+    Attributes
+    ----------
+    up : bool
+        A controller is connected and has sent a HEARTBEAT.
+    answered : bool
+        A ``HIL_ACTUATOR_CONTROLS`` for :attr:`expect_us` arrived (lockstep).
+    controls : tuple of 16 float
+        The last accepted controls (all zero before the first).
+    controls_us : int
+        Their ``time_usec`` (-1 before the first).
+    controls_finite : bool
+        The first four channels of :attr:`controls` are finite.
+    counters : LinkCounters
+    sockets : list of socket
+        What to read (listener and connection, or the UDP socket).
+    """
+
+    def __init__(
+        self,
+        system_id: int,
+        host: str,
+        port: int,
+        transport: str = "tcp",
+        *,
+        home: Home | None = None,
+        g: float = 9.81,
+        name: str | None = None,
+        on_change: Callable[[], None] | None = None,
+        on_up: Callable[[HilLink], None] | None = None,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        if transport not in ("tcp", "udp"):
+            raise ValueError(f"transport = {transport!r}: expected 'tcp' or 'udp'")
+        self.system_id = int(system_id)
+        self.host = host
+        self.port = int(port)
+        self.transport = transport
+        self.home = home or Home()
+        self.g = float(g)
+        self.name = name or f"system {system_id}"
+        self._on_change = on_change or (lambda: None)
+        self._on_up = on_up or (lambda link: None)
+        self._log = log or (lambda text: None)
+        self.counters = LinkCounters()
+        self.mav = mavlink.MAVLink(None, WORLD_SYSTEM_ID, WORLD_COMPONENT_ID)
+        self._reader = FrameReader(self.counters)
+        self._scratch = np.zeros((3, 3))
+        self.sockets: list[socket.socket] = []
+        self._listener: socket.socket | None = None
+        self._conn: socket.socket | None = None
+        self._udp: socket.socket | None = None
+        self._peer: tuple | None = None
+        self._backlog = bytearray()
+        self._warned_sysid = False
+        self.up = False
+        self.expect_us: int | None = None
+        self.answered = False
+        self.controls: tuple[float, ...] = (0.0,) * 16
+        self.controls_us = -1
+        self.controls_finite = True
+
+    # -- sockets ---------------------------------------------------------------------------------
+    def open(self) -> None:
+        """Bind (and for TCP listen); raises OSError if the port is taken."""
+        family = socket.AF_INET6 if ":" in self.host else socket.AF_INET
+        if self.transport == "tcp":
+            s = socket.socket(family, socket.SOCK_STREAM)
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind((self.host, self.port))
+                s.listen(4)
+            except OSError:
+                s.close()
+                raise
+            s.setblocking(False)
+            self._listener = s
+        else:
+            s = socket.socket(family, socket.SOCK_DGRAM)
+            try:
+                s.bind((self.host, self.port))
+            except OSError:
+                s.close()
+                raise
+            s.setblocking(False)
+            self._udp = s
+        self.sockets = [s]
+        self._on_change()
+
+    def close(self) -> None:
+        """Close every socket of the link."""
+        for s in (self._conn, self._listener, self._udp):
+            if s is not None:
+                with contextlib.suppress(OSError):
+                    s.close()
+        self._conn = self._listener = self._udp = None
+        self.sockets = []
+        self.up = False
+
+    @property
+    def connected(self) -> bool:
+        """A TCP connection exists or a UDP peer is known (HEARTBEAT or not)."""
+        return self._conn is not None or self._peer is not None
+
+    def _drop_connection(self, why: str) -> None:
+        if self._conn is None:
+            return
+        with contextlib.suppress(OSError):
+            self._conn.close()
+        self._conn = None
+        self._backlog = bytearray()
+        was_up = self.up
+        self.up = False
+        self.counters.disconnects += 1
+        self.sockets = [self._listener] if self._listener is not None else []
+        self._on_change()
+        self._log(f"{self.name}: controller {why}" + ("" if was_up else " (before its HEARTBEAT)"))
+
+    def on_readable(self, sock: socket.socket) -> None:
+        """Handle a readable socket of this link (accept, receive, parse); never raises."""
+        try:
+            if sock is self._listener:
+                self._accept()
+            elif sock is self._conn:
+                try:
+                    data = sock.recv(65536)
+                except (BlockingIOError, InterruptedError):
+                    return
+                except OSError as exc:
+                    self._drop_connection(f"connection lost ({exc.strerror or exc})")
+                    return
+                if not data:
+                    self._drop_connection("disconnected")
+                    return
+                self.counters.rx_bytes += len(data)
+                self._handle(self._reader.feed(data), None)
+            elif sock is self._udp:
+                for _ in range(64):
+                    try:
+                        data, addr = sock.recvfrom(65536)
+                    except (BlockingIOError, InterruptedError):
+                        return
+                    except OSError:  # e.g. ICMP port unreachable of an earlier send
+                        continue
+                    self.counters.rx_bytes += len(data)
+                    self._handle(self._reader.feed(data, datagram=True), addr)
+        except Exception as exc:
+            self.counters.malformed += 1
+            self._log(f"{self.name}: dropped input after an internal error: {exc!r}")
+
+    def _accept(self) -> None:
+        try:
+            conn, addr = self._listener.accept()
+        except (BlockingIOError, InterruptedError):
+            return
+        conn.setblocking(False)
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        if self._conn is not None:
+            self._drop_connection("replaced by a new connection")
+        self._conn = conn
+        self._reader.reset()
+        self.counters.connects += 1
+        self.sockets = [self._listener, conn]
+        self._on_change()
+        self._log(f"{self.name}: controller connected from {addr[0]}:{addr[1]}")
+
+    def _handle(self, frames: list[tuple[int, int, bytes]], addr: tuple | None) -> None:
+        c = self.counters
+        for msgid, sysid, payload in frames:
+            if msgid == MSG_HIL_ACTUATOR_CONTROLS:
+                if not self.up or (addr is not None and addr != self._peer):
+                    c.before_heartbeat += 1
+                    continue
+                if sysid != self.system_id:
+                    self._wrong_sysid(sysid)
+                t_us, controls, _mode, _flags = decode_actuator_controls(payload)
+                self._accept_controls(t_us, controls)
+            elif msgid == MSG_HEARTBEAT:
+                c.heartbeats += 1
+                if sysid != self.system_id:
+                    self._wrong_sysid(sysid)
+                if addr is not None and addr != self._peer:
+                    if self._peer is not None:
+                        self._log(f"{self.name}: controller now at {addr[0]}:{addr[1]}")
+                    self._peer = addr
+                    self.up = False
+                    c.connects += 1
+                if not self.up:
+                    self.up = True
+                    self._on_up(self)
+            else:
+                c.ignored += 1
+
+    def _accept_controls(self, t_us: int, controls: tuple[float, ...]) -> None:
+        c = self.counters
+        if self.expect_us is not None:
+            if t_us != self.expect_us:
+                c.stale += 1
+                return
+            if self.answered:
+                c.duplicate += 1
+                return
+            self.answered = True
+        c.controls += 1
+        finite = math.isfinite(controls[0] + controls[1] + controls[2] + controls[3])
+        if not finite:
+            c.nan_controls += 1
+        self.controls = controls
+        self.controls_us = t_us
+        self.controls_finite = finite
+
+    def _wrong_sysid(self, sysid: int) -> None:
+        self.counters.wrong_sysid += 1
+        if not self._warned_sysid:
+            self._warned_sysid = True
+            self._log(f"{self.name}: the controller on this link says it is system {sysid}")
+
+    # -- sending ---------------------------------------------------------------------------------
+    def expect(self, t_us: int | None) -> None:
+        """Await ``HIL_ACTUATOR_CONTROLS`` for ``t_us`` (lockstep); None accepts any (realtime)."""
+        self.expect_us = t_us
+        self.answered = False
+
+    @property
+    def has_backlog(self) -> bool:
+        """Bytes wait for a slow TCP reader."""
+        return bool(self._backlog)
+
+    def flush(self) -> None:
+        """Send what waits in the backlog, as far as the socket takes it."""
+        if self._backlog and self._conn is not None:
+            try:
+                sent = self._conn.send(self._backlog)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                self._drop_connection(f"connection lost ({exc.strerror or exc})")
+                return
+            del self._backlog[:sent]
+
+    def send(self, data: bytes, frames: int = 1) -> bool:
+        """Send bytes to the controller; False when there is none (or they were dropped).
+
+        Parameters
+        ----------
+        data : bytes
+            Whole MAVLink frames.
+        frames : int
+            How many frames ``data`` holds (for the counters).
+        """
+        c = self.counters
+        if self.transport == "udp":
+            if self._peer is None or self._udp is None:
+                return False
+            try:
+                self._udp.sendto(data, self._peer)
+            except OSError:
+                c.tx_dropped += frames
+                return False
+        else:
+            conn = self._conn
+            if conn is None:
+                return False
+            if self._backlog:
+                self.flush()
+            if self._backlog:
+                if len(self._backlog) > _MAX_BACKLOG:
+                    c.tx_dropped += frames
+                    return False
+                self._backlog += data
+            else:
+                try:
+                    sent = conn.send(data)
+                except (BlockingIOError, InterruptedError):
+                    sent = 0
+                except OSError as exc:
+                    self._drop_connection(f"connection lost ({exc.strerror or exc})")
+                    return False
+                if sent < len(data):
+                    self._backlog += data[sent:]
+        c.tx_frames += frames
+        c.tx_bytes += len(data)
+        return True
+
+    def tick(self, t_us: int, x: Sequence[float], a_ned: Sequence[float] | None = None, *,
+             sensor: bool = False, gps: bool = False, state: bool = False) -> bytes:
+        """Send one exchange's messages for simulated time ``t_us``; return the bytes sent.
+
+        Parameters
+        ----------
+        t_us : int
+            Simulated time, us (``time_usec`` of every message).
+        x : (12,) float
+            The vehicle's state.
+        a_ned : (3,) float, optional
+            True acceleration, m/s^2, NED; needed for ``sensor`` and ``state``.
+        sensor, gps, state : bool
+            Also send ``HIL_SENSOR``, ``HIL_GPS``, ``HIL_STATE_QUATERNION`` (before ``ODOMETRY``).
+        """
+        mav = self.mav
+        parts = []
+        if sensor:
+            parts.append(encode_hil_sensor(mav, t_us, x, a_ned, self.home, self.g, self._scratch))
+        if gps:
+            parts.append(encode_hil_gps(mav, t_us, x, self.home))
+        if state:
+            parts.append(encode_hil_state_quaternion(mav, t_us, x, a_ned, self.home, self.g, self._scratch))
+        parts.append(encode_odometry(mav, t_us, x))
+        data = parts[0] if len(parts) == 1 else b"".join(parts)
+        self.send(data, len(parts))
+        return data
+
+    def statustext(self, severity: int, text: str) -> bytes:
+        """Send a ``STATUSTEXT`` (text cut to 50 characters); return its bytes."""
+        data = pack_message(self.mav, self.mav.statustext_encode(severity, text[:50].encode("ascii", "replace")))
+        self.send(data)
+        return data

@@ -1,0 +1,305 @@
+"""The world's end of the HIL link (sitl.hil_link): messages, frame splitting, sockets."""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink
+
+from heliform.kinematics import euler_to_quaternion, quaternion_to_euler
+from sitl.hil_link import (
+    _UNKNOWN_COVARIANCE,
+    MAG_NED_GAUSS,
+    FrameReader,
+    HilLink,
+    Home,
+    LinkCounters,
+    decode_actuator_controls,
+    encode_hil_gps,
+    encode_hil_sensor,
+    encode_hil_state_quaternion,
+    encode_odometry,
+    isa_pressure_hpa,
+)
+
+HOME = Home(47.397742, 8.545594, 488.0)
+X = [1.0, -2.0, -10.0, 0.5, -0.25, 0.125, 0.04, -0.02, 1.2, 0.01, 0.02, -0.03]
+
+
+def decode_all(data: bytes) -> list:
+    parser = mavlink.MAVLink(None)
+    return parser.parse_buffer(data) or []
+
+
+def controls_frame(t_us: int, controls: list[float], sysid: int = 1, seq: int = 0, mode: int = 128,
+                   flags: int = 1) -> bytes:
+    mav = mavlink.MAVLink(None, sysid, 1)
+    mav.seq = seq
+    return mav.hil_actuator_controls_encode(t_us, controls + [0.0] * (16 - len(controls)), mode, flags).pack(mav)
+
+
+def heartbeat_frame(sysid: int = 1) -> bytes:
+    mav = mavlink.MAVLink(None, sysid, 1)
+    return mav.heartbeat_encode(mavlink.MAV_TYPE_HELICOPTER, mavlink.MAV_AUTOPILOT_GENERIC, 128, 0, 4).pack(mav)
+
+
+# -- messages -----------------------------------------------------------------------------------------
+def test_odometry_is_byte_identical_to_pymavlinks_own_packing_with_advancing_sequence_numbers():
+    ours, theirs = mavlink.MAVLink(None, 250, 1), mavlink.MAVLink(None, 250, 1)
+    for k, t_us in enumerate((0, 1000, 123_456_789_000)):
+        fast = encode_odometry(ours, t_us, X)
+        q = euler_to_quaternion(*X[6:9])
+        ref = theirs.odometry_encode(t_us, 1, 1, X[0], X[1], X[2], q, X[3], X[4], X[5], X[9], X[10], X[11],
+                                     _UNKNOWN_COVARIANCE, _UNKNOWN_COVARIANCE, 0, 0, 100).pack(theirs)
+        theirs.seq += 1
+        assert fast == ref
+        assert fast[4] == k
+
+
+def test_odometry_carries_the_state_as_float32_in_local_ned_with_the_body_to_ned_quaternion():
+    (msg,) = decode_all(encode_odometry(mavlink.MAVLink(None, 250, 1), 42_000, X))
+    assert msg.get_type() == "ODOMETRY" and msg.time_usec == 42_000
+    assert msg.frame_id == msg.child_frame_id == 1
+    got = [msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed, msg.yawspeed]
+    want = [X[i] for i in (0, 1, 2, 3, 4, 5, 9, 10, 11)]
+    np.testing.assert_array_equal(np.float32(got), np.float32(want))
+    np.testing.assert_allclose(quaternion_to_euler(*msg.q), X[6:9], atol=1e-6)
+    assert math.isnan(msg.pose_covariance[0]) and msg.quality == 100
+
+
+def test_hil_sensor_of_a_level_vehicle_at_rest_10_m_up_reads_minus_g_and_954_84_hpa():
+    x = [0.0, 0.0, -10.0] + [0.0] * 9
+    (msg,) = decode_all(encode_hil_sensor(mavlink.MAVLink(None, 250, 1), 7, x, [0.0, 0.0, 0.0], HOME, 9.81,
+                                          np.zeros((3, 3))))
+    assert (msg.xacc, msg.yacc) == (0.0, 0.0)
+    assert msg.zacc == pytest.approx(-9.81, abs=1e-6)
+    assert msg.pressure_alt == pytest.approx(498.0)
+    assert msg.abs_pressure == pytest.approx(954.84, abs=0.005)  # ISA at 498 m
+    assert isa_pressure_hpa(0.0) == pytest.approx(1013.25)
+    np.testing.assert_allclose([msg.xmag, msg.ymag, msg.zmag], MAG_NED_GAUSS, atol=1e-6)
+    assert msg.fields_updated == 0x1BFF
+
+
+def test_hil_sensor_of_a_vehicle_facing_east_sees_the_north_field_on_its_left():
+    x = [0.0] * 8 + [math.pi / 2] + [0.0] * 3
+    (msg,) = decode_all(encode_hil_sensor(mavlink.MAVLink(None, 250, 1), 7, x, [1.0, 0.0, 0.0], HOME, 9.81,
+                                          np.zeros((3, 3))))
+    n, e, d = MAG_NED_GAUSS
+    np.testing.assert_allclose([msg.xmag, msg.ymag, msg.zmag], [e, -n, d], atol=1e-6)
+    np.testing.assert_allclose([msg.xacc, msg.yacc, msg.zacc], [0.0, -1.0, -9.81], atol=1e-6)  # north = left
+
+
+def test_hil_gps_puts_100_m_north_and_50_m_east_at_8983_and_6635_1e7_deg_from_home():
+    x = [100.0, 50.0, -20.0, 1.5, -2.0, 0.3] + [0.0] * 6
+    (msg,) = decode_all(encode_hil_gps(mavlink.MAVLink(None, 250, 1), 9, x, HOME))
+    assert msg.lat - round(HOME.lat_deg * 1e7) == 8983
+    assert msg.lon - round(HOME.lon_deg * 1e7) == 6635  # 50 m / (R cos 47.4 deg)
+    assert msg.alt == 508_000
+    assert (msg.vn, msg.ve, msg.vd, msg.vel) == (150, -200, 30, 250)
+    assert msg.cog == round(100 * math.degrees(math.atan2(-2.0, 1.5)) % 36000)
+    assert msg.fix_type == 3
+
+
+def test_hil_state_quaternion_gives_cm_per_s_mm_and_milli_g_and_clamps_out_of_range_values():
+    x = [0.0, 0.0, -5.0, 1.0, 2.0, -0.5, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3]
+    (msg,) = decode_all(encode_hil_state_quaternion(mavlink.MAVLink(None, 250, 1), 11, x, [0.0, 0.0, 0.0],
+                                                    HOME, 9.81, np.zeros((3, 3))))
+    assert (msg.vx, msg.vy, msg.vz, msg.alt, msg.zacc) == (100, 200, -50, 493_000, -1000)
+    assert list(msg.attitude_quaternion) == [1.0, 0.0, 0.0, 0.0]
+    wild = [0.0, 0.0, 0.0, 1e6, math.nan, -1e6, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    (msg,) = decode_all(encode_hil_state_quaternion(mavlink.MAVLink(None, 250, 1), 12, wild, [1e9, 0.0, 0.0],
+                                                    HOME, 9.81, np.zeros((3, 3))))
+    assert (msg.vx, msg.vy, msg.vz, msg.xacc) == (32767, 0, -32768, 32767)
+
+
+def test_actuator_controls_decode_the_same_as_pymavlink_including_truncated_trailing_zeros():
+    for mode, flags, length in ((128, 1, 81), (0, 0, 24)):
+        frame = controls_frame(5_000, [0.4, -0.25], mode=mode, flags=flags)
+        reader = FrameReader(LinkCounters())
+        ((msgid, sysid, payload),) = reader.feed(frame)
+        assert (msgid, sysid, len(payload)) == (93, 1, length)
+        t_us, controls, got_mode, got_flags = decode_actuator_controls(payload)
+        (ref,) = decode_all(frame)
+        assert (t_us, got_mode, got_flags) == (ref.time_usec, ref.mode, ref.flags) == (5_000, mode, flags)
+        assert list(controls) == list(ref.controls)
+
+
+# -- frame splitting ----------------------------------------------------------------------------------
+def test_a_good_frame_behind_random_bytes_is_found_and_the_bytes_are_counted_as_one_malformed_run():
+    c = LinkCounters()
+    frames = FrameReader(c).feed(bytes(range(1, 200)) + controls_frame(1, [0.5]))
+    assert [f[0] for f in frames] == [93]
+    assert c.malformed == 1 and c.garbage_bytes == 199
+
+
+def test_a_frame_with_a_bad_crc_is_counted_and_dropped_and_the_next_good_frame_is_kept():
+    bad = bytearray(controls_frame(1, [0.5]))
+    bad[-1] ^= 0xFF
+    c = LinkCounters()
+    frames = FrameReader(c).feed(bytes(bad) + controls_frame(2, [0.5], seq=1))
+    assert len(frames) == 1 and decode_actuator_controls(frames[0][2])[0] == 2
+    assert c.bad_crc == 1 and c.malformed == 1 and c.garbage_bytes == len(bad)
+
+
+def test_a_bogus_marker_claiming_a_255_byte_frame_does_not_swallow_the_good_frame_behind_it():
+    c = LinkCounters()
+    reader = FrameReader(c)
+    frames = reader.feed(b"\xfd\xff\x00\x00\x00\x01\x01\x5d\x00\x00" + controls_frame(3, [0.5]))
+    assert len(frames) == 1 and decode_actuator_controls(frames[0][2])[0] == 3
+    assert c.garbage_bytes == 10
+    assert reader.feed(b"") == []
+
+
+def test_a_frame_split_over_three_reads_is_reassembled():
+    frame = controls_frame(4, [0.5])
+    reader = FrameReader(LinkCounters())
+    assert reader.feed(frame[:5]) == [] and reader.feed(frame[5:40]) == []
+    assert len(reader.feed(frame[40:])) == 1
+
+
+def test_a_frame_with_an_unknown_message_id_is_counted_and_skipped():
+    raw = bytearray(heartbeat_frame())
+    raw[7:10] = (41999).to_bytes(3, "little")  # no dialect defines it
+    c = LinkCounters()
+    assert FrameReader(c).feed(bytes(raw) + heartbeat_frame()) == [(0, 1, heartbeat_frame()[10:-2])]
+    assert c.unknown_id == 1
+
+
+def test_a_datagram_keeps_nothing_for_the_next_one():
+    c = LinkCounters()
+    reader = FrameReader(c)
+    assert reader.feed(controls_frame(5, [0.5])[:30], datagram=True) == []
+    assert c.garbage_bytes == 30
+    assert len(reader.feed(controls_frame(6, [0.5]), datagram=True)) == 1
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=400), st.integers(0, 400))
+def test_random_bytes_never_raise_and_never_hide_a_good_frame_that_follows(noise, cut):
+    reader = FrameReader(LinkCounters())
+    good = controls_frame(77, [0.3, 0.2])
+    data = noise + good
+    cut = min(cut, len(data))
+    frames = reader.feed(data[:cut]) + reader.feed(data[cut:])
+    assert any(m == 93 and decode_actuator_controls(p)[0] == 77 for m, _, p in frames)
+
+
+# -- sockets ------------------------------------------------------------------------------------------
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def pump(link: HilLink, until, timeout: float = 2.0) -> None:
+    """Handle the link's sockets until ``until()`` or the timeout."""
+    import select
+
+    end = time.monotonic() + timeout
+    while not until() and time.monotonic() < end:
+        ready, _, _ = select.select(link.sockets, [], [], 0.02)
+        for s in ready:
+            link.on_readable(s)
+
+
+@pytest.fixture
+def tcp_link():
+    events = []
+    link = HilLink(1, "127.0.0.1", free_port(), "tcp", name="vehicle 1", log=events.append,
+                   on_up=lambda lk: events.append("UP"))
+    link.open()
+    yield link, events
+    link.close()
+
+
+def test_a_tcp_link_is_up_only_after_the_controllers_heartbeat_and_then_decodes_awaited_controls(tcp_link):
+    link, events = tcp_link
+    client = socket.create_connection(("127.0.0.1", link.port))
+    link.expect(1000)
+    client.sendall(controls_frame(1000, [0.5]))
+    pump(link, lambda: link.counters.before_heartbeat == 1)
+    assert link.connected and not link.up and not link.answered
+    client.sendall(heartbeat_frame())
+    pump(link, lambda: link.up)
+    assert events[-1] == "UP"
+    client.sendall(controls_frame(999, [0.1]) + controls_frame(1000, [0.5, -0.5], seq=1)
+                   + controls_frame(1000, [0.9], seq=2))
+    pump(link, lambda: link.counters.duplicate == 1)
+    assert link.answered and link.controls_us == 1000
+    assert link.controls[:2] == (0.5, -0.5)
+    assert (link.counters.stale, link.counters.controls) == (1, 1)
+    client.close()
+
+
+def test_nan_controls_are_counted_and_flagged_as_non_finite(tcp_link):
+    link, _ = tcp_link
+    client = socket.create_connection(("127.0.0.1", link.port))
+    client.sendall(heartbeat_frame() + controls_frame(0, [math.nan, 0.1]))
+    link.expect(0)
+    pump(link, lambda: link.answered)
+    assert link.counters.nan_controls == 1 and not link.controls_finite
+    client.close()
+
+
+def test_a_controller_that_reconnects_replaces_the_old_connection_and_is_up_after_its_new_heartbeat(tcp_link):
+    link, events = tcp_link
+    first = socket.create_connection(("127.0.0.1", link.port))
+    first.sendall(heartbeat_frame())
+    pump(link, lambda: link.up)
+    first.close()
+    pump(link, lambda: not link.up)
+    assert link.counters.disconnects == 1 and not link.connected
+    assert link.send(b"x") is False
+    second = socket.create_connection(("127.0.0.1", link.port))
+    pump(link, lambda: link.connected)
+    assert not link.up
+    second.sendall(heartbeat_frame())
+    pump(link, lambda: link.up)
+    assert link.counters.connects == 2 and events.count("UP") == 2
+    data = link.tick(2000, X)
+    second.settimeout(2.0)
+    (msg,) = decode_all(second.recv(4096))
+    assert msg.get_type() == "ODOMETRY" and msg.time_usec == 2000 and len(data) == 245
+    second.close()
+
+
+def test_a_udp_link_replies_to_the_sender_of_the_heartbeat_and_ignores_strangers():
+    link = HilLink(2, "127.0.0.1", free_port(), "udp")
+    link.open()
+    try:
+        ctrl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        ctrl.connect(("127.0.0.1", link.port))
+        stranger.connect(("127.0.0.1", link.port))
+        ctrl.send(heartbeat_frame(2))
+        pump(link, lambda: link.up)
+        link.expect(3000)
+        stranger.send(controls_frame(3000, [0.9], sysid=2))
+        ctrl.send(os.urandom(50))
+        ctrl.send(controls_frame(3000, [0.5], sysid=2))
+        pump(link, lambda: link.answered)
+        assert link.controls[0] == 0.5 and link.counters.before_heartbeat == 1
+        assert link.counters.malformed >= 1
+        link.tick(3000, X, [0.0, 0.0, 0.0], sensor=True, gps=True, state=True)
+        ctrl.settimeout(2.0)
+        kinds = [m.get_type() for m in decode_all(ctrl.recv(4096))]
+        assert kinds == ["HIL_SENSOR", "HIL_GPS", "HIL_STATE_QUATERNION", "ODOMETRY"]
+        ctrl.close()
+        stranger.close()
+    finally:
+        link.close()
+
+
+def test_a_second_link_on_a_taken_port_fails_to_open_with_an_os_error(tcp_link):
+    link, _ = tcp_link
+    other = HilLink(1, "127.0.0.1", link.port, "tcp")
+    with pytest.raises(OSError):
+        other.open()
+    assert other.sockets == []
