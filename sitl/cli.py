@@ -3,10 +3,15 @@
 Subcommands:
 
 - ``trim [--airframe NAME_OR_PATH] [--json]``: the hover trim of an airframe (theory 2.6);
-- ``serve``: the world service (issue 4), not built yet: says so and exits 2.
+- ``serve --config FLEET.toml [--duration S] [--start scenario|ground] [--record FILE]
+  [--record-every K] [--summary FILE] [--connect-timeout S]``: the world (:mod:`sitl.world`),
+  one process simulating the whole fleet, one MAVLink HIL link per participant. It prints one JSON
+  summary line on stdout (or writes it to ``--summary``) and exits 0 when the run ended as
+  asked (duration reached, SIGINT or SIGTERM), 1 when it failed (a participant did not connect
+  or did not answer with ``on_timeout = "fail"``, a port was taken).
 
-A bad airframe file prints its :class:`heliform.config.ConfigError` (``file:line: field: problem``)
-and exits 2.
+A bad airframe or fleet file prints its :class:`heliform.config.ConfigError` (``file:line: field:
+problem``) and exits 2.
 """
 
 from __future__ import annotations
@@ -14,11 +19,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
+import traceback
+from pathlib import Path
 
 from heliform.airframe import load_airframe
 from heliform.config import ConfigError
+from heliform.fleet import load_fleet
 from sitl.trim import hover_trim
+from sitl.world import START_MODES, World
 
 __all__ = ["main"]
 
@@ -33,8 +43,27 @@ def _parser() -> argparse.ArgumentParser:
         "--airframe", default="xcell60", help="shipped airframe name or TOML path (default xcell60)"
     )
     trim.add_argument("--json", action="store_true", help="print one JSON object")
-    sub.add_parser("serve", help="run the world service (not built yet)")
+    serve = sub.add_parser("serve", help="run the world: the fleet's plant behind one MAVLink HIL link per vehicle")
+    serve.add_argument("--config", required=True, help="fleet file (FLEET.toml)")
+    serve.add_argument("--duration", type=_positive, default=None,
+                       help="simulated seconds to run (default: until SIGINT or SIGTERM)")
+    serve.add_argument("--start", choices=START_MODES, default="scenario",
+                       help="scenario: airborne at the scenario's initial conditions (default); "
+                            "ground: every vehicle idle on the ground")
+    serve.add_argument("--record", metavar="FILE", help="write t, x, u, on_ground to this .npz file")
+    serve.add_argument("--record-every", type=int, default=1, metavar="K",
+                       help="record every K-th plant sample (default 1)")
+    serve.add_argument("--summary", metavar="FILE", help="write the JSON summary here instead of stdout")
+    serve.add_argument("--connect-timeout", type=_positive, default=30.0, metavar="S",
+                       help="wall seconds to wait for every participant to connect (default 30)")
     return parser
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0.0 or not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text}: must be a positive number")
+    return value
 
 
 def _trim(args: argparse.Namespace) -> int:
@@ -83,12 +112,52 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     if args.command == "trim":
         return _trim(args)
-    print(
-        "heli-sitl: the world service is not built yet (see issue 4); "
-        "run the plant in-process with sitl.fleet.FleetPlant",
-        file=sys.stderr,
-    )
-    return 2
+    return _serve(args)
+
+
+def _serve(args: argparse.Namespace) -> int:
+    if args.record_every < 1:
+        print("heli-sitl: --record-every must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        fleet = load_fleet(args.config)
+        world = World(fleet, args.start, connect_timeout_s=args.connect_timeout,
+                      record_every=args.record_every if args.record else 0)
+    except ConfigError as exc:
+        print(f"heli-sitl: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"heli-sitl: {args.config}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    try:
+        world.open()
+    except OSError as exc:
+        print(f"heli-sitl: {exc.strerror or exc}", file=sys.stderr, flush=True)
+        return 1
+
+    def on_signal(signum: int, _frame: object) -> None:
+        world.log(f"{signal.Signals(signum).name}: stopping after this step")
+        world.stop()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        summary = world.run(args.duration)
+    except Exception:  # an internal error: say where, and still leave a summary and the record
+        traceback.print_exc()
+        summary = world.summary()
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        world.close()
+        if args.record:
+            world.save_record(args.record)
+        sys.stderr.flush()
+    line = json.dumps(summary)
+    if args.summary:
+        Path(args.summary).write_text(line + "\n", encoding="utf-8")
+    else:
+        print(line, flush=True)
+    return world.exit_code
 
 
 if __name__ == "__main__":
