@@ -283,12 +283,27 @@ class VehicleService(MavlinkNode):
                 min(self.link.counters().rejected_total, 65535), min(self.errors["commands_refused"], 65535))
         return None
 
+    def warm_up(self) -> None:
+        """Compile (or load from the cache) every kernel of the controller before joining the lockstep.
+
+        A first call compiles for seconds; in lockstep the world would time out waiting for it.
+        """
+        scratch = self._new_controller()
+        x = np.zeros(12)
+        x[2] = -10.0
+        neighbours = np.zeros((len(self.neighbour_ids), 9))
+        leader = np.zeros(LEADER_FIELDS)
+        scratch.step(0, x, neighbours, leader)
+        scratch.set_solo(True)
+        scratch.step(scratch.outer_us * scratch.inner_us, x, None, leader)
+
     def before_connect(self) -> None:
-        """Wait until every other member of the fleet is subscribed (its liveliness token is up).
+        """Warm up, then wait until every other member of the fleet is subscribed (its token is up).
 
         A sample published before a subscriber is declared is lost, so nobody may join the
         lockstep (which starts when all are connected to the world) before all have subscribed.
         """
+        self.warm_up()
         others = [i for i in [*self.fleet.system_ids, self.fleet.leader_system_id] if i != self.system_id]
         if not self.link.wait_alive(others, 60.0):
             missing = [i for i in others if not self.link.alive(i)]

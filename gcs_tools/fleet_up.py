@@ -104,7 +104,8 @@ def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, tim
     }
     if record_path.exists():
         rec = recording_from_world(fleet, record_path)
-        report["metrics"] = compute_metrics(rec, observers=False)
+        if len(rec.t) > 1:
+            report["metrics"] = compute_metrics(rec, observers=False)
     write_json_atomic(out / "report.json", report)
     return report
 
