@@ -2,7 +2,7 @@
 
 MAVLink exposes parameters as 16-character ids with float values; the set never changes
 at run time (conventions.md section 3). Each parameter maps to one field of the controller
-table (``fcs/control/data/reference.toml`` layout) or of the service settings, with a
+table (``heliform/data/controller.toml`` layout) or of the service settings, with a
 documented range. A change is validated twice: against the range, then by rebuilding the
 whole controller configuration (cross-field rules such as gamma1 > gamma2). Controller
 parameters change only while disarmed; service parameters at any time.
@@ -87,7 +87,7 @@ def _observer(prefix: str, table: str) -> list[ParamSpec]:
 PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("CTRL_VARIANT", ("service", "variant"), 0, len(VARIANTS) - 1,
               "controller: 0 fmnndo, 1 no-observer, 2 no-nn, 3 pid", integer=True),
-    ParamSpec("RATE_INNER_HZ", ("controller", "rates", "inner_hz"), 50.0, 1000.0, "inner loop rate, Hz"),
+    ParamSpec("RATE_INNER_HZ", ("controller", "rates", "inner_hz"), 50.0, 1000.0, "inner loop rate, Hz (fleet-wide, read-only)"),
     ParamSpec("RATE_OUTER_HZ", ("controller", "rates", "outer_hz"), 10.0, 1000.0, "outer loop rate, Hz"),
     ParamSpec("RATE_FILTER_HZ", ("controller", "rates", "filter_hz"), 50.0, 1000.0, "command filter rate, Hz"),
     *_nftsm("ON", "outer"),
@@ -225,6 +225,8 @@ class ParamStore:
             raise ParamError(f"{name} = {value:g} outside [{spec.low:g}, {spec.high:g}]")
         if spec.integer and value != round(value):
             raise ParamError(f"{name} must be an integer")
+        if name.startswith("RATE_"):
+            raise ParamError(f"{name}: loop rates are fleet-wide: set [controller.rates] in the scenario file")
         if (spec.controller or name == "CTRL_VARIANT") and armed:
             raise ParamError(f"{name}: controller parameters change only while disarmed")
         changed = dict(self.changed)

@@ -42,7 +42,7 @@ def test_a_change_reaches_the_controller_config_and_survives_a_restart(tmp_path:
         ("OO_K2", -1.0, False, "outside"),
         ("IN_G2", 2.5, False, "outside"),
         ("ON_G1", 1.2, False, "gamma1"),          # in range, but gamma1 must exceed gamma2 = 1.5
-        ("RATE_OUTER_HZ", 300.0, False, "whole number of microseconds"),
+        ("RATE_OUTER_HZ", 250.0, False, "fleet-wide"),
         ("OO_K2", float("nan"), False, "finite"),
         ("OO_K2", 3.0, True, "disarmed"),
         ("CTRL_VARIANT", 1.5, False, "integer"),

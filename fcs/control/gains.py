@@ -1,6 +1,7 @@
 """Controller parameters as validated data.
 
-The reference set lives in ``fcs/control/data/reference.toml``; a scenario or a fleet file
+The reference set lives in ``heliform/data/controller.toml`` (shared: the world reads its
+loop rates to know when the controllers need a state); a scenario or a fleet file
 overrides any field through a table of the same shape (merged key by key). Every value is
 checked on load (theory 10 item 9) and an error names the field and its line.
 """
@@ -103,7 +104,7 @@ def merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
 
 
 def _reference_text() -> str:
-    return (resources.files("fcs.control") / "data" / "reference.toml").read_text(encoding="utf-8")
+    return (resources.files("heliform") / "data" / "controller.toml").read_text(encoding="utf-8")
 
 
 def _nftsm(t: Table) -> NftsmGains:
@@ -205,7 +206,7 @@ def _replace(gains: ObserverGains, **changes: Any) -> ObserverGains:
 
 def controller_tree(override: Table | None = None) -> dict[str, Any]:
     """The reference table with ``override`` merged on top, as plain data (no validation)."""
-    reference = Table.from_text(_reference_text(), source="fcs/control/data/reference.toml")
+    reference = Table.from_text(_reference_text(), source="heliform/data/controller.toml")
     if override is None:
         return dict(reference.data)
     return merge(dict(reference.data), {k: v for k, v in override.data.items() if k != "variant"})
@@ -219,12 +220,12 @@ def load_controller_config(
     Parameters
     ----------
     override : Table, optional
-        A table of the same shape as ``reference.toml`` (e.g. a scenario's ``[controller]``);
+        A table of the same shape as ``heliform/data/controller.toml`` (e.g. a scenario's ``[controller]``);
         its positions are used in error messages.
     variant : str, optional
         Controller variant; defaults to the override's ``variant`` field or ``fmnndo``.
     """
-    reference = Table.from_text(_reference_text(), source="fcs/control/data/reference.toml")
+    reference = Table.from_text(_reference_text(), source="heliform/data/controller.toml")
     if override is None:
         return parse_controller(reference, variant or "fmnndo")
     chosen = variant or override.string("variant", default="fmnndo", choices=VARIANTS)
