@@ -87,7 +87,8 @@ def _observer(prefix: str, table: str) -> list[ParamSpec]:
 PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("CTRL_VARIANT", ("service", "variant"), 0, len(VARIANTS) - 1,
               "controller: 0 fmnndo, 1 no-observer, 2 no-nn, 3 pid", integer=True),
-    ParamSpec("RATE_INNER_HZ", ("controller", "rates", "inner_hz"), 50.0, 1000.0, "inner loop rate, Hz (fleet-wide, read-only)"),
+    # Loop rates are read-only here: they are fleet-wide (heliform.schedule), set in the scenario file.
+    ParamSpec("RATE_INNER_HZ", ("controller", "rates", "inner_hz"), 50.0, 1000.0, "inner loop rate, Hz"),
     ParamSpec("RATE_OUTER_HZ", ("controller", "rates", "outer_hz"), 10.0, 1000.0, "outer loop rate, Hz"),
     ParamSpec("RATE_FILTER_HZ", ("controller", "rates", "filter_hz"), 50.0, 1000.0, "command filter rate, Hz"),
     *_nftsm("ON", "outer"),
