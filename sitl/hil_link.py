@@ -89,6 +89,7 @@ assert _ODO_HEAD.size + len(_ODO_TAIL) == _ODO.unpacker.size
 _HEADER_V2 = struct.Struct("<BBBBBBBHB")
 _MARKERS = re.compile(rb"[\xfd\xfe]")
 _CRC_EXTRA = {msgid: cls.crc_extra for msgid, cls in mavlink.mavlink_map.items()}
+_EXTRA_BYTES = [bytes((b,)) for b in range(256)]
 _MAX_BUFFER = 8192  # bytes kept while waiting for the rest of a frame
 _MAX_BACKLOG = 1 << 20  # bytes queued for a slow TCP reader before new data is dropped
 
@@ -177,6 +178,15 @@ class FrameReader:
         """
         c = self.counters
         buf = self._buf
+        if not buf and len(data) >= 12 and data[0] == 0xFD and not data[2] and len(data) == data[1] + 12:
+            # fast path: exactly one unsigned MAVLink 2 frame, the usual reply
+            msgid = data[7] | (data[8] << 8) | (data[9] << 16)
+            extra = _CRC_EXTRA.get(msgid)
+            end = 10 + data[1]
+            if extra is not None and (crc16.mcrf4xx(_EXTRA_BYTES[extra], crc16.mcrf4xx(data[1:end], 0xFFFF))
+                                      == data[end] | (data[end + 1] << 8)):
+                c.rx_frames += 1
+                return [(msgid, data[5], data[10:end])]
         buf += data
         n = len(buf)
         out = []
@@ -222,8 +232,7 @@ class FrameReader:
                 c.unknown_id += 1
                 continue
             end = j + hdr + length
-            crc = crc16.mcrf4xx(bytes(buf[j + 1:end]), 0xFFFF)
-            crc = crc16.mcrf4xx(bytes((extra,)), crc)
+            crc = crc16.mcrf4xx(_EXTRA_BYTES[extra], crc16.mcrf4xx(buf[j + 1:end], 0xFFFF))
             if crc != buf[end] | (buf[end + 1] << 8):
                 c.bad_crc += 1
                 continue
@@ -729,6 +738,10 @@ class HilLink:
             Also send ``HIL_SENSOR``, ``HIL_GPS``, ``HIL_STATE_QUATERNION`` (before ``ODOMETRY``).
         """
         mav = self.mav
+        if not (sensor or gps or state):
+            data = encode_odometry(mav, t_us, x)
+            self.send(data)
+            return data
         parts = []
         if sensor:
             parts.append(encode_hil_sensor(mav, t_us, x, a_ned, self.home, self.g, self._scratch))

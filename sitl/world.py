@@ -48,7 +48,7 @@ from heliform.hil import controls_to_inputs
 from heliform.scenario import Scenario
 from sitl.disturbances import disturbance_from_table
 from sitl.fleet import FleetPlant
-from sitl.hil_link import WORLD_COMPONENT_ID, WORLD_SYSTEM_ID, HilLink, Home, pack_message
+from sitl.hil_link import WORLD_COMPONENT_ID, WORLD_SYSTEM_ID, HilLink, Home, pack_message, specific_force_body
 
 __all__ = [
     "START_MODES", "Participant", "Recorder", "World", "initial_states", "leader_start_ned", "parse_gcs_endpoint",
@@ -464,6 +464,7 @@ class World:
             if self._await_participants():
                 self._running = True
                 self._system_status = mavlink.MAV_STATE_ACTIVE
+                self._stats.wait_s = 0.0  # count only the waits of the stepping
                 self._step_start = time.perf_counter()
                 self._next_progress = self._step_start + PROGRESS_S
                 self._cpu_start = time.process_time()
@@ -615,22 +616,24 @@ class World:
         k = plant.steps
         while k != steps and not self._stop:
             t_us = k * dt_us
-            if speed > 0.0:
-                self._sleep_until(t0 + t_us * 1e-6 / speed)
-                if self._stop:
-                    break
             self._send_ticks(t_us, t_us)
             deadline = time.perf_counter() + timeout
             while True:
                 late = [p for p in self._lockstep if not p.link.answered]
                 if not late:
                     break
+                if self._stop:  # SIGINT/SIGTERM while waiting: end without this step
+                    return
                 now = time.perf_counter()
                 if now >= deadline:
                     if not self._silent(late, t_us):
                         return
                     break
                 self._poll(deadline - now)
+            if speed > 0.0:  # the clock reaches t_{k+1} no earlier than wall t_{k+1} / speed
+                self._sleep_until(t0 + (t_us + dt_us) * 1e-6 / speed)
+                if self._stop:
+                    break
             self._set_inputs()
             self._record(k)
             plant.step(self._u)
@@ -749,10 +752,15 @@ class World:
 
 
 def _warm_up(plant: FleetPlant) -> None:
-    """Compile (or load) the plant's kernels now, not in the first lockstep step."""
+    """Compile (or load) the plant's kernels now, not in the first lockstep step.
+
+    A spare one-vehicle plant takes a step (actuators, RK4, ground); the real plant's
+    derivative samples the disturbance at its current time, which does not advance it.
+    """
     spare = FleetPlant(plant.airframes[:1], plant.x[:1].copy(), dt=plant.dt, u0=plant.u_applied[:1], ground=True)
     spare.step(plant.u_applied[:1].copy())
-    spare.derivative_now()
+    a_ned = plant.derivative_now()[0, 3:6].tolist()
+    specific_force_body(plant.x[0].tolist(), a_ned, 9.81, np.zeros((3, 3)))
 
 
 def _num(value: float) -> float | None:

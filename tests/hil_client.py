@@ -257,23 +257,29 @@ class FakeFleet:
         self._thread.start()
         return self
 
-    def serve(self) -> None:
-        """Answer until :meth:`stop` or until every world connection closed.
+    def serve(self, idle_exit_s: float | None = None) -> None:
+        """Answer until :meth:`stop`, until every world connection closed, or (UDP has no end of
+        stream) until nothing arrived for ``idle_exit_s`` seconds after the first message.
 
         The set of sockets is rebuilt every round, so a test may reconnect a client
         (:meth:`FakeController.connect`) while this runs.
         """
+        last_rx = None
         while not self._stop:
             live = {c.sock: c for c in self.clients.values() if c.sock is not None and not c.ended}
             if not live:
                 break
             now = time.monotonic()
+            if idle_exit_s is not None and last_rx is not None and now - last_rx > idle_exit_s:
+                break
             nexts = [t for c in live.values() if (t := c.due(now)) is not None]
             timeout = 0.05 if not nexts else max(0.0, min(min(nexts) - now, 0.05))
             try:
                 ready, _, _ = select.select(list(live), [], [], timeout)
             except (OSError, ValueError):  # a socket was closed under us
                 continue
+            if ready:
+                last_rx = now
             for s in ready:
                 c = live[s]
                 if c.sock is s and not c.on_readable():
@@ -326,7 +332,7 @@ def write_fleet(folder: Path, *, scenario: str = "paper", clock: str = "lockstep
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Serve fake controllers for a fleet until the world closes the links."""
+    """Serve fake controllers for a fleet until the world closes the links (or, UDP, goes quiet for 3 s)."""
     parser = argparse.ArgumentParser(prog="python -m tests.hil_client", description=__doc__.splitlines()[0])
     parser.add_argument("--config", required=True, help="fleet file")
     parser.add_argument("--connect-timeout", type=float, default=30.0)
@@ -337,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
     for c in fake.clients.values():
         c.connect(args.connect_timeout)
     start = time.perf_counter()
-    fake.serve()
+    fake.serve(idle_exit_s=3.0)
     wall = time.perf_counter() - start
     n = max(len(c.odometry_us) for c in fake.clients.values())
     print(f"answered {n} exchanges on {len(fake.clients)} links in {wall:.3f} s", file=sys.stderr)

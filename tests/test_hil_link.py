@@ -148,6 +148,14 @@ def test_a_frame_with_a_bad_crc_is_counted_and_dropped_and_the_next_good_frame_i
     assert c.bad_crc == 1 and c.malformed == 1 and c.garbage_bytes == len(bad)
 
 
+def test_a_lone_frame_with_a_bad_crc_is_counted_and_dropped():
+    bad = bytearray(controls_frame(1, [0.5]))
+    bad[20] ^= 0x01
+    c = LinkCounters()
+    assert FrameReader(c).feed(bytes(bad), datagram=True) == []
+    assert (c.bad_crc, c.rx_frames, c.garbage_bytes) == (1, 0, len(bad))
+
+
 def test_a_bogus_marker_claiming_a_255_byte_frame_does_not_swallow_the_good_frame_behind_it():
     c = LinkCounters()
     reader = FrameReader(c)

@@ -59,7 +59,7 @@ def test_an_unknown_airframe_name_exits_2_and_lists_the_shipped_ones(capsys):
 
 
 @pytest.mark.parametrize("argv", [["serve"], []])
-def test_serve_and_a_missing_command_exit_2(argv, capsys):
+def test_serve_without_a_fleet_file_and_a_missing_command_exit_2(argv, capsys):
     assert main(argv) == 2
     if argv:
-        assert "not built yet (see issue 4)" in capsys.readouterr().err
+        assert "the following arguments are required: --config" in capsys.readouterr().err
