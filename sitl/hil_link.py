@@ -53,6 +53,7 @@ __all__ = [
     "HilLink",
     "Home",
     "LinkCounters",
+    "decode_actuator_controls",
     "encode_hil_gps",
     "encode_hil_sensor",
     "encode_hil_state_quaternion",

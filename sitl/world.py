@@ -36,7 +36,7 @@ import socket
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -140,7 +140,11 @@ class Participant:
     @property
     def label(self) -> str:
         """``vehicle 3`` or ``leader 100``."""
-        return f"{'leader' if self.role == 'leader' else 'vehicle'} {self.system_id}"
+        return _label(self.role, self.system_id)
+
+
+def _label(role: str, system_id: int) -> str:
+    return f"{'leader' if role == 'leader' else 'vehicle'} {system_id}"
 
 
 class Recorder:
@@ -200,7 +204,6 @@ class _Stats:
     max_late_s: float = 0.0
     gcs_tx: int = 0
     gcs_errors: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 def _stderr(text: str) -> None:
@@ -269,9 +272,9 @@ class World:
         self.participants: list[Participant] = []
         ids = [(i, "follower", i - 1) for i in fleet.system_ids] + [(fleet.leader_system_id, "leader", None)]
         for sid, role, row in ids:
-            label = f"{'leader' if role == 'leader' else 'vehicle'} {sid}"
             link = HilLink(sid, fleet.world_host, fleet.plant_port(sid), fleet.transport, home=self.home, g=g,
-                           name=label, on_change=self._sockets_changed, on_up=self._link_up, log=self.log)
+                           name=_label(role, sid), on_change=self._sockets_changed, on_up=self._link_up,
+                           log=self.log)
             self.participants.append(Participant(sid, role, row, link))
         self._by_link = {p.link: p for p in self.participants}
         self._lockstep: list[Participant] = []
@@ -575,18 +578,18 @@ class World:
         """Handle participants that did not answer in time; False ends the run."""
         t_s = t_us / 1e6
         timeout = self.fleet.step_timeout_s
+        why = {id(p): "did not answer" if p.link.up else "disconnected" for p in late}
         for p in late:
-            why = "did not answer" if p.link.up else "disconnected"
-            self.announce(f"world: {p.label} {why} at t={t_s:.3f} s", exclude=p)
+            self.announce(f"world: {p.label} {why[id(p)]} at t={t_s:.3f} s", exclude=p)
             self.log(f"{p.label}: no HIL_ACTUATOR_CONTROLS for t={t_s:.6f} s within {timeout:g} s"
-                     f" ({why}); on_timeout = {self.fleet.on_timeout}")
+                     f" ({why[id(p)]}); on_timeout = {self.fleet.on_timeout}")
         if self.fleet.on_timeout == "fail":
             for p in late:
-                p.status, p.event_t_s, p.reason = "timeout", t_s, "did not answer" if p.link.up else "disconnected"
+                p.status, p.event_t_s, p.reason = "timeout", t_s, why[id(p)]
             self._fail(f"{_names(late)} did not answer at t={t_s:.3f} s (step_timeout_s = {timeout:g})")
             return False
         for p in late:
-            self._drop(p, t_s, "did not answer" if p.link.up else "disconnected")
+            self._drop(p, t_s, why[id(p)])
             self.log(f"{p.label} dropped at t={t_s:.3f} s" + (": zero inputs, it falls" if p.row is not None else ""))
         if not self._lockstep:
             self._fail(f"no participant left at t={t_s:.3f} s")

@@ -132,17 +132,24 @@ class FakeController:
                                             MAV_MODE_FLAG_SAFETY_ARMED, 0, mavlink.MAV_STATE_ACTIVE).pack(self.mav))
 
     def send(self, data: bytes) -> None:
-        """Send raw bytes (blocking briefly if the socket is full)."""
-        if self.sock is None:
+        """Send raw bytes (blocking briefly only if the socket is full)."""
+        sock = self.sock
+        if sock is None:
             return
-        self.sock.setblocking(True)
         try:
-            self.sock.sendall(data)
+            sent = sock.send(data)
+        except BlockingIOError:
+            sent = 0
         except OSError:
-            pass
-        finally:
-            if self.sock is not None:
-                self.sock.setblocking(False)
+            return
+        if sent < len(data):
+            sock.setblocking(True)
+            try:
+                sock.sendall(data[sent:])
+            except OSError:
+                pass
+            finally:
+                sock.setblocking(False)
 
     def reply(self, t_us: int, controls: list[float]) -> bytes:
         """The HIL_ACTUATOR_CONTROLS answer for ``t_us``."""
