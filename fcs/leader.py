@@ -83,16 +83,14 @@ class LeaderService(MavlinkNode):
             return self.global_position(time_boot_ms, s[0:3], s[3:6], s[9])
         return None
 
-    def before_connect(self) -> None:
-        """Wait until every other member of the fleet is subscribed (its liveliness token is up).
+    def ready_to_join(self) -> bool:
+        """Only once every other member of the fleet is subscribed (its liveliness token is up).
 
         A sample published before a subscriber is declared is lost, so nobody may join the
         lockstep (which starts when all are connected to the world) before all have subscribed.
         """
         others = [i for i in [*self.fleet.system_ids, self.fleet.leader_system_id] if i != self.system_id]
-        if not self.link.wait_alive(others, 60.0):
-            missing = [i for i in others if not self.link.alive(i)]
-            self.statustext(f"fleet members not on the neighbour network: {missing}", mavlink.MAV_SEVERITY_WARNING)
+        return all(self.link.alive(i) for i in others)
 
     def close(self) -> None:
         try:

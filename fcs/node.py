@@ -120,8 +120,26 @@ class MavlinkNode:
     def on_tick(self) -> None:
         """Called once per loop iteration (after samples and messages)."""
 
-    def before_connect(self) -> None:
-        """Called before the plant link connects (the world starts stepping once all are connected)."""
+    def warm_up(self) -> None:
+        """Called once before the loop (compile kernels, ...)."""
+
+    def ready_to_join(self) -> bool:
+        """Whether the plant link may connect now (the world starts stepping once all are connected)."""
+        return True
+
+    def _try_join(self) -> None:
+        """Connect the plant link when ready, at most every 0.5 s; say so once if it takes too long."""
+        now = time.monotonic()
+        if now < getattr(self, "_next_join", 0.0):
+            return
+        self._next_join = now + 0.5
+        overdue = now > self._join_deadline
+        if (self.ready_to_join() or overdue) and self.plant.connect(0.0):
+            self.log("plant link up")
+            return
+        if overdue and not getattr(self, "_join_warned", False):
+            self._join_warned = True
+            self.statustext("plant link: world not reachable", MSG.MAV_SEVERITY_CRITICAL)
 
     # -- the loop --------------------------------------------------------------------------
     def run(self, duration_s: float | None = None, connect_timeout_s: float = 60.0) -> int:
@@ -129,12 +147,10 @@ class MavlinkNode:
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, self._signal)
         try:
-            self.before_connect()
-            self.log(f"plant link: connecting to {self.plant.transport}://{self.plant.address[0]}:{self.plant.address[1]}")
-            if not self.plant.connect(connect_timeout_s):
-                self.statustext("plant link: world not reachable", MSG.MAV_SEVERITY_CRITICAL)
-            else:
-                self.log("plant link up")
+            self.warm_up()
+            self._join_deadline = time.monotonic() + connect_timeout_s
+            host, port = self.plant.address
+            self.log(f"plant link: will connect to {self.plant.transport}://{host}:{port}")
             while self.running:
                 self._iterate()
                 if duration_s is not None and self.clock_us >= duration_s * 1e6:
@@ -159,8 +175,8 @@ class MavlinkNode:
                 self._sample(sample)
             if self.plant.sock is None:
                 self.statustext("plant link lost", MSG.MAV_SEVERITY_CRITICAL)
-        elif self.plant.sock is None and self.running and self.plant.connect(0.0):
-            self.log("plant link up")
+        elif self.plant.sock is None and self.running:
+            self._try_join()
         if self.gcs.sock in readable:
             for msg, address in self.gcs.receive():
                 self._gcs_message(msg, address)

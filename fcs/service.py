@@ -296,18 +296,16 @@ class VehicleService(MavlinkNode):
         scratch.step(0, x, neighbours, leader)
         scratch.set_solo(True)
         scratch.step(scratch.outer_us * scratch.inner_us, x, None, leader)
+        self.log("kernels ready")
 
-    def before_connect(self) -> None:
-        """Warm up, then wait until every other member of the fleet is subscribed (its token is up).
+    def ready_to_join(self) -> bool:
+        """Only once every other member of the fleet is subscribed (its liveliness token is up).
 
         A sample published before a subscriber is declared is lost, so nobody may join the
         lockstep (which starts when all are connected to the world) before all have subscribed.
         """
-        self.warm_up()
         others = [i for i in [*self.fleet.system_ids, self.fleet.leader_system_id] if i != self.system_id]
-        if not self.link.wait_alive(others, 60.0):
-            missing = [i for i in others if not self.link.alive(i)]
-            self.statustext(f"fleet members not on the neighbour network: {missing}", mavlink.MAV_SEVERITY_WARNING)
+        return all(self.link.alive(i) for i in others)
 
     def close(self) -> None:
         try:
