@@ -16,6 +16,8 @@ uncertainty, controller gains) and says how the processes are wired::
     base_port = 4560              # vehicle with system id S listens at base_port + S - 1 (PX4: 4560 + i)
     step_timeout_s = 2.0          # lockstep: wall seconds to wait for a vehicle's answer
     on_timeout = "fail"           # "fail": end the run naming the vehicle; "drop": it falls, the rest go on
+    exchange = "due"              # "due": a state only when a loop of the participant runs (heliform.schedule);
+                                  # "every_step": at every plant step
     hil_sensor_hz = 250.0         # HIL_SENSOR rate (ODOMETRY goes out at every exchange)
     hil_gps_hz = 10.0
     hil_state_hz = 50.0           # HIL_STATE_QUATERNION (PX4-compatible ground truth)
@@ -75,6 +77,7 @@ class Fleet:
     base_port: int
     step_timeout_s: float
     on_timeout: str
+    exchange: str
     hil_sensor_hz: float
     hil_gps_hz: float
     hil_state_hz: float
@@ -132,7 +135,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
             raise f.error("scenario", exc.message) from None
         raise
     w = root.table("world", required=False)
-    w.reject_unknown({"host", "transport", "base_port", "step_timeout_s", "on_timeout", "hil_sensor_hz",
+    w.reject_unknown({"host", "transport", "base_port", "step_timeout_s", "on_timeout", "exchange", "hil_sensor_hz",
                       "hil_gps_hz", "hil_state_hz"})
     z = root.table("zenoh", required=False)
     z.reject_unknown({"connect", "router_listen"})
@@ -157,6 +160,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
         base_port=w.integer("base_port", default=4560, ge=1024, le=65000),
         step_timeout_s=w.number("step_timeout_s", 2.0, gt=0.0),
         on_timeout=w.string("on_timeout", default="fail", choices=("fail", "drop")),
+        exchange=w.string("exchange", default="due", choices=("due", "every_step")),
         hil_sensor_hz=w.number("hil_sensor_hz", 250.0, gt=0.0),
         hil_gps_hz=w.number("hil_gps_hz", 10.0, gt=0.0),
         hil_state_hz=w.number("hil_state_hz", 50.0, gt=0.0),

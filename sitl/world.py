@@ -46,6 +46,7 @@ from heliform.config import ConfigError, key_lines
 from heliform.fleet import Fleet
 from heliform.hil import controls_to_inputs
 from heliform.scenario import Scenario
+from heliform.schedule import LoopSchedule
 from sitl.disturbances import disturbance_from_table
 from sitl.fleet import FleetPlant
 from sitl.hil_link import WORLD_COMPONENT_ID, WORLD_SYSTEM_ID, HilLink, Home, pack_message, specific_force_body
@@ -260,6 +261,7 @@ class World:
         self.plant = FleetPlant([sc.true_airframe] * n, initial_states(sc, start), dt=self.dt,
                                 disturbance=disturbance, u0=u0, ground=True)
         self._u = self.plant.u_applied.copy()
+        self.schedule = LoopSchedule.from_scenario(sc)
         _warm_up(self.plant)
         self.gcs_endpoints = []
         for text in fleet.gcs_endpoints:
@@ -529,7 +531,16 @@ class World:
                  + f", dt {self.dt_us} us, start {self.start}")
         return True
 
-    def _send_ticks(self, t_us: int, expect: int | None) -> None:
+    def _due(self, t_us: int) -> list[Participant]:
+        """The participants that need the state of ``t_us`` (heliform.schedule): followers when one
+        of their loops runs, the leader at the outer ticks. The others hold their inputs."""
+        if self.fleet.exchange == "every_step":
+            return self._lockstep
+        follower = self.schedule.follower_due(t_us)
+        leader = self.schedule.leader_due(t_us)
+        return [p for p in self._lockstep if (leader if p.row is None else follower)]
+
+    def _send_ticks(self, t_us: int, expect: int | None, due: list[Participant]) -> None:
         plant = self.plant
         sensor = self._sensor.due(t_us)
         gps = self._gps.due(t_us)
@@ -541,7 +552,7 @@ class World:
             a[plant.on_ground] = 0.0  # the ground holds it: no acceleration
             a_rows = a.tolist()
         rows = plant.x.tolist()
-        for p in self._lockstep:
+        for p in due:
             link = p.link
             link.expect(expect)
             if p.row is None:
@@ -619,10 +630,12 @@ class World:
         k = plant.steps
         while k != steps and not self._stop:
             t_us = k * dt_us
-            self._send_ticks(t_us, t_us)
+            due = self._due(t_us)
+            if due:
+                self._send_ticks(t_us, t_us, due)
             deadline = time.perf_counter() + timeout
-            while True:
-                late = [p for p in self._lockstep if not p.link.answered]
+            while due:
+                late = [p for p in due if not p.link.answered]
                 if not late:
                     break
                 if self._stop:  # SIGINT/SIGTERM while waiting: end without this step
@@ -654,7 +667,7 @@ class World:
         k = plant.steps
         while k != steps and not self._stop:
             t_us = k * self.dt_us
-            self._send_ticks(t_us, None)
+            self._send_ticks(t_us, None, self._due(t_us))
             target = t0 + (k + 1) * dt
             self._sleep_until(target)
             if self._stop:

@@ -326,13 +326,16 @@ def free_base_port(leader_id: int = 100, n: int = 4, seed: int | None = None) ->
 
 def write_fleet(folder: Path, *, scenario: str = "paper", clock: str = "lockstep", speed: float = 0.0,
                 transport: str = "tcp", step_timeout_s: float = 2.0, on_timeout: str = "fail",
-                gcs_port: int | None = None, base_port: int | None = None, extra: str = "") -> Path:
-    """Write a FLEET.toml on free loopback ports; return its path."""
+                gcs_port: int | None = None, base_port: int | None = None, extra: str = "",
+                exchange: str = "every_step") -> Path:
+    """Write a FLEET.toml on free loopback ports; return its path (states exchanged at every step
+    unless ``exchange = "due"``, so the fake controllers see the whole clock)."""
     base = base_port if base_port is not None else free_base_port()
     gcs = f'endpoints = ["udp:127.0.0.1:{gcs_port}"]' if gcs_port else "endpoints = []"
     text = (f'[fleet]\nscenario = "{scenario}"\nclock = "{clock}"\nspeed = {speed}\n\n'
             f'[world]\nhost = "127.0.0.1"\ntransport = "{transport}"\nbase_port = {base}\n'
-            f'step_timeout_s = {step_timeout_s}\non_timeout = "{on_timeout}"\n\n[gcs]\n{gcs}\n{extra}')
+            f'step_timeout_s = {step_timeout_s}\non_timeout = "{on_timeout}"\nexchange = "{exchange}"\n\n'
+            f'[gcs]\n{gcs}\n{extra}')
     path = Path(folder) / "FLEET.toml"
     path.write_text(text, encoding="utf-8")
     return path

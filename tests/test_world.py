@@ -323,3 +323,17 @@ def test_lockstep_at_speed_0_5_never_runs_ahead_of_half_real_time(tmp_path):
     flight = fly(tmp_path, 0.3, speed=0.5)
     rtf = flight.summary["real_time_factor"]
     assert 0.4 <= rtf <= 0.5 * 1.002
+
+
+def test_with_exchange_due_followers_get_states_only_when_a_loop_runs_and_the_leader_at_outer_ticks(tmp_path):
+    from heliform.schedule import LoopSchedule
+
+    flight = fly(tmp_path, 0.1, exchange="due")
+    schedule = LoopSchedule.from_scenario(flight.world.fleet.scenario)
+    assert flight.summary["status"] == "ok" and flight.summary["steps"] == 100
+    follower_times = [t for t in range(0, 100_000, 1000) if schedule.follower_due(t)]
+    leader_times = [t for t in range(0, 100_000, 1000) if schedule.leader_due(t)]
+    assert len(follower_times) == 60 and len(leader_times) == 20  # 500 Hz inner, 200 Hz outer, 1 kHz plant
+    for sid in (1, 2, 3, 4):
+        assert flight.fake[sid].odometry_us == follower_times
+    assert flight.fake[100].odometry_us == leader_times
