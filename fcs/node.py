@@ -93,9 +93,20 @@ class MavlinkNode:
         self.log_stream.flush()
 
     def statustext(self, text: str, severity: int = MSG.MAV_SEVERITY_INFO) -> None:
-        """Send a STATUSTEXT to the ground (and log it)."""
+        """Send a STATUSTEXT to the ground (and log it).
+
+        Texts over 50 characters go out in chunks of 50 with a common ``id`` and ``chunk_seq``
+        0, 1, ... (the MAVLink 2 convention GCSs reassemble); a short text has ``id`` 0.
+        """
         self.log(text)
-        self.gcs.send(MSG.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50]))
+        data = text.encode("ascii", "replace")
+        if len(data) <= 50:
+            self.gcs.send(MSG.MAVLink_statustext_message(severity, data))
+            return
+        self._text_id = getattr(self, "_text_id", 0) % 65535 + 1
+        chunks = [data[i:i + 50] for i in range(0, len(data), 50)]
+        for seq, chunk in enumerate(chunks):
+            self.gcs.send(MSG.MAVLink_statustext_message(severity, chunk, self._text_id, seq))
 
     # -- hooks for subclasses --------------------------------------------------------------
     def on_sample(self, sample: PlantSample) -> tuple[list[float], bool]:  # pragma: no cover - interface

@@ -68,4 +68,15 @@ class GroundStation:
         return None
 
     def statustexts(self, system_id: int) -> list[str]:
-        return [m.text for m in self.by_type["STATUSTEXT"] if m.get_srcSystem() == system_id]
+        """Texts from ``system_id``, chunked ones (same non-zero id) joined in chunk order."""
+        texts: list[str] = []
+        chunked: dict[int, dict[int, str]] = {}
+        for m in self.by_type["STATUSTEXT"]:
+            if m.get_srcSystem() != system_id:
+                continue
+            if m.id == 0:
+                texts.append(m.text)
+            else:
+                chunked.setdefault(m.id, {})[m.chunk_seq] = m.text
+        texts += ["".join(parts[k] for k in sorted(parts)) for parts in chunked.values()]
+        return texts
