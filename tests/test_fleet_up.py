@@ -1,0 +1,96 @@
+"""``heli-fleet up`` with a scenario: router, world, leader and four heli-fcs as real processes.
+
+Checks the issue's acceptance numbers: the lockstep run flies the paper scenario like the
+in-process run (formation error after 15 s within 2x), the same run twice gives identical
+metrics, and a vehicle whose heli-fcs is killed is named within 2 s of wall time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from gcs_tools.launcher import FleetProcesses, write_fleet_file
+from tests.conftest import ROOT, scenario_run
+
+
+def fleet_up(out: Path, offset: int, duration: float) -> dict:
+    result = subprocess.run(
+        [sys.executable, "-m", "gcs_tools.fleet_cli", "up", "--scenario", "paper", "--out", str(out),
+         "--duration", str(duration), "--port-offset", str(offset)],
+        capture_output=True, text=True, timeout=900, cwd=ROOT,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    return json.loads((out / "report.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory):
+    offset = random.randrange(500, 900, 20)
+    first = fleet_up(tmp_path_factory.mktemp("up_a"), offset, 30.0)
+    second = fleet_up(tmp_path_factory.mktemp("up_b"), offset + 10, 30.0)
+    return first, second
+
+
+def test_lockstep_fleet_flies_the_paper_scenario_within_2x_of_the_in_process_run(two_runs) -> None:
+    report, _ = two_runs
+    assert report["mode"] == "lockstep" and report["vehicles"] == 4 and report["ended_by"] == "duration"
+    assert report["duration_s"] == pytest.approx(30.0)
+    sitl = report["metrics"]["formation_error_max_after_15s_m"]
+    _, inprocess = scenario_run("paper")
+    ratio = sitl / inprocess["formation_error_max_after_15s_m"]
+    assert 0.5 <= ratio <= 2.0, f"SITL {sitl:.3g} m vs in-process {inprocess['formation_error_max_after_15s_m']:.3g} m"
+    assert report["metrics"]["time_to_0p1m_s"] == pytest.approx(inprocess["time_to_0p1m_s"], abs=0.05)
+    statuses = {p["name"]: p for p in report["processes"]}
+    assert set(statuses) == {"router", "world", "leader", "fcs1", "fcs2", "fcs3", "fcs4"}
+    assert statuses["world"]["exit_code"] == 0
+
+
+def test_the_same_lockstep_run_twice_gives_identical_metrics(two_runs) -> None:
+    first, second = two_runs
+    assert first["metrics"] == second["metrics"]
+
+
+@pytest.mark.parametrize("on_timeout", ["fail", "drop"])
+def test_a_killed_flight_controller_is_named_within_two_seconds(tmp_path: Path, on_timeout: str) -> None:
+    offset = random.randrange(0, 900)
+    fleet = write_fleet_file(tmp_path / "fleet.toml", "paper", base_port=30000 + offset, zenoh_port=31000 + offset,
+                             gcs_port=32000 + offset, api_base_port=33000 + offset, speed=1.0,
+                             on_timeout=on_timeout, step_timeout_s=1.0)
+    with FleetProcesses(tmp_path) as procs:
+        router = procs.start("router", ["-m", "gcs_tools.router", "--listen", f"tcp/127.0.0.1:{31000 + offset}"])
+        procs.wait_for_line(router, "ready", 20)
+        world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet), "--duration", "30",
+                                      "--summary", str(tmp_path / "summary.json")])
+        procs.start("leader", ["-m", "fcs.cli", "--config", str(fleet), "--leader"])
+        fcs = [procs.start(f"fcs{i}", ["-m", "fcs.cli", "--config", str(fleet), "--id", str(i),
+                                       "--autostart", "formation"]) for i in range(1, 5)]
+        procs.wait_for_line(world, "participants up", 90)
+        time.sleep(3.0)
+        os.killpg(fcs[2].process.pid, signal.SIGKILL)  # vehicle 3
+        killed = time.monotonic()
+        named = None
+        while time.monotonic() - killed < 10:
+            log = world.log_path.read_text()
+            if "world: vehicle 3 did not answer" in log or "world: vehicle 3 disconnected" in log:
+                named = time.monotonic() - killed
+                break
+            time.sleep(0.02)
+        assert named is not None and named < 2.0, f"named after {named} s"
+        if on_timeout == "fail":
+            assert world.process.wait(10) == 1
+            summary = json.loads((tmp_path / "summary.json").read_text())
+            assert summary["culprits"] == [3]
+        else:
+            time.sleep(3.0)
+            assert world.process.poll() is None, "the others go on flying"
+            log = world.log_path.read_text()
+            assert "vehicle 3 dropped" in log
