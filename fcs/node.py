@@ -85,6 +85,8 @@ class MavlinkNode:
         self.errors: dict[str, int] = {"commands_refused": 0, "commands_unsupported": 0, "not_for_us": 0}
         self.overruns = 0
         self.load_permille = 0
+        self.samples = 0
+        self.compute_s = 0.0  # wall time in the control step of every state (neighbour waits included)
         self.running = True
 
     # -- logging ---------------------------------------------------------------------------
@@ -202,6 +204,8 @@ class MavlinkNode:
         u, armed = self.on_sample(sample)
         self.plant.send_controls(sample.t_us, u, armed)
         spent = time.perf_counter() - start
+        self.samples += 1
+        self.compute_s += spent
         self.load_permille = int(min(1000, 1000 * spent / 1e-3))
         if spent > 1e-3:
             self.overruns += 1

@@ -18,6 +18,7 @@ section 3 (one COMMAND_ACK each; refusals carry a STATUSTEXT saying why).
 from __future__ import annotations
 
 import math
+import time
 from typing import TextIO
 
 import numpy as np
@@ -81,6 +82,7 @@ class VehicleService(MavlinkNode):
         self.heading_hold = 0.0
         self.setpoint: np.ndarray | None = None
         self.neighbour_waits_failed = 0
+        self.timing = {"neighbour_wait_s": 0.0, "neighbour_waits": 0}
         if autostart == "formation":
             self.modes.force_formation()
             self.log("autostart: armed, in FORMATION")
@@ -120,7 +122,11 @@ class VehicleService(MavlinkNode):
             neighbours = leader = None
             if outer_due:
                 timeout = self.params.service("neighbour_timeout_s")
-                if self.link.wait_for(t_us, timeout):
+                waited = time.perf_counter()
+                arrived = self.link.wait_for(t_us, timeout)
+                self.timing["neighbour_wait_s"] += time.perf_counter() - waited
+                self.timing["neighbour_waits"] += 1
+                if arrived:
                     neighbours = self.link.neighbour_array(self.neighbour_ids)
                     leader = self.link.leader_array() if self.uses_leader else np.zeros(LEADER_FIELDS)
                 else:
@@ -308,6 +314,11 @@ class VehicleService(MavlinkNode):
         return all(self.link.alive(i) for i in others)
 
     def close(self) -> None:
+        waits = self.timing["neighbour_waits"]
+        if waits:
+            mean_us = 1e6 * self.timing["neighbour_wait_s"] / waits
+            self.log(f"timing: {self.samples} states, control {self.compute_s:.3f} s, "
+                     f"{waits} neighbour waits averaging {mean_us:.0f} us")
         try:
             self.link.close()
         finally:
