@@ -99,7 +99,8 @@ def test_the_router_process_takes_its_endpoints_from_a_fleet_file(tmp_path):
 def test_an_in_process_router_accepts_clients_until_it_is_closed():
     endpoint = free_endpoint()
     router = start_router([endpoint])
-    assert router.listen == (endpoint,) and len(router.zid) == 32
+    assert router.listen == (endpoint,)
+    assert 1 <= len(router.zid) <= 32 and int(router.zid, 16) > 0  # hex, leading zeros not printed
     client = zenoh.open(zenoh_config("client", connect=[endpoint]))
     assert [str(z) for z in client.info.routers_zid()] == [router.zid]
     client.close()

@@ -59,8 +59,12 @@ def heartbeats(gs: GroundStation, system_id: int) -> list:
 
 def test_every_vehicle_sends_a_helicopter_heartbeat_with_its_id(fleet) -> None:
     gs = fleet["gs"]
-    deadline = time.monotonic() + 20
-    while time.monotonic() < deadline and min(len(heartbeats(gs, s)) for s in (1, 2, 3, 4)) < 2:
+    def standby(sysid: int) -> bool:  # plant link up (STANDBY, not UNINIT), heard twice
+        beats = heartbeats(gs, sysid)
+        return len(beats) >= 2 and beats[-1].system_status == M.MAV_STATE_STANDBY
+
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not all(standby(s) for s in (1, 2, 3, 4)):
         gs.pump(0.2)
     for sysid in (1, 2, 3, 4):
         beats = heartbeats(gs, sysid)
@@ -146,7 +150,8 @@ def test_a_takeoff_speed_parameter_changes_the_climb_and_the_vehicle_takes_off_a
     assert gs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == M.MAV_RESULT_DENIED  # airborne
     for sysid in (1, 2):
         assert gs.command(sysid, M.MAV_CMD_NAV_LAND).result == M.MAV_RESULT_ACCEPTED
+    # 6.5 m at a 0.7 m/s peak takes 17.4 s of simulated time, plus 1 s on the ground
     landed = gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
-                         and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 20.0)
+                         and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 60.0)
     assert landed is not None, "vehicle 1 landed and disarmed itself"
     assert (fleet["out"] / "params" / "vehicle_1.json").read_text().count("TKO_SPEED") == 1

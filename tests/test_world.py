@@ -210,7 +210,8 @@ def test_a_silent_vehicle_is_named_within_the_step_timeout_in_the_log_and_a_stat
     text = "world: vehicle 3 did not answer at t=0.100 s"
     last_tick = flight.fake[3].odometry_wall[-1]
     assert flight.fake[3].odometry_us[-1] == 100_000
-    assert 0.3 <= flight.log_time(text) - last_tick <= 0.3 + 0.5
+    # the step timeout is 0.3 s; the two clocks are read in different threads (a few ms apart)
+    assert 0.3 - 0.02 <= flight.log_time(text) - last_tick <= 0.3 + 0.5
     status = [m for m in flight.gcs if m.get_type() == "STATUSTEXT"]
     assert [(m.text, m.severity, m.get_srcSystem()) for m in status] == [(text, 2, 250)]
     beats = [m for m in flight.gcs if m.get_type() == "HEARTBEAT"]

@@ -1,0 +1,67 @@
+"""Benchmark of the full SITL stack: lockstep real-time factor and where the wall time goes.
+
+Usage::
+
+    python bench/fleet.py --json [--duration 10] [--port-offset 600]
+
+It runs ``heli-fleet up --scenario paper`` (router, world, leader and 4 heli-fcs as separate
+processes, lockstep as fast as possible) and reports:
+
+- the world's real-time factor;
+- its busy and CPU microseconds per step;
+- from each heli-fcs's exit log, its control-step wall time and its mean wait for
+  neighbour states.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+import tempfile
+from pathlib import Path
+
+from gcs_tools.fleet_up import prepare_fleet_file, run_fleet
+
+TIMING = re.compile(r"sys (\d+): timing: (\d+) states, control ([\d.]+) s, (\d+) neighbour waits averaging (\d+) us")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--duration", type=float, default=10.0)
+    parser.add_argument("--port-offset", type=int, default=600)
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        fleet = prepare_fleet_file(out, "paper", "lockstep", 0.0, port_offset=args.port_offset)
+        report = run_fleet(fleet, out, args.duration)
+        controllers = []
+        for log in sorted((out / "logs").glob("fcs*.log")):
+            match = TIMING.search(log.read_text())
+            if match:
+                sysid, states, control_s, waits, wait_us = match.groups()
+                controllers.append({"system_id": int(sysid), "states": int(states),
+                                    "control_us_per_state": 1e6 * float(control_s) / int(states),
+                                    "neighbour_waits": int(waits), "neighbour_wait_us": int(wait_us)})
+    world = report.get("world", {})
+    result = {
+        "scenario": "paper", "followers": report["vehicles"], "clock": report["mode"],
+        "simulated_s": report["duration_s"], "real_time_factor": report["real_time_factor"],
+        "world_us_per_step": world.get("us_per_step"), "world_busy_us_per_step": world.get("world_us_per_step"),
+        "world_cpu_us_per_step": world.get("cpu_us_per_step"), "controllers": controllers,
+    }
+    if args.json:
+        print(json.dumps(result, indent=1))
+    else:
+        print(f"RTF {result['real_time_factor']:.2f}; world {result['world_us_per_step']:.0f} us/step wall, "
+              f"{result['world_cpu_us_per_step']:.0f} us/step CPU")
+        for c in controllers:
+            print(f"  fcs {c['system_id']}: {c['control_us_per_state']:.0f} us per state, "
+                  f"neighbour wait {c['neighbour_wait_us']} us x {c['neighbour_waits']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
