@@ -42,8 +42,10 @@ def main(argv: list[str] | None = None) -> int:
             match = TIMING.search(log.read_text())
             if match:
                 sysid, states, control_s, waits, wait_us = match.groups()
+                waiting_s = int(waits) * int(wait_us) * 1e-6
+                step_us = 1e6 * (float(control_s) - waiting_s) / int(states)
                 controllers.append({"system_id": int(sysid), "states": int(states),
-                                    "control_us_per_state": 1e6 * float(control_s) / int(states),
+                                    "step_us_per_state_without_waits": step_us,
                                     "neighbour_waits": int(waits), "neighbour_wait_us": int(wait_us)})
     world = report.get("world", {})
     result = {
@@ -55,11 +57,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(result, indent=1))
     else:
+        if result["real_time_factor"] is None:
+            print(f"the run failed: {report.get('ended_by')}", file=sys.stderr)
+            return 1
         print(f"RTF {result['real_time_factor']:.2f}; world {result['world_us_per_step']:.0f} us/step wall, "
               f"{result['world_cpu_us_per_step']:.0f} us/step CPU")
         for c in controllers:
-            print(f"  fcs {c['system_id']}: {c['control_us_per_state']:.0f} us per state, "
-                  f"neighbour wait {c['neighbour_wait_us']} us x {c['neighbour_waits']}")
+            print(f"  fcs {c['system_id']}: control step {c['step_us_per_state_without_waits']:.0f} us per state "
+                  f"(wall, waits excluded), neighbour wait {c['neighbour_wait_us']} us x {c['neighbour_waits']}")
     return 0
 
 
