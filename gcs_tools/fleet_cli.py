@@ -42,8 +42,10 @@ def _parser() -> argparse.ArgumentParser:
     up.add_argument("--fleet", type=Path, help="use this fleet file instead of generating one")
     up.add_argument("--out", type=Path, default=Path("runs/up"), help="run directory")
     up.add_argument("--vehicles", type=int, help="number of followers (must match the scenario)")
-    up.add_argument("--duration", type=_positive, help="simulated seconds (default: the scenario's)")
-    up.add_argument("--speed", default="max", help="lockstep pacing: X times real time, or max (default)")
+    up.add_argument("--duration", type=_positive,
+                    help="simulated s (default: the scenario's); idle fleet: wall s (default: until Ctrl-C)")
+    up.add_argument("--speed", default="max",
+                    help="lockstep pacing: X times real time, or max (scenario default; an idle fleet runs at 1)")
     up.add_argument("--realtime", action="store_true", help="paced by the wall clock, never waiting")
     up.add_argument("--seed", type=int)
     up.add_argument("--port-offset", type=int, default=0, help="shift every standard port by this much")
@@ -96,12 +98,20 @@ def _up(args: argparse.Namespace) -> int:
     from heliform.fleet import load_fleet
 
     out: Path = args.out
+    if args.fleet is None and args.scenario is None:  # an idle fleet, for a ground station to command
+        from gcs_tools.fleet_up import idle_scenario, run_idle
+
+        n = args.vehicles or 4
+        scenario_path = idle_scenario(out / f"idle{n}.toml", n)
+        speed = 1.0 if args.speed == "max" else _positive(args.speed)
+        fleet_path = prepare_fleet_file(out, str(scenario_path.resolve()), "realtime" if args.realtime else "lockstep",
+                                        speed, args.seed, args.port_offset)
+        report = run_idle(fleet_path, out, args.duration)
+        print(f"fleet stopped ({report['ended_by']}); report: {out / 'report.json'}")
+        return 0 if not report["ended_by"].startswith("process failed") else 1
     if args.fleet is not None:
         fleet_path = args.fleet
     else:
-        if args.scenario is None:
-            print("heli-fleet up: an idle fleet (no --scenario) is not built yet; give --scenario", file=sys.stderr)
-            return 2
         scenario = args.scenario
         if scenario.endswith(".toml"):
             scenario = str(Path(scenario).resolve())

@@ -94,3 +94,41 @@ def test_a_killed_flight_controller_is_named_within_two_seconds(tmp_path: Path, 
             assert world.process.poll() is None, "the others go on flying"
             log = world.log_path.read_text()
             assert "vehicle 3 dropped" in log
+
+
+def test_an_idle_fleet_stays_on_the_ground_disarmed_for_a_ground_station_and_shuts_down_cleanly(tmp_path) -> None:
+    from tests.gcs_client import GroundStation
+
+    offset = random.randrange(0, 400, 7)
+    gs = GroundStation(14550 + offset)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "gcs_tools.fleet_cli", "up", "--vehicles", "2", "--out", str(tmp_path),
+         "--duration", "25", "--port-offset", str(offset)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not {1, 2, 100} <= {m.get_srcSystem() for m in gs.by_type["HEARTBEAT"]
+                                                                   if m.system_status != 0}:
+            gs.pump(0.2)
+        beats = {m.get_srcSystem(): m for m in gs.by_type["HEARTBEAT"]}
+        assert {1, 2, 100} <= set(beats)
+        assert not beats[1].base_mode & mavlink_armed()
+        gs.pump(1.0)
+        positions = [m for m in gs.by_type["LOCAL_POSITION_NED"] if m.get_srcSystem() == 2]
+        assert positions and abs(positions[-1].z) < 1e-3  # on the ground
+        assert abs(positions[-1].y - 2.0) < 1e-3  # line abreast, 4 m apart around home
+        process.send_signal(signal.SIGINT)
+        assert process.wait(60) == 0
+    finally:
+        gs.close()
+        if process.poll() is None:
+            process.kill()
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["ended_by"] == "stopped by signal"
+    assert {p["name"] for p in report["processes"]} == {"router", "world", "leader", "fcs1", "fcs2"}
+    assert all(p["exit_code"] == 0 for p in report["processes"])
+
+
+def mavlink_armed() -> int:
+    from pymavlink.dialects.v20 import common as mavlink
+
+    return mavlink.MAV_MODE_FLAG_SAFETY_ARMED
