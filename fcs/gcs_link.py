@@ -14,16 +14,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-__all__ = ["GcsLink", "parse_endpoint"]
-
-
-def parse_endpoint(text: str) -> tuple[str, int]:
-    """``"udp:HOST:PORT"`` (or ``"HOST:PORT"``) -> (host, port)."""
-    body = text[4:] if text.startswith("udp:") else text
-    host, _, port = body.rpartition(":")
-    if not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"endpoint {text!r}: expected udp:HOST:PORT")
-    return host, int(port)
+__all__ = ["GcsLink"]
 
 
 @dataclass

@@ -83,15 +83,6 @@ class LeaderService(MavlinkNode):
             return self.global_position(time_boot_ms, s[0:3], s[3:6], s[9])
         return None
 
-    def ready_to_join(self) -> bool:
-        """Only once every other member of the fleet is subscribed (its liveliness token is up).
-
-        A sample published before a subscriber is declared is lost, so nobody may join the
-        lockstep (which starts when all are connected to the world) before all have subscribed.
-        """
-        others = [i for i in [*self.fleet.system_ids, self.fleet.leader_system_id] if i != self.system_id]
-        return all(self.link.alive(i) for i in others)
-
     def close(self) -> None:
         try:
             self.link.close()

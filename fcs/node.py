@@ -26,7 +26,7 @@ from typing import TextIO
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from fcs.gcs_link import GcsLink, parse_endpoint
+from fcs.gcs_link import GcsLink
 from fcs.plant_link import PlantLink, PlantSample
 from heliform.airframe import Airframe
 from heliform.fleet import Fleet
@@ -73,7 +73,7 @@ class MavlinkNode:
         self.system_id = system_id
         self.log_stream = log or sys.stderr
         self.plant = PlantLink(fleet.world_host, fleet.plant_port(system_id), fleet.transport, system_id, airframe)
-        endpoints = [parse_endpoint(e) for e in fleet.gcs_endpoints]
+        endpoints = list(fleet.gcs_addresses)
         endpoints.append(("127.0.0.1", fleet.api_base_port + system_id))
         self.gcs = GcsLink(system_id, fleet.gcs_bind_host, endpoints)
         self.streams_us = dict(DEFAULT_STREAMS_US)
@@ -137,8 +137,14 @@ class MavlinkNode:
         """Called once before the loop (compile kernels, ...)."""
 
     def ready_to_join(self) -> bool:
-        """Whether the plant link may connect now (the world starts stepping once all are connected)."""
-        return True
+        """Only once every other member of the fleet is subscribed (its liveliness token is up).
+
+        A sample published before a subscriber is declared is lost, so nobody may join the
+        lockstep (which starts when all are connected to the world) before all have subscribed.
+        Subclasses keep their neighbour link in ``self.link``.
+        """
+        others = [i for i in [*self.fleet.system_ids, self.fleet.leader_system_id] if i != self.system_id]
+        return all(self.link.alive(i) for i in others)
 
     def _try_join(self) -> None:
         """Connect the plant link when ready, at most every 0.5 s; say so once if it takes too long."""

@@ -315,15 +315,6 @@ class VehicleService(MavlinkNode):
         scratch.step(scratch.outer_us * scratch.inner_us, x, None, leader)
         self.log("kernels ready")
 
-    def ready_to_join(self) -> bool:
-        """Only once every other member of the fleet is subscribed (its liveliness token is up).
-
-        A sample published before a subscriber is declared is lost, so nobody may join the
-        lockstep (which starts when all are connected to the world) before all have subscribed.
-        """
-        others = [i for i in [*self.fleet.system_ids, self.fleet.leader_system_id] if i != self.system_id]
-        return all(self.link.alive(i) for i in others)
-
     def close(self) -> None:
         waits = self.timing["neighbour_waits"]
         if waits:

@@ -51,7 +51,16 @@ from pathlib import Path
 from heliform.config import ConfigError, Table
 from heliform.scenario import Scenario, load_scenario
 
-__all__ = ["Fleet", "load_fleet", "parse_fleet"]
+__all__ = ["Fleet", "load_fleet", "parse_fleet", "parse_udp_endpoint"]
+
+
+def parse_udp_endpoint(text: str) -> tuple[str, int]:
+    """``"udp:HOST:PORT"`` (or ``udpout:``) -> ``(host, port)``; ValueError otherwise."""
+    scheme, _, rest = text.partition(":")
+    host, _, port = rest.rpartition(":")
+    if scheme not in ("udp", "udpout") or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"{text!r}: expected udp:HOST:PORT")
+    return host.strip("[]"), int(port)
 
 
 @dataclass(frozen=True)
@@ -84,6 +93,7 @@ class Fleet:
     zenoh_connect: tuple[str, ...]
     zenoh_router_listen: tuple[str, ...]
     gcs_endpoints: tuple[str, ...]
+    gcs_addresses: tuple[tuple[str, int], ...]
     api_base_port: int
     gcs_bind_host: str
     home_lat_deg: float
@@ -146,6 +156,11 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
     s = root.table("storage", required=False)
     s.reject_unknown({"params_dir"})
     leader_id = ld.integer("system_id", default=100, ge=1, le=254)
+    endpoints = _strings(g, "endpoints", ["udp:127.0.0.1:14550"])
+    try:
+        addresses = tuple(parse_udp_endpoint(e) for e in endpoints)
+    except ValueError as exc:
+        raise g.error("endpoints", str(exc)) from None
     if leader_id <= scenario.n:
         raise ld.error("system_id", f"= {leader_id}: collides with a follower id (1..{scenario.n})")
     return Fleet(
@@ -166,7 +181,8 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
         hil_state_hz=w.number("hil_state_hz", 50.0, gt=0.0),
         zenoh_connect=_strings(z, "connect", ["tcp/127.0.0.1:7447"]),
         zenoh_router_listen=_strings(z, "router_listen", ["tcp/127.0.0.1:7447"]),
-        gcs_endpoints=_strings(g, "endpoints", ["udp:127.0.0.1:14550"]),
+        gcs_endpoints=endpoints,
+        gcs_addresses=addresses,
         api_base_port=g.integer("api_base_port", default=14540, ge=1024, le=65000),
         gcs_bind_host=g.string("bind_host", default="127.0.0.1"),
         home_lat_deg=g.number("home_lat_deg", 47.397742, ge=-90.0, le=90.0),

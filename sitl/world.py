@@ -52,7 +52,7 @@ from sitl.fleet import FleetPlant
 from sitl.hil_link import WORLD_COMPONENT_ID, WORLD_SYSTEM_ID, HilLink, Home, pack_message, specific_force_body
 
 __all__ = [
-    "START_MODES", "Participant", "Recorder", "World", "initial_states", "leader_start_ned", "parse_gcs_endpoint",
+    "START_MODES", "Participant", "Recorder", "World", "initial_states", "leader_start_ned",
 ]
 
 START_MODES = ("scenario", "ground")
@@ -102,15 +102,6 @@ def _fleet_error(fleet: Fleet, field_name: str, message: str) -> ConfigError:
     with contextlib.suppress(OSError):
         line = key_lines(Path(fleet.source).read_text(encoding="utf-8")).get(field_name)
     return ConfigError(fleet.source, line, field_name, message)
-
-
-def parse_gcs_endpoint(text: str) -> tuple[str, int]:
-    """``"udp:HOST:PORT"`` (or ``udpout:``) -> ``(host, port)``; ValueError otherwise."""
-    scheme, _, rest = text.partition(":")
-    host, _, port = rest.rpartition(":")
-    if scheme not in ("udp", "udpout") or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"{text!r}: expected udp:HOST:PORT")
-    return host.strip("[]"), int(port)
 
 
 @dataclass
@@ -263,12 +254,7 @@ class World:
         self._u = self.plant.u_applied.copy()
         self.schedule = LoopSchedule.from_scenario(sc)
         _warm_up(self.plant)
-        self.gcs_endpoints = []
-        for text in fleet.gcs_endpoints:
-            try:
-                self.gcs_endpoints.append(parse_gcs_endpoint(text))
-            except ValueError as exc:
-                raise _fleet_error(fleet, "gcs.endpoints", str(exc)) from None
+        self.gcs_endpoints = list(fleet.gcs_addresses)
         self.home = Home(fleet.home_lat_deg, fleet.home_lon_deg, fleet.home_alt_m)
         g = self.airframe.g_mps2
         self.participants: list[Participant] = []
