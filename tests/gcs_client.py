@@ -24,7 +24,7 @@ class GroundStation:
         self.by_type: dict[str, list] = defaultdict(list)
 
     def close(self) -> None:
-        self.sock.close()
+        self.sock.close()  # closing twice is harmless
 
     def pump(self, seconds: float) -> None:
         """Receive for ``seconds`` of wall time."""

@@ -43,14 +43,15 @@ def fleet(tmp_path_factory):
     offset = random.randrange(0, 900)
     procs, fleet_path = start_idle_fleet(out, offset)
     gs = GroundStation(22000 + offset)
+    state = {"gs": gs, "procs": procs, "out": out, "offset": offset, "fleet": fleet_path}
     try:
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline and not {1, 2, 3, 4, 100} <= set(gs.addresses):
             gs.pump(0.2)
-        yield {"gs": gs, "procs": procs, "out": out, "offset": offset, "fleet": fleet_path}
+        yield state
     finally:
-        gs.close()
-        procs.stop_all()
+        state["gs"].close()
+        state["procs"].stop_all()
 
 
 def heartbeats(gs: GroundStation, system_id: int) -> list:
@@ -155,3 +156,25 @@ def test_a_takeoff_speed_parameter_changes_the_climb_and_the_vehicle_takes_off_a
                          and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 60.0)
     assert landed is not None, "vehicle 1 landed and disarmed itself"
     assert (fleet["out"] / "params" / "vehicle_1.json").read_text().count("TKO_SPEED") == 1
+
+
+def test_a_changed_parameter_survives_a_restart_of_the_fleet(fleet) -> None:
+    """Runs after the takeoff test, which set TKO_SPEED = 2 on vehicle 1: stop every process,
+    start the fleet again on the same folder, and read the parameter back over MAVLink."""
+    fleet["procs"].stop_all()
+    fleet["gs"].close()
+    procs, _ = start_idle_fleet(fleet["out"], fleet["offset"])
+    fleet["procs"] = procs  # the fixture's teardown stops these
+    gs = GroundStation(22000 + fleet["offset"])
+    fleet["gs"] = gs
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and 1 not in gs.addresses:
+        gs.pump(0.2)
+    gs.send(1, M.MAVLink_param_request_read_message(1, 1, b"TKO_SPEED", -1))
+    reply = gs.wait_for(lambda m: m.get_type() == "PARAM_VALUE" and m.get_srcSystem() == 1
+                        and m.param_id == "TKO_SPEED", 5.0)
+    assert reply is not None and reply.param_value == pytest.approx(2.0)
+    gs.send(2, M.MAVLink_param_request_read_message(2, 1, b"TKO_SPEED", -1))
+    other = gs.wait_for(lambda m: m.get_type() == "PARAM_VALUE" and m.get_srcSystem() == 2
+                        and m.param_id == "TKO_SPEED", 5.0)
+    assert other is not None and other.param_value == pytest.approx(1.0)  # per vehicle
