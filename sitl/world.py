@@ -607,6 +607,16 @@ class World:
         if rec is not None and k % self.record_every == 0:
             rec.add(self.plant.t, self.plant.x, self._u, self.plant.on_ground)
 
+    def _integrate(self, k: int) -> int:
+        """Apply the latest inputs, record step ``k``, integrate it; return ``k + 1``."""
+        self._set_inputs()
+        self._record(k)
+        self.plant.step(self._u)
+        k += 1
+        if not k % 256:
+            self._progress()
+        return k
+
     def _run_lockstep(self, steps: int | None) -> None:
         plant = self.plant
         dt_us = self.dt_us
@@ -636,12 +646,7 @@ class World:
                 self._sleep_until(t0 + (t_us + dt_us) * 1e-6 / speed)
                 if self._stop:
                     break
-            self._set_inputs()
-            self._record(k)
-            plant.step(self._u)
-            k += 1
-            if not k % 256:
-                self._progress()
+            k = self._integrate(k)
 
     def _run_realtime(self, steps: int | None) -> None:
         plant = self.plant
@@ -672,12 +677,7 @@ class World:
                     silent.append(p)
             if silent and not self._silent(silent, t_us):
                 return
-            self._set_inputs()
-            self._record(k)
-            plant.step(self._u)
-            k += 1
-            if not k % 256:
-                self._progress()
+            k = self._integrate(k)
 
     # -- results -----------------------------------------------------------------------------------
     def recording(self) -> dict[str, np.ndarray]:
