@@ -493,7 +493,7 @@ class NeighbourLink:
 
     # ------------------------------------------------------------------ lockstep
 
-    def wait_for(self, t_us: int, timeout_s: float) -> bool:
+    def wait_for(self, t_us: int, timeout_s: float, give_up_on_lost: bool = False) -> bool:
         """Block until every subscribed sender's sample stamped exactly ``t_us`` has arrived.
 
         Parameters
@@ -503,11 +503,16 @@ class NeighbourLink:
             times are dropped from the buffers (and later arrivals for them counted ``stale``).
         timeout_s : float
             Wall time to wait at most, s.
+        give_up_on_lost : bool
+            Also return False as soon as a sender that is still missing has lost its liveliness
+            token (a dead neighbour cannot answer; waiting out the timeout would only delay the
+            caller's own answer to the world).
 
         Returns
         -------
         bool
-            True when all are there; False on timeout (see :meth:`missing`) or when closed.
+            True when all are there; False on timeout (see :meth:`missing`), on a lost sender
+            (with ``give_up_on_lost``) or when closed.
         """
         t_us = int(t_us)
         deadline = time.monotonic() + timeout_s
@@ -519,8 +524,11 @@ class NeighbourLink:
                 for t in [t for t in entry.buffer if t < t_us]:
                     del entry.buffer[t]
             while not self._closed:
-                if all(t_us in entry.buffer for entry in self._senders.values()):
+                missing = [s for s, entry in self._senders.items() if t_us not in entry.buffer]
+                if not missing:
                     return True
+                if give_up_on_lost and any(s in self._live and not self._live[s].alive for s in missing):
+                    break
                 remaining = deadline - time.monotonic()
                 if remaining <= 0.0:
                     break
@@ -661,12 +669,12 @@ class NeighbourLink:
             state = self._live.get(sender)
             return state is not None and state.alive
 
-    def wait_alive(self, ids: Sequence[int], timeout_s: float) -> bool:
-        """Block until every process in ``ids`` has its liveliness token up (or timeout, s)."""
+    def _wait_until(self, condition, timeout_s: float) -> bool:
+        """Block (on the condition variable) until ``condition()`` holds; False on timeout or close."""
         deadline = time.monotonic() + timeout_s
         with self._cond:
             while not self._closed:
-                if all(self._live.get(i) is not None and self._live[i].alive for i in ids):
+                if condition():
                     return True
                 remaining = deadline - time.monotonic()
                 if remaining <= 0.0:
@@ -674,19 +682,13 @@ class NeighbourLink:
                 self._cond.wait(remaining)
             return False
 
+    def wait_alive(self, ids: Sequence[int], timeout_s: float) -> bool:
+        """Block until every process in ``ids`` has its liveliness token up (or timeout, s)."""
+        return self._wait_until(lambda: all(i in self._live and self._live[i].alive for i in ids), timeout_s)
+
     def wait_lost(self, sender: int, timeout_s: float) -> bool:
         """Block until ``sender``'s token is deleted (or timeout, s); True if it is lost."""
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            while not self._closed:
-                state = self._live.get(sender)
-                if state is not None and not state.alive:
-                    return True
-                remaining = deadline - time.monotonic()
-                if remaining <= 0.0:
-                    return False
-                self._cond.wait(remaining)
-            return False
+        return self._wait_until(lambda: sender in self._live and not self._live[sender].alive, timeout_s)
 
     def counters(self) -> LinkCounters:
         """A snapshot of the counters."""

@@ -123,7 +123,7 @@ class VehicleService(MavlinkNode):
             if outer_due:
                 timeout = self.params.service("neighbour_timeout_s")
                 waited = time.perf_counter()
-                arrived = self._wait_neighbours(t_us, timeout)
+                arrived = self.link.wait_for(t_us, timeout, give_up_on_lost=True)
                 self.timing["neighbour_wait_s"] += time.perf_counter() - waited
                 self.timing["neighbour_waits"] += 1
                 if arrived:
@@ -144,17 +144,6 @@ class VehicleService(MavlinkNode):
             return self.u, True
         self.u = np.zeros(4)
         return self.u, self.modes.armed
-
-    def _wait_neighbours(self, t_us: int, timeout_s: float) -> bool:
-        """Wait for the neighbour states of ``t_us``, giving up early once a missing sender's
-        liveliness token is gone (a dead neighbour must not hold up this vehicle's answer to
-        the world, whose own step timeout may be shorter)."""
-        end = time.perf_counter() + timeout_s
-        while True:
-            if self.link.wait_for(t_us, min(0.05, max(end - time.perf_counter(), 0.0))):
-                return True
-            if any(not self.link.alive(i) for i in self.link.missing(t_us)) or time.perf_counter() >= end:
-                return False
 
     def _status_bits(self) -> int:
         bits = STATUS_ARMED if self.modes.armed else 0

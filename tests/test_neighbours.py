@@ -312,6 +312,18 @@ def test_a_neighbour_that_closes_its_session_is_marked_lost_within_200_ms(links)
     assert state.lost_at_s - start < 0.2
 
 
+def test_wait_for_gives_up_within_200_ms_when_a_missing_sender_loses_its_token(links):
+    one, two = links(1), links(2)
+    one.subscribe([2])
+    two.announce()
+    assert one.wait_alive([2], 5.0)
+    threading.Timer(0.3, two.close).start()
+    start = time.monotonic()
+    assert not one.wait_for(TICK, 10.0, give_up_on_lost=True)
+    assert 0.25 < time.monotonic() - start < 0.5  # not the 10 s timeout
+    assert one.missing() == [2]
+
+
 FROZEN_CHILD = """
 import sys, time
 from fcs.neighbours import NeighbourLink
