@@ -88,6 +88,10 @@ class MavlinkNode:
         self.samples = 0
         self.compute_s = 0.0  # wall time in the control step of every state (neighbour waits included)
         self.running = True
+        self._join_deadline = 0.0  # set by run(): after it, connect even if not every member is up
+        self._next_join = 0.0
+        self._join_warned = False
+        self._text_id = 0  # id of the last chunked STATUSTEXT
 
     # -- logging ---------------------------------------------------------------------------
     def log(self, text: str) -> None:
@@ -105,7 +109,7 @@ class MavlinkNode:
         if len(data) <= 50:
             self.gcs.send(MSG.MAVLink_statustext_message(severity, data))
             return
-        self._text_id = getattr(self, "_text_id", 0) % 65535 + 1
+        self._text_id = self._text_id % 65535 + 1
         chunks = [data[i:i + 50] for i in range(0, len(data), 50)]
         for seq, chunk in enumerate(chunks):
             self.gcs.send(MSG.MAVLink_statustext_message(severity, chunk, self._text_id, seq))
@@ -149,14 +153,14 @@ class MavlinkNode:
     def _try_join(self) -> None:
         """Connect the plant link when ready, at most every 0.5 s; say so once if it takes too long."""
         now = time.monotonic()
-        if now < getattr(self, "_next_join", 0.0):
+        if now < self._next_join:
             return
         self._next_join = now + 0.5
         overdue = now > self._join_deadline
         if (self.ready_to_join() or overdue) and self.plant.connect(0.0):
             self.log("plant link up")
             return
-        if overdue and not getattr(self, "_join_warned", False):
+        if overdue and not self._join_warned:
             self._join_warned = True
             self.statustext("plant link: world not reachable", MSG.MAV_SEVERITY_CRITICAL)
 

@@ -19,12 +19,12 @@ import numpy as np
 from fcs.control.graph import CommGraph
 from fcs.control.trajectory import trajectory_from_table
 from gcs_tools.inprocess import Recording, build_slots, controller_config
-from gcs_tools.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.launcher import FleetProcesses, ProcessRecord, write_fleet_file
 from gcs_tools.metrics import compute_metrics
 from heliform.atomic import write_json_atomic
 from heliform.fleet import Fleet, load_fleet
 
-__all__ = ["idle_scenario", "recording_from_world", "run_fleet", "run_idle"]
+__all__ = ["idle_scenario", "recording_from_world", "run_fleet", "run_idle", "start_fleet"]
 
 
 def recording_from_world(fleet: Fleet, record_path: Path) -> Recording:
@@ -57,6 +57,21 @@ def recording_from_world(fleet: Fleet, record_path: Path) -> Recording:
     )
 
 
+def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_args: list[str],
+                fcs_args: list[str]) -> ProcessRecord:
+    """Start the router (and wait until it listens), the world, the leader and every follower's
+    heli-fcs; return the world's record. ``world_args`` and ``fcs_args`` are appended to their
+    command lines."""
+    listen = [arg for endpoint in fleet.zenoh_router_listen for arg in ("--listen", endpoint)]
+    router = procs.start("router", ["-m", "gcs_tools.router", *listen])
+    procs.wait_for_line(router, "ready", 30.0)
+    world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet_path), *world_args])
+    procs.start("leader", ["-m", "fcs.cli", "--config", str(fleet_path), "--leader"])
+    for sysid in fleet.system_ids:
+        procs.start(f"fcs{sysid}", ["-m", "fcs.cli", "--config", str(fleet_path), "--id", str(sysid), *fcs_args])
+    return world
+
+
 def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, timeout_s: float | None = None) -> dict:
     """Fly the fleet file's scenario with real processes; write and return ``report.json``."""
     fleet = load_fleet(fleet_path)
@@ -65,16 +80,9 @@ def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, tim
     start = time.monotonic()
     deadline = start + (timeout_s if timeout_s is not None else 600.0 + 60.0 * duration_s)
     with FleetProcesses(out) as procs:
-        listen = [arg for endpoint in fleet.zenoh_router_listen for arg in ("--listen", endpoint)]
-        router = procs.start("router", ["-m", "gcs_tools.router", *listen])
-        procs.wait_for_line(router, "ready", 30.0)
-        world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet_path), "--duration",
-                                      str(duration_s), "--start", "scenario", "--record", str(record_path),
-                                      "--summary", str(summary_path)])
-        procs.start("leader", ["-m", "fcs.cli", "--config", str(fleet_path), "--leader"])
-        for sysid in fleet.system_ids:
-            procs.start(f"fcs{sysid}", ["-m", "fcs.cli", "--config", str(fleet_path), "--id", str(sysid),
-                                        "--autostart", "formation"])
+        world_args = ["--duration", str(duration_s), "--start", "scenario", "--record", str(record_path),
+                      "--summary", str(summary_path)]
+        world = start_fleet(procs, fleet, fleet_path, world_args, ["--autostart", "formation"])
         ended_by = "duration"
         while world.process.poll() is None:
             if time.monotonic() > deadline:
@@ -190,14 +198,8 @@ def run_idle(fleet_path: Path, out: Path, duration_s: float | None) -> dict:
     ended_by = "duration"
     try:
         with FleetProcesses(out) as procs:
-            listen = [arg for endpoint in fleet.zenoh_router_listen for arg in ("--listen", endpoint)]
-            router = procs.start("router", ["-m", "gcs_tools.router", *listen])
-            procs.wait_for_line(router, "ready", 30.0)
-            world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet_path), "--start", "ground",
-                                          "--summary", str(out / "world_summary.json")])
-            procs.start("leader", ["-m", "fcs.cli", "--config", str(fleet_path), "--leader"])
-            for sysid in fleet.system_ids:
-                procs.start(f"fcs{sysid}", ["-m", "fcs.cli", "--config", str(fleet_path), "--id", str(sysid)])
+            world_args = ["--start", "ground", "--summary", str(out / "world_summary.json")]
+            world = start_fleet(procs, fleet, fleet_path, world_args, [])
             procs.wait_for_line(world, "participants up", 120.0)
             print(f"fleet up: {fleet.n} followers on the ground, disarmed; GCS on {', '.join(fleet.gcs_endpoints)}; "
                   "Ctrl-C to stop", flush=True)

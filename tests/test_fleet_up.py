@@ -18,7 +18,9 @@ from pathlib import Path
 
 import pytest
 
+from gcs_tools.fleet_up import start_fleet
 from gcs_tools.launcher import FleetProcesses, write_fleet_file
+from heliform.fleet import load_fleet
 from tests.conftest import ROOT, scenario_run
 
 
@@ -66,16 +68,12 @@ def test_a_killed_flight_controller_is_named_within_two_seconds(tmp_path: Path, 
                              gcs_port=32000 + offset, api_base_port=33000 + offset, speed=1.0,
                              on_timeout=on_timeout, step_timeout_s=1.0)
     with FleetProcesses(tmp_path) as procs:
-        router = procs.start("router", ["-m", "gcs_tools.router", "--listen", f"tcp/127.0.0.1:{31000 + offset}"])
-        procs.wait_for_line(router, "ready", 20)
-        world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet), "--duration", "30",
-                                      "--summary", str(tmp_path / "summary.json")])
-        procs.start("leader", ["-m", "fcs.cli", "--config", str(fleet), "--leader"])
-        fcs = [procs.start(f"fcs{i}", ["-m", "fcs.cli", "--config", str(fleet), "--id", str(i),
-                                       "--autostart", "formation"]) for i in range(1, 5)]
+        world_args = ["--duration", "30", "--summary", str(tmp_path / "summary.json")]
+        world = start_fleet(procs, load_fleet(fleet), fleet, world_args, ["--autostart", "formation"])
         procs.wait_for_line(world, "participants up", 90)
         time.sleep(3.0)
-        os.killpg(fcs[2].process.pid, signal.SIGKILL)  # vehicle 3
+        vehicle3 = next(r for r in procs.records if r.name == "fcs3")
+        os.killpg(vehicle3.process.pid, signal.SIGKILL)
         killed = time.monotonic()
         named = None
         while time.monotonic() - killed < 10:

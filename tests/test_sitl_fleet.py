@@ -17,7 +17,9 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcs.params import PARAMS
+from gcs_tools.fleet_up import start_fleet
 from gcs_tools.launcher import FleetProcesses, write_fleet_file
+from heliform.fleet import load_fleet
 from tests.gcs_client import GroundStation
 
 M = mavlink
@@ -28,12 +30,7 @@ def start_idle_fleet(out: Path, offset: int) -> tuple[FleetProcesses, Path]:
                              zenoh_port=21000 + offset, gcs_port=22000 + offset, api_base_port=23000 + offset,
                              on_timeout="fail", step_timeout_s=5.0)
     procs = FleetProcesses(out).__enter__()
-    router = procs.start("router", ["-m", "gcs_tools.router", "--listen", f"tcp/127.0.0.1:{21000 + offset}"])
-    procs.wait_for_line(router, "ready", 20)
-    procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet), "--start", "ground"])
-    procs.start("leader", ["-m", "fcs.cli", "--config", str(fleet), "--leader"])
-    for i in range(1, 5):
-        procs.start(f"fcs{i}", ["-m", "fcs.cli", "--config", str(fleet), "--id", str(i)])
+    start_fleet(procs, load_fleet(fleet), fleet, ["--start", "ground"], [])
     return procs, fleet
 
 
