@@ -26,19 +26,58 @@ Controller -> world, one reply per exchange:
   controls[2]  a / a_max_rad              [-1, 1]
   controls[3]  b / b_max_rad              [-1, 1]
   ===========  =========================  =======
+
+Both messages are framed by :mod:`heliform.mavframe` with the generated classes' ``struct``
+layouts (byte-identical to pymavlink's ``pack``, about ten times faster; tests compare).
 """
 
 from __future__ import annotations
 
 import math
+import struct
+from collections.abc import Sequence
+
+from pymavlink.dialects.v20 import common as mavlink
 
 from heliform.airframe import Airframe
+from heliform.kinematics import euler_to_quaternion
+from heliform.mavframe import SequenceSource, encode_frame
 
-__all__ = ["MAV_FRAME_LOCAL_NED", "controls_to_inputs", "inputs_to_controls"]
+__all__ = [
+    "HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP",
+    "MAV_FRAME_LOCAL_NED",
+    "MAV_MODE_FLAG_SAFETY_ARMED",
+    "MSG_HIL_ACTUATOR_CONTROLS",
+    "MSG_ODOMETRY",
+    "controls_to_inputs",
+    "decode_actuator_controls",
+    "decode_odometry",
+    "encode_actuator_controls",
+    "encode_odometry",
+    "inputs_to_controls",
+]
 
 MAV_FRAME_LOCAL_NED = 1
 HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP = 1
 MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+_ODO = mavlink.MAVLink_odometry_message
+_HAC = mavlink.MAVLink_hil_actuator_controls_message
+MSG_ODOMETRY = _ODO.id
+MSG_HIL_ACTUATOR_CONTROLS = _HAC.id
+_ODO_SIZE = _ODO.unpacker.size
+_HAC_SIZE = _HAC.unpacker.size
+_ODO_HEAD = struct.Struct("<Q13f")  # time_usec, x, y, z, q[4], vx, vy, vz, rollspeed, pitchspeed, yawspeed
+_ODO_FRAMES = struct.Struct("<BB")  # frame_id, child_frame_id, after the two covariances
+_ODO_FRAMES_AT = _ODO_HEAD.size + 42 * 4
+_UNKNOWN_COVARIANCE = [math.nan] + [0.0] * 20  # MAVLink: NaN first element = unknown
+# the rest of the ODOMETRY payload never changes: covariances unknown, both frames LOCAL_NED,
+# reset_counter 0, estimator_type 0 (unknown), quality 100 (ground truth)
+_ODO_TAIL = struct.pack("<42f5B", *_UNKNOWN_COVARIANCE, *_UNKNOWN_COVARIANCE, MAV_FRAME_LOCAL_NED,
+                        MAV_FRAME_LOCAL_NED, 0, 0, 100)
+assert _ODO_HEAD.size + len(_ODO_TAIL) == _ODO_SIZE
+_HAC_PACK = _HAC.unpacker  # <QQ16fB: time_usec, flags, controls[16], mode
+_ZERO_CHANNELS = (0.0,) * 12
 
 
 def _scales(a: Airframe) -> tuple[float, float, float, float]:
@@ -60,3 +99,68 @@ def controls_to_inputs(controls, a: Airframe) -> list[float]:
     """The first four channels -> [T_M N, T_T N, a rad, b rad]; a non-finite channel becomes 0."""
     scales = _scales(a)
     return [float(c) * s if math.isfinite(c) else 0.0 for c, s in zip(controls[:4], scales, strict=True)]
+
+
+# -- the two messages of the link ---------------------------------------------------------------------
+def encode_odometry(sender: SequenceSource, t_us: int, x: Sequence[float]) -> bytes:
+    """``ODOMETRY`` frame of a state row: float32 p_ned, v_ned, quaternion and omega_b.
+
+    Parameters
+    ----------
+    sender : MAVLink
+        Source ids; its sequence number advances.
+    t_us : int
+        Simulated time, us.
+    x : (12,) float
+        ``[p_ned m, v_ned m/s, (phi, theta, psi) rad, omega_b rad/s]``.
+    """
+    w, qx, qy, qz = euler_to_quaternion(x[6], x[7], x[8])
+    payload = _ODO_HEAD.pack(t_us, x[0], x[1], x[2], w, qx, qy, qz, x[3], x[4], x[5], x[9], x[10], x[11])
+    return encode_frame(sender, _ODO.id, _ODO.crc_extra, payload + _ODO_TAIL)
+
+
+def decode_odometry(payload: bytes) -> tuple[int, tuple[float, ...]] | None:
+    """``ODOMETRY`` payload -> ``(time_usec us, (x, y, z, qw, qx, qy, qz, vx, vy, vz, p, q, r))``.
+
+    Returns None for an odometry that is not the contract's (``frame_id`` and
+    ``child_frame_id`` must both be ``MAV_FRAME_LOCAL_NED``). MAVLink 2's truncated trailing
+    zeros are restored first. The values are not checked for finiteness here.
+    """
+    if len(payload) < _ODO_SIZE:
+        payload = payload + bytes(_ODO_SIZE - len(payload))
+    if _ODO_FRAMES.unpack_from(payload, _ODO_FRAMES_AT) != (MAV_FRAME_LOCAL_NED, MAV_FRAME_LOCAL_NED):
+        return None
+    fields = _ODO_HEAD.unpack_from(payload)
+    return fields[0], fields[1:]
+
+
+def encode_actuator_controls(sender: SequenceSource, t_us: int, controls: Sequence[float], mode: int,
+                             flags: int = HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP) -> bytes:
+    """``HIL_ACTUATOR_CONTROLS`` frame: the four channels of :func:`inputs_to_controls`, the rest zero.
+
+    Parameters
+    ----------
+    sender : MAVLink
+        Source ids; its sequence number advances.
+    t_us : int
+        ``time_usec`` of the state answered, us.
+    controls : (4,) float
+        Normalised channels.
+    mode : int
+        ``MAV_MODE_FLAG_SAFETY_ARMED`` when armed, else 0.
+    flags : int
+        Bit 0: lockstep.
+    """
+    payload = _HAC_PACK.pack(t_us, flags, controls[0], controls[1], controls[2], controls[3], *_ZERO_CHANNELS, mode)
+    return encode_frame(sender, _HAC.id, _HAC.crc_extra, payload)
+
+
+def decode_actuator_controls(payload: bytes) -> tuple[int, tuple[float, ...], int, int]:
+    """``HIL_ACTUATOR_CONTROLS`` payload -> ``(time_usec us, controls[16], mode, flags)``.
+
+    MAVLink 2's truncated trailing zeros are restored first.
+    """
+    if len(payload) < _HAC_SIZE:
+        payload = payload + bytes(_HAC_SIZE - len(payload))
+    fields = _HAC_PACK.unpack_from(payload)
+    return fields[0], fields[2:18], fields[18], fields[1]

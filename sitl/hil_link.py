@@ -16,51 +16,42 @@ controller that steps on ``ODOMETRY`` has the sensors of the same instant). All 
 Controller -> world: ``HIL_ACTUATOR_CONTROLS`` (decoded with the generated class's own
 ``struct`` layout and CRC extra), ``HEARTBEAT``; anything else is counted and ignored.
 
-Bytes in are split into frames by :class:`FrameReader`: a frame counts only with a valid CRC;
-on a bad CRC, an unknown message id or a bad header it resynchronises one byte later (unlike
-pymavlink's parser, which would swallow the claimed length and with it a good frame behind
-a bogus one). Malformed bytes, bad CRCs, unknown ids and non-finite controls are counted in
+Bytes in are split into frames by :class:`heliform.mavframe.FrameReader`: a frame counts only
+with a valid CRC; malformed bytes, bad CRCs, unknown ids and non-finite controls are counted in
 :class:`LinkCounters` and dropped; no exception leaves the link.
 
-Encoding uses ``pymavlink.dialects.v20.common.MAVLink(file=None)`` (about 7 us per message);
-``ODOMETRY``, sent at every exchange, is packed with the generated class's own ``struct`` layout
-and CRC extra directly (about 2 us, byte-identical to pymavlink's, a test checks it). Every
-frame advances the link's sequence number (pymavlink's ``pack`` alone does not).
+Every message of the link is packed with the generated class's own ``struct`` layout and CRC
+extra (:func:`heliform.mavframe.encode_frame`: about 3 us instead of pymavlink's 25 us,
+byte-identical, tests compare). Every frame advances the link's sequence number.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import re
 import socket
-import struct
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from fastcrc import crc16
 from pymavlink.dialects.v20 import common as mavlink
 
-from heliform.hil import MAV_FRAME_LOCAL_NED
+from heliform.hil import MSG_HIL_ACTUATOR_CONTROLS, decode_actuator_controls, encode_odometry
 from heliform.kinematics import euler_to_quaternion, rotation
+from heliform.mavframe import FrameReader, encode_frame, pack_message
 
 __all__ = [
     "MAG_NED_GAUSS",
     "WORLD_COMPONENT_ID",
     "WORLD_SYSTEM_ID",
-    "FrameReader",
     "HilLink",
     "Home",
     "LinkCounters",
-    "decode_actuator_controls",
     "encode_hil_gps",
     "encode_hil_sensor",
     "encode_hil_state_quaternion",
-    "encode_odometry",
     "isa_pressure_hpa",
     "ned_to_geodetic",
-    "pack_message",
     "specific_force_body",
 ]
 
@@ -76,22 +67,9 @@ EARTH_RADIUS_M = 6378137.0
 HIL_SENSOR_FIELDS = 0x7 | 0x38 | 0x1C0 | 0x200 | 0x800 | 0x1000
 
 MSG_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
-MSG_HIL_ACTUATOR_CONTROLS = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
-_HAC = mavlink.MAVLink_hil_actuator_controls_message
-_HAC_SIZE = _HAC.unpacker.size
-_UNKNOWN_COVARIANCE = [math.nan] + [0.0] * 20  # MAVLink: NaN first element = unknown
-_ODO = mavlink.MAVLink_odometry_message
-_ODO_HEAD = struct.Struct("<Q13f")  # time_usec, x, y, z, q[4], vx, vy, vz, rollspeed, pitchspeed, yawspeed
-# the rest of the ODOMETRY payload never changes: covariances unknown, both frames LOCAL_NED,
-# reset_counter 0, estimator_type 0 (unknown), quality 100 (ground truth)
-_ODO_TAIL = struct.pack("<42f5B", *_UNKNOWN_COVARIANCE, *_UNKNOWN_COVARIANCE, MAV_FRAME_LOCAL_NED,
-                        MAV_FRAME_LOCAL_NED, 0, 0, 100)
-assert _ODO_HEAD.size + len(_ODO_TAIL) == _ODO.unpacker.size
-_HEADER_V2 = struct.Struct("<BBBBBBBHB")
-_MARKERS = re.compile(rb"[\xfd\xfe]")
-_CRC_EXTRA = {msgid: cls.crc_extra for msgid, cls in mavlink.mavlink_map.items()}
-_EXTRA_BYTES = [bytes((b,)) for b in range(256)]
-_MAX_BUFFER = 8192  # bytes kept while waiting for the rest of a frame
+_SENSOR = mavlink.MAVLink_hil_sensor_message
+_GPS = mavlink.MAVLink_hil_gps_message
+_STATE = mavlink.MAVLink_hil_state_quaternion_message
 _MAX_BACKLOG = 1 << 20  # bytes queued for a slow TCP reader before new data is dropped
 
 
@@ -145,154 +123,6 @@ class LinkCounters:
         return asdict(self)
 
 
-class FrameReader:
-    """Split bytes into CRC-checked MAVLink 1/2 frames.
-
-    Parameters
-    ----------
-    counters : LinkCounters
-        Updated with ``rx_frames``, ``malformed``, ``garbage_bytes``, ``bad_crc``, ``unknown_id``.
-    """
-
-    def __init__(self, counters: LinkCounters) -> None:
-        self.counters = counters
-        self._buf = bytearray()
-
-    def reset(self) -> None:
-        """Forget buffered bytes (a new connection)."""
-        self._buf = bytearray()
-
-    def feed(self, data: bytes, datagram: bool = False) -> list[tuple[int, int, bytes]]:
-        """Add bytes; return the complete valid frames.
-
-        Parameters
-        ----------
-        data : bytes
-            Bytes received.
-        datagram : bool
-            The bytes are one UDP datagram: nothing is carried over to the next call.
-
-        Returns
-        -------
-        list of (msgid, sysid, payload)
-            Payloads as sent (MAVLink 2 may have truncated trailing zeros).
-        """
-        c = self.counters
-        buf = self._buf
-        if not buf and len(data) >= 12 and data[0] == 0xFD and not data[2] and len(data) == data[1] + 12:
-            # fast path: exactly one unsigned MAVLink 2 frame, the usual reply
-            msgid = data[7] | (data[8] << 8) | (data[9] << 16)
-            extra = _CRC_EXTRA.get(msgid)
-            end = 10 + data[1]
-            if extra is not None and (crc16.mcrf4xx(_EXTRA_BYTES[extra], crc16.mcrf4xx(data[1:end], 0xFFFF))
-                                      == data[end] | (data[end + 1] << 8)):
-                c.rx_frames += 1
-                return [(msgid, data[5], data[10:end])]
-        buf += data
-        n = len(buf)
-        out = []
-        pos = 0  # first byte not yet consumed by a good frame
-        keep = -1  # first incomplete candidate after pos
-        search = _MARKERS.search
-        i = 0
-        while True:
-            m = search(buf, i)
-            if m is None:
-                break
-            j = m.start()
-            i = j + 1
-            if buf[j] == 0xFD:
-                if n - j < 10:
-                    if keep < 0:
-                        keep = j
-                    continue
-                length = buf[j + 1]
-                flags = buf[j + 2]
-                if flags & 0xFE:
-                    continue
-                hdr = 10
-                total = 12 + length + (13 if flags & 1 else 0)
-                msgid = buf[j + 7] | (buf[j + 8] << 8) | (buf[j + 9] << 16)
-                sysid = buf[j + 5]
-            else:
-                if n - j < 6:
-                    if keep < 0:
-                        keep = j
-                    continue
-                length = buf[j + 1]
-                hdr = 6
-                total = 8 + length
-                msgid = buf[j + 5]
-                sysid = buf[j + 3]
-            if n - j < total:
-                if keep < 0:
-                    keep = j
-                continue
-            extra = _CRC_EXTRA.get(msgid)
-            if extra is None:
-                c.unknown_id += 1
-                continue
-            end = j + hdr + length
-            crc = crc16.mcrf4xx(_EXTRA_BYTES[extra], crc16.mcrf4xx(buf[j + 1:end], 0xFFFF))
-            if crc != buf[end] | (buf[end + 1] << 8):
-                c.bad_crc += 1
-                continue
-            if j > pos:
-                c.malformed += 1
-                c.garbage_bytes += j - pos
-            c.rx_frames += 1
-            out.append((msgid, sysid, bytes(buf[j + hdr:end])))
-            pos = i = j + total
-            keep = -1
-        if datagram or keep < 0:
-            if n > pos:
-                c.malformed += 1
-                c.garbage_bytes += n - pos
-            self._buf = bytearray()
-        else:
-            if keep > pos:
-                c.malformed += 1
-                c.garbage_bytes += keep - pos
-            if n - keep > _MAX_BUFFER:
-                c.malformed += 1
-                c.garbage_bytes += n - keep
-                self._buf = bytearray()
-            else:
-                self._buf = buf[keep:]
-        return out
-
-
-def decode_actuator_controls(payload: bytes) -> tuple[int, tuple[float, ...], int, int]:
-    """``HIL_ACTUATOR_CONTROLS`` payload -> ``(time_usec us, controls[16], mode, flags)``.
-
-    Uses the generated class's ``struct`` layout; MAVLink 2's truncated trailing zeros are
-    restored first.
-    """
-    if len(payload) < _HAC_SIZE:
-        payload = payload + bytes(_HAC_SIZE - len(payload))
-    fields = _HAC.unpacker.unpack(payload[:_HAC_SIZE])
-    return fields[0], fields[2:18], fields[18], fields[1]
-
-
-# -- state -> messages ------------------------------------------------------------------------------
-def pack_message(mav: mavlink.MAVLink, msg: mavlink.MAVLink_message) -> bytes:
-    """Pack with pymavlink and advance the sequence number (as ``MAVLink.send`` would)."""
-    data = msg.pack(mav)
-    mav.seq = (mav.seq + 1) & 0xFF
-    return data
-
-
-def _frame(mav: mavlink.MAVLink, msgid: int, crc_extra: int, payload: bytes) -> bytes:
-    """A MAVLink 2 frame of a packed payload: trailing zeros cut (as pymavlink), header, CRC."""
-    payload = payload.rstrip(b"\0") or payload[:1]
-    seq = mav.seq
-    mav.seq = (seq + 1) & 0xFF
-    body = _HEADER_V2.pack(0xFD, len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent,
-                           msgid & 0xFFFF, msgid >> 16) + payload
-    crc = crc16.mcrf4xx(body[1:] + bytes((crc_extra,)), 0xFFFF)
-    return body + crc.to_bytes(2, "little")
-
-
 def _int(value: float, lo: int, hi: int) -> int:
     """Round and clamp to an integer field; a non-finite value becomes 0."""
     if not math.isfinite(value):
@@ -337,23 +167,6 @@ def ned_to_geodetic(north_m: float, east_m: float, down_m: float, home: Home) ->
     return lat, lon, home.alt_m - down_m
 
 
-def encode_odometry(mav: mavlink.MAVLink, t_us: int, x: Sequence[float]) -> bytes:
-    """``ODOMETRY`` of a state row: float32 p_ned, v_ned, quaternion and omega_b (heliform.hil).
-
-    Parameters
-    ----------
-    mav : MAVLink
-        Packer (its sequence number advances).
-    t_us : int
-        Simulated time, us.
-    x : (12,) float
-        ``[p_ned m, v_ned m/s, (phi, theta, psi) rad, omega_b rad/s]``.
-    """
-    w, qx, qy, qz = euler_to_quaternion(x[6], x[7], x[8])
-    payload = _ODO_HEAD.pack(t_us, x[0], x[1], x[2], w, qx, qy, qz, x[3], x[4], x[5], x[9], x[10], x[11])
-    return _frame(mav, _ODO.id, _ODO.crc_extra, payload + _ODO_TAIL)
-
-
 def encode_hil_sensor(mav: mavlink.MAVLink, t_us: int, x: Sequence[float], a_ned: Sequence[float],
                       home: Home, g: float, scratch33: np.ndarray) -> bytes:
     """``HIL_SENSOR``: accelerometer (specific force), gyro, magnetometer, barometer; body FRD.
@@ -374,11 +187,11 @@ def encode_hil_sensor(mav: mavlink.MAVLink, t_us: int, x: Sequence[float], a_ned
     mn, me, md = MAG_NED_GAUSS
     mag = [R[0][k] * mn + R[1][k] * me + R[2][k] * md for k in range(3)]
     h = home.alt_m - x[2]
-    msg = mav.hil_sensor_encode(
+    payload = _SENSOR.unpacker.pack(
         t_us, f[0], f[1], f[2], x[9], x[10], x[11], mag[0], mag[1], mag[2],
         isa_pressure_hpa(h), 0.0, h, 15.0 - 0.0065 * h, HIL_SENSOR_FIELDS, 0,
     )
-    return pack_message(mav, msg)
+    return encode_frame(mav, _SENSOR.id, _SENSOR.crc_extra, payload)
 
 
 def encode_hil_gps(mav: mavlink.MAVLink, t_us: int, x: Sequence[float], home: Home) -> bytes:
@@ -386,13 +199,14 @@ def encode_hil_gps(mav: mavlink.MAVLink, t_us: int, x: Sequence[float], home: Ho
     lat, lon, alt = ned_to_geodetic(x[0], x[1], x[2], home)
     vn, ve, vd = 100.0 * x[3], 100.0 * x[4], 100.0 * x[5]
     cog = math.degrees(math.atan2(ve, vn)) % 360.0 if math.isfinite(vn + ve) else 0.0
-    msg = mav.hil_gps_encode(
-        t_us, 3, _int(lat * 1e7, -(2**31), 2**31 - 1), _int(lon * 1e7, -(2**31), 2**31 - 1),
+    # wire order: time_usec, lat, lon, alt, eph, epv, vel, vn, ve, vd, cog, fix_type, satellites, id, yaw
+    payload = _GPS.unpacker.pack(
+        t_us, _int(lat * 1e7, -(2**31), 2**31 - 1), _int(lon * 1e7, -(2**31), 2**31 - 1),
         _int(alt * 1000.0, -(2**31), 2**31 - 1), 100, 100, _int(math.hypot(vn, ve), 0, 65534),
         _int(vn, -32768, 32767), _int(ve, -32768, 32767), _int(vd, -32768, 32767),
-        _int(100.0 * cog, 0, 35999), 10, 0, 0,
+        _int(100.0 * cog, 0, 35999), 3, 10, 0, 0,
     )
-    return pack_message(mav, msg)
+    return encode_frame(mav, _GPS.id, _GPS.crc_extra, payload)
 
 
 def encode_hil_state_quaternion(mav: mavlink.MAVLink, t_us: int, x: Sequence[float], a_ned: Sequence[float],
@@ -403,15 +217,15 @@ def encode_hil_state_quaternion(mav: mavlink.MAVLink, t_us: int, x: Sequence[flo
     f = specific_force_body(x, a_ned, g, scratch33)
     speed = 100.0 * math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5])
     mg = 1000.0 / g
-    msg = mav.hil_state_quaternion_encode(
-        t_us, q, x[9], x[10], x[11],
+    payload = _STATE.unpacker.pack(
+        t_us, *q, x[9], x[10], x[11],
         _int(lat * 1e7, -(2**31), 2**31 - 1), _int(lon * 1e7, -(2**31), 2**31 - 1),
         _int(alt * 1000.0, -(2**31), 2**31 - 1),
         _int(100.0 * x[3], -32768, 32767), _int(100.0 * x[4], -32768, 32767), _int(100.0 * x[5], -32768, 32767),
         _int(speed, 0, 65535), _int(speed, 0, 65535),
         _int(f[0] * mg, -32768, 32767), _int(f[1] * mg, -32768, 32767), _int(f[2] * mg, -32768, 32767),
     )
-    return pack_message(mav, msg)
+    return encode_frame(mav, _STATE.id, _STATE.crc_extra, payload)
 
 
 # -- the link ---------------------------------------------------------------------------------------

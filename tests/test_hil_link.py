@@ -13,19 +13,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
+from heliform.hil import _UNKNOWN_COVARIANCE, decode_actuator_controls, encode_odometry
 from heliform.kinematics import euler_to_quaternion, quaternion_to_euler
+from heliform.mavframe import FrameReader
 from sitl.hil_link import (
-    _UNKNOWN_COVARIANCE,
     MAG_NED_GAUSS,
-    FrameReader,
     HilLink,
     Home,
     LinkCounters,
-    decode_actuator_controls,
     encode_hil_gps,
     encode_hil_sensor,
     encode_hil_state_quaternion,
-    encode_odometry,
     isa_pressure_hpa,
 )
 

@@ -1,0 +1,149 @@
+"""The HIL link's own framing (heliform.mavframe, heliform.hil): the bytes pymavlink would send."""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from fcs.plant_link import PlantLink
+from heliform.airframe import load_airframe
+from heliform.hil import (
+    MAV_FRAME_LOCAL_NED,
+    decode_actuator_controls,
+    decode_odometry,
+    encode_actuator_controls,
+    encode_odometry,
+)
+from heliform.kinematics import euler_to_quaternion, quaternion_to_euler
+from heliform.mavframe import FrameCounters, FrameReader
+from sitl.hil_link import Home, encode_hil_gps, encode_hil_sensor, encode_hil_state_quaternion
+
+X = [1.0, -2.0, -10.0, 0.5, -0.25, 0.125, 0.04, -0.02, 1.2, 0.01, 0.02, -0.03]
+HOME = Home()
+
+
+def parse(data: bytes) -> list:
+    return mavlink.MAVLink(None).parse_buffer(data) or []
+
+
+def test_actuator_controls_are_byte_identical_to_pymavlinks_packing_with_advancing_sequence_numbers():
+    ours, theirs = mavlink.MAVLink(None, 3, 1), mavlink.MAVLink(None, 3, 1)
+    for k, (t_us, controls, mode) in enumerate([(0, (0.0, 0.0, 0.0, 0.0), 0),
+                                                (2000, (0.41, -0.2, 0.05, -1.0), 128),
+                                                (123_456_789_000, (1.0, 1.0, -1.0, 1e-9), 128)]):
+        fast = encode_actuator_controls(ours, t_us, controls, mode)
+        ref = theirs.hil_actuator_controls_encode(t_us, [*controls] + [0.0] * 12, mode, 1).pack(theirs)
+        theirs.seq += 1
+        assert fast == ref
+        assert fast[4] == k
+
+
+def test_actuator_controls_decode_back_to_their_float32_channels_mode_and_flags():
+    frame = encode_actuator_controls(mavlink.MAVLink(None, 1, 1), 5_000, (0.4, -0.25, 0.0, 0.0), 128)
+    (msgid, sysid, payload), = FrameReader(FrameCounters()).feed(frame)
+    t_us, controls, mode, flags = decode_actuator_controls(payload)
+    assert (msgid, sysid, t_us, mode, flags) == (93, 1, 5_000, 128, 1)
+    assert controls[:4] == (pytest.approx(0.4), -0.25, 0.0, 0.0) and len(controls) == 16
+
+
+def test_odometry_decodes_to_the_float32_state_and_the_body_to_ned_quaternion():
+    frame = encode_odometry(mavlink.MAVLink(None, 250, 1), 42_000, X)
+    (_, _, payload), = FrameReader(FrameCounters()).feed(frame)
+    t_us, (x, y, z, qw, qx, qy, qz, vx, vy, vz, p, q, r) = decode_odometry(payload)
+    assert t_us == 42_000
+    want = [X[i] for i in (0, 1, 2, 3, 4, 5, 9, 10, 11)]
+    np.testing.assert_array_equal(np.float32([x, y, z, vx, vy, vz, p, q, r]), np.float32(want))
+    np.testing.assert_allclose(quaternion_to_euler(qw, qx, qy, qz), X[6:9], atol=1e-6)
+
+
+def test_an_odometry_in_another_frame_than_local_ned_is_not_the_contracts_and_decodes_to_none():
+    mav = mavlink.MAVLink(None, 250, 1)
+    q = euler_to_quaternion(*X[6:9])
+    nan_cov = [math.nan] + [0.0] * 20
+    body_frame = mav.odometry_encode(1, 8, 8, *X[0:3], q, *X[3:6], *X[9:12], nan_cov, nan_cov, 0, 0, 100).pack(mav)
+    (_, _, payload), = FrameReader(FrameCounters()).feed(body_frame)
+    assert decode_odometry(payload) is None
+    local = mav.odometry_encode(1, MAV_FRAME_LOCAL_NED, MAV_FRAME_LOCAL_NED, *X[0:3], q, *X[3:6], *X[9:12],
+                                nan_cov, nan_cov, 0, 0, 100).pack(mav)
+    (_, _, payload), = FrameReader(FrameCounters()).feed(local)
+    assert decode_odometry(payload)[0] == 1
+
+
+@pytest.mark.parametrize("kind", ["sensor", "gps", "state"])
+def test_the_sensor_messages_are_byte_identical_to_pymavlinks_packing(kind):
+    ours, theirs = mavlink.MAVLink(None, 250, 1), mavlink.MAVLink(None, 250, 1)
+    scratch = np.zeros((3, 3))
+    a_ned = [0.3, -0.1, 0.2]
+    if kind == "sensor":
+        fast = encode_hil_sensor(ours, 7, X, a_ned, HOME, 9.81, scratch)
+    elif kind == "gps":
+        fast = encode_hil_gps(ours, 7, X, HOME)
+    else:
+        fast = encode_hil_state_quaternion(ours, 7, X, a_ned, HOME, 9.81, scratch)
+    (msg,) = parse(fast)
+    cls = type(msg)
+    ref = cls(*(getattr(msg, name) for name in cls.fieldnames)).pack(theirs)
+    assert fast == ref
+
+
+# -- the flight controller's end over a real socket ------------------------------------------------------
+@pytest.fixture
+def linked():
+    """A PlantLink connected over TCP loopback to a bare listening socket playing the world."""
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(1)
+    link = PlantLink("127.0.0.1", listener.getsockname()[1], "tcp", 1, load_airframe())
+    assert link.connect(5.0)
+    world, _ = listener.accept()
+    world.settimeout(2.0)
+    yield link, world
+    link.close()
+    world.close()
+    listener.close()
+
+
+def receive_all(link: PlantLink, seconds: float = 0.3) -> list:
+    end = time.monotonic() + seconds
+    out = []
+    while time.monotonic() < end:
+        out += link.receive()
+        if out:
+            break
+        time.sleep(0.005)
+    return out
+
+
+def test_the_controller_end_takes_a_state_and_answers_with_its_time_and_scaled_inputs(linked):
+    link, world = linked
+    heartbeat = world.recv(4096)
+    assert parse(heartbeat)[0].get_type() == "HEARTBEAT"
+    world.sendall(encode_odometry(mavlink.MAVLink(None, 250, 1), 6_000, X))
+    (sample,) = receive_all(link)
+    assert sample.t_us == 6_000
+    np.testing.assert_allclose(sample.x, X, atol=1e-6)
+    airframe = load_airframe()
+    link.send_controls(6_000, np.array([0.5 * airframe.T_M_max_N, 0.0, 0.0, 0.0]), armed=True)
+    (msg,) = parse(world.recv(4096))
+    assert msg.get_type() == "HIL_ACTUATOR_CONTROLS" and msg.time_usec == 6_000 and msg.mode == 128
+    assert msg.controls[0] == pytest.approx(0.5)
+
+
+def test_garbage_sensor_messages_and_a_nan_state_are_counted_and_only_good_states_come_out(linked):
+    link, world = linked
+    world.recv(4096)
+    mav = mavlink.MAVLink(None, 250, 1)
+    bad = list(X)
+    bad[4] = math.nan
+    world.sendall(bytes(range(1, 60)) + encode_hil_gps(mav, 1_000, X, HOME) + encode_odometry(mav, 1_000, bad)
+                  + encode_odometry(mav, 2_000, X))
+    samples = receive_all(link)
+    c = link.counters
+    assert [s.t_us for s in samples] == [2_000]
+    assert (c.malformed, c.other, c.rejected, c.samples) == (1, 1, 1, 1)
+    assert c.by_type == {mavlink.MAVLINK_MSG_ID_HIL_GPS: 1}
