@@ -2,7 +2,7 @@
 
 Usage::
 
-    python bench/fleet.py --json [--duration 10] [--port-offset 600]
+    python bench/fleet.py --json [--duration 10] [--port-offset 600] [--neighbour-tick same|previous]
 
 It runs ``heli-fleet up --scenario paper`` (router, world, leader and 4 heli-fcs as separate
 processes, lockstep as fast as possible) and reports:
@@ -20,6 +20,7 @@ import json
 import re
 import sys
 import tempfile
+from importlib import resources
 from pathlib import Path
 
 from gcs_tools.fleet_up import prepare_fleet_file, run_fleet
@@ -32,10 +33,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--duration", type=float, default=10.0)
     parser.add_argument("--port-offset", type=int, default=600)
+    parser.add_argument("--neighbour-tick", choices=("same", "previous"), default="same",
+                        help="the [controller.neighbours] tick rule (docs/neighbours.md section 3)")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        fleet = prepare_fleet_file(out, "paper", "lockstep", 0.0, port_offset=args.port_offset)
+        scenario = "paper"
+        if args.neighbour_tick != "same":
+            text = (resources.files("heliform") / "scenarios" / "paper.toml").read_text(encoding="utf-8")
+            scenario = str(out / "paper.toml")
+            Path(scenario).write_text(f'{text}\n[controller.neighbours]\ntick = "{args.neighbour_tick}"\n')
+        fleet = prepare_fleet_file(out, scenario, "lockstep", 0.0, port_offset=args.port_offset)
         report = run_fleet(fleet, out, args.duration)
         controllers = []
         for log in sorted((out / "logs").glob("fcs*.log")):
@@ -49,7 +57,8 @@ def main(argv: list[str] | None = None) -> int:
                                     "neighbour_waits": int(waits), "neighbour_wait_us": int(wait_us)})
     world = report.get("world", {})
     result = {
-        "scenario": "paper", "followers": report["vehicles"], "clock": report["mode"],
+        "scenario": "paper", "neighbour_tick": args.neighbour_tick, "followers": report["vehicles"],
+        "clock": report["mode"],
         "simulated_s": report["duration_s"], "real_time_factor": report["real_time_factor"],
         "world_us_per_step": world.get("us_per_step"), "world_busy_us_per_step": world.get("world_us_per_step"),
         "world_cpu_us_per_step": world.get("cpu_us_per_step"), "controllers": controllers,

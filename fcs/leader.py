@@ -38,7 +38,10 @@ class LeaderService(MavlinkNode):
         scenario = fleet.scenario
         self.trajectory = trajectory_from_table(scenario.table("leader"))
         override = scenario.table("controller") if "controller" in scenario.root else None
-        self.outer_us = load_controller_config(override).rates.periods_us()[1]
+        config = load_controller_config(override)
+        self.outer_us = config.rates.periods_us()[1]
+        self.previous_rule = config.neighbour_tick == "previous"
+        self._unpublished: int | None = None
         self.link = NeighbourLink(fleet.leader_system_id, fleet)
         self.link.subscribe([], leader=False)
         self.move: SmoothMove | None = None
@@ -57,8 +60,16 @@ class LeaderService(MavlinkNode):
     def on_sample(self, sample: PlantSample) -> tuple[np.ndarray, bool]:
         state = self.reference(sample.t_us * 1e-6)
         if sample.t_us % self.outer_us == 0:
-            self.link.publish(sample.t_us, state)
+            if self.previous_rule and sample.t_us >= self.outer_us:
+                self._unpublished = sample.t_us  # nobody waits for it inside this tick
+            else:
+                self.link.publish(sample.t_us, state)
         return np.zeros(4), False
+
+    def after_answer(self) -> None:
+        if self._unpublished is not None:
+            t_us, self._unpublished = self._unpublished, None
+            self.link.publish(t_us, self.state)
 
     def heartbeat_modes(self) -> tuple[int, int, int]:
         return MSG.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, MSG.MAV_STATE_ACTIVE

@@ -4,7 +4,9 @@ A node (a follower's flight controller, or the virtual leader) is one single-thr
 
 1. wait (select) for the plant link and the GCS socket;
 2. for every state from the world: run the node's control step on that sample and answer
-   with HIL_ACTUATOR_CONTROLS for the same time (lockstep);
+   with HIL_ACTUATOR_CONTROLS for the same time (lockstep), then do what can wait until
+   the world has its answer (``after_answer``: publishing under the ``previous`` neighbour
+   rule);
 3. for every GCS message: answer it (COMMAND_ACK for every command, PARAM_VALUE for
    every parameter request, TIMESYNC, ...);
 4. send the telemetry streams that are due on the link's clock: simulated time while the
@@ -137,6 +139,9 @@ class MavlinkNode:
     def on_tick(self) -> None:
         """Called once per loop iteration (after samples and messages)."""
 
+    def after_answer(self) -> None:
+        """Called after each state's answer has gone to the world (work off the lockstep's path)."""
+
     def warm_up(self) -> None:
         """Called once before the loop (compile kernels, ...)."""
 
@@ -213,6 +218,7 @@ class MavlinkNode:
         self._clock_wall = time.monotonic()
         u, armed = self.on_sample(sample)
         self.plant.send_controls(sample.t_us, u, armed)
+        self.after_answer()
         spent = time.perf_counter() - start
         self.samples += 1
         self.compute_s += spent

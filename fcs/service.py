@@ -3,10 +3,13 @@
 Per state from the world (lockstep: simulated time; real time: the wall clock):
 
 1. automatic mode transitions (takeoff complete, landed);
-2. at every outer-loop tick, publish the own state (p, v at this tick, commanded
-   acceleration of the previous outer sample) over Zenoh; in FORMATION then wait, bounded,
-   for the in-neighbours' and the leader's states of the *same* tick (lockstep rule, so a
-   run is reproducible bit for bit);
+2. at every outer-loop tick, share the own state over Zenoh (p, v at this tick, commanded
+   acceleration of the previous outer sample); in FORMATION wait, bounded, for the
+   in-neighbours' and the leader's states of the tick the ``[neighbours] tick`` rule names
+   (docs/neighbours.md section 3), so a lockstep run is reproducible bit for bit:
+   ``same``: this tick's (published before waiting); ``previous``: the previous tick's,
+   predicted over one outer period (published after the answer to the world, so nobody
+   waits on anybody inside a tick);
 3. run :class:`fcs.control.vehicle.FollowerController` unchanged: on the fleet's graph in
    FORMATION, on the vehicle's own reference in TAKEOFF, HOLD and LAND;
 4. answer with the inputs (zeros while disarmed).
@@ -27,6 +30,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from fcs.control.gains import controller_tree
 from fcs.control.graph import CommGraph
 from fcs.control.offsets import FormationSlots, Reshape
+from fcs.control.prediction import predict_shared, velocity_difference
 from fcs.control.vehicle import LEADER_FIELDS, FollowerController
 from fcs.modes import Mode, ModeMachine, RefusedError
 from fcs.neighbours import NeighbourLink
@@ -82,6 +86,12 @@ class VehicleService(MavlinkNode):
         self.heading_hold = 0.0
         self.setpoint: np.ndarray | None = None
         self.neighbour_waits_failed = 0
+        self.outer_us = self.params.config.rates.periods_us()[1]
+        self.previous_rule = self.params.config.neighbour_tick == "previous"
+        self._shared = np.zeros(9)  # own state for the neighbours: p, v, commanded acceleration
+        self._unpublished: int | None = None  # tick whose sample after_answer publishes
+        self._heard: tuple[int, np.ndarray] | None = None  # (tick, neighbour rows) last waited for
+        self._accel = np.zeros((len(self.neighbour_ids), 3))
         self.timing = {"neighbour_wait_s": 0.0, "neighbour_waits": 0}
         if autostart == "formation":
             self.modes.force_formation()
@@ -113,9 +123,10 @@ class VehicleService(MavlinkNode):
             self.statustext(message)
         controller = self.controller
         outer_due = controller.outer_due(t_us)
+        # the sample of an outer tick waited for: this one, or (previous rule) the one before
+        wait_us = t_us - self.outer_us if self.previous_rule and t_us >= self.outer_us else t_us
         if outer_due:
-            shared = np.concatenate([x[0:6], controller.a_cmd])
-            self.link.publish(t_us, shared, self._status_bits())
+            self._share(t_us, x, now=wait_us == t_us)
         mode = self.modes.mode
         if mode == Mode.FORMATION:
             controller.solo = False
@@ -123,12 +134,14 @@ class VehicleService(MavlinkNode):
             if outer_due:
                 timeout = self.params.service("neighbour_timeout_s")
                 waited = time.perf_counter()
-                arrived = self.link.wait_for(t_us, timeout, give_up_on_lost=True)
+                arrived = self.link.wait_for(wait_us, timeout, give_up_on_lost=True)
                 self.timing["neighbour_wait_s"] += time.perf_counter() - waited
                 self.timing["neighbour_waits"] += 1
                 if arrived:
                     neighbours = self.link.neighbour_array(self.neighbour_ids)
                     leader = self.link.leader_array() if self.uses_leader else np.zeros(LEADER_FIELDS)
+                    if wait_us != t_us:
+                        self._predict(wait_us, neighbours, leader)
                 else:
                     self.neighbour_waits_failed += 1
                     missing = ", ".join(str(m) for m in self.link.missing())
@@ -144,6 +157,30 @@ class VehicleService(MavlinkNode):
             return self.u, True
         self.u = np.zeros(4)
         return self.u, self.modes.armed
+
+    def _predict(self, heard_us: int, neighbours: np.ndarray, leader: np.ndarray) -> None:
+        """The previous rule: carry the states of tick ``heard_us`` to the next tick, in place."""
+        dt = self.outer_us * 1e-6
+        before = self._heard[1][:, 3:6] if self._heard and self._heard[0] == heard_us - self.outer_us else None
+        self._heard = (heard_us, neighbours.copy())
+        velocity_difference(neighbours[:, 3:6], before, dt, self._accel)
+        predict_shared(neighbours, dt, self._accel, neighbours)
+        predict_shared(leader, dt, leader[6:9], leader)
+
+    def _share(self, t_us: int, x: np.ndarray, now: bool) -> None:
+        """Form this outer tick's sample; publish it now, or after the answer to the world."""
+        shared = self._shared
+        shared[0:6] = x[0:6]
+        shared[6:9] = self.controller.a_cmd
+        if now:
+            self.link.publish(t_us, shared, self._status_bits())
+        else:
+            self._unpublished = t_us
+
+    def after_answer(self) -> None:
+        if self._unpublished is not None:
+            t_us, self._unpublished = self._unpublished, None
+            self.link.publish(t_us, self._shared, self._status_bits())
 
     def _status_bits(self) -> int:
         bits = STATUS_ARMED if self.modes.armed else 0

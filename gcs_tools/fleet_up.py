@@ -65,7 +65,8 @@ def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_arg
     listen = [arg for endpoint in fleet.zenoh_router_listen for arg in ("--listen", endpoint)]
     router = procs.start("router", ["-m", "gcs_tools.router", *listen])
     procs.wait_for_line(router, "ready", 30.0)
-    world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet_path), *world_args])
+    world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet_path), *world_args],
+                        stop_first=True)
     procs.start("leader", ["-m", "fcs.cli", "--config", str(fleet_path), "--leader"])
     for sysid in fleet.system_ids:
         procs.start(f"fcs{sysid}", ["-m", "fcs.cli", "--config", str(fleet_path), "--id", str(sysid), *fcs_args])

@@ -3,9 +3,13 @@
 The runner is the one place where the plant (``sitl``) and the controllers (``fcs.control``)
 meet without a link. Per plant step k (time ``t_us = k * plant_period_us``):
 
-1. the neighbour states every follower may read are snapshotted (positions and velocities
-   of this step, commanded accelerations of the previous outer sample), and the leader
-   state is sampled;
+1. at an outer tick, the neighbour states every follower may read are formed by the
+   ``[neighbours] tick`` rule (docs/neighbours.md section 3), exactly as a SITL fleet shares
+   them (positions and velocities of the tick, commanded accelerations of the previous outer
+   sample). ``same`` (the default): this step's, and the leader sampled now. ``previous``:
+   those shared at the previous outer tick, predicted over one outer period
+   (:mod:`fcs.control.prediction`), and likewise the leader's. The first outer tick has no
+   previous one and uses its own instant under both rules;
 2. each follower's :class:`fcs.control.vehicle.FollowerController` runs the loops due at
    ``t_us`` and returns its held input;
 3. the plant takes one RK4 step.
@@ -28,6 +32,7 @@ from fcs.control.formation import W_DHAT, W_FGU
 from fcs.control.gains import ControllerConfig, load_controller_config
 from fcs.control.graph import CommGraph, GraphError
 from fcs.control.offsets import FormationSlots, Reshape
+from fcs.control.prediction import predict_shared, velocity_difference
 from fcs.control.trajectory import Trajectory, trajectory_from_table
 from fcs.control.vehicle import LEADER_FIELDS, NEIGHBOUR_FIELDS, FleetBuffers, FollowerController
 from heliform.config import ConfigError
@@ -202,8 +207,16 @@ def run_inprocess(
     in_w2 = np.zeros((Ko, n))
     in_rho = np.zeros((Ko, n))
 
-    shared = np.zeros((n, NEIGHBOUR_FIELDS))
+    shared = np.zeros((n, NEIGHBOUR_FIELDS))  # what the followers share at this outer tick
     leader = np.zeros(LEADER_FIELDS)
+    previous_rule = config.neighbour_tick == "previous"
+    outer_dt = outer_us * 1e-6
+    shared_prev = np.zeros((n, NEIGHBOUR_FIELDS))  # shared at the previous outer tick
+    leader_prev = np.zeros(LEADER_FIELDS)
+    shared_in = np.zeros((n, NEIGHBOUR_FIELDS))  # what the law reads at this outer tick
+    leader_in = np.zeros(LEADER_FIELDS)
+    shared_prev2 = np.zeros((n, NEIGHBOUR_FIELDS))  # and at the one before
+    accel = np.zeros((n, 3))
     u_cmd = buffers.u  # every controller holds its input in its row
     x = plant.x
     observers = variant != "pid"
@@ -225,10 +238,22 @@ def run_inprocess(
             shared[:, 0:6] = x[:, 0:6]
             for i in range(n):
                 shared[i, 6:9] = controllers[i].a_cmd
+            if previous_rule and ko > 0:
+                before = shared_prev2[:, 3:6] if ko > 1 else None
+                velocity_difference(shared_prev[:, 3:6], before, outer_dt, accel)
+                predict_shared(shared_prev, outer_dt, accel, shared_in)
+                predict_shared(leader_prev, outer_dt, leader_prev[6:9], leader_in)
+            else:
+                shared_in[...] = shared
+                leader_in[...] = leader
         if outer_due or inner_due or t_us % filter_us == 0:  # otherwise every input is held
             for i in range(n):
-                nb = shared[neighbour_index[i]] if outer_due else None
-                controllers[i].step(t_us, x[i], nb, leader)
+                nb = shared_in[neighbour_index[i]] if outer_due else None
+                controllers[i].step(t_us, x[i], nb, leader_in)
+        if outer_due:
+            shared_prev2[...] = shared_prev
+            shared_prev[...] = shared
+            leader_prev[...] = leader
         rec_x[k] = x
         rec_u[k] = u_cmd
         if outer_due:

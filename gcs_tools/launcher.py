@@ -1,8 +1,10 @@
 """The fleet launcher: router, world, leader and one heli-fcs per follower, as real processes.
 
 :class:`FleetProcesses` owns every process it starts. If one fails to start, all of them are
-stopped and the error is raised again. On any exit they are stopped in reverse order:
-SIGTERM, then SIGKILL after a grace period. Each process's output goes to
+stopped and the error is raised again. On any exit they are stopped (SIGTERM, then SIGKILL
+after a grace period): those started with ``stop_first`` (the world: it ends the lockstep, so
+no controller leaving afterwards counts as a vehicle that stopped answering), then the others
+in reverse order. Each process's output goes to
 ``<out>/logs/<name>.log``, and its exit status goes into the report.
 """
 
@@ -31,6 +33,7 @@ class ProcessRecord:
     log_path: Path
     log: IO[bytes]
     stopped_by_launcher: bool = False
+    stop_first: bool = False
 
     def status(self) -> dict:
         code = self.process.poll()
@@ -57,8 +60,11 @@ class FleetProcesses:
     def __exit__(self, *exc) -> None:
         self.stop_all()
 
-    def start(self, name: str, args: list[str], env: dict | None = None) -> ProcessRecord:
-        """Start ``args`` (a module run with this interpreter when it begins with ``-m``)."""
+    def start(self, name: str, args: list[str], env: dict | None = None, stop_first: bool = False) -> ProcessRecord:
+        """Start ``args`` (a module run with this interpreter when it begins with ``-m``).
+
+        ``stop_first``: :meth:`stop_all` stops this process before the others.
+        """
         log_path = self.out_dir / "logs" / f"{name}.log"
         log = open(log_path, "wb")  # noqa: SIM115 - closed in stop_all
         full_env = dict(os.environ)
@@ -67,7 +73,7 @@ class FleetProcesses:
         command = [sys.executable, *args] if args[0] == "-m" else args
         process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=full_env,
                                    start_new_session=True)
-        record = ProcessRecord(name, command, process, log_path, log)
+        record = ProcessRecord(name, command, process, log_path, log, stop_first=stop_first)
         self.records.append(record)
         return record
 
@@ -101,7 +107,8 @@ class FleetProcesses:
         record.log.close()
 
     def stop_all(self) -> None:
-        for record in reversed(self.records):
+        order = [r for r in self.records if r.stop_first] + [r for r in reversed(self.records) if not r.stop_first]
+        for record in order:
             if not record.log.closed:
                 self.stop(record)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -24,9 +25,9 @@ from heliform.fleet import load_fleet
 from tests.conftest import ROOT, scenario_run
 
 
-def fleet_up(out: Path, offset: int, duration: float) -> dict:
+def fleet_up(out: Path, offset: int, duration: float, scenario: str = "paper") -> dict:
     result = subprocess.run(
-        [sys.executable, "-m", "gcs_tools.fleet_cli", "up", "--scenario", "paper", "--out", str(out),
+        [sys.executable, "-m", "gcs_tools.fleet_cli", "up", "--scenario", scenario, "--out", str(out),
          "--duration", str(duration), "--port-offset", str(offset)],
         capture_output=True, text=True, timeout=900, cwd=ROOT,
     )
@@ -59,6 +60,22 @@ def test_lockstep_fleet_flies_the_paper_scenario_within_2x_of_the_in_process_run
 def test_the_same_lockstep_run_twice_gives_identical_metrics(two_runs) -> None:
     first, second = two_runs
     assert first["metrics"] == second["metrics"]
+
+
+def test_with_the_previous_tick_neighbour_rule_the_fleet_flies_like_the_in_process_run_of_that_rule(tmp_path) -> None:
+    scenario = tmp_path / "paper_previous.toml"
+    text = (ROOT / "heliform" / "scenarios" / "paper.toml").read_text()
+    scenario.write_text(text + '\n[controller.neighbours]\ntick = "previous"\n')
+    report = fleet_up(tmp_path / "run", random.randrange(500, 900, 20) + 5, 20.0, str(scenario))
+    assert report["ended_by"] == "duration"
+    sitl = report["metrics"]["formation_error_max_after_15s_m"]
+    _, inprocess = scenario_run("paper", overrides=(("neighbour_tick", "previous"),))
+    ratio = sitl / inprocess["formation_error_max_after_15s_m"]
+    assert 0.5 <= ratio <= 2.0, f"SITL {sitl:.3g} m vs in-process {inprocess['formation_error_max_after_15s_m']:.3g} m"
+    waits = [int(m) for log in (tmp_path / "run" / "logs").glob("fcs*.log")
+             for m in re.findall(r"(\d+) neighbour waits", log.read_text())]
+    assert waits == [4000] * 4  # one wait per outer tick, none timed out into a hold
+    assert "holding" not in "".join(log.read_text() for log in (tmp_path / "run" / "logs").glob("fcs*.log"))
 
 
 @pytest.mark.parametrize("on_timeout", ["fail", "drop"])

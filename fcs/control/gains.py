@@ -23,6 +23,7 @@ from heliform.config import ConfigError, Table
 __all__ = ["ControllerConfig", "PidGains", "Rates", "Saturation", "controller_tree", "load_controller_config", "merge"]
 
 VARIANTS = ("fmnndo", "no-observer", "no-nn", "pid")
+NEIGHBOUR_TICKS = ("same", "previous")
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,9 @@ class ControllerConfig:
     variant : str
         ``fmnndo`` (the method), ``no-observer`` (estimates forced to 0), ``no-nn``
         (Gamma = 0 in both observers) or ``pid`` (the cascaded baseline).
+    neighbour_tick : str
+        ``same`` or ``previous``: which outer tick's neighbour and leader states the formation
+        law uses (``NEIGHBOUR_TICKS``; docs/neighbours.md section 3).
     """
 
     rates: Rates
@@ -83,6 +87,7 @@ class ControllerConfig:
     filter_L: tuple[float, float, float]
     pid: PidGains
     variant: str = "fmnndo"
+    neighbour_tick: str = "same"
 
     @property
     def use_observer(self) -> bool:
@@ -143,7 +148,10 @@ def parse_controller(root: Table, variant: str = "fmnndo") -> ControllerConfig:
     if variant not in VARIANTS:
         choices = ", ".join(VARIANTS)
         raise ConfigError(root.source, None, "controller", f"unknown variant {variant!r} (one of {choices})")
-    root.reject_unknown({"rates", "outer", "inner", "filter", "pid", "variant"})
+    root.reject_unknown({"rates", "neighbours", "outer", "inner", "filter", "pid", "variant"})
+    nb = root.table("neighbours")
+    nb.reject_unknown({"tick"})
+    neighbour_tick = nb.string("tick", choices=NEIGHBOUR_TICKS)
     r = root.table("rates")
     r.reject_unknown({"inner_hz", "outer_hz", "filter_hz"})
     rates = Rates(r.number("inner_hz", gt=0.0), r.number("outer_hz", gt=0.0), r.number("filter_hz", gt=0.0))
@@ -195,6 +203,7 @@ def parse_controller(root: Table, variant: str = "fmnndo") -> ControllerConfig:
         filter_L=(L[0], L[1], L[2]),
         pid=pid,
         variant=variant,
+        neighbour_tick=neighbour_tick,
     )
 
 
