@@ -1,7 +1,12 @@
 """Command line of ``heli-fcs``: one follower's flight controller, or the fleet's virtual leader.
 
-``heli-fcs --config FLEET.toml --id I [--autostart formation] [--duration S]``
+``heli-fcs --config FLEET.toml --id I [--autostart formation] [--duration S] [--plant ENDPOINT]``
 ``heli-fcs --config FLEET.toml --leader``
+
+``--plant tcp:HOST:PORT | udp:HOST:PORT | serial:DEVICE:BAUD`` replaces the fleet's plant
+port (hardware in the loop over a serial line). A serial line is checked against the link
+budget (:mod:`heliform.link_budget`) before anything starts: one too slow for the configured
+rates is refused with the numbers (exit 2).
 """
 
 from __future__ import annotations
@@ -11,6 +16,8 @@ import sys
 
 from heliform.config import ConfigError
 from heliform.fleet import load_fleet
+from heliform.link_budget import check_budget, hil_link_budget
+from heliform.schedule import LoopSchedule
 
 __all__ = ["main"]
 
@@ -25,17 +32,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--autostart", choices=("formation",), help="start armed in FORMATION (airborne scenarios)")
     parser.add_argument("--duration", type=float, help="stop after this much link time, s")
     parser.add_argument("--connect-timeout", type=float, default=60.0, help="wall seconds to wait for the world")
+    parser.add_argument("--plant", metavar="ENDPOINT",
+                        help="plant link instead of the fleet's port: tcp:HOST:PORT, udp:HOST:PORT, serial:DEVICE:BAUD")
     args = parser.parse_args(argv)
     try:
         fleet = load_fleet(args.config)
         if args.leader:
             from fcs.leader import LeaderService
 
+            if args.plant:
+                raise ValueError("--plant: the virtual leader has no helicopter; it keeps the fleet's port")
             node = LeaderService(fleet)
         else:
+            from fcs.plant_link import plant_link_from_endpoint
             from fcs.service import VehicleService
 
-            node = VehicleService(fleet, args.id, autostart=args.autostart)
+            plant = None
+            if args.plant:
+                plant = plant_link_from_endpoint(args.plant, args.id, fleet.scenario.nominal)
+                if plant.serial is not None:
+                    budget = hil_link_budget(LoopSchedule.from_scenario(fleet.scenario), fleet.hil_sensor_hz,
+                                             fleet.hil_gps_hz, fleet.hil_state_hz)
+                    load = check_budget(budget, plant.serial)
+                    print(f"heli-fcs: {plant.serial}: HIL traffic {100 * load:.0f} % of the line", file=sys.stderr)
+            node = VehicleService(fleet, args.id, autostart=args.autostart, plant=plant)
     except (ConfigError, ValueError) as exc:
         print(f"heli-fcs: {exc}", file=sys.stderr)
         return 2

@@ -4,7 +4,8 @@ A node (a follower's flight controller, or the virtual leader) is one single-thr
 
 1. wait (select) for the plant link and the GCS socket;
 2. for every state from the world: run the node's control step on that sample and answer
-   with HIL_ACTUATOR_CONTROLS for the same time (lockstep), then do what can wait until
+   with HIL_ACTUATOR_CONTROLS for the same time (lockstep; in real time only the newest of
+   several waiting states is flown, the others are counted as skipped), then do what can wait until
    the world has its answer (``after_answer``: publishing under the ``previous`` neighbour
    rule);
 3. for every GCS message: answer it (COMMAND_ACK for every command, PARAM_VALUE for
@@ -46,6 +47,7 @@ DEFAULT_STREAMS_US = {
     MSG.MAVLINK_MSG_ID_ATTITUDE: 100_000,
     MSG.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 100_000,
     MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 200_000,
+    MSG.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 1_000_000,  # loop timing (followers; docs/protocol.md)
 }
 
 
@@ -66,15 +68,21 @@ class MavlinkNode:
         Actuator scaling on the plant link.
     log : file, optional
         Event log (default stderr); flushed on every line.
+    plant : PlantLink, optional
+        The link to the world (default: the fleet's port for this system id; ``heli-fcs
+        --plant`` gives another, e.g. a serial line).
     """
 
     mav_type = MSG.MAV_TYPE_HELICOPTER
 
-    def __init__(self, fleet: Fleet, system_id: int, airframe: Airframe, log: TextIO | None = None) -> None:
+    def __init__(self, fleet: Fleet, system_id: int, airframe: Airframe, log: TextIO | None = None,
+                 plant: PlantLink | None = None) -> None:
         self.fleet = fleet
         self.system_id = system_id
         self.log_stream = log or sys.stderr
-        self.plant = PlantLink(fleet.world_host, fleet.plant_port(system_id), fleet.transport, system_id, airframe)
+        if plant is None:
+            plant = PlantLink(fleet.world_host, fleet.plant_port(system_id), fleet.transport, system_id, airframe)
+        self.plant = plant
         endpoints = list(fleet.gcs_addresses)
         endpoints.append(("127.0.0.1", fleet.api_base_port + system_id))
         self.gcs = GcsLink(system_id, fleet.gcs_bind_host, endpoints)
@@ -86,6 +94,7 @@ class MavlinkNode:
         self.started_wall = time.monotonic()
         self.errors: dict[str, int] = {"commands_refused": 0, "commands_unsupported": 0, "not_for_us": 0}
         self.overruns = 0
+        self.skipped_states = 0  # real time: states not flown because a newer one had arrived
         self.load_permille = 0
         self.samples = 0
         self.compute_s = 0.0  # wall time in the control step of every state (neighbour waits included)
@@ -126,7 +135,7 @@ class MavlinkNode:
         raise NotImplementedError
 
     def telemetry(self, msg_id: int, time_boot_ms: int):  # pragma: no cover - interface
-        """The message for stream ``msg_id`` now, or None."""
+        """The message (or list of messages) for stream ``msg_id`` now, or None."""
         return None
 
     def on_command(self, command: int, params: list[float], msg) -> tuple[int, str]:
@@ -177,8 +186,11 @@ class MavlinkNode:
         try:
             self.warm_up()
             self._join_deadline = time.monotonic() + connect_timeout_s
-            host, port = self.plant.address
-            self.log(f"plant link: will connect to {self.plant.transport}://{host}:{port}")
+            if self.plant.serial is not None:
+                self.log(f"plant link: will open {self.plant.serial}")
+            else:
+                host, port = self.plant.address
+                self.log(f"plant link: will connect to {self.plant.transport}://{host}:{port}")
             while self.running:
                 self._iterate()
                 if duration_s is not None and self.clock_us >= duration_s * 1e6:
@@ -199,7 +211,13 @@ class MavlinkNode:
             sockets.append(self.plant.sock)
         readable, _, _ = select.select(sockets, [], [], 0.02)
         if self.plant.sock is not None and self.plant.sock in readable:
-            for sample in self.plant.receive():
+            samples = self.plant.receive()
+            if len(samples) > 1 and self.fleet.clock == "realtime":
+                # real time: fly the newest state only; the older ones are late, and answering
+                # them would only delay the answer that matters (docs/hil.md)
+                self.skipped_states += len(samples) - 1
+                samples = samples[-1:]
+            for sample in samples:
                 self._sample(sample)
             if self.plant.sock is None:
                 self.statustext("plant link lost", MSG.MAV_SEVERITY_CRITICAL)
@@ -245,8 +263,9 @@ class MavlinkNode:
                 continue
             self.next_due_us[msg_id] = (t // period + 1) * period
             msg = self._heartbeat() if msg_id == MSG.MAVLINK_MSG_ID_HEARTBEAT else self.telemetry(msg_id, boot_ms)
-            if msg is not None:
-                self.gcs.send(msg)
+            for one in msg if isinstance(msg, list) else [msg]:
+                if one is not None:
+                    self.gcs.send(one)
 
     def _heartbeat(self):
         base_mode, custom_mode, status = self.heartbeat_modes()
@@ -333,7 +352,8 @@ class MavlinkNode:
             msg = self.telemetry(msg_id, self.clock_us // 1000)
         if msg is None:
             return MSG.MAV_RESULT_DENIED, f"request message: {msg_id} not available"
-        self.gcs.send(msg)
+        for one in msg if isinstance(msg, list) else [msg]:
+            self.gcs.send(one)
         return MSG.MAV_RESULT_ACCEPTED, ""
 
     def close(self) -> None:

@@ -1,8 +1,9 @@
 """The flight controller's end of the HIL link (contract: :mod:`heliform.hil`).
 
 The world is the server (PX4 convention): the controller connects to TCP ``host:port`` (or
-sends to a UDP port), sends a HEARTBEAT first, then receives ``ODOMETRY`` stamped with the
-simulated time and answers each with ``HIL_ACTUATOR_CONTROLS`` for the same ``time_usec``.
+sends to a UDP port, or opens a serial line: :mod:`heliform.serial_port`), sends a HEARTBEAT
+first, then receives ``ODOMETRY`` stamped with the simulated time and answers each with
+``HIL_ACTUATOR_CONTROLS`` for the same ``time_usec``.
 Malformed or unexpected bytes are counted and dropped; nothing raised here stops the loop.
 
 Frames are split by :class:`heliform.mavframe.FrameReader` and the two messages of the
@@ -32,8 +33,9 @@ from heliform.hil import (
 )
 from heliform.kinematics import quaternion_to_euler
 from heliform.mavframe import FrameReader, pack_message
+from heliform.serial_port import SerialEndpoint, SerialPort, parse_serial_endpoint
 
-__all__ = ["PlantLink", "PlantSample"]
+__all__ = ["PlantLink", "PlantSample", "plant_link_from_endpoint"]
 
 
 @dataclass
@@ -69,15 +71,23 @@ class PlantLink:
     host, port : str, int
         The world's address for this vehicle.
     transport : str
-        ``"tcp"`` or ``"udp"``.
+        ``"tcp"``, ``"udp"`` or ``"serial"``.
     system_id : int
         This vehicle's MAVLink system id.
     airframe : Airframe
         For the actuator scaling.
+    serial : SerialEndpoint, optional
+        The line, for ``transport = "serial"`` (``host`` and ``port`` are then unused).
     """
 
-    def __init__(self, host: str, port: int, transport: str, system_id: int, airframe: Airframe) -> None:
+    def __init__(self, host: str, port: int, transport: str, system_id: int, airframe: Airframe,
+                 serial: SerialEndpoint | None = None) -> None:
+        if transport not in ("tcp", "udp", "serial"):
+            raise ValueError(f"transport = {transport!r}: expected 'tcp', 'udp' or 'serial'")
+        if (transport == "serial") != (serial is not None):
+            raise ValueError("a serial plant link needs its endpoint (and only a serial link has one)")
         self.address = (host, port)
+        self.serial = serial
         self.transport = transport
         self.system_id = system_id
         self.airframe = airframe
@@ -100,13 +110,16 @@ class PlantLink:
         end = time.monotonic() + deadline_s
         while True:
             try:
-                if self.transport == "tcp":
+                if self.transport == "serial":
+                    sock = SerialPort(self.serial)
+                elif self.transport == "tcp":
                     sock = socket.create_connection(self.address, timeout=1.0)
                     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 else:
                     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                     sock.connect(self.address)
-                sock.setblocking(False)
+                if self.transport != "serial":
+                    sock.setblocking(False)
                 self.close()
                 self.sock = sock
                 self._reader.reset()
@@ -132,7 +145,7 @@ class PlantLink:
         if self.sock is None:
             return
         try:
-            self.sock.sendall(data) if self.transport == "tcp" else self.sock.send(data)
+            self.sock.send(data) if self.transport == "udp" else self.sock.sendall(data)
         except (BlockingIOError, InterruptedError):
             # the world is not reading (down or stalled: it names us); the packet is dropped
             self.counters.tx_dropped += 1
@@ -208,3 +221,21 @@ class PlantLink:
         else:
             controls, mode = (0.0, 0.0, 0.0, 0.0), 0
         self._send(encode_actuator_controls(self.mav, t_us, controls, mode))
+
+
+def plant_link_from_endpoint(text: str, system_id: int, airframe: Airframe) -> PlantLink:
+    """A plant link from ``--plant``: ``tcp:HOST:PORT``, ``udp:HOST:PORT`` or ``serial:DEVICE:BAUD``.
+
+    Raises
+    ------
+    ValueError
+        The text names no valid endpoint (the message says which part is wrong).
+    """
+    kind, _, rest = text.partition(":")
+    if kind == "serial":
+        return PlantLink("", 0, "serial", system_id, airframe, parse_serial_endpoint(text))
+    if kind in ("tcp", "udp"):
+        host, sep, port = rest.rpartition(":")
+        if sep and host and port.isdigit() and 1 <= int(port) <= 65535:
+            return PlantLink(host, int(port), kind, system_id, airframe)
+    raise ValueError(f"--plant {text!r}: expected tcp:HOST:PORT, udp:HOST:PORT or serial:DEVICE:BAUD")

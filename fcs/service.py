@@ -20,6 +20,7 @@ section 3 (one COMMAND_ACK each; refusals carry a STATUSTEXT saying why).
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from typing import TextIO
@@ -32,11 +33,12 @@ from fcs.control.graph import CommGraph
 from fcs.control.offsets import FormationSlots, Reshape
 from fcs.control.prediction import predict_shared, velocity_difference
 from fcs.control.vehicle import LEADER_FIELDS, FollowerController
+from fcs.loop_timing import LoopTiming
 from fcs.modes import Mode, ModeMachine, RefusedError
 from fcs.neighbours import NeighbourLink
 from fcs.node import MavlinkNode
 from fcs.params import ParamError, ParamStore
-from fcs.plant_link import PlantSample
+from fcs.plant_link import PlantLink, PlantSample
 from heliform.fleet import Fleet
 
 __all__ = ["VehicleService"]
@@ -59,13 +61,16 @@ class VehicleService(MavlinkNode):
         initial state is airborne).
     log : file, optional
         Event log.
+    plant : PlantLink, optional
+        The link to the world (default: the fleet's port for this vehicle).
     """
 
-    def __init__(self, fleet: Fleet, system_id: int, autostart: str | None = None, log: TextIO | None = None) -> None:
+    def __init__(self, fleet: Fleet, system_id: int, autostart: str | None = None, log: TextIO | None = None,
+                 plant: PlantLink | None = None) -> None:
         scenario = fleet.scenario
         if not 1 <= system_id <= scenario.n:
             raise ValueError(f"--id {system_id}: the fleet has followers 1..{scenario.n}")
-        super().__init__(fleet, system_id, scenario.nominal, log)
+        super().__init__(fleet, system_id, scenario.nominal, log, plant)
         self.index = system_id - 1
         self.nominal = scenario.nominal
         override = scenario.table("controller") if "controller" in scenario.root else None
@@ -93,6 +98,10 @@ class VehicleService(MavlinkNode):
         self._heard: tuple[int, np.ndarray] | None = None  # (tick, neighbour rows) last waited for
         self._accel = np.zeros((len(self.neighbour_ids), 3))
         self.timing = {"neighbour_wait_s": 0.0, "neighbour_waits": 0}
+        inner_us, outer_us, _ = self.params.config.rates.periods_us()
+        self.loop_timing = {"inner": LoopTiming("inner", inner_us * 1e-6, inner_us * 1e-6),
+                            "outer": LoopTiming("outer", outer_us * 1e-6, outer_us * 1e-6)}
+        self._due_loops: tuple[float, bool, bool] | None = None  # (started, inner, outer) of this state
         if autostart == "formation":
             self.modes.force_formation()
             self.log("autostart: armed, in FORMATION")
@@ -115,6 +124,7 @@ class VehicleService(MavlinkNode):
 
     # -- per sample ------------------------------------------------------------------------
     def on_sample(self, sample: PlantSample) -> tuple[np.ndarray, bool]:
+        started = time.perf_counter()
         t_us, x = sample.t_us, sample.x
         self.x = x
         t = t_us * 1e-6
@@ -123,6 +133,7 @@ class VehicleService(MavlinkNode):
             self.statustext(message)
         controller = self.controller
         outer_due = controller.outer_due(t_us)
+        self._due_loops = (started, t_us % controller.inner_us == 0, outer_due)
         # the sample of an outer tick waited for: this one, or (previous rule) the one before
         wait_us = t_us - self.outer_us if self.previous_rule and t_us >= self.outer_us else t_us
         if outer_due:
@@ -178,6 +189,14 @@ class VehicleService(MavlinkNode):
             self._unpublished = t_us
 
     def after_answer(self) -> None:
+        if self._due_loops is not None:
+            started, inner, outer = self._due_loops
+            spent = time.perf_counter() - started  # state in -> answer out
+            if inner:
+                self.loop_timing["inner"].tick(started, spent)
+            if outer:
+                self.loop_timing["outer"].tick(started, spent)
+            self._due_loops = None
         if self._unpublished is not None:
             t_us, self._unpublished = self._unpublished, None
             self.link.publish(t_us, self._shared, self._status_bits())
@@ -316,6 +335,8 @@ class VehicleService(MavlinkNode):
             return MSG.MAVLink_local_position_ned_message(time_boot_ms, *x[0:6])
         if msg_id == MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             return self.global_position(time_boot_ms, x[0:3], x[3:6], x[8])
+        if msg_id == MSG.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
+            return self._timing_values(time_boot_ms)
         if msg_id == MSG.MAVLINK_MSG_ID_SYS_STATUS:
             errors = self.plant.counters.malformed + self.gcs.counters.malformed
             sensors = MSG.MAV_SYS_STATUS_SENSOR_3D_GYRO | MSG.MAV_SYS_STATUS_SENSOR_GPS
@@ -325,6 +346,17 @@ class VehicleService(MavlinkNode):
                 min(self.overruns, 65535), min(self.neighbour_waits_failed, 65535),
                 min(self.link.counters().rejected_total, 65535), min(self.errors["commands_refused"], 65535))
         return None
+
+    def _timing_values(self, time_boot_ms: int) -> list:
+        """NAMED_VALUE_FLOAT: loop jitter p99 (us, wall) and overruns per loop, skipped states."""
+        values = []
+        for key, timing in self.loop_timing.items():
+            summary = timing.summary()
+            jitter = summary["jitter_p99_us"]
+            values.append((f"{key.upper()[:3]}_JIT99", math.nan if jitter is None else jitter))
+            values.append((f"{key.upper()[:3]}_OVRN", float(summary["overruns"])))
+        values.append(("SKIPPED", float(self.skipped_states)))
+        return [MSG.MAVLink_named_value_float_message(time_boot_ms, name.encode(), value) for name, value in values]
 
     def warm_up(self) -> None:
         """Compile (or load from the cache) every kernel of the controller before joining the lockstep.
@@ -347,6 +379,9 @@ class VehicleService(MavlinkNode):
             mean_us = 1e6 * self.timing["neighbour_wait_s"] / waits
             self.log(f"timing: {self.samples} states, control {self.compute_s:.3f} s, "
                      f"{waits} neighbour waits averaging {mean_us:.0f} us")
+        loops = {key: timing.summary() for key, timing in self.loop_timing.items()}
+        self.log("loop timing: " + json.dumps({"clock": self.fleet.clock, "skipped_states": self.skipped_states,
+                                              "loops": loops}))
         try:
             self.link.close()
         finally:

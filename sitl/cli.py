@@ -27,6 +27,7 @@ from pathlib import Path
 from heliform.airframe import load_airframe
 from heliform.config import ConfigError
 from heliform.fleet import load_fleet
+from heliform.serial_port import SerialEndpoint, parse_serial_endpoint
 from sitl.trim import hover_trim
 from sitl.world import START_MODES, World
 
@@ -54,6 +55,8 @@ def _parser() -> argparse.ArgumentParser:
     serve.add_argument("--record-every", type=int, default=1, metavar="K",
                        help="record every K-th plant sample (default 1)")
     serve.add_argument("--summary", metavar="FILE", help="write the JSON summary here instead of stdout")
+    serve.add_argument("--vehicle-link", action="append", default=[], metavar="ID=serial:DEVICE:BAUD",
+                       help="serve vehicle ID over a serial line instead of its TCP/UDP port (repeatable)")
     serve.add_argument("--connect-timeout", type=_positive, default=30.0, metavar="S",
                        help="wall seconds to wait for every participant to connect (default 30)")
     return parser
@@ -115,15 +118,30 @@ def main(argv: list[str] | None = None) -> int:
     return _serve(args)
 
 
+def _vehicle_links(specs: list[str]) -> dict[int, SerialEndpoint]:
+    """``ID=serial:DEVICE:BAUD`` options -> {system id: endpoint}; ValueError naming the bad one."""
+    links: dict[int, SerialEndpoint] = {}
+    for spec in specs:
+        ident, sep, endpoint = spec.partition("=")
+        if not sep or not ident.strip().isdigit():
+            raise ValueError(f"--vehicle-link {spec!r}: expected ID=serial:DEVICE:BAUD "
+                             "(e.g. 1=serial:/dev/ttyUSB0:2000000)")
+        if int(ident) in links:
+            raise ValueError(f"--vehicle-link {spec!r}: vehicle {int(ident)} given twice")
+        links[int(ident)] = parse_serial_endpoint(endpoint)
+    return links
+
+
 def _serve(args: argparse.Namespace) -> int:
     if args.record_every < 1:
         print("heli-sitl: --record-every must be >= 1", file=sys.stderr)
         return 2
     try:
+        serial_links = _vehicle_links(args.vehicle_link)
         fleet = load_fleet(args.config)
         world = World(fleet, args.start, connect_timeout_s=args.connect_timeout,
-                      record_every=args.record_every if args.record else 0)
-    except ConfigError as exc:
+                      record_every=args.record_every if args.record else 0, serial_links=serial_links)
+    except (ConfigError, ValueError) as exc:
         print(f"heli-sitl: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:

@@ -6,6 +6,8 @@ sends a ``HEARTBEAT`` first and the link counts as *up* once the world has seen 
 - TCP (default): listen on ``host:port``, accept one controller; a new connection replaces the
   old one (the controller may reconnect).
 - UDP: bind ``host:port`` and reply to the last sender of a valid frame.
+- serial (``serial:DEVICE:BAUD``, hardware in the loop): open the port; the byte stream is
+  handled like a TCP connection that exists from the start (:mod:`heliform.serial_port`).
 
 World -> controller (:meth:`HilLink.tick`, one ``send`` per exchange): ``HIL_SENSOR``,
 ``HIL_GPS`` and ``HIL_STATE_QUATERNION`` when due, then ``ODOMETRY`` (every exchange, last, so a
@@ -39,6 +41,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from heliform.hil import MSG_HIL_ACTUATOR_CONTROLS, decode_actuator_controls, encode_odometry
 from heliform.kinematics import euler_to_quaternion, rotation
 from heliform.mavframe import FrameReader, encode_frame, pack_message
+from heliform.serial_port import SerialEndpoint, SerialPort
 
 __all__ = [
     "MAG_NED_GAUSS",
@@ -284,9 +287,13 @@ class HilLink:
         on_change: Callable[[], None] | None = None,
         on_up: Callable[[HilLink], None] | None = None,
         log: Callable[[str], None] | None = None,
+        serial: SerialEndpoint | None = None,
     ) -> None:
-        if transport not in ("tcp", "udp"):
-            raise ValueError(f"transport = {transport!r}: expected 'tcp' or 'udp'")
+        if transport not in ("tcp", "udp", "serial"):
+            raise ValueError(f"transport = {transport!r}: expected 'tcp', 'udp' or 'serial'")
+        if (transport == "serial") != (serial is not None):
+            raise ValueError("a serial link needs its endpoint (and only a serial link has one)")
+        self.serial = serial
         self.system_id = int(system_id)
         self.host = host
         self.port = int(port)
@@ -318,6 +325,13 @@ class HilLink:
     # -- sockets ---------------------------------------------------------------------------------
     def open(self) -> None:
         """Bind (and for TCP listen); raises OSError if the port is taken."""
+        if self.transport == "serial":
+            self._conn = SerialPort(self.serial)
+            self._reader.reset()
+            self.sockets = [self._conn]
+            self._on_change()
+            self._log(f"{self.name}: serial link open on {self.serial}")
+            return
         family = socket.AF_INET6 if ":" in self.host else socket.AF_INET
         if self.transport == "tcp":
             s = socket.socket(family, socket.SOCK_STREAM)

@@ -45,11 +45,14 @@ from pymavlink.dialects.v20 import common as mavlink
 from heliform.config import ConfigError, key_lines
 from heliform.fleet import Fleet
 from heliform.hil import controls_to_inputs
+from heliform.link_budget import check_budget, hil_link_budget
+from heliform.mavframe import pack_message
 from heliform.scenario import Scenario
 from heliform.schedule import LoopSchedule
+from heliform.serial_port import SerialEndpoint
 from sitl.disturbances import disturbance_from_table
 from sitl.fleet import FleetPlant
-from sitl.hil_link import WORLD_COMPONENT_ID, WORLD_SYSTEM_ID, HilLink, Home, pack_message, specific_force_body
+from sitl.hil_link import WORLD_COMPONENT_ID, WORLD_SYSTEM_ID, HilLink, Home, specific_force_body
 
 __all__ = [
     "START_MODES", "Participant", "Recorder", "World", "initial_states", "leader_start_ned",
@@ -219,6 +222,11 @@ class World:
         Record every k-th plant sample (0: record nothing).
     log : callable, optional
         ``log(text)``, default: ``heli-sitl: text`` on stderr, flushed.
+    serial_links : dict of int -> SerialEndpoint, optional
+        Participants whose HIL link is a serial line instead of the fleet's TCP/UDP port
+        (hardware in the loop). Each is checked against the link budget
+        (:mod:`heliform.link_budget`): a line too slow for the configured rates raises
+        ``LinkBudgetError`` with the numbers.
 
     Attributes
     ----------
@@ -231,7 +239,8 @@ class World:
     """
 
     def __init__(self, fleet: Fleet, start: str = "scenario", *, connect_timeout_s: float = 30.0,
-                 record_every: int = 0, log: Callable[[str], None] | None = None) -> None:
+                 record_every: int = 0, log: Callable[[str], None] | None = None,
+                 serial_links: dict[int, SerialEndpoint] | None = None) -> None:
         if start not in START_MODES:
             raise ValueError(f"start = {start!r}: expected one of {START_MODES}")
         if not connect_timeout_s > 0.0:
@@ -259,10 +268,19 @@ class World:
         g = self.airframe.g_mps2
         self.participants: list[Participant] = []
         ids = [(i, "follower", i - 1) for i in fleet.system_ids] + [(fleet.leader_system_id, "leader", None)]
+        serial_links = dict(serial_links or {})
+        unknown = sorted(set(serial_links) - {sid for sid, _, _ in ids})
+        if unknown:
+            raise ValueError(f"--vehicle-link for system ids {unknown}: the fleet has {[sid for sid, _, _ in ids]}")
+        if serial_links:
+            budget = hil_link_budget(self.schedule, fleet.hil_sensor_hz, fleet.hil_gps_hz, fleet.hil_state_hz)
+            for endpoint in serial_links.values():
+                check_budget(budget, endpoint)  # LinkBudgetError (a ValueError) with the numbers
         for sid, role, row in ids:
-            link = HilLink(sid, fleet.world_host, fleet.plant_port(sid), fleet.transport, home=self.home, g=g,
-                           name=_label(role, sid), on_change=self._sockets_changed, on_up=self._link_up,
-                           log=self.log)
+            serial = serial_links.get(sid)
+            link = HilLink(sid, fleet.world_host, fleet.plant_port(sid), "serial" if serial else fleet.transport,
+                           home=self.home, g=g, name=_label(role, sid), on_change=self._sockets_changed,
+                           on_up=self._link_up, log=self.log, serial=serial)
             self.participants.append(Participant(sid, role, row, link))
         self._by_link = {p.link: p for p in self.participants}
         self._lockstep: list[Participant] = []
