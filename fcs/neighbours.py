@@ -493,7 +493,8 @@ class NeighbourLink:
 
     # ------------------------------------------------------------------ lockstep
 
-    def wait_for(self, t_us: int, timeout_s: float, give_up_on_lost: bool = False) -> bool:
+    def wait_for(self, t_us: int, timeout_s: float, give_up_on_lost: bool = False,
+                 senders: Sequence[int] | None = None) -> bool:
         """Block until every subscribed sender's sample stamped exactly ``t_us`` has arrived.
 
         Parameters
@@ -513,6 +514,9 @@ class NeighbourLink:
         bool
             True when all are there; False on timeout (see :meth:`missing`), on a lost sender
             (with ``give_up_on_lost``) or when closed.
+        senders : sequence of int, optional
+            Wait only for these subscribed senders (system ids; the leader's included), e.g.
+            the neighbours a degraded graph still has. Default: every subscribed sender.
         """
         t_us = int(t_us)
         deadline = time.monotonic() + timeout_s
@@ -524,7 +528,8 @@ class NeighbourLink:
                 for t in [t for t in entry.buffer if t < t_us]:
                     del entry.buffer[t]
             while not self._closed:
-                missing = [s for s, entry in self._senders.items() if t_us not in entry.buffer]
+                missing = [s for s, entry in self._senders.items()
+                           if t_us not in entry.buffer and (senders is None or s in senders)]
                 if not missing:
                     return True
                 if give_up_on_lost and any(s in self._live and not self._live[s].alive for s in missing):

@@ -29,7 +29,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcs.control.gains import controller_tree
-from fcs.control.graph import CommGraph
+from fcs.control.graph import CommGraph, GraphError, without_lost
 from fcs.control.offsets import FormationSlots, Reshape
 from fcs.control.prediction import predict_shared, velocity_difference
 from fcs.control.vehicle import LEADER_FIELDS, FollowerController
@@ -97,6 +97,8 @@ class VehicleService(MavlinkNode):
         self._unpublished: int | None = None  # tick whose sample after_answer publishes
         self._heard: tuple[int, np.ndarray] | None = None  # (tick, neighbour rows) last waited for
         self._accel = np.zeros((len(self.neighbour_ids), 3))
+        self._lost: tuple[frozenset[int], bool] = (frozenset(), False)  # followers (0-based), leader
+        self._loss_hold = False  # holding because the graph lost its spanning tree
         self.timing = {"neighbour_wait_s": 0.0, "neighbour_waits": 0}
         inner_us, outer_us, _ = self.params.config.rates.periods_us()
         self.loop_timing = {"inner": LoopTiming("inner", inner_us * 1e-6, inner_us * 1e-6),
@@ -138,24 +140,26 @@ class VehicleService(MavlinkNode):
         wait_us = t_us - self.outer_us if self.previous_rule and t_us >= self.outer_us else t_us
         if outer_due:
             self._share(t_us, x, now=wait_us == t_us)
+            if self.modes.mode == Mode.FORMATION or self._loss_hold:
+                self._follow_losses(t, x)
         mode = self.modes.mode
         if mode == Mode.FORMATION:
             controller.solo = False
             neighbours = leader = None
             if outer_due:
-                timeout = self.params.service("neighbour_timeout_s")
-                waited = time.perf_counter()
-                arrived = self.link.wait_for(wait_us, timeout, give_up_on_lost=True)
-                self.timing["neighbour_wait_s"] += time.perf_counter() - waited
-                self.timing["neighbour_waits"] += 1
-                if arrived:
+                arrived = self._wait_neighbours(wait_us)
+                if not arrived and self._follow_losses(t, x):  # one died while we waited
+                    arrived = self.modes.mode == Mode.FORMATION and self._wait_neighbours(wait_us)
+                if self.modes.mode != Mode.FORMATION:
+                    pass  # the losses made it hold
+                elif arrived:
                     neighbours = self.link.neighbour_array(self.neighbour_ids)
                     leader = self.link.leader_array() if self.uses_leader else np.zeros(LEADER_FIELDS)
                     if wait_us != t_us:
                         self._predict(wait_us, neighbours, leader)
                 else:
                     self.neighbour_waits_failed += 1
-                    missing = ", ".join(str(m) for m in self.link.missing())
+                    missing = ", ".join(str(m) for m in self.link.missing() if m in self._waited_ids())
                     self._hold_here(t, x, f"neighbour states missing at t={t:.3f} s ({missing}): holding")
             if self.modes.mode == Mode.FORMATION:
                 self.u = controller.step(t_us, x, neighbours, leader)
@@ -168,6 +172,58 @@ class VehicleService(MavlinkNode):
             return self.u, True
         self.u = np.zeros(4)
         return self.u, self.modes.armed
+
+    # -- neighbour loss (docs/neighbours.md section 4) -------------------------------------------
+    def _waited_ids(self) -> list[int]:
+        return [*self.neighbour_ids, *([self.fleet.leader_system_id] if self.uses_leader else [])]
+
+    def _wait_neighbours(self, wait_us: int) -> bool:
+        waited = time.perf_counter()
+        arrived = self.link.wait_for(wait_us, self.params.service("neighbour_timeout_s"), give_up_on_lost=True,
+                                     senders=self._waited_ids())
+        self.timing["neighbour_wait_s"] += time.perf_counter() - waited
+        self.timing["neighbour_waits"] += 1
+        return arrived
+
+    def _follow_losses(self, t: float, x: np.ndarray) -> bool:
+        """Fly the graph the live fleet still has; return True if the neighbour set changed.
+
+        A follower whose liveliness token is gone is lost: its out-edges are dropped and the
+        degree terms recomputed (``fcs.control.graph.without_lost``) when every survivor is
+        still reachable from the leader; otherwise, or when the leader is lost, the vehicle
+        holds where it is. A lost follower that comes back is taken back, and a vehicle that
+        held only because of a loss returns to FORMATION once the graph is whole again.
+        """
+        lost = frozenset(i - 1 for i in self.fleet.system_ids if i != self.system_id and not self.link.alive(i))
+        leader_lost = not self.link.alive(self.fleet.leader_system_id)
+        if (lost, leader_lost) == self._lost:
+            return False
+        self._lost = (lost, leader_lost)
+        names = ", ".join(str(j + 1) for j in sorted(lost))
+        try:
+            if leader_lost:
+                raise GraphError("the leader is lost")
+            graph = without_lost(self.graph, set(lost)) if lost else self.graph
+        except GraphError as exc:
+            if self.modes.mode == Mode.FORMATION:
+                self._loss_hold = True
+                self._hold_here(t, x, f"{exc}: holding")
+            return True
+        self.controller.set_graph(graph)
+        self.neighbour_ids = [int(j) + 1 for j in graph.in_neighbours(self.index)]
+        self.uses_leader = bool(graph.leader[self.index] > 0)
+        self._accel = np.zeros((len(self.neighbour_ids), 3))
+        self._heard = None
+        if lost:
+            self.statustext(f"follower(s) {names} lost: flying the remaining graph, neighbours {self.neighbour_ids}",
+                            MSG.MAV_SEVERITY_WARNING)
+        else:
+            self.statustext("every follower is back: flying the full graph")
+        if self._loss_hold and self.modes.mode == Mode.HOLD:
+            self._loss_hold = False
+            self.modes.formation()
+            self.statustext("formation resumed")
+        return True
 
     def _predict(self, heard_us: int, neighbours: np.ndarray, leader: np.ndarray) -> None:
         """The previous rule: carry the states of tick ``heard_us`` to the next tick, in place."""
@@ -217,6 +273,7 @@ class VehicleService(MavlinkNode):
 
     # -- commands --------------------------------------------------------------------------
     def on_command(self, command: int, params: list[float], msg) -> tuple[int, str]:
+        self._loss_hold = False  # the pilot decides from here on
         t = self.clock_us * 1e-6
         altitude = -float(self.x[2])
         try:

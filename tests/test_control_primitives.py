@@ -133,3 +133,21 @@ def test_observer_gain_guards_reject_non_positive_gains(changes: dict, field: st
     gains.update(changes)
     with pytest.raises(ValueError, match=field):
         ObserverGains(**gains)
+
+
+@pytest.mark.parametrize(("lost", "unreachable"), [({2}, None), ({0}, "2, 3"), ({1}, None), ({0, 3}, "2, 3")])
+def test_a_lost_follower_leaves_a_graph_the_survivors_fly_or_names_who_cannot_be_reached(lost, unreachable):
+    from fcs.control.graph import GraphError, paper_graph, without_lost
+
+    graph = paper_graph()  # L -> 1, L -> 4, 1 -> 2, 1 -> 3, 2 -> 3, 3 -> 4
+    if unreachable is not None:
+        with pytest.raises(GraphError, match=f"follower\\(s\\) {unreachable} cannot be reached"):
+            without_lost(graph, lost)
+        return
+    degraded = without_lost(graph, lost)
+    for j in lost:
+        assert not degraded.adjacency[:, j].any()
+    for i in set(range(4)) - lost:
+        kept = [j for j in graph.in_neighbours(i) if j not in lost]
+        assert list(degraded.in_neighbours(i)) == kept
+        assert degraded.weight(i) == len(kept) + graph.leader[i]  # degree term recomputed

@@ -111,6 +111,41 @@ def test_a_killed_flight_controller_is_named_within_two_seconds(tmp_path: Path, 
             assert "vehicle 3 dropped" in log
 
 
+def test_when_a_follower_dies_its_out_neighbours_fly_the_remaining_graph_and_keep_formation(tmp_path: Path) -> None:
+    """Paper graph: 3 feeds only 4, and 4 also hears the leader, so without 3 every survivor is
+    still reachable: 4 drops the edge (degree term recomputed) instead of holding."""
+    from gcs_tools.fleet_up import recording_from_world
+    from gcs_tools.metrics import formation_errors
+
+    offset = random.randrange(0, 900)
+    fleet_path = write_fleet_file(tmp_path / "fleet.toml", "paper", base_port=30000 + offset,
+                                  zenoh_port=31000 + offset, gcs_port=32000 + offset, api_base_port=33000 + offset,
+                                  speed=2.0, on_timeout="drop", step_timeout_s=1.0)
+    fleet = load_fleet(fleet_path)
+    record = tmp_path / "record.npz"
+    with FleetProcesses(tmp_path) as procs:
+        world = start_fleet(procs, fleet, fleet_path, ["--duration", "16", "--record", str(record)],
+                            ["--autostart", "formation"])
+        procs.wait_for_line(world, "participants up", 90)
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline:  # progress lines "t = ... s": wait until formed (t0.02 = 5.5 s)
+            times = [float(v) for v in re.findall(r"t = ([\d.]+) s", world.log_path.read_text())]
+            if times and times[-1] >= 7.0:
+                break
+            time.sleep(0.05)
+        os.killpg(next(r for r in procs.records if r.name == "fcs3").process.pid, signal.SIGKILL)
+        assert world.process.wait(60) == 0
+    logs = {r.name: r.log_path.read_text() for r in procs.records}
+    assert "follower(s) 3 lost: flying the remaining graph, neighbours []" in logs["fcs4"]
+    assert "holding" not in logs["fcs4"] + logs["fcs1"] + logs["fcs2"]
+    rec = recording_from_world(fleet, record)
+    errors = formation_errors(rec)
+    late = rec.t > 14.0
+    survivors = [0, 1, 3]
+    assert errors[late][:, survivors].max() < 0.02, errors[late][:, survivors].max(axis=0)
+    assert rec.x[-1, 2, 2] > rec.x[0, 2, 2] + 5.0  # vehicle 3, dropped, has fallen
+
+
 def test_an_idle_fleet_stays_on_the_ground_disarmed_for_a_ground_station_and_shuts_down_cleanly(tmp_path) -> None:
     from tests.gcs_client import GroundStation
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["CommGraph", "GraphError", "chain_graph", "paper_graph", "star_graph", "tree_graph"]
+__all__ = ["CommGraph", "GraphError", "chain_graph", "paper_graph", "star_graph", "tree_graph", "without_lost"]
 
 
 class GraphError(ValueError):
@@ -109,6 +109,35 @@ class CommGraph:
         out: list[tuple[int | None, int]] = [(None, i) for i in np.flatnonzero(self.leader)]
         out += [(int(j), int(i)) for i, j in zip(*np.nonzero(self.adjacency), strict=True)]
         return out
+
+
+def without_lost(graph: CommGraph, lost: set[int]) -> CommGraph:
+    """The graph the survivors fly when followers ``lost`` (0-based) are gone.
+
+    Every edge out of a lost follower is dropped, so each survivor's degree term
+    ``c_i = d_i + a_i0`` is recomputed from the edges it still has. A lost follower's own row
+    is flown by nobody; it is given the leader as its only sender so the graph stays
+    well-formed.
+
+    Raises
+    ------
+    GraphError
+        Some survivor can no longer be reached from the leader (the message names it): the
+        survivors must hold instead.
+    """
+    A = graph.adjacency.copy()
+    B = graph.leader.copy()
+    survivors = [i for i in range(graph.n) if i not in lost]
+    for j in lost:
+        A[:, j] = 0.0
+        A[j, :] = 0.0
+        B[j] = 1.0
+    unreachable = [survivors[k] for k in _unreachable(A[np.ix_(survivors, survivors)], B[survivors])]
+    if unreachable:
+        names = ", ".join(str(i + 1) for i in unreachable)
+        gone = ", ".join(str(j + 1) for j in sorted(lost))
+        raise GraphError(f"without follower(s) {gone}, follower(s) {names} cannot be reached from the leader")
+    return CommGraph(A, B)
 
 
 def _unreachable(A: np.ndarray, B: np.ndarray) -> list[int]:
