@@ -2,7 +2,7 @@
 
 Usage::
 
-    python bench/realtime.py --json [--hover 20] [--serial BAUD] [--port-offset 800]
+    python bench/realtime.py --json [--hover 20] [--serial BAUD] [--rt-priority P] [--port-offset 800]
 
 Starts the router, a real-time world, the virtual leader and one heli-fcs (over TCP, or over a
 rate-limited pseudo-terminal pair at ``--serial BAUD``), arms and takes the vehicle off to
@@ -45,11 +45,11 @@ def _command(sock: socket.socket, mav, address, command: int, *params: float) ->
     sock.sendto(mavlink.MAVLink_command_long_message(1, 1, command, 0, *values).pack(mav), address)
 
 
-def run_once(out: Path, offset: int, hover_s: float, serial_baud: int | None) -> dict:
+def run_once(out: Path, offset: int, hover_s: float, serial_baud: int | None, rt_priority: int) -> dict:
     scenario = idle_scenario(out / "bench.toml", 1)
     fleet = write_fleet_file(out / "fleet.toml", str(scenario), name="bench", clock="realtime",
                              base_port=24000 + offset, zenoh_port=25000 + offset, gcs_port=26000 + offset,
-                             api_base_port=27000 + offset, step_timeout_s=5.0)
+                             api_base_port=27000 + offset, step_timeout_s=5.0, rt_priority=rt_priority)
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs.bind(("127.0.0.1", 26000 + offset))
     gcs.settimeout(0.2)
@@ -61,7 +61,7 @@ def run_once(out: Path, offset: int, hover_s: float, serial_baud: int | None) ->
         sys.path.insert(0, str(ROOT))
         from tests.pty_relay import PtyRelay
 
-        relay = PtyRelay(serial_baud)
+        relay = PtyRelay(serial_baud, rt_priority=rt_priority + 1 if rt_priority else 0)
         world_extra = ["--vehicle-link", f"1=serial:{relay.a}:{serial_baud}"]
         fcs_extra = ["--plant", f"serial:{relay.b}:{serial_baud}"]
     try:
@@ -111,8 +111,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hover", type=float, default=20.0, help="hover time, wall s")
     parser.add_argument("--serial", type=int, metavar="BAUD", help="over a rate-limited pty pair at this baud rate")
     parser.add_argument("--port-offset", type=int, default=800)
+    parser.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of world and heli-fcs")
     args = parser.parse_args(argv)
-    result = {"link": f"serial {args.serial} baud (pty relay)" if args.serial else "tcp", "cpus": os.cpu_count()}
+    result = {"link": f"serial {args.serial} baud (pty relay)" if args.serial else "tcp", "cpus": os.cpu_count(),
+              "rt_priority": args.rt_priority}
     for k, condition in enumerate(("idle", "other_core_loaded")):
         spinner = None
         if condition == "other_core_loaded":
@@ -120,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
             spinner.start()
         try:
             with tempfile.TemporaryDirectory() as tmp:
-                result[condition] = run_once(Path(tmp), args.port_offset + 7 * k, args.hover, args.serial)
+                result[condition] = run_once(Path(tmp), args.port_offset + 7 * k, args.hover, args.serial,
+                                             args.rt_priority)
         finally:
             if spinner is not None:
                 spinner.terminate()

@@ -59,6 +59,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ValueError) as exc:
         print(f"heli-fcs: {exc}", file=sys.stderr)
         return 2
+    priority = fleet.request_realtime_priority()
+    if priority:
+        node.log(priority)
     return node.run(duration_s=args.duration, connect_timeout_s=args.connect_timeout)
 
 

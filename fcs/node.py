@@ -4,8 +4,8 @@ A node (a follower's flight controller, or the virtual leader) is one single-thr
 
 1. wait (select) for the plant link and the GCS socket;
 2. for every state from the world: run the node's control step on that sample and answer
-   with HIL_ACTUATOR_CONTROLS for the same time (lockstep; in real time only the newest of
-   several waiting states is flown, the others are counted as skipped), then do what can wait until
+   with HIL_ACTUATOR_CONTROLS for the same time (lockstep; in real time a backlog of more than
+   ``CATCH_UP_STATES`` states is skipped to the newest, counted), then do what can wait until
    the world has its answer (``after_answer``: publishing under the ``previous`` neighbour
    rule);
 3. for every GCS message: answer it (COMMAND_ACK for every command, PARAM_VALUE for
@@ -49,6 +49,11 @@ DEFAULT_STREAMS_US = {
     MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 200_000,
     MSG.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 1_000_000,  # loop timing (followers; docs/protocol.md)
 }
+
+
+#: Real time: up to this many waiting states are all flown in order (catch-up, so every loop tick
+#: runs and the fixed steps of observers and filters stay true); beyond it, only the newest.
+CATCH_UP_STATES = 8
 
 
 class Shutdown(Exception):  # noqa: N818 - a request, not an error
@@ -212,9 +217,9 @@ class MavlinkNode:
         readable, _, _ = select.select(sockets, [], [], 0.02)
         if self.plant.sock is not None and self.plant.sock in readable:
             samples = self.plant.receive()
-            if len(samples) > 1 and self.fleet.clock == "realtime":
-                # real time: fly the newest state only; the older ones are late, and answering
-                # them would only delay the answer that matters (docs/hil.md)
+            if len(samples) > CATCH_UP_STATES and self.fleet.clock == "realtime":
+                # real time, far behind: fly the newest state only; answering the older ones
+                # would only delay the answer that matters (docs/hil.md)
                 self.skipped_states += len(samples) - 1
                 samples = samples[-1:]
             for sample in samples:

@@ -9,6 +9,8 @@ uncertainty, controller gains) and says how the processes are wired::
     clock = "lockstep"            # or "realtime" (paced by the wall clock, never waiting)
     speed = 0.0                   # lockstep pacing: 0 = as fast as possible, X = X times real time
     seed = 1                      # disturbance seed (default: the scenario's)
+    rt_priority = 0               # realtime clock: SCHED_FIFO priority (1..99) the world and every
+                                  # heli-fcs ask for (needs CAP_SYS_NICE); 0 = normal scheduling
 
     [world]                       # heli-sitl serve
     host = "127.0.0.1"            # address the world listens on
@@ -45,6 +47,7 @@ System ids: followers are 1..n (``heli-fcs --id I``), the leader ``leader.system
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -81,6 +84,7 @@ class Fleet:
     clock: str
     speed: float
     seed: int
+    rt_priority: int
     world_host: str
     transport: str
     base_port: int
@@ -111,6 +115,18 @@ class Fleet:
         """Follower system ids, 1..n."""
         return list(range(1, self.n + 1))
 
+    def request_realtime_priority(self) -> str | None:
+        """In real time with ``rt_priority`` set, ask for SCHED_FIFO at that priority for this
+        process (threads started later inherit it); return what to log, or None when not asked."""
+        if self.clock != "realtime" or self.rt_priority == 0:
+            return None
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+        except (PermissionError, OSError) as exc:
+            return (f"real-time priority {self.rt_priority} refused ({exc.strerror or exc}; needs CAP_SYS_NICE): "
+                    "running with normal scheduling")
+        return f"running with SCHED_FIFO priority {self.rt_priority}"
+
     def plant_port(self, system_id: int) -> int:
         """World port of the vehicle (or the leader) with ``system_id``."""
         return self.base_port + system_id - 1
@@ -132,7 +148,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
     base = base_dir or Path(root.source).resolve().parent
     root.reject_unknown({"fleet", "world", "zenoh", "gcs", "leader", "storage"})
     f = root.table("fleet")
-    f.reject_unknown({"name", "scenario", "clock", "speed", "seed"})
+    f.reject_unknown({"name", "scenario", "clock", "speed", "seed", "rt_priority"})
     name = f.string("name", default="demo")
     if not name.replace("-", "").replace("_", "").isalnum():
         raise f.error("name", f"= {name!r}: use letters, digits, - and _ only (it is a Zenoh key chunk)")
@@ -170,6 +186,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
         clock=f.string("clock", default="lockstep", choices=("lockstep", "realtime")),
         speed=f.number("speed", 0.0, ge=0.0),
         seed=f.integer("seed", default=scenario.seed, ge=0),
+        rt_priority=f.integer("rt_priority", default=0, ge=0, le=99),
         world_host=w.string("host", default="127.0.0.1"),
         transport=w.string("transport", default="tcp", choices=("tcp", "udp")),
         base_port=w.integer("base_port", default=4560, ge=1024, le=65000),

@@ -147,6 +147,9 @@ def _serve(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"heli-sitl: {args.config}: {exc.strerror or exc}", file=sys.stderr)
         return 2
+    priority = fleet.request_realtime_priority()
+    if priority:
+        world.log(priority)
     try:
         world.open()
     except OSError as exc:

@@ -5,7 +5,8 @@ other, and the relay copies between the masters at ``baud / 10`` bytes per secon
 direction (8N1), in bursts of at most 1 ms of line time, so a configuration over the link
 budget shows up as queued (late) bytes, as it would on the wire. ``pause()`` cuts the line
 (what is sent meanwhile is lost, as on an unplugged cable; ``dropped`` counts it) and
-``resume()`` restores it.
+``resume()`` restores it. With ``rt_priority`` the relay thread asks for SCHED_FIFO at that
+priority, so it is not starved by real-time processes on the line's two ends.
 """
 
 from __future__ import annotations
@@ -21,8 +22,9 @@ import tty
 class PtyRelay:
     """``a`` and ``b`` are the slave device paths; bytes written at one come out at the other."""
 
-    def __init__(self, baud: int) -> None:
+    def __init__(self, baud: int, rt_priority: int = 0) -> None:
         self.bytes_per_s = baud / 10.0
+        self.rt_priority = rt_priority
         self._masters: list[int] = []
         self._slaves: list[int] = []  # kept open, so the masters never read EOF between users
         self.paths: list[str] = []
@@ -55,6 +57,9 @@ class PtyRelay:
             os.close(fd)
 
     def _run(self) -> None:
+        if self.rt_priority:  # a UART is hardware: it must not starve behind real-time processes
+            with contextlib.suppress(PermissionError, OSError):
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))  # this thread
         queues = [bytearray(), bytearray()]  # waiting to go a->b, b->a
         free_at = [0.0, 0.0]  # when the line of each direction is free again
         burst = max(64, int(self.bytes_per_s * 1e-3))

@@ -33,6 +33,9 @@ PLANT = os.environ.get("HELIFORM_HIL_PLANT")
 BAUD = 3_000_000
 STANDBY, UNINIT = M.MAV_STATE_STANDBY, M.MAV_STATE_UNINIT
 HOLD = 3
+# [fleet] rt_priority for the bench (0: normal scheduling). HELIFORM_HIL_RT_PRIORITY=P makes the
+# world and heli-fcs ask for SCHED_FIFO P (and the relay P + 1) on a machine shared with other load.
+RT_PRIORITY = int(os.environ.get("HELIFORM_HIL_RT_PRIORITY", "0"))
 
 
 @pytest.fixture(scope="module")
@@ -42,8 +45,8 @@ def bench(tmp_path_factory):
     scenario = idle_scenario(out / "bench.toml", 1)
     fleet = write_fleet_file(out / "fleet.toml", str(scenario), name="bench", clock="realtime",
                              base_port=24000 + offset, zenoh_port=25000 + offset, gcs_port=26000 + offset,
-                             api_base_port=27000 + offset, step_timeout_s=5.0)
-    relay = None if PLANT else PtyRelay(BAUD)
+                             api_base_port=27000 + offset, step_timeout_s=5.0, rt_priority=RT_PRIORITY)
+    relay = None if PLANT else PtyRelay(BAUD, rt_priority=RT_PRIORITY + 1 if RT_PRIORITY else 0)
     gs = GroundStation(26000 + offset)
     with FleetProcesses(out) as procs:
         router = procs.start("router", ["-m", "gcs_tools.router", "--listen", f"tcp/127.0.0.1:{25000 + offset}"])
