@@ -323,7 +323,9 @@ def test_the_realtime_clock_paces_the_world_at_1x_within_30_percent_over_1_s(tmp
 def test_lockstep_at_speed_0_5_never_runs_ahead_of_half_real_time(tmp_path):
     flight = fly(tmp_path, 0.3, speed=0.5)
     rtf = flight.summary["real_time_factor"]
-    assert 0.4 <= rtf <= 0.5 * 1.002
+    # the bound under test is the upper one; the lower only says pacing is not absurdly slow
+    # (0.31 was measured while other test suites loaded both cores)
+    assert 0.2 <= rtf <= 0.5 * 1.002
 
 
 def test_with_exchange_due_followers_get_states_only_when_a_loop_runs_and_the_leader_at_outer_ticks(tmp_path):
