@@ -3,7 +3,8 @@
 Like PX4 and ArduPilot SITL, a node sends its stream from one UDP socket to configured
 endpoints (every vehicle to the shared GCS port 14550, and each to its own API port) and
 answers whoever sends to it on the same socket. Bytes that do not parse are counted and
-dropped; no packet can raise out of :meth:`GcsLink.receive`.
+dropped; no packet can raise out of :meth:`GcsLink.receive`. Packets are parsed with the
+heliform dialect (common.xml plus the formation messages, ``heliform/mavlink``).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import socket
 import time
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import common as mavlink
+from heliform.mavlink import heliform_dialect as mavlink
 
 __all__ = ["GcsLink"]
 

@@ -4,24 +4,29 @@ It has no helicopter. It joins the lockstep like a vehicle (the world sends it t
 waits for its answer), so its clock is the fleet's. At every outer-loop tick it publishes
 ``[p_0, v_0, a_0, heading]`` for that tick, which the followers with ``a_i0 > 0`` wait for.
 It flies the scenario's ``[leader]`` trajectory. A ``SET_POSITION_TARGET_LOCAL_NED`` moves it
-smoothly to the target, where it holds.
+smoothly to the target, where it holds (echoed as ``POSITION_TARGET_LOCAL_NED``);
+``MAV_CMD_DO_CHANGE_SPEED`` sets the speed of those moves. The heliform commands
+``MAV_CMD_HELIFORM_LEADER_CIRCLE`` and ``MAV_CMD_HELIFORM_LEADER_FIGURE8`` start a circle or a
+figure eight from where it is (:mod:`fcs.leader_paths`).
 """
 
 from __future__ import annotations
 
+import math
 from typing import TextIO
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
 from fcs.control.gains import load_controller_config
 from fcs.control.trajectory import trajectory_from_table
 from fcs.control.vehicle import LEADER_FIELDS
+from fcs.leader_paths import RampedCircle, RampedFigureEight
 from fcs.modes import SmoothMove
 from fcs.neighbours import NeighbourLink
 from fcs.node import MavlinkNode
 from fcs.plant_link import PlantSample
 from heliform.fleet import Fleet
+from heliform.mavlink import heliform_dialect as mavlink
 
 __all__ = ["LeaderService"]
 
@@ -42,6 +47,7 @@ class LeaderService(MavlinkNode):
         self.link = NeighbourLink(fleet.leader_system_id, fleet)
         self.link.subscribe([], leader=False)
         self.move: SmoothMove | None = None
+        self.move_speed_mps = 1.0
         self.state = np.zeros(LEADER_FIELDS)
 
     def reference(self, t: float) -> np.ndarray:
@@ -70,8 +76,42 @@ class LeaderService(MavlinkNode):
                 self.statustext("leader setpoint refused: need a finite LOCAL_NED position", MSG.MAV_SEVERITY_WARNING)
                 return
             t = self.clock_us * 1e-6
-            self.move = SmoothMove(self.reference(t)[0:3].copy(), target, t, 1.0)
+            self.move = SmoothMove(self.reference(t)[0:3].copy(), target, t, self.move_speed_mps)
             self.statustext(f"leader: moving to {target.round(2).tolist()}")
+            self.gcs.send(MSG.MAVLink_position_target_local_ned_message(
+                self.clock_us // 1000, MSG.MAV_FRAME_LOCAL_NED, msg.type_mask, *target, 0, 0, 0, 0, 0, 0, 0, 0))
+
+    def on_command(self, command: int, params: list[float], msg) -> tuple[int, str]:
+        """Leader paths (heliform commands) and the speed of setpoint moves."""
+        if not all(math.isfinite(p) for p in params[:4]):
+            return MSG.MAV_RESULT_DENIED, f"leader command {command}: parameters must be finite"
+        t = self.clock_us * 1e-6
+        now = self.reference(t)
+        if command == MSG.MAV_CMD_DO_CHANGE_SPEED:
+            if not 0.0 < params[1] <= 20.0:
+                return MSG.MAV_RESULT_DENIED, f"leader speed {params[1]:g} m/s not in (0, 20]"
+            self.move_speed_mps = float(params[1])
+            return MSG.MAV_RESULT_ACCEPTED, ""
+        if command not in (MSG.MAV_CMD_HELIFORM_LEADER_CIRCLE, MSG.MAV_CMD_HELIFORM_LEADER_FIGURE8):
+            return MSG.MAV_RESULT_UNSUPPORTED, f"command {command} is not supported by the leader"
+        if float(np.linalg.norm(now[3:6])) > 0.05:
+            return MSG.MAV_RESULT_TEMPORARILY_REJECTED, "leader path refused: leader moving (goto a point first)"
+        start = now[0:3].copy()
+        if command == MSG.MAV_CMD_HELIFORM_LEADER_CIRCLE:
+            radius, speed, ramp = params[0], params[1], params[2] or 5.0
+            if not 0.5 <= radius <= 1000.0 or not 0.0 < abs(speed) <= 20.0 or ramp < 0.0:
+                return MSG.MAV_RESULT_DENIED, "leader circle refused: radius in [0.5, 1000] m, |speed| in (0, 20]"
+            path = RampedCircle(start, t, radius, speed, ramp, float(now[9]))
+            what = f"circle r={radius:g} m at {speed:g} m/s"
+        else:
+            a, b, speed, ramp = params[0], params[1], params[2], params[3] or 5.0
+            if not 0.5 <= a <= 1000.0 or not 0.0 <= b <= 1000.0 or not 0.0 < speed <= 20.0 or ramp < 0.0:
+                return MSG.MAV_RESULT_DENIED, "leader figure8 refused: A in [0.5, 1000] m, B [0, 1000], speed (0, 20]"
+            path = RampedFigureEight(start, t, a, b, speed, ramp, float(now[9]))
+            what = f"figure eight {a:g} x {b:g} m at {speed:g} m/s"
+        self.trajectory, self.move = path, None
+        self.statustext(f"leader: {what} from {start.round(2).tolist()}")
+        return MSG.MAV_RESULT_ACCEPTED, ""
 
     def telemetry(self, msg_id: int, time_boot_ms: int):
         s = self.state

@@ -493,7 +493,8 @@ class NeighbourLink:
 
     # ------------------------------------------------------------------ lockstep
 
-    def wait_for(self, t_us: int, timeout_s: float, give_up_on_lost: bool = False) -> bool:
+    def wait_for(self, t_us: int, timeout_s: float, give_up_on_lost: bool = False,
+                 senders: Sequence[int] | None = None) -> bool:
         """Block until every subscribed sender's sample stamped exactly ``t_us`` has arrived.
 
         Parameters
@@ -507,6 +508,9 @@ class NeighbourLink:
             Also return False as soon as a sender that is still missing has lost its liveliness
             token (a dead neighbour cannot answer; waiting out the timeout would only delay the
             caller's own answer to the world).
+        senders : sequence of int, optional
+            Wait only for these subscribed senders (default: every subscribed one), e.g. the
+            in-neighbours of the graph in force when more senders are subscribed.
 
         Returns
         -------
@@ -523,8 +527,9 @@ class NeighbourLink:
             for entry in self._senders.values():
                 for t in [t for t in entry.buffer if t < t_us]:
                     del entry.buffer[t]
+            waited = self._senders if senders is None else {s: self._senders[s] for s in senders}
             while not self._closed:
-                missing = [s for s, entry in self._senders.items() if t_us not in entry.buffer]
+                missing = [s for s, entry in waited.items() if t_us not in entry.buffer]
                 if not missing:
                     return True
                 if give_up_on_lost and any(s in self._live and not self._live[s].alive for s in missing):

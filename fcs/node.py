@@ -22,7 +22,7 @@ import select
 import signal
 import sys
 import time
-from typing import TextIO
+from typing import ClassVar, TextIO
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -67,6 +67,8 @@ class MavlinkNode:
     """
 
     mav_type = MSG.MAV_TYPE_HELICOPTER
+    #: The streams this node has and their default periods (subclasses add their own).
+    default_streams_us: ClassVar[dict[int, int]] = DEFAULT_STREAMS_US
 
     def __init__(self, fleet: Fleet, system_id: int, airframe: Airframe, log: TextIO | None = None) -> None:
         self.fleet = fleet
@@ -76,7 +78,7 @@ class MavlinkNode:
         endpoints = list(fleet.gcs_addresses)
         endpoints.append(("127.0.0.1", fleet.api_base_port + system_id))
         self.gcs = GcsLink(system_id, fleet.gcs_bind_host, endpoints)
-        self.streams_us = dict(DEFAULT_STREAMS_US)
+        self.streams_us = dict(self.default_streams_us)
         self.next_due_us: dict[int, int] = {}
         self.clock_us = 0  # the link clock
         self._clock_wall = time.monotonic()
@@ -303,12 +305,12 @@ class MavlinkNode:
         if not (math.isfinite(msg_id) and math.isfinite(interval)) or msg_id != int(msg_id):
             return MSG.MAV_RESULT_DENIED, "set message interval: invalid message id or interval"
         msg_id = int(msg_id)
-        if msg_id not in DEFAULT_STREAMS_US:
+        if msg_id not in self.default_streams_us:
             return MSG.MAV_RESULT_DENIED, f"set message interval: message {msg_id} is not streamed"
         if interval == -1:
             self.streams_us[msg_id] = 0
         elif interval == 0:
-            self.streams_us[msg_id] = DEFAULT_STREAMS_US[msg_id]
+            self.streams_us[msg_id] = self.default_streams_us[msg_id]
         elif interval < 1000 or interval > 60_000_000:
             return MSG.MAV_RESULT_DENIED, f"set message interval: {interval:g} us outside [1000, 6e7]"
         else:

@@ -12,33 +12,41 @@ Per state from the world (lockstep: simulated time; real time: the wall clock):
 4. answer with the inputs (zeros while disarmed).
 
 Parameters (``fcs.params``) cover every gain and rate; commands follow conventions.md
-section 3 (one COMMAND_ACK each; refusals carry a STATUSTEXT saying why).
+section 3 (one COMMAND_ACK each; refusals carry a STATUSTEXT saying why). Formation changes
+from the ground (the heliform dialect, :mod:`fcs.formation_change`) replace the graph and
+reshape the slots at a fleet-agreed link-clock time; ``HELIFORM_FORMATION_STATUS`` streams the
+vehicle's formation state.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from typing import TextIO
+from typing import ClassVar, TextIO
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
+from fcs.control.attitude import AttitudeController
+from fcs.control.formation import FormationLaw
 from fcs.control.gains import controller_tree
 from fcs.control.graph import CommGraph
 from fcs.control.offsets import FormationSlots, Reshape
 from fcs.control.vehicle import LEADER_FIELDS, FollowerController
+from fcs.formation_change import FormationChange, FormationRefusedError, FormationRequests, SlotRow, mask_of
 from fcs.modes import Mode, ModeMachine, RefusedError
 from fcs.neighbours import NeighbourLink
-from fcs.node import MavlinkNode
+from fcs.node import DEFAULT_STREAMS_US, MavlinkNode
 from fcs.params import ParamError, ParamStore
 from fcs.plant_link import PlantSample
 from heliform.fleet import Fleet
+from heliform.mavlink import heliform_dialect as mavlink
 
 __all__ = ["VehicleService"]
 
 MSG = mavlink
 STATUS_ARMED, STATUS_FORMATION, STATUS_HOLDING = 1, 2, 4
+FORMATION_STATUS_US = 250_000
+"""Default period of HELIFORM_FORMATION_STATUS (4 Hz of link time)."""
 
 
 class VehicleService(MavlinkNode):
@@ -57,6 +65,9 @@ class VehicleService(MavlinkNode):
         Event log.
     """
 
+    default_streams_us: ClassVar[dict[int, int]] = {
+        **DEFAULT_STREAMS_US, MSG.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS: FORMATION_STATUS_US}
+
     def __init__(self, fleet: Fleet, system_id: int, autostart: str | None = None, log: TextIO | None = None) -> None:
         scenario = fleet.scenario
         if not 1 <= system_id <= scenario.n:
@@ -74,8 +85,11 @@ class VehicleService(MavlinkNode):
         self.controller = self._new_controller()
         self.neighbour_ids = [int(j) + 1 for j in self.graph.in_neighbours(self.index)]
         self.uses_leader = bool(self.graph.leader[self.index] > 0)
+        self.graph_senders = self._senders_of(self.graph)
+        self.formations = FormationRequests(scenario.n, fleet.leader_system_id)
         self.link = NeighbourLink(system_id, fleet)
-        self.link.subscribe(self.neighbour_ids, self.uses_leader)
+        # every follower hears the leader (for its formation error), but waits only for the graph's senders
+        self.link.subscribe(self.neighbour_ids, leader=True)
         self.x = np.zeros(12)
         self.u = np.zeros(4)
         self.ref = np.zeros(LEADER_FIELDS)
@@ -107,6 +121,8 @@ class VehicleService(MavlinkNode):
     def on_sample(self, sample: PlantSample) -> tuple[np.ndarray, bool]:
         t_us, x = sample.t_us, sample.x
         self.x = x
+        if self.formations.pending is not None:
+            self._activate_due_formation(t_us)
         t = t_us * 1e-6
         message = self.modes.update(t, x[0:3], x[3:6])
         if message:
@@ -123,7 +139,7 @@ class VehicleService(MavlinkNode):
             if outer_due:
                 timeout = self.params.service("neighbour_timeout_s")
                 waited = time.perf_counter()
-                arrived = self.link.wait_for(t_us, timeout, give_up_on_lost=True)
+                arrived = self.link.wait_for(t_us, timeout, give_up_on_lost=True, senders=self.graph_senders)
                 self.timing["neighbour_wait_s"] += time.perf_counter() - waited
                 self.timing["neighbour_waits"] += 1
                 if arrived:
@@ -131,7 +147,7 @@ class VehicleService(MavlinkNode):
                     leader = self.link.leader_array() if self.uses_leader else np.zeros(LEADER_FIELDS)
                 else:
                     self.neighbour_waits_failed += 1
-                    missing = ", ".join(str(m) for m in self.link.missing())
+                    missing = ", ".join(str(m) for m in self.link.missing() if m in self.graph_senders)
                     self._hold_here(t, x, f"neighbour states missing at t={t:.3f} s ({missing}): holding")
             if self.modes.mode == Mode.FORMATION:
                 self.u = controller.step(t_us, x, neighbours, leader)
@@ -212,7 +228,9 @@ class VehicleService(MavlinkNode):
     # -- other GCS messages ----------------------------------------------------------------
     def on_message(self, msg, address) -> None:
         kind = msg.get_type()
-        if kind == "PARAM_REQUEST_LIST" and msg.target_system in (0, self.system_id):
+        if kind.startswith("HELIFORM_FORMATION_") and msg.target_system in (0, self.system_id):
+            self._formation_message(kind, msg, address)
+        elif kind == "PARAM_REQUEST_LIST" and msg.target_system in (0, self.system_id):
             for name in self.params.names():
                 self._param_value(name, address)
         elif kind == "PARAM_REQUEST_READ" and msg.target_system in (0, self.system_id):
@@ -261,6 +279,129 @@ class VehicleService(MavlinkNode):
         )
         self.gcs.send(value, to=address)
 
+    # -- formation changes (heliform dialect) ----------------------------------------------
+    def _senders_of(self, graph: CommGraph) -> list[int]:
+        """System ids this follower waits for on ``graph``: its in-neighbours, and the leader if linked."""
+        senders = [int(j) + 1 for j in graph.in_neighbours(self.index)]
+        if graph.leader[self.index] > 0:
+            senders.append(self.fleet.leader_system_id)
+        return senders
+
+    def _transition_end_us(self) -> int:
+        """When the reshape of the slots in force ends (0 if none), us of link time."""
+        if not self.slots.reshapes:
+            return 0
+        last = self.slots.reshapes[-1]
+        return math.ceil((last.start_s + last.duration_s) * 1e6)
+
+    def _formation_message(self, kind: str, msg, address) -> None:
+        formations = self.formations
+        if kind == "HELIFORM_FORMATION_SLOT":
+            row = SlotRow((float(msg.north), float(msg.east), float(msg.down)), int(msg.in_neighbours),
+                          bool(msg.leader_link))
+            formations.add_row(msg.formation_id, msg.vehicle_id, row)
+            return
+        if kind == "HELIFORM_FORMATION_COMMIT":
+            op = MSG.HELIFORM_FORMATION_OP_COMMIT
+            try:
+                change = formations.commit(msg.formation_id, msg.slot_count, msg.leader_system_id,
+                                           msg.activation_time_usec, msg.transition_s, self.clock_us,
+                                           self._transition_end_us())
+            except FormationRefusedError as refusal:
+                self._formation_ack(msg, address, op, refusal)
+                return
+            # subscribe to new in-neighbours now, so their states flow before the activation time
+            self.link.subscribe([s for s in self._senders_of(change.graph) if s != self.fleet.leader_system_id])
+            self._formation_ack(msg, address, op, None, change)
+            if change is formations.pending:
+                self.log(f"formation {change.formation_id} pending, in force at {change.activation_us / 1e6:.3f} s")
+        elif kind == "HELIFORM_FORMATION_CANCEL":
+            op = MSG.HELIFORM_FORMATION_OP_CANCEL
+            try:
+                formations.cancel(msg.formation_id)
+            except FormationRefusedError as refusal:
+                self._formation_ack(msg, address, op, refusal)
+                return
+            self._formation_ack(msg, address, op, None)
+
+    def _formation_ack(self, msg, address, op: int, refusal: FormationRefusedError | None,
+                       change: FormationChange | None = None) -> None:
+        """HELIFORM_FORMATION_ACK to the requester; a refusal also goes out as a STATUSTEXT."""
+        if refusal is None:
+            result, reason, detail = MSG.MAV_RESULT_ACCEPTED, MSG.HELIFORM_FORMATION_REASON_NONE, 0
+        else:
+            result, reason, detail = MSG.MAV_RESULT_DENIED, refusal.reason, refusal.detail
+            self.errors["commands_refused"] += 1
+        activation = change.activation_us if change is not None else 0
+        self.gcs.send(MSG.MAVLink_heliform_formation_ack_message(
+            msg.formation_id, op, result, reason, detail, activation, msg.get_srcSystem(), msg.get_srcComponent()),
+            to=address)
+        if refusal is not None:
+            self.statustext(str(refusal), MSG.MAV_SEVERITY_WARNING)
+
+    def _activate_due_formation(self, t_us: int) -> None:
+        """Put the pending formation in force at its activation tick: new graph, slots reshaping."""
+        change = self.formations.due(t_us)
+        if change is None:
+            return
+        t = t_us * 1e-6
+        current, _, _ = self.slots.sample(t)
+        self.slots = FormationSlots(current.copy(), [Reshape(t, change.transition_s, change.slots_ned_m)])
+        self.graph = change.graph
+        self.controller.slots = self.slots
+        self.controller.set_graph(self.graph)
+        self.neighbour_ids = [int(j) + 1 for j in self.graph.in_neighbours(self.index)]
+        self.uses_leader = bool(self.graph.leader[self.index] > 0)
+        self.graph_senders = self._senders_of(self.graph)
+        self.statustext(f"formation {change.formation_id} in force at t={t:.3f} s, reshaping over "
+                        f"{change.transition_s:g} s")
+
+    def _formation_status(self):
+        """HELIFORM_FORMATION_STATUS now (definitions in docs/protocol.md)."""
+        t_us = self.clock_us
+        t = t_us * 1e-6
+        delta, _, _ = self.slots.sample(t)
+        slot = delta[self.index]
+        flags = 0
+        error = math.nan
+        leader = self.link.latest(self.fleet.leader_system_id)
+        if leader is not None:
+            fields = leader.sample.fields
+            ahead_s = (t_us - leader.sample.t_us) * 1e-6
+            p0 = fields[0:3] + fields[3:6] * ahead_s
+            error = float(np.linalg.norm(self.x[0:3] - p0 - slot))
+            if abs(ahead_s) <= 1.0:
+                flags |= MSG.HELIFORM_FORMATION_FLAGS_LEADER_HEARD
+        age_max_us = 0
+        for sender in self.graph_senders:
+            last = self.link.latest(sender)
+            age_max_us = max(age_max_us, 2**62 if last is None else t_us - last.sample.t_us)
+        if age_max_us <= self.controller.outer_us:
+            flags |= MSG.HELIFORM_FORMATION_FLAGS_NEIGHBOURS_FRESH
+        outer, inner = self.controller.outer, self.controller.inner
+        outer_d = inner_d = math.nan
+        observers = isinstance(outer, FormationLaw) and isinstance(inner, AttitudeController)
+        if observers and self.controller.config.use_observer:
+            flags |= MSG.HELIFORM_FORMATION_FLAGS_OBSERVERS_ENABLED
+            outer_d, inner_d = float(np.linalg.norm(outer.d_hat)), float(np.linalg.norm(inner.d_hat))
+            if math.isfinite(outer_d):
+                flags |= MSG.HELIFORM_FORMATION_FLAGS_OUTER_OBSERVER_OK
+            if math.isfinite(inner_d):
+                flags |= MSG.HELIFORM_FORMATION_FLAGS_INNER_OBSERVER_OK
+        consensus = math.nan
+        if self.modes.mode == Mode.FORMATION and isinstance(outer, FormationLaw):
+            consensus = float(np.linalg.norm(outer.errors[0:3]))
+        pending = self.formations.pending
+        if pending is not None:
+            flags |= MSG.HELIFORM_FORMATION_FLAGS_PENDING
+        if self._transition_end_us() > t_us:
+            flags |= MSG.HELIFORM_FORMATION_FLAGS_TRANSITION
+        return MSG.MAVLink_heliform_formation_status_message(
+            t_us, self.formations.active_id, 0 if pending is None else pending.formation_id,
+            0 if pending is None else pending.activation_us, error, consensus, outer_d, inner_d, *slot,
+            mask_of(self.neighbour_ids), min(65535, age_max_us // 1000), flags, len(self.neighbour_ids),
+            1 if self.uses_leader else 0, int(self.modes.mode))
+
     # -- telemetry -------------------------------------------------------------------------
     def heartbeat_modes(self) -> tuple[int, int, int]:
         base = MSG.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -273,6 +414,8 @@ class VehicleService(MavlinkNode):
 
     def telemetry(self, msg_id: int, time_boot_ms: int):
         x = self.x
+        if msg_id == MSG.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS:
+            return self._formation_status()
         if msg_id == MSG.MAVLINK_MSG_ID_ATTITUDE:
             return MSG.MAVLink_attitude_message(time_boot_ms, *x[6:9], *x[9:12])
         if msg_id == MSG.MAVLINK_MSG_ID_LOCAL_POSITION_NED:

@@ -1,14 +1,348 @@
-"""Command line of ``heli-gcs``, the ground-station tool."""
+"""Command line of ``heli-gcs``, the ground-station tool (over :class:`gcs_tools.ground_station.GroundStation`).
+
+Exit status: 0 when every vehicle accepted; 1 when a vehicle refused (its reason is printed);
+3 when the fleet or a vehicle is unreachable (no answer); 2 for usage errors and bad files.
+"""
 
 from __future__ import annotations
 
+import argparse
+import json
+import math
 import sys
+import time
+from pathlib import Path
+
+from fcs.modes import Mode
+from gcs_tools.ground_station import Answer, FleetUnreachableError, GroundStation, parse_endpoint
+from heliform.config import ConfigError
+from heliform.mavlink import heliform_dialect as mavlink
+
+__all__ = ["main"]
+
+M = mavlink
+EXIT_REFUSED, EXIT_USAGE, EXIT_UNREACHABLE = 1, 2, 3
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="heli-gcs", description="Ground station for a heliform fleet (MAVLink 2).")
+    parser.add_argument("--listen", default="127.0.0.1:14550", metavar="HOST:PORT",
+                        help="bind and listen here, like QGroundControl (default: the fleet's GCS port)")
+    parser.add_argument("--connect", metavar="udp:HOST:PORT",
+                        help="instead, send heartbeats to this address and talk to whoever answers")
+    parser.add_argument("--wait", type=float, default=3.0, metavar="S", help="wall s to wait for the fleet (default 3)")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    status = sub.add_parser("status", help="live table of every vehicle (--once --json: one snapshot)")
+    status.add_argument("--once", action="store_true", help="one snapshot, then exit")
+    status.add_argument("--json", action="store_true", help="print JSON (a list of vehicles)")
+    status.add_argument("--duration", type=float, help="stop the live table after S wall seconds")
+    status.add_argument("--rate", type=float, default=2.0, help="refreshes per second (default 2)")
+
+    def targets(p: argparse.ArgumentParser) -> None:
+        group = p.add_mutually_exclusive_group(required=True)
+        group.add_argument("--all", action="store_true", help="every follower heard")
+        group.add_argument("--id", type=int, action="append", dest="ids", metavar="I", help="follower I (repeatable)")
+
+    for name, text in (("arm", "arm"), ("disarm", "disarm (on the ground)"), ("land", "land (and disarm)"),
+                       ("hold", "hold position (HOLD mode)")):
+        targets(sub.add_parser(name, help=text))
+    takeoff = sub.add_parser("takeoff", help="climb to an altitude, then HOLD")
+    takeoff.add_argument("--alt", type=float, required=True, help="altitude above home, m")
+    targets(takeoff)
+    mode = sub.add_parser("mode", help="set a flight mode (HOLD, FORMATION, LAND)")
+    mode.add_argument("name", type=str.upper, choices=[m.name for m in Mode])
+    targets(mode)
+
+    formation = sub.add_parser("formation", help="formations (heliform dialect)")
+    fsub = formation.add_subparsers(dest="formation_command", required=True)
+    fset = fsub.add_parser("set", help="compute slots, check the graph, send, wait for every acknowledgement")
+    fset.add_argument("--shape", required=True, help="line, wedge, square, circle, or a FILE.toml")
+    fset.add_argument("--spacing", type=float, default=4.0, help="m between neighbouring slots (default 4)")
+    fset.add_argument("--graph", default="current", help="chain, star, tree, FILE.toml, or current (default)")
+    fset.add_argument("--at", default="+2", help="activation: +S from now, or S on the link clock (default +2)")
+    fset.add_argument("--transition", type=float, default=5.0, help="reshape duration, s of link time (default 5)")
+    fset.add_argument("--down", type=float, default=0.0, help="add this down offset to every slot, m")
+    fset.add_argument("--no-check", action="store_true",
+                      help="send even if the graph has no spanning tree (to see the vehicles refuse it)")
+
+    leader = sub.add_parser("leader", help="command the virtual leader")
+    lsub = leader.add_subparsers(dest="leader_command", required=True)
+    goto = lsub.add_parser("goto", help="move smoothly to a point and hold")
+    for axis in ("north", "east", "down"):
+        goto.add_argument(axis, type=float, help=f"{axis}, m from home")
+    goto.add_argument("--speed", type=float, help="peak speed of the move, m/s")
+    circle = lsub.add_parser("circle", help="a level circle through the leader, centre --radius north of it")
+    circle.add_argument("--radius", type=float, required=True, help="m")
+    circle.add_argument("--speed", type=float, required=True, help="m/s; negative: anticlockwise")
+    circle.add_argument("--ramp", type=float, default=5.0, help="s to reach the speed (default 5)")
+    figure8 = lsub.add_parser("figure8", help="a level figure eight crossing at the leader")
+    figure8.add_argument("--a", type=float, default=10.0, help="north half-width, m (default 10)")
+    figure8.add_argument("--b", type=float, default=6.0, help="east width of a lobe, m (default 6)")
+    figure8.add_argument("--speed", type=float, default=1.0, help="speed at the crossing, m/s (default 1)")
+    figure8.add_argument("--ramp", type=float, default=5.0, help="s to reach the speed (default 5)")
+
+    param = sub.add_parser("param", help="parameters per vehicle or fleet-wide")
+    psub = param.add_subparsers(dest="param_command", required=True)
+    pget = psub.add_parser("get", help="read one parameter")
+    pget.add_argument("name")
+    targets(pget)
+    pset = psub.add_parser("set", help="change one parameter")
+    pset.add_argument("name")
+    pset.add_argument("value", type=float)
+    targets(pset)
+    plist = psub.add_parser("list", help="every parameter")
+    targets(plist)
+    plist.add_argument("--json", action="store_true")
+    pdiff = psub.add_parser("diff", help="parameters that differ between vehicles or from the defaults")
+    targets(pdiff)
+
+    plot = sub.add_parser("plot", help="the figures of a recorded run directory (or its timeseries.npz)")
+    plot.add_argument("run", type=Path)
+    plot.add_argument("--out", type=Path, help="where to write the PNGs (default: the run directory)")
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point. The ground station is issue 6 (Part 5); until then it says so and exits 2."""
-    print("heli-gcs: the ground-station tool is not built yet (see issue 6)", file=sys.stderr)
-    return 2
+    """Entry point of ``heli-gcs``."""
+    args = _parser().parse_args(argv)
+    if args.command == "plot":
+        return _plot(args)
+    try:
+        listen = parse_endpoint(args.listen)
+        connect = parse_endpoint(args.connect) if args.connect else None
+    except ValueError as exc:
+        print(f"heli-gcs: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        gs = GroundStation(listen=listen, connect=connect)
+    except OSError as exc:
+        print(f"heli-gcs: cannot listen on {listen[0]}:{listen[1]}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_UNREACHABLE
+    with gs:
+        try:
+            followers = gs.discover(args.wait)
+            return _dispatch(gs, followers, args)
+        except FleetUnreachableError as exc:
+            print(f"heli-gcs: fleet unreachable: {exc}", file=sys.stderr)
+            return EXIT_UNREACHABLE
+        except (ConfigError, ValueError) as exc:
+            print(f"heli-gcs: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        except KeyboardInterrupt:
+            return 0
+
+
+def _dispatch(gs: GroundStation, followers: list[int], args: argparse.Namespace) -> int:
+    command = args.command
+    if command == "status":
+        return _status(gs, followers, args)
+    if command == "leader":
+        return _leader(gs, args)
+    ids = followers if getattr(args, "all", False) else getattr(args, "ids", None)
+    if ids is not None:
+        if not ids:
+            raise FleetUnreachableError("no follower heard")
+        gs.require(ids)
+    if command == "param":
+        return _param(gs, ids, args)
+    if command == "formation":
+        return _formation(gs, followers, args)
+    if command == "arm":
+        answers = gs.command(ids, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    elif command == "disarm":
+        answers = gs.command(ids, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    elif command == "takeoff":
+        answers = gs.command(ids, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, args.alt)
+    elif command == "land":
+        answers = gs.command(ids, M.MAV_CMD_NAV_LAND)
+    elif command == "hold":
+        answers = gs.command(ids, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(Mode.HOLD))
+    else:  # mode
+        answers = gs.command(ids, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(Mode[args.name]))
+    return _report(answers)
+
+
+def _report(answers: list[Answer]) -> int:
+    """Print each answer; the exit status for all of them."""
+    for answer in answers:
+        print(answer.describe())
+    if any(a.result is None for a in answers):
+        return EXIT_UNREACHABLE
+    return 0 if all(a.accepted for a in answers) else EXIT_REFUSED
+
+
+# -- status -------------------------------------------------------------------------------------
+STATUS_STREAMS = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                  M.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS)
+
+
+def _snapshot(gs: GroundStation) -> list[dict]:
+    now = time.monotonic()
+    return [v.snapshot(now) for sysid, v in sorted(gs.vehicles.items()) if v.is_follower or v.is_leader]
+
+
+def _status(gs: GroundStation, followers: list[int], args: argparse.Namespace) -> int:
+    if args.once:
+        gs.request(followers, STATUS_STREAMS)
+        if 100 in gs.vehicles:
+            gs.request([100], (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,))
+        rows = _snapshot(gs)
+        print(json.dumps(rows, indent=1) if args.json else _table(rows))
+        return 0
+    end = None if args.duration is None else time.monotonic() + args.duration
+    period = 1.0 / max(args.rate, 0.1)
+    while end is None or time.monotonic() < end:
+        gs.pump(period)
+        rows = _snapshot(gs)
+        if args.json:
+            print(json.dumps(rows), flush=True)
+        else:
+            sys.stdout.write("\x1b[H\x1b[J" + _table(rows) + "\n")
+            sys.stdout.flush()
+    return 0
+
+
+def _table(rows: list[dict]) -> str:
+    """The status table as text."""
+    head = f"{'id':>3} {'mode':<9} {'arm':<3} {'north':>7} {'east':>7} {'alt':>6} {'form':>5} {'err m':>7} " \
+           f"{'nb':>2} {'age ms':>6} {'link':<9} {'overrun':>7}"
+    lines = [head]
+    for r in rows:
+        p = r["position_ned_m"] or [math.nan] * 3
+        err = r["formation_error_m"]
+        link = "LOST" if r["link"]["lost"] else f"ok {r['link']['heartbeat_age_s'] or 0:.1f}s"
+        lines.append(
+            f"{r['id']:>3} {r['mode']:<9} {'yes' if r['armed'] else 'no':<3} {p[0]:>7.2f} {p[1]:>7.2f} {-p[2]:>6.2f} "
+            f"{_dash(r['formation_id']):>5} {_dash(err, '.3f'):>7} {_dash(r['neighbours']):>2} "
+            f"{_dash(r['neighbour_age_max_ms']):>6} {link:<9} {_dash(r['loop_overruns']):>7}")
+    return "\n".join(lines)
+
+
+def _dash(value, fmt: str = "") -> str:
+    return "-" if value is None else format(value, fmt)
+
+
+# -- formation ------------------------------------------------------------------------------------
+def _formation(gs: GroundStation, followers: list[int], args: argparse.Namespace) -> int:
+    from fcs.control.graph import CommGraph, GraphError
+    from gcs_tools.formation_shapes import graph_masks, graph_rows, load_shape, shape_slots
+
+    n = len(followers)
+    if not n:
+        raise FleetUnreachableError("no follower heard")
+    if followers != list(range(1, n + 1)):
+        raise FleetUnreachableError(f"followers heard: {followers}; a formation needs all of 1..{max(followers)}")
+    slots = load_shape(args.shape, n) if args.shape.endswith(".toml") else shape_slots(args.shape, n, args.spacing)
+    slots[:, 2] += args.down
+    gs.request(followers, (M.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS,))
+    if args.graph == "current":
+        graph = gs.current_graph(followers)
+        if graph is None:
+            raise FleetUnreachableError("no HELIFORM_FORMATION_STATUS from every follower: give --graph")
+        adjacency, leader = graph.adjacency, graph.leader
+    else:
+        adjacency, leader = graph_rows(args.graph, n)
+    if not args.no_check:
+        try:
+            CommGraph(adjacency, leader)
+        except GraphError as exc:
+            print(f"heli-gcs: graph refused before sending: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+    masks, links = graph_masks(adjacency, leader, followers)
+    now_us = gs.link_time_us()
+    at = args.at.strip()
+    activation_us = now_us + int(float(at[1:]) * 1e6) if at.startswith("+") else int(float(at) * 1e6)
+    answers = gs.set_formation(followers, slots, masks, links, activation_us, args.transition)
+    fid = gs.last_formation_id
+    code = _report(answers)
+    if code == 0:
+        print(f"formation {fid} accepted by all {n} followers, in force at t={activation_us / 1e6:.3f} s "
+              f"(link clock now {now_us / 1e6:.3f} s)")
+    else:
+        refused = [a.system_id for a in answers if not a.accepted]
+        print(f"formation {fid} not in force: refused or unanswered by {', '.join(map(str, refused))}; "
+              "cancelled on the others", file=sys.stderr)
+    return code
+
+
+# -- leader ---------------------------------------------------------------------------------------
+def _leader(gs: GroundStation, args: argparse.Namespace) -> int:
+    leader = gs.leader().system_id
+    sub = args.leader_command
+    if sub == "goto":
+        if args.speed is not None:
+            code = _report(gs.command([leader], M.MAV_CMD_DO_CHANGE_SPEED, 1, args.speed, -1))
+            if code:
+                return code
+        return _report([gs.leader_goto([args.north, args.east, args.down])])
+    if sub == "circle":
+        return _report(gs.command([leader], M.MAV_CMD_HELIFORM_LEADER_CIRCLE, args.radius, args.speed, args.ramp))
+    return _report(gs.command([leader], M.MAV_CMD_HELIFORM_LEADER_FIGURE8, args.a, args.b, args.speed, args.ramp))
+
+
+# -- parameters -------------------------------------------------------------------------------------
+def _param(gs: GroundStation, ids: list[int], args: argparse.Namespace) -> int:
+    sub = args.param_command
+    if sub == "get":
+        missing = []
+        for sysid in ids:
+            value = gs.param_get(sysid, args.name)
+            print(f"vehicle {sysid}: {args.name} = {'no answer' if value is None else f'{value:g}'}")
+            if value is None:
+                missing.append(sysid)
+        return EXIT_UNREACHABLE if missing else 0
+    if sub == "set":
+        return _report([gs.param_set(sysid, args.name, args.value) for sysid in ids])
+    tables = {sysid: gs.param_list(sysid) for sysid in ids}
+    if sub == "list":
+        if args.json:
+            print(json.dumps({str(k): v for k, v in tables.items()}, indent=1))
+            return 0
+        names = list(next(iter(tables.values())))
+        print(f"{'parameter':<16} " + " ".join(f"{'v' + str(s):>10}" for s in ids))
+        for name in names:
+            print(f"{name:<16} " + " ".join(f"{tables[s].get(name, math.nan):>10.4g}" for s in ids))
+        return 0
+    from fcs.control.gains import controller_tree
+    from fcs.params import ParamStore
+
+    defaults = ParamStore(controller_tree(None), None)
+    print(f"{'parameter':<16} {'default':>10} " + " ".join(f"{'v' + str(s):>10}" for s in ids))
+    differing = 0
+    for name in defaults.names():
+        values = [tables[s].get(name, math.nan) for s in ids]
+        default = defaults.value(name)
+        if any(v != values[0] for v in values) or any(abs(v - default) > 1e-6 * max(1.0, abs(default)) for v in values):
+            differing += 1
+            print(f"{name:<16} {default:>10.4g} " + " ".join(f"{v:>10.4g}" for v in values))
+    if not differing:
+        print("(every vehicle has the default value of every parameter)")
+    return 0
+
+
+# -- plots --------------------------------------------------------------------------------------------
+def _plot(args: argparse.Namespace) -> int:
+    run: Path = args.run
+    npz = run if run.suffix == ".npz" else run / "timeseries.npz"
+    if not npz.exists():
+        print(f"heli-gcs: {npz}: no timeseries.npz (record a run with heli-fleet sim --out DIR)", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        from gcs_tools.plots import plot_run
+    except ImportError as exc:
+        print(f"heli-gcs: plots need matplotlib (pip install 'heliform[plots]'): {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    out = args.out or npz.parent
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        figures = plot_run(npz, out, npz.parent.name)
+    except ImportError as exc:
+        print(f"heli-gcs: plots need matplotlib (pip install 'heliform[plots]'): {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    for path in figures:
+        print(path)
+    return 0
 
 
 if __name__ == "__main__":
