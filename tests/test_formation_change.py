@@ -1,0 +1,130 @@
+"""The formation protocol's rules on one vehicle (fcs.formation_change), without sockets."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fcs.formation_change import MIN_LEAD_US, FormationRefusedError, FormationRequests, SlotRow
+from fcs.leader_paths import RampedCircle, RampedFigureEight
+from gcs_tools.formation_shapes import SHAPES, graph_masks, graph_rows, load_shape, shape_slots
+from heliform.config import ConfigError
+from heliform.mavlink import heliform_dialect as mavlink
+
+M = mavlink
+WEDGE = [(-4.0, -4.0, 0.0), (-4.0, 4.0, 0.0), (-8.0, -8.0, 0.0), (-8.0, 8.0, 0.0)]
+TREE = [(0, True), (0, True), (0b0001, False), (0b0010, False)]
+NOW = 10_000_000
+
+
+def requests_with(slots=WEDGE, rows=TREE, formation_id: int = 1) -> FormationRequests:
+    r = FormationRequests(4, 100)
+    for vid, (slot, (mask, leader)) in enumerate(zip(slots, rows, strict=True), start=1):
+        r.add_row(formation_id, vid, SlotRow(slot, mask, leader))
+    return r
+
+
+def commit(r: FormationRequests, formation_id: int = 1, count: int = 4, leader: int = 100,
+           activation: int = NOW + 1_000_000, transition: float = 3.0, end: int = 0):
+    return r.commit(formation_id, count, leader, activation, transition, NOW, end)
+
+
+@pytest.mark.parametrize(("change", "reason"), [
+    (dict(formation_id=0),                        M.HELIFORM_FORMATION_REASON_BAD_ID),
+    (dict(leader=7),                              M.HELIFORM_FORMATION_REASON_WRONG_LEADER),
+    (dict(count=3),                               M.HELIFORM_FORMATION_REASON_WRONG_COUNT),
+    (dict(formation_id=2),                        M.HELIFORM_FORMATION_REASON_INCOMPLETE),
+    (dict(transition=math.nan),                   M.HELIFORM_FORMATION_REASON_NON_FINITE),
+    (dict(transition=0.0),                        M.HELIFORM_FORMATION_REASON_BAD_TRANSITION),
+    (dict(activation=NOW + MIN_LEAD_US - 1),      M.HELIFORM_FORMATION_REASON_ACTIVATION_TOO_SOON),
+    (dict(activation=NOW - 5),                    M.HELIFORM_FORMATION_REASON_ACTIVATION_TOO_SOON),
+    (dict(end=NOW + 2_000_000),                   M.HELIFORM_FORMATION_REASON_TRANSITION_IN_PROGRESS),
+])
+def test_a_commit_breaking_a_rule_is_refused_with_that_reason_and_nothing_is_pending(change, reason) -> None:
+    r = requests_with()
+    with pytest.raises(FormationRefusedError) as refused:
+        commit(r, **change)
+    assert refused.value.reason == reason
+    assert r.pending is None and r.active_id == 0
+
+
+@pytest.mark.parametrize(("slots", "rows", "reason", "detail"), [
+    ([WEDGE[0], WEDGE[1], (-4.0, 4.3, 0.0), WEDGE[3]], TREE, M.HELIFORM_FORMATION_REASON_DUPLICATE_SLOTS, 0b0110),
+    (WEDGE, [(0, True), (0, True), (0b1000, False), (0b0100, False)], M.HELIFORM_FORMATION_REASON_NO_SPANNING_TREE,
+     0b1100),
+    (WEDGE, [(0b0001, True), (0, True), (1, False), (2, False)], M.HELIFORM_FORMATION_REASON_BAD_GRAPH, 0b0001),
+    (WEDGE, [(0, True), (0, True), (0b10000, False), (2, False)], M.HELIFORM_FORMATION_REASON_BAD_GRAPH, 0b0100),
+    ([WEDGE[0], (math.inf, 0.0, 0.0), WEDGE[2], WEDGE[3]], TREE, M.HELIFORM_FORMATION_REASON_NON_FINITE, 0b0010),
+])
+def test_bad_formation_content_is_refused_naming_the_vehicles_concerned(slots, rows, reason, detail) -> None:
+    r = requests_with(slots, rows)
+    with pytest.raises(FormationRefusedError) as refused:
+        commit(r)
+    assert (refused.value.reason, refused.value.detail) == (reason, detail)
+    assert r.pending is None
+
+
+def test_an_accepted_formation_is_pending_until_its_activation_tick_then_in_force() -> None:
+    r = requests_with()
+    change = commit(r)
+    assert r.pending is change and r.active_id == 0
+    assert commit(r) is change  # a retried commit is harmless
+    assert r.due(NOW + 999_999) is None
+    assert r.due(NOW + 1_000_000) is change and r.active_id == 1 and r.pending is None
+    assert commit(r) is change  # a retry after activation too
+    np.testing.assert_array_equal(change.slots_ned_m, WEDGE)
+    assert change.graph.leader.tolist() == [1, 1, 0, 0]
+    assert change.graph.adjacency[3].tolist() == [0, 1, 0, 0]
+
+
+def test_a_second_formation_while_one_is_pending_is_busy_until_the_first_is_cancelled() -> None:
+    r = requests_with()
+    commit(r)
+    for vid in range(1, 5):
+        r.add_row(2, vid, SlotRow(WEDGE[vid - 1], TREE[vid - 1][0], TREE[vid - 1][1]))
+    with pytest.raises(FormationRefusedError) as refused:
+        commit(r, formation_id=2)
+    assert refused.value.reason == M.HELIFORM_FORMATION_REASON_BUSY
+    r.cancel(1)
+    r.cancel(1)  # harmless when nothing is pending
+    assert commit(r, formation_id=2).formation_id == 2
+    r.due(NOW + 1_000_000)
+    with pytest.raises(FormationRefusedError) as refused:
+        r.cancel(2)
+    assert refused.value.reason == M.HELIFORM_FORMATION_REASON_ALREADY_ACTIVE
+
+
+@pytest.mark.parametrize("path", [
+    RampedCircle([1.0, 2.0, -10.0], 1.0, 5.0, -2.0, 3.0),
+    RampedFigureEight([1.0, 2.0, -10.0], 1.0, 6.0, 4.0, 2.0, 3.0),
+])
+def test_leader_paths_start_at_rest_where_the_leader_is_and_their_derivatives_agree(path) -> None:
+    t = np.arange(0.0, 15.0, 1e-3)
+    s = np.array([path.sample(k) for k in t])
+    np.testing.assert_allclose(s[0, 0:3], [1.0, 2.0, -10.0], atol=1e-12)
+    np.testing.assert_allclose(s[1000, 3:9], 0.0, atol=1e-12)  # at t0: no velocity, no acceleration
+    np.testing.assert_allclose(np.gradient(s[:, 0:3], t, axis=0)[5:-5], s[5:-5, 3:6], atol=1e-5)
+    np.testing.assert_allclose(np.gradient(s[:, 3:6], t, axis=0)[5:-5], s[5:-5, 6:9], atol=1e-5)
+    assert np.linalg.norm(s[-1, 3:6]) > 0.5
+
+
+@pytest.mark.parametrize("shape", SHAPES)
+def test_every_shape_gives_distinct_slots_at_least_the_spacing_apart(shape: str) -> None:
+    slots = shape_slots(shape, 5, 3.0)
+    gaps = [np.linalg.norm(slots[i] - slots[j]) for i in range(5) for j in range(i + 1, 5)]
+    assert min(gaps) == pytest.approx(3.0) if shape != "wedge" else min(gaps) >= 3.0
+
+
+def test_shape_and_graph_files_are_validated_with_their_line(tmp_path) -> None:
+    shape = tmp_path / "s.toml"
+    shape.write_text("[formation]\nslots_ned_m = [[0, 0, 0], [0, 4, 0]]\n")
+    with pytest.raises(ConfigError, match=r"s.toml:2.*slots_ned_m.*\(4, 3\)"):
+        load_shape(shape, 4)
+    graph = tmp_path / "g.toml"
+    graph.write_text("[graph]\nadjacency = [[0, 2], [1, 0]]\nleader = [1, 0]\n")
+    with pytest.raises(ConfigError, match=r"g.toml:2.*0 or 1"):
+        graph_rows(str(graph), 2)
+    adjacency, leader = graph_rows("chain", 3)
+    assert graph_masks(adjacency, leader, [1, 2, 3]) == ([0, 0b001, 0b010], [True, False, False])
