@@ -36,7 +36,7 @@ import numpy as np
 from fcs.control.graph import CommGraph, GraphError, chain_graph, star_graph, tree_graph
 from heliform.config import ConfigError, Table
 
-__all__ = ["GRAPHS", "SHAPES", "graph_masks", "graph_rows", "load_graph", "load_shape", "shape_slots"]
+__all__ = ["GRAPHS", "SHAPES", "graph_masks", "graph_rows", "load_graph", "load_path", "load_shape", "shape_slots"]
 
 SHAPES = ("line", "wedge", "square", "circle")
 GRAPHS = ("chain", "star", "tree")
@@ -153,3 +153,28 @@ def graph_masks(adjacency: np.ndarray, leader: np.ndarray, followers: list[int])
             mask |= 1 << (followers[int(j)] - 1)
         masks.append(mask)
     return masks, [bool(b > 0) for b in leader]
+
+
+def load_path(path: str | Path) -> tuple[np.ndarray, float]:
+    """Waypoints ``(k, 3)`` (m, NED from home) and the speed (m/s) of a leader path file::
+
+        [path]
+        speed_mps = 1.0
+        waypoints_ned_m = [[0, 0, -10], [10, 0, -10], [10, 10, -12]]
+
+    Raises
+    ------
+    heliform.config.ConfigError
+        Missing or malformed fields (with file:line:field).
+    """
+    root = Table.from_file(path)
+    root.reject_unknown({"path"})
+    table = root.table("path")
+    table.reject_unknown({"speed_mps", "waypoints_ned_m"})
+    speed = table.number("speed_mps", 1.0, gt=0.0, le=20.0)
+    points = np.array(table.matrix("waypoints_ned_m"), dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise table.error("waypoints_ned_m", f"has shape {points.shape}, expected (k, 3) with k >= 1")
+    if not np.all(np.isfinite(points)):
+        raise table.error("waypoints_ned_m", "must be finite numbers")
+    return points, speed

@@ -81,6 +81,9 @@ def _parser() -> argparse.ArgumentParser:
     figure8.add_argument("--b", type=float, default=6.0, help="east width of a lobe, m (default 6)")
     figure8.add_argument("--speed", type=float, default=1.0, help="speed at the crossing, m/s (default 1)")
     figure8.add_argument("--ramp", type=float, default=5.0, help="s to reach the speed (default 5)")
+    path = lsub.add_parser("path", help="fly through the waypoints of a path file, stopping at each")
+    path.add_argument("file", help="TOML: [path] speed_mps, waypoints_ned_m")
+    path.add_argument("--tolerance", type=float, default=0.1, help="m from a waypoint to count as reached")
 
     param = sub.add_parser("param", help="parameters per vehicle or fleet-wide")
     psub = param.add_subparsers(dest="param_command", required=True)
@@ -276,9 +279,39 @@ def _leader(gs: GroundStation, args: argparse.Namespace) -> int:
             if code:
                 return code
         return _report([gs.leader_goto([args.north, args.east, args.down])])
+    if sub == "path":
+        return _leader_path(gs, leader, args)
     if sub == "circle":
         return _report(gs.command([leader], M.MAV_CMD_HELIFORM_LEADER_CIRCLE, args.radius, args.speed, args.ramp))
     return _report(gs.command([leader], M.MAV_CMD_HELIFORM_LEADER_FIGURE8, args.a, args.b, args.speed, args.ramp))
+
+
+def _leader_path(gs: GroundStation, leader: int, args: argparse.Namespace) -> int:
+    """The ground station flies the path: one setpoint per waypoint, the next once the leader is there."""
+    import numpy as np
+
+    from gcs_tools.formation_shapes import load_path
+
+    points, speed = load_path(args.file)
+    code = _report(gs.command([leader], M.MAV_CMD_DO_CHANGE_SPEED, 1, speed, -1))
+    if code:
+        return code
+    for k, point in enumerate(points):
+        answer = gs.leader_goto(point)
+        if not answer.accepted:
+            return _report([answer])
+        state = gs.vehicles[leader]
+        # a rest-to-rest move of distance d at peak speed v takes 1.875 d / v of link time
+        start = gs.link_time_us()
+        distance = float(np.linalg.norm(np.subtract(point, state.position_ned_m or point)))
+        budget_us = int((1.875 * distance / speed + 5.0) * 1e6)
+        while float(np.linalg.norm(np.subtract(point, state.position_ned_m))) > args.tolerance:
+            if gs.link_time_us() - start > budget_us or state.heartbeat_age_s() > 4.5:
+                print(f"heli-gcs: leader did not reach waypoint {k + 1} {point.tolist()}", file=sys.stderr)
+                return EXIT_UNREACHABLE
+            gs.pump(0.1)
+        print(f"waypoint {k + 1}/{len(points)} reached: {point.tolist()}")
+    return 0
 
 
 # -- parameters -------------------------------------------------------------------------------------

@@ -98,17 +98,19 @@ def test_the_formation_status_stream_arrives_at_4_hz_of_link_time_and_its_rate_c
         if msg.get_type() == "HELIFORM_FORMATION_STATUS" and msg.get_srcSystem() in stamps:
             stamps[msg.get_srcSystem()].append(msg.time_usec)
 
+    def collect(sysid: int, count: int) -> list[int]:  # on the link clock, however fast the fleet runs
+        stamps[sysid].clear()
+        deadline = time.monotonic() + 20.0
+        while len(stamps[sysid]) < count and time.monotonic() < deadline:
+            gs.pump(0.1)
+        return stamps[sysid]
+
     gs.listeners.append(record)
     try:
-        watch(gs, 2.0)
-        assert len(stamps[1]) >= 5
-        assert np.median(np.diff(stamps[1])) == 250_000
+        assert np.median(np.diff(collect(1, 8))) == 250_000
         (answer,) = gs.command([2], M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS, 50_000)
         assert answer.accepted
-        stamps[2].clear()
-        watch(gs, 1.5)
-        assert len(stamps[2]) >= 15
-        assert np.median(np.diff(stamps[2])) == 50_000
+        assert np.median(np.diff(collect(2, 20))) == 50_000
         (answer,) = gs.command([2], M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS, 0)
         assert answer.accepted
     finally:
@@ -224,3 +226,20 @@ def test_heli_gcs_says_the_fleet_is_unreachable_and_exits_3(tmp_path: Path) -> N
     run = subprocess.run([sys.executable, "-m", "gcs_tools.gcs_cli", "--listen", f"127.0.0.1:{port}", "--wait", "0.5",
                           "arm", "--all"], capture_output=True, text=True, timeout=30)
     assert run.returncode == 3 and "fleet unreachable" in run.stderr
+
+
+def test_leader_path_flies_the_leader_through_every_waypoint_of_a_path_file(fleet, tmp_path) -> None:
+    gs = fleet["gs"]
+    p = [round(float(v), 2) for v in gs.vehicles[100].position_ned_m]
+    points = [[p[0] + 2.0, p[1], -10.0], [p[0] + 2.0, p[1] + 2.0, -10.0]]
+    path = tmp_path / "path.toml"
+    path.write_text(f"[path]\nspeed_mps = 2.0\nwaypoints_ned_m = {points}\n")
+    run = heli_gcs(fleet, "leader", "path", str(path))
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "waypoint 2/2 reached" in run.stdout
+    gs.pump(0.3)
+    assert np.linalg.norm(np.subtract(gs.vehicles[100].position_ned_m, points[-1])) < 0.15
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[path]\nspeed_mps = -1\nwaypoints_ned_m = [[0, 0, -10]]\n")
+    run = heli_gcs(fleet, "leader", "path", str(bad))
+    assert run.returncode == 2 and f"{bad}:2: path.speed_mps" in run.stderr
