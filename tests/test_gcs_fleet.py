@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import random
+import shutil
 import subprocess
 import sys
 import time
@@ -88,6 +89,30 @@ def test_heli_gcs_status_once_json_lists_four_followers_and_the_leader_with_thei
         assert isinstance(r["neighbours"], int) and isinstance(r["loop_overruns"], int)
     assert [r["neighbours"] for r in followers] == [0, 0, 1, 1]  # the idle fleet's tree
     assert [r["leader_link"] for r in followers] == [True, True, False, False]
+
+
+@pytest.mark.skipif(shutil.which("mavproxy.py") is None, reason="MAVProxy not installed (pip install -e '.[interop]')")
+def test_mavproxy_lists_every_vehicle_and_arms_and_disarms_one(fleet, tmp_path) -> None:
+    """A standard ground station sees the fleet: MAVProxy, driven through its standard input."""
+    script = "sleep 6; echo 'vehicle 2'; sleep 1; echo 'arm throttle'; sleep 3; echo disarm; sleep 3; echo exit"
+    mavproxy = subprocess.Popen([shutil.which("mavproxy.py"), f"--master=udpin:127.0.0.1:{fleet['cli_port']}"],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                cwd=tmp_path)
+    feeder = subprocess.Popen(["sh", "-c", script], stdout=mavproxy.stdin)
+    gs = fleet["gs"]
+    armed_seen = False
+    deadline = time.monotonic() + 40
+    while mavproxy.poll() is None and time.monotonic() < deadline:
+        gs.pump(0.2)
+        armed_seen |= gs.vehicles[2].armed
+    feeder.wait(5)
+    if mavproxy.poll() is None:
+        mavproxy.kill()
+    output = mavproxy.communicate(timeout=10)[0]
+    for sysid in (*FOLLOWERS, 100):
+        assert f"Detected vehicle {sysid}:1" in output
+    assert output.count("COMPONENT_ARM_DISARM: ACCEPTED") == 2
+    assert armed_seen and not gs.vehicles[2].armed
 
 
 def test_the_formation_status_stream_arrives_at_4_hz_of_link_time_and_its_rate_can_be_changed(fleet) -> None:
