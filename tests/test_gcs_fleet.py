@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import random
 import shutil
+import socket
 import subprocess
 import sys
 import time
@@ -180,6 +181,59 @@ def test_a_graph_with_an_unreachable_follower_is_refused_by_every_vehicle_with_i
     for sysid in FOLLOWERS:
         status = formation_of(gs, sysid)
         assert status.formation_id == 0 and status.pending_id == 0 and status.in_neighbours == [0, 0, 1, 2][sysid - 1]
+
+
+def test_a_client_written_from_the_protocol_document_alone_sets_a_formation(fleet) -> None:
+    """Raw UDP and the generated dialect classes, following docs/protocol.md "Sequence" step by step:
+    the same slots as now (read from the status stream), the graph changed to a chain."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", fleet["cli_port"]))
+    sock.settimeout(0.05)
+    me, parser = M.MAVLink(None, srcSystem=254, srcComponent=190), M.MAVLink(None)
+    addresses: dict[int, tuple[str, int]] = {}
+    status: dict[int, object] = {}
+    acks: dict[int, object] = {}
+
+    def receive(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                data, address = sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            for msg in parser.parse_buffer(data) or []:
+                addresses[msg.get_srcSystem()] = address
+                if msg.get_type() == "HELIFORM_FORMATION_STATUS":
+                    status[msg.get_srcSystem()] = msg
+                elif msg.get_type() == "HELIFORM_FORMATION_ACK" and msg.formation_id == 77:
+                    acks[msg.get_srcSystem()] = msg
+
+    try:
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not set(FOLLOWERS) <= set(status):
+            receive(0.2)
+        slots = [(status[v].slot_north, status[v].slot_east, status[v].slot_down) for v in FOLLOWERS]
+        chain = [(0, 1), (0b0001, 0), (0b0010, 0), (0b0100, 0)]  # (in_neighbours, leader_link)
+        activation = max(s.time_usec for s in status.values()) + 1_500_000
+        for target in FOLLOWERS:
+            for vid in FOLLOWERS:
+                row = M.MAVLink_heliform_formation_slot_message(target, 1, 77, vid, 4, *slots[vid - 1], *chain[vid - 1])
+                sock.sendto(row.pack(me), addresses[target])
+            commit = M.MAVLink_heliform_formation_commit_message(target, 1, 77, 4, 100, activation, 2.0)
+            sock.sendto(commit.pack(me), addresses[target])
+        receive(0.5)
+        assert sorted(acks) == FOLLOWERS
+        for ack in acks.values():
+            assert (ack.result, ack.reason, ack.op) == (M.MAV_RESULT_ACCEPTED, 0, M.HELIFORM_FORMATION_OP_COMMIT)
+            assert ack.activation_time_usec == activation and ack.target_system == 254
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not all(status[v].formation_id == 77 for v in FOLLOWERS):
+            receive(0.2)
+        for v in FOLLOWERS:
+            assert status[v].formation_id == 77 and status[v].time_usec >= activation
+            assert (status[v].in_neighbours, status[v].leader_link) == chain[v - 1]
+    finally:
+        sock.close()
 
 
 def test_arm_and_takeoff_through_heli_gcs_reach_10_m_within_10_s(fleet) -> None:
