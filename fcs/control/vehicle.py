@@ -219,12 +219,12 @@ class FollowerController:
     def _outer(self, t: float, x, neighbours, leader) -> None:
         delta, delta_dot, delta_ddot = self.slots.sample(t)
         psi_d = float(leader[9])
-        if self.solo:  # the reference is this vehicle's own: shift it by the slot the law subtracts
+        if self.solo:  # the reference is this vehicle's own: the law subtracts the slot, so take it off too
             ref = self._solo_leader
             ref[:] = leader
-            ref[0:3] += delta[self.index]
-            ref[3:6] += delta_dot[self.index]
-            ref[6:9] += delta_ddot[self.index]
+            ref[0:3] -= delta[self.index]
+            ref[3:6] -= delta_dot[self.index]
+            ref[6:9] -= delta_ddot[self.index]
             cmd = self.outer.step(
                 x, self.index, delta, delta_dot, delta_ddot, self._no_nb, self._no_idx, self._no_w, 1.0, ref, psi_d
             )
