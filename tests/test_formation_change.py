@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fcs.formation_change import MIN_LEAD_US, FormationRefusedError, FormationRequests, SlotRow
 from fcs.leader_paths import RampedCircle, RampedFigureEight
@@ -128,3 +130,22 @@ def test_shape_and_graph_files_are_validated_with_their_line(tmp_path) -> None:
         graph_rows(str(graph), 2)
     adjacency, leader = graph_rows("chain", 3)
     assert graph_masks(adjacency, leader, [1, 2, 3]) == ([0, 0b001, 0b010], [True, False, False])
+
+
+@settings(max_examples=300, deadline=None)
+@given(rows=st.lists(st.tuples(st.integers(0, 255), st.floats(allow_nan=True, allow_infinity=True, width=32),
+                               st.integers(0, 2**32 - 1), st.booleans()), max_size=8),
+       count=st.integers(0, 255), leader=st.integers(0, 255), activation=st.integers(0, 2**64 - 1),
+       transition=st.floats(allow_nan=True, allow_infinity=True, width=32), fid=st.integers(0, 65535))
+def test_any_rows_and_commit_from_the_wire_give_a_formation_or_a_refusal_never_an_error(
+        rows, count, leader, activation, transition, fid) -> None:
+    r = FormationRequests(4, 100)
+    for vid, value, mask, link in rows:
+        r.add_row(fid, vid, SlotRow((value, -value, 0.0), mask, link))
+    try:
+        change = r.commit(fid, count, leader, activation, transition, NOW, 0)
+    except FormationRefusedError as refusal:
+        assert refusal.reason != M.HELIFORM_FORMATION_REASON_NONE and str(refusal)
+        assert r.pending is None
+    else:
+        assert r.pending is change and change.graph.n == 4
