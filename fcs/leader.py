@@ -7,7 +7,9 @@ It flies the scenario's ``[leader]`` trajectory. A ``SET_POSITION_TARGET_LOCAL_N
 smoothly to the target, where it holds (echoed as ``POSITION_TARGET_LOCAL_NED``);
 ``MAV_CMD_DO_CHANGE_SPEED`` sets the speed of those moves. The heliform commands
 ``MAV_CMD_HELIFORM_LEADER_CIRCLE`` and ``MAV_CMD_HELIFORM_LEADER_FIGURE8`` start a circle or a
-figure eight from where it is (:mod:`fcs.leader_paths`).
+figure eight from where it is (:mod:`fcs.leader_paths`). A waypoint path is uploaded with the
+standard mission protocol (:mod:`fcs.mission`) and started with ``MAV_CMD_MISSION_START``; the
+leader reports each waypoint with ``MISSION_ITEM_REACHED``.
 """
 
 from __future__ import annotations
@@ -20,7 +22,8 @@ import numpy as np
 from fcs.control.gains import load_controller_config
 from fcs.control.trajectory import trajectory_from_table
 from fcs.control.vehicle import LEADER_FIELDS
-from fcs.leader_paths import RampedCircle, RampedFigureEight
+from fcs.leader_paths import RampedCircle, RampedFigureEight, WaypointPath
+from fcs.mission import MissionReceiver
 from fcs.modes import SmoothMove
 from fcs.neighbours import NeighbourLink
 from fcs.node import MavlinkNode
@@ -48,6 +51,8 @@ class LeaderService(MavlinkNode):
         self.link.subscribe([], leader=False)
         self.move: SmoothMove | None = None
         self.move_speed_mps = 1.0
+        self.mission = MissionReceiver()
+        self._reached_reported = 0
         self.state = np.zeros(LEADER_FIELDS)
 
     def reference(self, t: float) -> np.ndarray:
@@ -62,6 +67,8 @@ class LeaderService(MavlinkNode):
 
     def on_sample(self, sample: PlantSample) -> tuple[np.ndarray, bool]:
         state = self.reference(sample.t_us * 1e-6)
+        if isinstance(self.trajectory, WaypointPath) and self.move is None:
+            self._report_waypoints(sample.t_us * 1e-6)
         if sample.t_us % self.outer_us == 0:
             self.link.publish(sample.t_us, state)
         return np.zeros(4), False
@@ -69,7 +76,24 @@ class LeaderService(MavlinkNode):
     def heartbeat_modes(self) -> tuple[int, int, int]:
         return MSG.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, MSG.MAV_STATE_ACTIVE
 
+    def _report_waypoints(self, t: float) -> None:
+        """MISSION_ITEM_REACHED for every waypoint of the path reached since the last report."""
+        reached = self.trajectory.reached(t)
+        while self._reached_reported < reached:
+            self.gcs.send(MSG.MAVLink_mission_item_reached_message(self._reached_reported))
+            self._reached_reported += 1
+            if self._reached_reported == len(self.trajectory.durations):
+                self.statustext(f"leader: path done at {self.state[0:3].round(2).tolist()}")
+
     def on_message(self, msg, address) -> None:
+        kind = msg.get_type()
+        if kind in ("MISSION_COUNT", "MISSION_ITEM_INT") and msg.target_system in (0, self.system_id):
+            replies, reason = (self.mission.on_count if kind == "MISSION_COUNT" else self.mission.on_item)(msg)
+            for reply in replies:
+                self.gcs.send(reply, to=address)
+            if reason:
+                self.statustext(reason, MSG.MAV_SEVERITY_WARNING)
+            return
         if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and msg.target_system in (0, self.system_id):
             target = np.array([msg.x, msg.y, msg.z], dtype=float)
             if msg.coordinate_frame != MSG.MAV_FRAME_LOCAL_NED or not np.all(np.isfinite(target)):
@@ -91,6 +115,16 @@ class LeaderService(MavlinkNode):
             if not 0.0 < params[1] <= 20.0:
                 return MSG.MAV_RESULT_DENIED, f"leader speed {params[1]:g} m/s not in (0, 20]"
             self.move_speed_mps = float(params[1])
+            return MSG.MAV_RESULT_ACCEPTED, ""
+        if command == MSG.MAV_CMD_MISSION_START:
+            waypoints = self.mission.waypoints_ned_m
+            if waypoints is None:
+                return MSG.MAV_RESULT_DENIED, "mission start refused: no path uploaded"
+            if float(np.linalg.norm(now[3:6])) > 0.05:
+                return MSG.MAV_RESULT_TEMPORARILY_REJECTED, "mission start refused: leader moving (goto a point first)"
+            self.trajectory = WaypointPath(now[0:3].copy(), waypoints, t, self.move_speed_mps, float(now[9]))
+            self.move, self._reached_reported = None, 0
+            self.statustext(f"leader: path of {len(waypoints)} waypoints at {self.move_speed_mps:g} m/s")
             return MSG.MAV_RESULT_ACCEPTED, ""
         if command not in (MSG.MAV_CMD_HELIFORM_LEADER_CIRCLE, MSG.MAV_CMD_HELIFORM_LEADER_FIGURE8):
             return MSG.MAV_RESULT_UNSUPPORTED, f"command {command} is not supported by the leader"

@@ -17,7 +17,7 @@ import numpy as np
 
 from fcs.control.trajectory import Trajectory
 
-__all__ = ["RampedCircle", "RampedFigureEight", "ramped_phase"]
+__all__ = ["RampedCircle", "RampedFigureEight", "WaypointPath", "ramped_phase"]
 
 
 def ramped_phase(t: float, t0: float, rate: float, ramp_s: float) -> tuple[float, float, float]:
@@ -93,6 +93,53 @@ class RampedFigureEight(Trajectory):
         out[0:3] = self.centre + np.array([A * s1, 0.5 * B * s2, 0.0])
         out[3:5] = A * c1 * dpsi, B * c2 * dpsi
         out[6:8] = A * (c1 * ddpsi - s1 * dpsi**2), B * (c2 * ddpsi - 2 * s2 * dpsi**2)
+        return out
+
+    def heading(self, t: float) -> float:
+        return self._heading
+
+
+class WaypointPath(Trajectory):
+    """Rest-to-rest quintic moves through waypoints (NED, m), one after the other, at a peak speed.
+
+    Parameters
+    ----------
+    start_ned_m : (3,) float
+        Where the leader is at ``t0``, m.
+    waypoints_ned_m : (k, 3) float
+        The points to visit in order, m.
+    t0 : float
+        Start time, s.
+    speed_mps : float
+        Peak speed of each move, m/s (a move of distance d takes 1.875 d / speed).
+    heading_rad : float
+        Constant heading handed to the followers, rad.
+    """
+
+    def __init__(self, start_ned_m, waypoints_ned_m, t0: float, speed_mps: float, heading_rad: float = 0.0) -> None:
+        points = np.vstack([np.asarray(start_ned_m, dtype=float), np.asarray(waypoints_ned_m, dtype=float)])
+        self.points = points
+        lengths = np.linalg.norm(np.diff(points, axis=0), axis=1)
+        self.durations = np.maximum(1.875 * lengths / speed_mps, 1e-3)
+        self.starts = t0 + np.concatenate([[0.0], np.cumsum(self.durations)[:-1]])
+        self.end_s = float(self.starts[-1] + self.durations[-1])
+        self._heading = heading_rad
+
+    def reached(self, t: float) -> int:
+        """How many waypoints have been reached by time t."""
+        return int(np.count_nonzero(self.starts + self.durations <= t))
+
+    def sample(self, t: float) -> np.ndarray:
+        t = float(t)
+        k = min(max(int(np.searchsorted(self.starts, t, side="right")) - 1, 0), len(self.durations) - 1)
+        duration = self.durations[k]
+        tau = min(max((t - self.starts[k]) / duration, 0.0), 1.0)
+        s = tau**3 * (10 - 15 * tau + 6 * tau * tau)
+        ds = 30 * tau**2 * (1 - tau) ** 2 / duration
+        dds = 60 * tau * (1 - tau) * (1 - 2 * tau) / duration**2
+        diff = self.points[k + 1] - self.points[k]
+        out = np.zeros(9)
+        out[0:3], out[3:6], out[6:9] = self.points[k] + s * diff, ds * diff, dds * diff
         return out
 
     def heading(self, t: float) -> float:

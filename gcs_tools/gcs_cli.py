@@ -13,6 +13,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from fcs.modes import Mode
 from gcs_tools.ground_station import Answer, FleetUnreachableError, GroundStation, parse_endpoint
 from heliform.config import ConfigError
@@ -81,9 +83,9 @@ def _parser() -> argparse.ArgumentParser:
     figure8.add_argument("--b", type=float, default=6.0, help="east width of a lobe, m (default 6)")
     figure8.add_argument("--speed", type=float, default=1.0, help="speed at the crossing, m/s (default 1)")
     figure8.add_argument("--ramp", type=float, default=5.0, help="s to reach the speed (default 5)")
-    path = lsub.add_parser("path", help="fly through the waypoints of a path file, stopping at each")
+    path = lsub.add_parser("path", help="upload a path file (mission protocol) and fly it, stopping at each point")
     path.add_argument("file", help="TOML: [path] speed_mps, waypoints_ned_m")
-    path.add_argument("--tolerance", type=float, default=0.1, help="m from a waypoint to count as reached")
+    path.add_argument("--no-wait", action="store_true", help="return once started (default: until the last point)")
 
     param = sub.add_parser("param", help="parameters per vehicle or fleet-wide")
     psub = param.add_subparsers(dest="param_command", required=True)
@@ -287,30 +289,38 @@ def _leader(gs: GroundStation, args: argparse.Namespace) -> int:
 
 
 def _leader_path(gs: GroundStation, leader: int, args: argparse.Namespace) -> int:
-    """The ground station flies the path: one setpoint per waypoint, the next once the leader is there."""
-    import numpy as np
-
+    """Upload the path (mission protocol), set the speed, start it; wait for the last waypoint."""
     from gcs_tools.formation_shapes import load_path
 
     points, speed = load_path(args.file)
-    code = _report(gs.command([leader], M.MAV_CMD_DO_CHANGE_SPEED, 1, speed, -1))
-    if code:
-        return code
-    for k, point in enumerate(points):
-        answer = gs.leader_goto(point)
-        if not answer.accepted:
-            return _report([answer])
-        state = gs.vehicles[leader]
-        # a rest-to-rest move of distance d at peak speed v takes 1.875 d / v of link time
+    for answers in ([gs.upload_path(points)], gs.command([leader], M.MAV_CMD_DO_CHANGE_SPEED, 1, speed, -1)):
+        code = _report(answers)
+        if code:
+            return code
+    reached: list[int] = []
+
+    def listener(msg) -> None:
+        if msg.get_type() == "MISSION_ITEM_REACHED" and msg.get_srcSystem() == leader:
+            reached.append(msg.seq)
+            print(f"waypoint {msg.seq + 1}/{len(points)} reached: {points[msg.seq].tolist()}", flush=True)
+
+    gs.listeners.append(listener)
+    try:
+        code = _report(gs.command([leader], M.MAV_CMD_MISSION_START, 0, len(points) - 1))
+        if code or args.no_wait:
+            return code
+        here = gs.vehicles[leader].position_ned_m or points[0].tolist()
+        leg = np.linalg.norm(np.diff(np.vstack([here, points]), axis=0), axis=1)
+        budget_us = int((1.875 * float(leg.sum()) / speed + 5.0) * 1e6)
         start = gs.link_time_us()
-        distance = float(np.linalg.norm(np.subtract(point, state.position_ned_m or point)))
-        budget_us = int((1.875 * distance / speed + 5.0) * 1e6)
-        while float(np.linalg.norm(np.subtract(point, state.position_ned_m))) > args.tolerance:
-            if gs.link_time_us() - start > budget_us or state.heartbeat_age_s() > 4.5:
-                print(f"heli-gcs: leader did not reach waypoint {k + 1} {point.tolist()}", file=sys.stderr)
+        while len(points) - 1 not in reached:
+            if gs.link_time_us() - start > budget_us or gs.vehicles[leader].heartbeat_age_s() > 4.5:
+                print(f"heli-gcs: the leader did not report the last waypoint within {budget_us / 1e6:.1f} s",
+                      file=sys.stderr)
                 return EXIT_UNREACHABLE
             gs.pump(0.1)
-        print(f"waypoint {k + 1}/{len(points)} reached: {point.tolist()}")
+    finally:
+        gs.listeners.remove(listener)
     return 0
 
 

@@ -659,6 +659,57 @@ class GroundStation:
         reason = self._reason(leader, since)
         return Answer(leader, False, M.MAV_RESULT_DENIED if reason else None, reason)
 
+    def upload_path(self, waypoints_ned_m: np.ndarray, timeout_s: float = 1.0, retries: int = 3) -> Answer:
+        """Upload waypoints (m, NED) to the leader with the mission protocol (MISSION_COUNT, then one
+        MISSION_ITEM_INT per MISSION_REQUEST_INT, until MISSION_ACK); retried when the leader falls silent."""
+        leader = self.leader().system_id
+        since = time.monotonic()
+        points = np.asarray(waypoints_ned_m, dtype=float)
+        inbox: list = []
+
+        def listener(msg) -> None:
+            if msg.get_srcSystem() == leader and msg.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST",
+                                                                        "MISSION_ACK"):
+                inbox.append(msg)
+
+        def item(seq: int):
+            n, e, d = points[seq]
+            return M.MAVLink_mission_item_int_message(leader, 1, seq, M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_NAV_WAYPOINT,
+                                                      int(seq == 0), 1, 0, 0, 0, 0, round(n * 1e4), round(e * 1e4),
+                                                      float(d))
+
+        self.listeners.append(listener)
+        try:
+            last_sent = None
+            silent = 0
+            self.send(leader, M.MAVLink_mission_count_message(leader, 1, len(points)))
+            while silent < retries:
+                end = time.monotonic() + timeout_s
+                while not inbox and time.monotonic() < end:
+                    self.pump(0.02)
+                if not inbox:
+                    silent += 1
+                    if last_sent is None:
+                        self.send(leader, M.MAVLink_mission_count_message(leader, 1, len(points)))
+                    else:
+                        self.send(leader, item(last_sent))
+                    continue
+                msg = inbox.pop(0)
+                silent = 0
+                if msg.get_type() == "MISSION_ACK":
+                    if msg.type == M.MAV_MISSION_ACCEPTED:
+                        return Answer(leader, True, M.MAV_RESULT_ACCEPTED)
+                    name = M.enums["MAV_MISSION_RESULT"][msg.type].name if msg.type in M.enums["MAV_MISSION_RESULT"] \
+                        else str(msg.type)
+                    reason = self._reason(leader, since)
+                    return Answer(leader, False, M.MAV_RESULT_DENIED, f"{name}: {reason}" if reason else name)
+                if 0 <= msg.seq < len(points):
+                    last_sent = msg.seq
+                    self.send(leader, item(msg.seq))
+        finally:
+            self.listeners.remove(listener)
+        return Answer(leader, False, None)
+
 
 def _join_chunks(entries: list[tuple[float, int, int, str]]) -> list[str]:
     """Texts in arrival order; chunked ones (same non-zero id) joined in chunk order."""

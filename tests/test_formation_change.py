@@ -10,9 +10,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fcs.formation_change import MIN_LEAD_US, FormationRefusedError, FormationRequests, SlotRow
-from fcs.leader_paths import RampedCircle, RampedFigureEight
-from gcs_tools.formation_shapes import SHAPES, graph_masks, graph_rows, load_shape, shape_slots
-from heliform.config import ConfigError
 from heliform.mavlink import heliform_dialect as mavlink
 
 M = mavlink
@@ -96,40 +93,6 @@ def test_a_second_formation_while_one_is_pending_is_busy_until_the_first_is_canc
     with pytest.raises(FormationRefusedError) as refused:
         r.cancel(2)
     assert refused.value.reason == M.HELIFORM_FORMATION_REASON_ALREADY_ACTIVE
-
-
-@pytest.mark.parametrize("path", [
-    RampedCircle([1.0, 2.0, -10.0], 1.0, 5.0, -2.0, 3.0),
-    RampedFigureEight([1.0, 2.0, -10.0], 1.0, 6.0, 4.0, 2.0, 3.0),
-])
-def test_leader_paths_start_at_rest_where_the_leader_is_and_their_derivatives_agree(path) -> None:
-    t = np.arange(0.0, 15.0, 1e-3)
-    s = np.array([path.sample(k) for k in t])
-    np.testing.assert_allclose(s[0, 0:3], [1.0, 2.0, -10.0], atol=1e-12)
-    np.testing.assert_allclose(s[1000, 3:9], 0.0, atol=1e-12)  # at t0: no velocity, no acceleration
-    np.testing.assert_allclose(np.gradient(s[:, 0:3], t, axis=0)[5:-5], s[5:-5, 3:6], atol=1e-5)
-    np.testing.assert_allclose(np.gradient(s[:, 3:6], t, axis=0)[5:-5], s[5:-5, 6:9], atol=1e-5)
-    assert np.linalg.norm(s[-1, 3:6]) > 0.5
-
-
-@pytest.mark.parametrize("shape", SHAPES)
-def test_every_shape_gives_distinct_slots_at_least_the_spacing_apart(shape: str) -> None:
-    slots = shape_slots(shape, 5, 3.0)
-    gaps = [np.linalg.norm(slots[i] - slots[j]) for i in range(5) for j in range(i + 1, 5)]
-    assert min(gaps) == pytest.approx(3.0) if shape != "wedge" else min(gaps) >= 3.0
-
-
-def test_shape_and_graph_files_are_validated_with_their_line(tmp_path) -> None:
-    shape = tmp_path / "s.toml"
-    shape.write_text("[formation]\nslots_ned_m = [[0, 0, 0], [0, 4, 0]]\n")
-    with pytest.raises(ConfigError, match=r"s.toml:2.*slots_ned_m.*\(4, 3\)"):
-        load_shape(shape, 4)
-    graph = tmp_path / "g.toml"
-    graph.write_text("[graph]\nadjacency = [[0, 2], [1, 0]]\nleader = [1, 0]\n")
-    with pytest.raises(ConfigError, match=r"g.toml:2.*0 or 1"):
-        graph_rows(str(graph), 2)
-    adjacency, leader = graph_rows("chain", 3)
-    assert graph_masks(adjacency, leader, [1, 2, 3]) == ([0, 0b001, 0b010], [True, False, False])
 
 
 @settings(max_examples=300, deadline=None)

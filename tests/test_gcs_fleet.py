@@ -310,17 +310,27 @@ def test_heli_gcs_says_the_fleet_is_unreachable_and_exits_3(tmp_path: Path) -> N
     assert run.returncode == 3 and "fleet unreachable" in run.stderr
 
 
-def test_leader_path_flies_the_leader_through_every_waypoint_of_a_path_file(fleet, tmp_path) -> None:
+def test_leader_path_uploads_a_mission_and_the_leader_reports_every_waypoint(fleet, tmp_path) -> None:
     gs = fleet["gs"]
+    path = tmp_path / "path.toml"
+    p = [round(float(v), 2) for v in gs.vehicles[100].position_ned_m]
+    path.write_text(f"[path]\nspeed_mps = 2.0\nwaypoints_ned_m = [[{p[0] + 2}, {p[1]}, -10.0]]\n")
+    moving = heli_gcs(fleet, "leader", "path", str(path))  # the leader is still on its circle
+    assert moving.returncode == 1 and "TEMPORARILY_REJECTED: mission start refused: leader moving" in moving.stdout
+    gs.pump(0.5)  # drain what arrived while heli-gcs ran: the leader's position now
+    stop = heli_gcs(fleet, "leader", "goto", "--", *(str(round(float(v), 2)) for v in gs.vehicles[100].position_ned_m))
+    assert stop.returncode == 0, stop.stdout + stop.stderr
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline and np.linalg.norm(gs.vehicles[100].velocity_ned_mps) > 0.01:
+        gs.pump(0.2)
     p = [round(float(v), 2) for v in gs.vehicles[100].position_ned_m]
     points = [[p[0] + 2.0, p[1], -10.0], [p[0] + 2.0, p[1] + 2.0, -10.0]]
-    path = tmp_path / "path.toml"
     path.write_text(f"[path]\nspeed_mps = 2.0\nwaypoints_ned_m = {points}\n")
     run = heli_gcs(fleet, "leader", "path", str(path))
     assert run.returncode == 0, run.stdout + run.stderr
-    assert "waypoint 2/2 reached" in run.stdout
+    assert "waypoint 1/2 reached" in run.stdout and "waypoint 2/2 reached" in run.stdout
     gs.pump(0.3)
-    assert np.linalg.norm(np.subtract(gs.vehicles[100].position_ned_m, points[-1])) < 0.15
+    assert np.linalg.norm(np.subtract(gs.vehicles[100].position_ned_m, points[-1])) < 0.01
     bad = tmp_path / "bad.toml"
     bad.write_text("[path]\nspeed_mps = -1\nwaypoints_ned_m = [[0, 0, -10]]\n")
     run = heli_gcs(fleet, "leader", "path", str(bad))
