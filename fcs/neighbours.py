@@ -508,15 +508,15 @@ class NeighbourLink:
             Also return False as soon as a sender that is still missing has lost its liveliness
             token (a dead neighbour cannot answer; waiting out the timeout would only delay the
             caller's own answer to the world).
-        senders : sequence of int, optional
-            Wait only for these subscribed senders (default: every subscribed one), e.g. the
-            in-neighbours of the graph in force when more senders are subscribed.
 
         Returns
         -------
         bool
             True when all are there; False on timeout (see :meth:`missing`), on a lost sender
             (with ``give_up_on_lost``) or when closed.
+        senders : sequence of int, optional
+            Wait only for these subscribed senders (system ids; the leader's included), e.g.
+            the neighbours a degraded graph still has. Default: every subscribed sender.
         """
         t_us = int(t_us)
         deadline = time.monotonic() + timeout_s
@@ -527,9 +527,9 @@ class NeighbourLink:
             for entry in self._senders.values():
                 for t in [t for t in entry.buffer if t < t_us]:
                     del entry.buffer[t]
-            waited = self._senders if senders is None else {s: self._senders[s] for s in senders}
             while not self._closed:
-                missing = [s for s, entry in waited.items() if t_us not in entry.buffer]
+                missing = [s for s, entry in self._senders.items()
+                           if t_us not in entry.buffer and (senders is None or s in senders)]
                 if not missing:
                     return True
                 if give_up_on_lost and any(s in self._live and not self._live[s].alive for s in missing):

@@ -3,10 +3,13 @@
 Per state from the world (lockstep: simulated time; real time: the wall clock):
 
 1. automatic mode transitions (takeoff complete, landed);
-2. at every outer-loop tick, publish the own state (p, v at this tick, commanded
-   acceleration of the previous outer sample) over Zenoh; in FORMATION then wait, bounded,
-   for the in-neighbours' and the leader's states of the *same* tick (lockstep rule, so a
-   run is reproducible bit for bit);
+2. at every outer-loop tick, share the own state over Zenoh (p, v at this tick, commanded
+   acceleration of the previous outer sample); in FORMATION wait, bounded, for the
+   in-neighbours' and the leader's states of the tick the ``[neighbours] tick`` rule names
+   (docs/neighbours.md section 3), so a lockstep run is reproducible bit for bit:
+   ``same``: this tick's (published before waiting); ``previous``: the previous tick's,
+   predicted over one outer period (published after the answer to the world, so nobody
+   waits on anybody inside a tick);
 3. run :class:`fcs.control.vehicle.FollowerController` unchanged: on the fleet's graph in
    FORMATION, on the vehicle's own reference in TAKEOFF, HOLD and LAND;
 4. answer with the inputs (zeros while disarmed).
@@ -20,6 +23,7 @@ vehicle's formation state.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from typing import ClassVar, TextIO
@@ -29,15 +33,17 @@ import numpy as np
 from fcs.control.attitude import AttitudeController
 from fcs.control.formation import FormationLaw
 from fcs.control.gains import controller_tree
-from fcs.control.graph import CommGraph
+from fcs.control.graph import CommGraph, GraphError, without_lost
 from fcs.control.offsets import FormationSlots, Reshape
+from fcs.control.prediction import predict_shared, velocity_difference
 from fcs.control.vehicle import LEADER_FIELDS, FollowerController
 from fcs.formation_change import FormationChange, FormationRefusedError, FormationRequests, SlotRow, mask_of
+from fcs.loop_timing import LoopTiming
 from fcs.modes import Mode, ModeMachine, RefusedError
 from fcs.neighbours import NeighbourLink
 from fcs.node import DEFAULT_STREAMS_US, MavlinkNode
 from fcs.params import ParamError, ParamStore
-from fcs.plant_link import PlantSample
+from fcs.plant_link import PlantLink, PlantSample
 from heliform.fleet import Fleet
 from heliform.mavlink import heliform_dialect as mavlink
 
@@ -63,16 +69,19 @@ class VehicleService(MavlinkNode):
         initial state is airborne).
     log : file, optional
         Event log.
+    plant : PlantLink, optional
+        The link to the world (default: the fleet's port for this vehicle).
     """
 
     default_streams_us: ClassVar[dict[int, int]] = {
         **DEFAULT_STREAMS_US, MSG.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS: FORMATION_STATUS_US}
 
-    def __init__(self, fleet: Fleet, system_id: int, autostart: str | None = None, log: TextIO | None = None) -> None:
+    def __init__(self, fleet: Fleet, system_id: int, autostart: str | None = None, log: TextIO | None = None,
+                 plant: PlantLink | None = None) -> None:
         scenario = fleet.scenario
         if not 1 <= system_id <= scenario.n:
             raise ValueError(f"--id {system_id}: the fleet has followers 1..{scenario.n}")
-        super().__init__(fleet, system_id, scenario.nominal, log)
+        super().__init__(fleet, system_id, scenario.nominal, log, plant)
         self.index = system_id - 1
         self.nominal = scenario.nominal
         override = scenario.table("controller") if "controller" in scenario.root else None
@@ -85,7 +94,6 @@ class VehicleService(MavlinkNode):
         self.controller = self._new_controller()
         self.neighbour_ids = [int(j) + 1 for j in self.graph.in_neighbours(self.index)]
         self.uses_leader = bool(self.graph.leader[self.index] > 0)
-        self.graph_senders = self._senders_of(self.graph)
         self.formations = FormationRequests(scenario.n, fleet.leader_system_id)
         self.link = NeighbourLink(system_id, fleet)
         # every follower hears the leader (for its formation error), but waits only for the graph's senders
@@ -96,7 +104,19 @@ class VehicleService(MavlinkNode):
         self.heading_hold = 0.0
         self.setpoint: np.ndarray | None = None
         self.neighbour_waits_failed = 0
+        self.outer_us = self.params.config.rates.periods_us()[1]
+        self.previous_rule = self.params.config.neighbour_tick == "previous"
+        self._shared = np.zeros(9)  # own state for the neighbours: p, v, commanded acceleration
+        self._unpublished: int | None = None  # tick whose sample after_answer publishes
+        self._heard: tuple[int, np.ndarray] | None = None  # (tick, neighbour rows) last waited for
+        self._accel = np.zeros((len(self.neighbour_ids), 3))
+        self._lost: tuple[frozenset[int], bool] = (frozenset(), False)  # followers (0-based), leader
+        self._loss_hold = False  # holding because the graph lost its spanning tree
         self.timing = {"neighbour_wait_s": 0.0, "neighbour_waits": 0}
+        inner_us, outer_us, _ = self.params.config.rates.periods_us()
+        self.loop_timing = {"inner": LoopTiming("inner", inner_us * 1e-6, inner_us * 1e-6),
+                            "outer": LoopTiming("outer", outer_us * 1e-6, outer_us * 1e-6)}
+        self._due_loops: tuple[float, bool, bool] | None = None  # (started, inner, outer) of this state
         if autostart == "formation":
             self.modes.force_formation()
             self.log("autostart: armed, in FORMATION")
@@ -119,6 +139,7 @@ class VehicleService(MavlinkNode):
 
     # -- per sample ------------------------------------------------------------------------
     def on_sample(self, sample: PlantSample) -> tuple[np.ndarray, bool]:
+        started = time.perf_counter()
         t_us, x = sample.t_us, sample.x
         self.x = x
         if self.formations.pending is not None:
@@ -129,25 +150,31 @@ class VehicleService(MavlinkNode):
             self.statustext(message)
         controller = self.controller
         outer_due = controller.outer_due(t_us)
+        self._due_loops = (started, t_us % controller.inner_us == 0, outer_due)
+        # the sample of an outer tick waited for: this one, or (previous rule) the one before
+        wait_us = t_us - self.outer_us if self.previous_rule and t_us >= self.outer_us else t_us
         if outer_due:
-            shared = np.concatenate([x[0:6], controller.a_cmd])
-            self.link.publish(t_us, shared, self._status_bits())
+            self._share(t_us, x, now=wait_us == t_us)
+            if self.modes.mode == Mode.FORMATION or self._loss_hold:
+                self._follow_losses(t, x)
         mode = self.modes.mode
         if mode == Mode.FORMATION:
             controller.solo = False
             neighbours = leader = None
             if outer_due:
-                timeout = self.params.service("neighbour_timeout_s")
-                waited = time.perf_counter()
-                arrived = self.link.wait_for(t_us, timeout, give_up_on_lost=True, senders=self.graph_senders)
-                self.timing["neighbour_wait_s"] += time.perf_counter() - waited
-                self.timing["neighbour_waits"] += 1
-                if arrived:
+                arrived = self._wait_neighbours(wait_us)
+                if not arrived and self._follow_losses(t, x):  # one died while we waited
+                    arrived = self.modes.mode == Mode.FORMATION and self._wait_neighbours(wait_us)
+                if self.modes.mode != Mode.FORMATION:
+                    pass  # the losses made it hold
+                elif arrived:
                     neighbours = self.link.neighbour_array(self.neighbour_ids)
                     leader = self.link.leader_array() if self.uses_leader else np.zeros(LEADER_FIELDS)
+                    if wait_us != t_us:
+                        self._predict(wait_us, neighbours, leader)
                 else:
                     self.neighbour_waits_failed += 1
-                    missing = ", ".join(str(m) for m in self.link.missing() if m in self.graph_senders)
+                    missing = ", ".join(str(m) for m in self.link.missing() if m in self._waited_ids())
                     self._hold_here(t, x, f"neighbour states missing at t={t:.3f} s ({missing}): holding")
             if self.modes.mode == Mode.FORMATION:
                 self.u = controller.step(t_us, x, neighbours, leader)
@@ -160,6 +187,90 @@ class VehicleService(MavlinkNode):
             return self.u, True
         self.u = np.zeros(4)
         return self.u, self.modes.armed
+
+    # -- neighbour loss (docs/neighbours.md section 4) -------------------------------------------
+    def _waited_ids(self) -> list[int]:
+        return [*self.neighbour_ids, *([self.fleet.leader_system_id] if self.uses_leader else [])]
+
+    def _wait_neighbours(self, wait_us: int) -> bool:
+        waited = time.perf_counter()
+        arrived = self.link.wait_for(wait_us, self.params.service("neighbour_timeout_s"), give_up_on_lost=True,
+                                     senders=self._waited_ids())
+        self.timing["neighbour_wait_s"] += time.perf_counter() - waited
+        self.timing["neighbour_waits"] += 1
+        return arrived
+
+    def _follow_losses(self, t: float, x: np.ndarray) -> bool:
+        """Fly the graph the live fleet still has; return True if the neighbour set changed.
+
+        A follower whose liveliness token is gone is lost: its out-edges are dropped and the
+        degree terms recomputed (``fcs.control.graph.without_lost``) when every survivor is
+        still reachable from the leader; otherwise, or when the leader is lost, the vehicle
+        holds where it is. A lost follower that comes back is taken back, and a vehicle that
+        held only because of a loss returns to FORMATION once the graph is whole again.
+        """
+        lost = frozenset(i - 1 for i in self.fleet.system_ids if i != self.system_id and not self.link.alive(i))
+        leader_lost = not self.link.alive(self.fleet.leader_system_id)
+        if (lost, leader_lost) == self._lost:
+            return False
+        self._lost = (lost, leader_lost)
+        names = ", ".join(str(j + 1) for j in sorted(lost))
+        try:
+            if leader_lost:
+                raise GraphError("the leader is lost")
+            graph = without_lost(self.graph, set(lost)) if lost else self.graph
+        except GraphError as exc:
+            if self.modes.mode == Mode.FORMATION:
+                self._loss_hold = True
+                self._hold_here(t, x, f"{exc}: holding")
+            return True
+        self.controller.set_graph(graph)
+        self.neighbour_ids = [int(j) + 1 for j in graph.in_neighbours(self.index)]
+        self.uses_leader = bool(graph.leader[self.index] > 0)
+        self._accel = np.zeros((len(self.neighbour_ids), 3))
+        self._heard = None
+        if lost:
+            self.statustext(f"follower(s) {names} lost: flying the remaining graph, neighbours {self.neighbour_ids}",
+                            MSG.MAV_SEVERITY_WARNING)
+        else:
+            self.statustext("every follower is back: flying the full graph")
+        if self._loss_hold and self.modes.mode == Mode.HOLD:
+            self._loss_hold = False
+            self.modes.formation()
+            self.statustext("formation resumed")
+        return True
+
+    def _predict(self, heard_us: int, neighbours: np.ndarray, leader: np.ndarray) -> None:
+        """The previous rule: carry the states of tick ``heard_us`` to the next tick, in place."""
+        dt = self.outer_us * 1e-6
+        before = self._heard[1][:, 3:6] if self._heard and self._heard[0] == heard_us - self.outer_us else None
+        self._heard = (heard_us, neighbours.copy())
+        velocity_difference(neighbours[:, 3:6], before, dt, self._accel)
+        predict_shared(neighbours, dt, self._accel, neighbours)
+        predict_shared(leader, dt, leader[6:9], leader)
+
+    def _share(self, t_us: int, x: np.ndarray, now: bool) -> None:
+        """Form this outer tick's sample; publish it now, or after the answer to the world."""
+        shared = self._shared
+        shared[0:6] = x[0:6]
+        shared[6:9] = self.controller.a_cmd
+        if now:
+            self.link.publish(t_us, shared, self._status_bits())
+        else:
+            self._unpublished = t_us
+
+    def after_answer(self) -> None:
+        if self._due_loops is not None:
+            started, inner, outer = self._due_loops
+            spent = time.perf_counter() - started  # state in -> answer out
+            if inner:
+                self.loop_timing["inner"].tick(started, spent)
+            if outer:
+                self.loop_timing["outer"].tick(started, spent)
+            self._due_loops = None
+        if self._unpublished is not None:
+            t_us, self._unpublished = self._unpublished, None
+            self.link.publish(t_us, self._shared, self._status_bits())
 
     def _status_bits(self) -> int:
         bits = STATUS_ARMED if self.modes.armed else 0
@@ -177,6 +288,7 @@ class VehicleService(MavlinkNode):
 
     # -- commands --------------------------------------------------------------------------
     def on_command(self, command: int, params: list[float], msg) -> tuple[int, str]:
+        self._loss_hold = False  # the pilot decides from here on
         t = self.clock_us * 1e-6
         altitude = -float(self.x[2])
         try:
@@ -280,13 +392,6 @@ class VehicleService(MavlinkNode):
         self.gcs.send(value, to=address)
 
     # -- formation changes (heliform dialect) ----------------------------------------------
-    def _senders_of(self, graph: CommGraph) -> list[int]:
-        """System ids this follower waits for on ``graph``: its in-neighbours, and the leader if linked."""
-        senders = [int(j) + 1 for j in graph.in_neighbours(self.index)]
-        if graph.leader[self.index] > 0:
-            senders.append(self.fleet.leader_system_id)
-        return senders
-
     def _transition_end_us(self) -> int:
         """When the reshape of the slots in force ends (0 if none), us of link time."""
         if not self.slots.reshapes:
@@ -311,7 +416,7 @@ class VehicleService(MavlinkNode):
                 self._formation_ack(msg, address, op, refusal)
                 return
             # subscribe to new in-neighbours now, so their states flow before the activation time
-            self.link.subscribe([s for s in self._senders_of(change.graph) if s != self.fleet.leader_system_id])
+            self.link.subscribe([int(j) + 1 for j in change.graph.in_neighbours(self.index)])
             self._formation_ack(msg, address, op, None, change)
             if change is formations.pending:
                 self.log(f"formation {change.formation_id} pending, in force at {change.activation_us / 1e6:.3f} s")
@@ -352,7 +457,9 @@ class VehicleService(MavlinkNode):
         self.controller.set_graph(self.graph)
         self.neighbour_ids = [int(j) + 1 for j in self.graph.in_neighbours(self.index)]
         self.uses_leader = bool(self.graph.leader[self.index] > 0)
-        self.graph_senders = self._senders_of(self.graph)
+        self._accel = np.zeros((len(self.neighbour_ids), 3))
+        self._heard = None
+        self._lost = (frozenset(), False)  # lost followers are taken out of the new graph at the next outer tick
         self.statustext(f"formation {change.formation_id} in force at t={t:.3f} s, reshaping over "
                         f"{change.transition_s:g} s")
 
@@ -373,7 +480,7 @@ class VehicleService(MavlinkNode):
             if abs(ahead_s) <= 1.0:
                 flags |= MSG.HELIFORM_FORMATION_FLAGS_LEADER_HEARD
         age_max_us = 0
-        for sender in self.graph_senders:
+        for sender in self._waited_ids():
             last = self.link.latest(sender)
             age_max_us = max(age_max_us, 2**62 if last is None else t_us - last.sample.t_us)
         if age_max_us <= self.controller.outer_us:
@@ -422,6 +529,8 @@ class VehicleService(MavlinkNode):
             return MSG.MAVLink_local_position_ned_message(time_boot_ms, *x[0:6])
         if msg_id == MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             return self.global_position(time_boot_ms, x[0:3], x[3:6], x[8])
+        if msg_id == MSG.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
+            return self._timing_values(time_boot_ms)
         if msg_id == MSG.MAVLINK_MSG_ID_SYS_STATUS:
             errors = self.plant.counters.malformed + self.gcs.counters.malformed
             sensors = MSG.MAV_SYS_STATUS_SENSOR_3D_GYRO | MSG.MAV_SYS_STATUS_SENSOR_GPS
@@ -431,6 +540,17 @@ class VehicleService(MavlinkNode):
                 min(self.overruns, 65535), min(self.neighbour_waits_failed, 65535),
                 min(self.link.counters().rejected_total, 65535), min(self.errors["commands_refused"], 65535))
         return None
+
+    def _timing_values(self, time_boot_ms: int) -> list:
+        """NAMED_VALUE_FLOAT: loop jitter p99 (us, wall) and overruns per loop, skipped states."""
+        values = []
+        for key, timing in self.loop_timing.items():
+            summary = timing.summary()
+            jitter = summary["jitter_p99_us"]
+            values.append((f"{key.upper()[:3]}_JIT99", math.nan if jitter is None else jitter))
+            values.append((f"{key.upper()[:3]}_OVRN", float(summary["overruns"])))
+        values.append(("SKIPPED", float(self.skipped_states)))
+        return [MSG.MAVLink_named_value_float_message(time_boot_ms, name.encode(), value) for name, value in values]
 
     def warm_up(self) -> None:
         """Compile (or load from the cache) every kernel of the controller before joining the lockstep.
@@ -453,6 +573,9 @@ class VehicleService(MavlinkNode):
             mean_us = 1e6 * self.timing["neighbour_wait_s"] / waits
             self.log(f"timing: {self.samples} states, control {self.compute_s:.3f} s, "
                      f"{waits} neighbour waits averaging {mean_us:.0f} us")
+        loops = {key: timing.summary() for key, timing in self.loop_timing.items()}
+        self.log("loop timing: " + json.dumps({"clock": self.fleet.clock, "skipped_states": self.skipped_states,
+                                              "loops": loops}))
         try:
             self.link.close()
         finally:
