@@ -49,8 +49,15 @@ def _parser() -> argparse.ArgumentParser:
     up.add_argument("--realtime", action="store_true", help="paced by the wall clock, never waiting")
     up.add_argument("--seed", type=int)
     up.add_argument("--port-offset", type=int, default=0, help="shift every standard port by this much")
-    for name in ("demo", "compose"):
-        sub.add_parser(name, help="(not built yet: issue 7)")
+    compose = sub.add_parser("compose", help="write a docker compose file for a fleet (docs/deploy.md)")
+    compose.add_argument("--vehicles", type=int, required=True, help="number of followers, 1..64")
+    compose.add_argument("--realtime", action="store_true", help="paced by the wall clock instead of lockstep at 1x")
+    compose.add_argument("--out", type=Path, default=Path("compose.yaml"),
+                         help="compose file to write (default compose.yaml); its fleet/ folder goes beside it")
+    compose.add_argument("--build-context", default="auto",
+                         help="the repository relative to the compose file, for build: (default: found when run "
+                              "from a checkout; 'none': image only)")
+    sub.add_parser("demo", help="(not built yet: issue 7)")
     return parser
 
 
@@ -136,6 +143,19 @@ def _up(args: argparse.Namespace) -> int:
     return 0 if report["ended_by"] == "duration" else 1
 
 
+def _compose(args: argparse.Namespace) -> int:
+    from gcs_tools.compose import MAX_VEHICLES, write_compose
+
+    if not 1 <= args.vehicles <= MAX_VEHICLES:
+        print(f"heli-fleet compose: --vehicles {args.vehicles}: must be 1..{MAX_VEHICLES}", file=sys.stderr)
+        return 2
+    context = None if args.build_context == "none" else args.build_context
+    written = write_compose(args.out, args.vehicles, args.realtime, context)
+    print(f"wrote {', '.join(str(p) for p in written)}")
+    print(f"  docker build -f docker/Dockerfile -t heliform . && docker compose -f {args.out} up")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``heli-fleet``."""
     args = _parser().parse_args(argv)
@@ -144,6 +164,8 @@ def main(argv: list[str] | None = None) -> int:
             return _sim(args)
         if args.command == "up":
             return _up(args)
+        if args.command == "compose":
+            return _compose(args)
     except ConfigError as exc:
         print(f"heli-fleet: {exc}", file=sys.stderr)
         return 2

@@ -11,7 +11,8 @@ uncertainty, controller gains) and says how the processes are wired::
     seed = 1                      # disturbance seed (default: the scenario's)
 
     [world]                       # heli-sitl serve
-    host = "127.0.0.1"            # address the world listens on
+    host = "127.0.0.1"            # where the flight controllers reach the world (address or host name)
+    listen_host = "127.0.0.1"     # address the world binds (default: host); "0.0.0.0" in a container
     transport = "tcp"             # "tcp" or "udp"
     base_port = 4560              # vehicle with system id S listens at base_port + S - 1 (PX4: 4560 + i)
     step_timeout_s = 2.0          # lockstep: wall seconds to wait for a vehicle's answer
@@ -73,6 +74,9 @@ class Fleet:
         What the fleet flies.
     n : int
         Number of followers (system ids 1..n).
+    world_host, world_listen_host : str
+        Where the controllers reach the world, and what the world binds (the same on one
+        machine; a service name and ``0.0.0.0`` in a container deployment).
     """
 
     source: str
@@ -82,6 +86,7 @@ class Fleet:
     speed: float
     seed: int
     world_host: str
+    world_listen_host: str
     transport: str
     base_port: int
     step_timeout_s: float
@@ -127,6 +132,13 @@ def _strings(t: Table, key: str, default: list[str]) -> tuple[str, ...]:
     return tuple(value)
 
 
+def _host(t: Table, key: str, default: str) -> str:
+    value = t.string(key, default=default)
+    if not value or any(c.isspace() for c in value):
+        raise t.error(key, f"= {value!r}: must be a host name or address")
+    return value
+
+
 def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
     """Validate a fleet file; relative paths resolve against ``base_dir``."""
     base = base_dir or Path(root.source).resolve().parent
@@ -145,8 +157,8 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
             raise f.error("scenario", exc.message) from None
         raise
     w = root.table("world", required=False)
-    w.reject_unknown({"host", "transport", "base_port", "step_timeout_s", "on_timeout", "exchange", "hil_sensor_hz",
-                      "hil_gps_hz", "hil_state_hz"})
+    w.reject_unknown({"host", "listen_host", "transport", "base_port", "step_timeout_s", "on_timeout", "exchange",
+                      "hil_sensor_hz", "hil_gps_hz", "hil_state_hz"})
     z = root.table("zenoh", required=False)
     z.reject_unknown({"connect", "router_listen"})
     g = root.table("gcs", required=False)
@@ -161,6 +173,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
         addresses = tuple(parse_udp_endpoint(e) for e in endpoints)
     except ValueError as exc:
         raise g.error("endpoints", str(exc)) from None
+    world_host = _host(w, "host", "127.0.0.1")
     if leader_id <= scenario.n:
         raise ld.error("system_id", f"= {leader_id}: collides with a follower id (1..{scenario.n})")
     return Fleet(
@@ -170,7 +183,8 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
         clock=f.string("clock", default="lockstep", choices=("lockstep", "realtime")),
         speed=f.number("speed", 0.0, ge=0.0),
         seed=f.integer("seed", default=scenario.seed, ge=0),
-        world_host=w.string("host", default="127.0.0.1"),
+        world_host=world_host,
+        world_listen_host=_host(w, "listen_host", world_host),
         transport=w.string("transport", default="tcp", choices=("tcp", "udp")),
         base_port=w.integer("base_port", default=4560, ge=1024, le=65000),
         step_timeout_s=w.number("step_timeout_s", 2.0, gt=0.0),

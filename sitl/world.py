@@ -260,7 +260,7 @@ class World:
         self.participants: list[Participant] = []
         ids = [(i, "follower", i - 1) for i in fleet.system_ids] + [(fleet.leader_system_id, "leader", None)]
         for sid, role, row in ids:
-            link = HilLink(sid, fleet.world_host, fleet.plant_port(sid), fleet.transport, home=self.home, g=g,
+            link = HilLink(sid, fleet.world_listen_host, fleet.plant_port(sid), fleet.transport, home=self.home, g=g,
                            name=_label(role, sid), on_change=self._sockets_changed, on_up=self._link_up,
                            log=self.log)
             self.participants.append(Participant(sid, role, row, link))
@@ -303,7 +303,7 @@ class World:
                 try:
                     p.link.open()
                 except OSError as exc:
-                    where = f"{self.fleet.transport} {self.fleet.world_host}:{p.link.port}"
+                    where = f"{self.fleet.transport} {self.fleet.world_listen_host}:{p.link.port}"
                     raise OSError(exc.errno, f"{p.label}: cannot listen on {where}: {exc.strerror or exc}") from None
             self._wake_r, self._wake_w = socket.socketpair()
             self._wake_r.setblocking(False)
@@ -317,7 +317,7 @@ class World:
         self._sockets_changed()
         kind = self.fleet.transport
         ports = ", ".join(f"{p.label} {p.link.port}" for p in self.participants)
-        self.log(f"world listening ({kind} {self.fleet.world_host}): {ports}")
+        self.log(f"world listening ({kind} {self.fleet.world_listen_host}): {ports}")
 
     def close(self) -> None:
         """Close every socket (idempotent)."""
@@ -505,7 +505,7 @@ class World:
                 self.log(self.reason)
                 return False
             if now >= next_note:
-                self.log(f"waiting for {_names(missing)} ({fleet.transport} {fleet.world_host}, "
+                self.log(f"waiting for {_names(missing)} ({fleet.transport} {fleet.world_listen_host}, "
                          f"{_ports(missing)}; {deadline - now:.0f} s left)")
                 next_note = now + 5.0
             self._poll(min(deadline, next_note) - now)
