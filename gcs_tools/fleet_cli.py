@@ -102,6 +102,7 @@ def _sim(args: argparse.Namespace) -> int:
 def _up(args: argparse.Namespace) -> int:
     from gcs_tools.fleet_up import prepare_fleet_file, run_fleet
     from gcs_tools.progress import ProgressBar
+    from gcs_tools.run_record import recorder_endpoint
     from heliform.fleet import load_fleet
 
     out: Path = args.out
@@ -113,8 +114,8 @@ def _up(args: argparse.Namespace) -> int:
         speed = 1.0 if args.speed == "max" else _positive(args.speed)
         fleet_path = prepare_fleet_file(out, str(scenario_path.resolve()), "realtime" if args.realtime else "lockstep",
                                         speed, args.seed, args.port_offset)
-        report = run_idle(fleet_path, out, args.duration)
-        print(f"fleet stopped ({report['ended_by']}); report: {out / 'report.json'}")
+        report = run_idle(fleet_path, out, args.duration, recorder_endpoint(args.port_offset))
+        print(f"fleet stopped ({report['ended_by']}); report: {out / 'report.html'}")
         return 0 if not report["ended_by"].startswith("process failed") else 1
     if args.fleet is not None:
         fleet_path = args.fleet
@@ -132,14 +133,19 @@ def _up(args: argparse.Namespace) -> int:
         return 2
     duration = args.duration or fleet.scenario.duration_s
     bar = ProgressBar(f"{fleet.scenario.name}/{fleet.clock}", duration)
-    report = run_fleet(fleet_path, out, duration, progress=bar)
+    telemetry, skipped = recorder_endpoint(args.port_offset), None
+    if telemetry not in fleet.gcs_endpoints:
+        telemetry, skipped = None, f"not recorded: the fleet file's [gcs] endpoints do not list {telemetry}"
+    report = run_fleet(fleet_path, out, duration, progress=bar, telemetry=telemetry, telemetry_skipped=skipped)
     m = report.get("metrics", {})
     print(f"{report['scenario']} / {report['mode']}: {report['vehicles']} followers, ended by {report['ended_by']}, "
           f"real-time factor {report.get('real_time_factor')}")
     if m:
         print(f"  max formation error after 15 s: {m.get('formation_error_max_after_15s_m')}, "
               f"time to 0.1 m: {m.get('time_to_0p1m_s')}")
-    print(f"  report: {out / 'report.json'}")
+    print(f"  report: {out / 'report.html'} (and report.json, tlogs/, logs/)")
+    if report["ended_by"].startswith("interrupted"):
+        return 130
     return 0 if report["ended_by"] == "duration" else 1
 
 

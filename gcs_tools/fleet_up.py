@@ -20,7 +20,6 @@ from fcs.control.graph import CommGraph
 from fcs.control.trajectory import trajectory_from_table
 from gcs_tools.inprocess import Recording, build_slots, controller_config
 from gcs_tools.launcher import FleetProcesses, ProcessRecord, write_fleet_file
-from gcs_tools.metrics import compute_metrics
 from heliform.atomic import write_json_atomic
 from heliform.fleet import Fleet, load_fleet
 
@@ -72,50 +71,75 @@ def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_arg
     return world
 
 
-def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, timeout_s: float | None = None) -> dict:
-    """Fly the fleet file's scenario with real processes; write and return ``report.json``."""
+def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, timeout_s: float | None = None,
+              telemetry: str | None = None, telemetry_skipped: str | None = None) -> dict:
+    """Fly the fleet file's scenario with real processes; write the run record (``report.json``,
+    ``report.html``, time series, figures, config copies, telemetry logs) and return the report.
+
+    Parameters
+    ----------
+    telemetry : str, optional
+        ``udp:HOST:PORT`` of the telemetry recorder (one of the fleet file's ``[gcs] endpoints``);
+        None records no ``.tlog`` (``telemetry_skipped`` says why in the report).
+
+    SIGINT or SIGTERM stop the run: the world first (it writes its record and summary), then
+    everything else; the report says ``ended_by = "interrupted by SIGINT"``. A process that
+    ends on its own is an event in the report, with its exit status.
+    """
+    from gcs_tools.run_record import StopSignals, copy_config, finish_record, start_recorder, telemetry_table
+    from gcs_tools.run_record import watch_processes as watch
+
     fleet = load_fleet(fleet_path)
     out.mkdir(parents=True, exist_ok=True)
     record_path, summary_path = out / "world_record.npz", out / "world_summary.json"
     start = time.monotonic()
     deadline = start + (timeout_s if timeout_s is not None else 600.0 + 60.0 * duration_s)
-    with FleetProcesses(out) as procs:
-        world_args = ["--duration", str(duration_s), "--start", "scenario", "--record", str(record_path),
-                      "--summary", str(summary_path)]
-        world = start_fleet(procs, fleet, fleet_path, world_args, ["--autostart", "formation"])
-        ended_by = "duration"
-        while world.process.poll() is None:
-            if time.monotonic() > deadline:
-                ended_by = "launcher timeout"
-                break
-            if progress is not None:
-                progress(min(1.0, _sim_time(world.log_path) / duration_s))
-            time.sleep(0.2)
-        wall = time.monotonic() - start
-        world_code = world.process.poll()
+    events: list[dict] = []
+    seen: set[str] = set()
+    with StopSignals() as stop:
+        config = copy_config(fleet, fleet_path, out)
+        with FleetProcesses(out) as procs:
+            start_recorder(procs, fleet_path, out, telemetry)
+            world_args = ["--duration", str(duration_s), "--start", "scenario", "--record", str(record_path),
+                          "--summary", str(summary_path)]
+            world = start_fleet(procs, fleet, fleet_path, world_args, ["--autostart", "formation"])
+            ended_by = "duration"
+            while world.process.poll() is None:
+                if stop.name is not None:
+                    ended_by = f"interrupted by {stop.name}"
+                    break
+                if time.monotonic() > deadline:
+                    ended_by = "launcher timeout"
+                    break
+                watch(procs, start, seen, events)
+                if progress is not None:
+                    progress(min(1.0, _sim_time(world.log_path) / duration_s))
+                time.sleep(0.2)
+            wall = time.monotonic() - start
+            watch(procs, start, seen, events)
+            world_code = world.process.poll()
+            procs.stop(world)  # first, so that it writes its record and summary before its clients go
+            procs.stop_all()
+            processes = [r.status() for r in procs.records]
+        summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
         if world_code not in (None, 0):
-            ended_by = f"world exited with status {world_code}"
-        procs.stop_all()
-        processes = [r.status() for r in procs.records]
-    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
-    report = {
-        "scenario": fleet.scenario.name,
-        "controller": "fmnndo",
-        "mode": fleet.clock,
-        "vehicles": fleet.n,
-        "duration_s": summary.get("sim_time_s", duration_s),
-        "wall_s": summary.get("wall_s", wall),
-        "real_time_factor": summary.get("real_time_factor"),
-        "ended_by": ended_by,
-        "processes": processes,
-        "world": summary,
-    }
-    if record_path.exists():
-        rec = recording_from_world(fleet, record_path)
-        if len(rec.t) > 1:
-            report["metrics"] = compute_metrics(rec, observers=False)
-    write_json_atomic(out / "report.json", report)
-    return report
+            ended_by = f"world failed: {summary.get('reason') or f'exit status {world_code}'}"
+        report = {
+            "scenario": fleet.scenario.name,
+            "controller": "fmnndo",
+            "mode": fleet.clock,
+            "vehicles": fleet.n,
+            "duration_s": summary.get("sim_time_s", duration_s),
+            "wall_s": summary.get("wall_s", wall),
+            "real_time_factor": summary.get("real_time_factor"),
+            "ended_by": ended_by,
+            "events": events,
+            "processes": processes,
+            "config": config,
+            "telemetry": telemetry_table(out, telemetry, telemetry_skipped),
+            "world": summary,
+        }
+        return finish_record(out, fleet, report, record_path, f"{fleet.scenario.name} / {fleet.clock} (SITL)")
 
 
 def _sim_time(log_path: Path) -> float:
@@ -135,10 +159,14 @@ def _sim_time(log_path: Path) -> float:
 
 def prepare_fleet_file(out: Path, scenario: str, clock: str, speed: float, seed: int | None = None,
                        port_offset: int = 0) -> Path:
-    """A fleet file in ``out`` for one machine, standard ports shifted by ``port_offset``."""
+    """A fleet file in ``out`` for one machine, standard ports shifted by ``port_offset``; every node
+    also streams to the telemetry recorder (:func:`gcs_tools.run_record.recorder_endpoint`)."""
+    from gcs_tools.run_record import recorder_endpoint
+
     return write_fleet_file(out / "fleet.toml", scenario, clock=clock, speed=speed, seed=seed,
                             base_port=4560 + port_offset, zenoh_port=7447 + port_offset,
-                            gcs_port=14550 + port_offset, api_base_port=14540 + port_offset)
+                            gcs_port=14550 + port_offset, api_base_port=14540 + port_offset,
+                            extra_gcs_endpoints=(recorder_endpoint(port_offset),))
 
 
 def idle_scenario(path: Path, n: int) -> Path:
@@ -182,42 +210,46 @@ type = "slots"
     return path
 
 
-def run_idle(fleet_path: Path, out: Path, duration_s: float | None) -> dict:
+def run_idle(fleet_path: Path, out: Path, duration_s: float | None, telemetry: str | None = None) -> dict:
     """Start the fleet on the ground, disarmed, and keep it up until SIGINT/SIGTERM or ``duration_s``
-    of wall time; then stop every process and write ``report.json`` with their exit statuses."""
-    import signal as signals
+    of wall time; then stop every process and write the run record (``report.json`` with their
+    exit statuses, ``report.html``, config copies, telemetry logs from the recorder at ``telemetry``)."""
+    from gcs_tools.html_report import write_html
+    from gcs_tools.run_record import StopSignals, copy_config, start_recorder, telemetry_table
+    from gcs_tools.run_record import watch_processes as watch
 
     fleet = load_fleet(fleet_path)
-    stop = {"asked": False}
-
-    def ask_stop(signum, frame) -> None:
-        stop["asked"] = True
-
-    previous = {sig: signals.signal(sig, ask_stop) for sig in (signals.SIGINT, signals.SIGTERM)}
     start = time.monotonic()
     ended_by = "duration"
-    try:
+    events: list[dict] = []
+    seen: set[str] = set()
+    with StopSignals() as stop:
+        out.mkdir(parents=True, exist_ok=True)
+        config = copy_config(fleet, fleet_path, out)
         with FleetProcesses(out) as procs:
+            start_recorder(procs, fleet_path, out, telemetry)
             world_args = ["--start", "ground", "--summary", str(out / "world_summary.json")]
             world = start_fleet(procs, fleet, fleet_path, world_args, [])
             procs.wait_for_line(world, "participants up", 120.0)
             print(f"fleet up: {fleet.n} followers on the ground, disarmed; GCS on {', '.join(fleet.gcs_endpoints)}; "
                   "Ctrl-C to stop", flush=True)
-            while not stop["asked"]:
+            while stop.name is None:
                 if duration_s is not None and time.monotonic() - start >= duration_s:
                     break
+                watch(procs, start, seen, events)
                 if procs.failed():
                     ended_by = "process failed: " + ", ".join(r.name for r in procs.failed())
                     break
                 time.sleep(0.2)
             else:
                 ended_by = "stopped by signal"
+            procs.stop(world)
             procs.stop_all()
             processes = [r.status() for r in procs.records]
-    finally:
-        for sig, handler in previous.items():
-            signals.signal(sig, handler)
-    report = {"scenario": fleet.scenario.name, "mode": f"{fleet.clock} (idle)", "vehicles": fleet.n,
-              "wall_s": time.monotonic() - start, "ended_by": ended_by, "processes": processes}
-    write_json_atomic(out / "report.json", report)
+        report = {"scenario": fleet.scenario.name, "mode": f"{fleet.clock} (idle)", "vehicles": fleet.n,
+                  "wall_s": time.monotonic() - start, "ended_by": ended_by, "signal": stop.name, "events": events,
+                  "processes": processes, "config": config, "telemetry": telemetry_table(out, telemetry),
+                  "metrics_skipped": "an idle fleet records no states (fly it from a ground station; see tlogs/)"}
+        write_json_atomic(out / "report.json", report)
+        write_html(report, out)
     return report

@@ -52,7 +52,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from heliform.fleet import parse_udp_endpoint
 
-__all__ = ["Hub", "HubSystems", "main", "split_frames", "tlog_name"]
+__all__ = ["Hub", "HubSystems", "main", "split_frames", "tlog_frames", "tlog_name"]
 
 WORLD_SYSTEM_ID = 250
 CLIENT_TIMEOUT_S = 10.0
@@ -79,6 +79,20 @@ def split_frames(data: bytes) -> Iterator[tuple[int, bytes]]:
             return
         yield system, data[i:i + length]
         i += length
+
+
+def tlog_frames(path: str | Path) -> int:
+    """Number of complete (timestamp, frame) entries of a ``.tlog`` (a torn last entry is not counted)."""
+    data = Path(path).read_bytes()
+    count, i = 0, 0
+    while i + _STAMP.size < len(data):
+        frames = split_frames(data[i + _STAMP.size:i + _STAMP.size + 280])
+        first = next(frames, None)
+        if first is None or not data.startswith(first[1], i + _STAMP.size):
+            break
+        count += 1
+        i += _STAMP.size + len(first[1])
+    return count
 
 
 @dataclass(frozen=True)

@@ -71,11 +71,12 @@ def plot_run(npz_path: Path, out_dir: Path, title: str) -> list[Path]:
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     for k in range(3):
         axes[k].plot(t, d["euler"][:, 0, k], label="attitude (follower 1)")
-        axes[k].plot(t, d["theta_d"][:, 0, k], "--", label="command")
+        if "theta_d" in d:  # a SITL record has the states, not the controllers' commands
+            axes[k].plot(t, d["theta_d"][:, 0, k], "--", label="command")
         axes[k].set_ylabel(f"{ANGLES[k]} (rad)")
     axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("t (s)")
-    save(fig, "attitude_tracking")
+    save(fig, "attitude_tracking" if "theta_d" in d else "attitude")
 
     fig, axes = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
     for j, label in enumerate(("T_M (N)", "T_T (N)", "a (rad)", "b (rad)")):

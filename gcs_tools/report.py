@@ -49,7 +49,8 @@ def write_timeseries(path: Path, rec: Recording, observers: bool) -> None:
     [T_M, T_T, a, b], ``leader`` (K, 9), ``delta`` (K, N, 3), ``formation_error`` (K, N),
     ``theta_d`` (K, N, 3); at the inner samples ``t_inner``, ``theta_ref``; observers:
     ``outer_d_hat``/``outer_d_true`` (K, N, 3), ``inner_d_hat``/``inner_d_true`` (Ki, N, 3),
-    ``outer_w_norm``, ``outer_rho``, ``inner_w_norm``, ``inner_rho`` (K, N).
+    ``outer_w_norm``, ``outer_rho``, ``inner_w_norm``, ``inner_rho`` (K, N). Arrays the recording
+    does not have (a SITL run records no commands: ``theta_d``, ``theta_ref``) are left out.
     """
     k = rec.outer_k
     data = {
@@ -78,4 +79,4 @@ def write_timeseries(path: Path, rec: Recording, observers: bool) -> None:
             inner_rho=rec.inner_rho,
         )
     path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(path, **data)
+    np.savez_compressed(path, **{k: v for k, v in data.items() if v is not None})

@@ -52,7 +52,7 @@ def test_lockstep_fleet_flies_the_paper_scenario_within_2x_of_the_in_process_run
     assert 0.5 <= ratio <= 2.0, f"SITL {sitl:.3g} m vs in-process {inprocess['formation_error_max_after_15s_m']:.3g} m"
     assert report["metrics"]["time_to_0p1m_s"] == pytest.approx(inprocess["time_to_0p1m_s"], abs=0.05)
     statuses = {p["name"]: p for p in report["processes"]}
-    assert set(statuses) == {"router", "world", "leader", "fcs1", "fcs2", "fcs3", "fcs4"}
+    assert set(statuses) == {"tlog", "router", "world", "leader", "fcs1", "fcs2", "fcs3", "fcs4"}
     assert statuses["world"]["exit_code"] == 0
 
 
@@ -122,7 +122,7 @@ def test_an_idle_fleet_stays_on_the_ground_disarmed_for_a_ground_station_and_shu
             process.kill()
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["ended_by"] == "stopped by signal"
-    assert {p["name"] for p in report["processes"]} == {"router", "world", "leader", "fcs1", "fcs2"}
+    assert {p["name"] for p in report["processes"]} == {"tlog", "router", "world", "leader", "fcs1", "fcs2"}
     assert all(p["exit_code"] == 0 for p in report["processes"])
 
 

@@ -1,0 +1,146 @@
+"""The run record of a fleet run (``heli-fleet up``): one directory with everything about it.
+
+``DIR/config/fleet.toml``, ``DIR/config/scenario.toml``  copies of the configuration used
+``DIR/tlogs/<who>.tlog``                 MAVLink telemetry per system (:mod:`gcs_tools.hub`)
+``DIR/logs/<process>.log``               every process's output (:mod:`gcs_tools.launcher`)
+``DIR/world_record.npz``, ``world_summary.json``  the world's record of true states and its summary
+``DIR/timeseries.npz``, ``DIR/*.png``    the time series and the figures (:mod:`gcs_tools.report`, ``plots``)
+``DIR/report.json``, ``DIR/report.html`` the report, and a self-contained page of it
+
+The telemetry recorder is a :mod:`gcs_tools.hub` process (record only) on
+``udp:127.0.0.1:(14530 + port offset)``, an extra ``[gcs] endpoints`` entry of the fleet files
+the launcher writes. It runs in its own process, writes every datagram unbuffered, starts first
+and stops last, so a killed flight controller or a Ctrl-C loses nothing it received.
+"""
+
+from __future__ import annotations
+
+import shutil
+import signal
+import time
+from importlib import resources
+from pathlib import Path
+
+from gcs_tools.launcher import FleetProcesses, ProcessRecord
+from heliform.fleet import Fleet
+
+__all__ = ["RECORDER_BASE_PORT", "StopSignals", "copy_config", "finish_record", "recorder_endpoint",
+           "start_recorder", "telemetry_table", "watch_processes"]
+
+RECORDER_BASE_PORT = 14530
+
+
+def recorder_endpoint(port_offset: int = 0) -> str:
+    """The telemetry recorder's endpoint for a fleet on one machine."""
+    return f"udp:127.0.0.1:{RECORDER_BASE_PORT + port_offset}"
+
+
+class StopSignals:
+    """While active, SIGINT and SIGTERM only set :attr:`name` (the first signal's name), so the
+    launcher can stop its processes in order and still write its report."""
+
+    def __init__(self) -> None:
+        self.name: str | None = None
+        self._previous: dict = {}
+
+    def _handler(self, signum: int, _frame: object) -> None:
+        self.name = self.name or signal.Signals(signum).name
+
+    def __enter__(self) -> StopSignals:
+        self._previous = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+
+
+def copy_config(fleet: Fleet, fleet_path: Path, out: Path) -> dict:
+    """Copy the fleet file and its scenario into ``out/config``; return their paths (relative)."""
+    folder = out / "config"
+    folder.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(fleet_path, folder / "fleet.toml")
+    source = fleet.scenario.root.source
+    path = Path(source)
+    if path.is_file():
+        text = path.read_text(encoding="utf-8")
+    else:  # a shipped scenario: "scenarios/<name>.toml" inside the package
+        text = (resources.files("heliform") / source).read_text(encoding="utf-8")
+    (folder / "scenario.toml").write_text(text, encoding="utf-8")
+    return {"fleet": "config/fleet.toml", "scenario": "config/scenario.toml", "scenario_source": source}
+
+
+def start_recorder(procs: FleetProcesses, fleet_path: Path, out: Path, endpoint: str | None) -> ProcessRecord | None:
+    """Start the telemetry recorder on ``endpoint`` (None: no recorder) and wait until it listens."""
+    if endpoint is None:
+        return None
+    record = procs.start("tlog", ["-m", "gcs_tools.hub", "--listen", endpoint, "--out", str(out / "tlogs"),
+                                  "--fleet", str(fleet_path), "--no-relay"])
+    procs.wait_for_line(record, "ready", 30.0)
+    return record
+
+
+def watch_processes(procs: FleetProcesses, start: float, seen: set[str], events: list[dict]) -> None:
+    """Add an event for every process that has ended on its own since the last call."""
+    from gcs_tools.html_report import describe_exit
+
+    for record in procs.records:
+        code = record.process.poll()
+        if code is not None and record.name not in seen and not record.stopped_by_launcher:
+            seen.add(record.name)
+            events.append({"wall_s": round(time.monotonic() - start, 3),
+                           "what": f"{record.name} ended: {describe_exit(code, False)}"})
+
+
+def telemetry_table(out: Path, endpoint: str | None, skipped: str | None = None) -> dict:
+    """The ``telemetry`` entry of the report: every ``.tlog`` with its frames and bytes."""
+    from gcs_tools.hub import tlog_frames
+
+    if endpoint is None:
+        return {"skipped": skipped or "no telemetry recorder"}
+    logs = {}
+    for path in sorted((out / "tlogs").glob("*.tlog")):
+        logs[path.stem] = {"file": f"tlogs/{path.name}", "frames": tlog_frames(path), "bytes": path.stat().st_size}
+    return {"endpoint": endpoint, "logs": logs}
+
+
+def finish_record(out: Path, fleet: Fleet, report: dict, record_path: Path | None, title: str) -> dict:
+    """Time series, metrics, figures and ``report.html`` from the world's record; returns the
+    report with ``metrics``, ``plots`` (or why not) added. Every step that fails is named in the
+    report instead of losing it."""
+    from gcs_tools.html_report import write_html
+    from gcs_tools.metrics import compute_metrics
+    from gcs_tools.report import write_timeseries
+    from heliform.atomic import write_json_atomic
+
+    report.setdefault("plots", [])
+    if record_path is not None and record_path.exists():
+        from gcs_tools.fleet_up import recording_from_world
+
+        try:
+            rec = recording_from_world(fleet, record_path)
+            if len(rec.t) > 1:
+                report["metrics"] = compute_metrics(rec, observers=False)
+                write_timeseries(out / "timeseries.npz", rec, observers=False)
+            else:
+                report["metrics_skipped"] = "the world recorded fewer than two samples"
+        except Exception as exc:  # a damaged record must not cost the report
+            report["metrics_skipped"] = f"cannot read the world's record: {exc!r}"
+    elif record_path is not None:
+        report["metrics_skipped"] = "the world left no record"
+    if (out / "timeseries.npz").exists():
+        try:
+            from gcs_tools.plots import plot_run
+
+            report["plots"] = [p.name for p in plot_run(out / "timeseries.npz", out, title)]
+        except ImportError as exc:
+            report["plots_skipped"] = f"matplotlib not installed ({exc}); pip install 'heliform[plots]'"
+        except Exception as exc:
+            report["plots_skipped"] = f"plotting failed: {exc!r}"
+    write_json_atomic(out / "report.json", report)
+    try:
+        write_html(report, out)
+    except OSError as exc:
+        report["html_error"] = f"cannot write report.html: {exc}"
+        write_json_atomic(out / "report.json", report)
+    return report
