@@ -62,10 +62,12 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _sim(args: argparse.Namespace) -> int:
+    from gcs_tools.html_report import write_html
     from gcs_tools.inprocess import run_inprocess
     from gcs_tools.metrics import compute_metrics
     from gcs_tools.progress import ProgressBar
     from gcs_tools.report import build_report, write_timeseries
+    from gcs_tools.run_record import copy_scenario
     from heliform.atomic import write_json_atomic
 
     scenario = load_scenario(args.scenario)
@@ -86,8 +88,10 @@ def _sim(args: argparse.Namespace) -> int:
             extra["plots"] = [p.name for p in figures]
         except ImportError as exc:
             extra["plots_skipped"] = f"matplotlib not installed ({exc}); pip install 'heliform[plots]'"
+    extra["config"] = copy_scenario(scenario, out)
     report = build_report(scenario.name, args.controller, "inprocess", rec, metrics, extra)
     write_json_atomic(out / "report.json", report)
+    write_html(report, out)
     m = metrics
     def fmt(x: float | None, unit: str, missing: str = "never") -> str:
         return missing if x is None else f"{x:.3g} {unit}"

@@ -23,8 +23,9 @@ from pathlib import Path
 
 from gcs_tools.launcher import FleetProcesses, ProcessRecord
 from heliform.fleet import Fleet
+from heliform.scenario import Scenario
 
-__all__ = ["RECORDER_BASE_PORT", "StopSignals", "copy_config", "finish_record", "recorder_endpoint",
+__all__ = ["RECORDER_BASE_PORT", "StopSignals", "copy_config", "copy_scenario", "finish_record", "recorder_endpoint",
            "start_recorder", "telemetry_table", "watch_processes"]
 
 RECORDER_BASE_PORT = 14530
@@ -60,14 +61,21 @@ def copy_config(fleet: Fleet, fleet_path: Path, out: Path) -> dict:
     folder = out / "config"
     folder.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(fleet_path, folder / "fleet.toml")
-    source = fleet.scenario.root.source
+    return {"fleet": "config/fleet.toml", **copy_scenario(fleet.scenario, out)}
+
+
+def copy_scenario(scenario: Scenario, out: Path) -> dict:
+    """Copy the scenario file into ``out/config/scenario.toml`` (a shipped one from the package)."""
+    source = scenario.root.source
     path = Path(source)
     if path.is_file():
         text = path.read_text(encoding="utf-8")
     else:  # a shipped scenario: "scenarios/<name>.toml" inside the package
         text = (resources.files("heliform") / source).read_text(encoding="utf-8")
+    folder = out / "config"
+    folder.mkdir(parents=True, exist_ok=True)
     (folder / "scenario.toml").write_text(text, encoding="utf-8")
-    return {"fleet": "config/fleet.toml", "scenario": "config/scenario.toml", "scenario_source": source}
+    return {"scenario": "config/scenario.toml", "scenario_source": source}
 
 
 def start_recorder(procs: FleetProcesses, fleet_path: Path, out: Path, endpoint: str | None) -> ProcessRecord | None:

@@ -19,9 +19,9 @@ What stands in for what:
   bridge.
 
 Addresses are in 198.18.0.0/15 (RFC 2544 benchmarking), so nothing leaves the namespaces. Needs
-root and ``ip`` (iproute2). :meth:`NetnsDeployment.down` kills every process group it started
-and deletes every namespace, link and hosts file; it runs on every exit path of the context
-manager.
+root and ``ip`` (iproute2). :meth:`NetnsDeployment.down` stops every process group it started
+(in reverse dependency order, as ``docker compose down``) and deletes every namespace, link and
+hosts file; it runs on every exit path of the context manager.
 """
 
 from __future__ import annotations
@@ -226,20 +226,29 @@ class NetnsDeployment:
         return subprocess.run(["ip", "netns", "exec", self.net, *argv], env=env, capture_output=True, text=True,
                               timeout=timeout_s)
 
-    def down(self) -> dict[str, int | None]:
-        """Stop every process (SIGTERM, then SIGKILL), delete namespaces and hosts files; exit codes."""
-        for process in self.processes.values():
-            if process.poll() is None:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(process.pid, signal.SIGTERM)
-        end = time.monotonic() + 10.0
-        for process in self.processes.values():
-            try:
-                process.wait(max(0.1, end - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(process.pid, signal.SIGKILL)
-                process.wait(5.0)
+    def _depth(self, service: str) -> int:
+        deps = _depends(self.services[service])
+        return 1 + max((self._depth(d) for d in deps), default=0)
+
+    def down(self, grace_s: float = 20.0) -> dict[str, int | None]:
+        """Stop the services as ``docker compose down`` does: dependents before what they depend
+        on, each level in parallel, SIGTERM then SIGKILL after ``grace_s``; then delete the
+        namespaces and hosts files. Returns the exit codes."""
+        levels = sorted({self._depth(name) for name in self.processes}, reverse=True)
+        for level in levels:
+            batch = [p for name, p in self.processes.items() if self._depth(name) == level]
+            for process in batch:
+                if process.poll() is None:
+                    with contextlib.suppress(ProcessLookupError):
+                        os.killpg(process.pid, signal.SIGTERM)
+            end = time.monotonic() + grace_s
+            for process in batch:
+                try:
+                    process.wait(max(0.1, end - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    with contextlib.suppress(ProcessLookupError):
+                        os.killpg(process.pid, signal.SIGKILL)
+                    process.wait(5.0)
         for ns in reversed(self.namespaces):
             subprocess.run(["ip", "netns", "delete", ns], capture_output=True, timeout=10)
             shutil.rmtree(NETNS_ETC / ns, ignore_errors=True)

@@ -172,3 +172,14 @@ def test_a_killed_flight_controller_ends_the_run_and_the_report_names_it_with_it
     page = (tmp_path / "report.html").read_text()
     assert "killed by SIGKILL" in page and "vehicle 2" in read_page(tmp_path / "report.html").ended_by
     assert len(heartbeats(tmp_path / "tlogs" / "vehicle_2.tlog")) >= 1  # its log is complete up to its death
+
+
+def test_an_in_process_run_also_leaves_its_scenario_and_a_report_html_with_its_figures(run_cli, tmp_path) -> None:
+    result = run_cli("gcs_tools.fleet_cli", "sim", "--scenario", "reshape", "--out", str(tmp_path), "--duration", "0.5",
+                     "--quiet")
+    assert result.returncode == 0, result.stderr
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert (tmp_path / "config" / "scenario.toml").read_text() == (ROOT / "heliform/scenarios/reshape.toml").read_text()
+    page = read_page(tmp_path / "report.html")
+    assert len(page.images) == len(report["plots"]) >= 6  # the observer figures too
+    assert "time_to_0p1m_s" in (tmp_path / "report.html").read_text()

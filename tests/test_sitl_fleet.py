@@ -165,7 +165,7 @@ def test_a_changed_parameter_survives_a_restart_of_the_fleet(fleet) -> None:
     gs = GroundStation(22000 + fleet["offset"])
     fleet["gs"] = gs
     deadline = time.monotonic() + 90
-    while time.monotonic() < deadline and 1 not in gs.addresses:
+    while time.monotonic() < deadline and not {1, 2} <= set(gs.addresses):  # both are asked below
         gs.pump(0.2)
     gs.send(1, M.MAVLink_param_request_read_message(1, 1, b"TKO_SPEED", -1))
     reply = gs.wait_for(lambda m: m.get_type() == "PARAM_VALUE" and m.get_srcSystem() == 1
