@@ -120,7 +120,7 @@ def _up(args: argparse.Namespace) -> int:
                                         speed, args.seed, args.port_offset)
         report = run_idle(fleet_path, out, args.duration, recorder_endpoint(args.port_offset))
         print(f"fleet stopped ({report['ended_by']}); report: {out / 'report.html'}")
-        return 0 if not report["ended_by"].startswith("process failed") else 1
+        return 0 if not report["ended_by"].startswith(("process failed", "start-up failed")) else 1
     if args.fleet is not None:
         fleet_path = args.fleet
     else:
@@ -179,6 +179,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"heli-fleet: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:  # a fleet process that died before it was ready
+        print(f"heli-fleet: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("heli-fleet: interrupted", file=sys.stderr)
         return 130

@@ -63,7 +63,7 @@ def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_arg
     command lines."""
     listen = [arg for endpoint in fleet.zenoh_router_listen for arg in ("--listen", endpoint)]
     router = procs.start("router", ["-m", "gcs_tools.router", *listen])
-    procs.wait_for_line(router, "ready", 30.0)
+    procs.wait_for_line(router, "ready: zenoh router", 30.0)  # not "ready" ("already in use")
     world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet_path), *world_args])
     procs.start("leader", ["-m", "fcs.cli", "--config", str(fleet_path), "--leader"])
     for sysid in fleet.system_ids:
@@ -99,12 +99,15 @@ def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, tim
     with StopSignals() as stop:
         config = copy_config(fleet, fleet_path, out)
         with FleetProcesses(out) as procs:
-            start_recorder(procs, fleet_path, out, telemetry)
             world_args = ["--duration", str(duration_s), "--start", "scenario", "--record", str(record_path),
                           "--summary", str(summary_path)]
-            world = start_fleet(procs, fleet, fleet_path, world_args, ["--autostart", "formation"])
             ended_by = "duration"
-            while world.process.poll() is None:
+            try:
+                start_recorder(procs, fleet_path, out, telemetry)
+                world = start_fleet(procs, fleet, fleet_path, world_args, ["--autostart", "formation"])
+            except RuntimeError as exc:  # a process died before it was ready (a port taken, ...)
+                world, ended_by = None, f"start-up failed: {exc}"
+            while world is not None and world.process.poll() is None:
                 if stop.name is not None:
                     ended_by = f"interrupted by {stop.name}"
                     break
@@ -117,8 +120,9 @@ def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, tim
                 time.sleep(0.2)
             wall = time.monotonic() - start
             watch(procs, start, seen, events)
-            world_code = world.process.poll()
-            procs.stop(world)  # first, so that it writes its record and summary before its clients go
+            world_code = world.process.poll() if world is not None else None
+            if world is not None:
+                procs.stop(world)  # first, so that it writes its record and summary before its clients go
             procs.stop_all()
             processes = [r.status() for r in procs.records]
         summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
@@ -227,13 +231,16 @@ def run_idle(fleet_path: Path, out: Path, duration_s: float | None, telemetry: s
         out.mkdir(parents=True, exist_ok=True)
         config = copy_config(fleet, fleet_path, out)
         with FleetProcesses(out) as procs:
-            start_recorder(procs, fleet_path, out, telemetry)
             world_args = ["--start", "ground", "--summary", str(out / "world_summary.json")]
-            world = start_fleet(procs, fleet, fleet_path, world_args, [])
-            procs.wait_for_line(world, "participants up", 120.0)
-            print(f"fleet up: {fleet.n} followers on the ground, disarmed; GCS on {', '.join(fleet.gcs_endpoints)}; "
-                  "Ctrl-C to stop", flush=True)
-            while stop.name is None:
+            try:
+                start_recorder(procs, fleet_path, out, telemetry)
+                world = start_fleet(procs, fleet, fleet_path, world_args, [])
+                procs.wait_for_line(world, "participants up", 120.0)
+                print(f"fleet up: {fleet.n} followers on the ground, disarmed; GCS on "
+                      f"{', '.join(fleet.gcs_endpoints)}; Ctrl-C to stop", flush=True)
+            except RuntimeError as exc:  # a process died (or never came up) before the fleet was ready
+                world, ended_by = None, f"start-up failed: {exc}"
+            while world is not None and stop.name is None:
                 if duration_s is not None and time.monotonic() - start >= duration_s:
                     break
                 watch(procs, start, seen, events)
@@ -241,9 +248,10 @@ def run_idle(fleet_path: Path, out: Path, duration_s: float | None, telemetry: s
                     ended_by = "process failed: " + ", ".join(r.name for r in procs.failed())
                     break
                 time.sleep(0.2)
-            else:
+            if world is not None and stop.name is not None:
                 ended_by = "stopped by signal"
-            procs.stop(world)
+            if world is not None:
+                procs.stop(world)
             procs.stop_all()
             processes = [r.status() for r in procs.records]
         report = {"scenario": fleet.scenario.name, "mode": f"{fleet.clock} (idle)", "vehicles": fleet.n,

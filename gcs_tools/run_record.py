@@ -84,7 +84,7 @@ def start_recorder(procs: FleetProcesses, fleet_path: Path, out: Path, endpoint:
         return None
     record = procs.start("tlog", ["-m", "gcs_tools.hub", "--listen", endpoint, "--out", str(out / "tlogs"),
                                   "--fleet", str(fleet_path), "--no-relay"])
-    procs.wait_for_line(record, "ready", 30.0)
+    procs.wait_for_line(record, "ready: hub", 30.0)
     return record
 
 

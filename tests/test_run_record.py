@@ -9,6 +9,7 @@ import json
 import os
 import random
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -183,3 +184,19 @@ def test_an_in_process_run_also_leaves_its_scenario_and_a_report_html_with_its_f
     page = read_page(tmp_path / "report.html")
     assert len(page.images) == len(report["plots"]) >= 6  # the observer figures too
     assert "time_to_0p1m_s" in (tmp_path / "report.html").read_text()
+
+
+def test_a_fleet_that_cannot_start_still_leaves_a_report_naming_the_process_and_why(tmp_path) -> None:
+    offset = random.randrange(2200, 2600, 10)
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", 14530 + offset))  # the telemetry recorder's port
+    try:
+        process = up(tmp_path, offset, "--duration", "2")
+        output, _ = process.communicate(timeout=120)
+    finally:
+        taken.close()
+    assert process.returncode == 1, output
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["ended_by"].startswith("start-up failed: tlog exited (1)")
+    assert "cannot listen on udp:127.0.0.1" in (tmp_path / "logs" / "tlog.log").read_text()
+    assert read_page(tmp_path / "report.html").ended_by == report["ended_by"]
