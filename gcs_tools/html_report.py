@@ -62,7 +62,8 @@ def render_html(report: dict, out_dir: Path) -> str:
              f"</title>\n<style>{_STYLE}</style>\n</head>\n<body>\n<h1>heliform run: {e(title)}</h1>\n",
              f"<p>Ended by: <span class=\"{'ok' if clean else 'bad'}\" id=\"ended-by\">{e(ended)}</span></p>\n"]
     keys = ("vehicles", "controller", "duration_s", "wall_s", "real_time_factor", "seed", "kernel_backend")
-    parts.append("<h2>Run</h2>\n" + _table(["", ""], [[e(k), _value(report[k])] for k in keys if k in report]))
+    rows = [[e(k), _value(report[k])] for k in keys if k in report]
+    parts.append("<h2>Run</h2>\n" + _table(["quantity", "value"], rows))
     metrics = report.get("metrics")
     if metrics:
         parts.append("<h2>Metrics</h2>\n<p>Definitions: <code>docs/report.md</code>.</p>\n"
