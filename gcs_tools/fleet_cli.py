@@ -1,8 +1,15 @@
-"""Command line of ``heli-fleet``: run fleets (in-process now; SITL processes in later parts).
+"""Command line of ``heli-fleet``: run fleets in one process, as processes, or as containers.
 
 ``heli-fleet sim --scenario NAME --out DIR [--controller fmnndo|no-observer|no-nn|pid]
 [--duration S] [--seed N]`` flies a scenario with leader, followers and plant in one process
-and writes ``DIR/report.json``, ``DIR/timeseries.npz`` and PNG plots.
+and writes ``DIR/report.json``, ``DIR/report.html``, ``DIR/timeseries.npz`` and PNG plots.
+
+``heli-fleet up --scenario NAME --out DIR [...]`` flies it as separate processes and writes a run
+record (:mod:`gcs_tools.run_record`); ``heli-fleet up --vehicles N`` keeps an idle fleet up for a
+ground station.
+
+``heli-fleet compose --vehicles N [--realtime] [--out FILE]`` writes a docker compose
+deployment of an idle fleet (:mod:`gcs_tools.compose`, ``docs/deploy.md``).
 """
 
 from __future__ import annotations
