@@ -47,8 +47,11 @@ DEFAULT_STREAMS_US = {
 }
 
 
-class Shutdown(Exception):  # noqa: N818 - a request, not an error
-    """Raised inside the loop by SIGTERM/SIGINT so every exit path runs the same cleanup."""
+class Shutdown(BaseException):
+    """Raised inside the loop by SIGTERM/SIGINT so every exit path runs the same cleanup.
+
+    A BaseException (as KeyboardInterrupt): the signal can arrive inside any ``except Exception``
+    guard of the loop (a parser's, a message handler's), which must not swallow it."""
 
 
 class MavlinkNode:
