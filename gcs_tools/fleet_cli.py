@@ -1,8 +1,15 @@
-"""Command line of ``heli-fleet``: run fleets (in-process now; SITL processes in later parts).
+"""Command line of ``heli-fleet``: run fleets in one process, as processes, or as containers.
 
 ``heli-fleet sim --scenario NAME --out DIR [--controller fmnndo|no-observer|no-nn|pid]
 [--duration S] [--seed N]`` flies a scenario with leader, followers and plant in one process
-and writes ``DIR/report.json``, ``DIR/timeseries.npz`` and PNG plots.
+and writes ``DIR/report.json``, ``DIR/report.html``, ``DIR/timeseries.npz`` and PNG plots.
+
+``heli-fleet up --scenario NAME --out DIR [...]`` flies it as separate processes and writes a run
+record (:mod:`gcs_tools.run_record`); ``heli-fleet up --vehicles N`` keeps an idle fleet up for a
+ground station.
+
+``heli-fleet compose --vehicles N [--realtime] [--out FILE]`` writes a docker compose
+deployment of an idle fleet (:mod:`gcs_tools.compose`, ``docs/deploy.md``).
 """
 
 from __future__ import annotations
@@ -49,16 +56,25 @@ def _parser() -> argparse.ArgumentParser:
     up.add_argument("--realtime", action="store_true", help="paced by the wall clock, never waiting")
     up.add_argument("--seed", type=int)
     up.add_argument("--port-offset", type=int, default=0, help="shift every standard port by this much")
-    for name in ("demo", "compose"):
-        sub.add_parser(name, help="(not built yet: issue 7)")
+    compose = sub.add_parser("compose", help="write a docker compose file for a fleet (docs/deploy.md)")
+    compose.add_argument("--vehicles", type=int, required=True, help="number of followers, 1..64")
+    compose.add_argument("--realtime", action="store_true", help="paced by the wall clock instead of lockstep at 1x")
+    compose.add_argument("--out", type=Path, default=Path("compose.yaml"),
+                         help="compose file to write (default compose.yaml); its fleet/ folder goes beside it")
+    compose.add_argument("--build-context", default="auto",
+                         help="the repository relative to the compose file, for build: (default: found when run "
+                              "from a checkout; 'none': image only)")
+    sub.add_parser("demo", help="(not built yet: issue 7)")
     return parser
 
 
 def _sim(args: argparse.Namespace) -> int:
+    from gcs_tools.html_report import write_html
     from gcs_tools.inprocess import run_inprocess
     from gcs_tools.metrics import compute_metrics
     from gcs_tools.progress import ProgressBar
     from gcs_tools.report import build_report, write_timeseries
+    from gcs_tools.run_record import copy_scenario
     from heliform.atomic import write_json_atomic
 
     scenario = load_scenario(args.scenario)
@@ -79,8 +95,10 @@ def _sim(args: argparse.Namespace) -> int:
             extra["plots"] = [p.name for p in figures]
         except ImportError as exc:
             extra["plots_skipped"] = f"matplotlib not installed ({exc}); pip install 'heliform[plots]'"
+    extra["config"] = copy_scenario(scenario, out)
     report = build_report(scenario.name, args.controller, "inprocess", rec, metrics, extra)
     write_json_atomic(out / "report.json", report)
+    write_html(report, out)
     m = metrics
     def fmt(x: float | None, unit: str, missing: str = "never") -> str:
         return missing if x is None else f"{x:.3g} {unit}"
@@ -95,6 +113,7 @@ def _sim(args: argparse.Namespace) -> int:
 def _up(args: argparse.Namespace) -> int:
     from gcs_tools.fleet_up import prepare_fleet_file, run_fleet
     from gcs_tools.progress import ProgressBar
+    from gcs_tools.run_record import recorder_endpoint
     from heliform.fleet import load_fleet
 
     out: Path = args.out
@@ -106,9 +125,9 @@ def _up(args: argparse.Namespace) -> int:
         speed = 1.0 if args.speed == "max" else _positive(args.speed)
         fleet_path = prepare_fleet_file(out, str(scenario_path.resolve()), "realtime" if args.realtime else "lockstep",
                                         speed, args.seed, args.port_offset)
-        report = run_idle(fleet_path, out, args.duration)
-        print(f"fleet stopped ({report['ended_by']}); report: {out / 'report.json'}")
-        return 0 if not report["ended_by"].startswith("process failed") else 1
+        report = run_idle(fleet_path, out, args.duration, recorder_endpoint(args.port_offset))
+        print(f"fleet stopped ({report['ended_by']}); report: {out / 'report.html'}")
+        return 0 if not report["ended_by"].startswith(("process failed", "start-up failed")) else 1
     if args.fleet is not None:
         fleet_path = args.fleet
     else:
@@ -125,15 +144,33 @@ def _up(args: argparse.Namespace) -> int:
         return 2
     duration = args.duration or fleet.scenario.duration_s
     bar = ProgressBar(f"{fleet.scenario.name}/{fleet.clock}", duration)
-    report = run_fleet(fleet_path, out, duration, progress=bar)
+    telemetry, skipped = recorder_endpoint(args.port_offset), None
+    if telemetry not in fleet.gcs_endpoints:
+        telemetry, skipped = None, f"not recorded: the fleet file's [gcs] endpoints do not list {telemetry}"
+    report = run_fleet(fleet_path, out, duration, progress=bar, telemetry=telemetry, telemetry_skipped=skipped)
     m = report.get("metrics", {})
     print(f"{report['scenario']} / {report['mode']}: {report['vehicles']} followers, ended by {report['ended_by']}, "
           f"real-time factor {report.get('real_time_factor')}")
     if m:
         print(f"  max formation error after 15 s: {m.get('formation_error_max_after_15s_m')}, "
               f"time to 0.1 m: {m.get('time_to_0p1m_s')}")
-    print(f"  report: {out / 'report.json'}")
+    print(f"  report: {out / 'report.html'} (and report.json, tlogs/, logs/)")
+    if report["ended_by"].startswith("interrupted"):
+        return 130
     return 0 if report["ended_by"] == "duration" else 1
+
+
+def _compose(args: argparse.Namespace) -> int:
+    from gcs_tools.compose import MAX_VEHICLES, write_compose
+
+    if not 1 <= args.vehicles <= MAX_VEHICLES:
+        print(f"heli-fleet compose: --vehicles {args.vehicles}: must be 1..{MAX_VEHICLES}", file=sys.stderr)
+        return 2
+    context = None if args.build_context == "none" else args.build_context
+    written = write_compose(args.out, args.vehicles, args.realtime, context)
+    print(f"wrote {', '.join(str(p) for p in written)}")
+    print(f"  docker build -f docker/Dockerfile -t heliform . && docker compose -f {args.out} up")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -144,9 +181,14 @@ def main(argv: list[str] | None = None) -> int:
             return _sim(args)
         if args.command == "up":
             return _up(args)
+        if args.command == "compose":
+            return _compose(args)
     except ConfigError as exc:
         print(f"heli-fleet: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:  # a fleet process that died before it was ready
+        print(f"heli-fleet: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("heli-fleet: interrupted", file=sys.stderr)
         return 130

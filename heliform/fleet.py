@@ -13,7 +13,8 @@ uncertainty, controller gains) and says how the processes are wired::
                                   # heli-fcs ask for (needs CAP_SYS_NICE); 0 = normal scheduling
 
     [world]                       # heli-sitl serve
-    host = "127.0.0.1"            # address the world listens on
+    host = "127.0.0.1"            # where the flight controllers reach the world (address or host name)
+    listen_host = "127.0.0.1"     # address the world binds (default: host); "0.0.0.0" in a container
     transport = "tcp"             # "tcp" or "udp"
     base_port = 4560              # vehicle with system id S listens at base_port + S - 1 (PX4: 4560 + i)
     step_timeout_s = 2.0          # lockstep: wall seconds to wait for a vehicle's answer
@@ -76,6 +77,9 @@ class Fleet:
         What the fleet flies.
     n : int
         Number of followers (system ids 1..n).
+    world_host, world_listen_host : str
+        Where the controllers reach the world, and what the world binds (the same on one
+        machine; a service name and ``0.0.0.0`` in a container deployment).
     """
 
     source: str
@@ -86,6 +90,7 @@ class Fleet:
     seed: int
     rt_priority: int
     world_host: str
+    world_listen_host: str
     transport: str
     base_port: int
     step_timeout_s: float
@@ -143,6 +148,13 @@ def _strings(t: Table, key: str, default: list[str]) -> tuple[str, ...]:
     return tuple(value)
 
 
+def _host(t: Table, key: str, default: str) -> str:
+    value = t.string(key, default=default)
+    if not value or any(c.isspace() for c in value):
+        raise t.error(key, f"= {value!r}: must be a host name or address")
+    return value
+
+
 def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
     """Validate a fleet file; relative paths resolve against ``base_dir``."""
     base = base_dir or Path(root.source).resolve().parent
@@ -161,8 +173,8 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
             raise f.error("scenario", exc.message) from None
         raise
     w = root.table("world", required=False)
-    w.reject_unknown({"host", "transport", "base_port", "step_timeout_s", "on_timeout", "exchange", "hil_sensor_hz",
-                      "hil_gps_hz", "hil_state_hz"})
+    w.reject_unknown({"host", "listen_host", "transport", "base_port", "step_timeout_s", "on_timeout", "exchange",
+                      "hil_sensor_hz", "hil_gps_hz", "hil_state_hz"})
     z = root.table("zenoh", required=False)
     z.reject_unknown({"connect", "router_listen"})
     g = root.table("gcs", required=False)
@@ -177,6 +189,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
         addresses = tuple(parse_udp_endpoint(e) for e in endpoints)
     except ValueError as exc:
         raise g.error("endpoints", str(exc)) from None
+    world_host = _host(w, "host", "127.0.0.1")
     if leader_id <= scenario.n:
         raise ld.error("system_id", f"= {leader_id}: collides with a follower id (1..{scenario.n})")
     return Fleet(
@@ -187,7 +200,8 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
         speed=f.number("speed", 0.0, ge=0.0),
         seed=f.integer("seed", default=scenario.seed, ge=0),
         rt_priority=f.integer("rt_priority", default=0, ge=0, le=99),
-        world_host=w.string("host", default="127.0.0.1"),
+        world_host=world_host,
+        world_listen_host=_host(w, "listen_host", world_host),
         transport=w.string("transport", default="tcp", choices=("tcp", "udp")),
         base_port=w.integer("base_port", default=4560, ge=1024, le=65000),
         step_timeout_s=w.number("step_timeout_s", 2.0, gt=0.0),
