@@ -233,6 +233,8 @@ class MavlinkNode:
                 self.statustext("plant link lost", MSG.MAV_SEVERITY_CRITICAL)
         elif self.plant.sock is None and self.running:
             self._try_join()
+        else:
+            self.plant.keep_alive()
         if self.gcs.sock in readable:
             for msg, address in self.gcs.receive():
                 self._gcs_message(msg, address)

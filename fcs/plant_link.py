@@ -98,6 +98,7 @@ class PlantLink:
         self._reader = FrameReader(self.counters)
         self.last_t_us = -1
         self.last_rx_wall = 0.0
+        self._heartbeat_wall = 0.0
 
     # -- connection ------------------------------------------------------------------------
     @property
@@ -157,6 +158,20 @@ class PlantLink:
             mavlink.MAV_TYPE_HELICOPTER, mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, mavlink.MAV_STATE_ACTIVE, 3
         )
         self._send(pack_message(self.mav, msg))
+        self._heartbeat_wall = time.monotonic()
+
+    def keep_alive(self) -> None:
+        """While no state arrives, repeat the HEARTBEAT once a second.
+
+        Over TCP the first one is enough (the connection tells the world who is there); a serial
+        line or a UDP port has no connection, and a HEARTBEAT sent before the world opened its
+        end (pyserial flushes a port's input when it opens it) would otherwise be the only one.
+        """
+        if self.sock is None or self.transport == "tcp":
+            return
+        now = time.monotonic()
+        if now - self.last_rx_wall > 1.0 and now - self._heartbeat_wall >= 1.0:
+            self.send_heartbeat()
 
     # -- traffic ---------------------------------------------------------------------------
     def receive(self) -> list[PlantSample]:
