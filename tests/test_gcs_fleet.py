@@ -9,6 +9,7 @@ refusals on the ground first, then takeoff, formations, a shape change and the l
 from __future__ import annotations
 
 import json
+import os
 import random
 import shutil
 import socket
@@ -92,7 +93,8 @@ def test_heli_gcs_status_once_json_lists_four_followers_and_the_leader_with_thei
     assert [r["leader_link"] for r in followers] == [True, True, False, False]
 
 
-@pytest.mark.skipif(shutil.which("mavproxy.py") is None, reason="MAVProxy not installed (pip install -e '.[interop]')")
+@pytest.mark.skipif(shutil.which("mavproxy.py") is None and not os.environ.get("CI"),
+                    reason="MAVProxy not installed (pip install -e '.[interop]'); under CI it must be")
 def test_mavproxy_lists_every_vehicle_and_arms_and_disarms_one(fleet, tmp_path) -> None:
     """A standard ground station sees the fleet: MAVProxy, driven through its standard input."""
     script = "sleep 6; echo 'vehicle 2'; sleep 1; echo 'arm throttle'; sleep 3; echo disarm; sleep 3; echo exit"
