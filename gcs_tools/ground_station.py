@@ -426,25 +426,9 @@ class GroundStation:
         ``timeout_s`` each); return every vehicle's answer, with the STATUSTEXT reason on refusal."""
         ids = self.require(system_ids)
         since = time.monotonic()
-        acks: dict[int, object] = {}
-
-        def listener(msg) -> None:
-            if msg.get_type() == "COMMAND_ACK" and msg.command == command and msg.get_srcSystem() in ids:
-                acks.setdefault(msg.get_srcSystem(), msg)
-
-        self.listeners.append(listener)
-        try:
-            for _ in range(retries):
-                for sysid in ids:
-                    if sysid not in acks:
-                        self.send_command(sysid, command, *params)
-                end = time.monotonic() + timeout_s
-                while len(acks) < len(ids) and time.monotonic() < end:
-                    self.pump(0.02)
-                if len(acks) == len(ids):
-                    break
-        finally:
-            self.listeners.remove(listener)
+        acks = self._exchange(
+            ids, lambda msg: msg.get_type() == "COMMAND_ACK" and msg.command == command,
+            lambda sysid: self.send_command(sysid, command, *params), retries, timeout_s)
         answers = []
         for sysid in ids:
             ack = acks.get(sysid)
@@ -604,13 +588,14 @@ class GroundStation:
             lambda sysid: [M.MAVLink_heliform_formation_cancel_message(sysid, 1, formation_id)])
         return [self._formation_answer(sysid, acks.get(sysid), since) for sysid in followers]
 
-    def _formation_exchange(self, ids: list[int], formation_id: int, op: int, retries: int, timeout_s: float,
-                            messages: Callable[[int], list]) -> dict[int, object]:
+    def _exchange(self, ids: Sequence[int], is_answer: Callable[[object], bool], send: Callable[[int], None],
+                  retries: int, timeout_s: float) -> dict[int, object]:
+        """Send to each vehicle, again to those that have not answered (``retries`` rounds of
+        ``timeout_s``); return the first answer (``is_answer``) of each vehicle that gave one."""
         acks: dict[int, object] = {}
 
         def listener(msg) -> None:
-            if (msg.get_type() == "HELIFORM_FORMATION_ACK" and msg.formation_id == formation_id and msg.op == op
-                    and msg.get_srcSystem() in ids):
+            if msg.get_srcSystem() in ids and is_answer(msg):
                 acks.setdefault(msg.get_srcSystem(), msg)
 
         self.listeners.append(listener)
@@ -618,8 +603,7 @@ class GroundStation:
             for _ in range(retries):
                 for sysid in ids:
                     if sysid not in acks:
-                        for msg in messages(sysid):
-                            self.send(sysid, msg)
+                        send(sysid)
                 end = time.monotonic() + timeout_s
                 while len(acks) < len(ids) and time.monotonic() < end:
                     self.pump(0.02)
@@ -628,6 +612,16 @@ class GroundStation:
         finally:
             self.listeners.remove(listener)
         return acks
+
+    def _formation_exchange(self, ids: list[int], formation_id: int, op: int, retries: int, timeout_s: float,
+                            messages: Callable[[int], list]) -> dict[int, object]:
+        def send(sysid: int) -> None:
+            for msg in messages(sysid):
+                self.send(sysid, msg)
+
+        return self._exchange(
+            ids, lambda msg: (msg.get_type() == "HELIFORM_FORMATION_ACK" and msg.formation_id == formation_id
+                              and msg.op == op), send, retries, timeout_s)
 
     def _formation_answer(self, sysid: int, ack, since: float) -> Answer:
         if ack is None:
