@@ -35,7 +35,7 @@ from fcs.control.formation import FormationLaw
 from fcs.control.gains import controller_tree
 from fcs.control.graph import CommGraph, GraphError, without_lost
 from fcs.control.offsets import FormationSlots, Reshape
-from fcs.control.prediction import predict_shared, velocity_difference
+from fcs.control.prediction import predict_previous_tick
 from fcs.control.vehicle import LEADER_FIELDS, FollowerController
 from fcs.formation_change import FormationChange, FormationRefusedError, FormationRequests, SlotRow, mask_of
 from fcs.loop_timing import LoopTiming
@@ -109,7 +109,6 @@ class VehicleService(MavlinkNode):
         self._shared = np.zeros(9)  # own state for the neighbours: p, v, commanded acceleration
         self._unpublished: int | None = None  # tick whose sample after_answer publishes
         self._heard: tuple[int, np.ndarray] | None = None  # (tick, neighbour rows) last waited for
-        self._accel = np.zeros((len(self.neighbour_ids), 3))
         self._lost: tuple[frozenset[int], bool] = (frozenset(), False)  # followers (0-based), leader
         self._loss_hold = False  # holding because the graph lost its spanning tree
         self.timing = {"neighbour_wait_s": 0.0, "neighbour_waits": 0}
@@ -224,11 +223,7 @@ class VehicleService(MavlinkNode):
                 self._loss_hold = True
                 self._hold_here(t, x, f"{exc}: holding")
             return True
-        self.controller.set_graph(graph)
-        self.neighbour_ids = [int(j) + 1 for j in graph.in_neighbours(self.index)]
-        self.uses_leader = bool(graph.leader[self.index] > 0)
-        self._accel = np.zeros((len(self.neighbour_ids), 3))
-        self._heard = None
+        self._fly_graph(graph)
         if lost:
             self.statustext(f"follower(s) {names} lost: flying the remaining graph, neighbours {self.neighbour_ids}",
                             MSG.MAV_SEVERITY_WARNING)
@@ -240,14 +235,18 @@ class VehicleService(MavlinkNode):
             self.statustext("formation resumed")
         return True
 
+    def _fly_graph(self, graph: CommGraph) -> None:
+        """Fly row ``index`` of ``graph``: the controller's edges and the senders waited for."""
+        self.controller.set_graph(graph)
+        self.neighbour_ids = [int(j) + 1 for j in graph.in_neighbours(self.index)]
+        self.uses_leader = bool(graph.leader[self.index] > 0)
+        self._heard = None  # the prediction's history belongs to the old neighbour set
+
     def _predict(self, heard_us: int, neighbours: np.ndarray, leader: np.ndarray) -> None:
         """The previous rule: carry the states of tick ``heard_us`` to the next tick, in place."""
-        dt = self.outer_us * 1e-6
-        before = self._heard[1][:, 3:6] if self._heard and self._heard[0] == heard_us - self.outer_us else None
+        before = self._heard[1] if self._heard and self._heard[0] == heard_us - self.outer_us else None
         self._heard = (heard_us, neighbours.copy())
-        velocity_difference(neighbours[:, 3:6], before, dt, self._accel)
-        predict_shared(neighbours, dt, self._accel, neighbours)
-        predict_shared(leader, dt, leader[6:9], leader)
+        predict_previous_tick(neighbours, before, leader, self.outer_us * 1e-6, neighbours, leader)
 
     def _share(self, t_us: int, x: np.ndarray, now: bool) -> None:
         """Form this outer tick's sample; publish it now, or after the answer to the world."""
@@ -454,11 +453,7 @@ class VehicleService(MavlinkNode):
         self.slots = FormationSlots(current.copy(), [Reshape(t, change.transition_s, change.slots_ned_m)])
         self.graph = change.graph
         self.controller.slots = self.slots
-        self.controller.set_graph(self.graph)
-        self.neighbour_ids = [int(j) + 1 for j in self.graph.in_neighbours(self.index)]
-        self.uses_leader = bool(self.graph.leader[self.index] > 0)
-        self._accel = np.zeros((len(self.neighbour_ids), 3))
-        self._heard = None
+        self._fly_graph(self.graph)
         self._lost = (frozenset(), False)  # lost followers are taken out of the new graph at the next outer tick
         self.statustext(f"formation {change.formation_id} in force at t={t:.3f} s, reshaping over "
                         f"{change.transition_s:g} s")

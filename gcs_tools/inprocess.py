@@ -32,7 +32,7 @@ from fcs.control.formation import W_DHAT, W_FGU
 from fcs.control.gains import ControllerConfig, load_controller_config
 from fcs.control.graph import CommGraph, GraphError
 from fcs.control.offsets import FormationSlots, Reshape
-from fcs.control.prediction import predict_shared, velocity_difference
+from fcs.control.prediction import predict_previous_tick
 from fcs.control.trajectory import Trajectory, trajectory_from_table
 from fcs.control.vehicle import LEADER_FIELDS, NEIGHBOUR_FIELDS, FleetBuffers, FollowerController
 from heliform.config import ConfigError
@@ -216,7 +216,6 @@ def run_inprocess(
     shared_in = np.zeros((n, NEIGHBOUR_FIELDS))  # what the law reads at this outer tick
     leader_in = np.zeros(LEADER_FIELDS)
     shared_prev2 = np.zeros((n, NEIGHBOUR_FIELDS))  # and at the one before
-    accel = np.zeros((n, 3))
     u_cmd = buffers.u  # every controller holds its input in its row
     x = plant.x
     observers = variant != "pid"
@@ -239,10 +238,8 @@ def run_inprocess(
             for i in range(n):
                 shared[i, 6:9] = controllers[i].a_cmd
             if previous_rule and ko > 0:
-                before = shared_prev2[:, 3:6] if ko > 1 else None
-                velocity_difference(shared_prev[:, 3:6], before, outer_dt, accel)
-                predict_shared(shared_prev, outer_dt, accel, shared_in)
-                predict_shared(leader_prev, outer_dt, leader_prev[6:9], leader_in)
+                predict_previous_tick(shared_prev, shared_prev2 if ko > 1 else None, leader_prev, outer_dt,
+                                      shared_in, leader_in)
             else:
                 shared_in[...] = shared
                 leader_in[...] = leader

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["predict_shared", "velocity_difference"]
+__all__ = ["predict_previous_tick", "predict_shared", "velocity_difference"]
 
 
 def predict_shared(states: np.ndarray, dt_s: float, a_ned: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -70,3 +70,26 @@ def velocity_difference(v_now: np.ndarray, v_before: np.ndarray | None, dt_s: fl
         np.subtract(v_now, v_before, out=out)
         out /= dt_s
     return out
+
+
+def predict_previous_tick(neighbours: np.ndarray, neighbours_before: np.ndarray | None, leader: np.ndarray,
+                          dt_s: float, neighbours_out: np.ndarray, leader_out: np.ndarray) -> None:
+    """The ``previous`` rule in one call: carry the states of tick k-1 to tick k.
+
+    Parameters
+    ----------
+    neighbours : (k, 9) float
+        Follower rows shared at tick k-1.
+    neighbours_before : (k, 9) float or None
+        The same followers' rows of tick k-2 (None at the first tick: no acceleration).
+    leader : (10,) float
+        The leader's state of tick k-1.
+    dt_s : float
+        The outer period, s.
+    neighbours_out, leader_out : ndarray
+        Results (may be the inputs themselves).
+    """
+    before = None if neighbours_before is None else neighbours_before[:, 3:6]
+    accel = velocity_difference(neighbours[:, 3:6], before, dt_s, np.empty((neighbours.shape[0], 3)))
+    predict_shared(neighbours, dt_s, accel, neighbours_out)
+    predict_shared(leader, dt_s, leader[6:9], leader_out)
