@@ -18,8 +18,7 @@ import sys
 
 from heliform.config import ConfigError
 from heliform.fleet import load_fleet
-from heliform.link_budget import check_budget, hil_link_budget
-from heliform.schedule import LoopSchedule
+from heliform.link_budget import check_budget, fleet_link_budget
 
 __all__ = ["main"]
 
@@ -53,9 +52,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.plant:
                 plant = plant_link_from_endpoint(args.plant, args.id, fleet.scenario.nominal)
                 if plant.serial is not None:
-                    budget = hil_link_budget(LoopSchedule.from_scenario(fleet.scenario), fleet.hil_sensor_hz,
-                                             fleet.hil_gps_hz, fleet.hil_state_hz)
-                    load = check_budget(budget, plant.serial)
+                    load = check_budget(fleet_link_budget(fleet), plant.serial)
                     print(f"heli-fcs: {plant.serial}: HIL traffic {100 * load:.0f} % of the line", file=sys.stderr)
             node = VehicleService(fleet, args.id, autostart=args.autostart, plant=plant)
     except (ConfigError, ValueError) as exc:

@@ -275,9 +275,13 @@ class MavlinkNode:
                 continue
             self.next_due_us[msg_id] = (t // period + 1) * period
             msg = self._heartbeat() if msg_id == MSG.MAVLINK_MSG_ID_HEARTBEAT else self.telemetry(msg_id, boot_ms)
-            for one in msg if isinstance(msg, list) else [msg]:
-                if one is not None:
-                    self.gcs.send(one)
+            self._send_telemetry(msg)
+
+    def _send_telemetry(self, msg) -> None:
+        """Send what :meth:`telemetry` gave: a message, a list of them, or None (nothing)."""
+        for one in msg if isinstance(msg, list) else [msg]:
+            if one is not None:
+                self.gcs.send(one)
 
     def _heartbeat(self):
         base_mode, custom_mode, status = self.heartbeat_modes()
@@ -364,8 +368,7 @@ class MavlinkNode:
             msg = self.telemetry(msg_id, self.clock_us // 1000)
         if msg is None:
             return MSG.MAV_RESULT_DENIED, f"request message: {msg_id} not available"
-        for one in msg if isinstance(msg, list) else [msg]:
-            self.gcs.send(one)
+        self._send_telemetry(msg)
         return MSG.MAV_RESULT_ACCEPTED, ""
 
     def close(self) -> None:

@@ -20,11 +20,12 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from heliform.fleet import Fleet
 from heliform.hil import encode_actuator_controls, encode_odometry
 from heliform.schedule import LoopSchedule
 from heliform.serial_port import SerialEndpoint
 
-__all__ = ["LinkBudget", "LinkBudgetError", "check_budget", "hil_link_budget"]
+__all__ = ["LinkBudget", "LinkBudgetError", "check_budget", "fleet_link_budget", "hil_link_budget"]
 
 #: The default share of a line's capacity the HIL traffic may use.
 MAX_LOAD = 0.9
@@ -114,6 +115,12 @@ def hil_link_budget(schedule: LoopSchedule, sensor_hz: float, gps_hz: float, sta
     budget.up["HIL_ACTUATOR_CONTROLS"] = (rate, sizes["HIL_ACTUATOR_CONTROLS"])
     budget.up["HEARTBEAT"] = (1.0, sizes["HEARTBEAT"])
     return budget
+
+
+def fleet_link_budget(fleet: Fleet) -> LinkBudget:
+    """The traffic of one follower's HIL link at the fleet's rates (its scenario's loops, ``[world] hil_*_hz``)."""
+    return hil_link_budget(LoopSchedule.from_scenario(fleet.scenario), fleet.hil_sensor_hz, fleet.hil_gps_hz,
+                           fleet.hil_state_hz)
 
 
 def check_budget(budget: LinkBudget, endpoint: SerialEndpoint, max_load: float = MAX_LOAD) -> float:

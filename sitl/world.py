@@ -45,7 +45,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from heliform.config import ConfigError, key_lines
 from heliform.fleet import Fleet
 from heliform.hil import controls_to_inputs
-from heliform.link_budget import check_budget, hil_link_budget
+from heliform.link_budget import check_budget, fleet_link_budget
 from heliform.mavframe import pack_message
 from heliform.scenario import Scenario
 from heliform.schedule import LoopSchedule
@@ -273,7 +273,7 @@ class World:
         if unknown:
             raise ValueError(f"--vehicle-link for system ids {unknown}: the fleet has {[sid for sid, _, _ in ids]}")
         if serial_links:
-            budget = hil_link_budget(self.schedule, fleet.hil_sensor_hz, fleet.hil_gps_hz, fleet.hil_state_hz)
+            budget = fleet_link_budget(fleet)
             for endpoint in serial_links.values():
                 check_budget(budget, endpoint)  # LinkBudgetError (a ValueError) with the numbers
         for sid, role, row in ids:
