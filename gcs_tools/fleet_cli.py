@@ -8,6 +8,10 @@ and writes ``DIR/report.json``, ``DIR/report.html``, ``DIR/timeseries.npz`` and 
 record (:mod:`gcs_tools.run_record`); ``heli-fleet up --vehicles N`` keeps an idle fleet up for a
 ground station.
 
+``heli-fleet up --mission FILE [--scenario NAME] [--vehicles N]`` starts the fleet on the ground
+and flies the mission script from a ground station (:mod:`gcs_tools.mission_fleet`);
+``heli-fleet demo [--out DIR]`` does that with the shipped demo fleet and mission.
+
 ``heli-fleet compose --vehicles N [--realtime] [--out FILE]`` writes a docker compose
 deployment of an idle fleet (:mod:`gcs_tools.compose`, ``docs/deploy.md``).
 """
@@ -56,6 +60,8 @@ def _parser() -> argparse.ArgumentParser:
     up.add_argument("--realtime", action="store_true", help="paced by the wall clock, never waiting")
     up.add_argument("--seed", type=int)
     up.add_argument("--port-offset", type=int, default=0, help="shift every standard port by this much")
+    up.add_argument("--mission", type=Path,
+                    help="fly this mission script (TOML) from a ground station, the fleet starting on the ground")
     compose = sub.add_parser("compose", help="write a docker compose file for a fleet (docs/deploy.md)")
     compose.add_argument("--vehicles", type=int, required=True, help="number of followers, 1..64")
     compose.add_argument("--realtime", action="store_true", help="paced by the wall clock instead of lockstep at 1x")
@@ -64,7 +70,11 @@ def _parser() -> argparse.ArgumentParser:
     compose.add_argument("--build-context", default="auto",
                          help="the repository relative to the compose file, for build: (default: found when run "
                               "from a checkout; 'none': image only)")
-    sub.add_parser("demo", help="(not built yet: issue 7)")
+    demo = sub.add_parser("demo", help="a 4-follower fleet flies the demo mission: take off, wedge, leader path "
+                                       "in gusty wind, line, land; then the report")
+    demo.add_argument("--out", type=Path, default=Path("runs/demo"), help="run directory (default runs/demo)")
+    demo.add_argument("--speed", default="max", help="lockstep pacing: X times real time, or max (default)")
+    demo.add_argument("--port-offset", type=int, default=0, help="shift every standard port by this much")
     return parser
 
 
@@ -117,6 +127,9 @@ def _up(args: argparse.Namespace) -> int:
     from heliform.fleet import load_fleet
 
     out: Path = args.out
+    if args.mission is not None:
+        return _mission(args.mission, args.scenario, args.vehicles, out, args.speed, args.realtime, args.seed,
+                        args.port_offset)
     if args.fleet is None and args.scenario is None:  # an idle fleet, for a ground station to command
         from gcs_tools.fleet_up import idle_scenario, run_idle
 
@@ -160,6 +173,50 @@ def _up(args: argparse.Namespace) -> int:
     return 0 if report["ended_by"] == "duration" else 1
 
 
+def _mission(mission_path: Path, scenario: str | None, vehicles: int | None, out: Path, speed: str,
+             realtime: bool, seed: int | None, port_offset: int) -> int:
+    """Start a fleet on the ground and fly a mission script from a ground station; 0 when it completed."""
+    from gcs_tools.fleet_up import idle_scenario, prepare_fleet_file
+    from gcs_tools.mission_fleet import run_mission_fleet
+    from gcs_tools.mission_script import load_mission
+    from gcs_tools.run_record import recorder_endpoint
+    from heliform.fleet import load_fleet
+
+    mission = load_mission(mission_path)
+    n = vehicles or mission.followers or 4
+    if scenario is None:
+        scenario = str(idle_scenario(out / f"idle{n}.toml", n).resolve())
+    elif scenario.endswith(".toml"):
+        scenario = str(Path(scenario).resolve())
+    pacing = 0.0 if speed == "max" else _positive(speed)
+    fleet_path = prepare_fleet_file(out, scenario, "realtime" if realtime else "lockstep", pacing, seed, port_offset)
+    fleet = load_fleet(fleet_path)
+    for wanted, what in ((vehicles, "--vehicles"), (mission.followers, f"mission {mission.name!r}")):
+        if wanted is not None and wanted != fleet.n:
+            print(f"heli-fleet up: scenario {fleet.scenario.name!r} has {fleet.n} followers; {what} wants {wanted}",
+                  file=sys.stderr)
+            return 2
+    print(f"mission {mission.name!r}: {mission.description}" if mission.description else f"mission {mission.name!r}")
+    report = run_mission_fleet(fleet_path, out, mission, recorder_endpoint(port_offset))
+    m = report.get("metrics") or {}
+    print(f"{mission.name}: {report['ended_by']}; {m.get('mission_steps_ok', '0/' + str(len(mission.steps)))} steps, "
+          f"{report.get('duration_s') or 0:.1f} s simulated in {report['wall_s']:.1f} s")
+    if m:
+        print(f"  largest formation error: {m.get('formation_error_max_during_leader_path_m')} m while the leader "
+              f"flew its path, {m.get('formation_error_final_m')} m at the end of the formation flight")
+    print(f"  report: {out / 'report.html'} (and report.json, tlogs/, logs/)")
+    if report["ended_by"].startswith("interrupted"):
+        return 130
+    return 0 if report["ended_by"] == "mission complete" else 1
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from gcs_tools.mission_script import shipped_mission
+
+    fleet = shipped_mission("demo").with_name("demo_fleet.toml")
+    return _mission(shipped_mission("demo"), str(fleet), None, args.out, args.speed, False, None, args.port_offset)
+
+
 def _compose(args: argparse.Namespace) -> int:
     from gcs_tools.compose import MAX_VEHICLES, write_compose
 
@@ -183,6 +240,8 @@ def main(argv: list[str] | None = None) -> int:
             return _up(args)
         if args.command == "compose":
             return _compose(args)
+        if args.command == "demo":
+            return _demo(args)
     except ConfigError as exc:
         print(f"heli-fleet: {exc}", file=sys.stderr)
         return 2
@@ -192,9 +251,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("heli-fleet: interrupted", file=sys.stderr)
         return 130
-    print(f"heli-fleet {args.command}: not built yet (issue 7); use `heli-fleet sim` or `heli-fleet up`",
-          file=sys.stderr)
-    return 2
+    raise AssertionError(f"unhandled command {args.command}")
 
 
 if __name__ == "__main__":

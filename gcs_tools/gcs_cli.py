@@ -13,8 +13,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from fcs.modes import Mode
 from gcs_tools.ground_station import Answer, FleetUnreachableError, GroundStation, parse_endpoint
 from heliform.config import ConfigError
@@ -230,40 +228,23 @@ def _dash(value, fmt: str = "") -> str:
 
 # -- formation ------------------------------------------------------------------------------------
 def _formation(gs: GroundStation, followers: list[int], args: argparse.Namespace) -> int:
-    from fcs.control.graph import CommGraph, GraphError
-    from gcs_tools.formation_shapes import graph_masks, graph_rows, load_shape, shape_slots
+    from fcs.control.graph import GraphError
+    from gcs_tools.fleet_commands import formation_order, send_formation
 
-    n = len(followers)
-    if not n:
-        raise FleetUnreachableError("no follower heard")
-    if followers != list(range(1, n + 1)):
-        raise FleetUnreachableError(f"followers heard: {followers}; a formation needs all of 1..{max(followers)}")
-    slots = load_shape(args.shape, n) if args.shape.endswith(".toml") else shape_slots(args.shape, n, args.spacing)
-    slots[:, 2] += args.down
-    gs.request(followers, (M.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS,))
-    if args.graph == "current":
-        graph = gs.current_graph(followers)
-        if graph is None:
-            raise FleetUnreachableError("no HELIFORM_FORMATION_STATUS from every follower: give --graph")
-        adjacency, leader = graph.adjacency, graph.leader
-    else:
-        adjacency, leader = graph_rows(args.graph, n)
+    order = formation_order(gs, followers, args.shape, args.spacing, args.graph, args.at, args.transition, args.down)
     if not args.no_check:
         try:
-            CommGraph(adjacency, leader)
+            order.graph()
         except GraphError as exc:
             print(f"heli-gcs: graph refused before sending: {exc}", file=sys.stderr)
             return EXIT_USAGE
-    masks, links = graph_masks(adjacency, leader, followers)
     now_us = gs.link_time_us()
-    at = args.at.strip()
-    activation_us = now_us + int(float(at[1:]) * 1e6) if at.startswith("+") else int(float(at) * 1e6)
-    answers = gs.set_formation(followers, slots, masks, links, activation_us, args.transition)
+    answers = send_formation(gs, order)
     fid = gs.last_formation_id
     code = _report(answers)
     if code == 0:
-        print(f"formation {fid} accepted by all {n} followers, in force at t={activation_us / 1e6:.3f} s "
-              f"(link clock now {now_us / 1e6:.3f} s)")
+        print(f"formation {fid} accepted by all {len(followers)} followers, in force at "
+              f"t={order.activation_us / 1e6:.3f} s (link clock now {now_us / 1e6:.3f} s)")
     else:
         refused = [a.system_id for a in answers if not a.accepted]
         print(f"formation {fid} not in force: refused or unanswered by {', '.join(map(str, refused))}; "
@@ -290,38 +271,20 @@ def _leader(gs: GroundStation, args: argparse.Namespace) -> int:
 
 def _leader_path(gs: GroundStation, leader: int, args: argparse.Namespace) -> int:
     """Upload the path (mission protocol), set the speed, start it; wait for the last waypoint."""
+    from gcs_tools.fleet_commands import fly_leader_path
     from gcs_tools.formation_shapes import load_path
 
     points, speed = load_path(args.file)
-    for answers in ([gs.upload_path(points)], gs.command([leader], M.MAV_CMD_DO_CHANGE_SPEED, 1, speed, -1)):
-        code = _report(answers)
-        if code:
-            return code
-    reached: list[int] = []
 
-    def listener(msg) -> None:
-        if msg.get_type() == "MISSION_ITEM_REACHED" and msg.get_srcSystem() == leader:
-            reached.append(msg.seq)
-            print(f"waypoint {msg.seq + 1}/{len(points)} reached: {points[msg.seq].tolist()}", flush=True)
+    def reached(k: int) -> None:
+        print(f"waypoint {k + 1}/{len(points)} reached: {points[k].tolist()}", flush=True)
 
-    gs.listeners.append(listener)
-    try:
-        code = _report(gs.command([leader], M.MAV_CMD_MISSION_START, 0, len(points) - 1))
-        if code or args.no_wait:
-            return code
-        here = gs.vehicles[leader].position_ned_m or points[0].tolist()
-        leg = np.linalg.norm(np.diff(np.vstack([here, points]), axis=0), axis=1)
-        budget_us = int((1.875 * float(leg.sum()) / speed + 5.0) * 1e6)
-        start = gs.link_time_us()
-        while len(points) - 1 not in reached:
-            if gs.link_time_us() - start > budget_us or gs.vehicles[leader].heartbeat_age_s() > 4.5:
-                print(f"heli-gcs: the leader did not report the last waypoint within {budget_us / 1e6:.1f} s",
-                      file=sys.stderr)
-                return EXIT_UNREACHABLE
-            gs.pump(0.1)
-    finally:
-        gs.listeners.remove(listener)
-    return 0
+    run = fly_leader_path(gs, points, speed, wait=not args.no_wait, on_reached=reached)
+    code = _report(run.answers)
+    if code or run.completed:
+        return code
+    print(f"heli-gcs: {run.reason}", file=sys.stderr)
+    return EXIT_UNREACHABLE
 
 
 # -- parameters -------------------------------------------------------------------------------------

@@ -52,18 +52,37 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
     return f"<table>\n<tr>{head}</tr>\n{body}</table>\n"
 
 
+def _mission(mission: dict) -> str:
+    """The mission section: every step tried, with its outcome, link-clock times and answers."""
+    e = html.escape
+    rows = []
+    for step in mission.get("steps", []):
+        ok = "<span class=\"ok\">ok</span>" if step["ok"] else "<span class=\"bad\">failed</span>"
+        rows.append([_value(step["index"] + 1), f"<code>{e(step['step'])}</code>", ok, _value(step["t_start_s"]),
+                     _value(step["t_end_s"]), _value(step["wall_s"]), _value(step.get("formation_error_max_m")),
+                     e(step.get("detail") or "; ".join(step.get("answers", [])))])
+    tried, total = len(mission.get("steps", [])), mission.get("steps_total", 0)
+    head = (f"<h2>Mission: {e(str(mission.get('name')))}</h2>\n<p>{e(str(mission.get('description', '')))}"
+            f" ({tried} of {total} steps tried; times on the link clock, s)</p>\n")
+    return head + _table(["#", "step", "outcome", "t start", "t end", "wall s", "largest formation error m",
+                          "answers"], rows)
+
+
 def render_html(report: dict, out_dir: Path) -> str:
     """The page of ``report`` (a ``report.json`` document); figures are read from ``out_dir``."""
     e = html.escape
     title = f"{report.get('scenario', '?')} / {report.get('mode', '?')}"
     ended = str(report.get("ended_by", "unknown"))
-    clean = ended in ("duration", "stopped by signal") or ended.startswith("duration")
+    clean = ended in ("duration", "stopped by signal", "mission complete") or ended.startswith("duration")
     parts = [f"<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>heliform run: {e(title)}"
              f"</title>\n<style>{_STYLE}</style>\n</head>\n<body>\n<h1>heliform run: {e(title)}</h1>\n",
              f"<p>Ended by: <span class=\"{'ok' if clean else 'bad'}\" id=\"ended-by\">{e(ended)}</span></p>\n"]
     keys = ("vehicles", "controller", "duration_s", "wall_s", "real_time_factor", "seed", "kernel_backend")
     rows = [[e(k), _value(report[k])] for k in keys if k in report]
     parts.append("<h2>Run</h2>\n" + _table(["quantity", "value"], rows))
+    mission = report.get("mission")
+    if mission:
+        parts.append(_mission(mission))
     metrics = report.get("metrics")
     if metrics:
         parts.append("<h2>Metrics</h2>\n<p>Definitions: <code>docs/report.md</code>.</p>\n"

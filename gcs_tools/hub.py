@@ -52,7 +52,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from heliform.fleet import parse_udp_endpoint
 
-__all__ = ["Hub", "HubSystems", "main", "split_frames", "tlog_frames", "tlog_name"]
+__all__ = ["Hub", "HubSystems", "main", "read_tlog", "split_frames", "tlog_frames", "tlog_name"]
 
 WORLD_SYSTEM_ID = 250
 CLIENT_TIMEOUT_S = 10.0
@@ -81,18 +81,39 @@ def split_frames(data: bytes) -> Iterator[tuple[int, bytes]]:
         i += length
 
 
-def tlog_frames(path: str | Path) -> int:
-    """Number of complete (timestamp, frame) entries of a ``.tlog`` (a torn last entry is not counted)."""
-    data = Path(path).read_bytes()
-    count, i = 0, 0
+def _tlog_entries(data: bytes) -> Iterator[tuple[int, bytes]]:
+    """``(receive time us, frame)`` of every complete entry of a tlog's bytes, stopping at a torn one."""
+    i = 0
     while i + _STAMP.size < len(data):
         frames = split_frames(data[i + _STAMP.size:i + _STAMP.size + 280])
         first = next(frames, None)
         if first is None or not data.startswith(first[1], i + _STAMP.size):
-            break
-        count += 1
+            return
+        yield _STAMP.unpack_from(data, i)[0], first[1]
         i += _STAMP.size + len(first[1])
-    return count
+
+
+def tlog_frames(path: str | Path) -> int:
+    """Number of complete (timestamp, frame) entries of a ``.tlog`` (a torn last entry is not counted)."""
+    return sum(1 for _ in _tlog_entries(Path(path).read_bytes()))
+
+
+def read_tlog(path: str | Path, types: set[str] | None = None) -> Iterator[tuple[int, object]]:
+    """The messages of a ``.tlog`` as ``(receive time us since the epoch, message)``, decoded with
+    the heliform dialect (common.xml and the formation messages); frames that do not decode (a bad
+    CRC, an unknown id) are skipped. ``types``: only messages of these names."""
+    from heliform.mavlink import heliform_dialect as mavlink
+
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    for stamp, frame in _tlog_entries(Path(path).read_bytes()):
+        try:
+            messages = parser.parse_buffer(frame) or []
+        except mavlink.MAVError:
+            continue
+        for msg in messages:
+            if msg.get_type() != "BAD_DATA" and (types is None or msg.get_type() in types):
+                yield stamp, msg
 
 
 @dataclass(frozen=True)

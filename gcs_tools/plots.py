@@ -13,10 +13,28 @@ import numpy as np
 
 from gcs_tools.metrics import running_mean
 
-__all__ = ["plot_run"]
+__all__ = ["plot_mission", "plot_run"]
 
 AXES = ("x", "y", "z")
 ANGLES = ("phi", "theta", "psi")
+
+
+def _figures(out_dir: Path, title: str, written: list[Path]):
+    """matplotlib's pyplot (Agg) and a ``save(fig, name)`` that writes ``out_dir/name.png``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def save(fig, name: str) -> None:
+        fig.suptitle(f"{title}: {name.replace('_', ' ')}")
+        fig.tight_layout()
+        path = out_dir / f"{name}.png"
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        written.append(path)
+
+    return plt, save
 
 
 def plot_run(npz_path: Path, out_dir: Path, title: str) -> list[Path]:
@@ -27,23 +45,11 @@ def plot_run(npz_path: Path, out_dir: Path, title: str) -> list[Path]:
     ImportError
         When matplotlib is not installed.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    written: list[Path] = []
+    plt, save = _figures(out_dir, title, written)
     d = np.load(npz_path)
     t = d["t"]
     n = d["p_ned"].shape[1]
-    written: list[Path] = []
-
-    def save(fig, name: str) -> None:
-        fig.suptitle(f"{title}: {name.replace('_', ' ')}")
-        fig.tight_layout()
-        path = out_dir / f"{name}.png"
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        written.append(path)
 
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
@@ -111,4 +117,73 @@ def plot_run(npz_path: Path, out_dir: Path, title: str) -> list[Path]:
         axes[0].legend(fontsize=6, ncol=2)
         axes[-1].set_xlabel("t (s)")
         save(fig, "adaptive_parameters")
+    return written
+
+
+def plot_mission(npz_path: Path, steps: list[dict], out_dir: Path, title: str) -> list[Path]:
+    """The figures of a mission run (:mod:`gcs_tools.mission_fleet`): a top-down map (north up,
+    metres) of the true tracks and the leader's, the altitudes, and each follower's formation error
+    from its telemetry (log axis), with the steps' start times marked; return their paths.
+
+    Raises
+    ------
+    ImportError
+        When matplotlib is not installed.
+    """
+    written: list[Path] = []
+    plt, save = _figures(out_dir, title, written)
+    d = np.load(npz_path)
+    leader = d["leader_track"]
+    ids = [int(s) for s in d["system_ids"]] if "system_ids" in d else []
+
+    fig, ax = plt.subplots(figsize=(7, 7))
+    if len(leader):
+        ax.plot(leader[:, 2], leader[:, 1], "k--", lw=1, label="leader")
+    if "p_ned" in d:
+        for i, sysid in enumerate(ids):
+            p = d["p_ned"][:, i]
+            line, = ax.plot(p[:, 1], p[:, 0], lw=1, label=f"follower {sysid}")
+            ax.plot(p[0, 1], p[0, 0], "o", color=line.get_color(), ms=4)
+            ax.plot(p[-1, 1], p[-1, 0], "s", color=line.get_color(), ms=4)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    save(fig, "map")
+
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    if "p_ned" in d:
+        for i, sysid in enumerate(ids):
+            ax.plot(d["t"], -d["p_ned"][:, i, 2], lw=1, label=f"follower {sysid}")
+    if len(leader):
+        ax.plot(leader[:, 0], -leader[:, 3], "k--", lw=1, label="leader")
+    ax.set_xlabel("t (s, simulated)")
+    ax.set_ylabel("altitude (m)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    save(fig, "altitude")
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for key in sorted(k for k in d.files if k.startswith("formation_")):
+        rows = d[key]
+        if len(rows):
+            fly = rows[:, 2] == 4  # FORMATION
+            err = np.where(fly, rows[:, 1], np.nan)
+            ax.semilogy(rows[:, 0], np.maximum(err, 1e-4), lw=1, label=f"follower {key.split('_')[1]}")
+    labelled = -np.inf
+    for step in steps:  # mark the steps that move the fleet; label those at least 2 s apart
+        action = step["step"].split()[0]
+        if action in ("param", "arm", "disarm", "wait"):
+            continue
+        ax.axvline(step["t_start_s"], color="grey", lw=0.5, alpha=0.6)
+        if step["t_start_s"] - labelled >= 2.0:
+            labelled = step["t_start_s"]
+            ax.text(step["t_start_s"], 1.02, action, rotation=90, fontsize=6, va="bottom",
+                    transform=ax.get_xaxis_transform())
+    ax.set_xlabel("t (s, simulated)")
+    ax.set_ylabel("formation error (m), in FORMATION")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    save(fig, "formation_error")
     return written

@@ -25,8 +25,8 @@ from gcs_tools.launcher import FleetProcesses, ProcessRecord
 from heliform.fleet import Fleet
 from heliform.scenario import Scenario
 
-__all__ = ["RECORDER_BASE_PORT", "StopSignals", "copy_config", "copy_scenario", "finish_record", "recorder_endpoint",
-           "start_recorder", "telemetry_table", "watch_processes"]
+__all__ = ["RECORDER_BASE_PORT", "StopSignals", "copy_config", "copy_scenario", "finish_mission_record",
+           "finish_record", "recorder_endpoint", "start_recorder", "telemetry_table", "watch_processes"]
 
 RECORDER_BASE_PORT = 14530
 
@@ -141,6 +141,45 @@ def finish_record(out: Path, fleet: Fleet, report: dict, record_path: Path | Non
             from gcs_tools.plots import plot_run
 
             report["plots"] = [p.name for p in plot_run(out / "timeseries.npz", out, title)]
+        except ImportError as exc:
+            report["plots_skipped"] = f"matplotlib not installed ({exc}); pip install 'heliform[plots]'"
+        except Exception as exc:
+            report["plots_skipped"] = f"plotting failed: {exc!r}"
+    write_json_atomic(out / "report.json", report)
+    try:
+        write_html(report, out)
+    except OSError as exc:
+        report["html_error"] = f"cannot write report.html: {exc}"
+        write_json_atomic(out / "report.json", report)
+    return report
+
+
+def finish_mission_record(out: Path, fleet: Fleet, report: dict, record_path: Path, telemetry: str | None,
+                          title: str) -> dict:
+    """The record of a mission run (:mod:`gcs_tools.mission_fleet`): the telemetry table, formation
+    errors by step from the tlogs, ``timeseries.npz`` (true states from the world's record), the
+    figures and ``report.html``. Every step that fails is named in the report instead of losing it."""
+    from gcs_tools.html_report import write_html
+    from gcs_tools.mission_fleet import formation_series, leader_track, mission_metrics, write_mission_timeseries
+    from heliform.atomic import write_json_atomic
+
+    report["telemetry"] = telemetry_table(out, telemetry)
+    report.setdefault("plots", [])
+    try:
+        series = formation_series(out / "tlogs", list(fleet.system_ids))
+        report["metrics"] = mission_metrics(series, report["mission"]["steps"])
+        track = leader_track(out / "tlogs", fleet.leader_system_id)
+        write_mission_timeseries(out / "timeseries.npz", record_path, series, track)
+        if not record_path.exists():
+            report["metrics_skipped"] = "the world left no record of states (the figures show telemetry only)"
+    except Exception as exc:  # a damaged log must not cost the report
+        report["metrics_skipped"] = f"cannot read the telemetry or the world's record: {exc!r}"
+    if (out / "timeseries.npz").exists():
+        try:
+            from gcs_tools.plots import plot_mission
+
+            report["plots"] = [p.name for p in plot_mission(out / "timeseries.npz", report["mission"]["steps"],
+                                                            out, title)]
         except ImportError as exc:
             report["plots_skipped"] = f"matplotlib not installed ({exc}); pip install 'heliform[plots]'"
         except Exception as exc:

@@ -4,7 +4,6 @@ config copies, and a report that says what ended the run, also after Ctrl-C or a
 from __future__ import annotations
 
 import base64
-import html.parser
 import json
 import os
 import random
@@ -17,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pymavlink import mavutil
 
 from tests.conftest import ROOT
+from tests.report_page import heartbeats, read_page
 
 FOLLOWER_TYPE = 4  # MAV_TYPE_HELICOPTER
 
@@ -38,51 +37,6 @@ def wait_for_text(path: Path, text: str, timeout_s: float, process: subprocess.P
         assert process.poll() is None, process.stdout.read()
         time.sleep(0.1)
     raise AssertionError(f"{path.name} never said {text!r}")
-
-
-def heartbeats(tlog: Path) -> list:
-    log = mavutil.mavlink_connection(str(tlog))
-    found = []
-    while (msg := log.recv_match(type="HEARTBEAT")) is not None:
-        found.append(msg)
-    return found
-
-
-class _Page(html.parser.HTMLParser):
-    VOID = frozenset({"meta", "img", "br", "hr", "link", "input"})
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.open: list[str] = []
-        self.images: list[str] = []
-        self.ended_by = ""
-        self._in_ended = False
-        self.errors: list[str] = []
-
-    def handle_starttag(self, tag, attrs) -> None:
-        attrs = dict(attrs)
-        if tag == "img":
-            self.images.append(attrs["src"])
-        if tag not in self.VOID:
-            self.open.append(tag)
-        self._in_ended = attrs.get("id") == "ended-by"
-
-    def handle_endtag(self, tag) -> None:
-        if not self.open or self.open.pop() != tag:
-            self.errors.append(f"unbalanced </{tag}>")
-        self._in_ended = False
-
-    def handle_data(self, data) -> None:
-        if self._in_ended:
-            self.ended_by += data
-
-
-def read_page(path: Path) -> _Page:
-    page = _Page()
-    page.feed(path.read_text(encoding="utf-8"))
-    page.close()
-    assert not page.errors and not page.open, (page.errors, page.open)
-    return page
 
 
 def test_a_short_fleet_run_leaves_tlogs_with_heartbeats_of_every_vehicle_and_a_self_contained_html_report(

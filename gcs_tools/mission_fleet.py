@@ -1,0 +1,264 @@
+"""``heli-fleet up --mission FILE`` and ``heli-fleet demo``: a fleet flown through a mission script.
+
+The launcher starts the fleet on the ground, disarmed, as :func:`gcs_tools.fleet_up.run_idle`
+does (router, telemetry recorder, world, leader, one heli-fcs per follower, lockstep), with the
+world recording the true states. It then becomes the ground station: a
+:class:`gcs_tools.ground_station.GroundStation` on the fleet's GCS port flies the mission's
+steps (:class:`gcs_tools.mission_script.MissionRunner`) over MAVLink, as ``heli-gcs`` would,
+printing each step and a live line of the fleet. When the mission ends (done, failed, Ctrl-C or
+a process that died) it stops the world first, then everything else, and writes the run record:
+
+``report.json``, ``report.html``  what ended the run, every step with its answers, link-clock
+                                  times and largest formation error, the metrics, the processes
+``timeseries.npz``, ``*.png``     true states from the world; formation error from the telemetry
+``tlogs/``, ``logs/``, ``config/`` telemetry per vehicle, every process's log, the fleet file,
+                                  scenario and mission used
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from gcs_tools.fleet_up import start_fleet
+from gcs_tools.ground_station import FleetUnreachableError, GroundStation, parse_endpoint
+from gcs_tools.launcher import FleetProcesses
+from gcs_tools.mission_script import Mission, MissionRunner
+from heliform.fleet import load_fleet
+
+__all__ = ["RECORD_EVERY", "formation_series", "mission_metrics", "run_mission_fleet"]
+
+RECORD_EVERY = 20
+"""The world records every 20th plant step (50 Hz at the 1 kHz plant)."""
+FORMATION_MODE = 4  # HEARTBEAT.custom_mode / HELIFORM_FORMATION_STATUS.mode of FORMATION
+
+
+def run_mission_fleet(fleet_path: Path, out: Path, mission: Mission, telemetry: str | None,
+                      say: Callable[[str], None] = print, live: bool | None = None) -> dict:
+    """Start the fleet of ``fleet_path``, fly ``mission`` from a ground station, write the run record.
+
+    Parameters
+    ----------
+    telemetry : str, optional
+        ``udp:HOST:PORT`` of the telemetry recorder (one of the fleet's ``[gcs] endpoints``).
+    say : callable
+        Receives the console lines (steps, answers, the end).
+    live : bool, optional
+        Redraw one status line in place (default: when stdout is a terminal); otherwise a status
+        line is printed every 5 wall seconds.
+
+    Returns
+    -------
+    dict
+        The report (also in ``out/report.json``); ``ended_by`` says what ended the run.
+    """
+    from gcs_tools.run_record import StopSignals, copy_config, finish_mission_record, start_recorder
+    from gcs_tools.run_record import watch_processes as watch
+
+    fleet = load_fleet(fleet_path)
+    out.mkdir(parents=True, exist_ok=True)
+    record_path, summary_path = out / "world_record.npz", out / "world_summary.json"
+    live = sys.stdout.isatty() if live is None else live
+    start = time.monotonic()
+    events: list[dict] = []
+    seen: set[str] = set()
+    runner: MissionRunner | None = None
+    ended_by = "mission complete"
+    with StopSignals() as stop:
+        config = copy_config(fleet, fleet_path, out)
+        shutil.copyfile(mission.source, out / "config" / "mission.toml")
+        config["mission"] = "config/mission.toml"
+        with FleetProcesses(out) as procs:
+            world_args = ["--start", "ground", "--record", str(record_path), "--record-every", str(RECORD_EVERY),
+                          "--summary", str(summary_path)]
+            gs = None
+            try:
+                start_recorder(procs, fleet_path, out, telemetry)
+                world = start_fleet(procs, fleet, fleet_path, world_args, [])
+                procs.wait_for_line(world, "participants up", 120.0)
+                host, port = parse_endpoint(fleet.gcs_endpoints[0].removeprefix("udp:"))
+                gs = GroundStation(listen=(host, port))
+                say(f"fleet up: {fleet.n} followers on the ground; ground station on {host}:{port}")
+                _wait_for_followers(gs, fleet.n, 30.0)
+                printer = _StatusPrinter(live)
+
+                def should_stop() -> bool:
+                    watch(procs, start, seen, events)
+                    return stop.name is not None or bool(procs.failed())
+
+                runner = MissionRunner(gs, mission, lambda line: (printer.clear(), say(line)), printer,
+                                       should_stop)
+                ok = runner.run()
+                printer.clear()
+                if stop.name is not None:
+                    ended_by = f"interrupted by {stop.name}"
+                elif procs.failed():
+                    ended_by = "process failed: " + ", ".join(r.name for r in procs.failed())
+                elif not ok:
+                    failed = runner.results[-1]
+                    ended_by = f"mission failed at step {failed.index + 1} ({failed.label}): {failed.detail}"
+            except FleetUnreachableError as exc:
+                ended_by = f"fleet unreachable: {exc}"
+            except RuntimeError as exc:  # a process died (or never came up) before the fleet was ready
+                ended_by = f"start-up failed: {exc}"
+            finally:
+                if gs is not None:
+                    gs.close()
+            watch(procs, start, seen, events)
+            world_record = next((r for r in procs.records if r.name == "world"), None)
+            if world_record is not None:
+                procs.stop(world_record)  # first: it writes its record and summary before its clients go
+            procs.stop_all()
+            processes = [r.status() for r in procs.records]
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    steps = [r.as_dict() for r in runner.results] if runner is not None else []
+    report = {
+        "scenario": fleet.scenario.name,
+        "mode": f"{fleet.clock} (mission)",
+        "vehicles": fleet.n,
+        "duration_s": summary.get("sim_time_s"),
+        "wall_s": round(time.monotonic() - start, 3),
+        "real_time_factor": summary.get("real_time_factor"),
+        "ended_by": ended_by,
+        "signal": stop.name,
+        "mission": {"name": mission.name, "description": mission.description, "source": mission.source,
+                    "ok": ended_by == "mission complete", "steps_total": len(mission.steps), "steps": steps},
+        "events": events,
+        "processes": processes,
+        "config": config,
+        "world": summary,
+    }
+    return finish_mission_record(out, fleet, report, record_path, telemetry,
+                                 f"{mission.name} / {fleet.scenario.name} ({fleet.clock})")
+
+
+def _wait_for_followers(gs: GroundStation, n: int, timeout_s: float) -> None:
+    """Listen until the followers 1..n have all sent a heartbeat.
+
+    Raises
+    ------
+    FleetUnreachableError
+        Naming those not heard within ``timeout_s`` wall seconds.
+    """
+    end = time.monotonic() + timeout_s
+    gs.discover(min(10.0, timeout_s))
+    while gs.followers() != list(range(1, n + 1)):
+        if time.monotonic() > end:
+            missing = sorted(set(range(1, n + 1)) - set(gs.followers()))
+            raise FleetUnreachableError(f"followers not heard within {timeout_s:g} s: {missing}")
+        gs.discover(1.0, settle_s=0.0)
+
+
+class _StatusPrinter:
+    """The live line: redrawn in place on a terminal, else printed every 5 wall seconds."""
+
+    def __init__(self, live: bool) -> None:
+        self.live = live
+        self.shown = False
+        self.next_print = time.monotonic() + 5.0
+
+    def __call__(self, line: str) -> None:
+        if self.live:
+            sys.stdout.write("\r\x1b[K" + line[:200])
+            sys.stdout.flush()
+            self.shown = True
+        elif time.monotonic() >= self.next_print:
+            self.next_print = time.monotonic() + 5.0
+            print("  " + line, flush=True)
+
+    def clear(self) -> None:
+        if self.shown:
+            sys.stdout.write("\r\x1b[K")
+            sys.stdout.flush()
+            self.shown = False
+
+
+def formation_series(tlog_dir: Path, followers: list[int]) -> dict[int, np.ndarray]:
+    """Per follower, ``(k, 3)`` rows of (link time s, formation error m, mode) from its tlog's
+    HELIFORM_FORMATION_STATUS, sorted by time (an empty array when the log is missing)."""
+    from gcs_tools.hub import read_tlog
+
+    series: dict[int, np.ndarray] = {}
+    for sysid in followers:
+        path = tlog_dir / f"vehicle_{sysid}.tlog"
+        rows = []
+        if path.is_file():
+            for _stamp, msg in read_tlog(path, {"HELIFORM_FORMATION_STATUS"}):
+                if msg.get_srcSystem() == sysid:
+                    rows.append((msg.time_usec * 1e-6, msg.formation_error, msg.mode))
+        data = np.array(sorted(rows), dtype=float).reshape(-1, 3)
+        series[sysid] = data
+    return series
+
+
+def mission_metrics(series: dict[int, np.ndarray], steps: list[dict]) -> dict:
+    """Formation errors by step (added to each step dict as ``formation_error_max_m``) and overall.
+
+    Only samples in FORMATION count. Keys: ``mission_steps_ok`` ("k/n"),
+    ``formation_error_max_in_formation_m``, ``formation_error_max_during_leader_path_m`` and
+    ``formation_error_final_m`` (largest over the followers of each one's last FORMATION sample).
+    """
+    def in_formation(t0: float, t1: float) -> list[float]:
+        values = []
+        for data in series.values():
+            if len(data):
+                sel = (data[:, 0] >= t0) & (data[:, 0] <= t1) & (data[:, 2] == FORMATION_MODE)
+                values.extend(v for v in data[sel, 1] if math.isfinite(v))
+        return values
+
+    path_errors: list[float] = []
+    for step in steps:
+        values = in_formation(step["t_start_s"], step["t_end_s"])
+        step["formation_error_max_m"] = round(max(values), 4) if values else None
+        if step["step"].startswith("leader_path"):
+            path_errors.extend(values)
+    everything = in_formation(-math.inf, math.inf)
+    finals = []
+    for data in series.values():
+        formation = data[data[:, 2] == FORMATION_MODE] if len(data) else data
+        if len(formation) and math.isfinite(formation[-1, 1]):
+            finals.append(float(formation[-1, 1]))
+    ok = sum(1 for s in steps if s["ok"])
+    return {
+        "mission_steps_ok": f"{ok}/{len(steps)}",
+        "formation_error_max_in_formation_m": round(max(everything), 4) if everything else None,
+        "formation_error_max_during_leader_path_m": round(max(path_errors), 4) if path_errors else None,
+        "formation_error_final_m": round(max(finals), 4) if finals else None,
+    }
+
+
+def write_mission_timeseries(path: Path, record_path: Path, series: dict[int, np.ndarray],
+                             leader_track: np.ndarray) -> None:
+    """``timeseries.npz`` of a mission run: the world's ``t``, ``p_ned (K, N, 3)``, ``on_ground``;
+    ``formation_<id> (k, 3)`` per follower; ``leader_track (k, 4)`` (t, p NED) from its telemetry."""
+    arrays: dict[str, np.ndarray] = {}
+    if record_path.exists():
+        data = np.load(record_path)
+        arrays.update(t=data["t"], p_ned=data["x"][:, :, 0:3], on_ground=data["on_ground"],
+                      system_ids=data["system_ids"])
+    for sysid, values in series.items():
+        arrays[f"formation_{sysid}"] = values
+    arrays["leader_track"] = leader_track
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, **arrays)
+    tmp.replace(path)
+
+
+def leader_track(tlog_dir: Path, leader_id: int) -> np.ndarray:
+    """``(k, 4)`` rows (link time s, north, east, down m) of the leader's LOCAL_POSITION_NED telemetry."""
+    from gcs_tools.hub import read_tlog
+
+    path = tlog_dir / f"leader_{leader_id}.tlog"
+    rows = []
+    if path.is_file():
+        for _stamp, msg in read_tlog(path, {"LOCAL_POSITION_NED"}):
+            if msg.get_srcSystem() == leader_id:
+                rows.append((msg.time_boot_ms * 1e-3, msg.x, msg.y, msg.z))
+    return np.array(sorted(rows), dtype=float).reshape(-1, 4)
