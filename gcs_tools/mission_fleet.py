@@ -108,6 +108,10 @@ def run_mission_fleet(fleet_path: Path, out: Path, mission: Mission, telemetry: 
                 ended_by = f"fleet unreachable: {exc}"
             except RuntimeError as exc:  # a process died (or never came up) before the fleet was ready
                 ended_by = f"start-up failed: {exc}"
+            except OSError as exc:  # the GCS port taken (another ground station listening there)
+                ended_by = f"ground station failed: {exc}"
+            except Exception as exc:  # a defect of the launcher: still stop the fleet and write the report
+                ended_by = f"launcher error: {exc!r}"
             finally:
                 if gs is not None:
                     gs.close()

@@ -308,7 +308,11 @@ class MissionRunner:
             self.say(f"[t={result.t_start_s:7.2f} s] step {step.index + 1}/{len(self.mission.steps)}: {step.label}")
             started = time.monotonic()
             try:
+                if self.should_stop():  # Ctrl-C or a dead process between two steps
+                    raise _StoppedError
                 result.ok, result.detail = self._do(step, result)
+            except _StoppedError:
+                result.ok, result.detail = False, "stopped"
             except (FleetUnreachableError, ValueError) as exc:  # ConfigError is a ValueError
                 result.ok, result.detail = False, str(exc)
             result.t_end_s = gs.link_time_us() * 1e-6

@@ -182,3 +182,21 @@ def test_ctrl_c_during_a_mission_leaves_the_record_and_the_report_says_where_it_
     assert len(heartbeats(out / "tlogs" / "vehicle_2.tlog")) >= 1
     data = np.load(out / "timeseries.npz")
     assert math.isclose(float(-data["p_ned"][-1, 0, 2]), 3.0, abs_tol=0.1)  # it was hovering at 3 m
+
+
+def test_a_step_a_vehicle_refuses_ends_the_mission_with_the_vehicles_reason(tmp_path) -> None:
+    mission = mission_file(tmp_path, '[[step]]\naction = "takeoff"\nalt_m = 3.0\n\n[[step]]\naction = "land"\n')
+    out = tmp_path / "run"
+    process = heli_fleet("up", "--mission", str(mission), "--vehicles", "1", "--out", str(out),
+                         "--port-offset", str(random.randrange(3000, 3200, 10)))
+    try:
+        output, _ = process.communicate(timeout=180)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 1, output
+    report = json.loads((out / "report.json").read_text())
+    assert report["ended_by"] == ("mission failed at step 1 (takeoff alt_m=3): "
+                                  "vehicle 1: DENIED: takeoff refused: not armed")
+    assert [s["ok"] for s in report["mission"]["steps"]] == [False]  # the land step was not tried
+    assert report["ended_by"] in output
