@@ -306,7 +306,8 @@ class MavlinkNode:
             if kind in ("COMMAND_LONG", "COMMAND_INT"):
                 self._command(msg, address)
             elif kind == "HEARTBEAT":
-                self.gcs.last_gcs_heartbeat = time.monotonic()
+                if msg.type == MSG.MAV_TYPE_GCS:  # not the heartbeats a hub relays from other nodes
+                    self.gcs.last_gcs_heartbeat = time.monotonic()
             elif kind == "TIMESYNC":
                 if msg.tc1 == 0:
                     now_ns = int(self.clock_us * 1000)

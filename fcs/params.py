@@ -105,6 +105,10 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("LND_SPEED", ("service", "land_speed_mps"), 0.1, 3.0, "landing descent rate, m/s"),
     ParamSpec("NB_TIMEOUT_S", ("service", "neighbour_timeout_s"), 0.05, 30.0,
               "lockstep wait for neighbour states, wall s"),
+    ParamSpec("GCS_FS_ACT", ("service", "gcs_failsafe_action"), 0, 2,
+              "ground station link lost: 0 continue, 1 hold, 2 land", integer=True),
+    ParamSpec("GCS_FS_TMO", ("service", "gcs_failsafe_timeout_s"), 1.0, 120.0,
+              "ground station silence that counts as link lost, wall s"),
 )
 
 SERVICE_DEFAULTS: dict[str, float] = {
@@ -113,6 +117,8 @@ SERVICE_DEFAULTS: dict[str, float] = {
     "takeoff_speed_mps": 1.0,
     "land_speed_mps": 0.7,
     "neighbour_timeout_s": 2.0,
+    "gcs_failsafe_action": 0.0,
+    "gcs_failsafe_timeout_s": 5.0,
 }
 
 _BY_NAME = {p.name: p for p in PARAMS}

@@ -38,6 +38,7 @@ from fcs.control.offsets import FormationSlots, Reshape
 from fcs.control.prediction import predict_previous_tick
 from fcs.control.vehicle import LEADER_FIELDS, FollowerController
 from fcs.formation_change import FormationChange, FormationRefusedError, FormationRequests, SlotRow, mask_of
+from fcs.gcs_failsafe import FailsafeAction, GcsFailsafe
 from fcs.loop_timing import LoopTiming
 from fcs.modes import Mode, ModeMachine, RefusedError
 from fcs.neighbours import NeighbourLink
@@ -111,6 +112,8 @@ class VehicleService(MavlinkNode):
         self._heard: tuple[int, np.ndarray] | None = None  # (tick, neighbour rows) last waited for
         self._lost: tuple[frozenset[int], bool] = (frozenset(), False)  # followers (0-based), leader
         self._loss_hold = False  # holding because the graph lost its spanning tree
+        self.gcs_failsafe = GcsFailsafe()
+        self._next_failsafe_check = 0.0
         self.timing = {"neighbour_wait_s": 0.0, "neighbour_waits": 0}
         inner_us, outer_us, _ = self.params.config.rates.periods_us()
         self.loop_timing = {"inner": LoopTiming("inner", inner_us * 1e-6, inner_us * 1e-6),
@@ -257,6 +260,33 @@ class VehicleService(MavlinkNode):
             self.link.publish(t_us, shared, self._status_bits())
         else:
             self._unpublished = t_us
+
+    def on_tick(self) -> None:
+        """The ground-station link-loss failsafe (:mod:`fcs.gcs_failsafe`), checked every 0.1 wall s."""
+        now = time.monotonic()
+        if now < self._next_failsafe_check:
+            return
+        self._next_failsafe_check = now + 0.1
+        flying = self.modes.armed and self.modes.mode in (Mode.TAKEOFF, Mode.HOLD, Mode.FORMATION)
+        timeout = self.params.service("gcs_failsafe_timeout_s")
+        event = self.gcs_failsafe.check(now, self.gcs.last_gcs_heartbeat, timeout, flying)
+        if event == "regained":
+            self.statustext("ground station link regained")
+        elif event == "lost":
+            action = FailsafeAction(int(self.params.service("gcs_failsafe_action")))
+            t = self.clock_us * 1e-6
+            why = f"ground station link lost for {timeout:g} s"
+            if action == FailsafeAction.HOLD:
+                self._loss_hold = False  # the pilot's failsafe, not a graph loss: no automatic resume
+                self.modes.hold(t, self.x[0:3])
+                self.heading_hold = float(self.x[8])
+                self.statustext(f"{why}: holding (GCS_FS_ACT 1)", MSG.MAV_SEVERITY_CRITICAL)
+            elif action == FailsafeAction.LAND:
+                self.modes.land(t, self.x[0:3], self.params.service("land_speed_mps"))
+                self.heading_hold = float(self.x[8])
+                self.statustext(f"{why}: landing (GCS_FS_ACT 2)", MSG.MAV_SEVERITY_CRITICAL)
+            else:
+                self.statustext(f"{why}: continuing (GCS_FS_ACT 0)", MSG.MAV_SEVERITY_WARNING)
 
     def after_answer(self) -> None:
         if self._due_loops is not None:
