@@ -30,7 +30,10 @@ __all__ = ["main"]
 
 
 def _positive(text: str) -> float:
-    value = float(text)
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
     return value
@@ -201,9 +204,11 @@ def _mission(mission_path: Path, scenario: str | None, vehicles: int | None, out
     m = report.get("metrics") or {}
     print(f"{mission.name}: {report['ended_by']}; {m.get('mission_steps_ok', '0/' + str(len(mission.steps)))} steps, "
           f"{report.get('duration_s') or 0:.1f} s simulated in {report['wall_s']:.1f} s")
-    if m:
-        print(f"  largest formation error: {m.get('formation_error_max_during_leader_path_m')} m while the leader "
-              f"flew its path, {m.get('formation_error_final_m')} m at the end of the formation flight")
+    errors = [f"{m[key]} m {what}" for key, what in (
+        ("formation_error_max_during_leader_path_m", "at worst while the leader flew its path"),
+        ("formation_error_final_m", "at the end of the formation flight")) if m.get(key) is not None]
+    if errors:
+        print(f"  formation error: {', '.join(errors)}")
     print(f"  report: {out / 'report.html'} (and report.json, tlogs/, logs/)")
     if report["ended_by"].startswith("interrupted"):
         return 130
@@ -244,6 +249,9 @@ def main(argv: list[str] | None = None) -> int:
             return _demo(args)
     except ConfigError as exc:
         print(f"heli-fleet: {exc}", file=sys.stderr)
+        return 2
+    except argparse.ArgumentTypeError as exc:  # --speed
+        print(f"heli-fleet: --speed: {exc}", file=sys.stderr)
         return 2
     except RuntimeError as exc:  # a fleet process that died before it was ready
         print(f"heli-fleet: {exc}", file=sys.stderr)

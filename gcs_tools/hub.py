@@ -102,14 +102,14 @@ def read_tlog(path: str | Path, types: set[str] | None = None) -> Iterator[tuple
     """The messages of a ``.tlog`` as ``(receive time us since the epoch, message)``, decoded with
     the heliform dialect (common.xml and the formation messages); frames that do not decode (a bad
     CRC, an unknown id) are skipped. ``types``: only messages of these names."""
-    from heliform.mavlink import heliform_dialect as mavlink
+    from heliform.mavlink import heliform_dialect as dialect
 
-    parser = mavlink.MAVLink(None)
+    parser = dialect.MAVLink(None)
     parser.robust_parsing = True
     for stamp, frame in _tlog_entries(Path(path).read_bytes()):
         try:
             messages = parser.parse_buffer(frame) or []
-        except mavlink.MAVError:
+        except dialect.MAVError:
             continue
         for msg in messages:
             if msg.get_type() != "BAD_DATA" and (types is None or msg.get_type() in types):
