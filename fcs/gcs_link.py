@@ -4,7 +4,9 @@ Like PX4 and ArduPilot SITL, a node sends its stream from one UDP socket to conf
 endpoints (every vehicle to the shared GCS port 14550, and each to its own API port) and
 answers whoever sends to it on the same socket. Bytes that do not parse are counted and
 dropped; no packet can raise out of :meth:`GcsLink.receive`. Packets are parsed with the
-heliform dialect (common.xml plus the formation messages, ``heliform/mavlink``).
+heliform dialect (common.xml plus the formation messages, ``heliform/mavlink``). With a signing
+key (:mod:`heliform.signing`) only frames signed with it are accepted: unsigned frames and bad
+signatures (another key, a replay) are dropped and counted apart from malformed bytes.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import time
 from dataclasses import dataclass
 
 from heliform.mavlink import heliform_dialect as mavlink
+from heliform.signing import VerifyingParser, signing_timestamp, verifier_signing
 
 __all__ = ["GcsLink"]
 
@@ -24,6 +27,12 @@ class GcsCounters:
     malformed: int = 0
     sent: int = 0
     send_errors: int = 0
+    unsigned: int = 0  # refused: signing is on and the frame was not signed
+    bad_signature: int = 0  # refused: signed with another key, or a replay
+
+    @property
+    def refused_signing(self) -> int:
+        return self.unsigned + self.bad_signature
 
 
 class GcsLink:
@@ -39,7 +48,8 @@ class GcsLink:
         Where the stream goes.
     """
 
-    def __init__(self, system_id: int, bind_host: str, endpoints: list[tuple[str, int]], bind_port: int = 0) -> None:
+    def __init__(self, system_id: int, bind_host: str, endpoints: list[tuple[str, int]], bind_port: int = 0,
+                 signing_key: bytes | None = None) -> None:
         self.system_id = system_id
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((bind_host, bind_port))
@@ -51,6 +61,7 @@ class GcsLink:
         self._parsers: dict[tuple[str, int], mavlink.MAVLink] = {}
         self.counters = GcsCounters()
         self.last_gcs_heartbeat = 0.0
+        self._signing = verifier_signing(signing_key) if signing_key is not None else None
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -88,8 +99,9 @@ class GcsLink:
             if parser is None:
                 if len(self._parsers) > 256:
                     self._parsers.clear()
-                parser = self._parsers[address] = mavlink.MAVLink(None)
-                parser.robust_parsing = True
+                parser = self._parsers[address] = self._parser()
+            if self._signing is not None:  # the clock a new stream's timestamp is judged against
+                self._signing.timestamp = max(self._signing.timestamp, signing_timestamp())
             try:
                 messages = parser.parse_buffer(data) or []
             except Exception:
@@ -97,12 +109,29 @@ class GcsLink:
                 continue
             for msg in messages:
                 if msg.get_type() == "BAD_DATA":
-                    self.counters.malformed += 1
+                    if getattr(msg, "reason", "") == "Invalid signature":
+                        frame = bytes(msg.data)
+                        signed = len(frame) > 2 and frame[0] == 0xFD and frame[2] & 0x01
+                        if signed:
+                            self.counters.bad_signature += 1
+                        else:
+                            self.counters.unsigned += 1
+                    else:
+                        self.counters.malformed += 1
                     continue
                 self.counters.received += 1
                 self.peers[address] = time.monotonic()
                 out.append((msg, address))
         return out
+
+    def _parser(self) -> mavlink.MAVLink:
+        if self._signing is None:
+            parser = mavlink.MAVLink(None)
+        else:
+            parser = VerifyingParser(None)
+            parser.signing = self._signing  # one state for every sender: replays from a new address fail too
+        parser.robust_parsing = True
+        return parser
 
     def close(self) -> None:
         self.sock.close()

@@ -34,6 +34,7 @@ from fcs.plant_link import PlantLink, PlantSample
 from heliform.airframe import Airframe
 from heliform.fleet import Fleet
 from heliform.geodesy import ned_to_geodetic
+from heliform.signing import load_signing_key
 
 __all__ = ["MavlinkNode", "Shutdown"]
 
@@ -95,7 +96,9 @@ class MavlinkNode:
         self.plant = plant
         endpoints = list(fleet.gcs_addresses)
         endpoints.append(("127.0.0.1", fleet.api_base_port + system_id))
-        self.gcs = GcsLink(system_id, fleet.gcs_bind_host, endpoints)
+        key = load_signing_key(fleet.signing_key_path) if fleet.signing_key_path is not None else None
+        self.gcs = GcsLink(system_id, fleet.gcs_bind_host, endpoints, signing_key=key)
+        self._refused_told = (0, 0.0)  # signing refusals last reported, and when (wall)
         self.streams_us = dict(self.default_streams_us)
         self.next_due_us: dict[int, int] = {}
         self.clock_us = 0  # the link clock
@@ -238,9 +241,21 @@ class MavlinkNode:
         if self.gcs.sock in readable:
             for msg, address in self.gcs.receive():
                 self._gcs_message(msg, address)
+            self._report_signing_refusals()
         self._advance_wall_clock()
         self.on_tick()
         self._send_due_telemetry()
+
+    def _report_signing_refusals(self) -> None:
+        """A STATUSTEXT (and a log line) when frames were refused for their signature, at most every 10 s."""
+        refused = self.gcs.counters.refused_signing
+        told, when = self._refused_told
+        now = time.monotonic()
+        if refused > told and now - when >= 10.0:
+            c = self.gcs.counters
+            self._refused_told = (refused, now)
+            self.statustext(f"signing on: refused {c.unsigned} unsigned and {c.bad_signature} badly signed frames",
+                            MSG.MAV_SEVERITY_WARNING)
 
     def _sample(self, sample: PlantSample) -> None:
         start = time.perf_counter()

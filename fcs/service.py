@@ -557,7 +557,7 @@ class VehicleService(MavlinkNode):
         if msg_id == MSG.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
             return self._timing_values(time_boot_ms)
         if msg_id == MSG.MAVLINK_MSG_ID_SYS_STATUS:
-            errors = self.plant.counters.malformed + self.gcs.counters.malformed
+            errors = self.plant.counters.malformed + self.gcs.counters.malformed + self.gcs.counters.refused_signing
             sensors = MSG.MAV_SYS_STATUS_SENSOR_3D_GYRO | MSG.MAV_SYS_STATUS_SENSOR_GPS
             health = sensors if self.plant.up else 0
             return MSG.MAVLink_sys_status_message(
@@ -575,6 +575,7 @@ class VehicleService(MavlinkNode):
             values.append((f"{key.upper()[:3]}_JIT99", math.nan if jitter is None else jitter))
             values.append((f"{key.upper()[:3]}_OVRN", float(summary["overruns"])))
         values.append(("SKIPPED", float(self.skipped_states)))
+        values.append(("SIGN_REF", float(self.gcs.counters.refused_signing)))
         return [MSG.MAVLink_named_value_float_message(time_boot_ms, name.encode(), value) for name, value in values]
 
     def warm_up(self) -> None:

@@ -73,6 +73,9 @@ def _parser() -> argparse.ArgumentParser:
     compose.add_argument("--build-context", default="auto",
                          help="the repository relative to the compose file, for build: (default: found when run "
                               "from a checkout; 'none': image only)")
+    keygen = sub.add_parser("keygen", help="write a fresh MAVLink signing key file (mode 0600) for [gcs] "
+                                           "signing_key_file and heli-gcs --key")
+    keygen.add_argument("file", type=Path)
     demo = sub.add_parser("demo", help="a 4-follower fleet flies the demo mission: take off, wedge, leader path "
                                        "in gusty wind, line, land; then the report")
     demo.add_argument("--out", type=Path, default=Path("runs/demo"), help="run directory (default runs/demo)")
@@ -215,6 +218,18 @@ def _mission(mission_path: Path, scenario: str | None, vehicles: int | None, out
     return 0 if report["ended_by"] == "mission complete" else 1
 
 
+def _keygen(path: Path) -> int:
+    from heliform.signing import write_signing_key
+
+    try:
+        write_signing_key(path)
+    except FileExistsError:
+        print(f"heli-fleet keygen: {path} exists; not overwritten", file=sys.stderr)
+        return 2
+    print(f"wrote a signing key to {path} (mode 0600); set [gcs] signing_key_file to it and give heli-gcs --key")
+    return 0
+
+
 def _demo(args: argparse.Namespace) -> int:
     from gcs_tools.mission_script import shipped_mission
 
@@ -247,6 +262,8 @@ def main(argv: list[str] | None = None) -> int:
             return _compose(args)
         if args.command == "demo":
             return _demo(args)
+        if args.command == "keygen":
+            return _keygen(args.file)
     except ConfigError as exc:
         print(f"heli-fleet: {exc}", file=sys.stderr)
         return 2

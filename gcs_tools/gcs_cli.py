@@ -17,6 +17,7 @@ from fcs.modes import Mode
 from gcs_tools.ground_station import Answer, FleetUnreachableError, GroundStation, parse_endpoint
 from heliform.config import ConfigError
 from heliform.mavlink import heliform_dialect as mavlink
+from heliform.signing import SigningKeyError, load_signing_key
 
 __all__ = ["main"]
 
@@ -31,6 +32,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--connect", metavar="udp:HOST:PORT",
                         help="instead, send heartbeats to this address and talk to whoever answers")
     parser.add_argument("--wait", type=float, default=3.0, metavar="S", help="wall s to wait for the fleet (default 3)")
+    parser.add_argument("--key", type=Path, metavar="FILE",
+                        help="sign every message with this key file (a fleet with [gcs] signing_key_file)")
     sub = parser.add_subparsers(dest="command", required=True)
 
     status = sub.add_parser("status", help="live table of every vehicle (--once --json: one snapshot)")
@@ -118,7 +121,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"heli-gcs: {exc}", file=sys.stderr)
         return EXIT_USAGE
     try:
-        gs = GroundStation(listen=listen, connect=connect)
+        key = load_signing_key(args.key) if args.key is not None else None
+    except SigningKeyError as exc:
+        print(f"heli-gcs: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        gs = GroundStation(listen=listen, connect=connect, signing_key=key)
     except OSError as exc:
         print(f"heli-gcs: cannot listen on {listen[0]}:{listen[1]}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_UNREACHABLE

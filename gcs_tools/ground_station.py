@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import random
 import socket
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -201,6 +202,9 @@ class GroundStation:
         address every second, so the node there answers us.
     system_id, component_id : int
         This ground station's ids (255/190, as QGroundControl).
+    signing_key : bytes, optional
+        Sign every frame sent with this 32-byte key (a fleet with ``[gcs] signing_key_file``
+        refuses anything else; :mod:`heliform.signing`).
 
     Raises
     ------
@@ -209,7 +213,7 @@ class GroundStation:
     """
 
     def __init__(self, listen: tuple[str, int] | None = None, connect: tuple[str, int] | None = None,
-                 system_id: int = 255, component_id: int = 190) -> None:
+                 system_id: int = 255, component_id: int = 190, signing_key: bytes | None = None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.connect = connect
         if connect is None:
@@ -218,6 +222,12 @@ class GroundStation:
             self.sock.bind(("0.0.0.0", 0))
         self.sock.settimeout(0.02)
         self.mav = M.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._signing = signing_key is not None
+        if signing_key is not None:  # MAVLink 2 signing: everything this station sends is signed
+            from heliform.signing import sender_signing
+
+            # a link id of its own, so two stations with the same ids are two streams, not one replaying
+            sender_signing(self.mav, signing_key, link_id=random.randrange(1, 256))
         self.system_id = system_id
         self._parsers: dict[tuple[str, int], M.MAVLink] = {}
         self.vehicles: dict[int, VehicleState] = {}
@@ -398,6 +408,10 @@ class GroundStation:
 
     # -- sending ---------------------------------------------------------------------------
     def _sendto(self, msg, address: tuple[str, int]) -> None:
+        if self._signing:  # signing time follows the wall clock (MAVLink 2 signing's rule), not only +1
+            from heliform.signing import signing_timestamp
+
+            self.mav.signing.timestamp = max(self.mav.signing.timestamp, signing_timestamp())
         with contextlib.suppress(OSError):  # an unreachable node shows as "no answer"
             self.sock.sendto(msg.pack(self.mav), address)
 

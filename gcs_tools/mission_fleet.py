@@ -32,6 +32,7 @@ from gcs_tools.ground_station import FleetUnreachableError, GroundStation, parse
 from gcs_tools.launcher import FleetProcesses
 from gcs_tools.mission_script import Mission, MissionRunner
 from heliform.fleet import load_fleet
+from heliform.signing import load_signing_key
 
 __all__ = ["RECORD_EVERY", "formation_series", "mission_metrics", "run_mission_fleet"]
 
@@ -84,7 +85,8 @@ def run_mission_fleet(fleet_path: Path, out: Path, mission: Mission, telemetry: 
                 world = start_fleet(procs, fleet, fleet_path, world_args, [])
                 procs.wait_for_line(world, "participants up", 120.0)
                 host, port = parse_endpoint(fleet.gcs_endpoints[0].removeprefix("udp:"))
-                gs = GroundStation(listen=(host, port))
+                key = load_signing_key(fleet.signing_key_path) if fleet.signing_key_path is not None else None
+                gs = GroundStation(listen=(host, port), signing_key=key)
                 say(f"fleet up: {fleet.n} followers on the ground; ground station on {host}:{port}")
                 _wait_for_followers(gs, fleet.n, 30.0)
                 printer = _StatusPrinter(live)

@@ -36,6 +36,8 @@ uncertainty, controller gains) and says how the processes are wired::
     home_lat_deg = 47.397742
     home_lon_deg = 8.545594
     home_alt_m = 488.0
+    # signing_key_file = "fleet.key"      # MAVLink 2 signing on: only commands signed with this key
+                                          # (heliform.signing; heli-fleet keygen FILE writes one)
 
     [leader]
     system_id = 100
@@ -110,6 +112,7 @@ class Fleet:
     home_alt_m: float
     leader_system_id: int
     params_dir: Path
+    signing_key_path: Path | None = None
 
     @property
     def n(self) -> int:
@@ -178,7 +181,8 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
     z = root.table("zenoh", required=False)
     z.reject_unknown({"connect", "router_listen"})
     g = root.table("gcs", required=False)
-    g.reject_unknown({"endpoints", "api_base_port", "bind_host", "home_lat_deg", "home_lon_deg", "home_alt_m"})
+    g.reject_unknown({"endpoints", "api_base_port", "bind_host", "home_lat_deg", "home_lon_deg", "home_alt_m",
+                      "signing_key_file"})
     ld = root.table("leader", required=False)
     ld.reject_unknown({"system_id"})
     s = root.table("storage", required=False)
@@ -221,7 +225,22 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
         home_alt_m=g.number("home_alt_m", 488.0),
         leader_system_id=leader_id,
         params_dir=base / s.string("params_dir", default="params"),
+        signing_key_path=_signing_key_path(g, base),
     )
+
+
+def _signing_key_path(g: Table, base: Path) -> Path | None:
+    """``[gcs] signing_key_file`` (relative to the fleet file), checked to hold a usable key."""
+    from heliform.signing import SigningKeyError, load_signing_key
+
+    if "signing_key_file" not in g:
+        return None
+    path = base / g.string("signing_key_file")
+    try:
+        load_signing_key(path)
+    except SigningKeyError as exc:
+        raise g.error("signing_key_file", str(exc)) from None
+    return path
 
 
 def load_fleet(path: str | Path) -> Fleet:
