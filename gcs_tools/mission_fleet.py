@@ -146,19 +146,27 @@ def run_mission_fleet(fleet_path: Path, out: Path, mission: Mission, telemetry: 
 
 
 def _wait_for_followers(gs: GroundStation, n: int, timeout_s: float) -> None:
-    """Listen until the followers 1..n have all sent a heartbeat.
+    """Listen until the followers 1..n have all sent a heartbeat saying STANDBY (plant link up:
+    before it, arming is refused).
 
     Raises
     ------
     FleetUnreachableError
-        Naming those not heard within ``timeout_s`` wall seconds.
+        Naming those not ready within ``timeout_s`` wall seconds.
     """
+    from heliform.mavlink import heliform_dialect as dialect
+
     end = time.monotonic() + timeout_s
     gs.discover(min(10.0, timeout_s))
-    while gs.followers() != list(range(1, n + 1)):
+
+    def not_ready() -> list[int]:
+        return [s for s in range(1, n + 1) if s not in gs.vehicles or gs.vehicles[s].heartbeat is None
+                or gs.vehicles[s].heartbeat.system_status != dialect.MAV_STATE_STANDBY]
+
+    while missing := not_ready():
         if time.monotonic() > end:
-            missing = sorted(set(range(1, n + 1)) - set(gs.followers()))
-            raise FleetUnreachableError(f"followers not heard within {timeout_s:g} s: {missing}")
+            raise FleetUnreachableError(f"followers not ready (heard, plant link up) within {timeout_s:g} s: "
+                                        f"{missing}")
         gs.discover(1.0, settle_s=0.0)
 
 

@@ -55,7 +55,9 @@ def test_a_vehicle_that_loses_its_ground_station_in_flight_lands_as_configured_a
 
     with FleetProcesses(tmp_path) as procs:
         start_fleet(procs, load_fleet(fleet_path), fleet_path, ["--start", "ground"], [])
-        assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1, 90.0) is not None
+        # a heartbeat with STANDBY: the plant link is up (before it, arming is refused)
+        assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
+                           and m.system_status == M.MAV_STATE_STANDBY, 90.0) is not None
         beat()
         for name, value in (("GCS_FS_ACT", 2.0), ("GCS_FS_TMO", 2.0), ("TKO_SPEED", 2.0)):
             gs.send(1, M.MAVLink_param_set_message(1, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32))

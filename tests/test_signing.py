@@ -125,6 +125,10 @@ def test_a_signed_fleet_obeys_only_signed_commands_counts_the_rest_and_keeps_the
         start_fleet(procs, load_fleet(fleet_path), fleet_path, ["--start", "ground"], [])
         assert gs.discover(90.0) == [1]
         vehicle = gs.vehicles[1]
+        end = time.monotonic() + 90
+        while time.monotonic() < end and vehicle.heartbeat.system_status != M.MAV_STATE_STANDBY:
+            gs.pump(0.2)  # STANDBY: the plant link is up (before it, arming is refused)
+        assert vehicle.heartbeat.system_status == M.MAV_STATE_STANDBY
         rogue = M.MAVLink(None, srcSystem=255, srcComponent=190)  # unsigned, as any GCS without the key
         wrong = M.MAVLink(None, srcSystem=255, srcComponent=190)
         sender_signing(wrong, OTHER_KEY)
