@@ -21,6 +21,13 @@ from heliform.signing import VerifyingParser, signing_timestamp, verifier_signin
 __all__ = ["GcsLink"]
 
 
+def _forget_partial(parser: mavlink.MAVLink) -> None:
+    """Drop the bytes of an incomplete frame left in a pymavlink parser (its public buffer state)."""
+    parser.buf = bytearray()
+    parser.buf_index = 0
+    parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+
+
 @dataclass
 class GcsCounters:
     received: int = 0
@@ -106,7 +113,10 @@ class GcsLink:
                 messages = parser.parse_buffer(data) or []
             except Exception:
                 self.counters.malformed += 1
-                continue
+                messages = []
+            if parser.buf_len():  # a datagram holds whole frames: a torn one must not eat the next datagram
+                self.counters.malformed += 1
+                _forget_partial(parser)
             for msg in messages:
                 if msg.get_type() == "BAD_DATA":
                     if getattr(msg, "reason", "") == "Invalid signature":

@@ -100,3 +100,24 @@ def test_after_the_fuzzing_the_vehicle_is_alive_answering_and_counted_what_it_dr
     assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
     log = fcs.log_path.read_text(errors="replace")
     assert "Traceback" not in log
+
+
+def test_a_torn_datagram_is_counted_and_does_not_swallow_the_next_one() -> None:
+    import socket
+
+    from fcs.gcs_link import GcsLink
+
+    link = GcsLink(1, "127.0.0.1", [])
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        frame = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(
+            M.MAVLink(None, 255, 190))
+        for data in (frame[:30], frame):  # the first datagram ends mid-frame
+            sender.sendto(frame if data is frame else data, link.local_address)
+        time.sleep(0.2)
+        received = link.receive()
+        assert [m.get_type() for m, _ in received] == ["COMMAND_LONG"]
+        assert link.counters.malformed == 1
+    finally:
+        sender.close()
+        link.close()
