@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fcs.modes import Mode
 from gcs_tools.fleet_up import start_fleet
 from gcs_tools.ground_station import FleetUnreachableError, GroundStation, parse_endpoint
 from gcs_tools.launcher import FleetProcesses
@@ -38,7 +39,7 @@ __all__ = ["RECORD_EVERY", "formation_series", "mission_metrics", "run_mission_f
 
 RECORD_EVERY = 20
 """The world records every 20th plant step (50 Hz at the 1 kHz plant)."""
-FORMATION_MODE = 4  # HEARTBEAT.custom_mode / HELIFORM_FORMATION_STATUS.mode of FORMATION
+FORMATION_MODE = int(Mode.FORMATION)  # HEARTBEAT.custom_mode / HELIFORM_FORMATION_STATUS.mode
 
 
 def run_mission_fleet(fleet_path: Path, out: Path, mission: Mission, telemetry: str | None,

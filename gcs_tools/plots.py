@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fcs.modes import Mode
 from gcs_tools.metrics import running_mean
 
 __all__ = ["plot_mission", "plot_run"]
@@ -168,7 +169,7 @@ def plot_mission(npz_path: Path, steps: list[dict], out_dir: Path, title: str) -
     for key in sorted(k for k in d.files if k.startswith("formation_")):
         rows = d[key]
         if len(rows):
-            fly = rows[:, 2] == 4  # FORMATION
+            fly = rows[:, 2] == int(Mode.FORMATION)
             err = np.where(fly, rows[:, 1], np.nan)
             ax.semilogy(rows[:, 0], np.maximum(err, 1e-4), lw=1, label=f"follower {key.split('_')[1]}")
     labelled = -np.inf

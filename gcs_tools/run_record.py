@@ -18,6 +18,7 @@ from __future__ import annotations
 import shutil
 import signal
 import time
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
 
@@ -116,10 +117,8 @@ def finish_record(out: Path, fleet: Fleet, report: dict, record_path: Path | Non
     """Time series, metrics, figures and ``report.html`` from the world's record; returns the
     report with ``metrics``, ``plots`` (or why not) added. Every step that fails is named in the
     report instead of losing it."""
-    from gcs_tools.html_report import write_html
     from gcs_tools.metrics import compute_metrics
     from gcs_tools.report import write_timeseries
-    from heliform.atomic import write_json_atomic
 
     report.setdefault("plots", [])
     if record_path is not None and record_path.exists():
@@ -136,11 +135,24 @@ def finish_record(out: Path, fleet: Fleet, report: dict, record_path: Path | Non
             report["metrics_skipped"] = f"cannot read the world's record: {exc!r}"
     elif record_path is not None:
         report["metrics_skipped"] = "the world left no record"
+
+    def draw() -> list[Path]:
+        from gcs_tools.plots import plot_run
+
+        return plot_run(out / "timeseries.npz", out, title)
+
+    return _figures_and_page(out, report, draw)
+
+
+def _figures_and_page(out: Path, report: dict, draw: Callable[[], list[Path]]) -> dict:
+    """The figures (``draw()``, when ``timeseries.npz`` exists), ``report.json`` and ``report.html``:
+    a figure or page that cannot be made is named in the report instead of costing it."""
+    from gcs_tools.html_report import write_html
+    from heliform.atomic import write_json_atomic
+
     if (out / "timeseries.npz").exists():
         try:
-            from gcs_tools.plots import plot_run
-
-            report["plots"] = [p.name for p in plot_run(out / "timeseries.npz", out, title)]
+            report["plots"] = [p.name for p in draw()]
         except ImportError as exc:
             report["plots_skipped"] = f"matplotlib not installed ({exc}); pip install 'heliform[plots]'"
         except Exception as exc:
@@ -159,9 +171,7 @@ def finish_mission_record(out: Path, fleet: Fleet, report: dict, record_path: Pa
     """The record of a mission run (:mod:`gcs_tools.mission_fleet`): the telemetry table, formation
     errors by step from the tlogs, ``timeseries.npz`` (true states from the world's record), the
     figures and ``report.html``. Every step that fails is named in the report instead of losing it."""
-    from gcs_tools.html_report import write_html
     from gcs_tools.mission_fleet import formation_series, leader_track, mission_metrics, write_mission_timeseries
-    from heliform.atomic import write_json_atomic
 
     report["telemetry"] = telemetry_table(out, telemetry)
     report.setdefault("plots", [])
@@ -174,20 +184,10 @@ def finish_mission_record(out: Path, fleet: Fleet, report: dict, record_path: Pa
             report["metrics_skipped"] = "the world left no record of states (the figures show telemetry only)"
     except Exception as exc:  # a damaged log must not cost the report
         report["metrics_skipped"] = f"cannot read the telemetry or the world's record: {exc!r}"
-    if (out / "timeseries.npz").exists():
-        try:
-            from gcs_tools.plots import plot_mission
 
-            report["plots"] = [p.name for p in plot_mission(out / "timeseries.npz", report["mission"]["steps"],
-                                                            out, title)]
-        except ImportError as exc:
-            report["plots_skipped"] = f"matplotlib not installed ({exc}); pip install 'heliform[plots]'"
-        except Exception as exc:
-            report["plots_skipped"] = f"plotting failed: {exc!r}"
-    write_json_atomic(out / "report.json", report)
-    try:
-        write_html(report, out)
-    except OSError as exc:
-        report["html_error"] = f"cannot write report.html: {exc}"
-        write_json_atomic(out / "report.json", report)
-    return report
+    def draw() -> list[Path]:
+        from gcs_tools.plots import plot_mission
+
+        return plot_mission(out / "timeseries.npz", report["mission"]["steps"], out, title)
+
+    return _figures_and_page(out, report, draw)

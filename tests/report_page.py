@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import base64
 import html.parser
 from pathlib import Path
 
 from pymavlink import mavutil
 
-__all__ = ["heartbeats", "read_page"]
+__all__ = ["assert_figures_embedded", "heartbeats", "read_page"]
 
 
 def heartbeats(tlog: Path) -> list:
@@ -53,3 +54,11 @@ def read_page(path: Path) -> _Page:
     page.close()
     assert not page.errors and not page.open, (page.errors, page.open)
     return page
+
+
+def assert_figures_embedded(page: _Page, plots: list[str], out: Path) -> None:
+    """Each figure of ``plots`` (file names in ``out``) is in the page, in order, as the PNG file's own bytes."""
+    assert len(page.images) == len(plots)
+    for src, name in zip(page.images, plots, strict=True):
+        assert src.startswith("data:image/png;base64,")
+        assert base64.b64decode(src.split(",", 1)[1]) == (out / name).read_bytes()

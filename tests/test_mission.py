@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import base64
 import json
 import math
 import random
@@ -19,8 +18,8 @@ import pytest
 from gcs_tools.mission_fleet import mission_metrics
 from gcs_tools.mission_script import ACTIONS, load_mission, shipped_mission
 from heliform.config import ConfigError
-from tests.conftest import ROOT
-from tests.report_page import heartbeats, read_page
+from tests.conftest import ROOT, reaped
+from tests.report_page import assert_figures_embedded, heartbeats, read_page
 
 HEAD = '[mission]\nname = "t"\n\n'
 
@@ -88,11 +87,8 @@ def heli_fleet(*args: str) -> subprocess.Popen:
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
     process = heli_fleet("demo", "--out", str(out), "--port-offset", str(random.randrange(2600, 2800, 10)))
-    try:
+    with reaped(process):
         output, _ = process.communicate(timeout=600)
-    finally:
-        if process.poll() is None:
-            process.kill()
     return {"out": out, "code": process.returncode, "output": output,
             "report": json.loads((out / "report.json").read_text())}
 
@@ -140,10 +136,9 @@ def test_the_demo_record_holds_tlogs_the_config_and_a_self_contained_page(demo) 
         assert len(heartbeats(out / "tlogs" / f"vehicle_{sysid}.tlog")) > 30
     page = read_page(out / "report.html")
     assert page.ended_by == "mission complete"
-    assert len(page.images) == 3 == len(demo["report"]["plots"])
-    for src in page.images:
-        assert src.startswith("data:image/png;base64,")
-        assert base64.b64decode(src.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(demo["report"]["plots"]) == 3
+    assert_figures_embedded(page, demo["report"]["plots"], out)
+    assert all((out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for name in demo["report"]["plots"])
     text = (out / "report.html").read_text()
     assert "Mission: demo" in text and text.count("<span class=\"ok\">ok</span>") == 13
 
@@ -156,7 +151,7 @@ def test_ctrl_c_during_a_mission_leaves_the_record_and_the_report_says_where_it_
     process = heli_fleet("up", "--mission", str(mission), "--vehicles", "2", "--out", str(out),
                          "--port-offset", str(random.randrange(2800, 3000, 10)))
     lines = []
-    try:
+    with reaped(process):
         end = time.monotonic() + 180
         while time.monotonic() < end:
             line = process.stdout.readline()
@@ -166,9 +161,6 @@ def test_ctrl_c_during_a_mission_leaves_the_record_and_the_report_says_where_it_
         time.sleep(2.0)
         process.send_signal(signal.SIGINT)
         output, _ = process.communicate(timeout=120)
-    finally:
-        if process.poll() is None:
-            process.kill()
     output = "".join(lines) + output
     assert process.returncode == 130, output
     report = json.loads((out / "report.json").read_text())
@@ -189,11 +181,8 @@ def test_a_step_a_vehicle_refuses_ends_the_mission_with_the_vehicles_reason(tmp_
     out = tmp_path / "run"
     process = heli_fleet("up", "--mission", str(mission), "--vehicles", "1", "--out", str(out),
                          "--port-offset", str(random.randrange(3000, 3200, 10)))
-    try:
+    with reaped(process):
         output, _ = process.communicate(timeout=180)
-    finally:
-        if process.poll() is None:
-            process.kill()
     assert process.returncode == 1, output
     report = json.loads((out / "report.json").read_text())
     assert report["ended_by"] == ("mission failed at step 1 (takeoff alt_m=3): "

@@ -3,7 +3,6 @@ config copies, and a report that says what ended the run, also after Ctrl-C or a
 
 from __future__ import annotations
 
-import base64
 import json
 import os
 import random
@@ -17,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.conftest import ROOT
-from tests.report_page import heartbeats, read_page
+from tests.conftest import ROOT, reaped
+from tests.report_page import assert_figures_embedded, heartbeats, read_page
 
 FOLLOWER_TYPE = 4  # MAV_TYPE_HELICOPTER
 
@@ -62,10 +61,8 @@ def test_a_short_fleet_run_leaves_tlogs_with_heartbeats_of_every_vehicle_and_a_s
     assert errors[-1].max() < 0.6 * errors[0].max()  # converging from the initial offsets
     page = read_page(tmp_path / "report.html")
     assert page.ended_by == "duration"
-    assert len(report["plots"]) >= 3 and len(page.images) == len(report["plots"])
-    for src, name in zip(page.images, report["plots"], strict=True):
-        assert src.startswith("data:image/png;base64,")
-        assert base64.b64decode(src.split(",", 1)[1]) == (tmp_path / name).read_bytes()
+    assert len(report["plots"]) >= 3
+    assert_figures_embedded(page, report["plots"], tmp_path)
     text = (tmp_path / "report.html").read_text()
     assert "formation_error_final_m" in text and "fcs4" in text and "vehicle_4.tlog" in text
 
@@ -73,14 +70,11 @@ def test_a_short_fleet_run_leaves_tlogs_with_heartbeats_of_every_vehicle_and_a_s
 def test_ctrl_c_during_heli_fleet_up_stops_everything_and_the_report_says_it_was_interrupted(tmp_path) -> None:
     offset = random.randrange(1400, 1800, 10)
     process = up(tmp_path, offset, "--duration", "60", "--speed", "1")
-    try:
+    with reaped(process):
         wait_for_text(tmp_path / "logs" / "world.log", "participants up", 120, process)
         time.sleep(2.0)
         process.send_signal(signal.SIGINT)
         output, _ = process.communicate(timeout=120)
-    finally:
-        if process.poll() is None:
-            process.kill()
     assert process.returncode == 130, output
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["ended_by"] == "interrupted by SIGINT"
@@ -110,14 +104,11 @@ def _pid_of(fleet_file: Path, *args: str) -> int:
 def test_a_killed_flight_controller_ends_the_run_and_the_report_names_it_with_its_exit_status(tmp_path) -> None:
     offset = random.randrange(1800, 2200, 10)
     process = up(tmp_path, offset, "--duration", "60", "--speed", "1")
-    try:
+    with reaped(process):
         wait_for_text(tmp_path / "logs" / "world.log", "participants up", 120, process)
         time.sleep(2.0)
         os.kill(_pid_of(tmp_path / "fleet.toml", "--id", "2"), signal.SIGKILL)
         output, _ = process.communicate(timeout=120)
-    finally:
-        if process.poll() is None:
-            process.kill()
     assert process.returncode == 1, output
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["ended_by"].startswith("world failed: ") and "vehicle 2" in report["ended_by"]
@@ -136,7 +127,8 @@ def test_an_in_process_run_also_leaves_its_scenario_and_a_report_html_with_its_f
     report = json.loads((tmp_path / "report.json").read_text())
     assert (tmp_path / "config" / "scenario.toml").read_text() == (ROOT / "heliform/scenarios/reshape.toml").read_text()
     page = read_page(tmp_path / "report.html")
-    assert len(page.images) == len(report["plots"]) >= 6  # the observer figures too
+    assert len(report["plots"]) >= 6  # the observer figures too
+    assert_figures_embedded(page, report["plots"], tmp_path)
     assert "time_to_0p1m_s" in (tmp_path / "report.html").read_text()
 
 
