@@ -112,6 +112,8 @@ class VehicleService(MavlinkNode):
         self._heard: tuple[int, np.ndarray] | None = None  # (tick, neighbour rows) last waited for
         self._lost: tuple[frozenset[int], bool] = (frozenset(), False)  # followers (0-based), leader
         self._loss_hold = False  # holding because the graph lost its spanning tree
+        # follower id -> [wall s of the loss, its last seq then, restarted (None: not yet known)]
+        self._lost_since: dict[int, list] = {}
         self.gcs_failsafe = GcsFailsafe()
         self._next_failsafe_check = 0.0
         self.timing = {"neighbour_wait_s": 0.0, "neighbour_waits": 0}
@@ -211,7 +213,7 @@ class VehicleService(MavlinkNode):
         holds where it is. A lost follower that comes back is taken back, and a vehicle that
         held only because of a loss returns to FORMATION once the graph is whole again.
         """
-        lost = frozenset(i - 1 for i in self.fleet.system_ids if i != self.system_id and not self.link.alive(i))
+        lost = frozenset(i - 1 for i in self.fleet.system_ids if i != self.system_id and self._is_lost(i))
         leader_lost = not self.link.alive(self.fleet.leader_system_id)
         if (lost, leader_lost) == self._lost:
             return False
@@ -237,6 +239,38 @@ class VehicleService(MavlinkNode):
             self.modes.formation()
             self.statustext("formation resumed")
         return True
+
+    def _is_lost(self, sender: int) -> bool:
+        """Whether follower ``sender`` counts as lost for the graph.
+
+        Lost: its liveliness token is gone. When the token is back, an in-neighbour (whose
+        samples this vehicle hears) is taken back at its first new sample if that sample
+        continues its sequence numbers (the same process: a router restart or a link outage).
+        A restarted process counts its sequence from 0 again: it comes up disarmed, on the
+        ground where its helicopter fell, and its state must not pull its out-neighbours out of
+        their slots, so it stays lost until a sample of it says it flies in FORMATION
+        (docs/reliability.md).
+        """
+        now = time.monotonic()
+        loss = self._lost_since.get(sender)
+        if not self.link.alive(sender):
+            if loss is None:
+                last = self.link.latest(sender) if sender in self.link.subscribed else None
+                self._lost_since[sender] = [now, last.sample.seq if last is not None else None, None]
+            return True
+        if loss is None:
+            return False
+        if sender in self.link.subscribed:
+            since, seq, restarted = loss
+            last = self.link.latest(sender)
+            if last is None or now - last.age_s <= since:
+                return True  # nothing heard from it since the loss
+            if restarted is None:  # decided on its first sample after the loss
+                restarted = loss[2] = seq is None or last.sample.seq <= seq
+            if restarted and not last.sample.in_formation:
+                return True
+        del self._lost_since[sender]
+        return False
 
     def _fly_graph(self, graph: CommGraph) -> None:
         """Fly row ``index`` of ``graph``: the controller's edges and the senders waited for."""

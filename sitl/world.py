@@ -115,9 +115,10 @@ class Participant:
     ----------
     status : str
         ``waiting`` (not connected yet), ``flying``, ``dropped``, ``timeout`` (ended the run)
-        or ``missing`` (never connected).
+        or ``missing`` (never connected). A dropped participant whose controller connects
+        again flies again (``rejoins`` counts it).
     event_t_s : float or None
-        Simulated time of the drop or timeout, s.
+        Simulated time of the (last) drop or timeout, s.
     """
 
     system_id: int
@@ -131,6 +132,7 @@ class Participant:
     heard_wall: float = 0.0
     heard_count: int = 0
     used_controls: tuple | None = None
+    rejoins: int = 0
 
     @property
     def label(self) -> str:
@@ -284,6 +286,7 @@ class World:
             self.participants.append(Participant(sid, role, row, link))
         self._by_link = {p.link: p for p in self.participants}
         self._lockstep: list[Participant] = []
+        self._rejoining = False  # a dropped participant's controller is up again
         self._sensor = _Schedule(max(1, round(1e6 / fleet.hil_sensor_hz)))
         self._gps = _Schedule(max(1, round(1e6 / fleet.hil_gps_hz)))
         self._state = _Schedule(max(1, round(1e6 / fleet.hil_state_hz)))
@@ -446,6 +449,8 @@ class World:
             self.log(f"{p.label}: controller up again at t={self.t:.3f} s")
             if p in self._lockstep and not link.answered and p.last_tick:
                 link.send(p.last_tick)  # it missed this step's messages
+            elif p.status == "dropped":
+                self._rejoining = True  # taken back at the next step (_admit_rejoined)
         else:
             self.log(f"{p.label}: up (HEARTBEAT seen)")
 
@@ -589,6 +594,27 @@ class World:
         if p.row is not None:
             self._u[p.row] = 0.0
 
+    def _admit_rejoined(self, t_us: int) -> None:
+        """Take back dropped participants whose controller is up again (a restarted heli-fcs).
+
+        The participant gets states again from this step on, in its original place in the
+        lockstep; its helicopter is wherever the drop left it (on the ground, after a fall) and
+        keeps zero inputs until the controller answers. Flying again is the operator's call: a
+        restarted heli-fcs starts disarmed (docs/reliability.md).
+        """
+        self._rejoining = False
+        back = [p for p in self.participants if p.status == "dropped" and p.link.up]
+        if not back:
+            return
+        for p in back:
+            p.status, p.used_controls = "flying", None
+            p.rejoins += 1
+            p.heard_wall, p.heard_count = time.perf_counter(), p.link.counters.controls
+            p.link.expect(None)
+            self.log(f"{p.label} rejoined at t={t_us / 1e6:.3f} s")
+            self.announce(f"world: {p.label} rejoined at t={t_us / 1e6:.3f} s", exclude=p)
+        self._lockstep = [p for p in self.participants if p.status == "flying"]
+
     def _silent(self, late: list[Participant], t_us: int) -> bool:
         """Handle participants that did not answer in time; False ends the run."""
         t_s = t_us / 1e6
@@ -644,6 +670,8 @@ class World:
         k = plant.steps
         while k != steps and not self._stop:
             t_us = k * dt_us
+            if self._rejoining:
+                self._admit_rejoined(t_us)
             due = self._due(t_us)
             if due:
                 self._send_ticks(t_us, t_us, due)
@@ -676,6 +704,8 @@ class World:
         k = plant.steps
         while k != steps and not self._stop:
             t_us = k * self.dt_us
+            if self._rejoining:
+                self._admit_rejoined(t_us)
             self._send_ticks(t_us, None, self._due(t_us))
             target = t0 + (k + 1) * dt
             self._sleep_until(target)
@@ -743,12 +773,14 @@ class World:
                 totals[key] = totals.get(key, 0) + value
             v = {"system_id": p.system_id, "role": p.role, "status": p.status,
                  "answered": p.link.counters.controls, "event_t_s": p.event_t_s, "reason": p.reason,
+                 "rejoins": p.rejoins,
                  "on_ground": None, "z_m": None, "counters": counters}
             if p.row is not None:
                 v["on_ground"] = bool(self.plant.on_ground[p.row])
                 v["z_m"] = float(self.plant.x[p.row, 2])
             vehicles.append(v)
-        culprits = [p.system_id for p in self.participants if p.status in ("timeout", "dropped", "missing")]
+        culprits = [p.system_id for p in self.participants
+                    if p.status in ("timeout", "dropped", "missing") or p.rejoins]
         per = 1e6 / steps if steps else math.nan
         return {
             "status": self.status, "exit_code": self.exit_code, "reason": self.reason, "culprits": culprits,

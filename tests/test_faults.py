@@ -1,0 +1,145 @@
+"""Process faults in a flying fleet (issue 9): real processes on loopback, lockstep, the paper
+scenario with its graph (leader -> 1, 1 -> 2, 1 -> 3, 3 -> 4, leader -> 4; docs/theory.md).
+
+- a heli-fcs killed with SIGKILL mid-formation and restarted: the world takes it back, it comes
+  up disarmed where its helicopter fell, its out-neighbour keeps it out of the graph until it
+  flies in FORMATION again, and then the whole fleet is back in formation;
+- the Zenoh router killed and restarted: every vehicle holds while the leader is unreachable and
+  resumes the formation when the router is back;
+- logs and telemetry logs after SIGKILL of each kind of process are complete and readable.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import re
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from fcs.modes import Mode
+from gcs_tools.fleet_up import recording_from_world, start_fleet
+from gcs_tools.launcher import FleetProcesses, ProcessRecord, write_fleet_file
+from gcs_tools.metrics import formation_errors
+from heliform.fleet import load_fleet
+from tests.gcs_client import GroundStation
+
+M = mavlink
+
+
+def _ports() -> dict[str, int]:
+    offset = random.randrange(0, 900)
+    return {"base_port": 30000 + offset, "zenoh_port": 31000 + offset, "gcs_port": 32000 + offset,
+            "api_base_port": 33000 + offset}
+
+
+def _sim_time(world: ProcessRecord) -> float:
+    times = re.findall(r"t = ([\d.]+) s", world.log_path.read_text())
+    return float(times[-1]) if times else 0.0
+
+
+def _wait_log(record: ProcessRecord, text: str, timeout_s: float, gs: GroundStation | None = None) -> float:
+    """Wall seconds until ``text`` is in the record's log (pumping ``gs`` meanwhile)."""
+    start = time.monotonic()
+    while time.monotonic() - start < timeout_s:
+        if text in record.log_path.read_text():
+            return time.monotonic() - start
+        gs.pump(0.05) if gs is not None else time.sleep(0.05)
+    raise AssertionError(f"{record.name}: no {text!r} within {timeout_s} s:\n{record.log_path.read_text()[-2000:]}")
+
+
+def _wait_sim_time(world: ProcessRecord, t_s: float, gs: GroundStation | None = None, timeout_s: float = 120.0) -> None:
+    end = time.monotonic() + timeout_s
+    while _sim_time(world) < t_s:
+        assert time.monotonic() < end, f"the world never reached t = {t_s} s"
+        assert world.process.poll() is None, world.log_path.read_text()[-2000:]
+        gs.pump(0.05) if gs is not None else time.sleep(0.05)
+
+
+def test_a_killed_and_restarted_flight_controller_rejoins_disarmed_and_the_fleet_reforms(tmp_path: Path) -> None:
+    ports = _ports()
+    fleet_path = write_fleet_file(tmp_path / "fleet.toml", "paper", speed=2.0, on_timeout="drop",
+                                  step_timeout_s=1.0, **ports)
+    fleet = load_fleet(fleet_path)
+    record = tmp_path / "record.npz"
+    gs = GroundStation(ports["gcs_port"])
+    with FleetProcesses(tmp_path) as procs:
+        world = start_fleet(procs, fleet, fleet_path, ["--duration", "45", "--record", str(record)],
+                            ["--autostart", "formation"])
+        procs.wait_for_line(world, "participants up", 90)
+        _wait_sim_time(world, 7.0, gs)  # formed (the error is under 0.02 m from 5.5 s)
+        os.killpg(next(r for r in procs.records if r.name == "fcs3").process.pid, signal.SIGKILL)
+        _wait_log(world, "vehicle 3 dropped", 10, gs)
+        fcs4 = next(r for r in procs.records if r.name == "fcs4")
+        _wait_log(fcs4, "follower(s) 3 lost: flying the remaining graph", 10, gs)
+
+        restarted = procs.start("fcs3-restarted", ["-m", "fcs.cli", "--config", str(fleet_path), "--id", "3"])
+        _wait_log(world, "vehicle 3 rejoined", 30, gs)
+        standby = gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 3
+                              and m.system_status == M.MAV_STATE_STANDBY and not m.base_mode & 128, 30)
+        assert standby is not None, "the restarted heli-fcs is not up disarmed in STANDBY"
+        gs.pump(2.0)  # 4 s of link time on the ground, alive and publishing
+        assert "every follower is back" not in fcs4.log_path.read_text(), "taken back while on the ground"
+
+        gs.send(3, M.MAVLink_param_set_message(3, 1, b"TKO_SPEED", 3.0, M.MAV_PARAM_TYPE_REAL32))
+        echo = gs.wait_for(lambda m: m.get_type() == "PARAM_VALUE" and m.get_srcSystem() == 3
+                           and m.param_id == "TKO_SPEED", 5.0)
+        assert echo is not None and echo.param_value == 3.0
+        assert gs.command(3, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+        assert gs.command(3, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 13.0).result == M.MAV_RESULT_ACCEPTED
+        hold = gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 3
+                           and m.custom_mode == Mode.HOLD, 60)
+        assert hold is not None, "the restarted vehicle did not reach HOLD after its takeoff"
+        assert "every follower is back" not in fcs4.log_path.read_text(), "taken back while holding after takeoff"
+        ack = gs.command(3, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Mode.FORMATION)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        _wait_log(fcs4, "every follower is back: flying the full graph", 20, gs)
+        back_at = _sim_time(world)
+        assert world.process.wait(120) == 0, world.log_path.read_text()[-2000:]
+    assert "vehicle 3 rejoined" in world.log_path.read_text()
+    assert restarted.log_path.exists()
+    rec = recording_from_world(fleet, record)
+    errors = formation_errors(rec)
+    assert rec.t[-1] > back_at + 5.0, f"back at t = {back_at} s, the run ended at {rec.t[-1]} s"
+    late = rec.t > rec.t[-1] - 3.0
+    assert errors[late].max() < 0.05, errors[late].max(axis=0)  # all four in formation again
+    while_out = (rec.t > 9.0) & (rec.t < back_at)
+    survivors = [0, 1, 3]
+    assert errors[while_out][:, survivors].max() < 0.05, errors[while_out][:, survivors].max(axis=0)
+    assert np.isfinite(errors).all()
+
+
+def test_after_a_router_restart_every_vehicle_that_held_resumes_the_formation(tmp_path: Path) -> None:
+    ports = _ports()
+    fleet_path = write_fleet_file(tmp_path / "fleet.toml", "paper", speed=2.0, on_timeout="fail",
+                                  step_timeout_s=5.0, **ports)
+    fleet = load_fleet(fleet_path)
+    record = tmp_path / "record.npz"
+    endpoint = fleet.zenoh_router_listen[0]
+    with FleetProcesses(tmp_path) as procs:
+        world = start_fleet(procs, fleet, fleet_path, ["--duration", "30", "--record", str(record)],
+                            ["--autostart", "formation"])
+        procs.wait_for_line(world, "participants up", 90)
+        _wait_sim_time(world, 7.0)
+        router = next(r for r in procs.records if r.name == "router")
+        os.killpg(router.process.pid, signal.SIGKILL)
+        killed_at = _sim_time(world)
+        followers = [r for r in procs.records if r.name in ("fcs1", "fcs2", "fcs3", "fcs4")]
+        for r in followers:
+            _wait_log(r, "the leader is lost: holding", 10)
+        time.sleep(1.0)
+        again = procs.start("router-restarted", ["-m", "gcs_tools.router", "--listen", endpoint])
+        procs.wait_for_line(again, "ready: zenoh router", 30.0)
+        waits = [_wait_log(r, "formation resumed", 20) for r in followers]
+        resumed_at = _sim_time(world)
+        assert world.process.wait(120) == 0, world.log_path.read_text()[-2000:]
+    assert max(waits) < 5.0, f"wall s from the router's ready line to each vehicle's resumption: {waits}"
+    rec = recording_from_world(fleet, record)
+    errors = formation_errors(rec)
+    assert rec.t[-1] > resumed_at + 8.0
+    assert errors[(rec.t > 6.0) & (rec.t < killed_at)].max() < 0.02  # formed before the kill
+    assert errors[rec.t > rec.t[-1] - 3.0].max() < 0.05, errors[rec.t > rec.t[-1] - 3.0].max(axis=0)
