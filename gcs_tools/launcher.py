@@ -73,7 +73,7 @@ class FleetProcesses:
         full_env.setdefault("PYTHONUNBUFFERED", "1")
         command = [sys.executable, *args] if args[0] == "-m" else args
         process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=full_env,
-                                   start_new_session=True)
+                                   start_new_session=True, preexec_fn=_die_with_parent)
         record = ProcessRecord(name, command, process, log_path, log, stop_first=stop_first)
         self.records.append(record)
         return record
@@ -112,6 +112,19 @@ class FleetProcesses:
         for record in order:
             if not record.log.closed:
                 self.stop(record)
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the launcher dies, even by SIGKILL (Linux).
+
+    Every child runs in its own session (a Ctrl-C of the terminal reaches the launcher only,
+    which stops them in order), so nothing else would end them if the launcher were killed.
+    """
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
 
 
 @dataclass(frozen=True)

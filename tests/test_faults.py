@@ -11,21 +11,28 @@ scenario with its graph (leader -> 1, 1 -> 2, 1 -> 3, 3 -> 4, leader -> 4; docs/
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import random
 import re
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcs.modes import Mode
 from gcs_tools.fleet_up import recording_from_world, start_fleet
+from gcs_tools.hub import read_tlog
 from gcs_tools.launcher import FleetProcesses, ProcessRecord, write_fleet_file
 from gcs_tools.metrics import formation_errors
 from heliform.fleet import load_fleet
+from tests.conftest import ROOT
 from tests.gcs_client import GroundStation
 
 M = mavlink
@@ -143,3 +150,76 @@ def test_after_a_router_restart_every_vehicle_that_held_resumes_the_formation(tm
     assert rec.t[-1] > resumed_at + 8.0
     assert errors[(rec.t > 6.0) & (rec.t < killed_at)].max() < 0.02  # formed before the kill
     assert errors[rec.t > rec.t[-1] - 3.0].max() < 0.05, errors[rec.t > rec.t[-1] - 3.0].max(axis=0)
+
+
+def _pids_of_run(run_dir: Path, router: str = "") -> dict[int, str]:
+    """Processes whose command line names this run's directory (or, given, its router's listen
+    endpoint): pid -> command line."""
+    found = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                cmd = Path(f"/proc/{entry}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            if (str(run_dir) in cmd or (router and f"--listen {router} " in cmd)) and int(entry) != os.getpid():
+                found[int(entry)] = cmd
+    return found
+
+
+_ROLE = {  # the process to kill, found by its command line
+    "world": "sitl.cli serve", "fcs2": "--id 2", "leader": "--leader", "router": "gcs_tools.router",
+    "tlog": "gcs_tools.hub", "launcher": "gcs_tools.fleet_cli up",
+}
+
+
+@pytest.mark.parametrize("victim", list(_ROLE))
+def test_after_a_sigkill_of_any_one_process_every_log_is_complete_and_readable(tmp_path: Path, victim: str) -> None:
+    out = tmp_path / "run"
+    offset = 3200 + 20 * list(_ROLE).index(victim) + random.randrange(0, 10)
+    router = f"tcp/127.0.0.1:{7447 + offset}"
+
+    def running() -> dict[int, str]:
+        return _pids_of_run(out, router)
+    launcher = subprocess.Popen(
+        [sys.executable, "-m", "gcs_tools.fleet_cli", "up", "--scenario", "paper", "--out", str(out),
+         "--duration", "8", "--port-offset", str(offset)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    try:
+        world_log = out / "logs" / "world.log"
+        end = time.monotonic() + 120
+        while not (world_log.exists() and re.search(r"t = [1-9][\d.]* s", world_log.read_text())):
+            assert time.monotonic() < end and launcher.poll() is None, launcher.stdout.read() if launcher.poll() else ""
+            time.sleep(0.05)
+        pids = [pid for pid, cmd in running().items() if _ROLE[victim] in cmd]
+        if victim == "launcher":
+            pids = [launcher.pid]
+        assert len(pids) == 1, running()
+        os.kill(pids[0], signal.SIGKILL)
+        launcher.wait(120)
+        end = time.monotonic() + 10
+        while running() and time.monotonic() < end:
+            time.sleep(0.1)
+        assert not running(), f"left running: {running()}"
+    finally:
+        for pid in running():
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        if launcher.poll() is None:
+            launcher.kill()
+    logs = sorted((out / "logs").glob("*.log"))
+    assert {p.stem for p in logs} >= {"world", "router", "tlog", "leader", "fcs1", "fcs2", "fcs3", "fcs4"}
+    for path in logs:
+        text = path.read_text()
+        assert text and text.endswith("\n"), f"{path.name} ends in a torn line: {text[-200:]!r}"
+    assert re.search(r"t = [1-9][\d.]* s", (out / "logs" / "world.log").read_text())
+    tlogs = sorted((out / "tlogs").glob("*.tlog"))
+    assert len(tlogs) >= 5, [p.name for p in tlogs]  # four followers and the leader at least
+    for path in tlogs:
+        assert sum(1 for _ in read_tlog(path)) > 0, f"{path.name} has no readable frame"
+    if victim != "launcher":
+        report = json.loads((out / "report.json").read_text())
+        if victim in ("router", "tlog"):  # the fleet flies on without it
+            assert report["ended_by"] == "duration", report["ended_by"]
+        else:
+            assert report["ended_by"] != "duration", report["ended_by"]
