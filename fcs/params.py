@@ -168,8 +168,13 @@ class ParamStore:
         self.path = path
         self._base = {"controller": controller_tree, "service": dict(SERVICE_DEFAULTS)}
         self.changed: dict[str, float] = {}
-        if path is not None and path.exists():
-            self.changed = self._load(path)
+        if path is not None:
+            # a write cut short by a crash leaves its temporary file (heliform.atomic); the file
+            # itself is whole. This process is the file's only writer: clear them.
+            for stale in path.parent.glob(f".{path.name}.*.tmp"):
+                stale.unlink(missing_ok=True)
+            if path.exists():
+                self.changed = self._load(path)
         self._tree = self._build(self.changed)
         self.config = self._config(self._tree)
 

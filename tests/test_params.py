@@ -73,3 +73,44 @@ def test_a_broken_parameter_file_is_a_clear_error(tmp_path: Path) -> None:
     (tmp_path / "vehicle_1.json").write_text('{"XX": 1}')
     with pytest.raises(ConfigError, match="unknown parameter"):
         store(tmp_path)
+
+
+_WRITER = """
+import sys
+from pathlib import Path
+from fcs.control.gains import controller_tree
+from fcs.params import ParamStore
+store = ParamStore(controller_tree(), Path(sys.argv[1]))
+print("ready", flush=True)
+k = 0
+while True:  # every write a new value, until killed
+    k += 1
+    store.set("TKO_ALT_M", 5.0 + k % 1000 / 100.0, armed=False)
+    store.set("OO_K2", 1.0 + k % 1000 / 1000.0, armed=False)
+"""
+
+
+def test_a_process_killed_mid_write_leaves_a_parameter_file_that_loads_with_whole_values(tmp_path: Path) -> None:
+    import random
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "vehicle_1.json"
+    rng = random.Random(7)
+    seen_values = set()
+    for _ in range(12):
+        writer = subprocess.Popen([sys.executable, "-c", _WRITER, str(path)], stdout=subprocess.PIPE, text=True)
+        assert writer.stdout.readline().strip() == "ready"
+        time.sleep(rng.uniform(0.05, 0.3))  # hundreds of writes, then SIGKILL at any instant
+        writer.send_signal(signal.SIGKILL)
+        writer.wait(10)
+        writer.stdout.close()
+        again = ParamStore(controller_tree(), path)  # loads: the old file or the new, never half
+        assert not list(tmp_path.glob(".*.tmp")), "the interrupted write's temporary file is left"
+        alt, k2 = again.value("TKO_ALT_M"), again.value("OO_K2")
+        assert 5.0 <= alt < 15.0 and abs(alt * 100 - round(alt * 100)) < 1e-6
+        assert 1.0 <= k2 < 2.0
+        seen_values.add(alt)
+    assert len(seen_values) >= 6  # the kills landed at different writes
