@@ -57,6 +57,7 @@ class LinkCounters:
     bad_crc: int = 0
     unknown_id: int = 0
     rejected: int = 0  # well-formed ODOMETRY with bad content (NaN state, wrong frame, bad quaternion)
+    stale: int = 0  # ODOMETRY not later than the last state of this connection (t = 0 starts a new run)
     other: int = 0  # well-formed messages of other kinds (HIL_SENSOR, HIL_GPS, ...)
     reconnects: int = 0
     tx_dropped: int = 0
@@ -124,6 +125,7 @@ class PlantLink:
                 self.close()
                 self.sock = sock
                 self._reader.reset()
+                self.last_t_us = -1  # a new connection: the world may start its clock again
                 self.counters.reconnects += 1
                 self.send_heartbeat()
                 return True
@@ -206,6 +208,9 @@ class PlantLink:
             sample = self._state(payload)
             if sample is None:
                 c.rejected += 1
+                continue
+            if sample.t_us <= self.last_t_us and sample.t_us != 0:
+                c.stale += 1  # not after the last state: answered already, or from the past
                 continue
             c.samples += 1
             self.last_t_us = sample.t_us

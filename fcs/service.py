@@ -591,7 +591,9 @@ class VehicleService(MavlinkNode):
         if msg_id == MSG.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
             return self._timing_values(time_boot_ms)
         if msg_id == MSG.MAVLINK_MSG_ID_SYS_STATUS:
-            errors = self.plant.counters.malformed + self.gcs.counters.malformed + self.gcs.counters.refused_signing
+            pc = self.plant.counters
+            errors = (pc.malformed + pc.bad_crc + pc.rejected + pc.stale + self.gcs.counters.malformed
+                      + self.gcs.counters.refused_signing)
             sensors = MSG.MAV_SYS_STATUS_SENSOR_3D_GYRO | MSG.MAV_SYS_STATUS_SENSOR_GPS
             health = sensors if self.plant.up else 0
             return MSG.MAVLink_sys_status_message(

@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import random
 import re
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -223,3 +225,81 @@ def test_after_a_sigkill_of_any_one_process_every_log_is_complete_and_readable(t
             assert report["ended_by"] == "duration", report["ended_by"]
         else:
             assert report["ended_by"] != "duration", report["ended_by"]
+
+
+def _hostile_chunks(rng: random.Random, mav, t_us: int) -> list[bytes]:
+    """What a broken or hostile world might send before the state of ``t_us``."""
+    from heliform.hil import encode_odometry
+
+    good = encode_odometry(mav, t_us, [0.0] * 12)
+    nan_state = [0.0] * 12
+    nan_state[rng.choice([0, 1, 2, 3, 4, 5, 9, 10, 11])] = rng.choice([math.nan, math.inf, -math.inf])
+    flipped = bytearray(good)
+    flipped[rng.randrange(10, len(flipped))] ^= 1 << rng.randrange(8)
+    return [
+        rng.randbytes(rng.randrange(1, 300)),                        # noise
+        good[: rng.randrange(1, len(good) - 1)],                      # a torn frame (then the next one)
+        bytes(flipped),                                               # a bad CRC
+        bytes([0xFD, 255, 0, 0, 7, 250, 1, 0x39, 0x30, 0x00]) + rng.randbytes(40),  # claims 255 bytes, unknown id
+        encode_odometry(mav, t_us, nan_state),                        # a well-formed state with NaN or inf
+        b"".join(encode_odometry(mav, t_us - 2000 * rng.randrange(1, 50), [0.0] * 12)
+                 for _ in range(3)) if t_us > 100_000 else b"",      # states from the past
+    ]
+
+
+def encode_odometry_at(mav, t_us: int) -> bytes:
+    """A good state: level, at rest on the ground at home."""
+    from heliform.hil import encode_odometry
+
+    return encode_odometry(mav, t_us, [0.0] * 12)
+
+
+def test_a_flight_controller_fed_hostile_bytes_on_its_plant_link_answers_every_good_state_and_counts_the_rest(
+        tmp_path: Path) -> None:
+    import socket
+
+    from fcs.neighbours import NeighbourLink
+    from gcs_tools.fleet_up import idle_scenario
+    from gcs_tools.router import start_router
+    from heliform.mavframe import FrameCounters, FrameReader
+
+    ports = _ports()
+    scenario = idle_scenario(tmp_path / "idle1.toml", 1)
+    fleet_path = write_fleet_file(tmp_path / "fleet.toml", str(scenario), name="hostile", **ports)
+    fleet = load_fleet(fleet_path)
+    rng = random.Random(11)
+    mav = mavlink.MAVLink(None, 250, 1)
+    listener = socket.create_server(("127.0.0.1", fleet.plant_port(1)))
+    gs = GroundStation(ports["gcs_port"])
+    with start_router(fleet.zenoh_router_listen), FleetProcesses(tmp_path) as procs, \
+            NeighbourLink(fleet.leader_system_id, fleet) as leader:
+        leader.announce()  # a vehicle joins the plant link once the whole fleet is subscribed
+        fcs = procs.start("fcs1", ["-m", "fcs.cli", "--config", str(fleet_path), "--id", "1"])
+        listener.settimeout(60)
+        world, _ = listener.accept()
+        world.settimeout(5.0)
+        world.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # as the world does (no Nagle delay)
+        reader = FrameReader(FrameCounters())
+        answers: list[int] = []
+        for k in range(1, 1501):  # 3 s of link time at the inner rate
+            t_us = 2000 * k
+            for chunk in rng.sample(_hostile_chunks(rng, mav, t_us), 3):
+                world.sendall(chunk)
+            world.sendall(encode_odometry_at(mav, t_us))
+            while not answers or answers[-1] < t_us:
+                data = world.recv(65536)
+                assert data, f"the flight controller closed the link at t = {t_us} us:\n{fcs.log_path.read_text()}"
+                answers += [struct.unpack_from("<Q", payload)[0] for msgid, _, payload in reader.feed(data)
+                            if msgid == mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS]
+            if k % 100 == 0:
+                gs.pump(0.0)
+        assert fcs.process.poll() is None
+        gs.pump(1.0)
+        world.close()
+    listener.close()
+    good = [t for t in answers if t % 2000 == 0]
+    assert good[-1000:] == [2000 * k for k in range(501, 1501)]  # every good state answered, once, in order
+    assert len(set(answers)) == len(answers)
+    status = [m for m in gs.by_type["SYS_STATUS"] if m.get_srcSystem() == 1]
+    assert status, "no SYS_STATUS from the vehicle"
+    assert status[-1].errors_comm >= 1000, status[-1].errors_comm  # the bad chunks, counted
