@@ -18,7 +18,9 @@ from dataclasses import dataclass
 from heliform.mavlink import heliform_dialect as mavlink
 from heliform.signing import VerifyingParser, signing_timestamp, verifier_signing
 
-__all__ = ["GcsLink"]
+__all__ = ["RECEIVE_BUDGET", "GcsLink"]
+
+RECEIVE_BUDGET = 32  # datagrams parsed per call of GcsLink.receive (one pass of the service loop)
 
 
 def _forget_partial(parser: mavlink.MAVLink) -> None:
@@ -93,9 +95,13 @@ class GcsLink:
                 self.counters.send_errors += 1
 
     def receive(self) -> list[tuple[object, tuple[str, int]]]:
-        """Every message that arrived, with its sender's address."""
+        """The messages of at most ``RECEIVE_BUDGET`` datagrams that arrived, with their senders' addresses.
+
+        The budget bounds the time one call takes: a flood on the GCS port waits in the socket
+        buffer (the kernel drops what overflows it) instead of starving the plant link.
+        """
         out = []
-        while True:
+        for _ in range(RECEIVE_BUDGET):
             try:
                 data, address = self.sock.recvfrom(65536)
             except (BlockingIOError, InterruptedError):

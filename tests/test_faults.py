@@ -18,6 +18,7 @@ import os
 import random
 import re
 import signal
+import socket
 import struct
 import subprocess
 import sys
@@ -256,8 +257,6 @@ def encode_odometry_at(mav, t_us: int) -> bytes:
 
 def test_a_flight_controller_fed_hostile_bytes_on_its_plant_link_answers_every_good_state_and_counts_the_rest(
         tmp_path: Path) -> None:
-    import socket
-
     from fcs.neighbours import NeighbourLink
     from gcs_tools.fleet_up import idle_scenario
     from gcs_tools.router import start_router
@@ -303,3 +302,73 @@ def test_a_flight_controller_fed_hostile_bytes_on_its_plant_link_answers_every_g
     status = [m for m in gs.by_type["SYS_STATUS"] if m.get_srcSystem() == 1]
     assert status, "no SYS_STATUS from the vehicle"
     assert status[-1].errors_comm >= 1000, status[-1].errors_comm  # the bad chunks, counted
+
+
+def test_floods_on_a_vehicles_gcs_port_and_on_a_neighbours_zenoh_key_leave_the_formation_flying(
+        tmp_path: Path) -> None:
+    """Vehicle 2's GCS socket gets datagrams as fast as one thread sends them (garbage, and
+    heartbeats of a stranger); vehicle 1's state key gets a stream of random payloads from a
+    rogue Zenoh session (no access control: the decoder refuses them). 2 hears 1."""
+    import threading
+
+    import zenoh
+
+    from fcs.neighbours import vehicle_key, zenoh_config
+
+    ports = _ports()
+    fleet_path = write_fleet_file(tmp_path / "fleet.toml", "paper", speed=1.0, on_timeout="fail",
+                                  step_timeout_s=2.0, **ports)
+    fleet = load_fleet(fleet_path)
+    record = tmp_path / "record.npz"
+    gs = GroundStation(ports["gcs_port"])
+    sent = {"gcs": 0, "zenoh": 0}
+    with FleetProcesses(tmp_path) as procs:
+        world = start_fleet(procs, fleet, fleet_path, ["--duration", "16", "--record", str(record)],
+                            ["--autostart", "formation"])
+        procs.wait_for_line(world, "participants up", 90)
+        _wait_sim_time(world, 7.0, gs)
+        target = gs.addresses[2]
+        stop = threading.Event()
+
+        def gcs_flood() -> None:
+            rng = random.Random(3)
+            stranger = M.MAVLink(None, srcSystem=77, srcComponent=1)
+            beat = M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3).pack(stranger)
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                while not stop.is_set():
+                    s.sendto(rng.randbytes(rng.randrange(1, 400)) if sent["gcs"] % 2 else beat, target)
+                    sent["gcs"] += 1
+
+        def zenoh_flood() -> None:
+            rng = random.Random(4)
+            with zenoh.open(zenoh_config("client", connect=fleet.zenoh_connect)) as rogue:
+                publisher = rogue.declare_publisher(vehicle_key(fleet.key_prefix(), 1))
+                while not stop.is_set():
+                    publisher.put(rng.randbytes(rng.choice([8, 92, 92, 300])))
+                    sent["zenoh"] += 1
+                    time.sleep(0.0005)
+
+        flooders = [threading.Thread(target=gcs_flood), threading.Thread(target=zenoh_flood)]
+        flood_from = _sim_time(world)
+        for f in flooders:
+            f.start()
+        time.sleep(3.0)
+        stop.set()
+        for f in flooders:
+            f.join(10)
+        flood_to = _sim_time(world)
+        # after the flood the port serves again (during it, the kernel drops what overflows its buffer)
+        answered = gs.command(2, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, timeout=3.0)
+        gs.pump(1.0)
+        assert world.process.wait(120) == 0, world.log_path.read_text()[-2000:]
+    status = [m for m in gs.by_type["SYS_STATUS"] if m.get_srcSystem() == 2]
+    print(f"flood: sent {sent}, t = {flood_from} .. {flood_to} s; vehicle 2 errors_comm {status[-1].errors_comm}, "
+          f"errors_count3 {status[-1].errors_count3}")
+    assert answered is not None, "no answer to a command after the flood"
+    assert sent["gcs"] > 5000 and sent["zenoh"] > 1000, sent
+    assert status[-1].errors_comm > 1000, status[-1].errors_comm  # the garbage datagrams
+    assert status[-1].errors_count3 > 500, status[-1].errors_count3  # the rogue payloads, refused
+    rec = recording_from_world(fleet, record)
+    errors = formation_errors(rec)
+    assert flood_to > flood_from, (flood_from, flood_to)  # the clock went on
+    assert errors[rec.t > 6.0].max() < 0.02, errors[rec.t > 6.0].max(axis=0)
