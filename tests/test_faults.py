@@ -220,6 +220,9 @@ def test_after_a_sigkill_of_any_one_process_every_log_is_complete_and_readable(t
     assert len(tlogs) >= 5, [p.name for p in tlogs]  # four followers and the leader at least
     for path in tlogs:
         assert sum(1 for _ in read_tlog(path)) > 0, f"{path.name} has no readable frame"
+    if victim == "world":  # every vehicle says it lost its plant link
+        for name in ("fcs1", "fcs2", "fcs3", "fcs4", "leader"):
+            assert "plant link lost" in (out / "logs" / f"{name}.log").read_text(), name
     if victim != "launcher":
         report = json.loads((out / "report.json").read_text())
         if victim in ("router", "tlog"):  # the fleet flies on without it
@@ -272,8 +275,16 @@ def test_a_flight_controller_fed_hostile_bytes_on_its_plant_link_answers_every_g
     gs = GroundStation(ports["gcs_port"])
     with start_router(fleet.zenoh_router_listen), FleetProcesses(tmp_path) as procs, \
             NeighbourLink(fleet.leader_system_id, fleet) as leader:
-        leader.announce()  # a vehicle joins the plant link once the whole fleet is subscribed
         fcs = procs.start("fcs1", ["-m", "fcs.cli", "--config", str(fleet_path), "--id", "1"])
+        # the plant link is down until the whole fleet is subscribed: arming is refused, and says why
+        assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1, 60) is not None
+        ack = gs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert ack is not None and ack.result == M.MAV_RESULT_DENIED
+        gs.pump(0.3)
+        assert any("plant link" in text for text in gs.statustexts(1)), gs.statustexts(1)
+        beat = [m for m in gs.by_type["HEARTBEAT"] if m.get_srcSystem() == 1][-1]
+        assert not beat.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+        leader.announce()  # now the vehicle connects to the plant link
         listener.settimeout(60)
         world, _ = listener.accept()
         world.settimeout(5.0)
