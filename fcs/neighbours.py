@@ -142,6 +142,11 @@ def zenoh_config(
             exit_on_failure=True,
             retry={"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 1.5},
         )
+    elif mode != "client" and connect:
+        # a router (or peer) retries its connect endpoints for as long as it runs (Zenoh's
+        # default for these modes), here at most 1 s apart instead of 4 s: after a lost link
+        # between hosts the routers are joined again within about a second of its return
+        conn["retry"] = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 1.5}
     doc = {
         "mode": mode,
         "listen": {"endpoints": list(listen)},

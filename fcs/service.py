@@ -111,7 +111,8 @@ class VehicleService(MavlinkNode):
         self._unpublished: int | None = None  # tick whose sample after_answer publishes
         self._heard: tuple[int, np.ndarray] | None = None  # (tick, neighbour rows) last waited for
         self._lost: tuple[frozenset[int], bool] = (frozenset(), False)  # followers (0-based), leader
-        self._loss_hold = False  # holding because the graph lost its spanning tree
+        self._loss_hold = False  # holding because the graph lost its spanning tree, or states went missing
+        self._missing_hold = False  # ... because states went missing (resumes when they flow again)
         # follower id -> [wall s of the loss, its last seq then, restarted (None: not yet known)]
         self._lost_since: dict[int, list] = {}
         self.gcs_failsafe = GcsFailsafe()
@@ -179,6 +180,7 @@ class VehicleService(MavlinkNode):
                 else:
                     self.neighbour_waits_failed += 1
                     missing = ", ".join(str(m) for m in self.link.missing() if m in self._waited_ids())
+                    self._loss_hold = self._missing_hold = True  # resumes when they flow again
                     self._hold_here(t, x, f"neighbour states missing at t={t:.3f} s ({missing}): holding")
             if self.modes.mode == Mode.FORMATION:
                 self.u = controller.step(t_us, x, neighbours, leader)
@@ -216,6 +218,11 @@ class VehicleService(MavlinkNode):
         lost = frozenset(i - 1 for i in self.fleet.system_ids if i != self.system_id and self._is_lost(i))
         leader_lost = not self.link.alive(self.fleet.leader_system_id)
         if (lost, leader_lost) == self._lost:
+            if self._missing_hold and self.modes.mode == Mode.HOLD and self._states_flow(round(t * 1e6)):
+                self._missing_hold = self._loss_hold = False
+                self.modes.formation()
+                self.statustext("neighbour states back: formation resumed")
+                return True
             return False
         self._lost = (lost, leader_lost)
         names = ", ".join(str(j + 1) for j in sorted(lost))
@@ -235,10 +242,14 @@ class VehicleService(MavlinkNode):
         else:
             self.statustext("every follower is back: flying the full graph")
         if self._loss_hold and self.modes.mode == Mode.HOLD:
-            self._loss_hold = False
+            self._loss_hold = self._missing_hold = False
             self.modes.formation()
             self.statustext("formation resumed")
         return True
+
+    def _states_flow(self, t_us: int) -> bool:
+        """Whether every sender the graph waits for has sent its sample of the previous outer tick."""
+        return all(self.link.has(s, t_us - self.outer_us) for s in self._waited_ids())
 
     def _is_lost(self, sender: int) -> bool:
         """Whether follower ``sender`` counts as lost for the graph.
@@ -311,7 +322,7 @@ class VehicleService(MavlinkNode):
             t = self.clock_us * 1e-6
             why = f"ground station link lost for {timeout:g} s"
             if action == FailsafeAction.HOLD:
-                self._loss_hold = False  # the pilot's failsafe, not a graph loss: no automatic resume
+                self._loss_hold = self._missing_hold = False  # the pilot's failsafe: no automatic resume
                 self.modes.hold(t, self.x[0:3])
                 self.heading_hold = float(self.x[8])
                 self.statustext(f"{why}: holding (GCS_FS_ACT 1)", MSG.MAV_SEVERITY_CRITICAL)
@@ -351,7 +362,7 @@ class VehicleService(MavlinkNode):
 
     # -- commands --------------------------------------------------------------------------
     def on_command(self, command: int, params: list[float], msg) -> tuple[int, str]:
-        self._loss_hold = False  # the pilot decides from here on
+        self._loss_hold = self._missing_hold = False  # the pilot decides from here on
         t = self.clock_us * 1e-6
         altitude = -float(self.x[2])
         try:

@@ -7,7 +7,7 @@ connect to it as clients. In a container deployment the official router image
 
 Usage::
 
-    python -m gcs_tools.router --listen tcp/127.0.0.1:7447 [--listen ...] [--lease-ms 1000]
+    python -m gcs_tools.router --listen tcp/127.0.0.1:7447 [--listen ...] [--connect tcp/HOST:7447] [--lease-ms 1000]
     python -m gcs_tools.router --fleet FLEET.toml      # [zenoh] router_listen of the fleet file
 
 It prints one line starting with ``ready`` to stdout once it listens, runs until SIGINT or
@@ -65,7 +65,7 @@ class Router:
         self.close()
 
 
-def start_router(listen: Sequence[str], lease_ms: int = DEFAULT_LEASE_MS) -> Router:
+def start_router(listen: Sequence[str], lease_ms: int = DEFAULT_LEASE_MS, connect: Sequence[str] = ()) -> Router:
     """Open a router-mode session listening on ``listen``; returns once it listens.
 
     Parameters
@@ -75,6 +75,10 @@ def start_router(listen: Sequence[str], lease_ms: int = DEFAULT_LEASE_MS) -> Rou
     lease_ms : int
         Transport lease the router advertises, ms: clients drop it this long after it stops
         answering.
+    connect : sequence of str
+        Other routers to connect to (one router per host, docs/deploy.md "Several hosts"). A
+        router keeps trying them, at start and after a lost link, for as long as it runs
+        (Zenoh's router defaults: no connect timeout, no exit on failure).
 
     Raises
     ------
@@ -83,13 +87,15 @@ def start_router(listen: Sequence[str], lease_ms: int = DEFAULT_LEASE_MS) -> Rou
     """
     if not listen:
         raise ValueError("a router needs at least one listen endpoint")
-    return Router(zenoh.open(zenoh_config("router", listen=listen, lease_ms=lease_ms)), listen)
+    return Router(zenoh.open(zenoh_config("router", listen=listen, connect=connect, lease_ms=lease_ms)), listen)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m gcs_tools.router``: serve until SIGINT/SIGTERM; 0 on a clean stop."""
     parser = argparse.ArgumentParser(prog="python -m gcs_tools.router", description=__doc__.split("\n")[0])
     parser.add_argument("--listen", action="append", help=f"endpoint to listen on (repeatable; {DEFAULT_LISTEN})")
+    parser.add_argument("--connect", action="append", default=[],
+                        help="another host's router to connect to (repeatable)")
     parser.add_argument("--fleet", help="fleet file whose [zenoh] router_listen to use")
     parser.add_argument("--lease-ms", type=int, default=DEFAULT_LEASE_MS, help="transport lease, ms")
     args = parser.parse_args(argv)
@@ -114,7 +120,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for number in (signal.SIGINT, signal.SIGTERM):
         signal.signal(number, lambda *_: None)
     try:
-        router = start_router(listen, lease_ms=args.lease_ms)
+        router = start_router(listen, lease_ms=args.lease_ms, connect=args.connect)
     except (zenoh.ZError, ValueError) as exc:
         print(f"router: cannot listen on {', '.join(listen)}: {exc}", file=sys.stderr)
         return 1

@@ -1,0 +1,159 @@
+"""A fleet on two hosts: network namespaces joined by veth pairs, a Zenoh router on each.
+
+Host A runs the world, the leader, followers 1 and 2 and router A; host B runs followers 3 and 4
+and router B, which connects to router A. Two links join the hosts:
+
+- the **radio** (198.18.20.0/30): the routers' link, that is all neighbour traffic between the
+  hosts;
+- the **simulation backplane** (198.18.21.0/30): the plant links of B's flight controllers to the
+  world. It stands for physics, not for a network between vehicles, so the test never cuts it.
+
+With the paper graph (leader -> 1, 1 -> 2, 1 -> 3, 3 -> 4, leader -> 4), cutting the radio leaves
+host A's followers a graph that still reaches both (they fly on), and host B's followers without
+the leader (they hold). Restoring it brings the whole formation back.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from gcs_tools.fleet_up import recording_from_world
+from gcs_tools.launcher import FleetProcesses, ProcessRecord, Wiring, write_fleet_file
+from gcs_tools.metrics import formation_errors
+from heliform.fleet import load_fleet
+
+pytestmark = pytest.mark.skipif(os.geteuid() != 0 or shutil.which("ip") is None,
+                                reason="network namespaces need root and iproute2 (ip)")
+
+RADIO_A, RADIO_B = "198.18.20.1", "198.18.20.2"
+SIM_A, SIM_B = "198.18.21.1", "198.18.21.2"
+
+
+def _ip(*args: str) -> None:
+    subprocess.run(["ip", *args], check=True, capture_output=True, text=True)
+
+
+class TwoHosts:
+    """Namespaces ``<tag>a`` and ``<tag>b`` with the radio and the backplane veth pairs."""
+
+    def __init__(self) -> None:
+        tag = f"hm{os.getpid() % 100000}"
+        self.a, self.b = f"{tag}a", f"{tag}b"
+        self.radio_a = f"{tag}ra"
+        try:
+            for ns in (self.a, self.b):
+                _ip("netns", "add", ns)
+                _ip("-n", ns, "link", "set", "lo", "up")
+            for end_a, end_b, addr_a, addr_b in ((f"{tag}ra", f"{tag}rb", RADIO_A, RADIO_B),
+                                                 (f"{tag}sa", f"{tag}sb", SIM_A, SIM_B)):
+                _ip("link", "add", end_a, "type", "veth", "peer", "name", end_b)
+                _ip("link", "set", end_a, "netns", self.a)
+                _ip("link", "set", end_b, "netns", self.b)
+                _ip("-n", self.a, "addr", "add", f"{addr_a}/30", "dev", end_a)
+                _ip("-n", self.b, "addr", "add", f"{addr_b}/30", "dev", end_b)
+                _ip("-n", self.a, "link", "set", end_a, "up")
+                _ip("-n", self.b, "link", "set", end_b, "up")
+        except BaseException:
+            self.remove()
+            raise
+
+    def radio(self, up: bool) -> None:
+        """Bring the radio link down (both ends lose carrier) or up again."""
+        _ip("-n", self.a, "link", "set", self.radio_a, "up" if up else "down")
+
+    def remove(self) -> None:
+        for ns in (self.a, self.b):
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+
+
+@pytest.fixture
+def hosts():
+    two = TwoHosts()
+    try:
+        yield two
+    finally:
+        two.remove()
+
+
+def _sim_time(world: ProcessRecord) -> float:
+    times = re.findall(r"t = ([\d.]+) s", world.log_path.read_text())
+    return float(times[-1]) if times else 0.0
+
+
+def _wait_log(record: ProcessRecord, pattern: str, since: int, timeout_s: float) -> float:
+    """Wall seconds until ``pattern`` (a regex) appears in the log after offset ``since``."""
+    start = time.monotonic()
+    while time.monotonic() - start < timeout_s:
+        if re.search(pattern, record.log_path.read_text()[since:]):
+            return time.monotonic() - start
+        time.sleep(0.02)
+    raise AssertionError(f"{record.name}: no {pattern!r} within {timeout_s} s:\n{record.log_path.read_text()[-1500:]}")
+
+
+def test_vehicles_on_two_hosts_fly_the_formation_degrade_when_the_radio_is_cut_and_reform_when_it_is_back(
+        tmp_path: Path, hosts: TwoHosts) -> None:
+    common = {"name": "mh", "speed": 1.0, "on_timeout": "fail", "step_timeout_s": 5.0}
+    fleet_a = write_fleet_file(tmp_path / "a" / "fleet.toml", "paper", header="host A", **common,
+                               wiring=Wiring(world_host=SIM_A, world_listen_host=SIM_A, router_host=RADIO_A,
+                                             router_listen_host=RADIO_A))
+    fleet_b = write_fleet_file(tmp_path / "b" / "fleet.toml", "paper", header="host B", **common,
+                               wiring=Wiring(world_host=SIM_A, world_listen_host=SIM_A, router_host=RADIO_B,
+                                             router_listen_host=RADIO_B))
+    record = tmp_path / "record.npz"
+
+    def on(ns: str, *args: str) -> list[str]:
+        return ["ip", "netns", "exec", ns, sys.executable, *args]
+
+    with FleetProcesses(tmp_path) as procs:
+        router_a = procs.start("router_a", on(hosts.a, "-m", "gcs_tools.router", "--listen", f"tcp/{RADIO_A}:7447"))
+        procs.wait_for_line(router_a, "ready: zenoh router", 30)
+        router_b = procs.start("router_b", on(hosts.b, "-m", "gcs_tools.router", "--listen", f"tcp/{RADIO_B}:7447",
+                                              "--connect", f"tcp/{RADIO_A}:7447"))
+        procs.wait_for_line(router_b, "ready: zenoh router", 30)
+        world = procs.start("world", on(hosts.a, "-m", "sitl.cli", "serve", "--config", str(fleet_a),
+                                        "--duration", "26", "--record", str(record)), stop_first=True)
+        procs.start("leader", on(hosts.a, "-m", "fcs.cli", "--config", str(fleet_a), "--leader"))
+        fcs = {}
+        for sysid, ns, fleet_path in ((1, hosts.a, fleet_a), (2, hosts.a, fleet_a),
+                                      (3, hosts.b, fleet_b), (4, hosts.b, fleet_b)):
+            fcs[sysid] = procs.start(f"fcs{sysid}", on(ns, "-m", "fcs.cli", "--config", str(fleet_path),
+                                                       "--id", str(sysid), "--autostart", "formation"))
+        procs.wait_for_line(world, "participants up", 120)
+        while _sim_time(world) < 8.0:  # formed (0.02 m from 5.5 s)
+            assert world.process.poll() is None, world.log_path.read_text()[-1500:]
+            time.sleep(0.05)
+        marks = {i: len(r.log_path.read_text()) for i, r in fcs.items()}
+        hosts.radio(False)
+        cut_at = _sim_time(world)
+        detected = {i: _wait_log(fcs[i], r"holding", marks[i], 10) for i in (3, 4)}
+        detected.update({i: _wait_log(fcs[i], r"follower\(s\) 3, 4 lost: flying the remaining graph", marks[i], 10)
+                         for i in (1, 2)})
+        end = time.monotonic() + 90
+        while _sim_time(world) < cut_at + 4.0:  # the world steps on: 4 s of simulated outage
+            assert time.monotonic() < end, f"the lockstep stalled at t = {_sim_time(world)} s"
+            time.sleep(0.05)
+        marks = {i: len(r.log_path.read_text()) for i, r in fcs.items()}
+        hosts.radio(True)
+        restored_at = _sim_time(world)
+        back = {i: _wait_log(fcs[i], r"formation resumed", marks[i], 15) for i in (3, 4)}
+        back.update({i: _wait_log(fcs[i], r"every follower is back", marks[i], 15) for i in (1, 2)})
+        assert world.process.wait(120) == 0, world.log_path.read_text()[-1500:]
+    print(f"radio cut at t = {cut_at:.1f} s, back at {restored_at:.1f} s; wall s to detect {detected}, "
+          f"to reform {back}")
+    assert max(detected.values()) < 2.0, detected
+    rec = recording_from_world(load_fleet(fleet_a), record)
+    errors = formation_errors(rec)
+    before = (rec.t > 7.0) & (rec.t < cut_at)
+    assert errors[before].max() < 0.02, errors[before].max(axis=0)
+    outage = (rec.t > cut_at) & (rec.t < restored_at)
+    assert errors[outage][:, [0, 1]].max() < 0.02, errors[outage][:, [0, 1]].max(axis=0)  # host A flies on
+    late = rec.t > rec.t[-1] - 3.0
+    assert errors[late].max() < 0.05, errors[late].max(axis=0)  # all four in formation again
