@@ -36,11 +36,17 @@ def fleet_up(out: Path, offset: int, duration: float, scenario: str = "paper") -
 
 
 @pytest.fixture(scope="module")
-def two_runs(tmp_path_factory):
+def two_dirs(tmp_path_factory):
     offset = random.randrange(500, 900, 20)
-    first = fleet_up(tmp_path_factory.mktemp("up_a"), offset, 30.0)
-    second = fleet_up(tmp_path_factory.mktemp("up_b"), offset + 10, 30.0)
+    first, second = tmp_path_factory.mktemp("up_a"), tmp_path_factory.mktemp("up_b")
+    fleet_up(first, offset, 30.0)
+    fleet_up(second, offset + 10, 30.0)
     return first, second
+
+
+@pytest.fixture(scope="module")
+def two_runs(two_dirs):
+    return tuple(json.loads((d / "report.json").read_text()) for d in two_dirs)
 
 
 def test_lockstep_fleet_flies_the_paper_scenario_within_2x_of_the_in_process_run(two_runs) -> None:
@@ -60,6 +66,16 @@ def test_lockstep_fleet_flies_the_paper_scenario_within_2x_of_the_in_process_run
 def test_the_same_lockstep_run_twice_gives_identical_metrics(two_runs) -> None:
     first, second = two_runs
     assert first["metrics"] == second["metrics"]
+
+
+def test_the_same_lockstep_run_twice_gives_bit_identical_time_series(two_dirs) -> None:
+    import numpy as np
+
+    first, second = (np.load(d / "timeseries.npz") for d in two_dirs)
+    assert sorted(first.files) == sorted(second.files) and {"p_ned", "u", "formation_error"} <= set(first.files)
+    for name in first.files:
+        a, b = first[name], second[name]
+        assert a.shape == b.shape and a.tobytes() == b.tobytes(), name
 
 
 def test_with_the_previous_tick_neighbour_rule_the_fleet_flies_like_the_in_process_run_of_that_rule(tmp_path) -> None:
