@@ -12,8 +12,6 @@ rates is refused with the numbers (exit 2).
 from __future__ import annotations
 
 import argparse
-import contextlib
-import os
 import sys
 
 from heliform.config import ConfigError
@@ -38,6 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         fleet = load_fleet(args.config)
+        priority = fleet.request_scheduling()  # before the Zenoh session starts its threads
         if args.leader:
             from fcs.leader import LeaderService
 
@@ -58,15 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ValueError) as exc:
         print(f"heli-fcs: {exc}", file=sys.stderr)
         return 2
-    priority = fleet.request_realtime_priority()
     if priority:
         node.log(priority)
-    if fleet.clock == "lockstep" and hasattr(os, "SCHED_BATCH"):
-        # The world paces the lockstep: a controller woken by its state must not preempt the
-        # world while it sends the other vehicles' (SCHED_BATCH: no wake-up preemption; no
-        # privilege needed). Measured: real-time factor +19 % (docs/performance.md).
-        with contextlib.suppress(OSError):
-            os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
     return node.run(duration_s=args.duration, connect_timeout_s=args.connect_timeout)
 
 

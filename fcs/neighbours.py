@@ -328,6 +328,7 @@ class NeighbourLink:
         self._senders: dict[int, _Sender] = {}
         self._counters = LinkCounters()
         self._live: dict[int, Liveliness] = {}
+        self._live_version = 0  # counts liveliness events (a cheap "did anything change?")
         self._floor_t: int | None = None  # the time last waited for; older samples are stale
         self._seq = 0
         self._closed = False
@@ -486,6 +487,7 @@ class NeighbourLink:
             return
         now = time.monotonic()
         with self._cond:
+            self._live_version += 1
             old = self._live.get(sender)
             if sample.kind == zenoh.SampleKind.PUT:
                 self._live[sender] = Liveliness(True, now, old.lost_at_s if old else None, old.losses if old else 0)
@@ -672,6 +674,11 @@ class NeighbourLink:
         """Every other process whose token this link has seen, by system id."""
         with self._cond:
             return dict(self._live)
+
+    @property
+    def liveliness_version(self) -> int:
+        """A number that changes whenever a liveliness token of another process comes or goes."""
+        return self._live_version
 
     def alive(self, sender: int) -> bool:
         """Whether ``sender``'s liveliness token is present."""

@@ -115,6 +115,7 @@ class VehicleService(MavlinkNode):
         self._missing_hold = False  # ... because states went missing (resumes when they flow again)
         # follower id -> [wall s of the loss, its last seq then, restarted (None: not yet known)]
         self._lost_since: dict[int, list] = {}
+        self._live_seen = -1  # the link's liveliness_version last looked at
         self.gcs_failsafe = GcsFailsafe()
         self._next_failsafe_check = 0.0
         self.timing = {"neighbour_wait_s": 0.0, "neighbour_waits": 0}
@@ -215,6 +216,10 @@ class VehicleService(MavlinkNode):
         holds where it is. A lost follower that comes back is taken back, and a vehicle that
         held only because of a loss returns to FORMATION once the graph is whole again.
         """
+        version = self.link.liveliness_version
+        if version == self._live_seen and not self._lost_since and not self._missing_hold:
+            return False  # no token came or went, no return pending: nothing to decide
+        self._live_seen = version
         lost = frozenset(i - 1 for i in self.fleet.system_ids if i != self.system_id and self._is_lost(i))
         leader_lost = not self.link.alive(self.fleet.leader_system_id)
         if (lost, leader_lost) == self._lost:
@@ -530,6 +535,7 @@ class VehicleService(MavlinkNode):
         self.controller.slots = self.slots
         self._fly_graph(self.graph)
         self._lost = (frozenset(), False)  # lost followers are taken out of the new graph at the next outer tick
+        self._live_seen = -1
         self.statustext(f"formation {change.formation_id} in force at t={t:.3f} s, reshaping over "
                         f"{change.transition_s:g} s")
 

@@ -50,6 +50,7 @@ System ids: followers are 1..n (``heli-fcs --id I``), the leader ``leader.system
 
 from __future__ import annotations
 
+import contextlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -123,10 +124,25 @@ class Fleet:
         """Follower system ids, 1..n."""
         return list(range(1, self.n + 1))
 
-    def request_realtime_priority(self) -> str | None:
-        """In real time with ``rt_priority`` set, ask for SCHED_FIFO at that priority for this
-        process (threads started later inherit it); return what to log, or None when not asked."""
-        if self.clock != "realtime" or self.rt_priority == 0:
+    def request_scheduling(self) -> str | None:
+        """Set this process's scheduling policy for the fleet's clock; return what to log, or None.
+
+        Call it first thing, before any thread starts (Zenoh's included): Linux sets the policy
+        per thread, and threads inherit it only when they start.
+
+        - Real time with ``rt_priority`` set: SCHED_FIFO at that priority (needs CAP_SYS_NICE;
+          refused, it runs with normal scheduling and says so).
+        - Lockstep: SCHED_BATCH (no privilege needed). The processes hand the step to each other
+          over sockets; a batch task woken by a message does not preempt the one that sent it,
+          which finishes its work and blocks instead of being switched out in mid-send
+          (docs/performance.md).
+        """
+        if self.clock == "lockstep":
+            if hasattr(os, "SCHED_BATCH"):
+                with contextlib.suppress(OSError):
+                    os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+            return None
+        if self.rt_priority == 0:
             return None
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))

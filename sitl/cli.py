@@ -139,6 +139,7 @@ def _serve(args: argparse.Namespace) -> int:
     try:
         serial_links = _vehicle_links(args.vehicle_link)
         fleet = load_fleet(args.config)
+        priority = fleet.request_scheduling()
         world = World(fleet, args.start, connect_timeout_s=args.connect_timeout,
                       record_every=args.record_every if args.record else 0, serial_links=serial_links)
     except (ConfigError, ValueError) as exc:
@@ -147,7 +148,6 @@ def _serve(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"heli-sitl: {args.config}: {exc.strerror or exc}", file=sys.stderr)
         return 2
-    priority = fleet.request_realtime_priority()
     if priority:
         world.log(priority)
     try:
