@@ -1,8 +1,9 @@
 """The fleet-level commands of a ground station, as functions of a :class:`GroundStation`.
 
-``heli-gcs formation set`` and ``heli-gcs leader path`` (:mod:`gcs_tools.gcs_cli`) and the
-steps of a mission script (:mod:`gcs_tools.mission_script`) are the same operations; they live
-here once. Each returns what the vehicles answered; printing and exit codes are the callers'.
+``heli-gcs hold``, ``land``, ``formation set`` and ``leader path`` (:mod:`gcs_tools.gcs_cli`),
+the steps of a mission script (:mod:`gcs_tools.mission_script`) and the buttons of the web view
+(:mod:`gcs_tools.web_server`) are the same operations; they live here once. Each returns what
+the vehicles answered; printing and exit codes are the callers'.
 """
 
 from __future__ import annotations
@@ -13,13 +14,26 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fcs.control.graph import CommGraph
+from fcs.modes import Mode
 from gcs_tools.formation_shapes import graph_masks, graph_rows, load_shape, shape_slots
 from gcs_tools.ground_station import Answer, FleetUnreachableError, GroundStation
 from heliform.mavlink import heliform_dialect as mavlink
 
-__all__ = ["FormationOrder", "PathRun", "fly_leader_path", "formation_order", "send_formation"]
+__all__ = ["FormationOrder", "PathRun", "fly_leader_path", "formation_order", "hold", "land", "send_formation"]
 
 M = mavlink
+
+
+def hold(gs: GroundStation, ids: Sequence[int]) -> list[Answer]:
+    """Switch the followers ``ids`` to HOLD (MAV_CMD_DO_SET_MODE, custom mode HOLD): each holds
+    where it is. One answer each (COMMAND_ACK, retried; ``result`` None: no answer)."""
+    return gs.command(ids, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(Mode.HOLD))
+
+
+def land(gs: GroundStation, ids: Sequence[int]) -> list[Answer]:
+    """Land the followers ``ids`` where they are (MAV_CMD_NAV_LAND; each disarms 1 s after
+    touchdown). One answer each."""
+    return gs.command(ids, M.MAV_CMD_NAV_LAND)
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from fcs.modes import Mode
+from gcs_tools.fleet_commands import hold, land
 from gcs_tools.ground_station import Answer, FleetUnreachableError, GroundStation, parse_endpoint
 from heliform.config import ConfigError
 from heliform.mavlink import heliform_dialect as mavlink
@@ -166,9 +167,9 @@ def _dispatch(gs: GroundStation, followers: list[int], args: argparse.Namespace)
     elif command == "takeoff":
         answers = gs.command(ids, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, args.alt)
     elif command == "land":
-        answers = gs.command(ids, M.MAV_CMD_NAV_LAND)
+        answers = land(gs, ids)
     elif command == "hold":
-        answers = gs.command(ids, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(Mode.HOLD))
+        answers = hold(gs, ids)
     else:  # mode
         answers = gs.command(ids, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(Mode[args.name]))
     return _report(answers)
@@ -188,24 +189,19 @@ STATUS_STREAMS = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAV
                   M.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS)
 
 
-def _snapshot(gs: GroundStation) -> list[dict]:
-    now = time.monotonic()
-    return [v.snapshot(now) for sysid, v in sorted(gs.vehicles.items()) if v.is_follower or v.is_leader]
-
-
 def _status(gs: GroundStation, followers: list[int], args: argparse.Namespace) -> int:
     if args.once:
         gs.request(followers, STATUS_STREAMS)
         if 100 in gs.vehicles:
             gs.request([100], (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,))
-        rows = _snapshot(gs)
+        rows = gs.snapshot()
         print(json.dumps(rows, indent=1) if args.json else _table(rows))
         return 0
     end = None if args.duration is None else time.monotonic() + args.duration
     period = 1.0 / max(args.rate, 0.1)
     while end is None or time.monotonic() < end:
         gs.pump(period)
-        rows = _snapshot(gs)
+        rows = gs.snapshot()
         if args.json:
             print(json.dumps(rows), flush=True)
         else:

@@ -151,6 +151,7 @@ class VehicleState:
             "system_status": None if self.heartbeat is None else int(self.heartbeat.system_status),
             "position_ned_m": None if self.position_ned_m is None else [round(v, 3) for v in self.position_ned_m],
             "velocity_ned_mps": None if self.velocity_ned_mps is None else [round(v, 3) for v in self.velocity_ned_mps],
+            "attitude_rad": None if self.attitude_rad is None else [round(v, 4) for v in self.attitude_rad],
             "formation_id": None if f is None else int(f.formation_id),
             "pending_formation_id": None if f is None or not f.pending_id else int(f.pending_id),
             "formation_error_m": None if f is None else number(f.formation_error),
@@ -362,6 +363,18 @@ class GroundStation:
             where = self.connect or self.sock.getsockname()
             raise FleetUnreachableError(f"no MAVLink node heard on {where[0]}:{where[1]} within {timeout_s:g} s")
         return self.followers()
+
+    def snapshot(self, now: float | None = None) -> list[dict]:
+        """:meth:`VehicleState.snapshot` of every follower and the leader heard, by system id (the
+        world and other nodes left out): what ``heli-gcs status`` prints and the web view shows.
+
+        Parameters
+        ----------
+        now : float, optional
+            Wall time the heartbeat ages are measured at, s of ``time.monotonic`` (default: now).
+        """
+        now = time.monotonic() if now is None else now
+        return [v.snapshot(now) for _, v in sorted(self.vehicles.items()) if v.is_follower or v.is_leader]
 
     def followers(self) -> list[int]:
         """System ids of the helicopters heard, sorted."""

@@ -59,6 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from fcs.modes import Mode
+from gcs_tools.fleet_commands import hold, land
 from gcs_tools.formation_shapes import GRAPHS, SHAPES, load_path
 from gcs_tools.ground_station import Answer, FleetUnreachableError, GroundStation
 from heliform.config import Table
@@ -332,11 +333,7 @@ class MissionRunner:
         flying = [s for s in self.followers if s in self.gs.vehicles and self.gs.vehicles[s].armed]
         if not flying:
             return
-        if what == "land":
-            answers = self.gs.command(flying, M.MAV_CMD_NAV_LAND)
-        else:
-            answers = self.gs.command(flying, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                      int(Mode.HOLD))
+        answers = land(self.gs, flying) if what == "land" else hold(self.gs, flying)
         self.say(f"on_failure = {what}: " + "; ".join(a.describe() for a in answers))
 
     # -- one step --------------------------------------------------------------------------------
@@ -360,11 +357,12 @@ class MissionRunner:
         if action == "takeoff":
             return self._answered(result, gs.command(ids, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, a["alt_m"]))
         if action == "land":
-            return self._answered(result, gs.command(ids, M.MAV_CMD_NAV_LAND))
-        if action in ("hold", "mode"):
-            mode = Mode.HOLD if action == "hold" else Mode[a["mode"]]
+            return self._answered(result, land(gs, ids))
+        if action == "hold":
+            return self._answered(result, hold(gs, ids))
+        if action == "mode":
             return self._answered(result, gs.command(ids, M.MAV_CMD_DO_SET_MODE,
-                                                     M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(mode)))
+                                                     M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(Mode[a["mode"]])))
         if action == "param":
             return self._answered(result, [gs.param_set(s, a["name"], a["value"]) for s in ids])
         if action == "formation":
