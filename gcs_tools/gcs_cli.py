@@ -104,6 +104,13 @@ def _parser() -> argparse.ArgumentParser:
     pdiff = psub.add_parser("diff", help="parameters that differ between vehicles or from the defaults")
     targets(pdiff)
 
+    web = sub.add_parser("web", help="a live view of the fleet in the browser, or the replay of a recorded run")
+    web.add_argument("--port", type=int, default=8080, help="HTTP port on 127.0.0.1 (default 8080; 0: any free one)")
+    web.add_argument("--replay", type=Path, metavar="RUN_DIR",
+                     help="replay this recorded run (heli-fleet up/demo/sim --out DIR) instead of the live fleet")
+    web.add_argument("--rate", type=float, default=10.0, help="live frames per second, 1..20 (default 10)")
+    web.add_argument("--verbose", action="store_true", help="log every HTTP request to stderr")
+
     plot = sub.add_parser("plot", help="the figures of a recorded run directory (or its timeseries.npz)")
     plot.add_argument("run", type=Path)
     plot.add_argument("--out", type=Path, help="where to write the PNGs (default: the run directory)")
@@ -115,6 +122,11 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "plot":
         return _plot(args)
+    if args.command == "web" and not 1.0 <= args.rate <= 20.0:
+        print(f"heli-gcs web: --rate {args.rate:g}: must be 1..20 frames per second", file=sys.stderr)
+        return EXIT_USAGE
+    if args.command == "web" and args.replay is not None:
+        return _web_replay(args)
     try:
         listen = parse_endpoint(args.listen)
         connect = parse_endpoint(args.connect) if args.connect else None
@@ -132,6 +144,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"heli-gcs: cannot listen on {listen[0]}:{listen[1]}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_UNREACHABLE
     with gs:
+        if args.command == "web":  # no discovery: the page shows a fleet that is not (yet) there
+            where = connect or listen
+            return _web_live(gs, f"udp {where[0]}:{where[1]}" + (" (connect)" if connect else ""), args)
         try:
             followers = gs.discover(args.wait)
             return _dispatch(gs, followers, args)
@@ -328,6 +343,53 @@ def _param(gs: GroundStation, ids: list[int], args: argparse.Namespace) -> int:
             print(f"{name:<16} {default:>10.4g} " + " ".join(f"{v:>10.4g}" for v in values))
     if not differing:
         print("(every vehicle has the default value of every parameter)")
+    return 0
+
+
+# -- the web view ---------------------------------------------------------------------------------
+def _web_live(gs: GroundStation, source: str, args: argparse.Namespace) -> int:
+    from gcs_tools.web_server import LiveSource
+
+    return _serve(LiveSource(gs, source, args.rate), args, f"live, MAVLink on {source}")
+
+
+def _web_replay(args: argparse.Namespace) -> int:
+    from gcs_tools.replay import ReplayError, load_replay
+    from gcs_tools.web_server import ReplaySource
+
+    try:
+        replay = load_replay(args.replay)
+    except ReplayError as exc:
+        print(f"heli-gcs web: --replay {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    what = (f"replay of {args.replay} ({replay.kind}, link time {replay.t_start_s:.1f}..{replay.t_end_s:.1f} s, "
+            f"{len(replay.followers)} followers)")
+    return _serve(ReplaySource(replay), args, what)
+
+
+def _serve(source, args: argparse.Namespace, what: str) -> int:
+    """Serve the page over ``source`` until Ctrl-C or SIGTERM."""
+    import signal
+
+    from gcs_tools.web_server import WebView
+
+    try:
+        view = WebView(source, args.port, verbose=args.verbose)
+    except OSError as exc:
+        print(f"heli-gcs web: cannot serve on 127.0.0.1:{args.port}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+    def interrupt(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
+    print(f"heli-gcs web: serving {view.url} ({what}); Ctrl-C to stop", flush=True)
+    try:
+        view.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        view.httpd.server_close()
     return 0
 
 

@@ -1,0 +1,210 @@
+"""The fleet as the web view shows it: JSON frames built from ground-station snapshots (pure).
+
+A *frame* is one picture of the fleet at one time. The live source (a
+:class:`gcs_tools.ground_station.GroundStation`, :mod:`gcs_tools.web_server`) and the replay of a
+recorded run (:mod:`gcs_tools.replay`) both produce the rows of
+:meth:`gcs_tools.ground_station.GroundStation.snapshot` (what ``heli-gcs status --json`` prints);
+:func:`build_frame` turns such rows into the frame the page draws, so the page cannot tell the two
+apart except by its controls. The keys are listed in ``docs/web.md``.
+
+Frames: positions are metres, NED from home (north, east, down); the page draws north up, east
+to the right, and altitude as ``-down``. Headings are degrees clockwise from north (0..360).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable, Sequence
+
+from gcs_tools.ground_station import HEARTBEAT_LOST_S
+from heliform.mavlink import heliform_dialect as mavlink
+
+__all__ = [
+    "ERROR_WINDOW_S",
+    "LOST_AFTER_S",
+    "ErrorHistory",
+    "build_frame",
+    "heading_deg",
+    "no_vehicle_message",
+    "vehicle_view",
+]
+
+LOST_AFTER_S = HEARTBEAT_LOST_S
+"""A vehicle is shown LOST after this many seconds without a heartbeat (the ``heli-gcs status`` rule)."""
+ERROR_WINDOW_S = 60.0
+"""The formation-error chart shows this many seconds back from the frame's time."""
+_FRESH = mavlink.HELIFORM_FORMATION_FLAGS_NEIGHBOURS_FRESH
+_LEADER_HEARD = mavlink.HELIFORM_FORMATION_FLAGS_LEADER_HEARD
+
+
+def heading_deg(attitude_rad: Sequence[float] | None) -> float | None:
+    """Heading from (roll, pitch, yaw) in rad: yaw as degrees clockwise from north, in [0, 360).
+
+    Returns None without an attitude or with a non-finite yaw.
+    """
+    if attitude_rad is None or len(attitude_rad) < 3 or not math.isfinite(attitude_rad[2]):
+        return None
+    return round(math.degrees(attitude_rad[2]) % 360.0, 2)
+
+
+def _flag(flags: int | None, bit: int) -> bool | None:
+    return None if flags is None else bool(flags & bit)
+
+
+def vehicle_view(row: dict, leader_position_ned_m: Sequence[float] | None = None) -> dict:
+    """One vehicle of a frame from one snapshot row.
+
+    Parameters
+    ----------
+    row : dict
+        A row of :meth:`GroundStation.snapshot` (keys of ``heli-gcs status --json``); keys it
+        lacks count as unknown (None).
+    leader_position_ned_m : (3,) float, optional
+        The leader's position, m NED. With it and the row's slot (an offset from the leader, m
+        NED), ``slot_position_ned_m`` is where the vehicle's slot is now.
+
+    Returns
+    -------
+    dict
+        ``id``, ``kind``, ``mode``, ``armed``, ``lost``, ``heartbeat_age_s`` (s), ``position_ned_m``
+        and ``velocity_ned_mps`` (m, m/s, NED), ``heading_deg``, ``slot_ned_m``,
+        ``slot_position_ned_m``, ``formation_id``, ``formation_error_m``, ``neighbours``,
+        ``in_neighbours``, ``leader_link``, ``neighbour_age_max_ms``, ``neighbours_fresh``,
+        ``leader_heard``, ``link_time_s``.
+    """
+    link = row.get("link") or {}
+    slot = row.get("slot_ned_m")
+    slot_position = None
+    if slot is not None and leader_position_ned_m is not None:
+        slot_position = [round(float(a) + float(b), 3) for a, b in zip(leader_position_ned_m, slot, strict=True)]
+    flags = row.get("formation_flags")
+    return {
+        "id": row["id"],
+        "kind": row.get("kind", "follower"),
+        "mode": row.get("mode", "?"),
+        "armed": bool(row.get("armed", False)),
+        "lost": bool(link.get("lost", False)),
+        "heartbeat_age_s": link.get("heartbeat_age_s"),
+        "position_ned_m": row.get("position_ned_m"),
+        "velocity_ned_mps": row.get("velocity_ned_mps"),
+        "heading_deg": heading_deg(row.get("attitude_rad")),
+        "slot_ned_m": slot,
+        "slot_position_ned_m": slot_position,
+        "formation_id": row.get("formation_id"),
+        "formation_error_m": row.get("formation_error_m"),
+        "neighbours": row.get("neighbours"),
+        "in_neighbours": row.get("in_neighbours"),
+        "leader_link": row.get("leader_link"),
+        "neighbour_age_max_ms": row.get("neighbour_age_max_ms"),
+        "neighbours_fresh": _flag(flags, _FRESH),
+        "leader_heard": _flag(flags, _LEADER_HEARD),
+        "link_time_s": row.get("link_time_s"),
+    }
+
+
+def no_vehicle_message(source: str, rows: Sequence[dict], quiet_s: float | None = None) -> str:
+    """The banner when no vehicle is heard.
+
+    Parameters
+    ----------
+    source : str
+        Where the view listens, e.g. ``udp 127.0.0.1:14550``.
+    rows : sequence of dict
+        The snapshot rows (every one lost, or none).
+    quiet_s : float, optional
+        Seconds the view has listened without hearing anything (when ``rows`` is empty).
+    """
+    if not rows:
+        waited = f" for {quiet_s:.0f} s" if quiet_s is not None and quiet_s >= 1.0 else " yet"
+        return (f"No vehicle heard on {source}{waited}: is the fleet up (heli-fleet up --vehicles 4) and "
+                f"streaming to this address?")
+    ages = [r["link"]["heartbeat_age_s"] for r in rows if (r.get("link") or {}).get("heartbeat_age_s") is not None]
+    since = f" for {min(ages):.0f} s" if ages else ""
+    return f"No vehicle heard on {source}{since}: all {len(rows)} nodes heard before are lost"
+
+
+def build_frame(rows: Sequence[dict], t_s: float, source: str, *, link_time_s: float | None = None,
+                quiet_s: float | None = None, seq: int = 0) -> dict:
+    """The frame the page draws, from the snapshot rows of one time.
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        :meth:`GroundStation.snapshot` rows (followers and the leader).
+    t_s : float
+        The frame's time on the view's clock, s (live: wall s since the server started; replay:
+        link-clock s of the run).
+    source : str
+        What the frames come from (``udp 127.0.0.1:14550``, ``replay of DIR``).
+    link_time_s : float, optional
+        The fleet's link clock, s (live: :meth:`GroundStation.link_time_us`).
+    quiet_s : float, optional
+        Seconds listened without hearing any node (for the banner).
+    seq : int
+        Sequence number of the frame (the SSE event id).
+
+    Returns
+    -------
+    dict
+        ``seq``, ``t_s``, ``link_time_s``, ``source``, ``heard`` (a vehicle or the leader is not
+        lost), ``message`` (the banner text, or None), ``vehicles`` (followers, by id; see
+        :func:`vehicle_view`), ``leader`` (the leader's view, or None), ``counts``.
+    """
+    leader_row = next((r for r in rows if r.get("kind") == "leader"), None)
+    # a lost leader's last position still places the slots (drawn as they were)
+    leader_position = None if leader_row is None else leader_row.get("position_ned_m")
+    followers = [vehicle_view(r, leader_position) for r in rows if r.get("kind") == "follower"]
+    leader = vehicle_view(leader_row) if leader_row is not None else None
+    heard = any(not v["lost"] for v in followers) or (leader is not None and not leader["lost"])
+    return {
+        "seq": int(seq),
+        "t_s": round(float(t_s), 3),
+        "link_time_s": None if link_time_s is None else round(float(link_time_s), 3),
+        "source": source,
+        "heard": heard,
+        "message": None if heard else no_vehicle_message(source, rows, quiet_s),
+        "vehicles": followers,
+        "leader": leader,
+        "counts": {"followers": len(followers), "lost": sum(v["lost"] for v in followers),
+                   "armed": sum(v["armed"] for v in followers)},
+    }
+
+
+class ErrorHistory:
+    """The formation error of every follower over the last ``window_s`` of frame time.
+
+    The live server keeps one, so a page that connects gets the last minute at once (then adds
+    each frame itself).
+
+    Parameters
+    ----------
+    window_s : float
+        How far back to keep, s of frame time.
+    """
+
+    def __init__(self, window_s: float = ERROR_WINDOW_S) -> None:
+        self.window_s = float(window_s)
+        self._series: dict[int, deque[tuple[float, float]]] = {}
+
+    def add(self, frame: dict) -> None:
+        """Append each follower's formation error of ``frame`` (unknown errors are skipped) and
+        forget what is older than the window."""
+        t = float(frame["t_s"])
+        for v in frame["vehicles"]:
+            error = v.get("formation_error_m")
+            if error is not None and not v["lost"]:
+                self._series.setdefault(int(v["id"]), deque()).append((t, float(error)))
+        horizon = t - self.window_s
+        for points in self._series.values():
+            while points and points[0][0] < horizon:
+                points.popleft()
+
+    def series(self) -> dict[str, list[list[float]]]:
+        """``{"<id>": [[t_s, error_m], ...]}``, oldest first (JSON object keys are strings)."""
+        return {str(k): [[t, e] for t, e in points] for k, points in sorted(self._series.items()) if points}
+
+    def extend(self, frames: Iterable[dict]) -> None:
+        """:meth:`add` each frame in order."""
+        for frame in frames:
+            self.add(frame)
