@@ -23,6 +23,7 @@ from heliform.mavlink import heliform_dialect as mavlink
 __all__ = [
     "ERROR_WINDOW_S",
     "LOST_AFTER_S",
+    "SILENT_AFTER_S",
     "ErrorHistory",
     "build_frame",
     "heading_deg",
@@ -30,8 +31,13 @@ __all__ = [
     "vehicle_view",
 ]
 
+SILENT_AFTER_S = 3.0
+"""A vehicle is shown LOST when nothing at all has been heard from it for this many seconds (its
+position and attitude stream at 10 Hz of link time, so even a fleet at a tenth of real time
+sends one every second), or when its heartbeat is older than :data:`HEARTBEAT_LOST_S`, 4.5 s
+(``heli-gcs status``'s rule: the 1 Hz heartbeat follows the link clock, so 3 s of heartbeat
+would flicker on a fleet slower than real time)."""
 LOST_AFTER_S = HEARTBEAT_LOST_S
-"""A vehicle is shown LOST after this many seconds without a heartbeat (the ``heli-gcs status`` rule)."""
 ERROR_WINDOW_S = 60.0
 """The formation-error chart shows this many seconds back from the frame's time."""
 _FRESH = mavlink.HELIFORM_FORMATION_FLAGS_NEIGHBOURS_FRESH
@@ -67,13 +73,16 @@ def vehicle_view(row: dict, leader_position_ned_m: Sequence[float] | None = None
     Returns
     -------
     dict
-        ``id``, ``kind``, ``mode``, ``armed``, ``lost``, ``heartbeat_age_s`` (s), ``position_ned_m``
+        ``id``, ``kind``, ``mode``, ``armed``, ``lost`` (see :data:`SILENT_AFTER_S`), ``heartbeat_age_s``
+        and ``last_message_age_s`` (s), ``position_ned_m``
         and ``velocity_ned_mps`` (m, m/s, NED), ``heading_deg``, ``slot_ned_m``,
         ``slot_position_ned_m``, ``formation_id``, ``formation_error_m``, ``neighbours``,
         ``in_neighbours``, ``leader_link``, ``neighbour_age_max_ms``, ``neighbours_fresh``,
         ``leader_heard``, ``link_time_s``.
     """
     link = row.get("link") or {}
+    silent = link.get("last_message_age_s")
+    silent = None if silent is None else float(silent)
     slot = row.get("slot_ned_m")
     slot_position = None
     if slot is not None and leader_position_ned_m is not None:
@@ -84,8 +93,9 @@ def vehicle_view(row: dict, leader_position_ned_m: Sequence[float] | None = None
         "kind": row.get("kind", "follower"),
         "mode": row.get("mode", "?"),
         "armed": bool(row.get("armed", False)),
-        "lost": bool(link.get("lost", False)),
+        "lost": bool(link.get("lost", False) or (silent is not None and silent > SILENT_AFTER_S)),
         "heartbeat_age_s": link.get("heartbeat_age_s"),
+        "last_message_age_s": silent,
         "position_ned_m": row.get("position_ned_m"),
         "velocity_ned_mps": row.get("velocity_ned_mps"),
         "heading_deg": heading_deg(row.get("attitude_rad")),

@@ -7,7 +7,7 @@ Two kinds of record are read:
   station heard is replayed as it heard it: at time t every node is the
   :class:`gcs_tools.ground_station.VehicleState` it had after its last message before t, and
   its row is that state's :meth:`~gcs_tools.ground_station.VehicleState.snapshot`, so a vehicle
-  whose heartbeat stopped shows LOST as it did live;
+  that fell silent shows LOST as it did live (ages on the link clock);
 - the ``timeseries.npz`` of an in-process run (``heli-fleet sim --out DIR``): true states, every
   follower in FORMATION, no link to lose.
 
@@ -71,8 +71,8 @@ class _Timeline:
     def state_at(self, t: float) -> VehicleState | None:
         """The node as a ground station knew it at link time ``t`` (None: nothing heard yet).
 
-        Wall times of the state (``heartbeat_wall``) are link-clock seconds here, so
-        ``snapshot(now=t)`` measures heartbeat ages on the link clock.
+        Wall times of the state (``heartbeat_wall``, ``last_wall``) are link-clock seconds here, so
+        ``snapshot(now=t)`` measures the ages of the heartbeat and of the last message on the link clock.
         """
         v = VehicleState(self.system_id)
         newest = -math.inf
@@ -96,6 +96,7 @@ class _Timeline:
             v.sys_status = self.statuses[i][1]
         if v.heartbeat is None and newest == -math.inf:
             return None
+        v.last_wall = max(newest, v.heartbeat_wall if v.heartbeat is not None else -math.inf)
         v.link_time_us = round(max(newest, 0.0) * 1e6)
         return v
 
@@ -258,7 +259,8 @@ class NpzReplay:
                          "position_ned_m": at("p_ned"), "velocity_ned_mps": at("v_ned"), "attitude_rad": at("euler"),
                          "slot_ned_m": at("delta"),
                          "formation_error_m": round(error, 4) if math.isfinite(error) else None,
-                         "link": {"heartbeat_age_s": None, "lost": False}, "link_time_s": round(float(self.t[k]), 3)})
+                         "link": {"heartbeat_age_s": None, "lost": False},
+                         "link_time_s": round(float(self.t[k]), 3)})
         if "leader" in a:
             rows.append({"id": LEADER_SYSTEM_ID, "kind": "leader", "mode": "LEADER", "armed": False,
                          "position_ned_m": [round(float(x), 4) for x in a["leader"][k, 0:3]],

@@ -33,8 +33,10 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from urllib.parse import parse_qs, urlsplit
 
+import numpy as np
+
 from gcs_tools.fleet_commands import hold, land
-from gcs_tools.fleet_view import ERROR_WINDOW_S, LOST_AFTER_S, ErrorHistory, build_frame
+from gcs_tools.fleet_view import ERROR_WINDOW_S, LOST_AFTER_S, SILENT_AFTER_S, ErrorHistory, build_frame
 from gcs_tools.ground_station import Answer, GroundStation
 from heliform.mavlink import heliform_dialect as mavlink
 
@@ -56,7 +58,9 @@ _LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
 
 def _clean(value):
-    """``value`` with every non-finite float replaced by None (JSON has no NaN)."""
+    """``value`` with numpy scalars made Python numbers and every non-finite float None (JSON has no NaN)."""
+    if isinstance(value, np.generic):
+        value = value.item()
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
@@ -239,7 +243,8 @@ class LiveSource:
 
     def info(self) -> dict:
         return {"mode": self.mode, "source": self.source, "commands": sorted(COMMANDS), "rate_hz": 1.0 / self.period_s,
-                "lost_after_s": LOST_AFTER_S, "error_window_s": ERROR_WINDOW_S}
+                "silent_lost_after_s": SILENT_AFTER_S, "heartbeat_lost_after_s": LOST_AFTER_S,
+                "error_window_s": ERROR_WINDOW_S}
 
 
 class ReplaySource:
@@ -270,8 +275,8 @@ class ReplaySource:
                                                   "to command")
 
     def info(self) -> dict:
-        return {"mode": self.mode, "source": self.source, "commands": [], "lost_after_s": LOST_AFTER_S,
-                "error_window_s": ERROR_WINDOW_S, "replay": self.replay.info()}
+        return {"mode": self.mode, "source": self.source, "commands": [], "silent_lost_after_s": SILENT_AFTER_S,
+                "heartbeat_lost_after_s": LOST_AFTER_S, "error_window_s": ERROR_WINDOW_S, "replay": self.replay.info()}
 
 
 def _static_files() -> dict[str, tuple[bytes, str]]:

@@ -42,9 +42,12 @@ def formation_status(t_s: float, error_m: float, slot=(0.0, 4.0, 0.0), neighbour
         round(t_s * 1e6), 0, 0, 0, error_m, 0.01, 0.1, 0.2, *slot, 0b1, 40, flags, neighbours, 1, int(Mode.FORMATION))
 
 
-def follower_state(sysid: int = 1, age_s: float = 0.5, now: float = 100.0) -> VehicleState:
+def follower_state(sysid: int = 1, age_s: float = 0.5, now: float = 100.0, silent_s: float | None = None
+                   ) -> VehicleState:
+    """A follower whose heartbeat is ``age_s`` old and whose last message ``silent_s`` (default: the heartbeat)."""
     v = VehicleState(sysid)
     v.heartbeat, v.heartbeat_wall = heartbeat(), now - age_s
+    v.last_wall = now - (age_s if silent_s is None else silent_s)
     v.position_ned_m, v.velocity_ned_mps = [1.0, 2.0, -5.0], [0.0, 0.5, 0.0]
     v.attitude_rad = [0.0, 0.0, -math.pi / 2]
     v.formation = formation_status(10.0, 0.25, slot=(0.0, 4.0, 1.0), neighbours=2)
@@ -75,14 +78,17 @@ def test_a_vehicle_s_slot_is_placed_at_the_leader_s_position_plus_its_offset() -
     assert view["mode"] == "HOLD" and view["armed"] is True and view["lost"] is False
 
 
-def test_a_vehicle_whose_heartbeat_is_older_than_4_5_s_is_lost_in_the_frame() -> None:
-    rows = [follower_state(1, age_s=0.4).snapshot(now=100.0), follower_state(2, age_s=4.6).snapshot(now=100.0),
+def test_a_vehicle_silent_for_3_s_or_whose_heartbeat_is_older_than_4_5_s_is_lost_in_the_frame() -> None:
+    rows = [follower_state(1, age_s=2.9, silent_s=0.05).snapshot(now=100.0),  # heard: streams go on
+            follower_state(2, age_s=3.6, silent_s=3.2).snapshot(now=100.0),  # silent 3.2 s
+            follower_state(3, age_s=4.6, silent_s=0.05).snapshot(now=100.0),  # streams, but no heartbeat for 4.6 s
             leader_row()]
     frame = build_frame(rows, 12.0, "udp 127.0.0.1:14550", seq=3)
-    assert [v["lost"] for v in frame["vehicles"]] == [False, True]
-    assert frame["vehicles"][1]["heartbeat_age_s"] == pytest.approx(4.6)
+    assert [v["lost"] for v in frame["vehicles"]] == [False, True, True]
+    assert frame["vehicles"][1]["heartbeat_age_s"] == pytest.approx(3.6)
+    assert frame["vehicles"][1]["last_message_age_s"] == pytest.approx(3.2)
     assert frame["heard"] is True and frame["message"] is None
-    assert frame["counts"] == {"followers": 2, "lost": 1, "armed": 2}
+    assert frame["counts"] == {"followers": 3, "lost": 2, "armed": 3}
     assert frame["leader"]["id"] == 100 and frame["seq"] == 3 and frame["t_s"] == 12.0
 
 
@@ -105,9 +111,11 @@ def test_the_error_history_keeps_the_last_60_s_of_each_heard_vehicle() -> None:
     assert series["1"][0] == [39.0, 0.25] and series["1"][-1] == [99.0, 0.25] and len(series["1"]) == 61
 
 
-def test_frames_become_json_with_null_for_nan_which_browsers_cannot_parse() -> None:
+def test_frames_become_json_with_null_for_nan_which_browsers_cannot_parse_and_numpy_numbers_as_numbers() -> None:
     text = to_json({"a": math.nan, "b": [1.5, math.inf], "c": {"d": -math.inf}})
     assert json.loads(text) == {"a": None, "b": [1.5, None], "c": {"d": None}}
+    values = [np.float64(2.5), np.bool_(True), np.int64(3), np.float32(np.nan)]
+    assert json.loads(to_json(values)) == [2.5, True, 3, None]
 
 
 # -- replay of a run written here ----------------------------------------------------------------------
@@ -166,13 +174,16 @@ def test_a_tlog_replay_runs_on_the_link_clock_and_moves_the_vehicles_as_recorded
     assert late["leader"]["position_ned_m"][0] == pytest.approx(4.0)
 
 
-def test_a_vehicle_that_fell_silent_mid_run_is_lost_in_the_replay_4_5_s_after_its_last_heartbeat(tmp_path) -> None:
+def test_a_vehicle_that_fell_silent_mid_run_is_lost_in_the_replay_3_s_of_link_time_after_its_last_message(
+        tmp_path) -> None:
     replay = load_replay(make_run(tmp_path / "run", stop_2_at_s=5.0))
-    # vehicle 2's last heartbeat: wall 4.501 s -> the link time of its last timed message before it, 104.5 s
-    assert [v["lost"] for v in replay.frame_at(108.9)["vehicles"]] == [False, False]
-    frame = replay.frame_at(109.2)
+    # vehicle 2's last message: 105.0 s; its last heartbeat: wall 4.501 s -> the link time of its last
+    # timed message before it, 104.5 s
+    assert [v["lost"] for v in replay.frame_at(107.9)["vehicles"]] == [False, False]
+    frame = replay.frame_at(108.2)
     assert [v["lost"] for v in frame["vehicles"]] == [False, True]
-    assert frame["vehicles"][1]["heartbeat_age_s"] == pytest.approx(4.7)
+    assert frame["vehicles"][1]["last_message_age_s"] == pytest.approx(3.2)
+    assert frame["vehicles"][1]["heartbeat_age_s"] == pytest.approx(3.7)
     assert frame["vehicles"][1]["position_ned_m"][0] == pytest.approx(5.0)  # where it was last heard
     assert frame["counts"]["lost"] == 1 and frame["heard"] is True
 

@@ -53,7 +53,7 @@ function receive(frame, live) {
   view.arrivals.push(now);
   while (view.arrivals.length > 2 && now - view.arrivals[0] > 3000) view.arrivals.shift();
   const span = (view.arrivals[view.arrivals.length - 1] - view.arrivals[0]) / 1000;
-  view.rateHz = view.arrivals.length > 1 && span > 0 ? (view.arrivals.length - 1) / span : 0;
+  view.rateHz = span >= 1 ? (view.arrivals.length - 1) / span : 0;  // measured over 1 to 3 s
   if (live) {
     for (const v of frame.vehicles) {
       if (v.formation_error_m === null || v.lost) continue;
@@ -76,7 +76,7 @@ function receive(frame, live) {
 
 function render(frame) {
   $("source").textContent = frame.source;
-  $("rate").textContent = `${fmt(view.rateHz, 1)} frames/s`;
+  $("rate").textContent = `${view.rateHz ? fmt(view.rateHz, 1) : "–"} frames/s`;
   $("clock").textContent = frame.link_time_s === null ? "t = –" : `t = ${fmt(frame.link_time_s, 1)} s`;
   const c = frame.counts;
   $("counts").textContent = `${c.followers} vehicles · ${c.armed} armed · ${c.lost} lost`;
@@ -243,10 +243,13 @@ function drawAltitude(frame) {
 }
 
 // -- the table ------------------------------------------------------------------------------------
+// link health: LOST with the time since anything was heard; else the heartbeat's age
 function linkText(v) {
-  const age = v.heartbeat_age_s;
-  if (v.lost) return `LOST ${fmt(age, 1)} s`;
-  return age === null ? "ok" : `ok ${fmt(age, 1)} s`;
+  if (v.lost) {
+    const silent = v.last_message_age_s === null || v.last_message_age_s === undefined ? v.heartbeat_age_s : v.last_message_age_s;
+    return `LOST ${fmt(silent, 1)} s`;
+  }
+  return v.heartbeat_age_s === null ? "ok" : `ok ${fmt(v.heartbeat_age_s, 1)} s`;
 }
 
 function drawTable(frame) {
