@@ -2,6 +2,8 @@
 
 Exit status: 0 when every vehicle accepted; 1 when a vehicle refused (its reason is printed);
 3 when the fleet or a vehicle is unreachable (no answer); 2 for usage errors and bad files.
+``heli-gcs web`` (:mod:`gcs_tools.web_server`, ``docs/web.md``) serves until Ctrl-C or SIGTERM and
+exits 0; 2 when its HTTP port is taken or ``--replay`` names no run.
 """
 
 from __future__ import annotations

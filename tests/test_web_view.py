@@ -420,3 +420,18 @@ def test_a_confirmed_hold_reaches_every_follower_heard_and_answers_with_their_ac
         assert vehicle.commands == [(M.MAV_CMD_DO_SET_MODE, float(Mode.HOLD)), (M.MAV_CMD_NAV_LAND, 0.0)]
     finally:
         vehicle.close()
+
+
+def test_heli_gcs_web_refuses_a_rate_outside_1_to_20_and_a_port_that_is_taken(tmp_path) -> None:
+    def web(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "gcs_tools.gcs_cli", "web", *args], capture_output=True,
+                              text=True, timeout=60, cwd=ROOT)
+
+    run = web("--rate", "50", "--port", "0")
+    assert run.returncode == 2 and "--rate 50: must be 1..20 frames per second" in run.stderr
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        run = web("--replay", str(make_run(tmp_path / "run")), "--port", str(port))
+    assert run.returncode == 2 and f"cannot serve on 127.0.0.1:{port}" in run.stderr
