@@ -248,13 +248,14 @@ def test_after_arming_and_taking_off_through_heli_gcs_the_page_shows_4_vehicles_
 
 def test_the_page_updates_between_5_and_10_times_a_second_without_reloading(live_page) -> None:
     page = live_page["page"]
-    start = page.evaluate("window.heliformView.frames")
+    start, t0 = page.evaluate("[window.heliformView.frames, performance.now()]")
     time.sleep(2.0)
-    frames = page.evaluate("window.heliformView.frames") - start
+    end, t1 = page.evaluate("[window.heliformView.frames, performance.now()]")
+    counted = (end - start) / ((t1 - t0) / 1000)
     rate = page.evaluate("window.heliformView.rateHz")
-    print(f"frames in 2 s: {frames}; rate measured in the page: {rate:.2f} Hz")
-    assert 5.0 <= rate <= 10.5
-    assert 10 <= frames <= 21
+    print(f"{end - start} frames in {(t1 - t0) / 1000:.2f} s: {counted:.2f} Hz; the page's own figure: {rate:.2f} Hz")
+    assert 5.0 <= rate <= 11.0  # 10 Hz nominal; a late frame is followed by an early one
+    assert 5.0 <= counted <= 11.0
     assert page.locator("#rate").inner_text().endswith("frames/s")
 
 
