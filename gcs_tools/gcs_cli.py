@@ -2,6 +2,8 @@
 
 Exit status: 0 when every vehicle accepted; 1 when a vehicle refused (its reason is printed);
 3 when the fleet or a vehicle is unreachable (no answer); 2 for usage errors and bad files.
+``heli-gcs web`` (:mod:`gcs_tools.web_server`, ``docs/web.md``) serves until Ctrl-C or SIGTERM and
+exits 0; 2 when its HTTP port is taken or ``--replay`` names no run.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import time
 from pathlib import Path
 
 from fcs.modes import Mode
+from gcs_tools.fleet_commands import hold, land
 from gcs_tools.ground_station import Answer, FleetUnreachableError, GroundStation, parse_endpoint
 from heliform.config import ConfigError
 from heliform.mavlink import heliform_dialect as mavlink
@@ -103,6 +106,13 @@ def _parser() -> argparse.ArgumentParser:
     pdiff = psub.add_parser("diff", help="parameters that differ between vehicles or from the defaults")
     targets(pdiff)
 
+    web = sub.add_parser("web", help="a live view of the fleet in the browser, or the replay of a recorded run")
+    web.add_argument("--port", type=int, default=8080, help="HTTP port on 127.0.0.1 (default 8080; 0: any free one)")
+    web.add_argument("--replay", type=Path, metavar="RUN_DIR",
+                     help="replay this recorded run (heli-fleet up/demo/sim --out DIR) instead of the live fleet")
+    web.add_argument("--rate", type=float, default=10.0, help="live frames per second, 1..20 (default 10)")
+    web.add_argument("--verbose", action="store_true", help="log every HTTP request to stderr")
+
     plot = sub.add_parser("plot", help="the figures of a recorded run directory (or its timeseries.npz)")
     plot.add_argument("run", type=Path)
     plot.add_argument("--out", type=Path, help="where to write the PNGs (default: the run directory)")
@@ -114,6 +124,11 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "plot":
         return _plot(args)
+    if args.command == "web" and not 1.0 <= args.rate <= 20.0:
+        print(f"heli-gcs web: --rate {args.rate:g}: must be 1..20 frames per second", file=sys.stderr)
+        return EXIT_USAGE
+    if args.command == "web" and args.replay is not None:
+        return _web_replay(args)
     try:
         listen = parse_endpoint(args.listen)
         connect = parse_endpoint(args.connect) if args.connect else None
@@ -131,6 +146,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"heli-gcs: cannot listen on {listen[0]}:{listen[1]}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_UNREACHABLE
     with gs:
+        if args.command == "web":  # no discovery: the page shows a fleet that is not (yet) there
+            where = connect or listen
+            return _web_live(gs, f"udp {where[0]}:{where[1]}" + (" (connect)" if connect else ""), args)
         try:
             followers = gs.discover(args.wait)
             return _dispatch(gs, followers, args)
@@ -166,9 +184,9 @@ def _dispatch(gs: GroundStation, followers: list[int], args: argparse.Namespace)
     elif command == "takeoff":
         answers = gs.command(ids, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, args.alt)
     elif command == "land":
-        answers = gs.command(ids, M.MAV_CMD_NAV_LAND)
+        answers = land(gs, ids)
     elif command == "hold":
-        answers = gs.command(ids, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(Mode.HOLD))
+        answers = hold(gs, ids)
     else:  # mode
         answers = gs.command(ids, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(Mode[args.name]))
     return _report(answers)
@@ -188,24 +206,19 @@ STATUS_STREAMS = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAV
                   M.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS)
 
 
-def _snapshot(gs: GroundStation) -> list[dict]:
-    now = time.monotonic()
-    return [v.snapshot(now) for sysid, v in sorted(gs.vehicles.items()) if v.is_follower or v.is_leader]
-
-
 def _status(gs: GroundStation, followers: list[int], args: argparse.Namespace) -> int:
     if args.once:
         gs.request(followers, STATUS_STREAMS)
         if 100 in gs.vehicles:
             gs.request([100], (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,))
-        rows = _snapshot(gs)
+        rows = gs.snapshot()
         print(json.dumps(rows, indent=1) if args.json else _table(rows))
         return 0
     end = None if args.duration is None else time.monotonic() + args.duration
     period = 1.0 / max(args.rate, 0.1)
     while end is None or time.monotonic() < end:
         gs.pump(period)
-        rows = _snapshot(gs)
+        rows = gs.snapshot()
         if args.json:
             print(json.dumps(rows), flush=True)
         else:
@@ -332,6 +345,53 @@ def _param(gs: GroundStation, ids: list[int], args: argparse.Namespace) -> int:
             print(f"{name:<16} {default:>10.4g} " + " ".join(f"{v:>10.4g}" for v in values))
     if not differing:
         print("(every vehicle has the default value of every parameter)")
+    return 0
+
+
+# -- the web view ---------------------------------------------------------------------------------
+def _web_live(gs: GroundStation, source: str, args: argparse.Namespace) -> int:
+    from gcs_tools.web_server import LiveSource
+
+    return _serve(LiveSource(gs, source, args.rate), args, f"live, MAVLink on {source}")
+
+
+def _web_replay(args: argparse.Namespace) -> int:
+    from gcs_tools.replay import ReplayError, load_replay
+    from gcs_tools.web_server import ReplaySource
+
+    try:
+        replay = load_replay(args.replay)
+    except ReplayError as exc:
+        print(f"heli-gcs web: --replay {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    what = (f"replay of {args.replay} ({replay.kind}, link time {replay.t_start_s:.1f}..{replay.t_end_s:.1f} s, "
+            f"{len(replay.followers)} followers)")
+    return _serve(ReplaySource(replay), args, what)
+
+
+def _serve(source, args: argparse.Namespace, what: str) -> int:
+    """Serve the page over ``source`` until Ctrl-C or SIGTERM."""
+    import signal
+
+    from gcs_tools.web_server import WebView
+
+    try:
+        view = WebView(source, args.port, verbose=args.verbose)
+    except OSError as exc:
+        print(f"heli-gcs web: cannot serve on 127.0.0.1:{args.port}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+    def interrupt(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
+    print(f"heli-gcs web: serving {view.url} ({what}); Ctrl-C to stop", flush=True)
+    try:
+        view.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        view.httpd.server_close()
     return 0
 
 
