@@ -58,6 +58,7 @@ from fcs.state_codec import (
 
 if TYPE_CHECKING:
     from heliform.fleet import Fleet
+    from heliform.zenoh_security import SessionSecurity
 
 __all__ = [
     "DEFAULT_BUFFER_LEN",
@@ -107,6 +108,7 @@ def zenoh_config(
     connect: Sequence[str] = (),
     lease_ms: int = DEFAULT_LEASE_MS,
     connect_timeout_s: float = 0.0,
+    security: SessionSecurity | None = None,
 ) -> zenoh.Config:
     """A Zenoh session configuration with scouting off and every endpoint explicit.
 
@@ -126,6 +128,9 @@ def zenoh_config(
     connect_timeout_s : float
         0: fail at once when no ``connect`` endpoint answers. Otherwise keep retrying (every
         50 ms growing to 500 ms) for this long, s, before failing.
+    security : SessionSecurity, optional
+        Credentials, TLS files and access control of this session
+        (:mod:`heliform.zenoh_security`); None: none (plain ``tcp/``, no authentication).
 
     Returns
     -------
@@ -150,7 +155,18 @@ def zenoh_config(
         "scouting": {"delay": 0, "multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": {"link": {"tx": {"lease": int(lease_ms)}}},
     }
+    if security is not None:
+        _merge(doc, security.config())
     return zenoh.Config.from_json5(json.dumps(doc))
+
+
+def _merge(into: dict, extra: dict) -> None:
+    """Merge the nested dict ``extra`` into ``into`` (``extra`` wins on a leaf)."""
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(into.get(key), dict):
+            _merge(into[key], value)
+        else:
+            into[key] = value
 
 
 @dataclass
@@ -272,11 +288,18 @@ class NeighbourLink:
         How long to retry when no router answers yet, s (0: fail at once).
     buffer_len : int
         Distinct sample times kept per sender.
+    security : SessionSecurity, optional
+        Credentials and CA this session presents (:mod:`heliform.zenoh_security`). Default:
+        the fleet's ``[zenoh.security]`` for this process's user (``vehicle<id>`` or
+        ``leader``), none without a fleet.
 
     Raises
     ------
     zenoh.ZError
-        No router answered within ``connect_timeout_s``, or a listen endpoint is in use.
+        No router answered within ``connect_timeout_s`` (or it refused the credentials or the
+        TLS handshake), or a listen endpoint is in use.
+    heliform.config.ConfigError
+        The fleet's security files for this process are missing or malformed.
     """
 
     def __init__(
@@ -292,6 +315,7 @@ class NeighbourLink:
         lease_ms: int = DEFAULT_LEASE_MS,
         connect_timeout_s: float = 5.0,
         buffer_len: int = DEFAULT_BUFFER_LEN,
+        security: SessionSecurity | None = None,
     ):
         if mode not in ("client", "peer"):
             raise ValueError(f"mode {mode!r}: a NeighbourLink is a client or a peer")
@@ -328,8 +352,13 @@ class NeighbourLink:
         self._closed = False
         self._token = None
 
+        if security is None and fleet is not None and fleet.zenoh_security is not None:
+            from heliform.zenoh_security import node_user
+
+            security = fleet.zenoh_security.node_session(node_user(self.system_id, self.leader_id))
         config = zenoh_config(
-            mode, listen=listen, connect=connect, lease_ms=lease_ms, connect_timeout_s=connect_timeout_s
+            mode, listen=listen, connect=connect, lease_ms=lease_ms, connect_timeout_s=connect_timeout_s,
+            security=security,
         )
         self._session = zenoh.open(config)
         try:

@@ -29,6 +29,14 @@ uncertainty, controller gains) and says how the processes are wired::
     connect = ["tcp/127.0.0.1:7447"]   # every process connects as a client to these routers
     router_listen = ["tcp/127.0.0.1:7447"]   # what the launcher's embedded router listens on
 
+    [zenoh.security]              # optional (docs/security.md; heli-fleet secure DIR writes the files)
+    credentials_dir = "zenoh-secure"          # users.txt (router) + <user>.cred per process
+    acl = true                    # each process may put only its own keys (default true with credentials)
+    tls = true                    # then every connect / router_listen endpoint is tls/HOST:PORT
+    ca_file = "zenoh-secure/ca.pem"
+    router_cert_file = "zenoh-secure/router.pem"
+    router_key_file = "zenoh-secure/router.key"
+
     [gcs]
     endpoints = ["udp:127.0.0.1:14550"]   # every vehicle streams here ...
     api_base_port = 14540                 # ... and to 127.0.0.1:(api_base_port + S)
@@ -56,6 +64,7 @@ from pathlib import Path
 
 from heliform.config import ConfigError, Table
 from heliform.scenario import Scenario, load_scenario
+from heliform.zenoh_security import ZenohSecurity, parse_security
 
 __all__ = ["Fleet", "load_fleet", "parse_fleet", "parse_udp_endpoint"]
 
@@ -113,6 +122,7 @@ class Fleet:
     leader_system_id: int
     params_dir: Path
     signing_key_path: Path | None = None
+    zenoh_security: ZenohSecurity | None = None
 
     @property
     def n(self) -> int:
@@ -158,8 +168,23 @@ def _host(t: Table, key: str, default: str) -> str:
     return value
 
 
-def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
-    """Validate a fleet file; relative paths resolve against ``base_dir``."""
+def _endpoints(t: Table, key: str, tls: bool) -> tuple[str, ...]:
+    """``[zenoh] connect`` / ``router_listen``: all ``tls/`` with TLS on, none without."""
+    endpoints = _strings(t, key, ["tcp/127.0.0.1:7447"])
+    for endpoint in endpoints:
+        if tls != endpoint.startswith("tls/"):
+            wanted = "tls/HOST:PORT ([zenoh.security] tls = true)" if tls else \
+                "tcp/ or udp/ (tls/ needs [zenoh.security] tls = true and its files)"
+            raise t.error(key, f"{endpoint!r}: must be {wanted}")
+    return endpoints
+
+
+def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files: bool = True) -> Fleet:
+    """Validate a fleet file; relative paths resolve against ``base_dir``.
+
+    ``check_security_files``: check that ``[zenoh.security]``'s folder and CA file exist (off
+    while ``heli-fleet secure`` writes them).
+    """
     base = base_dir or Path(root.source).resolve().parent
     root.reject_unknown({"fleet", "world", "zenoh", "gcs", "leader", "storage"})
     f = root.table("fleet")
@@ -179,7 +204,9 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
     w.reject_unknown({"host", "listen_host", "transport", "base_port", "step_timeout_s", "on_timeout", "exchange",
                       "hil_sensor_hz", "hil_gps_hz", "hil_state_hz"})
     z = root.table("zenoh", required=False)
-    z.reject_unknown({"connect", "router_listen"})
+    z.reject_unknown({"connect", "router_listen", "security"})
+    security = parse_security(z.table("security", required=False), base, check_security_files)
+    tls = security is not None and security.tls
     g = root.table("gcs", required=False)
     g.reject_unknown({"endpoints", "api_base_port", "bind_host", "home_lat_deg", "home_lon_deg", "home_alt_m",
                       "signing_key_file"})
@@ -214,8 +241,8 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
         hil_sensor_hz=w.number("hil_sensor_hz", 250.0, gt=0.0),
         hil_gps_hz=w.number("hil_gps_hz", 10.0, gt=0.0),
         hil_state_hz=w.number("hil_state_hz", 50.0, gt=0.0),
-        zenoh_connect=_strings(z, "connect", ["tcp/127.0.0.1:7447"]),
-        zenoh_router_listen=_strings(z, "router_listen", ["tcp/127.0.0.1:7447"]),
+        zenoh_connect=_endpoints(z, "connect", tls),
+        zenoh_router_listen=_endpoints(z, "router_listen", tls),
         gcs_endpoints=endpoints,
         gcs_addresses=addresses,
         api_base_port=g.integer("api_base_port", default=14540, ge=1024, le=65000),
@@ -226,6 +253,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None) -> Fleet:
         leader_system_id=leader_id,
         params_dir=base / s.string("params_dir", default="params"),
         signing_key_path=_signing_key_path(g, base),
+        zenoh_security=security,
     )
 
 
@@ -243,7 +271,7 @@ def _signing_key_path(g: Table, base: Path) -> Path | None:
     return path
 
 
-def load_fleet(path: str | Path) -> Fleet:
-    """Read and validate a fleet file."""
+def load_fleet(path: str | Path, check_security_files: bool = True) -> Fleet:
+    """Read and validate a fleet file (``check_security_files``: see :func:`parse_fleet`)."""
     path = Path(path)
-    return parse_fleet(Table.from_file(path), path.resolve().parent)
+    return parse_fleet(Table.from_file(path), path.resolve().parent, check_security_files)
