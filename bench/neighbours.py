@@ -19,6 +19,10 @@ after 200 warm-up exchanges:
 
 ``--inprocess`` also runs the same exchange with router and both links in this one process
 (vehicle 2 in a thread; all three share one GIL).
+
+``--secure`` also runs the processes' exchange with Zenoh security (``docs/security.md``): a
+2-follower fleet file with generated credentials, access control and the router's audit, over
+``tcp/`` (``acl``) and over ``tls/`` (``acl+tls``).
 """
 
 from __future__ import annotations
@@ -29,9 +33,11 @@ import os
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from importlib import metadata
+from pathlib import Path
 
 import numpy as np
 
@@ -52,10 +58,32 @@ def _state(k: int, sender: int) -> np.ndarray:
     return np.full(9, float(k)) + sender / 3.0
 
 
+def _link(system_id: int, endpoint: str, prefix: str) -> NeighbourLink:
+    """A link to ``endpoint``; ``prefix`` a fleet file's path: that fleet's link (its router, credentials)."""
+    if prefix.endswith(".toml"):
+        from heliform.fleet import load_fleet
+
+        return NeighbourLink(system_id, load_fleet(prefix))
+    return NeighbourLink(system_id, prefix=prefix, connect=[endpoint])
+
+
+def _secure_fleet(directory: Path, endpoint: str, tls: bool) -> Path:
+    """A 2-follower fleet file at ``endpoint``'s port with its security folder (all in ``directory``)."""
+    from gcs_tools.fleet_up import idle_scenario
+    from gcs_tools.launcher import write_fleet_file
+    from gcs_tools.secure import secure_fleet
+
+    scenario = idle_scenario(directory / "idle2.toml", 2)
+    path = write_fleet_file(directory / "fleet.toml", str(scenario), name=f"bench{os.getpid()}",
+                            zenoh_port=int(endpoint.rsplit(":", 1)[1]))
+    secure_fleet(path, directory / "zenoh-secure", tls=tls, apply=True)
+    return path
+
+
 def echo(endpoint: str, prefix: str, count: int) -> list[int]:
     """Vehicle 2: for each sample wait for vehicle 1's state, stamp the arrival, answer."""
     arrivals = [0] * count
-    with NeighbourLink(2, prefix=prefix, connect=[endpoint]) as link:
+    with _link(2, endpoint, prefix) as link:
         link.subscribe([1])
         if not link.wait_alive([1], 10.0):
             raise SystemExit("echo: vehicle 1 never came up")
@@ -92,11 +120,19 @@ def _summary(sends: list[int], arrivals: list[int], returns: list[int]) -> dict[
     return {"one_way_us": _stats(a - s), "round_trip_us": _stats(r - s)}
 
 
-def bench_processes(samples: int) -> dict[str, object]:
-    """Router and vehicle 2 as subprocesses; vehicle 1 here."""
+def bench_processes(samples: int, security: str | None = None) -> dict[str, object]:
+    """Router and vehicle 2 as subprocesses; vehicle 1 here (``security``: None, "acl" or "acl+tls")."""
     endpoint, prefix, count = _free_endpoint(), f"heliform/bench{os.getpid()}", samples + WARMUP
+    with tempfile.TemporaryDirectory() as tmp:
+        if security is not None:
+            prefix = str(_secure_fleet(Path(tmp), endpoint, tls=security == "acl+tls"))
+        return _bench_processes(endpoint, prefix, count)
+
+
+def _bench_processes(endpoint: str, prefix: str, count: int) -> dict[str, object]:
+    where = ["--fleet", prefix] if prefix.endswith(".toml") else ["--listen", endpoint]
     router = subprocess.Popen(
-        [sys.executable, "-m", "gcs_tools.router", "--listen", endpoint],
+        [sys.executable, "-m", "gcs_tools.router", *where],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
@@ -107,7 +143,7 @@ def bench_processes(samples: int) -> dict[str, object]:
         peer = subprocess.Popen(
             [sys.executable, __file__, "--echo", endpoint, prefix, str(count)], stdout=subprocess.PIPE, text=True
         )
-        with NeighbourLink(1, prefix=prefix, connect=[endpoint]) as link:
+        with _link(1, endpoint, prefix) as link:
             link.subscribe([2])
             if not link.wait_alive([2], 10.0):
                 raise RuntimeError("echo process never came up")
@@ -144,6 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--samples", type=int, default=2000, help="timed exchanges (after 200 warm-up)")
     parser.add_argument("--inprocess", action="store_true", help="also time router and links in one process")
+    parser.add_argument("--secure", action="store_true",
+                        help="also time the processes with access control (tcp) and with access control over TLS")
     parser.add_argument("--echo", nargs=3, metavar=("ENDPOINT", "PREFIX", "COUNT"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.echo:
@@ -159,16 +197,19 @@ def main(argv: list[str] | None = None) -> int:
     }
     if args.inprocess:
         results["inprocess"] = bench_inprocess(args.samples)
+    if args.secure:
+        results["processes acl"] = bench_processes(args.samples, "acl")
+        results["processes acl+tls"] = bench_processes(args.samples, "acl+tls")
     if args.json:
         print(json.dumps(results))
         return 0
     print(f"{args.samples} exchanges of 92-byte states over loopback Zenoh ({os.cpu_count()} CPUs), microseconds")
-    print(f"{'setup':<12}{'what':<15}{'median':>9}{'p99':>9}{'max':>9}")
-    for setup in ("processes", "inprocess"):
+    print(f"{'setup':<22}{'what':<15}{'median':>9}{'p99':>9}{'max':>9}")
+    for setup in ("processes", "inprocess", "processes acl", "processes acl+tls"):
         if setup in results:
             for what in ("one_way_us", "round_trip_us"):
                 r = results[setup][what]
-                print(f"{setup:<12}{what:<15}{r['median']:>9}{r['p99']:>9}{r['max']:>9}")
+                print(f"{setup:<22}{what:<15}{r['median']:>9}{r['p99']:>9}{r['max']:>9}")
     return 0
 
 

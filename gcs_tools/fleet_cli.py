@@ -12,6 +12,10 @@ ground station.
 and flies the mission script from a ground station (:mod:`gcs_tools.mission_fleet`);
 ``heli-fleet demo [--out DIR]`` does that with the shipped demo fleet and mission.
 
+``heli-fleet secure DIR --fleet FLEET.toml [--apply]`` writes a fleet's Zenoh credentials, CA and
+router certificate (:mod:`gcs_tools.secure`, ``docs/security.md``); ``heli-fleet up --secure``
+flies a generated fleet with them.
+
 ``heli-fleet compose --vehicles N [--realtime] [--out FILE]`` writes a docker compose
 deployment of an idle fleet (:mod:`gcs_tools.compose`, ``docs/deploy.md``).
 """
@@ -63,6 +67,9 @@ def _parser() -> argparse.ArgumentParser:
     up.add_argument("--realtime", action="store_true", help="paced by the wall clock, never waiting")
     up.add_argument("--seed", type=int)
     up.add_argument("--port-offset", type=int, default=0, help="shift every standard port by this much")
+    up.add_argument("--secure", action="store_true",
+                    help="Zenoh with authentication, access control and TLS (the generated fleet file; "
+                         "secrets in OUT/zenoh-secure, docs/security.md)")
     up.add_argument("--mission", type=Path,
                     help="fly this mission script (TOML) from a ground station, the fleet starting on the ground")
     compose = sub.add_parser("compose", help="write a docker compose file for a fleet (docs/deploy.md)")
@@ -76,6 +83,15 @@ def _parser() -> argparse.ArgumentParser:
     keygen = sub.add_parser("keygen", help="write a fresh MAVLink signing key file (mode 0600) for [gcs] "
                                            "signing_key_file and heli-gcs --key")
     keygen.add_argument("file", type=Path)
+    secure = sub.add_parser("secure", help="write a fleet's Zenoh credentials, CA and router certificate (mode 0600) "
+                                           "for [zenoh.security] (docs/security.md)")
+    secure.add_argument("dir", type=Path, help="folder to write (must not hold the files yet)")
+    secure.add_argument("--fleet", type=Path, required=True, help="the fleet file (followers, leader, router hosts)")
+    secure.add_argument("--no-tls", action="store_true", help="credentials only: no CA, no router certificate")
+    secure.add_argument("--no-acl", action="store_true", help="authentication without access control")
+    secure.add_argument("--apply", action="store_true",
+                        help="write the lines into the fleet file (its [zenoh] endpoints become tls/) instead of "
+                             "printing them")
     demo = sub.add_parser("demo", help="a 4-follower fleet flies the demo mission: take off, wedge, leader path "
                                        "in gusty wind, line, land; then the report")
     demo.add_argument("--out", type=Path, default=Path("runs/demo"), help="run directory (default runs/demo)")
@@ -133,9 +149,13 @@ def _up(args: argparse.Namespace) -> int:
     from heliform.fleet import load_fleet
 
     out: Path = args.out
+    if args.secure and args.fleet is not None:
+        print("heli-fleet up: --secure applies to the fleet file it generates; for yours run "
+              "heli-fleet secure DIR --fleet FILE --apply", file=sys.stderr)
+        return 2
     if args.mission is not None:
         return _mission(args.mission, args.scenario, args.vehicles, out, args.speed, args.realtime, args.seed,
-                        args.port_offset)
+                        args.port_offset, args.secure)
     if args.fleet is None and args.scenario is None:  # an idle fleet, for a ground station to command
         from gcs_tools.fleet_up import idle_scenario, run_idle
 
@@ -143,7 +163,7 @@ def _up(args: argparse.Namespace) -> int:
         scenario_path = idle_scenario(out / f"idle{n}.toml", n)
         speed = 1.0 if args.speed == "max" else _positive(args.speed)
         fleet_path = prepare_fleet_file(out, str(scenario_path.resolve()), "realtime" if args.realtime else "lockstep",
-                                        speed, args.seed, args.port_offset)
+                                        speed, args.seed, args.port_offset, args.secure)
         report = run_idle(fleet_path, out, args.duration, recorder_endpoint(args.port_offset))
         print(f"fleet stopped ({report['ended_by']}); report: {out / 'report.html'}")
         return 0 if not report["ended_by"].startswith(("process failed", "start-up failed")) else 1
@@ -155,7 +175,7 @@ def _up(args: argparse.Namespace) -> int:
             scenario = str(Path(scenario).resolve())
         speed = 0.0 if args.speed == "max" else _positive(args.speed)
         fleet_path = prepare_fleet_file(out, scenario, "realtime" if args.realtime else "lockstep", speed,
-                                        args.seed, args.port_offset)
+                                        args.seed, args.port_offset, args.secure)
     fleet = load_fleet(fleet_path)
     if args.vehicles is not None and args.vehicles != fleet.n:
         print(f"heli-fleet up: scenario {fleet.scenario.name!r} has {fleet.n} followers, not {args.vehicles}",
@@ -180,7 +200,7 @@ def _up(args: argparse.Namespace) -> int:
 
 
 def _mission(mission_path: Path, scenario: str | None, vehicles: int | None, out: Path, speed: str,
-             realtime: bool, seed: int | None, port_offset: int) -> int:
+             realtime: bool, seed: int | None, port_offset: int, secure: bool = False) -> int:
     """Start a fleet on the ground and fly a mission script from a ground station; 0 when it completed."""
     from gcs_tools.fleet_up import idle_scenario, prepare_fleet_file
     from gcs_tools.mission_fleet import run_mission_fleet
@@ -195,7 +215,8 @@ def _mission(mission_path: Path, scenario: str | None, vehicles: int | None, out
     elif scenario.endswith(".toml"):
         scenario = str(Path(scenario).resolve())
     pacing = 0.0 if speed == "max" else _positive(speed)
-    fleet_path = prepare_fleet_file(out, scenario, "realtime" if realtime else "lockstep", pacing, seed, port_offset)
+    fleet_path = prepare_fleet_file(out, scenario, "realtime" if realtime else "lockstep", pacing, seed, port_offset,
+                                    secure)
     fleet = load_fleet(fleet_path)
     for wanted, what in ((vehicles, "--vehicles"), (mission.followers, f"mission {mission.name!r}")):
         if wanted is not None and wanted != fleet.n:
@@ -227,6 +248,29 @@ def _keygen(path: Path) -> int:
         print(f"heli-fleet keygen: {path} exists; not overwritten", file=sys.stderr)
         return 2
     print(f"wrote a signing key to {path} (mode 0600); set [gcs] signing_key_file to it and give heli-gcs --key")
+    return 0
+
+
+def _secure(args: argparse.Namespace) -> int:
+    from gcs_tools.secure import secure_fleet
+
+    try:
+        written, lines = secure_fleet(args.fleet, args.dir, tls=not args.no_tls, acl=not args.no_acl,
+                                      apply=args.apply)
+    except FileExistsError as exc:
+        print(f"heli-fleet secure: {exc}", file=sys.stderr)
+        return 2
+    except (ValueError, ImportError) as exc:
+        print(f"heli-fleet secure: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {len(written)} files to {args.dir} (mode 0600): {', '.join(p.name for p in written)}")
+    print("  the router needs users.txt, router.cred" + (", router.pem, router.key" if not args.no_tls else "")
+          + "; every other process its <user>.cred" + (" and ca.pem" if not args.no_tls else ""))
+    if args.apply:
+        print(f"updated {args.fleet}:")
+    else:
+        print(f"add to {args.fleet}:")
+    print("\n".join(f"    {line}" if line else "" for line in lines.rstrip("\n").split("\n")))
     return 0
 
 
@@ -264,7 +308,12 @@ def main(argv: list[str] | None = None) -> int:
             return _demo(args)
         if args.command == "keygen":
             return _keygen(args.file)
+        if args.command == "secure":
+            return _secure(args)
     except ConfigError as exc:
+        print(f"heli-fleet: {exc}", file=sys.stderr)
+        return 2
+    except FileExistsError as exc:  # up --secure: a partial security folder
         print(f"heli-fleet: {exc}", file=sys.stderr)
         return 2
     except argparse.ArgumentTypeError as exc:  # --speed

@@ -61,8 +61,9 @@ def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_arg
     """Start the router (and wait until it listens), the world, the leader and every follower's
     heli-fcs; return the world's record. ``world_args`` and ``fcs_args`` are appended to their
     command lines."""
-    listen = [arg for endpoint in fleet.zenoh_router_listen for arg in ("--listen", endpoint)]
-    router = procs.start("router", ["-m", "gcs_tools.router", *listen])
+    if fleet.zenoh_security is not None:  # every process runs here: all their files must be
+        fleet.zenoh_security.check_files(fleet.system_ids, fleet.leader_system_id)
+    router = procs.start("router", ["-m", "gcs_tools.router", "--fleet", str(fleet_path)])
     procs.wait_for_line(router, "ready: zenoh router", 30.0)  # not "ready" ("already in use")
     world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet_path), *world_args],
                         stop_first=True)
@@ -163,15 +164,27 @@ def _sim_time(log_path: Path) -> float:
 
 
 def prepare_fleet_file(out: Path, scenario: str, clock: str, speed: float, seed: int | None = None,
-                       port_offset: int = 0) -> Path:
+                       port_offset: int = 0, secure: bool = False) -> Path:
     """A fleet file in ``out`` for one machine, standard ports shifted by ``port_offset``; every node
-    also streams to the telemetry recorder (:func:`gcs_tools.run_record.recorder_endpoint`)."""
-    from gcs_tools.run_record import recorder_endpoint
+    also streams to the telemetry recorder (:func:`gcs_tools.run_record.recorder_endpoint`).
 
-    return write_fleet_file(out / "fleet.toml", scenario, clock=clock, speed=speed, seed=seed,
+    ``secure``: Zenoh with authentication, access control and TLS (:mod:`gcs_tools.secure`); the
+    secrets go to ``out/zenoh-secure``, or are reused from there when a previous run wrote them.
+    """
+    from gcs_tools.run_record import recorder_endpoint
+    from gcs_tools.secure import DEFAULT_DIR, secure_fleet, with_tls_endpoints
+    from heliform.zenoh_security import USERS_FILE, security_section
+
+    path = write_fleet_file(out / "fleet.toml", scenario, clock=clock, speed=speed, seed=seed,
                             base_port=4560 + port_offset, zenoh_port=7447 + port_offset,
                             gcs_port=14550 + port_offset, api_base_port=14540 + port_offset,
                             extra_gcs_endpoints=(recorder_endpoint(port_offset),))
+    if secure:
+        if (out / DEFAULT_DIR / USERS_FILE).exists():  # an earlier run's: reuse (heli-fleet up checks it is whole)
+            path.write_text(with_tls_endpoints(path.read_text()) + "\n" + security_section(DEFAULT_DIR))
+        else:
+            secure_fleet(path, out / DEFAULT_DIR, apply=True)
+    return path
 
 
 def idle_scenario(path: Path, n: int) -> Path:

@@ -38,7 +38,7 @@ import signal
 import socket
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, TextIO
 
 import zenoh
@@ -214,9 +214,10 @@ def _power_of_ten(n: int) -> bool:
     return n == 1
 
 
-def _start_audit(audit: AclAudit) -> threading.Thread:
+def _start_audit(audit: AclAudit) -> Callable[[], None]:
     """Route this process's fd 1 (where Zenoh's log goes) through ``audit``; Python's stdout keeps
-    the original stream. Lines of other targets pass through unchanged."""
+    the original stream. Lines of other targets pass through unchanged. Returns the function
+    that ends it once every line written so far has been read (call it after closing the router)."""
     original = os.dup(1)
     read_end, write_end = os.pipe()
     os.dup2(write_end, 1)
@@ -237,7 +238,14 @@ def _start_audit(audit: AclAudit) -> threading.Thread:
 
     thread = threading.Thread(target=pump, name="acl-audit", daemon=True)
     thread.start()
-    return thread
+
+    def drain() -> None:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)  # the pipe's only write end: the pump reads what is left, then EOF
+        os.close(devnull)
+        thread.join(5.0)
+
+    return drain
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -264,8 +272,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"router: {exc}", file=sys.stderr)
             return 1
     listen = listen or [DEFAULT_LISTEN]
-    if audit is not None:
-        _start_audit(audit)
+    drain = _start_audit(audit) if audit is not None else None
 
     # Stop signals: a no-op Python handler (so no thread, Zenoh's or a library's, dies of the
     # default action) and a wakeup fd, into which the C-level handler writes the signal number
@@ -288,7 +295,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"ready: zenoh router {router.zid} listening on {' '.join(router.listen)}{guarded}", flush=True)
     received = wake_r.recv(1)[0]
     router.close()
-    if audit is not None:
+    if audit is not None and drain is not None:
+        drain()
         print(audit.summary(), flush=True)
     print(f"router: stopped by {signal.Signals(received).name}", file=sys.stderr, flush=True)
     return 0

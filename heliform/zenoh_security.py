@@ -57,6 +57,7 @@ __all__ = [
     "SessionSecurity",
     "ZenohSecurity",
     "access_control",
+    "endpoint_hosts",
     "fleet_users",
     "node_user",
     "parse_security",
@@ -349,7 +350,7 @@ def _write_private(path: Path, data: bytes) -> None:
         handle.write(data)
 
 
-def _hosts_of(endpoints: Iterable[str]) -> list[str]:
+def endpoint_hosts(endpoints: Iterable[str]) -> list[str]:
     """Host parts of ``proto/HOST:PORT`` endpoints (brackets of IPv6 removed), in order, once each."""
     hosts: list[str] = []
     for endpoint in endpoints:
@@ -441,7 +442,7 @@ def write_security_dir(directory: str | Path, followers: Iterable[int], router_h
     existing = [name for name in contents if (directory / name).exists()]
     if existing:
         raise FileExistsError(f"{directory}: {', '.join(existing)} exist; not overwritten")
-    directory.mkdir(parents=True, exist_ok=True)
+    directory.mkdir(parents=True, exist_ok=True, mode=0o700)
     written = []
     for name, data in contents.items():
         _write_private(directory / name, data)
