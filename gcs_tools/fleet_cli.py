@@ -77,6 +77,9 @@ def _parser() -> argparse.ArgumentParser:
     compose.add_argument("--realtime", action="store_true", help="paced by the wall clock instead of lockstep at 1x")
     compose.add_argument("--out", type=Path, default=Path("compose.yaml"),
                          help="compose file to write (default compose.yaml); its fleet/ folder goes beside it")
+    compose.add_argument("--secure", action="store_true",
+                         help="Zenoh with authentication, access control and TLS (fleet/zenoh-secure; "
+                              "docs/security.md)")
     compose.add_argument("--build-context", default="auto",
                          help="the repository relative to the compose file, for build: (default: found when run "
                               "from a checkout; 'none': image only)")
@@ -288,8 +291,10 @@ def _compose(args: argparse.Namespace) -> int:
         print(f"heli-fleet compose: --vehicles {args.vehicles}: must be 1..{MAX_VEHICLES}", file=sys.stderr)
         return 2
     context = None if args.build_context == "none" else args.build_context
-    written = write_compose(args.out, args.vehicles, args.realtime, context)
+    written = write_compose(args.out, args.vehicles, args.realtime, context, args.secure)
     print(f"wrote {', '.join(str(p) for p in written)}")
+    if args.secure:
+        print(f"  the image runs as uid 10001: chown -R 10001:10001 {written[-1]} (its files are mode 0600)")
     print(f"  docker build -f docker/Dockerfile -t heliform . && docker compose -f {args.out} up")
     return 0
 

@@ -172,19 +172,13 @@ def prepare_fleet_file(out: Path, scenario: str, clock: str, speed: float, seed:
     secrets go to ``out/zenoh-secure``, or are reused from there when a previous run wrote them.
     """
     from gcs_tools.run_record import recorder_endpoint
-    from gcs_tools.secure import DEFAULT_DIR, secure_fleet, with_tls_endpoints
-    from heliform.zenoh_security import USERS_FILE, security_section
+    from gcs_tools.secure import secure_generated_fleet
 
     path = write_fleet_file(out / "fleet.toml", scenario, clock=clock, speed=speed, seed=seed,
                             base_port=4560 + port_offset, zenoh_port=7447 + port_offset,
                             gcs_port=14550 + port_offset, api_base_port=14540 + port_offset,
                             extra_gcs_endpoints=(recorder_endpoint(port_offset),))
-    if secure:
-        if (out / DEFAULT_DIR / USERS_FILE).exists():  # an earlier run's: reuse (heli-fleet up checks it is whole)
-            path.write_text(with_tls_endpoints(path.read_text()) + "\n" + security_section(DEFAULT_DIR))
-        else:
-            secure_fleet(path, out / DEFAULT_DIR, apply=True)
-    return path
+    return secure_generated_fleet(path) if secure else path
 
 
 def idle_scenario(path: Path, n: int) -> Path:

@@ -18,7 +18,7 @@ from pathlib import Path
 from heliform.fleet import load_fleet
 from heliform.zenoh_security import endpoint_hosts, security_section, write_security_dir
 
-__all__ = ["DEFAULT_DIR", "secure_fleet", "with_tls_endpoints"]
+__all__ = ["DEFAULT_DIR", "secure_fleet", "secure_generated_fleet", "with_tls_endpoints"]
 
 #: Where ``heli-fleet up --secure`` keeps a generated fleet's secrets (beside the fleet file).
 DEFAULT_DIR = "zenoh-secure"
@@ -98,3 +98,21 @@ def secure_fleet(fleet_path: str | Path, directory: str | Path, tls: bool = True
         fleet_path.write_text(new.rstrip("\n") + "\n\n" + lines, encoding="utf-8")
         load_fleet(fleet_path)
     return written, endpoints + lines
+
+
+def secure_generated_fleet(fleet_path: Path, directory_name: str = DEFAULT_DIR) -> Path:
+    """Secure a fleet file the launcher has just written (``heli-fleet up --secure``, ``compose --secure``).
+
+    The secrets go to ``directory_name`` beside it; when an earlier run left them there (its
+    ``users.txt`` exists) they are reused, not regenerated: the fleet file only gets the lines
+    (the launcher checks every process's file before it starts anything). Returns ``fleet_path``.
+    """
+    from heliform.zenoh_security import USERS_FILE
+
+    directory = fleet_path.parent / directory_name
+    if (directory / USERS_FILE).exists():
+        fleet_path.write_text(with_tls_endpoints(fleet_path.read_text()) + "\n" + security_section(directory_name))
+        load_fleet(fleet_path)
+    else:
+        secure_fleet(fleet_path, directory, apply=True)
+    return fleet_path
