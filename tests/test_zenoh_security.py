@@ -339,3 +339,24 @@ def test_a_secure_fleet_flies_the_paper_scenario_with_every_process_authenticate
                    if line.startswith("router: session"))
     assert users == ["leader", "vehicle1", "vehicle2", "vehicle3", "vehicle4"]
     assert "router: access control denied 0 messages" in log
+
+
+def test_compose_secure_writes_a_tls_fleet_for_the_router_service_and_reuses_its_secrets(tmp_path: Path) -> None:
+    from cryptography import x509
+
+    from gcs_tools.compose import write_compose
+
+    written = write_compose(tmp_path / "compose.yaml", 2, build_context=None, secure=True)
+    secrets = tmp_path / "fleet" / "zenoh-secure"
+    assert written[-1] == secrets
+    fleet = load_fleet(tmp_path / "fleet" / "fleet.toml")
+    assert fleet.zenoh_connect == ("tls/router:7447",) and fleet.zenoh_router_listen == ("tls/0.0.0.0:7447",)
+    assert fleet.zenoh_security.acl and fleet.zenoh_security.tls
+    fleet.zenoh_security.check_files(fleet.system_ids, fleet.leader_system_id)
+    cert = x509.load_pem_x509_certificate((secrets / "router.pem").read_bytes())
+    names = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert names.get_values_for_type(x509.DNSName) == ["router", "localhost"]
+    before = (secrets / "ca.pem").read_bytes()
+    write_compose(tmp_path / "compose.yaml", 2, build_context=None, secure=True)
+    assert (secrets / "ca.pem").read_bytes() == before
+    assert load_fleet(tmp_path / "fleet" / "fleet.toml").zenoh_connect == ("tls/router:7447",)
