@@ -63,7 +63,10 @@ def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_arg
     command lines."""
     if fleet.zenoh_security is not None:  # every process runs here: all their files must be
         fleet.zenoh_security.check_files(fleet.system_ids, fleet.leader_system_id)
-    router = procs.start("router", ["-m", "gcs_tools.router", "--fleet", str(fleet_path)])
+    # --fleet when it has [zenoh.security] (the router needs it all), else just the endpoints
+    where = ["--fleet", str(fleet_path)] if fleet.zenoh_security is not None else \
+        [arg for endpoint in fleet.zenoh_router_listen for arg in ("--listen", endpoint)]
+    router = procs.start("router", ["-m", "gcs_tools.router", *where])
     procs.wait_for_line(router, "ready: zenoh router", 30.0)  # not "ready" ("already in use")
     world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet_path), *world_args],
                         stop_first=True)

@@ -259,10 +259,10 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
 
 def _signing_key_path(g: Table, base: Path) -> Path | None:
     """``[gcs] signing_key_file`` (relative to the fleet file), checked to hold a usable key."""
-    from heliform.signing import SigningKeyError, load_signing_key
-
     if "signing_key_file" not in g:
         return None
+    from heliform.signing import SigningKeyError, load_signing_key  # 1.5-2 s (the dialect): only when used
+
     path = base / g.string("signing_key_file")
     try:
         load_signing_key(path)
