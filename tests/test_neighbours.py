@@ -285,10 +285,14 @@ def test_latest_gives_the_newest_sample_and_an_age_that_grows(links):
     two.publish(TICK, vehicle_state(2, TICK))
     leader.publish(TICK, leader_state(TICK))
     deadline = time.monotonic() + 2.0
-    while (one.latest(100) is None or one.latest(2).sample.t_us != TICK) and time.monotonic() < deadline:
+    def arrived() -> bool:
+        newest = one.latest(2)
+        return one.latest(100) is not None and newest is not None and newest.sample.t_us == TICK
+
+    while not arrived() and time.monotonic() < deadline:
         time.sleep(0.001)
     first = one.latest(2)
-    assert first.sample.t_us == TICK and first.age_s < 0.5
+    assert first is not None and first.sample.t_us == TICK and first.age_s < 0.5
     time.sleep(0.1)
     assert one.latest(2).age_s >= first.age_s + 0.09
     states, ages = one.latest_neighbours([2, 3])
