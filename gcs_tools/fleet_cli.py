@@ -67,6 +67,7 @@ def _parser() -> argparse.ArgumentParser:
     up.add_argument("--realtime", action="store_true", help="paced by the wall clock, never waiting")
     up.add_argument("--seed", type=int)
     up.add_argument("--port-offset", type=int, default=0, help="shift every standard port by this much")
+    up.add_argument("--no-plots", action="store_true", help="skip the PNG figures of a scenario run")
     up.add_argument("--secure", action="store_true",
                     help="Zenoh with authentication, access control and TLS (the generated fleet file; "
                          "secrets in OUT/zenoh-secure, docs/security.md)")
@@ -189,7 +190,8 @@ def _up(args: argparse.Namespace) -> int:
     telemetry, skipped = recorder_endpoint(args.port_offset), None
     if telemetry not in fleet.gcs_endpoints:
         telemetry, skipped = None, f"not recorded: the fleet file's [gcs] endpoints do not list {telemetry}"
-    report = run_fleet(fleet_path, out, duration, progress=bar, telemetry=telemetry, telemetry_skipped=skipped)
+    report = run_fleet(fleet_path, out, duration, progress=bar, telemetry=telemetry, telemetry_skipped=skipped,
+                       plots=not args.no_plots)
     m = report.get("metrics", {})
     print(f"{report['scenario']} / {report['mode']}: {report['vehicles']} followers, ended by {report['ended_by']}, "
           f"real-time factor {report.get('real_time_factor')}")

@@ -77,7 +77,7 @@ def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_arg
 
 
 def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, timeout_s: float | None = None,
-              telemetry: str | None = None, telemetry_skipped: str | None = None) -> dict:
+              telemetry: str | None = None, telemetry_skipped: str | None = None, plots: bool = True) -> dict:
     """Fly the fleet file's scenario with real processes; write the run record (``report.json``,
     ``report.html``, time series, figures, config copies, telemetry logs) and return the report.
 
@@ -148,7 +148,8 @@ def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, tim
             "telemetry": telemetry_table(out, telemetry, telemetry_skipped),
             "world": summary,
         }
-        return finish_record(out, fleet, report, record_path, f"{fleet.scenario.name} / {fleet.clock} (SITL)")
+        return finish_record(out, fleet, report, record_path, f"{fleet.scenario.name} / {fleet.clock} (SITL)",
+                             plots=plots)
 
 
 def _sim_time(log_path: Path) -> float:

@@ -113,10 +113,11 @@ def telemetry_table(out: Path, endpoint: str | None, skipped: str | None = None)
     return {"endpoint": endpoint, "logs": logs}
 
 
-def finish_record(out: Path, fleet: Fleet, report: dict, record_path: Path | None, title: str) -> dict:
-    """Time series, metrics, figures and ``report.html`` from the world's record; returns the
-    report with ``metrics``, ``plots`` (or why not) added. Every step that fails is named in the
-    report instead of losing it."""
+def finish_record(out: Path, fleet: Fleet, report: dict, record_path: Path | None, title: str,
+                  plots: bool = True) -> dict:
+    """Time series, metrics, figures (unless ``plots`` is False) and ``report.html`` from the
+    world's record; returns the report with ``metrics``, ``plots`` (or why not) added. Every step
+    that fails is named in the report instead of losing it."""
     from gcs_tools.metrics import compute_metrics
     from gcs_tools.report import write_timeseries
 
@@ -141,16 +142,19 @@ def finish_record(out: Path, fleet: Fleet, report: dict, record_path: Path | Non
 
         return plot_run(out / "timeseries.npz", out, title)
 
-    return _figures_and_page(out, report, draw)
+    return _figures_and_page(out, report, draw if plots else None)
 
 
-def _figures_and_page(out: Path, report: dict, draw: Callable[[], list[Path]]) -> dict:
-    """The figures (``draw()``, when ``timeseries.npz`` exists), ``report.json`` and ``report.html``:
-    a figure or page that cannot be made is named in the report instead of costing it."""
+def _figures_and_page(out: Path, report: dict, draw: Callable[[], list[Path]] | None) -> dict:
+    """The figures (``draw()``, when ``timeseries.npz`` exists; None: none asked for),
+    ``report.json`` and ``report.html``: a figure or page that cannot be made is named in the
+    report instead of costing it."""
     from gcs_tools.html_report import write_html
     from heliform.atomic import write_json_atomic
 
-    if (out / "timeseries.npz").exists():
+    if draw is None:
+        report["plots_skipped"] = "not asked for (--no-plots)"
+    elif (out / "timeseries.npz").exists():
         try:
             report["plots"] = [p.name for p in draw()]
         except ImportError as exc:

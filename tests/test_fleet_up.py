@@ -28,7 +28,7 @@ from tests.conftest import ROOT, scenario_run
 def fleet_up(out: Path, offset: int, duration: float, scenario: str = "paper") -> dict:
     result = subprocess.run(
         [sys.executable, "-m", "gcs_tools.fleet_cli", "up", "--scenario", scenario, "--out", str(out),
-         "--duration", str(duration), "--port-offset", str(offset)],
+         "--duration", str(duration), "--port-offset", str(offset), "--no-plots"],
         capture_output=True, text=True, timeout=900, cwd=ROOT,
     )
     assert result.returncode == 0, result.stdout + result.stderr

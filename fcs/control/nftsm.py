@@ -19,7 +19,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import quad
 
 from fcs.control.sig import sig
 from heliform.jit import kernel
@@ -95,6 +94,8 @@ def settling_time(e0: float, gains: NftsmGains) -> float:
 
     ``t_s = integral_0^|e0| c2^(1/g2) (x + c1 x^g1)^(-1/g2) dx``.
     """
+    from scipy.integrate import quad  # here, not at the top: it costs a flight controller 0.4 s to start
+
     g2 = gains.gamma2
 
     def integrand(x: float) -> float:
