@@ -65,7 +65,8 @@ def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_arg
         fleet.zenoh_security.check_files(fleet.system_ids, fleet.leader_system_id)
     # --fleet when it has [zenoh.security] (the router needs it all), else just the endpoints
     where = ["--fleet", str(fleet_path)] if fleet.zenoh_security is not None else \
-        [arg for endpoint in fleet.zenoh_router_listen for arg in ("--listen", endpoint)]
+        [arg for endpoint in fleet.zenoh_router_listen for arg in ("--listen", endpoint)] + \
+        [arg for endpoint in fleet.zenoh_router_connect for arg in ("--connect", endpoint)]
     router = procs.start("router", ["-m", "gcs_tools.router", *where])
     procs.wait_for_line(router, "ready: zenoh router", 30.0)  # not "ready" ("already in use")
     world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet_path), *world_args],

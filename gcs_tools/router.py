@@ -8,7 +8,7 @@ connect to it as clients. In a container deployment the official router image
 Usage::
 
     python -m gcs_tools.router --listen tcp/127.0.0.1:7447 [--listen ...] [--connect tcp/HOST:7447] [--lease-ms 1000]
-    python -m gcs_tools.router --fleet FLEET.toml      # [zenoh] router_listen of the fleet file
+    python -m gcs_tools.router --fleet FLEET.toml      # [zenoh] router_listen and router_connect of the fleet file
 
 It prints one line starting with ``ready`` to stdout once it listens, runs until SIGINT or
 SIGTERM, then closes the session and exits 0 (1 with a message on stderr if it cannot listen).
@@ -259,7 +259,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--listen", action="append", help=f"endpoint to listen on (repeatable; {DEFAULT_LISTEN})")
     parser.add_argument("--connect", action="append", default=[],
                         help="another host's router to connect to (repeatable)")
-    parser.add_argument("--fleet", help="fleet file whose [zenoh] router_listen to use")
+    parser.add_argument("--fleet", help="fleet file whose [zenoh] router_listen (and router_connect) to use")
     parser.add_argument("--lease-ms", type=int, default=DEFAULT_LEASE_MS, help="transport lease, ms")
     args = parser.parse_args(argv)
     listen = list(args.listen or [])
@@ -271,6 +271,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             fleet = load_fleet(args.fleet)
             listen += [e for e in fleet.zenoh_router_listen if e not in listen]
+            args.connect += [e for e in fleet.zenoh_router_connect if e not in args.connect]
             if fleet.zenoh_security is not None:
                 security = fleet.zenoh_security.router_session(fleet.key_prefix(), fleet.system_ids,
                                                                fleet.leader_system_id)

@@ -28,6 +28,7 @@ uncertainty, controller gains) and says how the processes are wired::
     [zenoh]
     connect = ["tcp/127.0.0.1:7447"]   # every process connects as a client to these routers
     router_listen = ["tcp/127.0.0.1:7447"]   # what the launcher's embedded router listens on
+    router_connect = []           # other hosts' routers this host's router connects to (several hosts)
 
     [zenoh.security]              # optional (docs/security.md; heli-fleet secure DIR writes the files)
     credentials_dir = "zenoh-secure"          # users.txt (router) + <user>.cred per process
@@ -113,6 +114,7 @@ class Fleet:
     hil_state_hz: float
     zenoh_connect: tuple[str, ...]
     zenoh_router_listen: tuple[str, ...]
+    zenoh_router_connect: tuple[str, ...]
     gcs_endpoints: tuple[str, ...]
     gcs_addresses: tuple[tuple[str, int], ...]
     api_base_port: int
@@ -184,9 +186,9 @@ def _host(t: Table, key: str, default: str) -> str:
     return value
 
 
-def _endpoints(t: Table, key: str, tls: bool) -> tuple[str, ...]:
-    """``[zenoh] connect`` / ``router_listen``: all ``tls/`` with TLS on, none without."""
-    endpoints = _strings(t, key, ["tcp/127.0.0.1:7447"])
+def _endpoints(t: Table, key: str, tls: bool, default: tuple[str, ...] = ("tcp/127.0.0.1:7447",)) -> tuple[str, ...]:
+    """``[zenoh] connect`` / ``router_listen`` / ``router_connect``: all ``tls/`` with TLS on, none without."""
+    endpoints = _strings(t, key, list(default))
     for endpoint in endpoints:
         if tls != endpoint.startswith("tls/"):
             wanted = "tls/HOST:PORT ([zenoh.security] tls = true)" if tls else \
@@ -220,7 +222,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
     w.reject_unknown({"host", "listen_host", "transport", "base_port", "step_timeout_s", "on_timeout", "exchange",
                       "hil_sensor_hz", "hil_gps_hz", "hil_state_hz"})
     z = root.table("zenoh", required=False)
-    z.reject_unknown({"connect", "router_listen", "security"})
+    z.reject_unknown({"connect", "router_listen", "router_connect", "security"})
     security = parse_security(z.table("security", required=False), base, check_security_files)
     tls = security is not None and security.tls
     g = root.table("gcs", required=False)
@@ -259,6 +261,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
         hil_state_hz=w.number("hil_state_hz", 50.0, gt=0.0),
         zenoh_connect=_endpoints(z, "connect", tls),
         zenoh_router_listen=_endpoints(z, "router_listen", tls),
+        zenoh_router_connect=_endpoints(z, "router_connect", tls, default=()),
         gcs_endpoints=endpoints,
         gcs_addresses=addresses,
         api_base_port=g.integer("api_base_port", default=14540, ge=1024, le=65000),

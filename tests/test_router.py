@@ -96,6 +96,36 @@ def test_the_router_process_takes_its_endpoints_from_a_fleet_file(tmp_path):
     assert router.returncode == 0
 
 
+def test_a_router_connects_to_the_routers_its_fleet_file_names_and_relays_between_hosts(tmp_path):
+    """[zenoh] router_connect: router B (from its fleet file) joins router A; a client of each
+    exchanges a sample through both."""
+    import zenoh
+
+    from fcs.neighbours import zenoh_config
+
+    a, b = free_endpoint(), free_endpoint()
+    fleet = tmp_path / "FLEET.toml"
+    fleet.write_text(f'[fleet]\nname = "r"\nscenario = "paper"\n[zenoh]\nrouter_listen = ["{b}"]\n'
+                     f'router_connect = ["{a}"]\n')
+    router_a, router_b = spawn("--listen", a), spawn("--fleet", str(fleet))
+    try:
+        assert router_a.stdout.readline().startswith("ready") and router_b.stdout.readline().startswith("ready")
+        got: list[bytes] = []
+        with zenoh.open(zenoh_config("client", connect=[a], connect_timeout_s=5)) as on_a, \
+                zenoh.open(zenoh_config("client", connect=[b], connect_timeout_s=5)) as on_b:
+            sub = on_b.declare_subscriber("test/x", lambda sample: got.append(sample.payload.to_bytes()))
+            deadline = time.monotonic() + 10
+            while not got and time.monotonic() < deadline:  # until the routers are joined
+                on_a.put("test/x", b"across")
+                time.sleep(0.1)
+            sub.undeclare()
+        assert got and got[0] == b"across"
+    finally:
+        for r in (router_a, router_b):
+            r.kill()
+            r.wait()
+
+
 def test_an_in_process_router_accepts_clients_until_it_is_closed():
     endpoint = free_endpoint()
     router = start_router([endpoint])
