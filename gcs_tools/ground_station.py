@@ -237,6 +237,7 @@ class GroundStation:
         self.malformed = 0
         self._next_heartbeat = 0.0
         self.last_formation_id = 0
+        self._link_time_floor_us = 0  # link_time_us never goes back
 
     # -- lifecycle -------------------------------------------------------------------------
     def close(self) -> None:
@@ -412,12 +413,17 @@ class GroundStation:
         """The fleet's link clock now, estimated from the newest stamp of any node, us.
 
         The stamp is advanced by the wall time since it arrived (exact at 1x real time; lockstep at
-        other speeds drifts by the speed ratio over that short interval).
+        other speeds drifts by the speed ratio over that short interval). The estimate never goes
+        back: slower than real time, a new stamp can be earlier than the last estimate, which then
+        holds until the link clock passes it (a clock more than 5 s behind it is a new run: taken).
         """
         best = 0
         for v in self.vehicles.values():
             if v.link_time_us and not v.is_world:
                 best = max(best, v.link_time_us + int((time.monotonic() - v.link_time_wall) * 1e6))
+        if best > self._link_time_floor_us - 5_000_000:
+            best = max(best, self._link_time_floor_us)
+        self._link_time_floor_us = best
         return best
 
     # -- sending ---------------------------------------------------------------------------

@@ -293,11 +293,15 @@ class FakeFleet:
                     c.ended = True
 
     def stop(self) -> None:
-        """Stop serving and close every socket."""
+        """Stop serving, read what is still in the sockets (the world's last messages, sent just
+        before it ended), and close every socket."""
         self._stop = True
         if self._thread is not None:
             self._thread.join(5.0)
         for c in self.clients.values():
+            while c.sock is not None and not c.ended and select.select([c.sock], [], [], 0.05)[0]:
+                if not c.on_readable():
+                    break
             c.close()
 
     def __enter__(self) -> FakeFleet:
