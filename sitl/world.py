@@ -607,7 +607,8 @@ class World:
         if not back:
             return
         for p in back:
-            p.status, p.used_controls = "flying", None
+            p.status = "flying"
+            p.used_controls = p.link.controls  # the dead controller's last command is not applied again
             p.rejoins += 1
             p.heard_wall, p.heard_count = time.perf_counter(), p.link.counters.controls
             p.link.expect(None)
