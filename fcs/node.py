@@ -348,12 +348,12 @@ class MavlinkNode:
             result, reason = self._request_message(params)
         else:
             result, reason = self.on_command(command, params, msg)
-        ack = MSG.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-        self.gcs.send(ack, to=address)
-        if result != MSG.MAV_RESULT_ACCEPTED:
+        if result != MSG.MAV_RESULT_ACCEPTED:  # the reason first: a GCS holding the ACK has its text too
             key = "commands_unsupported" if result == MSG.MAV_RESULT_UNSUPPORTED else "commands_refused"
             self.errors[key] += 1
             self.statustext(reason or f"command {command} {RESULT_TEXT.get(result, result)}", MSG.MAV_SEVERITY_WARNING)
+        ack = MSG.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        self.gcs.send(ack, to=address)
 
     def _set_interval(self, params: list[float]) -> tuple[int, str]:
         msg_id, interval = params[0], params[1]

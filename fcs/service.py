@@ -517,11 +517,11 @@ class VehicleService(MavlinkNode):
             result, reason, detail = MSG.MAV_RESULT_DENIED, refusal.reason, refusal.detail
             self.errors["commands_refused"] += 1
         activation = change.activation_us if change is not None else 0
+        if refusal is not None:  # the reason first: a GCS holding the ACK has its text too
+            self.statustext(str(refusal), MSG.MAV_SEVERITY_WARNING)
         self.gcs.send(MSG.MAVLink_heliform_formation_ack_message(
             msg.formation_id, op, result, reason, detail, activation, msg.get_srcSystem(), msg.get_srcComponent()),
             to=address)
-        if refusal is not None:
-            self.statustext(str(refusal), MSG.MAV_SEVERITY_WARNING)
 
     def _activate_due_formation(self, t_us: int) -> None:
         """Put the pending formation in force at its activation tick: new graph, slots reshaping."""
