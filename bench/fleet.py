@@ -35,6 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--port-offset", type=int, default=600)
     parser.add_argument("--neighbour-tick", choices=("same", "previous"), default="same",
                         help="the [controller.neighbours] tick rule (docs/neighbours.md section 3)")
+    parser.add_argument("--vehicles-per-process", type=int, default=1,
+                        help="followers per heli-fcs process ([fleet] vehicles_per_process, fcs.host)")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
@@ -43,12 +45,12 @@ def main(argv: list[str] | None = None) -> int:
             text = (resources.files("heliform") / "scenarios" / "paper.toml").read_text(encoding="utf-8")
             scenario = str(out / "paper.toml")
             Path(scenario).write_text(f'{text}\n[controller.neighbours]\ntick = "{args.neighbour_tick}"\n')
-        fleet = prepare_fleet_file(out, scenario, "lockstep", 0.0, port_offset=args.port_offset)
+        fleet = prepare_fleet_file(out, scenario, "lockstep", 0.0, port_offset=args.port_offset,
+                                   vehicles_per_process=args.vehicles_per_process)
         report = run_fleet(fleet, out, args.duration)
         controllers = []
-        for log in sorted((out / "logs").glob("fcs*.log")):
-            match = TIMING.search(log.read_text())
-            if match:
+        for log in sorted((out / "logs").glob("*fcs*.log")):
+            for match in TIMING.finditer(log.read_text()):
                 sysid, states, control_s, waits, wait_us = match.groups()
                 waiting_s = int(waits) * int(wait_us) * 1e-6
                 step_us = 1e6 * (float(control_s) - waiting_s) / int(states)
@@ -58,10 +60,14 @@ def main(argv: list[str] | None = None) -> int:
     world = report.get("world", {})
     result = {
         "scenario": "paper", "neighbour_tick": args.neighbour_tick, "followers": report["vehicles"],
+        "vehicles_per_process": args.vehicles_per_process,
         "clock": report["mode"],
         "simulated_s": report["duration_s"], "real_time_factor": report["real_time_factor"],
         "world_us_per_step": world.get("us_per_step"), "world_busy_us_per_step": world.get("world_us_per_step"),
         "world_cpu_us_per_step": world.get("cpu_us_per_step"), "controllers": controllers,
+        # CPU of each process over the whole run (start-up included), s per simulated second
+        "cpu_s_per_simulated_s": {p["name"]: round(p["cpu_s"] / report["duration_s"], 3)
+                                  for p in report.get("processes", []) if p.get("cpu_s") is not None},
     }
     if args.json:
         print(json.dumps(result, indent=1))
@@ -74,6 +80,9 @@ def main(argv: list[str] | None = None) -> int:
         for c in controllers:
             print(f"  fcs {c['system_id']}: control step {c['step_us_per_state_without_waits']:.0f} us per state "
                   f"(wall, waits excluded), neighbour wait {c['neighbour_wait_us']} us x {c['neighbour_waits']}")
+        cpu = result["cpu_s_per_simulated_s"]
+        print("CPU s per simulated s: " + ", ".join(f"{k} {v:.2f}" for k, v in cpu.items())
+              + f" (total {sum(cpu.values()):.2f})")
     return 0
 
 

@@ -28,6 +28,7 @@ from fcs.modes import SmoothMove
 from fcs.neighbours import NeighbourLink
 from fcs.node import MavlinkNode
 from fcs.plant_link import PlantSample
+from fcs.shared_session import SharedSession
 from heliform.fleet import Fleet
 from heliform.mavlink import heliform_dialect as mavlink
 
@@ -37,11 +38,14 @@ MSG = mavlink
 
 
 class LeaderService(MavlinkNode):
-    """The fleet's virtual leader (system id ``fleet.leader_system_id``)."""
+    """The fleet's virtual leader (system id ``fleet.leader_system_id``).
+
+    ``session``: a Zenoh session shared with the other nodes of the process
+    (:mod:`fcs.shared_session`; default: a session of its own)."""
 
     mav_type = MSG.MAV_TYPE_GENERIC
 
-    def __init__(self, fleet: Fleet, log: TextIO | None = None) -> None:
+    def __init__(self, fleet: Fleet, log: TextIO | None = None, session: SharedSession | None = None) -> None:
         super().__init__(fleet, fleet.leader_system_id, fleet.scenario.nominal, log)
         scenario = fleet.scenario
         self.trajectory = trajectory_from_table(scenario.table("leader"))
@@ -50,7 +54,8 @@ class LeaderService(MavlinkNode):
         self.outer_us = config.rates.periods_us()[1]
         self.previous_rule = config.neighbour_tick == "previous"
         self._unpublished: int | None = None
-        self.link = NeighbourLink(fleet.leader_system_id, fleet)
+        self._prepared_us: int | None = None
+        self.link = NeighbourLink(fleet.leader_system_id, fleet, session=session)
         self.link.subscribe([], leader=False)
         self.move: SmoothMove | None = None
         self.move_speed_mps = 1.0
@@ -68,7 +73,9 @@ class LeaderService(MavlinkNode):
             self.state[0:3], self.state[3:6], self.state[6:9] = p, v, a
         return self.state
 
-    def on_sample(self, sample: PlantSample) -> tuple[np.ndarray, bool]:
+    def prepare(self, sample: PlantSample) -> None:
+        """The leader's state at this tick; at an outer tick published now (``same`` rule) or
+        after the answer (``previous``)."""
         state = self.reference(sample.t_us * 1e-6)
         if isinstance(self.trajectory, WaypointPath) and self.move is None:
             self._report_waypoints(sample.t_us * 1e-6)
@@ -77,6 +84,12 @@ class LeaderService(MavlinkNode):
                 self._unpublished = sample.t_us  # nobody waits for it inside this tick
             else:
                 self.link.publish(sample.t_us, state)
+        self._prepared_us = sample.t_us
+
+    def on_sample(self, sample: PlantSample) -> tuple[np.ndarray, bool]:
+        if self._prepared_us != sample.t_us:
+            self.prepare(sample)
+        self._prepared_us = None
         return np.zeros(4), False
 
     def after_answer(self) -> None:

@@ -32,6 +32,7 @@ which :meth:`~NeighbourLink.wait_for` sleeps (no polling).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import threading
@@ -43,6 +44,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import zenoh
 
+from fcs.shared_session import SharedSession
 from fcs.state_codec import (
     KIND_LEADER,
     KIND_VEHICLE,
@@ -297,6 +299,12 @@ class NeighbourLink:
         Credentials and CA this session presents (:mod:`heliform.zenoh_security`). Default:
         the fleet's ``[zenoh.security]`` for this process's user (``vehicle<id>`` or
         ``leader``), none without a fleet.
+    session : SharedSession, optional
+        Use this session, shared with the other nodes of the process, instead of opening one
+        (:mod:`fcs.shared_session`: samples among them are delivered in-process, the rest of
+        the fleet's through Zenoh). The link does not close it. The session's own settings
+        stand: ``mode``, ``listen``, ``lease_ms``, ``connect_timeout_s`` and ``security`` are
+        then ignored.
 
     Raises
     ------
@@ -321,6 +329,7 @@ class NeighbourLink:
         connect_timeout_s: float = 5.0,
         buffer_len: int = DEFAULT_BUFFER_LEN,
         security: SessionSecurity | None = None,
+        session: SharedSession | None = None,
     ):
         if mode not in ("client", "peer"):
             raise ValueError(f"mode {mode!r}: a NeighbourLink is a client or a peer")
@@ -358,15 +367,22 @@ class NeighbourLink:
         self._closed = False
         self._token = None
 
-        if security is None and fleet is not None and fleet.zenoh_security is not None:
-            from heliform.zenoh_security import node_user
+        self._shared = session
+        self._local_callbacks: list[tuple[str, object]] = []  # (key, callback) given to the shared session
+        if session is None:
+            if security is None and fleet is not None and fleet.zenoh_security is not None:
+                from heliform.zenoh_security import node_user
 
-            security = fleet.zenoh_security.node_session(node_user(self.system_id, self.leader_id))
-        config = zenoh_config(
-            mode, listen=listen, connect=connect, lease_ms=lease_ms, connect_timeout_s=connect_timeout_s,
-            security=security,
-        )
-        self._session = zenoh.open(config)
+                security = fleet.zenoh_security.node_session(node_user(self.system_id, self.leader_id))
+            config = zenoh_config(
+                mode, listen=listen, connect=connect, lease_ms=lease_ms, connect_timeout_s=connect_timeout_s,
+                security=security,
+            )
+            self._session = zenoh.open(config)
+        else:
+            self._session = session.session
+        # with a shared session, Zenoh carries samples to and from other processes only
+        self._origin = zenoh.Locality.REMOTE if session is not None else zenoh.Locality.ANY
         try:
             self._publisher = self._session.declare_publisher(
                 self._own_key,
@@ -374,12 +390,14 @@ class NeighbourLink:
                 reliability=zenoh.Reliability.RELIABLE,
                 priority=zenoh.Priority.INTERACTIVE_HIGH,
                 express=True,  # no batching delay
+                allowed_destination=self._origin,
             )
             self._live_sub = self._session.liveliness().declare_subscriber(
                 alive_key(self.prefix, "*"), self._on_liveliness, history=True
             )
         except BaseException:
-            self._session.close()
+            if self._shared is None:
+                self._session.close()
             raise
 
     # ------------------------------------------------------------------ declarations
@@ -412,8 +430,14 @@ class NeighbourLink:
                 state = _Sender(kind, key)
                 self._senders[sender] = state
             state.subscriber = self._session.declare_subscriber(
-                key, lambda s, sender=sender, kind=kind: self._on_sample(sender, kind, s)
+                key, lambda s, sender=sender, kind=kind: self._on_sample(sender, kind, s), allowed_origin=self._origin
             )
+            if self._shared is not None:
+                def local(payload: bytes, sender: int = sender, kind: int = kind) -> None:
+                    self._on_payload(sender, kind, payload, time.monotonic())
+
+                self._shared.subscribe_local(key, local)
+                self._local_callbacks.append((key, local))
         self.announce()
 
     def announce(self) -> None:
@@ -460,6 +484,8 @@ class NeighbourLink:
             payload = self._encode(self.system_id, self._seq, int(t_us), fields, status)  # raises before seq moves
             self._seq = (self._seq + 1) % _U32
         self._publisher.put(payload)
+        if self._shared is not None:
+            self._shared.deliver(self._own_key, payload)
         with self._cond:
             self._counters.published += 1
 
@@ -468,9 +494,12 @@ class NeighbourLink:
     def _on_sample(self, sender: int, kind: int, sample: zenoh.Sample) -> None:
         if sample.kind != zenoh.SampleKind.PUT:
             return
-        arrived = time.monotonic()
+        self._on_payload(sender, kind, sample.payload.to_bytes(), time.monotonic())
+
+    def _on_payload(self, sender: int, kind: int, payload: bytes, arrived: float) -> None:
+        """A sample on ``sender``'s key (a Zenoh thread, or in-process from a shared session)."""
         try:
-            state = decode(sample.payload.to_bytes(), key_sender=sender, kind=kind)
+            state = decode(payload, key_sender=sender, kind=kind)
         except DecodeError as exc:
             with self._cond:
                 self._counters.rejected[exc.reason] += 1
@@ -764,7 +793,16 @@ class NeighbourLink:
                 return
             self._closed = True
             self._cond.notify_all()
-        self._session.close()  # undeclares the token (peers see it deleted at once), subscribers, publisher
+        if self._shared is None:
+            self._session.close()  # undeclares the token (peers see it deleted at once), subscribers, publisher
+            return
+        for key, callback in self._local_callbacks:
+            self._shared.unsubscribe_local(key, callback)
+        for entity in [self._token, self._publisher, self._live_sub,
+                       *(sender.subscriber for sender in self._senders.values())]:
+            if entity is not None:
+                with contextlib.suppress(zenoh.ZError):
+                    entity.undeclare()
 
     def __enter__(self) -> NeighbourLink:
         return self

@@ -1,10 +1,12 @@
 """What every heliform MAVLink node does: plant link, GCS face, telemetry scheduling.
 
-A node (a follower's flight controller, or the virtual leader) is one single-threaded loop:
+A node (a follower's flight controller, or the virtual leader) is served by a single-threaded
+loop (:class:`fcs.host.NodeHost`, which may serve several nodes in one process):
 
 1. wait (select) for the plant link and the GCS socket;
-2. for every state from the world: run the node's control step on that sample and answer
-   with HIL_ACTUATOR_CONTROLS for the same time (lockstep; in real time a backlog of more than
+2. for every state from the world: prepare it (:meth:`MavlinkNode.prepare`: a follower
+   publishes its own sample), run the node's control step on it and answer with
+   HIL_ACTUATOR_CONTROLS for the same time (lockstep; in real time a backlog of more than
    ``CATCH_UP_STATES`` states is skipped to the newest, counted), then do what can wait until
    the world has its answer (``after_answer``: publishing under the ``previous`` neighbour
    rule);
@@ -21,8 +23,6 @@ controller is healthy (conventions.md section 3).
 from __future__ import annotations
 
 import math
-import select
-import signal
 import sys
 import time
 from typing import ClassVar, TextIO
@@ -34,6 +34,7 @@ from fcs.plant_link import PlantLink, PlantSample
 from heliform.airframe import Airframe
 from heliform.fleet import Fleet
 from heliform.geodesy import ned_to_geodetic
+from heliform.schedule import LoopSchedule
 from heliform.signing import load_signing_key
 
 __all__ = ["MavlinkNode", "Shutdown"]
@@ -101,6 +102,7 @@ class MavlinkNode:
         self._refused_told = (0, 0.0)  # signing refusals last reported, and when (wall)
         self.streams_us = dict(self.default_streams_us)
         self.next_due_us: dict[int, int] = {}
+        self._telemetry_due_us = 0  # link time of the next stream due (0: look at every stream)
         self.clock_us = 0  # the link clock
         self._clock_wall = time.monotonic()
         self._wall_base_us = 0
@@ -116,6 +118,11 @@ class MavlinkNode:
         self._next_join = 0.0
         self._join_warned = False
         self._text_id = 0  # id of the last chunked STATUSTEXT
+        self.last_state_us: int | None = None  # time of the last state begun
+        self._schedule = LoopSchedule.from_scenario(fleet.scenario)
+        self._begun_s = 0.0  # wall time in the current state's work so far
+        self._answer: tuple = ([0.0] * 4, False)  # the current state's (inputs, armed), for answer_state
+        self._plant_lost = False  # the plant link dropped while reading: say so after the states
 
     # -- logging ---------------------------------------------------------------------------
     def log(self, text: str) -> None:
@@ -137,6 +144,14 @@ class MavlinkNode:
         chunks = [data[i:i + 50] for i in range(0, len(data), 50)]
         for seq, chunk in enumerate(chunks):
             self.gcs.send(MSG.MAVLink_statustext_message(severity, chunk, self._text_id, seq))
+
+    def expects_state(self, t_us: int) -> bool:
+        """Whether the world sends this node the state of ``t_us`` in lockstep (:mod:`heliform.schedule`)."""
+        if self.fleet.exchange == "every_step":
+            return True
+        if self.system_id == self.fleet.leader_system_id:
+            return self._schedule.leader_due(t_us)
+        return self._schedule.follower_due(t_us)
 
     # -- hooks for subclasses --------------------------------------------------------------
     def on_sample(self, sample: PlantSample) -> tuple[list[float], bool]:  # pragma: no cover - interface
@@ -163,6 +178,14 @@ class MavlinkNode:
 
     def after_answer(self) -> None:
         """Called after each state's answer has gone to the world (work off the lockstep's path)."""
+
+    def prepare(self, sample: PlantSample) -> None:
+        """First part of a state's work, before any node of the process waits for its neighbours.
+
+        A follower publishes its own sample here: a process hosting several vehicles prepares all
+        their states of a tick before it runs their control steps (:mod:`fcs.host`), so none
+        waits for a neighbour whose state is still unread in the same process.
+        """
 
     def warm_up(self) -> None:
         """Called once before the loop (compile kernels, ...)."""
@@ -191,53 +214,54 @@ class MavlinkNode:
             self._join_warned = True
             self.statustext("plant link: world not reachable", MSG.MAV_SEVERITY_CRITICAL)
 
-    # -- the loop --------------------------------------------------------------------------
+    # -- the loop (fcs.host.NodeHost drives one node, or several in one process) -----------
     def run(self, duration_s: float | None = None, connect_timeout_s: float = 60.0) -> int:
         """Serve until shut down (SIGTERM/SIGINT), the plant link ends, or ``duration_s`` of link time."""
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, self._signal)
-        try:
-            self.warm_up()
-            self._join_deadline = time.monotonic() + connect_timeout_s
-            if self.plant.serial is not None:
-                self.log(f"plant link: will open {self.plant.serial}")
-            else:
-                host, port = self.plant.address
-                self.log(f"plant link: will connect to {self.plant.transport}://{host}:{port}")
-            while self.running:
-                self._iterate()
-                if duration_s is not None and self.clock_us >= duration_s * 1e6:
-                    break
-            return 0
-        except Shutdown:
-            self.log("shutdown requested")
-            return 0
-        finally:
-            self.close()
+        from fcs.host import NodeHost
 
-    def _signal(self, signum, frame) -> None:
-        raise Shutdown()
+        return NodeHost([self], lockstep=self.fleet.clock == "lockstep").run(duration_s, connect_timeout_s)
 
-    def _iterate(self) -> None:
-        sockets = [self.gcs.sock]
-        if self.plant.sock is not None:
-            sockets.append(self.plant.sock)
-        readable, _, _ = select.select(sockets, [], [], 0.02)
-        if self.plant.sock is not None and self.plant.sock in readable:
-            samples = self.plant.receive()
+    def start(self, connect_timeout_s: float) -> None:
+        """Before the loop: warm up, and start the clock of the join deadline."""
+        self.warm_up()
+        self._join_deadline = time.monotonic() + connect_timeout_s
+        if self.plant.serial is not None:
+            self.log(f"plant link: will open {self.plant.serial}")
+        else:
+            host, port = self.plant.address
+            self.log(f"plant link: will connect to {self.plant.transport}://{host}:{port}")
+
+    def sockets(self) -> list:
+        """What the loop waits on for this node: the GCS socket and, when up, the plant link."""
+        return [self.gcs.sock] if self.plant.sock is None else [self.gcs.sock, self.plant.sock]
+
+    def receive_states(self, readable) -> list[PlantSample]:
+        """The states that arrived on the plant link (``readable``: what select returned), in order.
+
+        With the link down, try to connect it (:meth:`_try_join`); with nothing to read, keep
+        it alive. Real time, far behind: only the newest state (the skipped ones are counted).
+        """
+        plant = self.plant
+        if plant.sock is not None and plant.sock in readable:
+            samples = plant.receive()
             if len(samples) > CATCH_UP_STATES and self.fleet.clock == "realtime":
                 # real time, far behind: fly the newest state only; answering the older ones
                 # would only delay the answer that matters (docs/hil.md)
                 self.skipped_states += len(samples) - 1
                 samples = samples[-1:]
-            for sample in samples:
-                self._sample(sample)
-            if self.plant.sock is None:
-                self.statustext("plant link lost", MSG.MAV_SEVERITY_CRITICAL)
-        elif self.plant.sock is None and self.running:
+            self._plant_lost = plant.sock is None
+            return samples
+        if plant.sock is None and self.running:
             self._try_join()
         else:
-            self.plant.keep_alive()
+            plant.keep_alive()
+        return []
+
+    def serve_ground(self, readable) -> None:
+        """After the states: the GCS messages, the node's own tick, the telemetry that is due."""
+        if self._plant_lost:
+            self._plant_lost = False
+            self.statustext("plant link lost", MSG.MAV_SEVERITY_CRITICAL)
         if self.gcs.sock in readable:
             for msg, address in self.gcs.receive():
                 self._gcs_message(msg, address)
@@ -257,20 +281,44 @@ class MavlinkNode:
             self.statustext(f"signing on: refused {c.unsigned} unsigned and {c.bad_signature} badly signed frames",
                             MSG.MAV_SEVERITY_WARNING)
 
-    def _sample(self, sample: PlantSample) -> None:
-        start = time.perf_counter()
+    def begin_state(self, sample: PlantSample) -> None:
+        """First half of a state: the link clock moves to it, then :meth:`prepare` (the publish)."""
+        started = time.perf_counter()
         self.clock_us = sample.t_us
         self._clock_wall = time.monotonic()
-        u, armed = self.on_sample(sample)
+        self.last_state_us = sample.t_us
+        self.prepare(sample)
+        self._begun_s = time.perf_counter() - started
+
+    def finish_state(self, sample: PlantSample) -> None:
+        """Second half: the control step, then the answer (:meth:`control_state`, :meth:`answer_state`)."""
+        self.control_state(sample)
+        self.answer_state(sample)
+
+    def control_state(self, sample: PlantSample) -> None:
+        """The control step (:meth:`on_sample`) on a begun state; the answer is kept for :meth:`answer_state`."""
+        start = time.perf_counter()
+        self._answer = self.on_sample(sample)
+        self._begun_s += time.perf_counter() - start
+
+    def answer_state(self, sample: PlantSample) -> None:
+        """The answer to the world, then what waits for it (``after_answer``), and the telemetry due."""
+        start = time.perf_counter()
+        u, armed = self._answer
         self.plant.send_controls(sample.t_us, u, armed)
         self.after_answer()
-        spent = time.perf_counter() - start
+        spent = self._begun_s + time.perf_counter() - start
         self.samples += 1
         self.compute_s += spent
         self.load_permille = int(min(1000, 1000 * spent / 1e-3))
         if spent > 1e-3:
             self.overruns += 1
         self._send_due_telemetry()
+
+    def _sample(self, sample: PlantSample) -> None:
+        """One state, start to answer."""
+        self.begin_state(sample)
+        self.finish_state(sample)
 
     def _advance_wall_clock(self) -> None:
         """With no state for 0.5 s, let the link clock follow the wall clock (heartbeats go on)."""
@@ -281,16 +329,20 @@ class MavlinkNode:
 
     def _send_due_telemetry(self) -> None:
         t = self.clock_us
+        if t < self._telemetry_due_us:  # nothing due yet (checked at every state: keep it cheap)
+            return
         boot_ms = t // 1000
+        earliest = None
         for msg_id, period in self.streams_us.items():
             if period <= 0:
                 continue
             due = self.next_due_us.get(msg_id, 0)
-            if t < due:
-                continue
-            self.next_due_us[msg_id] = (t // period + 1) * period
-            msg = self._heartbeat() if msg_id == MSG.MAVLINK_MSG_ID_HEARTBEAT else self.telemetry(msg_id, boot_ms)
-            self._send_telemetry(msg)
+            if t >= due:
+                due = self.next_due_us[msg_id] = (t // period + 1) * period
+                msg = self._heartbeat() if msg_id == MSG.MAVLINK_MSG_ID_HEARTBEAT else self.telemetry(msg_id, boot_ms)
+                self._send_telemetry(msg)
+            earliest = due if earliest is None else min(earliest, due)
+        self._telemetry_due_us = earliest if earliest is not None else 1 << 62
 
     def _send_telemetry(self, msg) -> None:
         """Send what :meth:`telemetry` gave: a message, a list of them, or None (nothing)."""
@@ -371,6 +423,7 @@ class MavlinkNode:
         else:
             self.streams_us[msg_id] = int(interval)
         self.next_due_us[msg_id] = self.clock_us
+        self._telemetry_due_us = 0
         return MSG.MAV_RESULT_ACCEPTED, ""
 
     def _request_message(self, params: list[float]) -> tuple[int, str]:

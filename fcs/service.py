@@ -45,6 +45,7 @@ from fcs.neighbours import NeighbourLink
 from fcs.node import DEFAULT_STREAMS_US, MavlinkNode
 from fcs.params import ParamError, ParamStore
 from fcs.plant_link import PlantLink, PlantSample
+from fcs.shared_session import SharedSession
 from heliform.fleet import Fleet
 from heliform.mavlink import heliform_dialect as mavlink
 
@@ -72,13 +73,16 @@ class VehicleService(MavlinkNode):
         Event log.
     plant : PlantLink, optional
         The link to the world (default: the fleet's port for this vehicle).
+    session : SharedSession, optional
+        A Zenoh session shared with the other nodes of this process (:mod:`fcs.shared_session`;
+        default: a session of its own).
     """
 
     default_streams_us: ClassVar[dict[int, int]] = {
         **DEFAULT_STREAMS_US, MSG.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS: FORMATION_STATUS_US}
 
     def __init__(self, fleet: Fleet, system_id: int, autostart: str | None = None, log: TextIO | None = None,
-                 plant: PlantLink | None = None) -> None:
+                 plant: PlantLink | None = None, session: SharedSession | None = None) -> None:
         scenario = fleet.scenario
         if not 1 <= system_id <= scenario.n:
             raise ValueError(f"--id {system_id}: the fleet has followers 1..{scenario.n}")
@@ -96,7 +100,7 @@ class VehicleService(MavlinkNode):
         self.neighbour_ids = [int(j) + 1 for j in self.graph.in_neighbours(self.index)]
         self.uses_leader = bool(self.graph.leader[self.index] > 0)
         self.formations = FormationRequests(scenario.n, fleet.leader_system_id)
-        self.link = NeighbourLink(system_id, fleet)
+        self.link = NeighbourLink(system_id, fleet, session=session)
         # every follower hears the leader (for its formation error), but waits only for the graph's senders
         self.link.subscribe(self.neighbour_ids, leader=True)
         self.x = np.zeros(12)
@@ -123,6 +127,7 @@ class VehicleService(MavlinkNode):
         self.loop_timing = {"inner": LoopTiming("inner", inner_us * 1e-6, inner_us * 1e-6),
                             "outer": LoopTiming("outer", outer_us * 1e-6, outer_us * 1e-6)}
         self._due_loops: tuple[float, bool, bool] | None = None  # (started, inner, outer) of this state
+        self._prepared: tuple[int, bool, int] | None = None  # (t_us, outer due, tick waited for) of prepare
         if autostart == "formation":
             self.modes.force_formation()
             self.log("autostart: armed, in FORMATION")
@@ -144,7 +149,9 @@ class VehicleService(MavlinkNode):
             self.controller.set_solo(True)
 
     # -- per sample ------------------------------------------------------------------------
-    def on_sample(self, sample: PlantSample) -> tuple[np.ndarray, bool]:
+    def prepare(self, sample: PlantSample) -> None:
+        """Steps 1 and 2 up to the wait: mode transitions, and at an outer tick the own sample
+        shared (published now under the ``same`` rule) and the neighbours' losses followed."""
         started = time.perf_counter()
         t_us, x = sample.t_us, sample.x
         self.x = x
@@ -163,6 +170,17 @@ class VehicleService(MavlinkNode):
             self._share(t_us, x, now=wait_us == t_us)
             if self.modes.mode == Mode.FORMATION or self._loss_hold:
                 self._follow_losses(t, x)
+        self._prepared = (t_us, outer_due, wait_us)
+
+    def on_sample(self, sample: PlantSample) -> tuple[np.ndarray, bool]:
+        """Steps 2 (the wait) to 4 on a state :meth:`prepare` has seen (it runs it first if not)."""
+        if self._prepared is None or self._prepared[0] != sample.t_us:
+            self.prepare(sample)
+        t_us, outer_due, wait_us = self._prepared
+        self._prepared = None
+        x = sample.x
+        t = t_us * 1e-6
+        controller = self.controller
         mode = self.modes.mode
         if mode == Mode.FORMATION:
             controller.solo = False

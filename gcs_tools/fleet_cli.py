@@ -68,6 +68,8 @@ def _parser() -> argparse.ArgumentParser:
     up.add_argument("--seed", type=int)
     up.add_argument("--port-offset", type=int, default=0, help="shift every standard port by this much")
     up.add_argument("--no-plots", action="store_true", help="skip the PNG figures of a scenario run")
+    up.add_argument("--vehicles-per-process", type=int, default=1, metavar="K",
+                    help="followers per heli-fcs process (default 1: one process per vehicle; docs/performance.md)")
     up.add_argument("--secure", action="store_true",
                     help="Zenoh with authentication, access control and TLS (the generated fleet file; "
                          "secrets in OUT/zenoh-secure, docs/security.md)")
@@ -159,7 +161,7 @@ def _up(args: argparse.Namespace) -> int:
         return 2
     if args.mission is not None:
         return _mission(args.mission, args.scenario, args.vehicles, out, args.speed, args.realtime, args.seed,
-                        args.port_offset, args.secure)
+                        args.port_offset, args.secure, args.vehicles_per_process)
     if args.fleet is None and args.scenario is None:  # an idle fleet, for a ground station to command
         from gcs_tools.fleet_up import idle_scenario, run_idle
 
@@ -167,7 +169,7 @@ def _up(args: argparse.Namespace) -> int:
         scenario_path = idle_scenario(out / f"idle{n}.toml", n)
         speed = 1.0 if args.speed == "max" else _positive(args.speed)
         fleet_path = prepare_fleet_file(out, str(scenario_path.resolve()), "realtime" if args.realtime else "lockstep",
-                                        speed, args.seed, args.port_offset, args.secure)
+                                        speed, args.seed, args.port_offset, args.secure, args.vehicles_per_process)
         report = run_idle(fleet_path, out, args.duration, recorder_endpoint(args.port_offset))
         print(f"fleet stopped ({report['ended_by']}); report: {out / 'report.html'}")
         return 0 if not report["ended_by"].startswith(("process failed", "start-up failed")) else 1
@@ -179,7 +181,7 @@ def _up(args: argparse.Namespace) -> int:
             scenario = str(Path(scenario).resolve())
         speed = 0.0 if args.speed == "max" else _positive(args.speed)
         fleet_path = prepare_fleet_file(out, scenario, "realtime" if args.realtime else "lockstep", speed,
-                                        args.seed, args.port_offset, args.secure)
+                                        args.seed, args.port_offset, args.secure, args.vehicles_per_process)
     fleet = load_fleet(fleet_path)
     if args.vehicles is not None and args.vehicles != fleet.n:
         print(f"heli-fleet up: scenario {fleet.scenario.name!r} has {fleet.n} followers, not {args.vehicles}",
@@ -205,7 +207,8 @@ def _up(args: argparse.Namespace) -> int:
 
 
 def _mission(mission_path: Path, scenario: str | None, vehicles: int | None, out: Path, speed: str,
-             realtime: bool, seed: int | None, port_offset: int, secure: bool = False) -> int:
+             realtime: bool, seed: int | None, port_offset: int, secure: bool = False,
+             vehicles_per_process: int = 1) -> int:
     """Start a fleet on the ground and fly a mission script from a ground station; 0 when it completed."""
     from gcs_tools.fleet_up import idle_scenario, prepare_fleet_file
     from gcs_tools.mission_fleet import run_mission_fleet
@@ -221,7 +224,7 @@ def _mission(mission_path: Path, scenario: str | None, vehicles: int | None, out
         scenario = str(Path(scenario).resolve())
     pacing = 0.0 if speed == "max" else _positive(speed)
     fleet_path = prepare_fleet_file(out, scenario, "realtime" if realtime else "lockstep", pacing, seed, port_offset,
-                                    secure)
+                                    secure, vehicles_per_process)
     fleet = load_fleet(fleet_path)
     for wanted, what in ((vehicles, "--vehicles"), (mission.followers, f"mission {mission.name!r}")):
         if wanted is not None and wanted != fleet.n:

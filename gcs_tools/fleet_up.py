@@ -71,10 +71,24 @@ def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_arg
     procs.wait_for_line(router, "ready: zenoh router", 30.0)  # not "ready" ("already in use")
     world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet_path), *world_args],
                         stop_first=True)
-    procs.start("leader", ["-m", "fcs.cli", "--config", str(fleet_path), "--leader"])
-    for sysid in fleet.system_ids:
-        procs.start(f"fcs{sysid}", ["-m", "fcs.cli", "--config", str(fleet_path), "--id", str(sysid), *fcs_args])
+    groups = process_groups(fleet)
+    if len(groups[0]) == 1:
+        procs.start("leader", ["-m", "fcs.cli", "--config", str(fleet_path), "--leader"])
+    for k, ids in enumerate(groups):
+        leader = ["--leader"] if k == 0 and len(ids) > 1 else []
+        name = f"fcs{ids[0]}" if len(ids) == 1 else f"{'leader+' if leader else ''}fcs{ids[0]}-{ids[-1]}"
+        procs.start(name, ["-m", "fcs.cli", "--config", str(fleet_path), "--id", ",".join(map(str, ids)), *leader,
+                           *fcs_args])
     return world
+
+
+def process_groups(fleet: Fleet) -> list[list[int]]:
+    """The followers' system ids as the launcher puts them into heli-fcs processes:
+    ``[fleet] vehicles_per_process`` consecutive ids each (the last process may have fewer).
+    With more than one per process, the first process also runs the leader (whose state
+    every follower waits for at each outer tick: there it is published before they wait)."""
+    ids, k = list(fleet.system_ids), fleet.vehicles_per_process
+    return [ids[i:i + k] for i in range(0, len(ids), k)]
 
 
 def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, timeout_s: float | None = None,
@@ -169,7 +183,7 @@ def _sim_time(log_path: Path) -> float:
 
 
 def prepare_fleet_file(out: Path, scenario: str, clock: str, speed: float, seed: int | None = None,
-                       port_offset: int = 0, secure: bool = False) -> Path:
+                       port_offset: int = 0, secure: bool = False, vehicles_per_process: int = 1) -> Path:
     """A fleet file in ``out`` for one machine, standard ports shifted by ``port_offset``; every node
     also streams to the telemetry recorder (:func:`gcs_tools.run_record.recorder_endpoint`).
 
@@ -182,7 +196,8 @@ def prepare_fleet_file(out: Path, scenario: str, clock: str, speed: float, seed:
     path = write_fleet_file(out / "fleet.toml", scenario, clock=clock, speed=speed, seed=seed,
                             base_port=4560 + port_offset, zenoh_port=7447 + port_offset,
                             gcs_port=14550 + port_offset, api_base_port=14540 + port_offset,
-                            extra_gcs_endpoints=(recorder_endpoint(port_offset),))
+                            extra_gcs_endpoints=(recorder_endpoint(port_offset),),
+                            vehicles_per_process=vehicles_per_process)
     return secure_generated_fleet(path) if secure else path
 
 

@@ -11,6 +11,8 @@ uncertainty, controller gains) and says how the processes are wired::
     seed = 1                      # disturbance seed (default: the scenario's)
     rt_priority = 0               # realtime clock: SCHED_FIFO priority (1..99) the world and every
                                   # heli-fcs ask for (needs CAP_SYS_NICE); 0 = normal scheduling
+    vehicles_per_process = 1      # heli-fleet up on one machine: followers per heli-fcs process
+                                  # (fcs.host; 1 = one process per vehicle, as PX4 SITL)
 
     [world]                       # heli-sitl serve
     host = "127.0.0.1"            # where the flight controllers reach the world (address or host name)
@@ -102,6 +104,7 @@ class Fleet:
     speed: float
     seed: int
     rt_priority: int
+    vehicles_per_process: int
     world_host: str
     world_listen_host: str
     transport: str
@@ -206,7 +209,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
     base = base_dir or Path(root.source).resolve().parent
     root.reject_unknown({"fleet", "world", "zenoh", "gcs", "leader", "storage"})
     f = root.table("fleet")
-    f.reject_unknown({"name", "scenario", "clock", "speed", "seed", "rt_priority"})
+    f.reject_unknown({"name", "scenario", "clock", "speed", "seed", "rt_priority", "vehicles_per_process"})
     name = f.string("name", default="demo")
     if not name.replace("-", "").replace("_", "").isalnum():
         raise f.error("name", f"= {name!r}: use letters, digits, - and _ only (it is a Zenoh key chunk)")
@@ -249,6 +252,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
         speed=f.number("speed", 0.0, ge=0.0),
         seed=f.integer("seed", default=scenario.seed, ge=0),
         rt_priority=f.integer("rt_priority", default=0, ge=0, le=99),
+        vehicles_per_process=f.integer("vehicles_per_process", default=1, ge=1, le=64),
         world_host=world_host,
         world_listen_host=_host(w, "listen_host", world_host),
         transport=w.string("transport", default="tcp", choices=("tcp", "udp")),

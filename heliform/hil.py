@@ -85,14 +85,17 @@ def _scales(a: Airframe) -> tuple[float, float, float, float]:
 
 
 def inputs_to_controls(u: tuple[float, float, float, float] | list[float], a: Airframe) -> list[float]:
-    """[T_M N, T_T N, a rad, b rad] -> the four normalised channels, clipped to their ranges."""
-    scales = _scales(a)
-    out = []
-    for k, (value, scale) in enumerate(zip(u, scales, strict=True)):
-        c = float(value) / scale
-        lo = 0.0 if k == 0 else -1.0
-        out.append(min(1.0, max(lo, c)) if math.isfinite(c) else 0.0)
-    return out
+    """[T_M N, T_T N, a rad, b rad] -> the four normalised channels, clipped to their ranges
+    (T_M to [0, 1], the others to [-1, 1]); a non-finite input gives 0."""
+    s_tm, s_tt, s_a, s_b = _scales(a)
+    t_m, t_t, fa, fb = (float(v) for v in u)  # (exactly four: a ValueError otherwise)
+    return [_clip(t_m / s_tm, 0.0), _clip(t_t / s_tt, -1.0), _clip(fa / s_a, -1.0), _clip(fb / s_b, -1.0)]
+
+
+def _clip(c: float, lo: float) -> float:
+    if c != c or c in (math.inf, -math.inf):  # NaN, or an infinite input
+        return 0.0
+    return 1.0 if c > 1.0 else lo if c < lo else c
 
 
 def controls_to_inputs(controls, a: Airframe) -> list[float]:

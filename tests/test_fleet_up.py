@@ -1,8 +1,9 @@
 """``heli-fleet up`` with a scenario: router, world, leader and four heli-fcs as real processes.
 
 Checks the issue's acceptance numbers: the lockstep run flies the paper scenario like the
-in-process run (formation error after 15 s within 2x), the same run twice gives identical
-metrics, and a vehicle whose heli-fcs is killed is named within 2 s of wall time.
+in-process run (formation error after 15 s within 2x), the same run twice (once with one
+heli-fcs per vehicle, once with two vehicles per process) gives identical metrics and time
+series, and a vehicle whose heli-fcs is killed is named within 2 s of wall time.
 """
 
 from __future__ import annotations
@@ -25,10 +26,11 @@ from heliform.fleet import load_fleet
 from tests.conftest import ROOT, scenario_run
 
 
-def fleet_up(out: Path, offset: int, duration: float, scenario: str = "paper") -> dict:
+def fleet_up(out: Path, offset: int, duration: float, scenario: str = "paper", per_process: int = 1) -> dict:
     result = subprocess.run(
         [sys.executable, "-m", "gcs_tools.fleet_cli", "up", "--scenario", scenario, "--out", str(out),
-         "--duration", str(duration), "--port-offset", str(offset), "--no-plots"],
+         "--duration", str(duration), "--port-offset", str(offset), "--no-plots",
+         "--vehicles-per-process", str(per_process)],
         capture_output=True, text=True, timeout=900, cwd=ROOT,
     )
     assert result.returncode == 0, result.stdout + result.stderr
@@ -37,10 +39,12 @@ def fleet_up(out: Path, offset: int, duration: float, scenario: str = "paper") -
 
 @pytest.fixture(scope="module")
 def two_dirs(tmp_path_factory):
+    """The paper scenario twice: one heli-fcs per vehicle, then two vehicles per process (the
+    first with the leader; fcs.host). Same flight expected, bit for bit."""
     offset = random.randrange(500, 900, 20)
     first, second = tmp_path_factory.mktemp("up_a"), tmp_path_factory.mktemp("up_b")
     fleet_up(first, offset, 30.0)
-    fleet_up(second, offset + 10, 30.0)
+    fleet_up(second, offset + 10, 30.0, per_process=2)
     return first, second
 
 
@@ -66,6 +70,13 @@ def test_lockstep_fleet_flies_the_paper_scenario_within_2x_of_the_in_process_run
 def test_the_same_lockstep_run_twice_gives_identical_metrics(two_runs) -> None:
     first, second = two_runs
     assert first["metrics"] == second["metrics"]
+
+
+def test_the_second_run_had_two_vehicles_per_process_and_the_leader_in_the_first(two_runs) -> None:
+    _, second = two_runs
+    statuses = {p["name"]: p for p in second["processes"]}
+    assert set(statuses) == {"tlog", "router", "world", "leader+fcs1-2", "fcs3-4"}
+    assert statuses["leader+fcs1-2"]["exit_code"] == statuses["fcs3-4"]["exit_code"] == 0, statuses
 
 
 def test_the_same_lockstep_run_twice_gives_bit_identical_time_series(two_dirs) -> None:

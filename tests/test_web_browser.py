@@ -231,15 +231,24 @@ def test_after_arming_and_taking_off_through_heli_gcs_the_page_shows_4_vehicles_
     page = live_page["page"]
     first = wait_until(lambda: (m := markers(page)) and len(m) == 4 and m, 15.0, "4 vehicles on the map")
     shown = time.monotonic()
-    time.sleep(1.0)
-    second = markers(page)
     print(f"page showing the fleet {shown - live_page['took_off']:.1f} s after the take-off command")
-    assert sorted(first) == sorted(second) == FOLLOWERS
+    assert sorted(first) == FOLLOWERS
     for sysid in FOLLOWERS:
-        a, b = first[sysid], second[sysid]
-        assert not a["lost"] and a["mode"] == "TAKEOFF"
-        assert b["alt"] - a["alt"] > 0.03, (sysid, a, b)  # climbing (0.5 m/s peak; on the ground it moves < 1 mm)
-        assert a["east"] == pytest.approx(4.0 * (int(sysid) - 2.5), abs=0.2)  # line abreast, 4 m apart
+        assert not first[sysid]["lost"] and first[sysid]["mode"] == "TAKEOFF"
+        assert first[sysid]["east"] == pytest.approx(4.0 * (int(sysid) - 2.5), abs=0.2)  # line abreast, 4 m apart
+
+    def climbed() -> dict | None:
+        # Each marker 0.1 m higher than it was: climbing (0.5 m/s peak; on the ground it moves < 1 mm). The
+        # take-off reference starts smoothly and the idle fleet's clock is paced at real time only as far as
+        # the machine keeps up, so the test waits for the climb rather than for a wall-clock second.
+        now = markers(page)
+        return now if sorted(now) == FOLLOWERS and all(
+            now[s]["alt"] - first[s]["alt"] > 0.1 for s in FOLLOWERS) else None
+
+    second = wait_until(climbed, 10.0, "every vehicle 0.1 m higher on the page")
+    print(f"every marker 0.1 m higher {time.monotonic() - shown:.1f} s later")
+    for sysid in FOLLOWERS:
+        assert second[sysid]["east"] == pytest.approx(first[sysid]["east"], abs=0.1)  # straight up
     assert page.locator("#banner").is_hidden()
     assert page.locator("#vehicles tbody tr").count() == 5  # four followers and the leader
     assert live_page["errors"] == []

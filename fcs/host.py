@@ -1,0 +1,159 @@
+"""The loop of a heli-fcs process: one node, or several flight controllers in one process.
+
+``heli-fcs --id 3`` runs one follower (one process per vehicle, as PX4 SITL does: the
+default, and what a vehicle on its own computer runs). ``heli-fcs --id 1,2,3,4`` runs
+several followers in one process, each still a whole vehicle: its own plant link, MAVLink
+system id and GCS socket, parameters, Zenoh session and keys, log lines. It is the scale path
+of a SITL fleet on few cores (docs/performance.md): in lockstep every exchange of the world
+wakes one process instead of one per vehicle.
+
+The loop (:meth:`NodeHost._iterate`):
+
+1. wait (select) for every node's sockets;
+2. read the states that arrived; in lockstep, with several nodes, also wait (bounded by
+   ``GATHER_TIMEOUT_S``) for the state of this tick of every other node the world sends it
+   to (connected, and due then: :meth:`fcs.node.MavlinkNode.expects_state`). The world sends
+   a tick's states to all its due nodes before it waits for any answer, so they are in
+   flight;
+3. prepare every node's first state (:meth:`fcs.node.MavlinkNode.prepare`: a follower
+   publishes its own sample), then run each node's control step, then send all the answers
+   (back to back: the world, waiting for all of them, wakes once instead of once per node).
+   Under the ``same`` neighbour rule a follower waits for its neighbours' samples of this
+   tick: none of them can then be a state this process has not read yet;
+4. each node's GCS messages, tick and telemetry.
+
+The control code is the same as in a process of its own; a run gives the same time series
+bit for bit either way (tests/test_fcs_host.py).
+"""
+
+from __future__ import annotations
+
+import select
+import signal
+import time
+from collections.abc import Sequence
+
+from fcs.node import MavlinkNode, Shutdown
+from fcs.plant_link import PlantSample
+
+__all__ = ["GATHER_TIMEOUT_S", "NodeHost", "parse_ids"]
+
+#: Lockstep, several nodes: wall seconds to wait for the rest of a tick's states once one has
+#: arrived (they are sent together; a node the world has dropped is not waited for again).
+GATHER_TIMEOUT_S = 0.05
+
+
+def parse_ids(text: str) -> list[int]:
+    """``"3"``, ``"1,2,4"`` or ``"1-4"`` (or a mix: ``"1-3,6"``) -> sorted distinct system ids.
+
+    Raises
+    ------
+    ValueError
+        Not of that form, or an id given twice.
+    """
+    ids: list[int] = []
+    for part in text.split(","):
+        first, dash, last = part.strip().partition("-")
+        if not first.isdigit() or (dash and not last.isdigit()):
+            raise ValueError(f"--id {text!r}: expected I, I,J,... or I-J")
+        span = range(int(first), int(last) + 1) if dash else [int(first)]
+        if not span:
+            raise ValueError(f"--id {text!r}: {part} is an empty range")
+        ids.extend(span)
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"--id {text!r}: an id is given twice")
+    return sorted(ids)
+
+
+class NodeHost:
+    """Serve ``nodes`` in one single-threaded loop until shut down.
+
+    Parameters
+    ----------
+    nodes : sequence of MavlinkNode
+        One node, or several: followers, and the leader.
+    lockstep : bool
+        The fleet's clock is lockstep (then a tick's states are gathered, see the module
+        docstring).
+    """
+
+    def __init__(self, nodes: Sequence[MavlinkNode], lockstep: bool) -> None:
+        if not nodes:
+            raise ValueError("a host needs at least one node")
+        self.nodes = list(nodes)
+        self.gather = lockstep and len(self.nodes) > 1
+        self._missed: set[MavlinkNode] = set()  # nodes whose state of a tick did not come with the others
+        self.gather_timeouts = 0  # ticks whose states did not all arrive within GATHER_TIMEOUT_S
+
+    def run(self, duration_s: float | None = None, connect_timeout_s: float = 60.0) -> int:
+        """Serve until SIGTERM/SIGINT, every node has stopped, or ``duration_s`` of link time; exit status."""
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._signal)
+        try:
+            for node in self.nodes:
+                node.start(connect_timeout_s)
+            while any(node.running for node in self.nodes):
+                self._iterate()
+                if duration_s is not None and all(node.clock_us >= duration_s * 1e6 for node in self.nodes):
+                    break
+            return 0
+        except Shutdown:
+            for node in self.nodes:
+                node.log("shutdown requested")
+            return 0
+        finally:
+            for node in self.nodes:
+                node.close()
+
+    def _signal(self, signum, frame) -> None:
+        raise Shutdown()
+
+    def _iterate(self) -> None:
+        nodes = self.nodes
+        sockets = [sock for node in nodes if node.running for sock in node.sockets()]
+        readable = select.select(sockets, [], [], 0.02)[0]
+        batches = [(node, node.receive_states(readable)) for node in nodes]
+        if self.gather:
+            self._gather(batches)
+        firsts = [(node, states[0]) for node, states in batches if states]
+        for node, state in firsts:
+            node.begin_state(state)
+        for node, state in firsts:
+            node.control_state(state)
+        for node, state in firsts:  # the answers together: the world wakes once for them, not once each
+            node.answer_state(state)
+        for node, states in batches:  # real time, behind: the rest of a backlog, in order
+            for state in states[1:]:
+                node.begin_state(state)
+                node.finish_state(state)
+        for node in nodes:
+            node.serve_ground(readable)
+
+    def _gather(self, batches: list[tuple[MavlinkNode, list[PlantSample]]]) -> None:
+        """Wait until every node the world sends this tick to (connected, due at this time) has
+        its state too. One that did not get it in time is not waited for again until it does."""
+        times = [states[0].t_us for _, states in batches if states]
+        if not times:
+            return
+        t_us = times[0]
+        for node, states in batches:
+            if states:
+                self._missed.discard(node)
+        waiting = {node: i for i, (node, states) in enumerate(batches)
+                   if not states and node.plant.sock is not None and node not in self._missed
+                   and node.expects_state(t_us)}
+        deadline = time.perf_counter() + GATHER_TIMEOUT_S
+        while waiting:
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0.0:
+                self.gather_timeouts += 1
+                for node in waiting:
+                    self._missed.add(node)
+                    node.log(f"no state for t={t_us / 1e6:.6f} s with the rest of this process's nodes")
+                return
+            readable = select.select([node.plant.sock for node in waiting], [], [], remaining)[0]
+            for node in list(waiting):
+                if node.plant.sock in readable:
+                    states = node.receive_states(readable)
+                    if states or node.plant.sock is None:
+                        batches[waiting.pop(node)] = (node, states)

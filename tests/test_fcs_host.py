@@ -1,0 +1,88 @@
+"""Several followers in one heli-fcs process (fcs.host): the ``--id`` forms, and what is refused.
+
+That a fleet with two vehicles per process flies the same time series, bit for bit, as one
+process per vehicle is checked in tests/test_fleet_up.py (the two runs of the paper scenario).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from fcs.host import NodeHost, parse_ids
+from gcs_tools.fleet_up import process_groups
+from gcs_tools.launcher import write_fleet_file
+from heliform.fleet import load_fleet
+from tests.conftest import ROOT
+
+
+@pytest.mark.parametrize(("text", "ids"), [
+    ("3", [3]),
+    ("1,2,4", [1, 2, 4]),
+    ("1-4", [1, 2, 3, 4]),
+    ("6,1-3", [1, 2, 3, 6]),
+    (" 2 , 5 ", [2, 5]),
+])
+def test_the_id_option_names_one_vehicle_a_list_or_a_range(text: str, ids: list[int]) -> None:
+    assert parse_ids(text) == ids
+
+
+@pytest.mark.parametrize(("text", "says"), [
+    ("", "expected"),
+    ("a", "expected"),
+    ("1-", "expected"),
+    ("-3", "expected"),
+    ("1;2", "expected"),
+    ("3-1", "empty range"),
+    ("1,2,1", "twice"),
+    ("1-3,2", "twice"),
+])
+def test_a_malformed_id_option_is_refused_with_what_is_wrong(text: str, says: str) -> None:
+    with pytest.raises(ValueError, match=says):
+        parse_ids(text)
+
+
+def test_a_host_needs_a_node() -> None:
+    with pytest.raises(ValueError, match="at least one node"):
+        NodeHost([], lockstep=True)
+
+
+@pytest.mark.parametrize(("n", "per_process", "groups"), [
+    (4, 1, [[1], [2], [3], [4]]),
+    (4, 2, [[1, 2], [3, 4]]),
+    (5, 2, [[1, 2], [3, 4], [5]]),
+    (4, 8, [[1, 2, 3, 4]]),
+])
+def test_the_launcher_groups_consecutive_followers_per_process(tmp_path, n, per_process, groups) -> None:
+    from gcs_tools.fleet_up import idle_scenario
+
+    scenario = idle_scenario(tmp_path / "idle.toml", n)
+    fleet = load_fleet(write_fleet_file(tmp_path / "fleet.toml", str(scenario), vehicles_per_process=per_process))
+    assert fleet.vehicles_per_process == per_process
+    assert process_groups(fleet) == groups
+
+
+def test_vehicles_per_process_below_one_is_refused_naming_the_field_and_line(tmp_path) -> None:
+    from heliform.config import ConfigError
+
+    path = write_fleet_file(tmp_path / "fleet.toml", "paper", vehicles_per_process=0)
+    with pytest.raises(ConfigError) as caught:
+        load_fleet(path)
+    text = str(caught.value)
+    line = next(i for i, row in enumerate(path.read_text().splitlines(), 1) if row.startswith("vehicles_per_process"))
+    assert "vehicles_per_process" in text and f":{line}" in text
+
+
+@pytest.mark.parametrize(("args", "says"), [
+    (["--id", "1,1"], "given twice"),
+    (["--id", "1-9"], "followers 1..4"),
+    (["--id", "1,2", "--plant", "tcp:127.0.0.1:4560"], "one endpoint"),
+])
+def test_heli_fcs_refuses_a_bad_vehicle_list_before_it_starts(tmp_path, args: list[str], says: str) -> None:
+    fleet = write_fleet_file(tmp_path / "fleet.toml", "paper", zenoh_port=1)  # nothing may get as far as Zenoh
+    run = subprocess.run([sys.executable, "-m", "fcs.cli", "--config", str(fleet), *args],
+                         capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert run.returncode == 2, run.stdout + run.stderr
+    assert says in run.stderr
