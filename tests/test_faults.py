@@ -109,7 +109,9 @@ def test_a_killed_and_restarted_flight_controller_rejoins_disarmed_and_the_fleet
         assert ack.result == M.MAV_RESULT_ACCEPTED
         _wait_log(fcs4, "every follower is back: flying the full graph", 20, gs)
         back_at = _sim_time(world)
-        assert world.process.wait(120) == 0, world.log_path.read_text()[-2000:]
+        _wait_sim_time(world, back_at + 12.0, gs)  # then stopped (SIGTERM): the world writes its record
+        procs.stop(world)
+        assert world.process.returncode == 0, world.log_path.read_text()[-2000:]
     assert "vehicle 3 rejoined" in world.log_path.read_text()
     assert restarted.log_path.exists()
     rec = recording_from_world(fleet, record)

@@ -105,9 +105,12 @@ def test_mavproxy_lists_every_vehicle_and_arms_and_disarms_one(fleet, tmp_path) 
     gs = fleet["gs"]
     armed_seen = False
     deadline = time.monotonic() + 40
-    while mavproxy.poll() is None and time.monotonic() < deadline:
+    fed = None  # when the script ended: MAVProxy has 3 s more to answer its last command and exit
+    while mavproxy.poll() is None and time.monotonic() < (deadline if fed is None else min(deadline, fed + 3.0)):
         gs.pump(0.2)
         armed_seen |= gs.vehicles[2].armed
+        if fed is None and feeder.poll() is not None:
+            fed = time.monotonic()
     feeder.wait(5)
     if mavproxy.poll() is None:
         mavproxy.kill()
