@@ -8,12 +8,15 @@ every follower is reachable from the leader along received edges (theory 4.2).
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["CommGraph", "GraphError", "chain_graph", "paper_graph", "star_graph", "tree_graph", "without_lost"]
+__all__ = [
+    "CommGraph", "GraphError", "chain_graph", "hub_graph", "paper_graph", "star_graph", "tree_graph", "without_lost",
+]
 
 
 class GraphError(ValueError):
@@ -189,3 +192,14 @@ def tree_graph(n: int, leader_links: int = 4) -> CommGraph:
         else:
             A[i, i - leader_links] = 1.0
     return CommGraph(A, B)
+
+
+def hub_graph(n: int) -> CommGraph:
+    """A spanning tree of depth 2 whatever ``n``: the leader feeds the first
+    ``h = ceil(sqrt(n))`` followers (the hubs), and every other follower ``i`` (0-based)
+    receives from hub ``i mod h``. No hub feeds more than about ``sqrt(n)`` followers."""
+    hubs = math.ceil(math.sqrt(n))
+    A = np.zeros((n, n))
+    for i in range(hubs, n):
+        A[i, i % hubs] = 1.0
+    return CommGraph(A, (np.arange(n) < hubs).astype(float))
