@@ -24,6 +24,7 @@ from importlib import resources
 from pathlib import Path
 
 from gcs_tools.fleet_up import prepare_fleet_file, run_fleet
+from gcs_tools.scale_scenario import scale_scenario_text
 
 TIMING = re.compile(r"sys (\d+): timing: (\d+) states, control ([\d.]+) s, (\d+) neighbour waits averaging (\d+) us")
 
@@ -37,15 +38,23 @@ def main(argv: list[str] | None = None) -> int:
                         help="the [controller.neighbours] tick rule (docs/neighbours.md section 3)")
     parser.add_argument("--vehicles-per-process", type=int, default=1,
                         help="followers per heli-fcs process ([fleet] vehicles_per_process, fcs.host)")
+    parser.add_argument("--followers", type=int, default=4,
+                        help="4: the paper scenario; other sizes: the scale scenario (gcs_tools.scale_scenario)")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        scenario = "paper"
-        if args.neighbour_tick != "same":
-            text = (resources.files("heliform") / "scenarios" / "paper.toml").read_text(encoding="utf-8")
-            scenario = str(out / "paper.toml")
-            Path(scenario).write_text(f'{text}\n[controller.neighbours]\ntick = "{args.neighbour_tick}"\n')
-        fleet = prepare_fleet_file(out, scenario, "lockstep", 0.0, port_offset=args.port_offset,
+        if args.followers == 4:
+            scenario, text = "paper", (resources.files("heliform") / "scenarios" / "paper.toml").read_text("utf-8")
+        else:
+            scenario, text = f"scale{args.followers}", scale_scenario_text(args.followers)
+        if args.neighbour_tick != "same" or scenario != "paper":
+            if args.neighbour_tick != "same":
+                text += f'\n[controller.neighbours]\ntick = "{args.neighbour_tick}"\n'
+            (out / "scenario.toml").write_text(text)
+            scenario_ref = str(out / "scenario.toml")
+        else:
+            scenario_ref = scenario
+        fleet = prepare_fleet_file(out, scenario_ref, "lockstep", 0.0, port_offset=args.port_offset,
                                    vehicles_per_process=args.vehicles_per_process)
         report = run_fleet(fleet, out, args.duration)
         controllers = []
@@ -59,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
                                     "neighbour_waits": int(waits), "neighbour_wait_us": int(wait_us)})
     world = report.get("world", {})
     result = {
-        "scenario": "paper", "neighbour_tick": args.neighbour_tick, "followers": report["vehicles"],
+        "scenario": scenario, "neighbour_tick": args.neighbour_tick, "followers": report["vehicles"],
         "vehicles_per_process": args.vehicles_per_process,
         "clock": report["mode"],
         "simulated_s": report["duration_s"], "real_time_factor": report["real_time_factor"],

@@ -4,11 +4,15 @@ Usage::
 
     python bench/inprocess.py            # a table
     python bench/inprocess.py --json     # JSON: {"runs": [...], "blocks": [...]}
+    python bench/inprocess.py --json --scale 1,4,16,64 --scale-only   # JSON: {"scale": [...]}
 
 ``runs``: the ``paper`` scenario (4 followers, plant 1 kHz, inner 500 Hz, outer 200 Hz,
 filter 500 Hz) flown for 30 s by each controller after a warm-up run (numba compilation
 excluded), ``--repeats`` times; ``real_time_factor`` = simulated / wall seconds of the
 stepping loop (recording included, metrics and files excluded), best and median.
+
+``scale``: the scale scenarios (``gcs_tools.scale_scenario``: the paper's plant, leader and
+gusts, N followers on a depth-2 tree), fmnndo, with the formation error at the end.
 
 ``blocks``: microseconds per call of each block on its own, for one vehicle (the plant for
 the whole fleet of 4), best of several repeats: the plant step, the follower controller on
@@ -20,12 +24,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
 from fcs.control.vehicle import LEADER_FIELDS, FollowerController
 from gcs_tools.inprocess import build_graph, build_slots, controller_config, initial_states, run_inprocess
+from gcs_tools.metrics import formation_errors
+from gcs_tools.scale_scenario import write_scale_scenario
 from heliform import jit
 from heliform.scenario import load_scenario
 from sitl.disturbances import disturbance_from_table
@@ -63,7 +71,23 @@ def blocks() -> list[dict]:
     inner_us, outer_us, _ = config.rates.periods_us()
     t_inner = inner_us  # filter + inner only (2000 us is not a multiple of 5000 us)
     t_outer = outer_us * inner_us  # every loop is due
+    parts = []
+    for variant in ("fmnndo", "no-observer"):  # the observers' share: the difference between the two
+        c = FollowerController(controller_config(scenario, variant), scenario.nominal, 2, build_graph(scenario),
+                               build_slots(scenario))
+        c.step(0, x, nb, leader)
+        delta, delta_dot, delta_ddot = c.slots.sample(0.0)
+        parts += [
+            {"block": f"outer loop alone ({variant}): FormationLaw.step", "us_per_call": _best(
+                lambda c=c, d=delta, dd=delta_dot, ddd=delta_ddot: c.outer.step(
+                    x, c.index, d, dd, ddd, nb, c.neighbours, c.nb_w, c.a_i0, leader, 0.0), 2000)},
+            {"block": f"inner loop alone ({variant}): AttitudeController.step", "us_per_call": _best(
+                lambda c=c: c.inner.step(x[6:9], x[9:12], c.ref, c.u[0], c.u[1]), 2000)},
+        ]
+    parts.append({"block": "attitude command filter alone: Levant.step", "us_per_call": _best(
+        lambda: controller.filter.step(controller.theta_d), 2000)})
     return [
+        *parts,
         {"block": "FleetPlant.step (4 vehicles, paper disturbances)",
          "us_per_call": _best(lambda: plant.step(u), 2000)},
         {"block": "FollowerController.step, filter + inner", "us_per_call":
@@ -88,20 +112,53 @@ def runs(duration: float, repeats: int) -> list[dict]:
     return out
 
 
+def scale_runs(sizes: list[int], duration: float, repeats: int, directory: Path) -> list[dict]:
+    """The scale scenarios (gcs_tools.scale_scenario, depth-2 tree) of each size, fmnndo."""
+    out = []
+    for n in sizes:
+        scenario = load_scenario(write_scale_scenario(directory / f"scale{n}.toml", n))
+        run_inprocess(scenario, duration_s=0.2)
+        recs = [run_inprocess(scenario, duration_s=duration) for _ in range(repeats)]
+        best = min(recs, key=lambda r: r.wall_s)
+        errors = formation_errors(best)
+        out.append({
+            "scenario": scenario.name, "controller": "fmnndo", "vehicles": n, "duration_s": duration,
+            "wall_s_best": best.wall_s, "real_time_factor": duration / best.wall_s,
+            "vehicle_steps_per_s": n * duration * 1000.0 / best.wall_s,
+            "formation_error_max_last_2s_m": float(errors[best.t > duration - 2.0].max()),
+            "repeats": repeats, "backend": jit.backend(),
+        })
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--duration", type=float, default=30.0)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--scale", default="", metavar="N,N,...",
+                        help="also the scale scenarios of these sizes, e.g. 1,4,16,64 (fmnndo, --scale-duration s)")
+    parser.add_argument("--scale-duration", type=float, default=10.0)
+    parser.add_argument("--scale-only", action="store_true", help="only the scale runs")
     args = parser.parse_args(argv)
-    result = {"runs": runs(args.duration, args.repeats), "blocks": blocks()}
+    result: dict = {}
+    if not args.scale_only:
+        result = {"runs": runs(args.duration, args.repeats), "blocks": blocks()}
+    if args.scale:
+        with tempfile.TemporaryDirectory() as tmp:
+            sizes = [int(n) for n in args.scale.split(",")]
+            result["scale"] = scale_runs(sizes, args.scale_duration, args.repeats, Path(tmp))
     if args.json:
         print(json.dumps(result, indent=1))
         return 0
-    for r in result["runs"]:
+    for r in result.get("scale", []):
+        print(f"{r['scenario']:12s} RTF best {r['real_time_factor']:6.1f}, "
+              f"{r['vehicle_steps_per_s']:9.0f} vehicle-steps/s, "
+              f"error {r['formation_error_max_last_2s_m']:.1e} m  ({r['duration_s']} s simulated)")
+    for r in result.get("runs", []):
         print(f"{r['controller']:12s} RTF best {r['real_time_factor']:6.1f}, median {r['real_time_factor_median']:6.1f}"
               f"  ({r['duration_s']} s simulated, {r['backend']})")
-    for b in result["blocks"]:
+    for b in result.get("blocks", []):
         print(f"{b['block']:52s} {b['us_per_call']:7.2f} us")
     return 0
 

@@ -1,15 +1,17 @@
-"""Benchmark of real-time loop timing: one vehicle hovering on the wall clock, idle and loaded.
+"""Benchmark of real-time loop timing: vehicles hovering on the wall clock, idle and loaded.
 
 Usage::
 
-    python bench/realtime.py --json [--hover 20] [--serial BAUD] [--rt-priority P] [--port-offset 800]
+    python bench/realtime.py --json [--hover 20] [--vehicles N] [--vehicles-per-process K]
+                             [--serial BAUD] [--rt-priority P] [--port-offset 800] [--idle-only]
 
-Starts the router, a real-time world, the virtual leader and one heli-fcs (over TCP, or over a
-rate-limited pseudo-terminal pair at ``--serial BAUD``), arms and takes the vehicle off to
-5 m through MAVLink, lets it hover for ``--hover`` s, stops everything and reads the
-controller's ``loop timing`` line (fcs/loop_timing.py): per loop the wall period's jitter p50
-and p99, the worst period, overruns, and the states skipped. It does this twice: with the
-machine otherwise idle, and with a busy process pinned to the other core.
+Starts the router, a real-time world, the virtual leader and N heli-fcs (over TCP, or for one
+vehicle over a rate-limited pseudo-terminal pair at ``--serial BAUD``), arms and takes every
+vehicle off to 5 m through MAVLink, lets them hover for ``--hover`` s, stops everything and
+reads each controller's ``loop timing`` line (fcs/loop_timing.py): per loop the wall period's
+jitter p50 and p99, the worst period, overruns (a state whose work took over 1 ms), and the
+states skipped; ``all`` sums them over the vehicles. It does this twice: with the machine
+otherwise idle, and with a busy process pinned to the other core.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from gcs_tools.fleet_up import idle_scenario
 from gcs_tools.launcher import FleetProcesses, write_fleet_file
 
 ROOT = Path(__file__).resolve().parent.parent
-TIMING = re.compile(r"loop timing: (\{.*\})")
+TIMING = re.compile(r"sys (\d+): loop timing: (\{.*\})")
 
 
 def _spin(cpu: int) -> None:
@@ -40,16 +42,23 @@ def _spin(cpu: int) -> None:
         pass
 
 
-def _command(sock: socket.socket, mav, address, command: int, *params: float) -> None:
+def _command(sock: socket.socket, mav, address, target: int, command: int, *params: float) -> None:
     values = [*params, *([0.0] * (7 - len(params)))]
-    sock.sendto(mavlink.MAVLink_command_long_message(1, 1, command, 0, *values).pack(mav), address)
+    sock.sendto(mavlink.MAVLink_command_long_message(target, 1, command, 0, *values).pack(mav), address)
 
 
-def run_once(out: Path, offset: int, hover_s: float, serial_baud: int | None, rt_priority: int) -> dict:
-    scenario = idle_scenario(out / "bench.toml", 1)
-    fleet = write_fleet_file(out / "fleet.toml", str(scenario), name="bench", clock="realtime",
-                             base_port=24000 + offset, zenoh_port=25000 + offset, gcs_port=26000 + offset,
-                             api_base_port=27000 + offset, step_timeout_s=5.0, rt_priority=rt_priority)
+def run_once(out: Path, offset: int, hover_s: float, serial_baud: int | None, rt_priority: int,
+             vehicles: int = 1, per_process: int = 1) -> dict:
+    """Fly ``vehicles`` followers up to 5 m in real time, hover, stop; their loop timing, by system id."""
+    from gcs_tools.fleet_up import start_fleet
+    from heliform.fleet import load_fleet
+
+    scenario = idle_scenario(out / "bench.toml", vehicles)
+    fleet_path = write_fleet_file(out / "fleet.toml", str(scenario), name="bench", clock="realtime",
+                                  base_port=24000 + offset, zenoh_port=25000 + offset, gcs_port=26000 + offset,
+                                  api_base_port=27000 + offset, step_timeout_s=5.0, rt_priority=rt_priority,
+                                  vehicles_per_process=per_process)
+    fleet = load_fleet(fleet_path)
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs.bind(("127.0.0.1", 26000 + offset))
     gcs.settimeout(0.2)
@@ -58,6 +67,8 @@ def run_once(out: Path, offset: int, hover_s: float, serial_baud: int | None, rt
     world_extra: list[str] = []
     fcs_extra: list[str] = []
     if serial_baud:
+        if vehicles != 1:
+            raise ValueError("--serial: one vehicle")
         sys.path.insert(0, str(ROOT))
         from tests.pty_relay import PtyRelay
 
@@ -66,43 +77,59 @@ def run_once(out: Path, offset: int, hover_s: float, serial_baud: int | None, rt
         fcs_extra = ["--plant", f"serial:{relay.b}:{serial_baud}"]
     try:
         with FleetProcesses(out) as procs:
-            router = procs.start("router", ["-m", "gcs_tools.router", "--listen", f"tcp/127.0.0.1:{25000 + offset}"])
-            procs.wait_for_line(router, "ready", 30.0)
-            procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet), "--start", "ground",
-                                  *world_extra], stop_first=True)
-            procs.start("leader", ["-m", "fcs.cli", "--config", str(fleet), "--leader"])
-            fcs = procs.start("fcs1", ["-m", "fcs.cli", "--config", str(fleet), "--id", "1", *fcs_extra])
-            address, airborne_at, deadline, sent = None, None, time.monotonic() + 120, set()
+            start_fleet(procs, fleet, fleet_path, ["--start", "ground", *world_extra], fcs_extra)
+            airborne: dict[int, float] = {}
+            sent: dict[int, set] = {i: set() for i in fleet.system_ids}
+            deadline = time.monotonic() + 120 + 10 * vehicles
             while time.monotonic() < deadline:
                 try:
-                    data, source = gcs.recvfrom(65536)
+                    data, address = gcs.recvfrom(65536)
                 except TimeoutError:
                     continue
                 for msg in parser.parse_buffer(data) or []:
-                    if msg.get_type() != "HEARTBEAT" or msg.get_srcSystem() != 1:
+                    sysid = msg.get_srcSystem()
+                    if msg.get_type() != "HEARTBEAT" or sysid not in sent:
                         continue
-                    address = source
-                    if msg.system_status == mavlink.MAV_STATE_STANDBY and "arm" not in sent:
-                        _command(gcs, mav, address, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-                        sent.add("arm")
-                    elif msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and "takeoff" not in sent:
-                        _command(gcs, mav, address, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0)
-                        sent.add("takeoff")
-                    elif msg.custom_mode == 3 and airborne_at is None:  # HOLD: takeoff complete
-                        airborne_at = time.monotonic()
-                if airborne_at is not None and time.monotonic() - airborne_at >= hover_s:
+                    if msg.system_status == mavlink.MAV_STATE_STANDBY and "arm" not in sent[sysid]:
+                        _command(gcs, mav, address, sysid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+                        sent[sysid].add("arm")
+                    elif msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and "takeoff" not in sent[sysid]:
+                        _command(gcs, mav, address, sysid, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0)
+                        sent[sysid].add("takeoff")
+                    elif msg.custom_mode == 3 and sysid not in airborne:  # HOLD: takeoff complete
+                        airborne[sysid] = time.monotonic()
+                if len(airborne) == vehicles and time.monotonic() - max(airborne.values()) >= hover_s:
                     break
-            if airborne_at is None:
-                raise RuntimeError(f"the vehicle did not take off; see {fcs.log_path}")
+            if len(airborne) < vehicles:
+                missing = sorted(set(fleet.system_ids) - set(airborne))
+                raise RuntimeError(f"vehicle(s) {missing} did not take off; see {out / 'logs'}")
             procs.stop_all()
-            match = TIMING.search(fcs.log_path.read_text())
-            if match is None:
-                raise RuntimeError(f"no loop timing in {fcs.log_path}")
-            return json.loads(match.group(1))
+            timing = {}
+            for log in (out / "logs").glob("*fcs*.log"):
+                for sysid, text in TIMING.findall(log.read_text()):
+                    timing[int(sysid)] = json.loads(text)
+            if sorted(timing) != list(fleet.system_ids):
+                raise RuntimeError(f"loop timing of {sorted(timing)} only; see {out / 'logs'}")
+            return timing
     finally:
         gcs.close()
         if relay is not None:
             relay.close()
+
+
+def summary(timing: dict[int, dict]) -> dict:
+    """All vehicles together: ticks, overruns (and their share), worst jitter p99 per loop, skipped states."""
+    out: dict[str, object] = {"vehicles": len(timing),
+                              "skipped_states": sum(t["skipped_states"] for t in timing.values())}
+    for loop in ("inner", "outer"):
+        runs = sum(t["loops"][loop]["runs"] for t in timing.values())
+        overruns = sum(t["loops"][loop]["overruns"] for t in timing.values())
+        out[loop] = {"runs": runs, "overruns": overruns, "overrun_fraction": overruns / runs if runs else None,
+                     "jitter_p50_us_max": max(t["loops"][loop]["jitter_p50_us"] for t in timing.values()),
+                     "jitter_p99_us_max": max(t["loops"][loop]["jitter_p99_us"] for t in timing.values()),
+                     "period_mean_us": sum(t["loops"][loop]["period_mean_us"] for t in timing.values()) / len(timing),
+                     "nominal_us": next(iter(timing.values()))["loops"][loop]["nominal_us"]}
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -112,31 +139,40 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--serial", type=int, metavar="BAUD", help="over a rate-limited pty pair at this baud rate")
     parser.add_argument("--port-offset", type=int, default=800)
     parser.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of world and heli-fcs")
+    parser.add_argument("--vehicles", type=int, default=1, help="followers hovering together")
+    parser.add_argument("--vehicles-per-process", type=int, default=1, help="followers per heli-fcs process")
+    parser.add_argument("--idle-only", action="store_true", help="skip the run with the other core loaded")
     args = parser.parse_args(argv)
     result = {"link": f"serial {args.serial} baud (pty relay)" if args.serial else "tcp", "cpus": os.cpu_count(),
-              "rt_priority": args.rt_priority}
-    for k, condition in enumerate(("idle", "other_core_loaded")):
+              "rt_priority": args.rt_priority, "vehicles": args.vehicles,
+              "vehicles_per_process": args.vehicles_per_process}
+    conditions = ("idle",) if args.idle_only else ("idle", "other_core_loaded")
+    for k, condition in enumerate(conditions):
         spinner = None
         if condition == "other_core_loaded":
             spinner = multiprocessing.Process(target=_spin, args=(max(os.sched_getaffinity(0)),), daemon=True)
             spinner.start()
         try:
             with tempfile.TemporaryDirectory() as tmp:
-                result[condition] = run_once(Path(tmp), args.port_offset + 7 * k, args.hover, args.serial,
-                                             args.rt_priority)
+                timing = run_once(Path(tmp), args.port_offset + 7 * k, args.hover, args.serial, args.rt_priority,
+                                  args.vehicles, args.vehicles_per_process)
         finally:
             if spinner is not None:
                 spinner.terminate()
                 spinner.join()
+        result[condition] = {"all": summary(timing), "by_vehicle": {str(i): t for i, t in sorted(timing.items())}}
     if args.json:
         print(json.dumps(result, indent=1))
     else:
-        for condition in ("idle", "other_core_loaded"):
-            for loop in result[condition]["loops"].values():
-                print(f"{condition:>18} {loop['loop']:>5}: jitter p50 {loop['jitter_p50_us']:.0f} us, "
-                      f"p99 {loop['jitter_p99_us']:.0f} us, worst period {loop['period_max_us']:.0f} us, "
-                      f"overruns {loop['overruns']} of {loop['runs']}")
-            print(f"{condition:>18} skipped states: {result[condition]['skipped_states']}")
+        for condition in conditions:
+            total = result[condition]["all"]
+            for loop in ("inner", "outer"):
+                s = total[loop]
+                print(f"{condition:>18} {loop:>5}: {total['vehicles']} vehicles, jitter p99 (worst vehicle) "
+                      f"{s['jitter_p99_us_max']:.0f} us, mean period {s['period_mean_us']:.0f} us "
+                      f"(nominal {s['nominal_us']:.0f}), overruns {s['overruns']} of {s['runs']} "
+                      f"({100 * s['overrun_fraction']:.2f} %)")
+            print(f"{condition:>18} skipped states: {total['skipped_states']}")
     return 0
 
 

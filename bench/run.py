@@ -1,0 +1,154 @@
+"""The benchmark suite in one command: every figure of docs/performance.md, and the targets.
+
+Usage::
+
+    python bench/run.py --json [--quick] [--only inprocess,fullstack,blocks,realtime] [--out FILE]
+
+Runs each benchmark of ``bench/`` as its own process (``--json``) and gathers:
+
+- ``inprocess``: real-time factor of the scale scenarios of 1, 4, 16 and 64 followers
+  (``bench/inprocess.py --scale``) and of the paper scenario per controller;
+- ``fullstack``: lockstep real-time factor of ``heli-fleet up`` with 1, 4, 8 and 16 followers
+  (``bench/fleet.py``): one heli-fcs per vehicle (the default), and all vehicles with the
+  leader in one heli-fcs (``--vehicles-per-process``);
+- ``blocks``: microseconds per call of each block (plant, outer and inner loops with and
+  without their observers, filter, codecs) and the neighbour exchange over Zenoh
+  (``bench/neighbours.py``: publish to ``wait_for``, median and p99);
+- ``realtime``: loop jitter and overruns of 1, 4 and 8 vehicles hovering in real time
+  (``bench/realtime.py``), one process per vehicle; 8 also with ``SCHED_FIFO`` and in one
+  process;
+- ``targets``: issue 10's (and issue 4's) acceptance figures against what was measured.
+
+It takes about 10 minutes (``--quick``: about 4, with shorter runs). Run it on an otherwise
+idle machine; this 2-core VM's figures move by about +-30 % between runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+PARTS = ("inprocess", "fullstack", "blocks", "realtime")
+
+
+def bench(script: str, *args: str, timeout_s: float = 1200.0) -> dict:
+    """Run ``bench/<script> --json ARGS`` and return its JSON (or the error it ended with)."""
+    command = [sys.executable, str(HERE / script), "--json", *args]
+    started = time.monotonic()
+    run = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s, cwd=HERE.parent)
+    print(f"  {script} {' '.join(args)}: {time.monotonic() - started:.0f} s", file=sys.stderr)
+    if run.returncode != 0:
+        return {"error": f"exit {run.returncode}", "stderr": run.stderr[-2000:]}
+    return json.loads(run.stdout)
+
+
+def inprocess(quick: bool) -> dict:
+    result = bench("inprocess.py", "--scale", "1,4,16,64", "--scale-duration", "5" if quick else "10",
+                   "--duration", "10" if quick else "30", "--repeats", "2" if quick else "3")
+    return {"scale": result.get("scale", []), "paper": result.get("runs", []), "error": result.get("error")}
+
+
+def fullstack(quick: bool, offset: int) -> list[dict]:
+    runs = []
+    for k, n in enumerate((1, 4, 8, 16)):
+        for per_process in sorted({1, n}):
+            duration = ("3" if n > 4 else "5") if quick else ("5" if n > 4 else "10")
+            r = bench("fleet.py", "--followers", str(n), "--vehicles-per-process", str(per_process),
+                      "--duration", duration, "--port-offset", str(offset + 20 * k + per_process % 20))
+            r.setdefault("followers", n)
+            r.setdefault("vehicles_per_process", per_process)
+            runs.append(r)
+    return runs
+
+
+def blocks() -> dict:
+    control = bench("inprocess.py", "--duration", "1", "--repeats", "1")
+    return {"control": control.get("blocks", []), "codecs": bench("hil_codec.py").get("blocks", []),
+            "neighbour_exchange": bench("neighbours.py", "--samples", "2000", "--inprocess")}
+
+
+def realtime(quick: bool, offset: int) -> list[dict]:
+    hover = "6" if quick else "15"
+    cases = [(1, 1, 0), (4, 1, 0), (8, 1, 0), (8, 1, 5), (8, 8, 0)]
+    out = []
+    for k, (n, per_process, priority) in enumerate(cases):
+        r = bench("realtime.py", "--vehicles", str(n), "--vehicles-per-process", str(per_process), "--hover", hover,
+                  "--idle-only", "--rt-priority", str(priority), "--port-offset", str(offset + 10 * k))
+        out.append({"vehicles": n, "vehicles_per_process": per_process, "rt_priority": priority,
+                    **({"error": r["error"]} if "error" in r else {"all": r["idle"]["all"]})})
+    return out
+
+
+def targets(result: dict) -> list[dict]:
+    """The acceptance figures: (what, target, measured, met)."""
+    rows = []
+
+    def row(what: str, target: float, measured: float | None, above: bool = True) -> None:
+        met = measured is not None and (measured >= target if above else measured < target)
+        rows.append({"what": what, "target": target, "measured": measured, "met": met})
+
+    scale = {r["vehicles"]: r["real_time_factor"] for r in result.get("inprocess", {}).get("scale", [])}
+    for n, target in ((4, 20.0), (16, 5.0), (64, 1.0)):
+        row(f"in-process RTF, {n} followers", target, scale.get(n))
+    full = {}
+    for r in result.get("fullstack", []):
+        if r.get("real_time_factor") is not None:
+            key = r["followers"]
+            full[key] = max(full.get(key, 0.0), r["real_time_factor"])
+    row("full-stack lockstep RTF, 4 followers (issue 4)", 3.0, full.get(4))
+    row("full-stack lockstep RTF, 4 followers (issue 10)", 5.0, full.get(4))
+    row("full-stack lockstep RTF, 16 followers", 1.0, full.get(16))
+    best = None
+    for r in result.get("realtime", []):
+        if r.get("vehicles") == 8 and "all" in r:
+            fraction = r["all"]["inner"]["overrun_fraction"]
+            best = fraction if best is None else min(best, fraction)
+    row("real time, 8 vehicles: inner-loop overruns (fraction of ticks)", 0.01, best, above=False)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print the JSON (default: the targets as a table)")
+    parser.add_argument("--quick", action="store_true", help="shorter runs (about 4 minutes)")
+    parser.add_argument("--only", default=",".join(PARTS), help=f"comma-separated subset of {', '.join(PARTS)}")
+    parser.add_argument("--out", type=Path, help="also write the JSON to this file")
+    parser.add_argument("--port-offset", type=int, default=1000)
+    args = parser.parse_args(argv)
+    parts = [p.strip() for p in args.only.split(",") if p.strip()]
+    unknown = sorted(set(parts) - set(PARTS))
+    if unknown:
+        parser.error(f"--only: unknown part(s) {', '.join(unknown)}")
+    result: dict = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                                "platform": platform.platform()},
+                    "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "quick": args.quick}
+    if "inprocess" in parts:
+        result["inprocess"] = inprocess(args.quick)
+    if "blocks" in parts:
+        result["blocks"] = blocks()
+    if "fullstack" in parts:
+        result["fullstack"] = fullstack(args.quick, args.port_offset)
+    if "realtime" in parts:
+        result["realtime"] = realtime(args.quick, args.port_offset + 300)
+    result["targets"] = targets(result)
+    text = json.dumps(result, indent=1)
+    if args.out is not None:
+        args.out.write_text(text + "\n")
+    if args.json:
+        print(text)
+    else:
+        for t in result["targets"]:
+            measured = "n/a" if t["measured"] is None else f"{t['measured']:.3g}"
+            print(f"{'met    ' if t['met'] else 'NOT met'}  {t['what']}: {measured} (target {t['target']:g})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
