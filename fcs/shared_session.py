@@ -65,7 +65,7 @@ def open_shared_session(fleet: Fleet, connect_timeout_s: float = 5.0) -> SharedS
     credentials, and access control allows each only its own keys, so each keeps a session
     of its own.
     """
-    from fcs.neighbours import zenoh_config
+    from heliform.zenoh_config import zenoh_config
 
     if fleet.zenoh_security is not None:
         return None

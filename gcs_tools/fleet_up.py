@@ -136,7 +136,7 @@ def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, tim
                     break
                 watch(procs, start, seen, events)
                 if progress is not None:
-                    progress(min(1.0, _sim_time(world.log_path) / duration_s))
+                    progress(min(1.0, sim_time(world.log_path) / duration_s))
                 time.sleep(0.2)
             wall = time.monotonic() - start
             watch(procs, start, seen, events)
@@ -167,7 +167,7 @@ def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, tim
                              plots=plots)
 
 
-def _sim_time(log_path: Path) -> float:
+def sim_time(log_path: Path) -> float:
     """The world's latest progress line "t = X s" (0 if none yet)."""
     try:
         text = log_path.read_text(errors="replace")[-2000:]

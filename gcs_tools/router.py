@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, TextIO
 
 import zenoh
 
-from fcs.neighbours import DEFAULT_LEASE_MS, zenoh_config
+from heliform.zenoh_config import DEFAULT_LEASE_MS, zenoh_config
 
 if TYPE_CHECKING:
     from heliform.zenoh_security import SessionSecurity

@@ -26,6 +26,13 @@ uncertainty, controller gains) and says how the processes are wired::
     hil_sensor_hz = 250.0         # HIL_SENSOR rate (ODOMETRY goes out at every exchange)
     hil_gps_hz = 10.0
     hil_state_hz = 50.0           # HIL_STATE_QUATERNION (PX4-compatible ground truth)
+    # One world per host (docs/world.md, "Several worlds"): each host's fleet file names the
+    # followers its world simulates, whether it serves the leader, and the other worlds.
+    vehicles = [1, 2]             # default: every follower
+    leader = true                 # this world serves the leader's link (default true)
+    name = "a"                    # this world's name on the fleet clock (default "world")
+    peers = ["b"]                 # the other worlds of the fleet (default none)
+    lookahead_ticks = 8           # how many outer ticks it may run ahead of the slowest peer
 
     [zenoh]
     connect = ["tcp/127.0.0.1:7447"]   # every process connects as a client to these routers
@@ -115,6 +122,11 @@ class Fleet:
     hil_sensor_hz: float
     hil_gps_hz: float
     hil_state_hz: float
+    world_vehicles: tuple[int, ...]
+    world_leader: bool
+    world_name: str
+    world_peers: tuple[str, ...]
+    world_lookahead_ticks: int
     zenoh_connect: tuple[str, ...]
     zenoh_router_listen: tuple[str, ...]
     zenoh_router_connect: tuple[str, ...]
@@ -223,10 +235,14 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
         raise
     w = root.table("world", required=False)
     w.reject_unknown({"host", "listen_host", "transport", "base_port", "step_timeout_s", "on_timeout", "exchange",
-                      "hil_sensor_hz", "hil_gps_hz", "hil_state_hz"})
+                      "hil_sensor_hz", "hil_gps_hz", "hil_state_hz", "vehicles", "leader", "name", "peers",
+                      "lookahead_ticks"})
+    world_vehicles, world_name, world_peers = _world_split(w, scenario.n)
     z = root.table("zenoh", required=False)
     z.reject_unknown({"connect", "router_listen", "router_connect", "security"})
     security = parse_security(z.table("security", required=False), base, check_security_files)
+    if world_peers and security is not None:
+        raise w.error("peers", "several worlds with [zenoh.security]: not yet (the worlds have no credentials)")
     tls = security is not None and security.tls
     g = root.table("gcs", required=False)
     g.reject_unknown({"endpoints", "api_base_port", "bind_host", "home_lat_deg", "home_lon_deg", "home_alt_m",
@@ -263,6 +279,11 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
         hil_sensor_hz=w.number("hil_sensor_hz", 250.0, gt=0.0),
         hil_gps_hz=w.number("hil_gps_hz", 10.0, gt=0.0),
         hil_state_hz=w.number("hil_state_hz", 50.0, gt=0.0),
+        world_vehicles=world_vehicles,
+        world_leader=w.boolean("leader", default=True),
+        world_name=world_name,
+        world_peers=world_peers,
+        world_lookahead_ticks=w.integer("lookahead_ticks", default=8, ge=1, le=15),
         zenoh_connect=_endpoints(z, "connect", tls),
         zenoh_router_listen=_endpoints(z, "router_listen", tls),
         zenoh_router_connect=_endpoints(z, "router_connect", tls, default=()),
@@ -278,6 +299,25 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
         signing_key_path=_signing_key_path(g, base),
         zenoh_security=security,
     )
+
+
+def _world_split(w: Table, n: int) -> tuple[tuple[int, ...], str, tuple[str, ...]]:
+    """``[world] vehicles``, ``name`` and ``peers``, checked."""
+    vehicles = w.data.get("vehicles", list(range(1, n + 1)))
+    if (not isinstance(vehicles, list) or not vehicles
+            or not all(isinstance(v, int) and not isinstance(v, bool) for v in vehicles)):
+        raise w.error("vehicles", f"= {vehicles!r}: a non-empty list of follower system ids")
+    if sorted(set(vehicles)) != sorted(vehicles) or not all(1 <= v <= n for v in vehicles):
+        raise w.error("vehicles", f"= {vehicles}: distinct follower ids within 1..{n}")
+    name = w.string("name", default="world")
+    peers = _strings(w, "peers", [])
+    for world in (name, *peers):
+        if not world.replace("-", "").replace("_", "").isalnum():
+            raise w.error("peers" if world != name else "name",
+                          f"{world!r}: use letters, digits, - and _ only (a Zenoh key chunk)")
+    if name in peers or len(set(peers)) != len(peers):
+        raise w.error("peers", f"= {list(peers)}: other worlds, each once, not this one ({name!r})")
+    return tuple(sorted(vehicles)), name, tuple(peers)
 
 
 def _signing_key_path(g: Table, base: Path) -> Path | None:

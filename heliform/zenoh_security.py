@@ -113,7 +113,7 @@ def read_credential(path: str | Path) -> tuple[str, str]:
 
 @dataclass(frozen=True)
 class SessionSecurity:
-    """The security settings of one Zenoh session (see :func:`fcs.neighbours.zenoh_config`).
+    """The security settings of one Zenoh session (see :func:`heliform.zenoh_config.zenoh_config`).
 
     Attributes
     ----------

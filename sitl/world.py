@@ -38,6 +38,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -50,8 +51,11 @@ from heliform.mavframe import pack_message
 from heliform.scenario import Scenario
 from heliform.schedule import LoopSchedule
 from heliform.serial_port import SerialEndpoint
-from sitl.disturbances import disturbance_from_table
+from sitl.disturbances import FleetRows, disturbance_from_table
 from sitl.fleet import FleetPlant
+
+if TYPE_CHECKING:
+    from sitl.fleet_clock import FleetClock
 from sitl.hil_link import WORLD_COMPONENT_ID, WORLD_SYSTEM_ID, HilLink, Home, specific_force_body
 
 __all__ = [
@@ -254,13 +258,19 @@ class World:
         self.connect_timeout_s = float(connect_timeout_s)
         self.log = log or _stderr
         sc = fleet.scenario
-        n = sc.n
+        #: the followers this world simulates (``[world] vehicles``; all of them unless the fleet
+        #: is split across worlds), in plant-row order
+        self.vehicles = list(fleet.world_vehicles)
+        rows = [i - 1 for i in self.vehicles]
+        n = len(rows)
         self.dt_us = round(1e6 / sc.plant_rate_hz)
         self.dt = self.dt_us * 1e-6
         self.airframe = sc.true_airframe
-        disturbance = disturbance_from_table(sc.root, n, fleet.seed, self.dt)
+        disturbance = disturbance_from_table(sc.root, sc.n, fleet.seed, self.dt)
+        if n != sc.n:  # one world of several: every vehicle gets what it would in one world
+            disturbance = FleetRows(disturbance, sc.n, rows)
         u0 = None if start == "scenario" else np.zeros((n, 4))
-        self.plant = FleetPlant([sc.true_airframe] * n, initial_states(sc, start), dt=self.dt,
+        self.plant = FleetPlant([sc.true_airframe] * n, initial_states(sc, start)[rows], dt=self.dt,
                                 disturbance=disturbance, u0=u0, ground=True)
         self._u = self.plant.u_applied.copy()
         self.schedule = LoopSchedule.from_scenario(sc)
@@ -269,7 +279,9 @@ class World:
         self.home = Home(fleet.home_lat_deg, fleet.home_lon_deg, fleet.home_alt_m)
         g = self.airframe.g_mps2
         self.participants: list[Participant] = []
-        ids = [(i, "follower", i - 1) for i in fleet.system_ids] + [(fleet.leader_system_id, "leader", None)]
+        ids = [(i, "follower", row) for row, i in enumerate(self.vehicles)]
+        if fleet.world_leader:
+            ids.append((fleet.leader_system_id, "leader", None))
         serial_links = dict(serial_links or {})
         unknown = sorted(set(serial_links) - {sid for sid, _, _ in ids})
         if unknown:
@@ -313,6 +325,9 @@ class World:
         self._cpu_start = 0.0  # process_time over the stepping
         self._cpu_end: float | None = None
         self._next_progress = 0.0
+        #: the other worlds' clocks when the fleet is split across worlds (sitl.fleet_clock)
+        self.fleet_clock: FleetClock | None = None
+        self._peers_heard = False
 
     # -- life cycle --------------------------------------------------------------------------------
     def open(self) -> None:
@@ -334,6 +349,18 @@ class World:
         except OSError:
             self.close()
             raise
+        if self.fleet.world_peers and self.fleet.clock == "lockstep" and self.fleet_clock is None:
+            import zenoh
+
+            from sitl.fleet_clock import FleetClock
+
+            try:
+                self.fleet_clock = FleetClock(self.fleet, self.schedule.outer_us)
+            except zenoh.ZError as exc:
+                self.close()
+                raise OSError(f"fleet clock: no Zenoh router at {', '.join(self.fleet.zenoh_connect)}: {exc}") from None
+            self.log(f"world {self.fleet.world_name!r}: fleet clock with {', '.join(self.fleet.world_peers)} "
+                     f"(lookahead {self.fleet.world_lookahead_ticks} outer ticks)")
         self._opened = True
         self._sockets_changed()
         kind = self.fleet.transport
@@ -348,6 +375,9 @@ class World:
             if s is not None:
                 s.close()
         self._wake_r = self._wake_w = self._gcs = None
+        if self.fleet_clock is not None:
+            self.fleet_clock.close()
+            self.fleet_clock = None
         self._opened = False
         self._rlist = None
 
@@ -669,8 +699,11 @@ class World:
         timeout = self.fleet.step_timeout_s
         t0 = self._step_start
         k = plant.steps
+        outer_us = self.schedule.outer_us
         while k != steps and not self._stop:
             t_us = k * dt_us
+            if self.fleet_clock is not None and t_us % outer_us == 0 and not self._keep_fleet_clock(t_us):
+                return
             if self._rejoining:
                 self._admit_rejoined(t_us)
             due = self._due(t_us)
@@ -694,6 +727,37 @@ class World:
                 if self._stop:
                     break
             k = self._integrate(k)
+
+    def _keep_fleet_clock(self, t_us: int) -> bool:
+        """Several worlds: say this one is at ``t_us``, and wait while a peer is too far behind.
+
+        Until every peer has been heard the wait is the connect timeout (the others may still
+        be starting); after, ``step_timeout_s``. A peer still behind then ends the run, named
+        (a world cannot be dropped: its vehicles would be lost to everyone)."""
+        clock = self.fleet_clock
+        clock.reached(t_us)
+        if not self._peers_heard:
+            self._peers_heard = len(clock.heard()) == len(clock.peers)
+        if not clock.behind(t_us):
+            return True
+        timeout = self.fleet.step_timeout_s if self._peers_heard else self.connect_timeout_s
+        waited = time.perf_counter()
+        late = []
+        while not self._stop:
+            late = clock.wait(t_us, min(0.1, timeout))
+            if not late or time.perf_counter() - waited >= timeout:
+                break
+            self._poll(0.0)  # keep the links and the GCS heartbeat served meanwhile
+        if self._stop:
+            return False
+        if not late:
+            return True
+        names = ", ".join(f"world {w!r}" for w in late)
+        text = f"world: {names} behind at t={t_us / 1e6:.3f} s (fleet clock, {timeout:g} s)"
+        self.announce(text)
+        self.log(text)
+        self._fail(f"{names} did not keep the fleet clock at t={t_us / 1e6:.3f} s")
+        return False
 
     def _run_realtime(self, steps: int | None) -> None:
         plant = self.plant
@@ -736,7 +800,7 @@ class World:
         if self.recorder is None:
             raise RuntimeError("this world records nothing (record_every = 0)")
         out = self.recorder.arrays()
-        out["system_ids"] = np.array(self.fleet.system_ids)
+        out["system_ids"] = np.array(self.vehicles)
         out["dt_s"] = np.array(self.dt)
         return out
 
@@ -793,6 +857,10 @@ class World:
             "start": self.start, "dt_s": self.dt, "late_steps": self._stats.late_steps,
             "max_late_s": self._stats.max_late_s, "gcs_tx": self._stats.gcs_tx,
             "gcs_errors": self._stats.gcs_errors, "vehicles": vehicles, "counters": totals,
+            "fleet_clock": None if self.fleet_clock is None and not self.fleet.world_peers else {
+                "world": self.fleet.world_name, "peers": list(self.fleet.world_peers),
+                **({"waits": self.fleet_clock.waits, "wait_s": self.fleet_clock.wait_s,
+                    "malformed": self.fleet_clock.malformed} if self.fleet_clock is not None else {})},
         }
 
     def _final_line(self) -> str:

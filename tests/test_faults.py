@@ -30,12 +30,13 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcs.modes import Mode
-from gcs_tools.fleet_up import recording_from_world, start_fleet
+from gcs_tools.fleet_up import recording_from_world, sim_time, start_fleet
 from gcs_tools.hub import read_tlog
-from gcs_tools.launcher import FleetProcesses, ProcessRecord, write_fleet_file
+from gcs_tools.launcher import FleetProcesses, write_fleet_file
 from gcs_tools.metrics import formation_errors
 from heliform.fleet import load_fleet
 from tests.conftest import ROOT
+from tests.fleet_logs import wait_log, wait_sim_time
 from tests.gcs_client import GroundStation
 
 M = mavlink
@@ -45,29 +46,6 @@ def _ports() -> dict[str, int]:
     offset = random.randrange(0, 900)
     return {"base_port": 30000 + offset, "zenoh_port": 31000 + offset, "gcs_port": 32000 + offset,
             "api_base_port": 33000 + offset}
-
-
-def _sim_time(world: ProcessRecord) -> float:
-    times = re.findall(r"t = ([\d.]+) s", world.log_path.read_text())
-    return float(times[-1]) if times else 0.0
-
-
-def _wait_log(record: ProcessRecord, text: str, timeout_s: float, gs: GroundStation | None = None) -> float:
-    """Wall seconds until ``text`` is in the record's log (pumping ``gs`` meanwhile)."""
-    start = time.monotonic()
-    while time.monotonic() - start < timeout_s:
-        if text in record.log_path.read_text():
-            return time.monotonic() - start
-        gs.pump(0.05) if gs is not None else time.sleep(0.05)
-    raise AssertionError(f"{record.name}: no {text!r} within {timeout_s} s:\n{record.log_path.read_text()[-2000:]}")
-
-
-def _wait_sim_time(world: ProcessRecord, t_s: float, gs: GroundStation | None = None, timeout_s: float = 120.0) -> None:
-    end = time.monotonic() + timeout_s
-    while _sim_time(world) < t_s:
-        assert time.monotonic() < end, f"the world never reached t = {t_s} s"
-        assert world.process.poll() is None, world.log_path.read_text()[-2000:]
-        gs.pump(0.05) if gs is not None else time.sleep(0.05)
 
 
 def test_a_killed_and_restarted_flight_controller_rejoins_disarmed_and_the_fleet_reforms(tmp_path: Path) -> None:
@@ -81,14 +59,14 @@ def test_a_killed_and_restarted_flight_controller_rejoins_disarmed_and_the_fleet
         world = start_fleet(procs, fleet, fleet_path, ["--duration", "45", "--record", str(record)],
                             ["--autostart", "formation"])
         procs.wait_for_line(world, "participants up", 90)
-        _wait_sim_time(world, 7.0, gs)  # formed (the error is under 0.02 m from 5.5 s)
+        wait_sim_time(world, 7.0, gs)  # formed (the error is under 0.02 m from 5.5 s)
         os.killpg(next(r for r in procs.records if r.name == "fcs3").process.pid, signal.SIGKILL)
-        _wait_log(world, "vehicle 3 dropped", 10, gs)
+        wait_log(world, "vehicle 3 dropped", 10, pump=gs)
         fcs4 = next(r for r in procs.records if r.name == "fcs4")
-        _wait_log(fcs4, "follower(s) 3 lost: flying the remaining graph", 10, gs)
+        wait_log(fcs4, "follower(s) 3 lost: flying the remaining graph", 10, pump=gs)
 
         restarted = procs.start("fcs3-restarted", ["-m", "fcs.cli", "--config", str(fleet_path), "--id", "3"])
-        _wait_log(world, "vehicle 3 rejoined", 30, gs)
+        wait_log(world, "vehicle 3 rejoined", 30, pump=gs)
         standby = gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 3
                               and m.system_status == M.MAV_STATE_STANDBY and not m.base_mode & 128, 30)
         assert standby is not None, "the restarted heli-fcs is not up disarmed in STANDBY"
@@ -107,9 +85,9 @@ def test_a_killed_and_restarted_flight_controller_rejoins_disarmed_and_the_fleet
         assert "every follower is back" not in fcs4.log_path.read_text(), "taken back while holding after takeoff"
         ack = gs.command(3, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Mode.FORMATION)
         assert ack.result == M.MAV_RESULT_ACCEPTED
-        _wait_log(fcs4, "every follower is back: flying the full graph", 20, gs)
-        back_at = _sim_time(world)
-        _wait_sim_time(world, back_at + 12.0, gs)  # then stopped (SIGTERM): the world writes its record
+        wait_log(fcs4, "every follower is back: flying the full graph", 20, pump=gs)
+        back_at = sim_time(world.log_path)
+        wait_sim_time(world, back_at + 12.0, gs)  # then stopped (SIGTERM): the world writes its record
         procs.stop(world)
         assert world.process.returncode == 0, world.log_path.read_text()[-2000:]
     assert "vehicle 3 rejoined" in world.log_path.read_text()
@@ -136,18 +114,18 @@ def test_after_a_router_restart_every_vehicle_that_held_resumes_the_formation(tm
         world = start_fleet(procs, fleet, fleet_path, ["--duration", "30", "--record", str(record)],
                             ["--autostart", "formation"])
         procs.wait_for_line(world, "participants up", 90)
-        _wait_sim_time(world, 7.0)
+        wait_sim_time(world, 7.0)
         router = next(r for r in procs.records if r.name == "router")
         os.killpg(router.process.pid, signal.SIGKILL)
-        killed_at = _sim_time(world)
+        killed_at = sim_time(world.log_path)
         followers = [r for r in procs.records if r.name in ("fcs1", "fcs2", "fcs3", "fcs4")]
         for r in followers:
-            _wait_log(r, "the leader is lost: holding", 10)
+            wait_log(r, "the leader is lost: holding", 10)
         time.sleep(1.0)
         again = procs.start("router-restarted", ["-m", "gcs_tools.router", "--listen", endpoint])
         procs.wait_for_line(again, "ready: zenoh router", 30.0)
-        waits = [_wait_log(r, "formation resumed", 20) for r in followers]
-        resumed_at = _sim_time(world)
+        waits = [wait_log(r, "formation resumed", 20) for r in followers]
+        resumed_at = sim_time(world.log_path)
         assert world.process.wait(120) == 0, world.log_path.read_text()[-2000:]
     assert max(waits) < 5.0, f"wall s from the router's ready line to each vehicle's resumption: {waits}"
     rec = recording_from_world(fleet, record)
@@ -339,7 +317,7 @@ def test_floods_on_a_vehicles_gcs_port_and_on_a_neighbours_zenoh_key_leave_the_f
         world = start_fleet(procs, fleet, fleet_path, ["--duration", "16", "--record", str(record)],
                             ["--autostart", "formation"])
         procs.wait_for_line(world, "participants up", 90)
-        _wait_sim_time(world, 7.0, gs)
+        wait_sim_time(world, 7.0, gs)
         target = gs.addresses[2]
         stop = threading.Event()
 
@@ -362,14 +340,14 @@ def test_floods_on_a_vehicles_gcs_port_and_on_a_neighbours_zenoh_key_leave_the_f
                     time.sleep(0.0005)
 
         flooders = [threading.Thread(target=gcs_flood), threading.Thread(target=zenoh_flood)]
-        flood_from = _sim_time(world)
+        flood_from = sim_time(world.log_path)
         for f in flooders:
             f.start()
         time.sleep(3.0)
         stop.set()
         for f in flooders:
             f.join(10)
-        flood_to = _sim_time(world)
+        flood_to = sim_time(world.log_path)
         # after the flood the port serves again (during it, the kernel drops what overflows its buffer)
         answered = gs.command(2, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, timeout=3.0)
         gs.pump(1.0)

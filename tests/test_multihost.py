@@ -16,63 +16,22 @@ the leader (they hold). Restoring it brings the whole formation back.
 from __future__ import annotations
 
 import os
-import re
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
 
-from gcs_tools.fleet_up import recording_from_world
-from gcs_tools.launcher import FleetProcesses, ProcessRecord, Wiring, write_fleet_file
+from gcs_tools.fleet_up import recording_from_world, sim_time
+from gcs_tools.launcher import FleetProcesses, Wiring, write_fleet_file
 from gcs_tools.metrics import formation_errors
 from heliform.fleet import load_fleet
+from tests.fleet_logs import wait_log
+from tests.two_hosts import RADIO_A, RADIO_B, SIM_A, TwoHosts
 
 pytestmark = pytest.mark.skipif(os.geteuid() != 0 or shutil.which("ip") is None,
                                 reason="network namespaces need root and iproute2 (ip)")
-
-RADIO_A, RADIO_B = "198.18.20.1", "198.18.20.2"
-SIM_A, SIM_B = "198.18.21.1", "198.18.21.2"
-
-
-def _ip(*args: str) -> None:
-    subprocess.run(["ip", *args], check=True, capture_output=True, text=True)
-
-
-class TwoHosts:
-    """Namespaces ``<tag>a`` and ``<tag>b`` with the radio and the backplane veth pairs."""
-
-    def __init__(self) -> None:
-        tag = f"hm{os.getpid() % 100000}"
-        self.a, self.b = f"{tag}a", f"{tag}b"
-        self.radio_a = f"{tag}ra"
-        try:
-            for ns in (self.a, self.b):
-                _ip("netns", "add", ns)
-                _ip("-n", ns, "link", "set", "lo", "up")
-            for end_a, end_b, addr_a, addr_b in ((f"{tag}ra", f"{tag}rb", RADIO_A, RADIO_B),
-                                                 (f"{tag}sa", f"{tag}sb", SIM_A, SIM_B)):
-                _ip("link", "add", end_a, "type", "veth", "peer", "name", end_b)
-                _ip("link", "set", end_a, "netns", self.a)
-                _ip("link", "set", end_b, "netns", self.b)
-                _ip("-n", self.a, "addr", "add", f"{addr_a}/30", "dev", end_a)
-                _ip("-n", self.b, "addr", "add", f"{addr_b}/30", "dev", end_b)
-                _ip("-n", self.a, "link", "set", end_a, "up")
-                _ip("-n", self.b, "link", "set", end_b, "up")
-        except BaseException:
-            self.remove()
-            raise
-
-    def radio(self, up: bool) -> None:
-        """Bring the radio link down (both ends lose carrier) or up again."""
-        _ip("-n", self.a, "link", "set", self.radio_a, "up" if up else "down")
-
-    def remove(self) -> None:
-        for ns in (self.a, self.b):
-            subprocess.run(["ip", "netns", "del", ns], capture_output=True)
-
 
 @pytest.fixture
 def hosts():
@@ -81,21 +40,6 @@ def hosts():
         yield two
     finally:
         two.remove()
-
-
-def _sim_time(world: ProcessRecord) -> float:
-    times = re.findall(r"t = ([\d.]+) s", world.log_path.read_text())
-    return float(times[-1]) if times else 0.0
-
-
-def _wait_log(record: ProcessRecord, pattern: str, since: int, timeout_s: float) -> float:
-    """Wall seconds until ``pattern`` (a regex) appears in the log after offset ``since``."""
-    start = time.monotonic()
-    while time.monotonic() - start < timeout_s:
-        if re.search(pattern, record.log_path.read_text()[since:]):
-            return time.monotonic() - start
-        time.sleep(0.02)
-    raise AssertionError(f"{record.name}: no {pattern!r} within {timeout_s} s:\n{record.log_path.read_text()[-1500:]}")
 
 
 def test_vehicles_on_two_hosts_fly_the_formation_degrade_when_the_radio_is_cut_and_reform_when_it_is_back(
@@ -127,24 +71,24 @@ def test_vehicles_on_two_hosts_fly_the_formation_degrade_when_the_radio_is_cut_a
             fcs[sysid] = procs.start(f"fcs{sysid}", on(ns, "-m", "fcs.cli", "--config", str(fleet_path),
                                                        "--id", str(sysid), "--autostart", "formation"))
         procs.wait_for_line(world, "participants up", 120)
-        while _sim_time(world) < 8.0:  # formed (0.02 m from 5.5 s)
+        while sim_time(world.log_path) < 8.0:  # formed (0.02 m from 5.5 s)
             assert world.process.poll() is None, world.log_path.read_text()[-1500:]
             time.sleep(0.05)
         marks = {i: len(r.log_path.read_text()) for i, r in fcs.items()}
         hosts.radio(False)
-        cut_at = _sim_time(world)
-        detected = {i: _wait_log(fcs[i], r"holding", marks[i], 10) for i in (3, 4)}
-        detected.update({i: _wait_log(fcs[i], r"follower\(s\) 3, 4 lost: flying the remaining graph", marks[i], 10)
+        cut_at = sim_time(world.log_path)
+        detected = {i: wait_log(fcs[i], "holding", 10, since=marks[i]) for i in (3, 4)}
+        detected.update({i: wait_log(fcs[i], "follower(s) 3, 4 lost: flying the remaining graph", 10, since=marks[i])
                          for i in (1, 2)})
         end = time.monotonic() + 90
-        while _sim_time(world) < cut_at + 4.0:  # the world steps on: 4 s of simulated outage
-            assert time.monotonic() < end, f"the lockstep stalled at t = {_sim_time(world)} s"
+        while sim_time(world.log_path) < cut_at + 4.0:  # the world steps on: 4 s of simulated outage
+            assert time.monotonic() < end, f"the lockstep stalled at t = {sim_time(world.log_path)} s"
             time.sleep(0.05)
         marks = {i: len(r.log_path.read_text()) for i, r in fcs.items()}
         hosts.radio(True)
-        restored_at = _sim_time(world)
-        back = {i: _wait_log(fcs[i], r"formation resumed", marks[i], 15) for i in (3, 4)}
-        back.update({i: _wait_log(fcs[i], r"every follower is back", marks[i], 15) for i in (1, 2)})
+        restored_at = sim_time(world.log_path)
+        back = {i: wait_log(fcs[i], "formation resumed", 15, since=marks[i]) for i in (3, 4)}
+        back.update({i: wait_log(fcs[i], "every follower is back", 15, since=marks[i]) for i in (1, 2)})
         assert world.process.wait(120) == 0, world.log_path.read_text()[-1500:]
     print(f"radio cut at t = {cut_at:.1f} s, back at {restored_at:.1f} s; wall s to detect {detected}, "
           f"to reform {back}")
