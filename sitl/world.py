@@ -237,9 +237,10 @@ class World:
     Attributes
     ----------
     plant : FleetPlant
-        The fleet (followers' rows in system-id order), with the ground on.
+        This world's followers (``[world] vehicles``: all of them unless the fleet is split
+        across worlds; rows in system-id order), with the ground on.
     participants : list of Participant
-        Followers 1..n, then the leader.
+        Those followers, then the leader (if ``[world] leader``).
     dt_us : int
         Plant step, us.
     """
@@ -819,7 +820,9 @@ class World:
         ``clock``, ``speed``, ``transport``, ``start``, ``dt_s``, ``late_steps``, ``max_late_s``
         (realtime), ``gcs_tx``, ``gcs_errors``, ``vehicles`` (one dict per participant:
         ``system_id``, ``role``, ``status``, ``answered``, ``event_t_s``, ``reason``,
-        ``on_ground``, ``z_m``, ``counters``) and ``counters`` (every link counter summed).
+        ``on_ground``, ``z_m``, ``counters``), ``counters`` (every link counter summed) and
+        ``fleet_clock`` (several worlds: this world's name, its peers, how often and how long
+        it waited for them, malformed clock samples; None for a world of its own).
         Per-step figures are None before the first step.
         """
         steps = self.plant.steps
