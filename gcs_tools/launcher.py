@@ -211,6 +211,7 @@ def write_fleet_file(path: Path, scenario: str, name: str = "demo", clock: str =
 
     endpoints = ", ".join(q(e) for e in (f"udp:{wiring.gcs_host}:{gcs_port}", *extra_gcs_endpoints))
     seed_line = f"seed = {seed}\n" if seed is not None else ""
+    packing_line = f"vehicles_per_process = {int(vehicles_per_process)}\n" if vehicles_per_process != 1 else ""
     split_lines = "".join(f"{key} = {json.dumps(value)}\n" for key, value in (world_split or {}).items())
     text = f"""# {header}
 [fleet]
@@ -219,8 +220,7 @@ scenario = {q(scenario)}
 clock = {q(clock)}
 speed = {float(speed)}
 rt_priority = {int(rt_priority)}
-vehicles_per_process = {int(vehicles_per_process)}
-{seed_line}
+{packing_line}{seed_line}
 [world]
 host = {q(wiring.world_host)}
 listen_host = {q(wiring.world_listen_host)}
