@@ -103,6 +103,8 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", type=Path, default=Path("runs/demo"), help="run directory (default runs/demo)")
     demo.add_argument("--speed", default="max", help="lockstep pacing: X times real time, or max (default)")
     demo.add_argument("--port-offset", type=int, default=0, help="shift every standard port by this much")
+    demo.add_argument("--vehicles-per-process", type=int, default=1, metavar="K",
+                      help="followers per heli-fcs process (default 1: one process per vehicle)")
     return parser
 
 
@@ -286,7 +288,8 @@ def _demo(args: argparse.Namespace) -> int:
     from gcs_tools.mission_script import shipped_mission
 
     fleet = shipped_mission("demo").with_name("demo_fleet.toml")
-    return _mission(shipped_mission("demo"), str(fleet), None, args.out, args.speed, False, None, args.port_offset)
+    return _mission(shipped_mission("demo"), str(fleet), None, args.out, args.speed, False, None, args.port_offset,
+                    vehicles_per_process=args.vehicles_per_process)
 
 
 def _compose(args: argparse.Namespace) -> int:

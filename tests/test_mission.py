@@ -86,7 +86,10 @@ def heli_fleet(*args: str) -> subprocess.Popen:
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
-    process = heli_fleet("demo", "--out", str(out), "--port-offset", str(random.randrange(2600, 2800, 10)))
+    # all four followers and the leader in one heli-fcs (fcs.host): the same mission, about twice as fast;
+    # CI's main job runs the demo as a user does, one process per vehicle
+    process = heli_fleet("demo", "--out", str(out), "--port-offset", str(random.randrange(2600, 2800, 10)),
+                         "--vehicles-per-process", "4")
     with reaped(process):
         output, _ = process.communicate(timeout=600)
     return {"out": out, "code": process.returncode, "output": output,
