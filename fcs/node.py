@@ -315,11 +315,6 @@ class MavlinkNode:
             self.overruns += 1
         self._send_due_telemetry()
 
-    def _sample(self, sample: PlantSample) -> None:
-        """One state, start to answer."""
-        self.begin_state(sample)
-        self.finish_state(sample)
-
     def _advance_wall_clock(self) -> None:
         """With no state for 0.5 s, let the link clock follow the wall clock (heartbeats go on)."""
         now = time.monotonic()

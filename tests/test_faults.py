@@ -166,7 +166,7 @@ def test_after_a_sigkill_of_any_one_process_every_log_is_complete_and_readable(t
         return _pids_of_run(out, router)
     launcher = subprocess.Popen(
         [sys.executable, "-m", "gcs_tools.fleet_cli", "up", "--scenario", "paper", "--out", str(out),
-         "--duration", "6", "--port-offset", str(offset), "--no-plots"],
+         "--duration", "4", "--port-offset", str(offset), "--no-plots"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
     try:
         world_log = out / "logs" / "world.log"

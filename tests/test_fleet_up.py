@@ -93,16 +93,16 @@ def test_with_the_previous_tick_neighbour_rule_the_fleet_flies_like_the_in_proce
     scenario = tmp_path / "paper_previous.toml"
     text = (ROOT / "heliform" / "scenarios" / "paper.toml").read_text()
     scenario.write_text(text + '\n[controller.neighbours]\ntick = "previous"\n')
-    report = fleet_up(tmp_path / "run", random.randrange(500, 900, 20) + 5, 20.0, str(scenario))
+    report = fleet_up(tmp_path / "run", random.randrange(500, 900, 20) + 5, 20.0, str(scenario), per_process=2)
     assert report["ended_by"] == "duration"
     sitl = report["metrics"]["formation_error_max_after_15s_m"]
     _, inprocess = scenario_run("paper", overrides=(("neighbour_tick", "previous"),))
     ratio = sitl / inprocess["formation_error_max_after_15s_m"]
     assert 0.5 <= ratio <= 2.0, f"SITL {sitl:.3g} m vs in-process {inprocess['formation_error_max_after_15s_m']:.3g} m"
-    waits = [int(m) for log in (tmp_path / "run" / "logs").glob("fcs*.log")
+    waits = [int(m) for log in (tmp_path / "run" / "logs").glob("*fcs*.log")
              for m in re.findall(r"(\d+) neighbour waits", log.read_text())]
     assert waits == [4000] * 4  # one wait per outer tick, none timed out into a hold
-    assert "holding" not in "".join(log.read_text() for log in (tmp_path / "run" / "logs").glob("fcs*.log"))
+    assert "holding" not in "".join(log.read_text() for log in (tmp_path / "run" / "logs").glob("*fcs*.log"))
 
 
 @pytest.mark.parametrize("on_timeout", ["fail", "drop"])

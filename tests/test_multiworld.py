@@ -28,7 +28,7 @@ from heliform.fleet import load_fleet
 from tests.fleet_logs import wait_sim_time
 from tests.two_hosts import RADIO_A, RADIO_B, TwoHosts
 
-DURATION_S = 6.0
+DURATION_S = 4.0
 A = {"vehicles": [1, 2], "leader": True, "name": "a", "peers": ["b"]}
 B = {"vehicles": [3, 4], "leader": False, "name": "b", "peers": ["a"]}
 
