@@ -2,10 +2,11 @@
 
 ``heli-fcs --id 3`` runs one follower (one process per vehicle, as PX4 SITL does: the
 default, and what a vehicle on its own computer runs). ``heli-fcs --id 1,2,3,4`` runs
-several followers in one process, each still a whole vehicle: its own plant link, MAVLink
-system id and GCS socket, parameters, Zenoh session and keys, log lines. It is the scale path
-of a SITL fleet on few cores (docs/performance.md): in lockstep every exchange of the world
-wakes one process instead of one per vehicle.
+several followers in one process (``--leader`` adds the leader), each still a whole vehicle:
+its own plant link, MAVLink system id and GCS socket, parameters, Zenoh keys and log lines;
+they share one Zenoh session (:mod:`fcs.shared_session`). It is the scale path of a SITL fleet
+on few cores (docs/performance.md): in lockstep every exchange of the world wakes one process
+instead of one per vehicle.
 
 The loop (:meth:`NodeHost._iterate`):
 
@@ -23,7 +24,7 @@ The loop (:meth:`NodeHost._iterate`):
 4. each node's GCS messages, tick and telemetry.
 
 The control code is the same as in a process of its own; a run gives the same time series
-bit for bit either way (tests/test_fcs_host.py).
+bit for bit either way (tests/test_fleet_up.py).
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ that subscribe to its key (:meth:`SharedSession.deliver`, in the publishing thre
 Zenoh subscribers take only remote samples (``allowed_origin = REMOTE``), so nothing arrives
 twice. In-process delivery skips the hop through a Zenoh thread and the hand-over of
 Python's interpreter lock to it: under the ``same`` neighbour rule each outer tick's wait
-for a co-hosted neighbour costs microseconds instead of tens of them.
+for a co-hosted neighbour went from 670-1090 us to 6-10 us (docs/performance.md).
 
 Access control gives every vehicle its own credentials and keys, so a fleet with
 ``[zenoh.security]`` does not share sessions (:func:`open_shared_session` returns None).
