@@ -2,8 +2,8 @@
 
 Usage::
 
-    python bench/realtime.py --json [--hover 20] [--vehicles N] [--vehicles-per-process K]
-                             [--serial BAUD] [--rt-priority P] [--port-offset 800] [--idle-only]
+    python bench/realtime.py --json [--hover 20] [--vehicles N] [--serial BAUD] [--rt-priority P]
+                             [--port-offset 800] [--idle-only]
 
 Starts the router, a real-time world, the virtual leader and N heli-fcs (over TCP, or for one
 vehicle over a rate-limited pseudo-terminal pair at ``--serial BAUD``), arms and takes every
@@ -48,7 +48,7 @@ def _command(sock: socket.socket, mav, address, target: int, command: int, *para
 
 
 def run_once(out: Path, offset: int, hover_s: float, serial_baud: int | None, rt_priority: int,
-             vehicles: int = 1, per_process: int = 1) -> dict:
+             vehicles: int = 1) -> dict:
     """Fly ``vehicles`` followers up to 5 m in real time, hover, stop; their loop timing, by system id."""
     from gcs_tools.fleet_up import start_fleet
     from heliform.fleet import load_fleet
@@ -56,8 +56,7 @@ def run_once(out: Path, offset: int, hover_s: float, serial_baud: int | None, rt
     scenario = idle_scenario(out / "bench.toml", vehicles)
     fleet_path = write_fleet_file(out / "fleet.toml", str(scenario), name="bench", clock="realtime",
                                   base_port=24000 + offset, zenoh_port=25000 + offset, gcs_port=26000 + offset,
-                                  api_base_port=27000 + offset, step_timeout_s=5.0, rt_priority=rt_priority,
-                                  vehicles_per_process=per_process)
+                                  api_base_port=27000 + offset, step_timeout_s=5.0, rt_priority=rt_priority)
     fleet = load_fleet(fleet_path)
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs.bind(("127.0.0.1", 26000 + offset))
@@ -140,12 +139,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--port-offset", type=int, default=800)
     parser.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of world and heli-fcs")
     parser.add_argument("--vehicles", type=int, default=1, help="followers hovering together")
-    parser.add_argument("--vehicles-per-process", type=int, default=1, help="followers per heli-fcs process")
     parser.add_argument("--idle-only", action="store_true", help="skip the run with the other core loaded")
     args = parser.parse_args(argv)
     result = {"link": f"serial {args.serial} baud (pty relay)" if args.serial else "tcp", "cpus": os.cpu_count(),
-              "rt_priority": args.rt_priority, "vehicles": args.vehicles,
-              "vehicles_per_process": args.vehicles_per_process}
+              "rt_priority": args.rt_priority, "vehicles": args.vehicles}
     conditions = ("idle",) if args.idle_only else ("idle", "other_core_loaded")
     for k, condition in enumerate(conditions):
         spinner = None
@@ -155,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             with tempfile.TemporaryDirectory() as tmp:
                 timing = run_once(Path(tmp), args.port_offset + 7 * k, args.hover, args.serial, args.rt_priority,
-                                  args.vehicles, args.vehicles_per_process)
+                                  args.vehicles)
         finally:
             if spinner is not None:
                 spinner.terminate()

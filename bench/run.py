@@ -15,8 +15,7 @@ Runs each benchmark of ``bench/`` as its own process (``--json``) and gathers:
   without their observers, filter, codecs) and the neighbour exchange over Zenoh
   (``bench/neighbours.py``: publish to ``wait_for``, median and p99);
 - ``realtime``: loop jitter and overruns of 1, 4 and 8 vehicles hovering in real time
-  (``bench/realtime.py``), one process per vehicle; 8 also with ``SCHED_FIFO`` and in one
-  process;
+  (``bench/realtime.py``), one process per vehicle; 8 also with ``SCHED_FIFO``;
 - ``targets``: issue 10's (and issue 4's) acceptance figures against what was measured.
 
 It takes about 10 minutes (``--quick``: about 4, with shorter runs). Run it on an otherwise
@@ -76,12 +75,12 @@ def blocks() -> dict:
 
 def realtime(quick: bool, offset: int) -> list[dict]:
     hover = "6" if quick else "15"
-    cases = [(1, 1, 0), (4, 1, 0), (8, 1, 0), (8, 1, 5), (8, 8, 0)]
+    cases = [(1, 0), (4, 0), (8, 0), (8, 5)]  # (vehicles, SCHED_FIFO priority); one process per vehicle
     out = []
-    for k, (n, per_process, priority) in enumerate(cases):
-        r = bench("realtime.py", "--vehicles", str(n), "--vehicles-per-process", str(per_process), "--hover", hover,
+    for k, (n, priority) in enumerate(cases):
+        r = bench("realtime.py", "--vehicles", str(n), "--hover", hover,
                   "--idle-only", "--rt-priority", str(priority), "--port-offset", str(offset + 10 * k))
-        out.append({"vehicles": n, "vehicles_per_process": per_process, "rt_priority": priority,
+        out.append({"vehicles": n, "rt_priority": priority,
                     **({"error": r["error"]} if "error" in r else {"all": r["idle"]["all"]})})
     return out
 

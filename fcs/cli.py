@@ -65,6 +65,9 @@ def _follower_ids(args: argparse.Namespace, fleet) -> list[int]:
     ids = parse_ids(args.id) if args.id is not None else []
     if not all(1 <= i <= fleet.n for i in ids):
         raise ValueError(f"--id {args.id}: the fleet has followers 1..{fleet.n}")
+    if len(ids) + args.leader > 1 and fleet.clock != "lockstep":
+        raise ValueError("several vehicles in one process need the lockstep clock: in real time one vehicle's "
+                         "wait for its neighbours would hold up the others (docs/architecture.md)")
     if args.plant:
         if args.leader:
             raise ValueError("--plant: the virtual leader has no helicopter; it keeps the fleet's port")

@@ -69,7 +69,7 @@ def _parser() -> argparse.ArgumentParser:
     up.add_argument("--port-offset", type=int, default=0, help="shift every standard port by this much")
     up.add_argument("--no-plots", action="store_true", help="skip the PNG figures of a scenario run")
     up.add_argument("--vehicles-per-process", type=int, default=1, metavar="K",
-                    help="followers per heli-fcs process (default 1: one process per vehicle; docs/performance.md)")
+                    help="followers per heli-fcs process (default 1: one per vehicle; lockstep only)")
     up.add_argument("--secure", action="store_true",
                     help="Zenoh with authentication, access control and TLS (the generated fleet file; "
                          "secrets in OUT/zenoh-secure, docs/security.md)")

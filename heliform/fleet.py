@@ -12,7 +12,8 @@ uncertainty, controller gains) and says how the processes are wired::
     rt_priority = 0               # realtime clock: SCHED_FIFO priority (1..99) the world and every
                                   # heli-fcs ask for (needs CAP_SYS_NICE); 0 = normal scheduling
     vehicles_per_process = 1      # heli-fleet up on one machine: followers per heli-fcs process
-                                  # (fcs.host; 1 = one process per vehicle, as PX4 SITL)
+                                  # (fcs.host; 1 = one process per vehicle, as PX4 SITL; > 1 in
+                                  # lockstep only)
 
     [world]                       # heli-sitl serve
     host = "127.0.0.1"            # where the flight controllers reach the world (address or host name)
@@ -268,7 +269,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
         speed=f.number("speed", 0.0, ge=0.0),
         seed=f.integer("seed", default=scenario.seed, ge=0),
         rt_priority=f.integer("rt_priority", default=0, ge=0, le=99),
-        vehicles_per_process=f.integer("vehicles_per_process", default=1, ge=1, le=64),
+        vehicles_per_process=_vehicles_per_process(f),
         world_host=world_host,
         world_listen_host=_host(w, "listen_host", world_host),
         transport=w.string("transport", default="tcp", choices=("tcp", "udp")),
@@ -299,6 +300,15 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
         signing_key_path=_signing_key_path(g, base),
         zenoh_security=security,
     )
+
+
+def _vehicles_per_process(f: Table) -> int:
+    """``[fleet] vehicles_per_process``: more than 1 only with the lockstep clock."""
+    k = f.integer("vehicles_per_process", default=1, ge=1, le=64)
+    if k > 1 and f.string("clock", default="lockstep") != "lockstep":
+        raise f.error("vehicles_per_process", f"= {k}: several vehicles per process need clock = \"lockstep\" "
+                      "(in real time one vehicle's wait for its neighbours would hold up the others)")
+    return k
 
 
 def _world_split(w: Table, n: int) -> tuple[tuple[int, ...], str, tuple[str, ...]]:

@@ -75,6 +75,23 @@ def test_vehicles_per_process_below_one_is_refused_naming_the_field_and_line(tmp
     assert "vehicles_per_process" in text and f":{line}" in text
 
 
+def test_several_vehicles_per_process_in_real_time_are_refused_naming_the_field_and_line(tmp_path) -> None:
+    from heliform.config import ConfigError
+
+    path = write_fleet_file(tmp_path / "fleet.toml", "paper", clock="realtime", vehicles_per_process=2)
+    with pytest.raises(ConfigError) as caught:
+        load_fleet(path)
+    line = next(i for i, row in enumerate(path.read_text().splitlines(), 1) if row.startswith("vehicles_per_process"))
+    assert "lockstep" in str(caught.value) and f":{line}: fleet.vehicles_per_process" in str(caught.value)
+
+
+def test_heli_fcs_refuses_several_vehicles_on_a_real_time_fleet(tmp_path) -> None:
+    fleet = write_fleet_file(tmp_path / "fleet.toml", "paper", clock="realtime", zenoh_port=1)
+    run = subprocess.run([sys.executable, "-m", "fcs.cli", "--config", str(fleet), "--id", "1-2"],
+                         capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert run.returncode == 2 and "need the lockstep clock" in run.stderr, run.stderr
+
+
 @pytest.mark.parametrize(("args", "says"), [
     (["--id", "1,1"], "given twice"),
     (["--id", "1-9"], "followers 1..4"),
