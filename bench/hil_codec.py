@@ -16,9 +16,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 
 from pymavlink.dialects.v20 import common as mavlink
+from timing import best_us_per_call  # bench/timing.py (bench/ is on sys.path when run)
 
 from fcs.state_codec import decode, encode_vehicle
 from heliform.hil import decode_actuator_controls, decode_odometry, encode_actuator_controls, encode_odometry
@@ -26,16 +26,6 @@ from heliform.mavframe import FrameCounters, FrameReader
 from sitl.hil_link import Home, encode_hil_sensor
 
 X = [1.0, -2.0, -10.0, 0.1, 0.2, -0.1, 0.01, -0.02, 0.5, 0.001, 0.002, -0.003]
-
-
-def _best(fn, calls: int = 5000, repeats: int = 5) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(calls):
-            fn()
-        best = min(best, (time.perf_counter() - start) / calls)
-    return best * 1e6
 
 
 def blocks() -> list[dict]:
@@ -60,16 +50,16 @@ def blocks() -> list[dict]:
             decode_actuator_controls(payload)
 
     return [
-        {"block": "world: encode ODOMETRY", "us_per_call": _best(lambda: encode_odometry(mav, 5000, X))},
-        {"block": "world: encode HIL_SENSOR", "us_per_call": _best(
+        {"block": "world: encode ODOMETRY", "us_per_call": best_us_per_call(lambda: encode_odometry(mav, 5000, X))},
+        {"block": "world: encode HIL_SENSOR", "us_per_call": best_us_per_call(
             lambda: encode_hil_sensor(mav, 5000, X, [0.0, 0.0, 0.0], home, 9.81, scratch))},
-        {"block": "controller: parse + decode ODOMETRY", "us_per_call": _best(parse_odometry)},
-        {"block": "controller: encode HIL_ACTUATOR_CONTROLS", "us_per_call": _best(
+        {"block": "controller: parse + decode ODOMETRY", "us_per_call": best_us_per_call(parse_odometry)},
+        {"block": "controller: encode HIL_ACTUATOR_CONTROLS", "us_per_call": best_us_per_call(
             lambda: encode_actuator_controls(mav, 5000, [0.5, 0.1, -0.1, 0.05], 0))},
-        {"block": "world: parse + decode HIL_ACTUATOR_CONTROLS", "us_per_call": _best(parse_controls)},
-        {"block": "controller: encode neighbour sample (Zenoh payload)", "us_per_call": _best(
+        {"block": "world: parse + decode HIL_ACTUATOR_CONTROLS", "us_per_call": best_us_per_call(parse_controls)},
+        {"block": "controller: encode neighbour sample (Zenoh payload)", "us_per_call": best_us_per_call(
             lambda: encode_vehicle(3, 7, 5000, fields))},
-        {"block": "controller: decode + validate neighbour sample", "us_per_call": _best(
+        {"block": "controller: decode + validate neighbour sample", "us_per_call": best_us_per_call(
             lambda: decode(sample, key_sender=3))},
     ]
 

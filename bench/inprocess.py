@@ -25,10 +25,10 @@ import argparse
 import json
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
+from timing import best_us_per_call  # bench/timing.py (bench/ is on sys.path when run)
 
 from fcs.control.vehicle import LEADER_FIELDS, FollowerController
 from gcs_tools.inprocess import build_graph, build_slots, controller_config, initial_states, run_inprocess
@@ -40,16 +40,6 @@ from sitl.disturbances import disturbance_from_table
 from sitl.fleet import FleetPlant
 
 VARIANTS = ("fmnndo", "no-observer", "no-nn", "pid")
-
-
-def _best(fn, calls: int, repeats: int = 5) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(calls):
-            fn()
-        best = min(best, (time.perf_counter() - start) / calls)
-    return best * 1e6
 
 
 def blocks() -> list[dict]:
@@ -78,22 +68,22 @@ def blocks() -> list[dict]:
         c.step(0, x, nb, leader)
         delta, delta_dot, delta_ddot = c.slots.sample(0.0)
         parts += [
-            {"block": f"outer loop alone ({variant}): FormationLaw.step", "us_per_call": _best(
+            {"block": f"outer loop alone ({variant}): FormationLaw.step", "us_per_call": best_us_per_call(
                 lambda c=c, d=delta, dd=delta_dot, ddd=delta_ddot: c.outer.step(
                     x, c.index, d, dd, ddd, nb, c.neighbours, c.nb_w, c.a_i0, leader, 0.0), 2000)},
-            {"block": f"inner loop alone ({variant}): AttitudeController.step", "us_per_call": _best(
+            {"block": f"inner loop alone ({variant}): AttitudeController.step", "us_per_call": best_us_per_call(
                 lambda c=c: c.inner.step(x[6:9], x[9:12], c.ref, c.u[0], c.u[1]), 2000)},
         ]
-    parts.append({"block": "attitude command filter alone: Levant.step", "us_per_call": _best(
+    parts.append({"block": "attitude command filter alone: Levant.step", "us_per_call": best_us_per_call(
         lambda: controller.filter.step(controller.theta_d), 2000)})
     return [
         *parts,
         {"block": "FleetPlant.step (4 vehicles, paper disturbances)",
-         "us_per_call": _best(lambda: plant.step(u), 2000)},
+         "us_per_call": best_us_per_call(lambda: plant.step(u), 2000)},
         {"block": "FollowerController.step, filter + inner", "us_per_call":
-            _best(lambda: controller.step(t_inner, x, nb, leader), 2000)},
+            best_us_per_call(lambda: controller.step(t_inner, x, nb, leader), 2000)},
         {"block": "FollowerController.step, outer + filter + inner", "us_per_call":
-            _best(lambda: controller.step(t_outer, x, nb, leader), 2000)},
+            best_us_per_call(lambda: controller.step(t_outer, x, nb, leader), 2000)},
     ]
 
 

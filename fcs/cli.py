@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     if priority:
         nodes[0].log(priority)
     try:
-        host = NodeHost(nodes, lockstep=fleet.clock == "lockstep")
+        host = NodeHost(nodes)
         return host.run(duration_s=args.duration, connect_timeout_s=args.connect_timeout)
     finally:
         if session is not None:

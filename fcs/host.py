@@ -72,19 +72,16 @@ class NodeHost:
     Parameters
     ----------
     nodes : sequence of MavlinkNode
-        One node, or several: followers, and the leader.
-    lockstep : bool
-        The fleet's clock is lockstep (then a tick's states are gathered, see the module
-        docstring).
+        One node, or several (followers, and the leader) of one fleet. Several in lockstep:
+        a tick's states are gathered (see the module docstring).
     """
 
-    def __init__(self, nodes: Sequence[MavlinkNode], lockstep: bool) -> None:
+    def __init__(self, nodes: Sequence[MavlinkNode]) -> None:
         if not nodes:
             raise ValueError("a host needs at least one node")
         self.nodes = list(nodes)
-        self.gather = lockstep and len(self.nodes) > 1
+        self.gather = len(self.nodes) > 1 and self.nodes[0].fleet.clock == "lockstep"
         self._missed: set[MavlinkNode] = set()  # nodes whose state of a tick did not come with the others
-        self.gather_timeouts = 0  # ticks whose states did not all arrive within GATHER_TIMEOUT_S
 
     def run(self, duration_s: float | None = None, connect_timeout_s: float = 60.0) -> int:
         """Serve until SIGTERM/SIGINT, every node has stopped, or ``duration_s`` of link time; exit status."""
@@ -147,7 +144,6 @@ class NodeHost:
         while waiting:
             remaining = deadline - time.perf_counter()
             if remaining <= 0.0:
-                self.gather_timeouts += 1
                 for node in waiting:
                     self._missed.add(node)
                     node.log(f"no state for t={t_us / 1e6:.6f} s with the rest of this process's nodes")

@@ -56,7 +56,7 @@ from fcs.state_codec import (
     encode_leader,
     encode_vehicle,
 )
-from heliform.zenoh_config import DEFAULT_LEASE_MS, zenoh_config
+from heliform.zenoh_config import DEFAULT_LEASE_MS, lockstep_publisher_options, zenoh_config
 
 if TYPE_CHECKING:
     from heliform.fleet import Fleet
@@ -309,13 +309,7 @@ class NeighbourLink:
         self._origin = zenoh.Locality.REMOTE if session is not None else zenoh.Locality.ANY
         try:
             self._publisher = self._session.declare_publisher(
-                self._own_key,
-                congestion_control=zenoh.CongestionControl.BLOCK,  # lockstep: never drop a sample
-                reliability=zenoh.Reliability.RELIABLE,
-                priority=zenoh.Priority.INTERACTIVE_HIGH,
-                express=True,  # no batching delay
-                allowed_destination=self._origin,
-            )
+                self._own_key, allowed_destination=self._origin, **lockstep_publisher_options())
             self._live_sub = self._session.liveliness().declare_subscriber(
                 alive_key(self.prefix, "*"), self._on_liveliness, history=True
             )

@@ -219,7 +219,7 @@ class MavlinkNode:
         """Serve until shut down (SIGTERM/SIGINT), the plant link ends, or ``duration_s`` of link time."""
         from fcs.host import NodeHost
 
-        return NodeHost([self], lockstep=self.fleet.clock == "lockstep").run(duration_s, connect_timeout_s)
+        return NodeHost([self]).run(duration_s, connect_timeout_s)
 
     def start(self, connect_timeout_s: float) -> None:
         """Before the loop: warm up, and start the clock of the join deadline."""

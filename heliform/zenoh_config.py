@@ -16,7 +16,7 @@ import zenoh
 if TYPE_CHECKING:
     from heliform.zenoh_security import SessionSecurity
 
-__all__ = ["DEFAULT_LEASE_MS", "zenoh_config"]
+__all__ = ["DEFAULT_LEASE_MS", "lockstep_publisher_options", "zenoh_config"]
 
 #: Transport lease advertised by every session, ms. A process that stops answering is declared
 #: gone (its liveliness token deleted) after about this long; Zenoh's default is 10000.
@@ -94,3 +94,11 @@ def _merge(into: dict, extra: dict) -> None:
             _merge(into[key], value)
         else:
             into[key] = value
+
+
+def lockstep_publisher_options() -> dict:
+    """``declare_publisher`` options of every sample the lockstep waits for (neighbour states,
+    the worlds' fleet clock): blocking congestion control (never drop one), reliable, high
+    priority, express (no batching delay)."""
+    return {"congestion_control": zenoh.CongestionControl.BLOCK, "reliability": zenoh.Reliability.RELIABLE,
+            "priority": zenoh.Priority.INTERACTIVE_HIGH, "express": True}

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import zenoh
 
-from heliform.zenoh_config import zenoh_config
+from heliform.zenoh_config import lockstep_publisher_options, zenoh_config
 
 if TYPE_CHECKING:
     from heliform.fleet import Fleet
@@ -68,9 +68,8 @@ class FleetClock:
         self._session = zenoh.open(zenoh_config("client", connect=fleet.zenoh_connect,
                                                 connect_timeout_s=connect_timeout_s))
         try:
-            self._publisher = self._session.declare_publisher(
-                clock_key(prefix, self.name), congestion_control=zenoh.CongestionControl.BLOCK,
-                reliability=zenoh.Reliability.RELIABLE, priority=zenoh.Priority.INTERACTIVE_HIGH, express=True)
+            self._publisher = self._session.declare_publisher(clock_key(prefix, self.name),
+                                                              **lockstep_publisher_options())
             self._subscribers = [
                 self._session.declare_subscriber(clock_key(prefix, peer),
                                                  lambda sample, peer=peer: self._on_clock(peer, sample))
@@ -95,19 +94,22 @@ class FleetClock:
         """Tell the peers this world is at ``t_us`` (about to step past it)."""
         self._publisher.put(_CLOCK.pack(int(t_us)))
 
+    def _late(self, t_us: int) -> list[str]:
+        """The peers too far behind for stepping past ``t_us`` (call with the lock held)."""
+        floor = max(0, t_us - self.lookahead_us)
+        return [p for p in self.peers if self._clock.get(p, -1) < floor]
+
     def behind(self, t_us: int) -> list[str]:
         """The peers too far behind for this world to step past ``t_us``."""
-        floor = max(0, t_us - self.lookahead_us)
         with self._cond:
-            return [p for p in self.peers if self._clock.get(p, -1) < floor]
+            return self._late(t_us)
 
     def wait(self, t_us: int, timeout_s: float) -> list[str]:
         """Wait until no peer is too far behind ``t_us``; the ones still behind after ``timeout_s``."""
-        floor = max(0, t_us - self.lookahead_us)
         deadline = time.monotonic() + timeout_s
         started = time.perf_counter()
         with self._cond:
-            late = [p for p in self.peers if self._clock.get(p, -1) < floor]
+            late = self._late(t_us)
             if not late:
                 return []
             self.waits += 1
@@ -116,7 +118,7 @@ class FleetClock:
                 if remaining <= 0.0:
                     break
                 self._cond.wait(remaining)
-                late = [p for p in self.peers if self._clock.get(p, -1) < floor]
+                late = self._late(t_us)
         self.wait_s += time.perf_counter() - started
         return late
 

@@ -860,7 +860,7 @@ class World:
             "start": self.start, "dt_s": self.dt, "late_steps": self._stats.late_steps,
             "max_late_s": self._stats.max_late_s, "gcs_tx": self._stats.gcs_tx,
             "gcs_errors": self._stats.gcs_errors, "vehicles": vehicles, "counters": totals,
-            "fleet_clock": None if self.fleet_clock is None and not self.fleet.world_peers else {
+            "fleet_clock": None if not self.fleet.world_peers else {
                 "world": self.fleet.world_name, "peers": list(self.fleet.world_peers),
                 **({"waits": self.fleet_clock.waits, "wait_s": self.fleet_clock.wait_s,
                     "malformed": self.fleet_clock.malformed} if self.fleet_clock is not None else {})},

@@ -46,7 +46,7 @@ def test_a_malformed_id_option_is_refused_with_what_is_wrong(text: str, says: st
 
 def test_a_host_needs_a_node() -> None:
     with pytest.raises(ValueError, match="at least one node"):
-        NodeHost([], lockstep=True)
+        NodeHost([])
 
 
 @pytest.mark.parametrize(("n", "per_process", "groups"), [
