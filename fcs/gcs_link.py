@@ -18,9 +18,12 @@ from dataclasses import dataclass
 from heliform.mavlink import heliform_dialect as mavlink
 from heliform.signing import VerifyingParser, signing_timestamp, verifier_signing
 
-__all__ = ["RECEIVE_BUDGET", "GcsLink"]
+__all__ = ["FLOOD_PAUSE_S", "RECEIVE_BUDGET", "GcsLink"]
 
 RECEIVE_BUDGET = 32  # datagrams parsed per call of GcsLink.receive (one pass of the service loop)
+#: After a call that used the whole budget, wall seconds the socket is left alone (:attr:`GcsLink.resume_at`):
+#: a flood gets at most RECEIVE_BUDGET / FLOOD_PAUSE_S = 8,000 datagrams/s of the node's time.
+FLOOD_PAUSE_S = 0.004
 
 
 def _forget_partial(parser: mavlink.MAVLink) -> None:
@@ -69,6 +72,7 @@ class GcsLink:
         self.mav.robust_parsing = True
         self._parsers: dict[tuple[str, int], mavlink.MAVLink] = {}
         self.counters = GcsCounters()
+        self.resume_at = 0.0  # time.monotonic() before which the socket is not waited on (a flood)
         self.last_gcs_heartbeat = 0.0
         self._signing = verifier_signing(signing_key) if signing_key is not None else None
 
@@ -98,7 +102,9 @@ class GcsLink:
         """The messages of at most ``RECEIVE_BUDGET`` datagrams that arrived, with their senders' addresses.
 
         The budget bounds the time one call takes: a flood on the GCS port waits in the socket
-        buffer (the kernel drops what overflows it) instead of starving the plant link.
+        buffer (the kernel drops what overflows it) instead of starving the plant link. A call
+        that used the whole budget sets :attr:`resume_at` ``FLOOD_PAUSE_S`` ahead: the loop does
+        not wait on the socket until then, so a flood cannot take all of the node's CPU either.
         """
         out = []
         for _ in range(RECEIVE_BUDGET):
@@ -138,6 +144,8 @@ class GcsLink:
                 self.counters.received += 1
                 self.peers[address] = time.monotonic()
                 out.append((msg, address))
+        else:
+            self.resume_at = time.monotonic() + FLOOD_PAUSE_S
         return out
 
     def _parser(self) -> mavlink.MAVLink:

@@ -108,8 +108,10 @@ class NodeHost:
 
     def _iterate(self) -> None:
         nodes = self.nodes
-        sockets = [sock for node in nodes if node.running for sock in node.sockets()]
-        readable = select.select(sockets, [], [], 0.02)[0]
+        now = time.monotonic()
+        sockets = [sock for node in nodes if node.running for sock in node.sockets(now)]
+        paused = [node.gcs.resume_at - now for node in nodes if node.gcs.resume_at > now]
+        readable = select.select(sockets, [], [], min([0.02, *paused]))[0]
         batches = [(node, node.receive_states(readable)) for node in nodes]
         if self.gather:
             self._gather(batches)

@@ -231,9 +231,13 @@ class MavlinkNode:
             host, port = self.plant.address
             self.log(f"plant link: will connect to {self.plant.transport}://{host}:{port}")
 
-    def sockets(self) -> list:
-        """What the loop waits on for this node: the GCS socket and, when up, the plant link."""
-        return [self.gcs.sock] if self.plant.sock is None else [self.gcs.sock, self.plant.sock]
+    def sockets(self, now: float) -> list:
+        """What the loop waits on for this node at ``now`` (``time.monotonic()``): the GCS socket
+        unless a flood paused it (:attr:`fcs.gcs_link.GcsLink.resume_at`) and, when up, the plant link."""
+        out = [self.gcs.sock] if now >= self.gcs.resume_at else []
+        if self.plant.sock is not None:
+            out.append(self.plant.sock)
+        return out
 
     def receive_states(self, readable) -> list[PlantSample]:
         """The states that arrived on the plant link (``readable``: what select returned), in order.

@@ -689,7 +689,7 @@ class World:
         self._record(k)
         self.plant.step(self._u)
         k += 1
-        if not k % 256:
+        if not k % 32:  # often enough that a slowed world still logs its progress
             self._progress()
         return k
 

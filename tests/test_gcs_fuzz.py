@@ -121,3 +121,27 @@ def test_a_torn_datagram_is_counted_and_does_not_swallow_the_next_one() -> None:
     finally:
         sender.close()
         link.close()
+
+
+def test_a_flood_is_read_a_budget_at_a_time_and_then_left_alone_for_a_pause() -> None:
+    import socket
+
+    from fcs.gcs_link import FLOOD_PAUSE_S, RECEIVE_BUDGET, GcsLink
+
+    link = GcsLink(1, "127.0.0.1", [])
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        beat = M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3).pack(
+            M.MAVLink(None, 255, 190))
+        for _ in range(RECEIVE_BUDGET + 8):
+            sender.sendto(beat, link.local_address)
+        time.sleep(0.2)
+        before = time.monotonic()
+        assert len(link.receive()) == RECEIVE_BUDGET  # the whole budget: a flood, maybe
+        assert before + FLOOD_PAUSE_S <= link.resume_at <= time.monotonic() + FLOOD_PAUSE_S
+        paused_at = link.resume_at
+        assert len(link.receive()) == 8  # the rest; it did not fill the budget, so no new pause
+        assert link.resume_at == paused_at
+    finally:
+        sender.close()
+        link.close()
