@@ -116,11 +116,13 @@ def test_after_a_router_restart_every_vehicle_that_held_resumes_the_formation(tm
         procs.wait_for_line(world, "participants up", 90)
         wait_sim_time(world, 7.0)
         router = next(r for r in procs.records if r.name == "router")
+        followers = [r for r in procs.records if r.name in ("fcs1", "fcs2", "fcs3", "fcs4")]
+        before = [len(r.log_path.read_text(errors="replace")) for r in followers]
         os.killpg(router.process.pid, signal.SIGKILL)
         killed_at = sim_time(world.log_path)
-        followers = [r for r in procs.records if r.name in ("fcs1", "fcs2", "fcs3", "fcs4")]
-        for r in followers:
-            wait_log(r, "the leader is lost: holding", 10)
+        for r, since in zip(followers, before, strict=True):
+            # which loss a vehicle hears of first (the leader's or a follower's liveliness) is a race
+            wait_log(r, ": holding", 10, since=since)
         time.sleep(1.0)
         again = procs.start("router-restarted", ["-m", "gcs_tools.router", "--listen", endpoint])
         procs.wait_for_line(again, "ready: zenoh router", 30.0)
