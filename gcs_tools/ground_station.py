@@ -39,6 +39,8 @@ M = mavlink
 LEADER_SYSTEM_ID = 100
 HEARTBEAT_LOST_S = 4.5
 """A node is lost after this many wall seconds without a heartbeat (4-5 missed beats at 1 Hz)."""
+RECEIVE_BUFFER_BYTES = 1 << 20
+"""The station's socket buffer (the kernel caps it at ``net.core.rmem_max``)."""
 
 
 class FleetUnreachableError(RuntimeError):
@@ -217,6 +219,8 @@ class GroundStation:
     def __init__(self, listen: tuple[str, int] | None = None, connect: tuple[str, int] | None = None,
                  system_id: int = 255, component_id: int = 190, signing_key: bytes | None = None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        with contextlib.suppress(OSError):  # a fleet's telemetry while nobody reads: about 1 s in the default buffer
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
         self.connect = connect
         if connect is None:
             self.sock.bind(listen or ("127.0.0.1", 14550))
@@ -265,6 +269,32 @@ class GroundStation:
                 self._handle(data, address)
             if time.monotonic() >= end:
                 break
+
+    def drain(self) -> int:
+        """Handle every datagram already waiting, without waiting for more; how many there were.
+
+        Called before a request goes out (:meth:`_request_start`): its answers must not arrive
+        into a buffer still full of telemetry nobody read, where the kernel drops them (or one
+        chunk of a reason text), and nothing that waited counts as an answer.
+        """
+        count = 0
+        self.sock.setblocking(False)
+        try:
+            while True:
+                try:
+                    data, address = self.sock.recvfrom(65536)
+                except OSError:  # nothing left (BlockingIOError), or an ICMP error reported late
+                    break
+                self._handle(data, address)
+                count += 1
+        finally:
+            self.sock.settimeout(0.02)
+        return count
+
+    def _request_start(self) -> float:
+        """Before a request goes out: :meth:`drain` what waited, then the wall time its answers count from."""
+        self.drain()
+        return time.monotonic()
 
     def _handle(self, data: bytes, address: tuple[str, int]) -> None:
         parser = self._parsers.get(address)
@@ -459,7 +489,7 @@ class GroundStation:
         """COMMAND_LONG to each vehicle, resent until its COMMAND_ACK arrives (``retries`` tries of
         ``timeout_s`` each); return every vehicle's answer, with the STATUSTEXT reason on refusal."""
         ids = self.require(system_ids)
-        since = time.monotonic()
+        since = self._request_start()
         acks = self._exchange(
             ids, lambda msg: msg.get_type() == "COMMAND_ACK" and msg.command == command,
             lambda sysid: self.send_command(sysid, command, *params), retries, timeout_s)
@@ -527,7 +557,7 @@ class GroundStation:
 
     def param_set(self, system_id: int, name: str, value: float, timeout_s: float = 2.0) -> Answer:
         """PARAM_SET (retried until the PARAM_VALUE answer); accepted when the value read back is ``value``."""
-        since = time.monotonic()
+        since = self._request_start()
 
         def match(m) -> bool:
             return m.get_type() == "PARAM_VALUE" and m.get_srcSystem() == system_id and m.param_id == name
@@ -600,7 +630,7 @@ class GroundStation:
         rows = [M.MAVLink_heliform_formation_slot_message(0, 1, formation_id, ids[k], n, *map(float, slots_ned_m[k]),
                                                            int(in_neighbours[k]), int(bool(leader_links[k])))
                 for k in range(n)]
-        since = time.monotonic()
+        since = self._request_start()
         acks = self._formation_exchange(
             ids, formation_id, M.HELIFORM_FORMATION_OP_COMMIT, retries, timeout_s,
             lambda sysid: [*rows, M.MAVLink_heliform_formation_commit_message(
@@ -616,7 +646,7 @@ class GroundStation:
     def cancel_formation(self, followers: Sequence[int], formation_id: int, retries: int = 3,
                          timeout_s: float = 0.5) -> list[Answer]:
         """HELIFORM_FORMATION_CANCEL to each follower (retried); their answers."""
-        since = time.monotonic()
+        since = self._request_start()
         acks = self._formation_exchange(
             list(followers), formation_id, M.HELIFORM_FORMATION_OP_CANCEL, retries, timeout_s,
             lambda sysid: [M.MAVLink_heliform_formation_cancel_message(sysid, 1, formation_id)])
@@ -672,7 +702,7 @@ class GroundStation:
     def leader_goto(self, target_ned_m: Sequence[float], timeout_s: float = 2.0) -> Answer:
         """SET_POSITION_TARGET_LOCAL_NED to the leader; accepted when it echoes POSITION_TARGET_LOCAL_NED."""
         leader = self.leader().system_id
-        since = time.monotonic()
+        since = self._request_start()
         msg = M.MAVLink_set_position_target_local_ned_message(
             0, leader, 1, M.MAV_FRAME_LOCAL_NED, 0b110111111000, *map(float, target_ned_m), 0, 0, 0, 0, 0, 0, 0, 0)
 
@@ -691,7 +721,7 @@ class GroundStation:
         """Upload waypoints (m, NED) to the leader with the mission protocol (MISSION_COUNT, then one
         MISSION_ITEM_INT per MISSION_REQUEST_INT, until MISSION_ACK); retried when the leader falls silent."""
         leader = self.leader().system_id
-        since = time.monotonic()
+        since = self._request_start()
         points = np.asarray(waypoints_ned_m, dtype=float)
         inbox: list = []
 

@@ -163,7 +163,7 @@ def test_a_formation_with_duplicate_slots_is_refused_by_every_vehicle_and_nothin
     assert [a.accepted for a in answers] == [False] * 4
     assert {a.reason for a in answers} == {M.HELIFORM_FORMATION_REASON_DUPLICATE_SLOTS}
     assert {a.detail for a in answers} == {0b0110}  # vehicles 2 and 3
-    assert all("closer than 0.5 m" in a.text for a in answers)
+    assert all("closer than 0.5 m" in a.text for a in answers), [a.text for a in answers]
     watch(gs, 0.6)
     for sysid in FOLLOWERS:
         status = formation_of(gs, sysid)

@@ -281,7 +281,9 @@ def test_hold_all_asks_first_then_every_vehicle_holds_and_the_page_shows_their_a
     assert page.locator("#confirm").is_visible()
     assert "HOLD" in page.locator("#confirm-text").inner_text()
     page.click("#confirm-cancel")
-    assert page.locator("#command-result").inner_text() == "hold: cancelled, nothing sent"
+    # the dialog's close event (which writes the result) comes as a task after the click
+    wait_until(lambda: page.locator("#command-result").inner_text() == "hold: cancelled, nothing sent", 5.0,
+               "the cancellation shown")
     assert {m["mode"] for m in markers(page).values()} == {"TAKEOFF"}
     page.click("#hold-button")
     page.click("#confirm-ok")
