@@ -13,7 +13,8 @@ Runs each benchmark of ``bench/`` as its own process (``--json``) and gathers:
   leader in one heli-fcs (``--vehicles-per-process``);
 - ``blocks``: microseconds per call of each block (plant, outer and inner loops with and
   without their observers, filter, codecs) and the neighbour exchange over Zenoh
-  (``bench/neighbours.py``: publish to ``wait_for``, median and p99);
+  (``bench/neighbours.py``: publish to ``wait_for``, median and p99); the floor under a
+  lockstep exchange, a bare two-process TCP ping-pong (``bench/pingpong.py``);
 - ``realtime``: loop jitter and overruns of 1, 4 and 8 vehicles hovering in real time
   (``bench/realtime.py``), one process per vehicle; 8 also with ``SCHED_FIFO``;
 - ``targets``: issue 10's (and issue 4's) acceptance figures against what was measured.
@@ -70,7 +71,8 @@ def fullstack(quick: bool, offset: int) -> list[dict]:
 def blocks() -> dict:
     control = bench("inprocess.py", "--duration", "1", "--repeats", "1")
     return {"control": control.get("blocks", []), "codecs": bench("hil_codec.py").get("blocks", []),
-            "neighbour_exchange": bench("neighbours.py", "--samples", "2000", "--inprocess")}
+            "neighbour_exchange": bench("neighbours.py", "--samples", "2000", "--inprocess"),
+            "exchange_floor": bench("pingpong.py", "--rounds", "3000").get("cases", [])}
 
 
 def realtime(quick: bool, offset: int) -> list[dict]:
