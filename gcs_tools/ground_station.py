@@ -41,6 +41,8 @@ HEARTBEAT_LOST_S = 4.5
 """A node is lost after this many wall seconds without a heartbeat (4-5 missed beats at 1 Hz)."""
 RECEIVE_BUFFER_BYTES = 1 << 20
 """The station's socket buffer (the kernel caps it at ``net.core.rmem_max``)."""
+DRAIN_LIMIT = 10_000
+"""At most this many waiting datagrams are handled before a request (:meth:`GroundStation.drain`)."""
 
 
 class FleetUnreachableError(RuntimeError):
@@ -280,7 +282,7 @@ class GroundStation:
         count = 0
         self.sock.setblocking(False)
         try:
-            while True:
+            while count < DRAIN_LIMIT:  # a flood faster than the handling must not hold the request forever
                 try:
                     data, address = self.sock.recvfrom(65536)
                 except OSError:  # nothing left (BlockingIOError), or an ICMP error reported late
