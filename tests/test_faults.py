@@ -168,7 +168,9 @@ def test_after_a_sigkill_of_any_one_process_every_log_is_complete_and_readable(t
         return _pids_of_run(out, router)
     launcher = subprocess.Popen(
         [sys.executable, "-m", "gcs_tools.fleet_cli", "up", "--scenario", "paper", "--out", str(out),
-         "--duration", "4", "--port-offset", str(offset), "--no-plots"],
+         # paced at 1x, so the kill lands mid-run: the first progress line comes 2 wall seconds in, and
+         # as fast as possible the run could reach its end before the kill
+         "--duration", "5", "--speed", "1", "--port-offset", str(offset), "--no-plots"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
     try:
         world_log = out / "logs" / "world.log"
