@@ -29,16 +29,21 @@ STATE = b"s" * 120
 ANSWER = b"a" * 60
 
 
-def _controllers(port: int, links: int, rounds: int) -> None:
-    conns = [socket.create_connection(("127.0.0.1", port + i)) for i in range(links)]
+def _receive_from_all(conns: list[socket.socket]) -> None:
+    """Wait until every connection has delivered something (one message each)."""
+    got = set()
+    while len(got) < len(conns):
+        for c in select.select(conns, [], [])[0]:
+            if c.recv(4096):
+                got.add(c)
+
+
+def _controllers(ports: list[int], rounds: int) -> None:
+    conns = [socket.create_connection(("127.0.0.1", port)) for port in ports]
     for c in conns:
         c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     for _ in range(rounds):
-        got = set()
-        while len(got) < links:
-            for c in select.select(conns, [], [])[0]:
-                if c.recv(4096):
-                    got.add(c)
+        _receive_from_all(conns)
         for c in conns:
             c.sendall(ANSWER)
 
@@ -52,25 +57,12 @@ def exchange_us(links: int, rounds: int, pinned: bool) -> dict:
         s.listen(1)
         listeners.append(s)
     ports = [s.getsockname()[1] for s in listeners]
-    # the controllers connect to consecutive ports: rebind if the OS did not give them
-    if ports != list(range(ports[0], ports[0] + links)):
-        for s in listeners:
-            s.close()
-        base = ports[0] + 1000
-        listeners = []
-        for i in range(links):
-            s = socket.socket()
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            s.bind(("127.0.0.1", base + i))
-            s.listen(1)
-            listeners.append(s)
-        ports = list(range(base, base + links))
     if pinned:
         os.sched_setaffinity(0, {0})
     child = os.fork()
     if child == 0:
         try:
-            _controllers(ports[0], links, rounds)
+            _controllers(ports, rounds)
         finally:
             os._exit(0)
     conns = [s.accept()[0] for s in listeners]
@@ -81,11 +73,7 @@ def exchange_us(links: int, rounds: int, pinned: bool) -> dict:
     for r in range(rounds):
         for c in conns:
             c.sendall(STATE)
-        got = set()
-        while len(got) < links:
-            for c in select.select(conns, [], [])[0]:
-                if c.recv(4096):
-                    got.add(c)
+        _receive_from_all(conns)
         if r % 100 == 99:
             now = time.perf_counter()
             blocks.append((now - start) / 100 * 1e6)

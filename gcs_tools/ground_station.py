@@ -280,6 +280,7 @@ class GroundStation:
         chunk of a reason text), and nothing that waited counts as an answer.
         """
         count = 0
+        timeout = self.sock.gettimeout()
         self.sock.setblocking(False)
         try:
             while count < DRAIN_LIMIT:  # a flood faster than the handling must not hold the request forever
@@ -290,7 +291,7 @@ class GroundStation:
                 self._handle(data, address)
                 count += 1
         finally:
-            self.sock.settimeout(0.02)
+            self.sock.settimeout(timeout)
         return count
 
     def _request_start(self) -> float:
