@@ -42,11 +42,11 @@ def blocks() -> list[dict]:
     sample = encode_vehicle(3, 7, 5000, fields)
 
     def parse_odometry() -> None:
-        for _msgid, _sysid, payload in reader.feed(odometry):
+        for _msgid, _sysid, _compid, payload in reader.feed(odometry):
             decode_odometry(payload)
 
     def parse_controls() -> None:
-        for _msgid, _sysid, payload in reader.feed(controls):
+        for _msgid, _sysid, _compid, payload in reader.feed(controls):
             decode_actuator_controls(payload)
 
     return [

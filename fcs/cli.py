@@ -100,6 +100,10 @@ def _nodes(args: argparse.Namespace, fleet, ids: list[int]) -> tuple:
                 load = check_budget(fleet_link_budget(fleet), plant.serial)
                 print(f"heli-fcs: {plant.serial}: HIL traffic {100 * load:.0f} % of the line", file=sys.stderr)
         nodes.extend(VehicleService(fleet, i, autostart=args.autostart, plant=plant, session=session) for i in ids)
+    if len(nodes) > 1 and fleet.share_plant_connection:
+        from fcs.plant_link import share_connection
+
+        share_connection([node.plant for node in nodes])
     return session, nodes
 
 

@@ -120,8 +120,14 @@ class NodeHost:
             node.begin_state(state)
         for node, state in firsts:
             node.control_state(state)
-        for node, state in firsts:  # the answers together: the world wakes once for them, not once each
+        for node, _ in firsts:  # the answers together: the world wakes once for them, not once each
+            node.plant.cork()  # (and on a shared plant connection they leave in one write)
+        for node, state in firsts:
             node.answer_state(state)
+        for node, _ in firsts:
+            node.plant.uncork()
+        for node, _ in firsts:  # then what can wait (telemetry, timing): the world is stepping meanwhile
+            node.after_state()
         for node, states in batches:  # real time, behind: the rest of a backlog, in order
             for state in states[1:]:
                 node.begin_state(state)
@@ -150,9 +156,11 @@ class NodeHost:
                     self._missed.add(node)
                     node.log(f"no state for t={t_us / 1e6:.6f} s with the rest of this process's nodes")
                 return
-            readable = select.select([node.plant.sock for node in waiting], [], [], remaining)[0]
+            read_already = any(node.plant.readable(()) for node in waiting)  # with another node's state
+            timeout = 0.0 if read_already else remaining
+            readable = select.select([node.plant.sock for node in waiting], [], [], timeout)[0]
             for node in list(waiting):
-                if node.plant.sock in readable:
+                if node.plant.readable(readable):
                     states = node.receive_states(readable)
                     if states or node.plant.sock is None:
                         batches[waiting.pop(node)] = (node, states)

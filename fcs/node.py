@@ -122,6 +122,7 @@ class MavlinkNode:
         self._schedule = LoopSchedule.from_scenario(fleet.scenario)
         self._begun_s = 0.0  # wall time in the current state's work so far
         self._answer: tuple = ([0.0] * 4, False)  # the current state's (inputs, armed), for answer_state
+        self.answered_at = 0.0  # time.perf_counter() when the current state's answer went out
         self._plant_lost = False  # the plant link dropped while reading: say so after the states
 
     # -- logging ---------------------------------------------------------------------------
@@ -246,7 +247,7 @@ class MavlinkNode:
         it alive. Real time, far behind: only the newest state (the skipped ones are counted).
         """
         plant = self.plant
-        if plant.sock is not None and plant.sock in readable:
+        if plant.readable(readable):
             samples = plant.receive()
             if len(samples) > CATCH_UP_STATES and self.fleet.clock == "realtime":
                 # real time, far behind: fly the newest state only; answering the older ones
@@ -295,9 +296,11 @@ class MavlinkNode:
         self._begun_s = time.perf_counter() - started
 
     def finish_state(self, sample: PlantSample) -> None:
-        """Second half: the control step, then the answer (:meth:`control_state`, :meth:`answer_state`)."""
+        """Second half: the control step, the answer, what follows it (:meth:`control_state`,
+        :meth:`answer_state`, :meth:`after_state`)."""
         self.control_state(sample)
         self.answer_state(sample)
+        self.after_state()
 
     def control_state(self, sample: PlantSample) -> None:
         """The control step (:meth:`on_sample`) on a begun state; the answer is kept for :meth:`answer_state`."""
@@ -306,17 +309,22 @@ class MavlinkNode:
         self._begun_s += time.perf_counter() - start
 
     def answer_state(self, sample: PlantSample) -> None:
-        """The answer to the world, then what waits for it (``after_answer``), and the telemetry due."""
+        """The answer to the world, and the state's accounting (:attr:`answered_at`)."""
         start = time.perf_counter()
         u, armed = self._answer
         self.plant.send_controls(sample.t_us, u, armed)
-        self.after_answer()
-        spent = self._begun_s + time.perf_counter() - start
+        self.answered_at = time.perf_counter()
+        spent = self._begun_s + self.answered_at - start
         self.samples += 1
         self.compute_s += spent
         self.load_permille = int(min(1000, 1000 * spent / 1e-3))
         if spent > 1e-3:
             self.overruns += 1
+
+    def after_state(self) -> None:
+        """After the answer (and, in a process of several nodes, after all their answers: the
+        world waits for every one of them): ``after_answer``, then the telemetry that is due."""
+        self.after_answer()
         self._send_due_telemetry()
 
     def _advance_wall_clock(self) -> None:

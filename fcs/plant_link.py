@@ -35,7 +35,7 @@ from heliform.kinematics import quaternion_to_euler
 from heliform.mavframe import FrameReader, pack_message
 from heliform.serial_port import SerialEndpoint, SerialPort, parse_serial_endpoint
 
-__all__ = ["PlantLink", "PlantSample", "plant_link_from_endpoint"]
+__all__ = ["PlantConnection", "PlantLink", "PlantSample", "plant_link_from_endpoint", "share_connection"]
 
 
 @dataclass
@@ -62,6 +62,166 @@ class LinkCounters:
     reconnects: int = 0
     tx_dropped: int = 0
     by_type: dict = field(default_factory=dict)  # msgid -> count of the other kinds
+
+
+class PlantConnection:
+    """The socket under one vehicle's plant link, or under the links of several vehicles of one
+    process (:func:`share_connection`): a TCP connection, a UDP socket or a serial line.
+
+    Shared (TCP only), the world sends each frame with the vehicle's system id as its component
+    id (:mod:`sitl.hil_link`); frames are split by it into one queue per link, and a frame
+    with the world's own component id goes to the first link (the lowest system id: the one
+    whose port the connection goes to). Malformed bytes are counted on that first link.
+
+    Parameters
+    ----------
+    host, port : str, int
+        The world's address for the (first) vehicle.
+    transport : str
+        ``"tcp"``, ``"udp"`` or ``"serial"``.
+    serial : SerialEndpoint, optional
+        The line, for ``transport = "serial"``.
+    """
+
+    def __init__(self, host: str, port: int, transport: str, serial: SerialEndpoint | None = None) -> None:
+        self.address = (host, port)
+        self.transport = transport
+        self.serial = serial
+        self.sock: socket.socket | None = None
+        #: counts the connections made; a link is on the current one when its ``generation`` is this
+        self.generation = 0
+        self.links: list[PlantLink] = []
+        self._reader: FrameReader | None = None
+        self._queues: dict[int, list] = {}
+        self._corked: list[bytes] | None = None
+
+    @property
+    def shared(self) -> bool:
+        """Several links ride on this connection."""
+        return len(self.links) > 1
+
+    def attach(self, link: PlantLink) -> None:
+        """Add a link (the first one's counters also count the connection's malformed bytes)."""
+        if link.system_id in self._queues:
+            raise ValueError(f"system {link.system_id} is on this plant connection already")
+        self.links.append(link)
+        self._queues[link.system_id] = []
+        if self._reader is None:
+            self._reader = FrameReader(link.counters)
+
+    def open(self, deadline_s: float) -> bool:
+        """(Re)connect, retrying until ``deadline_s`` wall seconds have passed."""
+        end = time.monotonic() + deadline_s
+        while True:
+            try:
+                if self.transport == "serial":
+                    sock = SerialPort(self.serial)
+                elif self.transport == "tcp":
+                    sock = socket.create_connection(self.address, timeout=1.0)
+                    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                else:
+                    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                    sock.connect(self.address)
+                if self.transport != "serial":
+                    sock.setblocking(False)
+                self.close()
+                self.sock = sock
+                self.generation += 1
+                self._reader.reset()
+                for queue in self._queues.values():
+                    queue.clear()
+                return True
+            except OSError:
+                if time.monotonic() >= end:
+                    return False
+                time.sleep(0.05)
+
+    def close(self) -> None:
+        if self.sock is not None:
+            try:
+                self.sock.close()
+            finally:
+                self.sock = None
+
+    def frames(self, system_id: int) -> list:
+        """What arrived for ``system_id``: one ``recv`` (UDP: every queued datagram), split into
+        the links' queues; that link's queue, emptied."""
+        sock = self.sock
+        if sock is not None:
+            udp = self.transport == "udp"
+            got = []
+            while True:
+                try:
+                    data = sock.recv(65536)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    self.close()
+                    break
+                if not data:
+                    if not udp:
+                        self.close()
+                    break
+                got += self._reader.feed(data, datagram=udp)
+                if not udp:
+                    break
+            if got:
+                self._split(got)
+        queue = self._queues[system_id]
+        out = queue[:]
+        queue.clear()
+        return out
+
+    def _split(self, frames: list) -> None:
+        queues = self._queues
+        if len(queues) == 1:
+            queues[self.links[0].system_id] += frames
+            return
+        first = queues[self.links[0].system_id]
+        for frame in frames:
+            queues.get(frame[2], first).append(frame)
+
+    def pending(self, system_id: int) -> bool:
+        """Frames for ``system_id`` wait in its queue (read with another link's)."""
+        return bool(self._queues[system_id])
+
+    def send(self, data: bytes) -> bool:
+        """Write (or, corked, keep for :meth:`uncork`); False: dropped (the world is not reading)."""
+        if self.sock is None:
+            return True
+        if self._corked is not None:
+            self._corked.append(data)
+            return True
+        try:
+            self.sock.send(data) if self.transport == "udp" else self.sock.sendall(data)
+        except (BlockingIOError, InterruptedError):
+            return False  # the world is not reading (down or stalled: it names us); the packet is dropped
+        except OSError:
+            self.close()
+        return True
+
+    def cork(self) -> None:
+        """Keep what is sent until :meth:`uncork`: a tick's answers leave in one write (TCP)."""
+        if self._corked is None and self.transport == "tcp":
+            self._corked = []
+
+    def uncork(self) -> bool:
+        """Write what :meth:`cork` kept; False: dropped."""
+        parts, self._corked = self._corked, None
+        return not parts or self.send(b"".join(parts))
+
+
+def share_connection(links: list[PlantLink]) -> PlantConnection | None:
+    """Put the TCP plant links of one process on one connection, to the port of the lowest system
+    id (docs/protocol.md, "Shared plant connection"); None when fewer than two are TCP."""
+    tcp = sorted((link for link in links if link.transport == "tcp"), key=lambda link: link.system_id)
+    if len(tcp) < 2:
+        return None
+    host, port = tcp[0].address
+    conn = PlantConnection(host, port, "tcp")
+    for link in tcp:
+        link.use(conn)
+    return conn
 
 
 class PlantLink:
@@ -92,68 +252,74 @@ class PlantLink:
         self.transport = transport
         self.system_id = system_id
         self.airframe = airframe
-        self.sock: socket.socket | None = None
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
         self.mav.robust_parsing = True
         self.counters = LinkCounters()
-        self._reader = FrameReader(self.counters)
+        self.connection = PlantConnection(host, port, transport, serial)
+        self.connection.attach(self)
+        self._generation = 0  # the connection's generation this link joined (sent its HEARTBEAT on)
         self.last_t_us = -1
         self.last_rx_wall = 0.0
         self._heartbeat_wall = 0.0
 
+    def use(self, connection: PlantConnection) -> None:
+        """Ride on ``connection`` (shared with other links of this process) instead of one's own."""
+        if self.connection.sock is not None:
+            raise RuntimeError(f"system {self.system_id}: the plant link is connected already")
+        connection.attach(self)
+        self.connection = connection
+        self._generation = 0
+
     # -- connection ------------------------------------------------------------------------
+    @property
+    def sock(self) -> socket.socket | None:
+        """The socket this link is on, or None (not connected, or not joined to a new connection)."""
+        conn = self.connection
+        return conn.sock if self._generation == conn.generation else None
+
     @property
     def up(self) -> bool:
         """Connected and a state received within the last 2 wall seconds."""
         return self.sock is not None and time.monotonic() - self.last_rx_wall < 2.0
 
     def connect(self, deadline_s: float = 30.0) -> bool:
-        """(Re)connect, retrying until ``deadline_s`` wall seconds have passed; send a HEARTBEAT."""
-        end = time.monotonic() + deadline_s
-        while True:
-            try:
-                if self.transport == "serial":
-                    sock = SerialPort(self.serial)
-                elif self.transport == "tcp":
-                    sock = socket.create_connection(self.address, timeout=1.0)
-                    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                else:
-                    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                    sock.connect(self.address)
-                if self.transport != "serial":
-                    sock.setblocking(False)
-                self.close()
-                self.sock = sock
-                self._reader.reset()
-                self.last_t_us = -1  # a new connection: the world may start its clock again
-                self.counters.reconnects += 1
-                self.send_heartbeat()
-                return True
-            except OSError:
-                if time.monotonic() >= end:
-                    return False
-                time.sleep(0.05)
+        """(Re)connect, retrying until ``deadline_s`` wall seconds have passed; send a HEARTBEAT.
+
+        On a shared connection that is up, join it (the HEARTBEAT tells the world this link rides on it)."""
+        conn = self.connection
+        if (conn.sock is None or not conn.shared) and not conn.open(deadline_s):
+            return False
+        self._generation = conn.generation
+        self.last_t_us = -1  # a new connection: the world may start its clock again
+        self.counters.reconnects += 1
+        self.send_heartbeat()
+        return True
 
     def close(self) -> None:
-        if self.sock is not None:
-            try:
-                self.sock.close()
-            finally:
-                self.sock = None
+        """Close the connection (a shared one for every link on it)."""
+        self.connection.close()
 
     def fileno(self) -> int:
-        return self.sock.fileno() if self.sock is not None else -1
+        sock = self.sock
+        return sock.fileno() if sock is not None else -1
+
+    def readable(self, readable) -> bool:
+        """Something to read for this link: its socket is in ``readable`` (what select returned),
+        or frames for it were read with another link's."""
+        sock = self.sock
+        return sock is not None and (sock in readable or self.connection.pending(self.system_id))
 
     def _send(self, data: bytes) -> None:
-        if self.sock is None:
-            return
-        try:
-            self.sock.send(data) if self.transport == "udp" else self.sock.sendall(data)
-        except (BlockingIOError, InterruptedError):
-            # the world is not reading (down or stalled: it names us); the packet is dropped
+        if self.sock is not None and not self.connection.send(data):
             self.counters.tx_dropped += 1
-        except OSError:
-            self.close()
+
+    def cork(self) -> None:
+        """Keep this link's (and its connection's) sends until :meth:`uncork` (one write)."""
+        self.connection.cork()
+
+    def uncork(self) -> None:
+        if not self.connection.uncork():
+            self.counters.tx_dropped += 1
 
     def send_heartbeat(self) -> None:
         msg = mavlink.MAVLink_heartbeat_message(
@@ -178,29 +344,12 @@ class PlantLink:
     # -- traffic ---------------------------------------------------------------------------
     def receive(self) -> list[PlantSample]:
         """Read what has arrived (one ``recv``; UDP: every queued datagram); return the valid states in order."""
-        sock = self.sock
-        if sock is None:
+        if self.sock is None:
             return []
-        udp = self.transport == "udp"
-        frames = []
-        while True:
-            try:
-                data = sock.recv(65536)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                self.close()
-                break
-            if not data:
-                if not udp:
-                    self.close()
-                break
-            frames += self._reader.feed(data, datagram=udp)
-            if not udp:
-                break
+        frames = self.connection.frames(self.system_id)
         out = []
         c = self.counters
-        for msgid, _sysid, payload in frames:
+        for msgid, _sysid, _compid, payload in frames:
             if msgid != MSG_ODOMETRY:
                 c.other += 1
                 c.by_type[msgid] = c.by_type.get(msgid, 0) + 1

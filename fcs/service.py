@@ -359,7 +359,7 @@ class VehicleService(MavlinkNode):
     def after_answer(self) -> None:
         if self._due_loops is not None:
             started, inner, outer = self._due_loops
-            spent = time.perf_counter() - started  # state in -> answer out
+            spent = self.answered_at - started  # state in -> answer out
             if inner:
                 self.loop_timing["inner"].tick(started, spent)
             if outer:

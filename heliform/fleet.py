@@ -14,6 +14,8 @@ uncertainty, controller gains) and says how the processes are wired::
     vehicles_per_process = 1      # heli-fleet up on one machine: followers per heli-fcs process
                                   # (fcs.host; 1 = one process per vehicle, as PX4 SITL; > 1 in
                                   # lockstep only)
+    share_plant_connection = true # a heli-fcs with several vehicles over TCP carries their plant
+                                  # links on one connection (docs/protocol.md); false: one each
 
     [world]                       # heli-sitl serve
     host = "127.0.0.1"            # where the flight controllers reach the world (address or host name)
@@ -113,6 +115,7 @@ class Fleet:
     seed: int
     rt_priority: int
     vehicles_per_process: int
+    share_plant_connection: bool
     world_host: str
     world_listen_host: str
     transport: str
@@ -222,7 +225,8 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
     base = base_dir or Path(root.source).resolve().parent
     root.reject_unknown({"fleet", "world", "zenoh", "gcs", "leader", "storage"})
     f = root.table("fleet")
-    f.reject_unknown({"name", "scenario", "clock", "speed", "seed", "rt_priority", "vehicles_per_process"})
+    f.reject_unknown({"name", "scenario", "clock", "speed", "seed", "rt_priority", "vehicles_per_process",
+                     "share_plant_connection"})
     name = f.string("name", default="demo")
     if not name.replace("-", "").replace("_", "").isalnum():
         raise f.error("name", f"= {name!r}: use letters, digits, - and _ only (it is a Zenoh key chunk)")
@@ -270,6 +274,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
         seed=f.integer("seed", default=scenario.seed, ge=0),
         rt_priority=f.integer("rt_priority", default=0, ge=0, le=99),
         vehicles_per_process=_vehicles_per_process(f),
+        share_plant_connection=f.boolean("share_plant_connection", default=True),
         world_host=world_host,
         world_listen_host=_host(w, "listen_host", world_host),
         transport=w.string("transport", default="tcp", choices=("tcp", "udp")),

@@ -80,7 +80,7 @@ class FrameReader:
         """Forget buffered bytes (a new connection)."""
         self._buf = bytearray()
 
-    def feed(self, data: bytes, datagram: bool = False) -> list[tuple[int, int, bytes]]:
+    def feed(self, data: bytes, datagram: bool = False) -> list[tuple[int, int, int, bytes]]:
         """Add bytes; return the complete valid frames.
 
         Parameters
@@ -92,7 +92,7 @@ class FrameReader:
 
         Returns
         -------
-        list of (msgid, sysid, payload)
+        list of (msgid, sysid, compid, payload)
             Payloads as sent (MAVLink 2 may have truncated trailing zeros).
         """
         c = self.counters
@@ -105,7 +105,7 @@ class FrameReader:
             if extra is not None and (crc16.mcrf4xx(_EXTRA_BYTES[extra], crc16.mcrf4xx(data[1:end], 0xFFFF))
                                       == data[end] | (data[end + 1] << 8)):
                 c.rx_frames += 1
-                return [(msgid, data[5], data[10:end])]
+                return [(msgid, data[5], data[6], data[10:end])]
         buf += data
         n = len(buf)
         out = []
@@ -131,7 +131,7 @@ class FrameReader:
                 hdr = 10
                 total = 12 + length + (13 if flags & 1 else 0)
                 msgid = buf[j + 7] | (buf[j + 8] << 8) | (buf[j + 9] << 16)
-                sysid = buf[j + 5]
+                sysid, compid = buf[j + 5], buf[j + 6]
             else:
                 if n - j < 6:
                     if keep < 0:
@@ -141,7 +141,7 @@ class FrameReader:
                 hdr = 6
                 total = 8 + length
                 msgid = buf[j + 5]
-                sysid = buf[j + 3]
+                sysid, compid = buf[j + 3], buf[j + 4]
             if n - j < total:
                 if keep < 0:
                     keep = j
@@ -159,7 +159,7 @@ class FrameReader:
                 c.malformed += 1
                 c.garbage_bytes += j - pos
             c.rx_frames += 1
-            out.append((msgid, sysid, bytes(buf[j + hdr:end])))
+            out.append((msgid, sysid, compid, bytes(buf[j + hdr:end])))
             pos = i = j + total
             keep = -1
         if datagram or keep < 0:

@@ -18,6 +18,15 @@ controller that steps on ``ODOMETRY`` has the sensors of the same instant). All 
 Controller -> world: ``HIL_ACTUATOR_CONTROLS`` (decoded with the generated class's own
 ``struct`` layout and CRC extra), ``HEARTBEAT``; anything else is counted and ignored.
 
+A shared connection (a heli-fcs hosting several vehicles, :mod:`fcs.host`): a ``HEARTBEAT``
+from another participant's system id on a link's TCP connection (or serial line) makes that
+participant's link ride on it, if it has no connection of its own. From then on the frames of
+every link on the connection carry the vehicle's system id as their component id (the world
+is system 250, and its component 1 on an unshared link), frames from that system id go to its
+link, and :meth:`HilLink.cork` / :meth:`HilLink.uncork` send a tick's messages for all of them
+in one write. The connection's loss takes its riders down with it; a rider's controller that
+connects on its own port takes the link back to a connection of its own.
+
 Bytes in are split into frames by :class:`heliform.mavframe.FrameReader`: a frame counts only
 with a valid CRC; malformed bytes, bad CRCs, unknown ids and non-finite controls are counted in
 :class:`LinkCounters` and dropped; no exception leaves the link.
@@ -256,6 +265,11 @@ class HilLink:
         ``on_up(link)``: a first HEARTBEAT arrived on a new connection (or from a new UDP peer).
     log : callable, optional
         ``log(text)`` for connection events.
+    serial : SerialEndpoint, optional
+        The line of a serial link.
+    resolve : callable, optional
+        ``resolve(system_id) -> HilLink or None``: another participant's link, which may ride
+        on this link's connection (see the module docstring). None: no shared connections.
 
     Attributes
     ----------
@@ -272,6 +286,10 @@ class HilLink:
     counters : LinkCounters
     sockets : list of socket
         What to read (listener and connection, or the UDP socket).
+    carrier : HilLink or None
+        The link whose connection this one rides on (shared connection).
+    riders : dict of int to HilLink
+        The links riding on this link's connection, by system id.
     """
 
     def __init__(
@@ -288,6 +306,7 @@ class HilLink:
         on_up: Callable[[HilLink], None] | None = None,
         log: Callable[[str], None] | None = None,
         serial: SerialEndpoint | None = None,
+        resolve: Callable[[int], HilLink | None] | None = None,
     ) -> None:
         if transport not in ("tcp", "udp", "serial"):
             raise ValueError(f"transport = {transport!r}: expected 'tcp', 'udp' or 'serial'")
@@ -304,6 +323,10 @@ class HilLink:
         self._on_change = on_change or (lambda: None)
         self._on_up = on_up or (lambda link: None)
         self._log = log or (lambda text: None)
+        self._resolve = resolve or (lambda system_id: None)
+        self.carrier: HilLink | None = None
+        self.riders: dict[int, HilLink] = {}
+        self._corked: bytearray | None = None
         self.counters = LinkCounters()
         self.mav = mavlink.MAVLink(None, WORLD_SYSTEM_ID, WORLD_COMPONENT_ID)
         self._reader = FrameReader(self.counters)
@@ -357,7 +380,13 @@ class HilLink:
         self._on_change()
 
     def close(self) -> None:
-        """Close every socket of the link."""
+        """Close every socket of the link (its riders are let go, down)."""
+        if self.carrier is not None:
+            self.carrier.riders.pop(self.system_id, None)
+            self.carrier = None
+        for rider in self.riders.values():
+            rider.carrier, rider.up = None, False
+        self.riders = {}
         for s in (self._conn, self._listener, self._udp):
             if s is not None:
                 with contextlib.suppress(OSError):
@@ -368,8 +397,9 @@ class HilLink:
 
     @property
     def connected(self) -> bool:
-        """A TCP connection exists or a UDP peer is known (HEARTBEAT or not)."""
-        return self._conn is not None or self._peer is not None
+        """A TCP connection exists or a UDP peer is known (HEARTBEAT or not), or the link rides on
+        another's connection."""
+        return self._conn is not None or self._peer is not None or self.carrier is not None
 
     def _drop_connection(self, why: str) -> None:
         if self._conn is None:
@@ -384,6 +414,31 @@ class HilLink:
         self.sockets = [self._listener] if self._listener is not None else []
         self._on_change()
         self._log(f"{self.name}: controller {why}" + ("" if was_up else " (before its HEARTBEAT)"))
+        for rider in self.riders.values():
+            rider._detach(f"{why} (it shared {self.name}'s connection)")
+        self.riders = {}
+        self.mav.srcComponent = WORLD_COMPONENT_ID
+
+    def _detach(self, why: str) -> None:
+        """Stop riding on the carrier's connection (it was lost, or this link got its own)."""
+        self.carrier = None
+        self.mav.srcComponent = WORLD_COMPONENT_ID
+        was_up, self.up = self.up, False
+        self.counters.disconnects += 1
+        self._log(f"{self.name}: controller {why}" + ("" if was_up else " (before its HEARTBEAT)"))
+
+    def _adopt(self, system_id: int) -> HilLink | None:
+        """Let another participant's link ride on this link's connection (its HEARTBEAT came here)."""
+        link = self._resolve(system_id)
+        if link is None or link is self or link.connected:
+            return None
+        link.carrier = self
+        self.riders[system_id] = link
+        link.mav.srcComponent = link.system_id  # from now on the frames on the connection say whose they are
+        self.mav.srcComponent = self.system_id
+        link.counters.connects += 1
+        self._log(f"{link.name}: controller connected on {self.name}'s connection (shared)")
+        return link
 
     def on_readable(self, sock: socket.socket) -> None:
         """Handle a readable socket of this link (accept, receive, parse); never raises."""
@@ -426,6 +481,9 @@ class HilLink:
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         if self._conn is not None:
             self._drop_connection("replaced by a new connection")
+        if self.carrier is not None:
+            self.carrier.riders.pop(self.system_id, None)
+            self._detach("moved to a connection of its own")
         self._conn = conn
         self._reader.reset()
         self.counters.connects += 1
@@ -433,32 +491,42 @@ class HilLink:
         self._on_change()
         self._log(f"{self.name}: controller connected from {addr[0]}:{addr[1]}")
 
-    def _handle(self, frames: list[tuple[int, int, bytes]], addr: tuple | None) -> None:
-        c = self.counters
-        for msgid, sysid, payload in frames:
-            if msgid == MSG_HIL_ACTUATOR_CONTROLS:
-                if not self.up or (addr is not None and addr != self._peer):
-                    c.before_heartbeat += 1
+    def _handle(self, frames: list[tuple[int, int, int, bytes]], addr: tuple | None) -> None:
+        for msgid, sysid, _compid, payload in frames:
+            if sysid != self.system_id and addr is None:  # a rider's frame, on a shared connection?
+                rider = self.riders.get(sysid)
+                if rider is None and msgid == MSG_HEARTBEAT:
+                    rider = self._adopt(sysid)
+                if rider is not None:
+                    rider._frame(msgid, sysid, payload, None)
                     continue
-                if sysid != self.system_id:
-                    self._wrong_sysid(sysid)
-                t_us, controls, _mode, _flags = decode_actuator_controls(payload)
-                self._accept_controls(t_us, controls)
-            elif msgid == MSG_HEARTBEAT:
-                c.heartbeats += 1
-                if sysid != self.system_id:
-                    self._wrong_sysid(sysid)
-                if addr is not None and addr != self._peer:
-                    if self._peer is not None:
-                        self._log(f"{self.name}: controller now at {addr[0]}:{addr[1]}")
-                    self._peer = addr
-                    self.up = False
-                    c.connects += 1
-                if not self.up:
-                    self.up = True
-                    self._on_up(self)
-            else:
-                c.ignored += 1
+            self._frame(msgid, sysid, payload, addr)
+
+    def _frame(self, msgid: int, sysid: int, payload: bytes, addr: tuple | None) -> None:
+        c = self.counters
+        if msgid == MSG_HIL_ACTUATOR_CONTROLS:
+            if not self.up or (addr is not None and addr != self._peer):
+                c.before_heartbeat += 1
+                return
+            if sysid != self.system_id:
+                self._wrong_sysid(sysid)
+            t_us, controls, _mode, _flags = decode_actuator_controls(payload)
+            self._accept_controls(t_us, controls)
+        elif msgid == MSG_HEARTBEAT:
+            c.heartbeats += 1
+            if sysid != self.system_id:
+                self._wrong_sysid(sysid)
+            if addr is not None and addr != self._peer:
+                if self._peer is not None:
+                    self._log(f"{self.name}: controller now at {addr[0]}:{addr[1]}")
+                self._peer = addr
+                self.up = False
+                c.connects += 1
+            if not self.up:
+                self.up = True
+                self._on_up(self)
+        else:
+            c.ignored += 1
 
     def _accept_controls(self, t_us: int, controls: tuple[float, ...]) -> None:
         c = self.counters
@@ -492,11 +560,14 @@ class HilLink:
 
     @property
     def has_backlog(self) -> bool:
-        """Bytes wait for a slow TCP reader."""
-        return bool(self._backlog)
+        """Bytes wait for a slow TCP reader (on the connection this link uses)."""
+        return bool((self.carrier or self)._backlog)
 
     def flush(self) -> None:
         """Send what waits in the backlog, as far as the socket takes it."""
+        if self.carrier is not None:
+            self.carrier.flush()
+            return
         if self._backlog and self._conn is not None:
             try:
                 sent = self._conn.send(self._backlog)
@@ -527,29 +598,53 @@ class HilLink:
                 c.tx_dropped += frames
                 return False
         else:
-            conn = self._conn
-            if conn is None:
+            owner = self.carrier or self
+            if owner._conn is None:
                 return False
-            if self._backlog:
-                self.flush()
-            if self._backlog:
-                if len(self._backlog) > _MAX_BACKLOG:
-                    c.tx_dropped += frames
-                    return False
-                self._backlog += data
-            else:
-                try:
-                    sent = conn.send(data)
-                except (BlockingIOError, InterruptedError):
-                    sent = 0
-                except OSError as exc:
-                    self._drop_connection(f"connection lost ({exc.strerror or exc})")
-                    return False
-                if sent < len(data):
-                    self._backlog += data[sent:]
+            if owner._corked is not None:
+                owner._corked += data
+            elif not owner._write(data):
+                c.tx_dropped += frames
+                return False
         c.tx_frames += frames
         c.tx_bytes += len(data)
         return True
+
+    def _write(self, data: bytes) -> bool:
+        """Write to this link's connection, queueing what the socket does not take; False: dropped."""
+        conn = self._conn
+        if conn is None:
+            return False
+        if self._backlog:
+            self.flush()
+        if self._backlog:
+            if len(self._backlog) > _MAX_BACKLOG:
+                return False
+            self._backlog += data
+            return True
+        try:
+            sent = conn.send(data)
+        except (BlockingIOError, InterruptedError):
+            sent = 0
+        except OSError as exc:
+            self._drop_connection(f"connection lost ({exc.strerror or exc})")
+            return False
+        if sent < len(data):
+            self._backlog += data[sent:]
+        return True
+
+    def cork(self) -> None:
+        """Hold what is sent on this link's connection until :meth:`uncork` (one write for a tick)."""
+        owner = self.carrier or self
+        if owner._corked is None and owner.transport != "udp":
+            owner._corked = bytearray()
+
+    def uncork(self) -> None:
+        """Write what :meth:`cork` held (nothing if another link of the connection did already)."""
+        owner = self.carrier or self
+        data, owner._corked = owner._corked, None
+        if data and not owner._write(bytes(data)):
+            owner.counters.tx_dropped += 1
 
     def tick(self, t_us: int, x: Sequence[float], a_ned: Sequence[float] | None = None, *,
              sensor: bool = False, gps: bool = False, state: bool = False) -> bytes:

@@ -295,9 +295,10 @@ class World:
             serial = serial_links.get(sid)
             link = HilLink(sid, fleet.world_listen_host, fleet.plant_port(sid), "serial" if serial else fleet.transport,
                            home=self.home, g=g, name=_label(role, sid), on_change=self._sockets_changed,
-                           on_up=self._link_up, log=self.log, serial=serial)
+                           on_up=self._link_up, log=self.log, serial=serial, resolve=self._link_of)
             self.participants.append(Participant(sid, role, row, link))
         self._by_link = {p.link: p for p in self.participants}
+        self._links = {p.system_id: p.link for p in self.participants}
         self._lockstep: list[Participant] = []
         self._rejoining = False  # a dropped participant's controller is up again
         self._sensor = _Schedule(max(1, round(1e6 / fleet.hil_sensor_hz)))
@@ -403,6 +404,10 @@ class World:
         return self.plant.t
 
     # -- sockets -----------------------------------------------------------------------------------
+    def _link_of(self, system_id: int) -> HilLink | None:
+        """The link of a participant (for a shared connection, :mod:`sitl.hil_link`)."""
+        return self._links.get(system_id)
+
     def _sockets_changed(self) -> None:
         self._rlist = None
 
@@ -592,6 +597,8 @@ class World:
             a[plant.on_ground] = 0.0  # the ground holds it: no acceleration
             a_rows = a.tolist()
         rows = plant.x.tolist()
+        for p in due:  # a shared connection takes its links' messages of this tick in one write
+            p.link.cork()
         for p in due:
             link = p.link
             link.expect(expect)
@@ -600,6 +607,8 @@ class World:
             else:
                 p.last_tick = link.tick(t_us, rows[p.row], a_rows[p.row] if a_rows else None,
                                         sensor=sensor, gps=gps, state=state)
+        for p in due:
+            p.link.uncork()
 
     def _set_inputs(self) -> None:
         u = self._u

@@ -172,7 +172,7 @@ class FakeController:
             messages = [(m.get_type(), m) for m in self.parser.parse_buffer(data) or []]
         else:
             messages = [("ODOMETRY", _TimeOnly(int.from_bytes(p[:8], "little"))) if i == _ODOMETRY else ("", None)
-                        for i, _, p in self._frames.feed(data)]
+                        for i, _, _, p in self._frames.feed(data)]
         for kind, msg in messages:
             self.counts[kind] = self.counts.get(kind, 0) + 1
             if kind == "ODOMETRY":

@@ -283,7 +283,7 @@ def test_a_flight_controller_fed_hostile_bytes_on_its_plant_link_answers_every_g
             while not answers or answers[-1] < t_us:
                 data = world.recv(65536)
                 assert data, f"the flight controller closed the link at t = {t_us} us:\n{fcs.log_path.read_text()}"
-                answers += [struct.unpack_from("<Q", payload)[0] for msgid, _, payload in reader.feed(data)
+                answers += [struct.unpack_from("<Q", payload)[0] for msgid, _, _, payload in reader.feed(data)
                             if msgid == mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS]
             if k % 100 == 0:
                 gs.pump(0.0)

@@ -45,7 +45,7 @@ def test_actuator_controls_are_byte_identical_to_pymavlinks_packing_with_advanci
 
 def test_actuator_controls_decode_back_to_their_float32_channels_mode_and_flags():
     frame = encode_actuator_controls(mavlink.MAVLink(None, 1, 1), 5_000, (0.4, -0.25, 0.0, 0.0), 128)
-    (msgid, sysid, payload), = FrameReader(FrameCounters()).feed(frame)
+    (msgid, sysid, _, payload), = FrameReader(FrameCounters()).feed(frame)
     t_us, controls, mode, flags = decode_actuator_controls(payload)
     assert (msgid, sysid, t_us, mode, flags) == (93, 1, 5_000, 128, 1)
     assert controls[:4] == (pytest.approx(0.4), -0.25, 0.0, 0.0) and len(controls) == 16
@@ -53,7 +53,7 @@ def test_actuator_controls_decode_back_to_their_float32_channels_mode_and_flags(
 
 def test_odometry_decodes_to_the_float32_state_and_the_body_to_ned_quaternion():
     frame = encode_odometry(mavlink.MAVLink(None, 250, 1), 42_000, X)
-    (_, _, payload), = FrameReader(FrameCounters()).feed(frame)
+    (_, _, _, payload), = FrameReader(FrameCounters()).feed(frame)
     t_us, (x, y, z, qw, qx, qy, qz, vx, vy, vz, p, q, r) = decode_odometry(payload)
     assert t_us == 42_000
     want = [X[i] for i in (0, 1, 2, 3, 4, 5, 9, 10, 11)]
@@ -66,11 +66,11 @@ def test_an_odometry_in_another_frame_than_local_ned_is_not_the_contracts_and_de
     q = euler_to_quaternion(*X[6:9])
     nan_cov = [math.nan] + [0.0] * 20
     body_frame = mav.odometry_encode(1, 8, 8, *X[0:3], q, *X[3:6], *X[9:12], nan_cov, nan_cov, 0, 0, 100).pack(mav)
-    (_, _, payload), = FrameReader(FrameCounters()).feed(body_frame)
+    (_, _, _, payload), = FrameReader(FrameCounters()).feed(body_frame)
     assert decode_odometry(payload) is None
     local = mav.odometry_encode(1, MAV_FRAME_LOCAL_NED, MAV_FRAME_LOCAL_NED, *X[0:3], q, *X[3:6], *X[9:12],
                                 nan_cov, nan_cov, 0, 0, 100).pack(mav)
-    (_, _, payload), = FrameReader(FrameCounters()).feed(local)
+    (_, _, _, payload), = FrameReader(FrameCounters()).feed(local)
     assert decode_odometry(payload)[0] == 1
 
 

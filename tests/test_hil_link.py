@@ -121,7 +121,7 @@ def test_actuator_controls_decode_the_same_as_pymavlink_including_truncated_trai
     for mode, flags, length in ((128, 1, 81), (0, 0, 24)):
         frame = controls_frame(5_000, [0.4, -0.25], mode=mode, flags=flags)
         reader = FrameReader(LinkCounters())
-        ((msgid, sysid, payload),) = reader.feed(frame)
+        ((msgid, sysid, _, payload),) = reader.feed(frame)
         assert (msgid, sysid, len(payload)) == (93, 1, length)
         t_us, controls, got_mode, got_flags = decode_actuator_controls(payload)
         (ref,) = decode_all(frame)
@@ -142,7 +142,7 @@ def test_a_frame_with_a_bad_crc_is_counted_and_dropped_and_the_next_good_frame_i
     bad[-1] ^= 0xFF
     c = LinkCounters()
     frames = FrameReader(c).feed(bytes(bad) + controls_frame(2, [0.5], seq=1))
-    assert len(frames) == 1 and decode_actuator_controls(frames[0][2])[0] == 2
+    assert len(frames) == 1 and decode_actuator_controls(frames[0][3])[0] == 2
     assert c.bad_crc == 1 and c.malformed == 1 and c.garbage_bytes == len(bad)
 
 
@@ -158,7 +158,7 @@ def test_a_bogus_marker_claiming_a_255_byte_frame_does_not_swallow_the_good_fram
     c = LinkCounters()
     reader = FrameReader(c)
     frames = reader.feed(b"\xfd\xff\x00\x00\x00\x01\x01\x5d\x00\x00" + controls_frame(3, [0.5]))
-    assert len(frames) == 1 and decode_actuator_controls(frames[0][2])[0] == 3
+    assert len(frames) == 1 and decode_actuator_controls(frames[0][3])[0] == 3
     assert c.garbage_bytes == 10
     assert reader.feed(b"") == []
 
@@ -174,7 +174,7 @@ def test_a_frame_with_an_unknown_message_id_is_counted_and_skipped():
     raw = bytearray(heartbeat_frame())
     raw[7:10] = (41999).to_bytes(3, "little")  # no dialect defines it
     c = LinkCounters()
-    assert FrameReader(c).feed(bytes(raw) + heartbeat_frame()) == [(0, 1, heartbeat_frame()[10:-2])]
+    assert FrameReader(c).feed(bytes(raw) + heartbeat_frame()) == [(0, 1, 1, heartbeat_frame()[10:-2])]
     assert c.unknown_id == 1
 
 
@@ -194,7 +194,7 @@ def test_random_bytes_never_raise_and_never_hide_a_good_frame_that_follows(noise
     data = noise + good
     cut = min(cut, len(data))
     frames = reader.feed(data[:cut]) + reader.feed(data[cut:])
-    assert any(m == 93 and decode_actuator_controls(p)[0] == 77 for m, _, p in frames)
+    assert any(m == 93 and decode_actuator_controls(p)[0] == 77 for m, _, _, p in frames)
 
 
 # -- sockets ------------------------------------------------------------------------------------------
