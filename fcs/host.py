@@ -36,12 +36,16 @@ from collections.abc import Sequence
 
 from fcs.node import MavlinkNode, Shutdown
 from fcs.plant_link import PlantSample
+from heliform.busy_poll import wait_readable
 
-__all__ = ["GATHER_TIMEOUT_S", "NodeHost", "parse_ids"]
+__all__ = ["GATHER_TIMEOUT_S", "STATES_FLOWING_S", "NodeHost", "parse_ids"]
 
 #: Lockstep, several nodes: wall seconds to wait for the rest of a tick's states once one has
 #: arrived (they are sent together; a node the world has dropped is not waited for again).
 GATHER_TIMEOUT_S = 0.05
+#: With ``[fleet] spin_wait_us``: the loop busy-polls only while states came within this many wall
+#: seconds (the lockstep is running); before the world starts and after it ends it sleeps.
+STATES_FLOWING_S = 0.5
 
 
 def parse_ids(text: str) -> list[int]:
@@ -80,7 +84,11 @@ class NodeHost:
         if not nodes:
             raise ValueError("a host needs at least one node")
         self.nodes = list(nodes)
-        self.gather = len(self.nodes) > 1 and self.nodes[0].fleet.clock == "lockstep"
+        fleet = self.nodes[0].fleet
+        self.gather = len(self.nodes) > 1 and fleet.clock == "lockstep"
+        #: lockstep: poll for the next states this long before sleeping, while states flow (heliform.busy_poll)
+        self.spin_s = fleet.spin_wait_us * 1e-6 if fleet.clock == "lockstep" else 0.0
+        self._states_wall = 0.0  # time.monotonic() of the last pass with a state
         self._missed: set[MavlinkNode] = set()  # nodes whose state of a tick did not come with the others
 
     def run(self, duration_s: float | None = None, connect_timeout_s: float = 60.0) -> int:
@@ -111,11 +119,14 @@ class NodeHost:
         now = time.monotonic()
         sockets = [sock for node in nodes if node.running for sock in node.sockets(now)]
         paused = [node.gcs.resume_at - now for node in nodes if node.gcs.resume_at > now]
-        readable = select.select(sockets, [], [], min([0.02, *paused]))[0]
+        spin_s = self.spin_s if now - self._states_wall < STATES_FLOWING_S else 0.0
+        readable = wait_readable(sockets, min([0.02, *paused]), spin_s)
         batches = [(node, node.receive_states(readable)) for node in nodes]
         if self.gather:
             self._gather(batches)
         firsts = [(node, states[0]) for node, states in batches if states]
+        if firsts:
+            self._states_wall = now
         for node, state in firsts:
             node.begin_state(state)
         for node, state in firsts:

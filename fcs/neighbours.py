@@ -351,8 +351,8 @@ class NeighbourLink:
                 key, lambda s, sender=sender, kind=kind: self._on_sample(sender, kind, s), allowed_origin=self._origin
             )
             if self._shared is not None:
-                def local(payload: bytes, sender: int = sender, kind: int = kind) -> None:
-                    self._on_payload(sender, kind, payload, time.monotonic())
+                def local(payload: bytes, sample: StateSample, sender: int = sender, kind: int = kind) -> None:
+                    self._on_payload(sender, kind, payload, time.monotonic(), sample)
 
                 self._shared.subscribe_local(key, local)
                 self._local_callbacks.append((key, local))
@@ -399,11 +399,16 @@ class NeighbourLink:
         with self._cond:
             if self._closed:
                 raise RuntimeError("link closed")
-            payload = self._encode(self.system_id, self._seq, int(t_us), fields, status)  # raises before seq moves
-            self._seq = (self._seq + 1) % _U32
+            seq = self._seq
+            payload = self._encode(self.system_id, seq, int(t_us), fields, status)  # raises before seq moves
+            self._seq = (seq + 1) % _U32
         self._publisher.put(payload)
-        if self._shared is not None:
-            self._shared.deliver(self._own_key, payload)
+        if self._shared is not None:  # the co-hosted subscribers get the sample as decoding would give it
+            values = np.array(fields, dtype=np.float64)
+            values.flags.writeable = False
+            sample = StateSample(kind=self._kind, sender=self.system_id, seq=seq, t_us=int(t_us), fields=values,
+                                 status=status)
+            self._shared.deliver(self._own_key, payload, sample)
         with self._cond:
             self._counters.published += 1
 
@@ -414,14 +419,17 @@ class NeighbourLink:
             return
         self._on_payload(sender, kind, sample.payload.to_bytes(), time.monotonic())
 
-    def _on_payload(self, sender: int, kind: int, payload: bytes, arrived: float) -> None:
-        """A sample on ``sender``'s key (a Zenoh thread, or in-process from a shared session)."""
-        try:
-            state = decode(payload, key_sender=sender, kind=kind)
-        except DecodeError as exc:
-            with self._cond:
-                self._counters.rejected[exc.reason] += 1
-            return
+    def _on_payload(self, sender: int, kind: int, payload: bytes, arrived: float,
+                    state: StateSample | None = None) -> None:
+        """A sample on ``sender``'s key (a Zenoh thread, or in-process from a shared session, which
+        hands over the publisher's ``state`` too: the decoding of ``payload``)."""
+        if state is None:
+            try:
+                state = decode(payload, key_sender=sender, kind=kind)
+            except DecodeError as exc:
+                with self._cond:
+                    self._counters.rejected[exc.reason] += 1
+                return
         with self._cond:
             entry = self._senders.get(sender)
             if entry is None or self._closed:

@@ -144,10 +144,11 @@ class PlantConnection:
                 self.sock = None
 
     def frames(self, system_id: int) -> list:
-        """What arrived for ``system_id``: one ``recv`` (UDP: every queued datagram), split into
-        the links' queues; that link's queue, emptied."""
+        """What arrived for ``system_id``, that link's queue emptied. Read (one ``recv``; UDP: every
+        queued datagram, split into the links' queues) only when nothing waits for it already:
+        on a shared connection one read usually brings a tick's states for every link."""
         sock = self.sock
-        if sock is not None:
+        if sock is not None and not self._queues[system_id]:
             udp = self.transport == "udp"
             got = []
             while True:

@@ -3,7 +3,8 @@
 When a process serves several vehicles (:mod:`fcs.host`), their neighbour links share one
 session. A sample one of them publishes goes out through Zenoh to the rest of the fleet
 (``allowed_destination = REMOTE``), and is handed directly to the links of the same process
-that subscribe to its key (:meth:`SharedSession.deliver`, in the publishing thread). Their
+that subscribe to its key (:meth:`SharedSession.deliver`, in the publishing thread, with the
+sample the publisher encoded: nothing is decoded again in the same process). Their
 Zenoh subscribers take only remote samples (``allowed_origin = REMOTE``), so nothing arrives
 twice. In-process delivery skips the hop through a Zenoh thread and the hand-over of
 Python's interpreter lock to it: under the ``same`` neighbour rule each outer tick's wait
@@ -21,7 +22,11 @@ from typing import TYPE_CHECKING
 import zenoh
 
 if TYPE_CHECKING:
+    from fcs.state_codec import StateSample
     from heliform.fleet import Fleet
+
+#: A local subscriber: ``callback(payload, sample)``, the bytes as published and their sample.
+LocalCallback = Callable[[bytes, "StateSample"], None]
 
 __all__ = ["SharedSession", "open_shared_session"]
 
@@ -37,22 +42,23 @@ class SharedSession:
 
     def __init__(self, session: zenoh.Session) -> None:
         self.session = session
-        self._local: dict[str, list[Callable[[bytes], None]]] = {}
+        self._local: dict[str, list[LocalCallback]] = {}
 
-    def subscribe_local(self, key: str, callback: Callable[[bytes], None]) -> None:
-        """Call ``callback(payload)`` for every sample a link of this process publishes on ``key``."""
+    def subscribe_local(self, key: str, callback: LocalCallback) -> None:
+        """Call ``callback(payload, sample)`` for every sample a link of this process publishes on ``key``."""
         self._local.setdefault(key, []).append(callback)
 
-    def unsubscribe_local(self, key: str, callback: Callable[[bytes], None]) -> None:
+    def unsubscribe_local(self, key: str, callback: LocalCallback) -> None:
         """Undo :meth:`subscribe_local` (a link that closes)."""
         callbacks = self._local.get(key, [])
         if callback in callbacks:
             callbacks.remove(callback)
 
-    def deliver(self, key: str, payload: bytes) -> None:
-        """Hand ``payload``, just published on ``key``, to this process's subscribers of it."""
+    def deliver(self, key: str, payload: bytes, sample: StateSample) -> None:
+        """Hand ``payload``, just published on ``key``, and its ``sample`` (what decoding it gives:
+        read-only fields) to this process's subscribers of it."""
         for callback in self._local.get(key, ()):
-            callback(payload)
+            callback(payload, sample)
 
     def close(self) -> None:
         self.session.close()

@@ -145,10 +145,10 @@ class StateSample:
 
 def _encode(kind: int, sender: int, seq: int, t_us: int, fields, status: int) -> bytes:
     n = _FIELDS[kind]
-    values = np.asarray(fields, dtype=np.float64).reshape(-1)
-    if values.shape != (n,):
+    values = np.asarray(fields, dtype=np.float64).reshape(-1).tolist()  # plain floats: cheap to check and pack
+    if len(values) != n:
         raise ValueError(f"expected {n} fields, got shape {np.shape(fields)}")
-    if not np.all(np.isfinite(values)):
+    if not all(map(math.isfinite, values)):
         raise ValueError("fields must be finite")
     if not 1 <= sender <= 0xFFFF:
         raise ValueError(f"sender id {sender} outside 1..65535")
@@ -156,7 +156,7 @@ def _encode(kind: int, sender: int, seq: int, t_us: int, fields, status: int) ->
         raise ValueError(f"unknown status bits {status:#x}")
     if not -(1 << 63) <= t_us < (1 << 63):
         raise ValueError(f"t_us {t_us} does not fit int64")
-    return HEADER.pack(MAGIC, VERSION, kind, sender, status, seq % _U32, t_us) + values.astype("<f8").tobytes()
+    return HEADER.pack(MAGIC, VERSION, kind, sender, status, seq % _U32, t_us) + _BODY[kind].pack(*values)
 
 
 def encode_vehicle(sender: int, seq: int, t_us: int, fields, status: int = 0) -> bytes:

@@ -11,6 +11,7 @@ from the world's record of the true states.
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
@@ -183,9 +184,13 @@ def sim_time(log_path: Path) -> float:
 
 
 def prepare_fleet_file(out: Path, scenario: str, clock: str, speed: float, seed: int | None = None,
-                       port_offset: int = 0, secure: bool = False, vehicles_per_process: int = 1) -> Path:
+                       port_offset: int = 0, secure: bool = False, vehicles_per_process: int = 1,
+                       spin_wait_us: int | None = None) -> Path:
     """A fleet file in ``out`` for one machine, standard ports shifted by ``port_offset``; every node
     also streams to the telemetry recorder (:func:`gcs_tools.run_record.recorder_endpoint`).
+
+    ``spin_wait_us`` None: :func:`auto_spin_wait_us` of the fleet (busy polling when the lockstep's
+    processes have a core each).
 
     ``secure``: Zenoh with authentication, access control and TLS (:mod:`gcs_tools.secure`); the
     secrets go to ``out/zenoh-secure``, or are reused from there when a previous run wrote them.
@@ -193,12 +198,36 @@ def prepare_fleet_file(out: Path, scenario: str, clock: str, speed: float, seed:
     from gcs_tools.run_record import recorder_endpoint
     from gcs_tools.secure import secure_generated_fleet
 
-    path = write_fleet_file(out / "fleet.toml", scenario, clock=clock, speed=speed, seed=seed,
-                            base_port=4560 + port_offset, zenoh_port=7447 + port_offset,
-                            gcs_port=14550 + port_offset, api_base_port=14540 + port_offset,
-                            extra_gcs_endpoints=(recorder_endpoint(port_offset),),
-                            vehicles_per_process=vehicles_per_process)
+    def write(spin: int) -> Path:
+        return write_fleet_file(out / "fleet.toml", scenario, clock=clock, speed=speed, seed=seed,
+                                base_port=4560 + port_offset, zenoh_port=7447 + port_offset,
+                                gcs_port=14550 + port_offset, api_base_port=14540 + port_offset,
+                                extra_gcs_endpoints=(recorder_endpoint(port_offset),),
+                                vehicles_per_process=vehicles_per_process, spin_wait_us=spin)
+
+    path = write(spin_wait_us or 0)
+    if spin_wait_us is None:
+        spin = auto_spin_wait_us(load_fleet(path))
+        if spin:
+            path = write(spin)
     return secure_generated_fleet(path) if secure else path
+
+
+#: ``spin_wait_us`` :func:`prepare_fleet_file` chooses when each lockstep process has a core:
+#: longer than a turn of the other side (300-500 us in the layouts that qualify).
+AUTO_SPIN_WAIT_US = 2000
+
+
+def auto_spin_wait_us(fleet: Fleet, cores: int | None = None) -> int:
+    """``AUTO_SPIN_WAIT_US`` when the fleet runs lockstep as fast as possible and its busy processes
+    (the world and the heli-fcs processes of :func:`process_groups`, the leader's own when it has
+    one) are no more than the machine's cores (``os.cpu_count()``); else 0: pollers would take
+    each other's cores, and a paced run has nothing to gain."""
+    if fleet.clock != "lockstep" or fleet.speed > 0.0:
+        return 0
+    groups = process_groups(fleet)
+    busy = 1 + len(groups) + (fleet.vehicles_per_process == 1)
+    return AUTO_SPIN_WAIT_US if busy <= (cores or os.cpu_count() or 1) else 0
 
 
 def idle_scenario(path: Path, n: int) -> Path:

@@ -16,6 +16,9 @@ uncertainty, controller gains) and says how the processes are wired::
                                   # lockstep only)
     share_plant_connection = true # a heli-fcs with several vehicles over TCP carries their plant
                                   # links on one connection (docs/protocol.md); false: one each
+    spin_wait_us = 0              # lockstep: wall us the world and every heli-fcs poll for the other's
+                                  # messages before they sleep (heliform.busy_poll): worth it only
+                                  # with a core for each of them; heli-fleet up sets it then
 
     [world]                       # heli-sitl serve
     host = "127.0.0.1"            # where the flight controllers reach the world (address or host name)
@@ -116,6 +119,7 @@ class Fleet:
     rt_priority: int
     vehicles_per_process: int
     share_plant_connection: bool
+    spin_wait_us: int
     world_host: str
     world_listen_host: str
     transport: str
@@ -226,7 +230,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
     root.reject_unknown({"fleet", "world", "zenoh", "gcs", "leader", "storage"})
     f = root.table("fleet")
     f.reject_unknown({"name", "scenario", "clock", "speed", "seed", "rt_priority", "vehicles_per_process",
-                     "share_plant_connection"})
+                     "share_plant_connection", "spin_wait_us"})
     name = f.string("name", default="demo")
     if not name.replace("-", "").replace("_", "").isalnum():
         raise f.error("name", f"= {name!r}: use letters, digits, - and _ only (it is a Zenoh key chunk)")
@@ -275,6 +279,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
         rt_priority=f.integer("rt_priority", default=0, ge=0, le=99),
         vehicles_per_process=_vehicles_per_process(f),
         share_plant_connection=f.boolean("share_plant_connection", default=True),
+        spin_wait_us=_spin_wait_us(f),
         world_host=world_host,
         world_listen_host=_host(w, "listen_host", world_host),
         transport=w.string("transport", default="tcp", choices=("tcp", "udp")),
@@ -314,6 +319,15 @@ def _vehicles_per_process(f: Table) -> int:
         raise f.error("vehicles_per_process", f"= {k}: several vehicles per process need clock = \"lockstep\" "
                       "(in real time one vehicle's wait for its neighbours would hold up the others)")
     return k
+
+
+def _spin_wait_us(f: Table) -> int:
+    """``[fleet] spin_wait_us``: 0 to 20,000 us, more than 0 only with the lockstep clock."""
+    us = f.integer("spin_wait_us", default=0, ge=0, le=20_000)
+    if us and f.string("clock", default="lockstep") != "lockstep":
+        raise f.error("spin_wait_us", f"= {us}: busy polling is for the lockstep clock (in real time a "
+                      "process would burn its core between the ticks)")
+    return us
 
 
 def _world_split(w: Table, n: int) -> tuple[tuple[int, ...], str, tuple[str, ...]]:

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import select
 import socket
 import sys
 import time
@@ -43,6 +42,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from heliform.busy_poll import wait_readable
 from heliform.config import ConfigError, key_lines
 from heliform.fleet import Fleet
 from heliform.hil import controls_to_inputs
@@ -422,8 +422,9 @@ class World:
         self._rlist = list(owners)
         return self._rlist
 
-    def _poll(self, timeout: float) -> None:
-        """Wait up to ``timeout`` s for input and handle it; sends the GCS heartbeat when due."""
+    def _poll(self, timeout: float, spin_s: float = 0.0) -> None:
+        """Wait up to ``timeout`` s for input and handle it (polling without sleeping for the first
+        ``spin_s``: :mod:`heliform.busy_poll`); sends the GCS heartbeat when due."""
         now = time.perf_counter()
         if now >= self._next_hb:
             self._heartbeat(now)
@@ -433,7 +434,7 @@ class World:
             if p.link.has_backlog:
                 p.link.flush()
         try:
-            ready, _, _ = select.select(rlist, [], [], max(0.0, timeout))
+            ready = wait_readable(rlist, max(0.0, timeout), spin_s)
         except (OSError, ValueError):  # a socket closed under us: rebuild next time
             self._rlist = None
             ready = []
@@ -573,6 +574,7 @@ class World:
         self._lockstep = list(self.participants)
         self.log(f"all {len(self.participants)} participants up: {self.fleet.clock} clock"
                  + (f", speed {fleet.speed:g}" if fleet.clock == "lockstep" else "")
+                 + (f", polling {fleet.spin_wait_us} us for answers" if fleet.spin_wait_us else "")
                  + f", dt {self.dt_us} us, start {self.start}")
         return True
 
@@ -710,6 +712,7 @@ class World:
         t0 = self._step_start
         k = plant.steps
         outer_us = self.schedule.outer_us
+        spin_s = self.fleet.spin_wait_us * 1e-6  # poll for the answers before sleeping (heliform.busy_poll)
         while k != steps and not self._stop:
             t_us = k * dt_us
             if self.fleet_clock is not None and t_us % outer_us == 0 and not self._keep_fleet_clock(t_us):
@@ -731,7 +734,7 @@ class World:
                     if not self._silent(late, t_us):
                         return
                     break
-                self._poll(deadline - now)
+                self._poll(deadline - now, spin_s)
             if speed > 0.0:  # the clock reaches t_{k+1} no earlier than wall t_{k+1} / speed
                 self._sleep_until(t0 + (t_us + dt_us) * 1e-6 / speed)
                 if self._stop:

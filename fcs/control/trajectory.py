@@ -15,6 +15,7 @@ in NED plus a heading. Built from a TOML table by :func:`trajectory_from_table`:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,8 +46,12 @@ class ArcTrajectory(Trajectory):
     climb_rate_mps: float = 0.2
 
     def sample(self, t: float | np.ndarray) -> np.ndarray:
+        R, w, vz = self.radius_m, self.omega_rad_s, self.climb_rate_mps
+        if isinstance(t, float | int):  # one time (the leader at every tick): plain floats, the same values
+            s, c = math.sin(w * t), math.cos(w * t)
+            return np.array([R * s, R * (1.0 - c), self.z0_m - vz * t, R * w * c, R * w * s, -vz,
+                             -R * w * w * s, R * w * w * c, 0.0])
         t = np.asarray(t, dtype=float)
-        R, w = self.radius_m, self.omega_rad_s
         s, c = np.sin(w * t), np.cos(w * t)
         one = np.ones_like(t)
         return np.stack([
