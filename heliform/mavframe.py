@@ -97,18 +97,30 @@ class FrameReader:
         """
         c = self.counters
         buf = self._buf
-        if not buf and len(data) >= 12 and data[0] == 0xFD and not data[2] and len(data) == data[1] + 12:
-            # fast path: exactly one unsigned MAVLink 2 frame, the usual reply
-            msgid = data[7] | (data[8] << 8) | (data[9] << 16)
-            extra = CRC_EXTRA.get(msgid)
-            end = 10 + data[1]
-            if extra is not None and (crc16.mcrf4xx(_EXTRA_BYTES[extra], crc16.mcrf4xx(data[1:end], 0xFFFF))
-                                      == data[end] | (data[end + 1] << 8)):
+        out = []
+        if not buf:
+            # fast path: whole unsigned MAVLink 2 frames back to back, the usual traffic; from the
+            # first byte that does not start one, the general search below takes over
+            n = len(data)
+            pos = 0
+            while n - pos >= 12 and data[pos] == 0xFD and not data[pos + 2]:
+                end = pos + 10 + data[pos + 1]
+                if end + 2 > n:
+                    break
+                msgid = data[pos + 7] | (data[pos + 8] << 8) | (data[pos + 9] << 16)
+                extra = CRC_EXTRA.get(msgid)
+                if extra is None or (crc16.mcrf4xx(_EXTRA_BYTES[extra], crc16.mcrf4xx(data[pos + 1:end], 0xFFFF))
+                                     != data[end] | (data[end + 1] << 8)):
+                    break
                 c.rx_frames += 1
-                return [(msgid, data[5], data[6], data[10:end])]
+                out.append((msgid, data[pos + 5], data[pos + 6], data[pos + 10:end]))
+                pos = end + 2
+            if pos == n:
+                return out
+            if pos:
+                data = data[pos:]
         buf += data
         n = len(buf)
-        out = []
         pos = 0  # first byte not yet consumed by a good frame
         keep = -1  # first incomplete candidate after pos
         search = _MARKERS.search
