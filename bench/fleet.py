@@ -25,6 +25,7 @@ from pathlib import Path
 
 from gcs_tools.fleet_up import prepare_fleet_file, run_fleet
 from gcs_tools.scale_scenario import scale_scenario_text
+from heliform.fleet import load_fleet
 
 TIMING = re.compile(r"sys (\d+): timing: (\d+) states, control ([\d.]+) s, (\d+) neighbour waits averaging (\d+) us")
 
@@ -38,6 +39,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="the [controller.neighbours] tick rule (docs/neighbours.md section 3)")
     parser.add_argument("--vehicles-per-process", type=int, default=1,
                         help="followers per heli-fcs process ([fleet] vehicles_per_process, fcs.host)")
+    parser.add_argument("--spin-wait-us", type=int, default=None,
+                        help="[fleet] spin_wait_us (heliform.busy_poll); default: what heli-fleet up chooses")
     parser.add_argument("--followers", type=int, default=4,
                         help="4: the paper scenario; other sizes: the scale scenario (gcs_tools.scale_scenario)")
     args = parser.parse_args(argv)
@@ -55,7 +58,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             scenario_ref = scenario
         fleet = prepare_fleet_file(out, scenario_ref, "lockstep", 0.0, port_offset=args.port_offset,
-                                   vehicles_per_process=args.vehicles_per_process)
+                                   vehicles_per_process=args.vehicles_per_process, spin_wait_us=args.spin_wait_us)
+        spin_wait_us = load_fleet(fleet).spin_wait_us
         report = run_fleet(fleet, out, args.duration)
         controllers = []
         for log in sorted((out / "logs").glob("*fcs*.log")):
@@ -69,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     world = report.get("world", {})
     result = {
         "scenario": scenario, "neighbour_tick": args.neighbour_tick, "followers": report["vehicles"],
-        "vehicles_per_process": args.vehicles_per_process,
+        "vehicles_per_process": args.vehicles_per_process, "spin_wait_us": spin_wait_us,
         "clock": report["mode"],
         "simulated_s": report["duration_s"], "real_time_factor": report["real_time_factor"],
         "world_us_per_step": world.get("us_per_step"), "world_busy_us_per_step": world.get("world_us_per_step"),

@@ -10,7 +10,8 @@ Runs each benchmark of ``bench/`` as its own process (``--json``) and gathers:
   (``bench/inprocess.py --scale``) and of the paper scenario per controller;
 - ``fullstack``: lockstep real-time factor of ``heli-fleet up`` with 1, 4, 8 and 16 followers
   (``bench/fleet.py``): one heli-fcs per vehicle (the default), and all vehicles with the
-  leader in one heli-fcs (``--vehicles-per-process``);
+  leader in one heli-fcs (``--vehicles-per-process``; busy polling as ``heli-fleet up``
+  chooses it, and for 4 followers also without);
 - ``blocks``: microseconds per call of each block (plant, outer and inner loops with and
   without their observers, filter, codecs) and the neighbour exchange over Zenoh
   (``bench/neighbours.py``: publish to ``wait_for``, median and p99); the floor under a
@@ -58,10 +59,13 @@ def inprocess(quick: bool) -> dict:
 def fullstack(quick: bool, offset: int) -> list[dict]:
     runs = []
     for k, n in enumerate((1, 4, 8, 16)):
-        for per_process in sorted({1, n}):
+        layouts = [(per_process, []) for per_process in sorted({1, n})]
+        if n == 4:
+            layouts.append((n, ["--spin-wait-us", "0"]))  # what the busy polling gives
+        for j, (per_process, extra) in enumerate(layouts):
             duration = ("3" if n > 4 else "5") if quick else ("5" if n > 4 else "10")
             r = bench("fleet.py", "--followers", str(n), "--vehicles-per-process", str(per_process),
-                      "--duration", duration, "--port-offset", str(offset + 20 * k + per_process % 20))
+                      "--duration", duration, "--port-offset", str(offset + 30 * k + 10 * j), *extra)
             r.setdefault("followers", n)
             r.setdefault("vehicles_per_process", per_process)
             runs.append(r)

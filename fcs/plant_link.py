@@ -214,7 +214,7 @@ class PlantConnection:
 
 def share_connection(links: list[PlantLink]) -> PlantConnection | None:
     """Put the TCP plant links of one process on one connection, to the port of the lowest system
-    id (docs/protocol.md, "Shared plant connection"); None when fewer than two are TCP."""
+    id (docs/world.md, "A shared connection"); None when fewer than two are TCP."""
     tcp = sorted((link for link in links if link.transport == "tcp"), key=lambda link: link.system_id)
     if len(tcp) < 2:
         return None

@@ -15,7 +15,7 @@ uncertainty, controller gains) and says how the processes are wired::
                                   # (fcs.host; 1 = one process per vehicle, as PX4 SITL; > 1 in
                                   # lockstep only)
     share_plant_connection = true # a heli-fcs with several vehicles over TCP carries their plant
-                                  # links on one connection (docs/protocol.md); false: one each
+                                  # links on one connection (docs/world.md); false: one each
     spin_wait_us = 0              # lockstep: wall us the world and every heli-fcs poll for the other's
                                   # messages before they sleep (heliform.busy_poll): worth it only
                                   # with a core for each of them; heli-fleet up sets it then

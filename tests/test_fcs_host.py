@@ -12,7 +12,7 @@ import sys
 import pytest
 
 from fcs.host import NodeHost, parse_ids
-from gcs_tools.fleet_up import process_groups
+from gcs_tools.fleet_up import AUTO_SPIN_WAIT_US, auto_spin_wait_us, process_groups
 from gcs_tools.launcher import write_fleet_file
 from heliform.fleet import load_fleet
 from tests.conftest import ROOT
@@ -83,6 +83,40 @@ def test_several_vehicles_per_process_in_real_time_are_refused_naming_the_field_
         load_fleet(path)
     line = next(i for i, row in enumerate(path.read_text().splitlines(), 1) if row.startswith("vehicles_per_process"))
     assert "lockstep" in str(caught.value) and f":{line}: fleet.vehicles_per_process" in str(caught.value)
+
+
+@pytest.mark.parametrize(("clock", "speed", "per_process", "cores", "spin_us"), [
+    ("lockstep", 0.0, 4, 2, AUTO_SPIN_WAIT_US),  # world + one heli-fcs on 2 cores: each has one
+    ("lockstep", 0.0, 2, 2, 0),  # world + 2 heli-fcs on 2 cores
+    ("lockstep", 0.0, 2, 4, AUTO_SPIN_WAIT_US),
+    ("lockstep", 0.0, 1, 2, 0),  # world + leader + 4 heli-fcs
+    ("lockstep", 0.0, 1, 8, AUTO_SPIN_WAIT_US),
+    ("lockstep", 1.0, 4, 2, 0),  # paced: the turns are far apart, nothing to gain
+    ("realtime", 0.0, 1, 8, 0),
+])
+def test_the_launcher_busy_polls_only_when_each_busy_process_has_a_core(tmp_path, clock, speed, per_process, cores,
+                                                                        spin_us) -> None:
+    if clock == "realtime":
+        per_process = 1  # (several per process need the lockstep clock)
+    fleet = load_fleet(write_fleet_file(tmp_path / "fleet.toml", "paper", clock=clock, speed=speed,
+                                        vehicles_per_process=per_process))
+    assert auto_spin_wait_us(fleet, cores=cores) == spin_us
+
+
+def test_busy_polling_in_real_time_is_refused_naming_the_field_and_line(tmp_path) -> None:
+    from heliform.config import ConfigError
+
+    path = write_fleet_file(tmp_path / "fleet.toml", "paper", clock="realtime", spin_wait_us=500)
+    with pytest.raises(ConfigError) as caught:
+        load_fleet(path)
+    line = next(i for i, row in enumerate(path.read_text().splitlines(), 1) if row.startswith("spin_wait_us"))
+    assert f":{line}: fleet.spin_wait_us" in str(caught.value) and "lockstep" in str(caught.value)
+
+
+def test_a_lockstep_fleet_file_keeps_its_busy_polling_and_shares_plant_connections_by_default(tmp_path) -> None:
+    fleet = load_fleet(write_fleet_file(tmp_path / "fleet.toml", "paper", spin_wait_us=1500))
+    assert (fleet.spin_wait_us, fleet.share_plant_connection) == (1500, True)
+    assert load_fleet(write_fleet_file(tmp_path / "plain.toml", "paper")).spin_wait_us == 0
 
 
 def test_heli_fcs_refuses_several_vehicles_on_a_real_time_fleet(tmp_path) -> None:

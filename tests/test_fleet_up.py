@@ -1,9 +1,10 @@
 """``heli-fleet up`` with a scenario: router, world, leader and four heli-fcs as real processes.
 
 Checks the issue's acceptance numbers: the lockstep run flies the paper scenario like the
-in-process run (formation error after 15 s within 2x), the same run twice (once with one
-heli-fcs per vehicle, once with two vehicles per process) gives identical metrics and time
-series, and a vehicle whose heli-fcs is killed is named within 2 s of wall time.
+in-process run (formation error after 15 s within 2x), the same run three times (one heli-fcs
+per vehicle; two vehicles per process; all of them in one heli-fcs, on one shared plant
+connection, busy polling) gives identical metrics and time series, and a vehicle whose heli-fcs
+is killed is named within 2 s of wall time.
 """
 
 from __future__ import annotations
@@ -38,14 +39,23 @@ def fleet_up(out: Path, offset: int, duration: float, scenario: str = "paper", p
 
 
 @pytest.fixture(scope="module")
-def two_dirs(tmp_path_factory):
-    """The paper scenario twice: one heli-fcs per vehicle, then two vehicles per process (the
-    first with the leader; fcs.host). Same flight expected, bit for bit."""
-    offset = random.randrange(500, 900, 20)
-    first, second = tmp_path_factory.mktemp("up_a"), tmp_path_factory.mktemp("up_b")
-    fleet_up(first, offset, 30.0)
-    fleet_up(second, offset + 10, 30.0, per_process=2)
-    return first, second
+def layouts(tmp_path_factory):
+    """The paper scenario three times: one heli-fcs per vehicle; two vehicles per process (the
+    first with the leader; fcs.host); all four and the leader in one process (one shared plant
+    connection; busy polling, which heli-fleet up chooses when the two busy processes have a
+    core each). Same flight expected, bit for bit."""
+    offset = random.randrange(500, 880, 30)
+    dirs = []
+    for k, per_process in enumerate((1, 2, 4)):
+        out = tmp_path_factory.mktemp(f"up_{per_process}")
+        fleet_up(out, offset + 10 * k, 30.0, per_process=per_process)
+        dirs.append(out)
+    return dirs
+
+
+@pytest.fixture(scope="module")
+def two_dirs(layouts):
+    return layouts[0], layouts[1]
 
 
 @pytest.fixture(scope="module")
@@ -79,14 +89,28 @@ def test_the_second_run_had_two_vehicles_per_process_and_the_leader_in_the_first
     assert statuses["leader+fcs1-2"]["exit_code"] == statuses["fcs3-4"]["exit_code"] == 0, statuses
 
 
-def test_the_same_lockstep_run_twice_gives_bit_identical_time_series(two_dirs) -> None:
+@pytest.mark.parametrize("other", [1, 2], ids=["two_per_process", "all_in_one_process"])
+def test_the_same_lockstep_run_in_another_layout_gives_bit_identical_time_series(layouts, other: int) -> None:
     import numpy as np
 
-    first, second = (np.load(d / "timeseries.npz") for d in two_dirs)
+    first, second = (np.load(layouts[k] / "timeseries.npz") for k in (0, other))
     assert sorted(first.files) == sorted(second.files) and {"p_ned", "u", "formation_error"} <= set(first.files)
     for name in first.files:
         a, b = first[name], second[name]
         assert a.shape == b.shape and a.tobytes() == b.tobytes(), name
+
+
+def test_the_all_in_one_run_shared_one_plant_connection_and_polled_for_answers(layouts) -> None:
+    out = layouts[2]
+    report = json.loads((out / "report.json").read_text())
+    assert {p["name"] for p in report["processes"]} == {"tlog", "router", "world", "leader+fcs1-4"}
+    world_log = (out / "logs" / "world.log").read_text()
+    riding = re.compile(r"(vehicle \d|leader 100): controller connected on vehicle 1's connection \(shared\)")
+    shared = riding.findall(world_log)
+    assert sorted(shared) == ["leader 100", "vehicle 2", "vehicle 3", "vehicle 4"], world_log
+    assert world_log.count("controller connected from") == 1
+    polling = "polling 2000 us for answers" in world_log
+    assert polling == ((os.cpu_count() or 1) >= 2), world_log
 
 
 def test_with_the_previous_tick_neighbour_rule_the_fleet_flies_like_the_in_process_run_of_that_rule(tmp_path) -> None:

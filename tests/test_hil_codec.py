@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from fcs.plant_link import PlantLink
+from fcs.plant_link import PlantLink, share_connection
 from heliform.airframe import load_airframe
 from heliform.hil import (
     MAV_FRAME_LOCAL_NED,
@@ -147,3 +147,66 @@ def test_garbage_sensor_messages_and_a_nan_state_are_counted_and_only_good_state
     assert [s.t_us for s in samples] == [2_000]
     assert (c.malformed, c.other, c.rejected, c.samples) == (1, 1, 1, 1)
     assert c.by_type == {mavlink.MAVLINK_MSG_ID_HIL_GPS: 1}
+
+
+# -- several vehicles of one process on one connection (fcs.plant_link.share_connection) -----------------
+def world_odometry(compid: int, t_us: int) -> bytes:
+    return encode_odometry(mavlink.MAVLink(None, 250, compid), t_us, X)
+
+
+def read_frames(sock: socket.socket, count: int) -> list:
+    reader, frames = FrameReader(FrameCounters()), []
+    while len(frames) < count:
+        frames += reader.feed(sock.recv(65536))
+    return frames
+
+
+def test_the_links_of_one_process_share_one_connection_to_the_lowest_ids_port_and_split_by_component():
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(4)
+    airframe = load_airframe()
+    first = PlantLink("127.0.0.1", listener.getsockname()[1], "tcp", 2, airframe)
+    second = PlantLink("127.0.0.1", 1, "tcp", 7, airframe)  # its own port is never used
+    conn = share_connection([second, first])
+    try:
+        assert conn.shared and conn.address == first.address
+        assert second.connect(5.0) and first.connect(5.0)
+        world, _ = listener.accept()
+        world.settimeout(2.0)
+        hello = read_frames(world, 2)
+        assert [(msgid, sysid) for msgid, sysid, _, _ in hello] == [(0, 7), (0, 2)]
+        # one write with both states: one read brings them; the other link's waits for it in its queue
+        world.sendall(world_odometry(7, 4_000) + world_odometry(2, 4_000))
+        (mine,) = receive_all(first)
+        assert mine.t_us == 4_000 and second.readable(()) and not first.readable(())
+        (theirs,) = second.receive()
+        assert theirs.t_us == 4_000
+        # the answers, corked, leave together, each with its vehicle's system id
+        first.cork()
+        second.cork()
+        for link in (first, second):
+            link.send_controls(4_000, np.zeros(4), armed=False)
+        first.uncork()
+        second.uncork()
+        answers = read_frames(world, 2)
+        assert [(msgid, sysid) for msgid, sysid, _, _ in answers] == [(93, 2), (93, 7)]
+        assert [decode_actuator_controls(p)[0] for _, _, _, p in answers] == [4_000, 4_000]
+        # a frame with the world's own component id goes to the first link (the lowest id)
+        world.sendall(world_odometry(1, 6_000))
+        assert [s.t_us for s in receive_all(second, 0.2)] == [] and [s.t_us for s in receive_all(first)] == [6_000]
+        # the world closes the connection: both links are down; each joins the new one with its HEARTBEAT
+        world.close()
+        receive_all(first, 0.3)
+        assert first.sock is None and second.sock is None
+        assert first.connect(5.0)
+        world, _ = listener.accept()
+        world.settimeout(2.0)
+        assert second.sock is None and first.sock is not None
+        assert second.connect(5.0) and second.sock is first.sock
+        assert [sysid for _, sysid, _, _ in read_frames(world, 2)] == [2, 7]
+        assert first.counters.reconnects == second.counters.reconnects == 2
+        world.close()
+    finally:
+        first.close()
+        listener.close()

@@ -309,3 +309,97 @@ def test_a_second_link_on_a_taken_port_fails_to_open_with_an_os_error(tcp_link):
     with pytest.raises(OSError):
         other.open()
     assert other.sockets == []
+
+
+# -- a shared connection (a heli-fcs hosting several vehicles) ---------------------------------------
+@pytest.fixture
+def shared_pair():
+    """Links of vehicles 3 and 5, each with its port; 5 may ride on 3's connection."""
+    events = []
+    links = {}
+    for sid in (3, 5):
+        links[sid] = HilLink(sid, "127.0.0.1", free_port(), "tcp", name=f"vehicle {sid}", log=events.append,
+                             on_up=lambda lk: events.append(f"UP {lk.system_id}"), resolve=links.get)
+        links[sid].open()
+    yield links[3], links[5], events
+    for link in links.values():
+        link.close()
+
+
+def pump_all(links, until, timeout: float = 2.0) -> None:
+    import select
+
+    end = time.monotonic() + timeout
+    while not until() and time.monotonic() < end:
+        owners = {s: link for link in links for s in link.sockets}
+        ready, _, _ = select.select(list(owners), [], [], 0.02)
+        for s in ready:
+            owners[s].on_readable(s)
+
+
+def receive_frames(sock: socket.socket, count: int) -> list:
+    reader, frames = FrameReader(LinkCounters()), []
+    sock.settimeout(2.0)
+    while len(frames) < count:
+        frames += reader.feed(sock.recv(65536))
+    return frames
+
+
+def test_a_heartbeat_of_another_vehicle_on_a_connection_makes_its_link_ride_on_it(shared_pair):
+    owner, rider, events = shared_pair
+    client = socket.create_connection(("127.0.0.1", owner.port))
+    client.sendall(heartbeat_frame(3) + heartbeat_frame(5))
+    pump_all([owner, rider], lambda: owner.up and rider.up)
+    assert rider.carrier is owner and owner.riders == {5: rider}
+    assert rider.connected and events.count("UP 3") == events.count("UP 5") == 1
+    assert "vehicle 5: controller connected on vehicle 3's connection (shared)" in events
+    # the tick of both leaves in one write, each frame named by its vehicle's component id
+    for link in (owner, rider):
+        link.cork()
+    for link, t_us in ((owner, 1000), (rider, 1000)):
+        link.expect(t_us)
+        link.tick(t_us, X)
+    for link in (owner, rider):
+        link.uncork()
+    frames = receive_frames(client, 2)
+    assert [(msgid, sysid, compid) for msgid, sysid, compid, _ in frames] == [(331, 250, 3), (331, 250, 5)]
+    # each answer goes to the link of its system id
+    client.sendall(controls_frame(1000, [0.5], sysid=5) + controls_frame(1000, [0.25], sysid=3))
+    pump_all([owner, rider], lambda: owner.answered and rider.answered)
+    assert (owner.controls[0], rider.controls[0]) == (0.25, 0.5)
+    assert owner.counters.wrong_sysid == rider.counters.wrong_sysid == 0
+    client.close()
+    pump_all([owner, rider], lambda: not owner.up and not rider.up)
+    assert rider.carrier is None and not rider.connected and rider.counters.disconnects == 1
+    assert rider.mav.srcComponent == owner.mav.srcComponent == 1
+
+
+def test_a_vehicle_with_a_connection_of_its_own_is_not_taken_by_anothers_heartbeat(shared_pair):
+    owner, rider, _ = shared_pair
+    own = socket.create_connection(("127.0.0.1", rider.port))
+    own.sendall(heartbeat_frame(5))
+    pump_all([owner, rider], lambda: rider.up)
+    client = socket.create_connection(("127.0.0.1", owner.port))
+    client.sendall(heartbeat_frame(5) + heartbeat_frame(3))
+    pump_all([owner, rider], lambda: owner.up)
+    pump_all([owner, rider], lambda: owner.counters.wrong_sysid == 1)
+    assert rider.carrier is None and owner.riders == {} and owner.counters.wrong_sysid == 1
+    own.close()
+    client.close()
+
+
+def test_a_rider_whose_controller_connects_on_its_own_port_leaves_the_shared_connection(shared_pair):
+    owner, rider, events = shared_pair
+    client = socket.create_connection(("127.0.0.1", owner.port))
+    client.sendall(heartbeat_frame(3) + heartbeat_frame(5))
+    pump_all([owner, rider], lambda: rider.up)
+    own = socket.create_connection(("127.0.0.1", rider.port))
+    pump_all([owner, rider], lambda: rider.carrier is None)
+    assert owner.riders == {} and not rider.up and "vehicle 5: controller moved to a connection of its own" in events
+    own.sendall(heartbeat_frame(5))
+    pump_all([owner, rider], lambda: rider.up)
+    rider.tick(2000, X)
+    ((msgid, _, compid, _),) = receive_frames(own, 1)
+    assert (msgid, compid) == (331, 1) and owner.up
+    own.close()
+    client.close()
