@@ -20,7 +20,7 @@ Runs each benchmark of ``bench/`` as its own process (``--json``) and gathers:
   (``bench/realtime.py``), one process per vehicle; 8 also with ``SCHED_FIFO``;
 - ``targets``: issue 10's (and issue 4's) acceptance figures against what was measured.
 
-It takes about 10 minutes (``--quick``: about 4, with shorter runs). Run it on an otherwise
+It takes about 12 minutes (``--quick``: about 4, with shorter runs). Run it on an otherwise
 idle machine; this 2-core VM's figures move by about +-30 % between runs.
 """
 
@@ -30,6 +30,7 @@ import argparse
 import json
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import time
@@ -63,12 +64,16 @@ def fullstack(quick: bool, offset: int) -> list[dict]:
         if n == 4:
             layouts.append((n, ["--spin-wait-us", "0"]))  # what the busy polling gives
         for j, (per_process, extra) in enumerate(layouts):
-            duration = ("3" if n > 4 else "5") if quick else ("5" if n > 4 else "10")
-            r = bench("fleet.py", "--followers", str(n), "--vehicles-per-process", str(per_process),
-                      "--duration", duration, "--port-offset", str(offset + 30 * k + 10 * j), *extra)
-            r.setdefault("followers", n)
-            r.setdefault("vehicles_per_process", per_process)
-            runs.append(r)
+            duration = ("3" if n > 4 else "5") if quick else ("5" if n > 4 else "20")
+            # the 4-follower runs three times each (the targets take the median: the machine's speed
+            # swings by +-30 % within minutes)
+            for repeat in range(1 if n != 4 or quick else 3):
+                r = bench("fleet.py", "--followers", str(n), "--vehicles-per-process", str(per_process),
+                          "--duration", duration, "--port-offset", str(offset + 30 * k + 10 * j), *extra)
+                r.setdefault("followers", n)
+                r.setdefault("vehicles_per_process", per_process)
+                r["repeat"] = repeat
+                runs.append(r)
     return runs
 
 
@@ -86,8 +91,8 @@ def realtime(quick: bool, offset: int) -> list[dict]:
     for k, (n, priority) in enumerate(cases):
         r = bench("realtime.py", "--vehicles", str(n), "--hover", hover,
                   "--idle-only", "--rt-priority", str(priority), "--port-offset", str(offset + 10 * k))
-        out.append({"vehicles": n, "rt_priority": priority,
-                    **({"error": r["error"]} if "error" in r else {"all": r["idle"]["all"]})})
+        found = {"error": r["error"], "stderr": r.get("stderr", "")} if "error" in r else {"all": r["idle"]["all"]}
+        out.append({"vehicles": n, "rt_priority": priority, **found})
     return out
 
 
@@ -102,11 +107,14 @@ def targets(result: dict) -> list[dict]:
     scale = {r["vehicles"]: r["real_time_factor"] for r in result.get("inprocess", {}).get("scale", [])}
     for n, target in ((4, 20.0), (16, 5.0), (64, 1.0)):
         row(f"in-process RTF, {n} followers", target, scale.get(n))
-    full = {}
+    layouts: dict[tuple, list[float]] = {}  # (followers, per process, polling) -> the runs' RTF
     for r in result.get("fullstack", []):
         if r.get("real_time_factor") is not None:
-            key = r["followers"]
-            full[key] = max(full.get(key, 0.0), r["real_time_factor"])
+            key = (r["followers"], r["vehicles_per_process"], r.get("spin_wait_us"))
+            layouts.setdefault(key, []).append(r["real_time_factor"])
+    full = {}
+    for (n, _, _), rtfs in layouts.items():  # the best layout, by its median run
+        full[n] = max(full.get(n, 0.0), statistics.median(rtfs))
     row("full-stack lockstep RTF, 4 followers (issue 4)", 3.0, full.get(4))
     row("full-stack lockstep RTF, 4 followers (issue 10)", 5.0, full.get(4))
     row("full-stack lockstep RTF, 16 followers", 1.0, full.get(16))

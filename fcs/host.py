@@ -10,7 +10,8 @@ instead of one per vehicle.
 
 The loop (:meth:`NodeHost._iterate`):
 
-1. wait (select) for every node's sockets;
+1. wait (select) for every node's sockets; in lockstep with ``[fleet] spin_wait_us``, poll
+   without sleeping first while states flow (:mod:`heliform.busy_poll`);
 2. read the states that arrived; in lockstep, with several nodes, also wait (bounded by
    ``GATHER_TIMEOUT_S``) for the state of this tick of every other node the world sends it
    to (connected, and due then: :meth:`fcs.node.MavlinkNode.expects_state`). The world sends
@@ -18,7 +19,9 @@ The loop (:meth:`NodeHost._iterate`):
    flight;
 3. prepare every node's first state (:meth:`fcs.node.MavlinkNode.prepare`: a follower
    publishes its own sample), then run each node's control step, then send all the answers
-   (back to back: the world, waiting for all of them, wakes once instead of once per node).
+   (back to back: the world, waiting for all of them, wakes once instead of once per node; on
+   a shared plant connection, :func:`fcs.plant_link.share_connection`, in one write), and only
+   then each node's ``after_answer`` and telemetry.
    Under the ``same`` neighbour rule a follower waits for its neighbours' samples of this
    tick: none of them can then be a state this process has not read yet;
 4. each node's GCS messages, tick and telemetry.

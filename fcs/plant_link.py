@@ -11,6 +11,10 @@ contract are decoded and encoded by :mod:`heliform.hil` (about 5 us per exchange
 pymavlink's 70 us). Other messages of the world (``HIL_SENSOR``, ``HIL_GPS``,
 ``HIL_STATE_QUATERNION``) are counted by id and not decoded: the controller flies on
 ``ODOMETRY`` only.
+
+Each link sits on a :class:`PlantConnection`, its own by default. A process hosting several
+vehicles (:mod:`fcs.host`) puts their TCP links on one (:func:`share_connection`): one socket,
+one read per tick for all their states, one write for all their answers (:meth:`PlantLink.cork`).
 """
 
 from __future__ import annotations
