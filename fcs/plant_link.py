@@ -206,8 +206,9 @@ class PlantConnection:
         return True
 
     def cork(self) -> None:
-        """Keep what is sent until :meth:`uncork`: a tick's answers leave in one write (TCP)."""
-        if self._corked is None and self.transport == "tcp":
+        """Keep what is sent until :meth:`uncork`: a tick's answers leave in one write. Only a shared
+        connection keeps anything: on a link's own, its answer is one write already."""
+        if self._corked is None and self.shared:
             self._corked = []
 
     def uncork(self) -> bool:

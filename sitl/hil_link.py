@@ -634,9 +634,11 @@ class HilLink:
         return True
 
     def cork(self) -> None:
-        """Hold what is sent on this link's connection until :meth:`uncork` (one write for a tick)."""
+        """Hold what is sent on this link's connection until :meth:`uncork` (one write for a tick).
+
+        Only a shared connection is held: on a link's own, a tick is one write already."""
         owner = self.carrier or self
-        if owner._corked is None and owner.transport != "udp":
+        if owner._corked is None and owner.riders:
             owner._corked = bytearray()
 
     def uncork(self) -> None:
