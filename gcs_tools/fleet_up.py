@@ -73,10 +73,11 @@ def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_arg
     world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet_path), *world_args],
                         stop_first=True)
     groups = process_groups(fleet)
-    if len(groups[0]) == 1:
+    apart = leader_apart(groups)
+    if apart:
         procs.start("leader", ["-m", "fcs.cli", "--config", str(fleet_path), "--leader"])
     for k, ids in enumerate(groups):
-        leader = ["--leader"] if k == 0 and len(ids) > 1 else []
+        leader = ["--leader"] if k == 0 and not apart else []
         name = f"fcs{ids[0]}" if len(ids) == 1 else f"{'leader+' if leader else ''}fcs{ids[0]}-{ids[-1]}"
         procs.start(name, ["-m", "fcs.cli", "--config", str(fleet_path), "--id", ",".join(map(str, ids)), *leader,
                            *fcs_args])
@@ -90,6 +91,12 @@ def process_groups(fleet: Fleet) -> list[list[int]]:
     every follower waits for at each outer tick: there it is published before they wait)."""
     ids, k = list(fleet.system_ids), fleet.vehicles_per_process
     return [ids[i:i + k] for i in range(0, len(ids), k)]
+
+
+def leader_apart(groups: list[list[int]]) -> bool:
+    """Whether the launcher gives the leader a heli-fcs of its own: when the first of
+    :func:`process_groups` hosts a single follower (else the leader joins that process)."""
+    return len(groups[0]) == 1
 
 
 def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, timeout_s: float | None = None,
@@ -226,7 +233,7 @@ def auto_spin_wait_us(fleet: Fleet, cores: int | None = None) -> int:
     if fleet.clock != "lockstep" or fleet.speed > 0.0:
         return 0
     groups = process_groups(fleet)
-    busy = 1 + len(groups) + (fleet.vehicles_per_process == 1)
+    busy = 1 + len(groups) + leader_apart(groups)
     return AUTO_SPIN_WAIT_US if busy <= (cores or os.cpu_count() or 1) else 0
 
 

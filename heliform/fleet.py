@@ -315,19 +315,23 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
 def _vehicles_per_process(f: Table) -> int:
     """``[fleet] vehicles_per_process``: more than 1 only with the lockstep clock."""
     k = f.integer("vehicles_per_process", default=1, ge=1, le=64)
-    if k > 1 and f.string("clock", default="lockstep") != "lockstep":
-        raise f.error("vehicles_per_process", f"= {k}: several vehicles per process need clock = \"lockstep\" "
-                      "(in real time one vehicle's wait for its neighbours would hold up the others)")
+    _lockstep_only(f, "vehicles_per_process", k > 1, f"= {k}: several vehicles per process need clock = "
+                   "\"lockstep\" (in real time one vehicle's wait for its neighbours would hold up the others)")
     return k
 
 
 def _spin_wait_us(f: Table) -> int:
     """``[fleet] spin_wait_us``: 0 to 20,000 us, more than 0 only with the lockstep clock."""
     us = f.integer("spin_wait_us", default=0, ge=0, le=20_000)
-    if us and f.string("clock", default="lockstep") != "lockstep":
-        raise f.error("spin_wait_us", f"= {us}: busy polling is for the lockstep clock (in real time a "
-                      "process would burn its core between the ticks)")
+    _lockstep_only(f, "spin_wait_us", us > 0, f"= {us}: busy polling is for the lockstep clock (in real time a "
+                   "process would burn its core between the ticks)")
     return us
+
+
+def _lockstep_only(f: Table, key: str, used: bool, why: str) -> None:
+    """Refuse ``[fleet] key`` (naming it and its line, with ``why``) when ``used`` and the clock is not lockstep."""
+    if used and f.string("clock", default="lockstep") != "lockstep":
+        raise f.error(key, why)
 
 
 def _world_split(w: Table, n: int) -> tuple[tuple[int, ...], str, tuple[str, ...]]:

@@ -103,6 +103,15 @@ def test_the_launcher_busy_polls_only_when_each_busy_process_has_a_core(tmp_path
     assert auto_spin_wait_us(fleet, cores=cores) == spin_us
 
 
+def test_a_lone_follower_with_room_for_more_per_process_still_counts_the_leaders_own_process(tmp_path) -> None:
+    from gcs_tools.fleet_up import idle_scenario, leader_apart
+
+    scenario = idle_scenario(tmp_path / "idle1.toml", 1)
+    fleet = load_fleet(write_fleet_file(tmp_path / "fleet.toml", str(scenario), vehicles_per_process=4))
+    assert leader_apart(process_groups(fleet))  # world, leader, fcs1: three busy processes
+    assert auto_spin_wait_us(fleet, cores=2) == 0 and auto_spin_wait_us(fleet, cores=3) == AUTO_SPIN_WAIT_US
+
+
 def test_busy_polling_in_real_time_is_refused_naming_the_field_and_line(tmp_path) -> None:
     from heliform.config import ConfigError
 
