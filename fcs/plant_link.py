@@ -8,9 +8,11 @@ Malformed or unexpected bytes are counted and dropped; nothing raised here stops
 
 Frames are split by :class:`heliform.mavframe.FrameReader` and the two messages of the
 contract are decoded and encoded by :mod:`heliform.hil` (about 5 us per exchange instead of
-pymavlink's 70 us). Other messages of the world (``HIL_SENSOR``, ``HIL_GPS``,
-``HIL_STATE_QUATERNION``) are counted by id and not decoded: the controller flies on
-``ODOMETRY`` only.
+pymavlink's 70 us). Other messages of the world are counted by id and not decoded: the
+controller flies on ``ODOMETRY`` only. When ``HIL_SENSOR``, ``HIL_GPS`` or ``HIL_STATE_QUATERNION``
+arrive, the link asks the world to stop sending them (``MAV_CMD_SET_MESSAGE_INTERVAL``, interval
+-1; :data:`heliform.hil.OPTIONAL_MESSAGES`), again at most once a wall second while they keep
+coming (a lost request on UDP, a new connection), and not again once the world refuses.
 
 Each link sits on a :class:`PlantConnection`, its own by default. A process hosting several
 vehicles (:mod:`fcs.host`) puts their TCP links on one (:func:`share_connection`): one socket,
@@ -30,7 +32,10 @@ from pymavlink.dialects.v20 import common as mavlink
 from heliform.airframe import Airframe
 from heliform.hil import (
     MAV_MODE_FLAG_SAFETY_ARMED,
+    MSG_COMMAND_ACK,
     MSG_ODOMETRY,
+    OPTIONAL_MESSAGES,
+    decode_command_ack,
     decode_odometry,
     encode_actuator_controls,
     inputs_to_controls,
@@ -63,6 +68,8 @@ class LinkCounters:
     rejected: int = 0  # well-formed ODOMETRY with bad content (NaN state, wrong frame, bad quaternion)
     stale: int = 0  # ODOMETRY not later than the last state of this connection (t = 0 starts a new run)
     other: int = 0  # well-formed messages of other kinds (HIL_SENSOR, HIL_GPS, ...)
+    off_requests: int = 0  # times the optional messages were asked off (heliform.hil.OPTIONAL_MESSAGES)
+    off_refused: bool = False  # the world refused: not asked again
     reconnects: int = 0
     tx_dropped: int = 0
     by_type: dict = field(default_factory=dict)  # msgid -> count of the other kinds
@@ -267,6 +274,7 @@ class PlantLink:
         self.last_t_us = -1
         self.last_rx_wall = 0.0
         self._heartbeat_wall = 0.0
+        self._off_request_wall = -math.inf
 
     def use(self, connection: PlantConnection) -> None:
         """Ride on ``connection`` (shared with other links of this process) instead of one's own."""
@@ -359,6 +367,10 @@ class PlantLink:
             if msgid != MSG_ODOMETRY:
                 c.other += 1
                 c.by_type[msgid] = c.by_type.get(msgid, 0) + 1
+                if msgid in OPTIONAL_MESSAGES:
+                    self._ask_optional_off()
+                elif msgid == MSG_COMMAND_ACK:
+                    self._on_ack(payload)
                 continue
             sample = self._state(payload)
             if sample is None:
@@ -373,6 +385,22 @@ class PlantLink:
         if out:
             self.last_rx_wall = time.monotonic()
         return out
+
+    def _ask_optional_off(self) -> None:
+        """Ask the world to stop the optional messages on this link (at most once a wall second)."""
+        now = time.monotonic()
+        if self.counters.off_refused or now - self._off_request_wall < 1.0:
+            return
+        self._off_request_wall = now
+        self.counters.off_requests += 1
+        for msg_id in OPTIONAL_MESSAGES:
+            msg = self.mav.command_long_encode(0, 0, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, -1, 0, 0, 0, 0, 0)
+            self._send(pack_message(self.mav, msg))
+
+    def _on_ack(self, payload: bytes) -> None:
+        command, result = decode_command_ack(payload)
+        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and result != mavlink.MAV_RESULT_ACCEPTED:
+            self.counters.off_refused = True
 
     @staticmethod
     def _state(payload: bytes) -> PlantSample | None:

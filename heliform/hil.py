@@ -12,6 +12,16 @@ World -> controller, every lockstep exchange (``time_usec`` = simulated time, mi
   rates, for sensor realism and PX4-compatible ground truth. Their position and velocity are
   integers (1e-7 deg, mm, cm/s), so the controller never feeds on them.
 
+Controller -> world, to choose what the link carries (:data:`OPTIONAL_MESSAGES`):
+
+- ``COMMAND_LONG`` ``MAV_CMD_SET_MESSAGE_INTERVAL`` (511), as on a PX4 or ArduPilot link:
+  ``param1`` = 107, 113 or 115, ``param2`` = -1 (stop sending it on this link) or 0 (send it at
+  the fleet's rate again, the default). The world answers every ``COMMAND_LONG`` with a
+  ``COMMAND_ACK``; any other message or interval is refused (``MAV_RESULT_DENIED``, and a
+  ``STATUSTEXT`` saying why): ``ODOMETRY`` is the lockstep message and is always sent. A new
+  connection (or UDP peer) starts with every message on. heli-fcs flies on ``ODOMETRY`` alone,
+  so it turns the three off when they arrive (:class:`fcs.plant_link.PlantLink`).
+
 Controller -> world, one reply per exchange:
 
 - ``HIL_ACTUATOR_CONTROLS`` (93) with the same ``time_usec``, ``mode`` (128 = armed),
@@ -47,10 +57,15 @@ __all__ = [
     "HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP",
     "MAV_FRAME_LOCAL_NED",
     "MAV_MODE_FLAG_SAFETY_ARMED",
+    "MSG_COMMAND_ACK",
+    "MSG_COMMAND_LONG",
     "MSG_HIL_ACTUATOR_CONTROLS",
     "MSG_ODOMETRY",
+    "OPTIONAL_MESSAGES",
     "controls_to_inputs",
     "decode_actuator_controls",
+    "decode_command_ack",
+    "decode_command_long",
     "decode_odometry",
     "encode_actuator_controls",
     "encode_odometry",
@@ -66,6 +81,17 @@ _HAC = mavlink.MAVLink_hil_actuator_controls_message
 MSG_ODOMETRY = _ODO.id
 MSG_HIL_ACTUATOR_CONTROLS = _HAC.id
 _ODO_SIZE = _ODO.unpacker.size
+_CMD = mavlink.MAVLink_command_long_message
+_ACK = mavlink.MAVLink_command_ack_message
+MSG_COMMAND_LONG = _CMD.id
+MSG_COMMAND_ACK = _ACK.id
+#: What a controller may turn off on its link (``MAV_CMD_SET_MESSAGE_INTERVAL``): HIL_SENSOR,
+#: HIL_GPS, HIL_STATE_QUATERNION, by message id and name.
+OPTIONAL_MESSAGES = {
+    mavlink.MAVLINK_MSG_ID_HIL_SENSOR: "HIL_SENSOR",
+    mavlink.MAVLINK_MSG_ID_HIL_GPS: "HIL_GPS",
+    mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: "HIL_STATE_QUATERNION",
+}
 _HAC_SIZE = _HAC.unpacker.size
 _ODO_HEAD = struct.Struct("<Q13f")  # time_usec, x, y, z, q[4], vx, vy, vz, rollspeed, pitchspeed, yawspeed
 _ODO_FRAMES = struct.Struct("<BB")  # frame_id, child_frame_id, after the two covariances
@@ -167,3 +193,23 @@ def decode_actuator_controls(payload: bytes) -> tuple[int, tuple[float, ...], in
         payload = payload + bytes(_HAC_SIZE - len(payload))
     fields = _HAC_PACK.unpack_from(payload)
     return fields[0], fields[2:18], fields[18], fields[1]
+
+
+def _padded(payload: bytes, size: int) -> bytes:
+    return payload + bytes(size - len(payload)) if len(payload) < size else payload
+
+
+def decode_command_long(payload: bytes) -> tuple[int, tuple[float, ...], int, int]:
+    """``COMMAND_LONG`` payload -> ``(command, (param1, ..., param7), target_system, target_component)``.
+
+    MAVLink 2's truncated trailing zeros are restored first.
+    """
+    # param1..7, command, target_system, target_component, confirmation
+    fields = _CMD.unpacker.unpack_from(_padded(payload, _CMD.unpacker.size))
+    return fields[7], fields[0:7], fields[8], fields[9]
+
+
+def decode_command_ack(payload: bytes) -> tuple[int, int]:
+    """``COMMAND_ACK`` payload -> ``(command, result)`` (MAVLink 2's truncated zeros restored)."""
+    fields = _ACK.unpacker.unpack_from(_padded(payload, _ACK.unpacker.size))
+    return fields[0], fields[1]

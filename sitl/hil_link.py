@@ -16,7 +16,11 @@ controller that steps on ``ODOMETRY`` has the sensors of the same instant). All 
 -> NED quaternion ``(w, x, y, z)``, rates and sensors body FRD.
 
 Controller -> world: ``HIL_ACTUATOR_CONTROLS`` (decoded with the generated class's own
-``struct`` layout and CRC extra), ``HEARTBEAT``; anything else is counted and ignored.
+``struct`` layout and CRC extra), ``HEARTBEAT``, and ``COMMAND_LONG``
+``MAV_CMD_SET_MESSAGE_INTERVAL`` to turn ``HIL_SENSOR``, ``HIL_GPS`` or ``HIL_STATE_QUATERNION``
+off (-1) or on again (0) on this link (:data:`heliform.hil.OPTIONAL_MESSAGES`; every
+``COMMAND_LONG`` gets a ``COMMAND_ACK``, a refusal a ``STATUSTEXT`` too). Anything else is
+counted and ignored.
 
 A shared connection (a heli-fcs hosting several vehicles, :mod:`fcs.host`): a ``HEARTBEAT``
 from another participant's system id on a link's TCP connection (or serial line) makes that
@@ -47,7 +51,14 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from heliform.hil import MSG_HIL_ACTUATOR_CONTROLS, decode_actuator_controls, encode_odometry
+from heliform.hil import (
+    MSG_COMMAND_LONG,
+    MSG_HIL_ACTUATOR_CONTROLS,
+    OPTIONAL_MESSAGES,
+    decode_actuator_controls,
+    decode_command_long,
+    encode_odometry,
+)
 from heliform.kinematics import euler_to_quaternion, rotation
 from heliform.mavframe import FrameReader, encode_frame, pack_message
 from heliform.serial_port import SerialEndpoint, SerialPort
@@ -79,6 +90,9 @@ EARTH_RADIUS_M = 6378137.0
 HIL_SENSOR_FIELDS = 0x7 | 0x38 | 0x1C0 | 0x200 | 0x800 | 0x1000
 
 MSG_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+MSG_HIL_SENSOR = mavlink.MAVLINK_MSG_ID_HIL_SENSOR
+MSG_HIL_GPS = mavlink.MAVLINK_MSG_ID_HIL_GPS
+MSG_HIL_STATE_QUATERNION = mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
 _SENSOR = mavlink.MAVLink_hil_sensor_message
 _GPS = mavlink.MAVLink_hil_gps_message
 _STATE = mavlink.MAVLink_hil_state_quaternion_message
@@ -124,6 +138,8 @@ class LinkCounters:
     nan_controls: int = 0
     before_heartbeat: int = 0
     wrong_sysid: int = 0
+    commands: int = 0
+    commands_refused: int = 0
     tx_frames: int = 0
     tx_bytes: int = 0
     tx_dropped: int = 0
@@ -290,6 +306,8 @@ class HilLink:
         The link whose connection this one rides on (shared connection).
     riders : dict of int to HilLink
         The links riding on this link's connection, by system id.
+    off : set of int
+        The optional messages the controller turned off (message ids); empty on a new connection.
     """
 
     def __init__(
@@ -344,6 +362,7 @@ class HilLink:
         self.controls: tuple[float, ...] = (0.0,) * 16
         self.controls_us = -1
         self.controls_finite = True
+        self.off: set[int] = set()
 
     # -- sockets ---------------------------------------------------------------------------------
     def open(self) -> None:
@@ -422,6 +441,7 @@ class HilLink:
     def _detach(self, why: str) -> None:
         """Stop riding on the carrier's connection (it was lost, or this link got its own)."""
         self.carrier = None
+        self.off = set()
         self.mav.srcComponent = WORLD_COMPONENT_ID
         was_up, self.up = self.up, False
         self.counters.disconnects += 1
@@ -433,6 +453,7 @@ class HilLink:
         if link is None or link is self or link.connected:
             return None
         link.carrier = self
+        link.off = set()
         self.riders[system_id] = link
         link.mav.srcComponent = link.system_id  # from now on the frames on the connection say whose they are
         self.mav.srcComponent = self.system_id
@@ -486,6 +507,7 @@ class HilLink:
             self._detach("moved to a connection of its own")
         self._conn = conn
         self._reader.reset()
+        self.off = set()
         self.counters.connects += 1
         self.sockets = [self._listener, conn]
         self._on_change()
@@ -521,12 +543,50 @@ class HilLink:
                     self._log(f"{self.name}: controller now at {addr[0]}:{addr[1]}")
                 self._peer = addr
                 self.up = False
+                self.off = set()
                 c.connects += 1
             if not self.up:
                 self.up = True
                 self._on_up(self)
+        elif msgid == MSG_COMMAND_LONG and self.up and (addr is None or addr == self._peer):
+            self._command(payload)
         else:
             c.ignored += 1
+
+    def _command(self, payload: bytes) -> None:
+        """A ``COMMAND_LONG`` from the controller: answered with a ``COMMAND_ACK`` (a refusal with a
+        ``STATUSTEXT`` first, saying why); one for another system is ignored."""
+        command, params, target_system, _target_component = decode_command_long(payload)
+        if target_system not in (0, WORLD_SYSTEM_ID):
+            self.counters.ignored += 1
+            return
+        self.counters.commands += 1
+        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result, reason = self._set_interval(params[0], params[1])
+        else:
+            result, reason = mavlink.MAV_RESULT_UNSUPPORTED, f"HIL link: command {command} not supported"
+        if reason:
+            self.counters.commands_refused += 1
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, reason)
+        ack = self.mav.command_ack_encode(command, result, 0, 0, self.system_id, 0)
+        self.send(pack_message(self.mav, ack))
+
+    def _set_interval(self, msg_id: float, interval_us: float) -> tuple[int, str]:
+        """Turn an optional message off (-1) or on (0) on this link: (MAV_RESULT, reason of a refusal)."""
+        name = OPTIONAL_MESSAGES.get(int(msg_id)) if math.isfinite(msg_id) and msg_id == int(msg_id) else None
+        if name is None:
+            return mavlink.MAV_RESULT_DENIED, "HIL: only messages 107, 113, 115 can be set"
+        if interval_us not in (-1.0, 0.0):
+            return mavlink.MAV_RESULT_DENIED, f"HIL: {name} interval must be -1 or 0"
+        off = interval_us == -1.0
+        if off != (int(msg_id) in self.off):
+            (self.off.add if off else self.off.discard)(int(msg_id))
+            self._log(f"{self.name}: {name} {'off' if off else 'on'} at the controller's request")
+        return mavlink.MAV_RESULT_ACCEPTED, ""
+
+    def sends(self, msg_id: int) -> bool:
+        """The controller has not turned ``msg_id`` (an optional message) off."""
+        return msg_id not in self.off
 
     def _accept_controls(self, t_us: int, controls: tuple[float, ...]) -> None:
         c = self.counters
@@ -661,9 +721,15 @@ class HilLink:
         a_ned : (3,) float, optional
             True acceleration, m/s^2, NED; needed for ``sensor`` and ``state``.
         sensor, gps, state : bool
-            Also send ``HIL_SENSOR``, ``HIL_GPS``, ``HIL_STATE_QUATERNION`` (before ``ODOMETRY``).
+            Also send ``HIL_SENSOR``, ``HIL_GPS``, ``HIL_STATE_QUATERNION`` (before ``ODOMETRY``),
+            unless the controller turned them off (:attr:`off`).
         """
         mav = self.mav
+        off = self.off
+        if off:
+            sensor = sensor and MSG_HIL_SENSOR not in off
+            gps = gps and MSG_HIL_GPS not in off
+            state = state and MSG_HIL_STATE_QUATERNION not in off
         if not (sensor or gps or state):
             data = encode_odometry(mav, t_us, x)
             self.send(data)

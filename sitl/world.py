@@ -56,7 +56,15 @@ from sitl.fleet import FleetPlant
 
 if TYPE_CHECKING:
     from sitl.fleet_clock import FleetClock
-from sitl.hil_link import WORLD_COMPONENT_ID, WORLD_SYSTEM_ID, HilLink, Home, specific_force_body
+from sitl.hil_link import (
+    MSG_HIL_SENSOR,
+    MSG_HIL_STATE_QUATERNION,
+    WORLD_COMPONENT_ID,
+    WORLD_SYSTEM_ID,
+    HilLink,
+    Home,
+    specific_force_body,
+)
 
 __all__ = [
     "START_MODES", "Participant", "Recorder", "World", "initial_states", "leader_start_ned",
@@ -593,7 +601,8 @@ class World:
         gps = self._gps.due(t_us)
         state = self._state.due(t_us)
         a_rows = None
-        if sensor or state:
+        if (sensor or state) and any(p.link.sends(MSG_HIL_SENSOR) or p.link.sends(MSG_HIL_STATE_QUATERNION)
+                                     for p in due if p.row is not None):
             d = plant.derivative_now()
             a = d[:, 3:6]
             a[plant.on_ground] = 0.0  # the ground holds it: no acceleration

@@ -149,6 +149,50 @@ def test_garbage_sensor_messages_and_a_nan_state_are_counted_and_only_good_state
     assert c.by_type == {mavlink.MAVLINK_MSG_ID_HIL_GPS: 1}
 
 
+def commands_to_world(world: socket.socket, count: int) -> list:
+    parser, out = mavlink.MAVLink(None), []
+    while len(out) < count:
+        out += [m for m in parser.parse_buffer(world.recv(65536)) or [] if m.get_type() == "COMMAND_LONG"]
+    return out
+
+
+def test_sensor_messages_arriving_make_the_controller_ask_the_world_to_stop_them_at_most_once_a_second(linked):
+    link, world = linked
+    world.recv(4096)  # the HEARTBEAT
+    mav = mavlink.MAVLink(None, 250, 1)
+    sensor = encode_hil_sensor(mav, 0, X, [0.0, 0.0, 0.0], HOME, 9.81, np.zeros((3, 3)))
+    world.sendall(sensor + encode_odometry(mav, 0, X))
+    assert [s.t_us for s in receive_all(link)] == [0]
+    asked = commands_to_world(world, 3)
+    assert [(m.command, m.param1, m.param2, m.target_system) for m in asked] == [
+        (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1.0, 0) for msg_id in (107, 113, 115)]
+    world.sendall(sensor + encode_odometry(mav, 1_000, X))
+    receive_all(link)
+    assert link.counters.off_requests == 1  # within the second: not again
+    time.sleep(1.0)
+    world.sendall(sensor + encode_odometry(mav, 2_000, X))
+    receive_all(link)
+    assert len(commands_to_world(world, 3)) == 3 and link.counters.off_requests == 2
+
+
+def test_a_world_that_refuses_is_not_asked_again(linked):
+    link, world = linked
+    world.recv(4096)
+    mav = mavlink.MAVLink(None, 250, 1)
+    gps = encode_hil_gps(mav, 0, X, HOME)
+    world.sendall(gps + encode_odometry(mav, 0, X))
+    receive_all(link)
+    commands_to_world(world, 3)
+    refusal = mav.command_ack_encode(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_RESULT_DENIED, 0, 0, 1, 0)
+    world.sendall(refusal.pack(mav) + encode_odometry(mav, 1_000, X))
+    receive_all(link)
+    assert link.counters.off_refused
+    time.sleep(1.0)
+    world.sendall(gps + encode_odometry(mav, 2_000, X))
+    assert [s.t_us for s in receive_all(link)] == [2_000]
+    assert link.counters.off_requests == 1
+
+
 # -- several vehicles of one process on one connection (fcs.plant_link.share_connection) -----------------
 def world_odometry(compid: int, t_us: int) -> bytes:
     return encode_odometry(mavlink.MAVLink(None, 250, compid), t_us, X)

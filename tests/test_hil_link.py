@@ -403,3 +403,110 @@ def test_a_rider_whose_controller_connects_on_its_own_port_leaves_the_shared_con
     assert (msgid, compid) == (331, 1) and owner.up
     own.close()
     client.close()
+
+
+# -- what the link carries (MAV_CMD_SET_MESSAGE_INTERVAL) ------------------------------------------------
+def interval_frame(msg_id: float, interval_us: float, sysid: int = 1, target: int = 250) -> bytes:
+    mav = mavlink.MAVLink(None, sysid, 1)
+    return mav.command_long_encode(target, 0, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, interval_us,
+                                   0, 0, 0, 0, 0).pack(mav)
+
+
+def tick_types(link: HilLink, client: socket.socket, t_us: int) -> list[str]:
+    """The message types of one exchange at ``t_us`` with every optional message due."""
+    data = link.tick(t_us, X, [0.0, 0.0, 0.0], sensor=True, gps=True, state=True)
+    got = []
+    while len(b"".join(got)) < len(data):
+        got.append(client.recv(65536))
+    return [msg.get_type() for msg in decode_all(b"".join(got))]
+
+
+def answers(client: socket.socket, count: int) -> list:
+    parser, out = mavlink.MAVLink(None), []
+    client.settimeout(2.0)
+    while len(out) < count:
+        out += parser.parse_buffer(client.recv(65536)) or []
+    return out
+
+
+def test_a_controller_turns_the_sensor_messages_off_and_on_with_set_message_interval_and_gets_an_ack_each(tcp_link):
+    link, events = tcp_link
+    client = socket.create_connection(("127.0.0.1", link.port))
+    client.sendall(heartbeat_frame())
+    pump(link, lambda: link.up)
+    assert tick_types(link, client, 0) == ["HIL_SENSOR", "HIL_GPS", "HIL_STATE_QUATERNION", "ODOMETRY"]
+    client.sendall(interval_frame(107, -1) + interval_frame(115, -1))
+    pump(link, lambda: link.counters.commands == 2)
+    acks = answers(client, 2)
+    assert [(a.get_type(), a.command, a.result, a.target_system) for a in acks] == [
+        ("COMMAND_ACK", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_RESULT_ACCEPTED, 1)] * 2
+    assert tick_types(link, client, 1000) == ["HIL_GPS", "ODOMETRY"]
+    assert not link.sends(107) and link.sends(113)
+    client.sendall(interval_frame(107, 0))
+    pump(link, lambda: link.counters.commands == 3)
+    assert answers(client, 1)[0].result == mavlink.MAV_RESULT_ACCEPTED
+    assert tick_types(link, client, 2000) == ["HIL_SENSOR", "HIL_GPS", "ODOMETRY"]
+    assert "vehicle 1: HIL_SENSOR off at the controller's request" in events
+    assert "vehicle 1: HIL_SENSOR on at the controller's request" in events
+    client.close()
+
+
+@pytest.mark.parametrize(("msg_id", "interval_us", "why"), [
+    (331, -1, "HIL: only messages 107, 113, 115 can be set"),  # ODOMETRY is the lockstep message
+    (107, 5000, "HIL: HIL_SENSOR interval must be -1 or 0"),
+    (113.5, -1, "HIL: only messages 107, 113, 115 can be set"),
+    (math.nan, -1, "HIL: only messages 107, 113, 115 can be set"),
+    (115, math.inf, "HIL: HIL_STATE_QUATERNION interval must be -1 or 0"),
+])
+def test_a_request_the_link_cannot_serve_is_denied_with_a_statustext_saying_why(tcp_link, msg_id, interval_us, why):
+    link, _ = tcp_link
+    client = socket.create_connection(("127.0.0.1", link.port))
+    client.sendall(heartbeat_frame() + interval_frame(msg_id, interval_us))
+    pump(link, lambda: link.counters.commands == 1)
+    text, ack = answers(client, 2)
+    assert text.get_type() == "STATUSTEXT" and text.text == why
+    assert (ack.command, ack.result) == (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_RESULT_DENIED)
+    assert link.off == set() and link.counters.commands_refused == 1
+    client.close()
+
+
+def test_another_command_is_unsupported_and_one_for_another_system_or_before_the_heartbeat_is_ignored(tcp_link):
+    link, _ = tcp_link
+    client = socket.create_connection(("127.0.0.1", link.port))
+    client.sendall(interval_frame(107, -1))  # before the HEARTBEAT
+    pump(link, lambda: link.counters.ignored == 1)
+    mav = mavlink.MAVLink(None, 1, 1)
+    arm = mav.command_long_encode(250, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav)
+    client.sendall(heartbeat_frame() + interval_frame(107, -1, target=7) + arm)
+    pump(link, lambda: link.counters.commands == 1)
+    text, ack = answers(client, 2)
+    assert text.text == "HIL link: command 400 not supported"
+    assert (ack.command, ack.result) == (400, mavlink.MAV_RESULT_UNSUPPORTED)
+    assert link.counters.ignored == 2 and link.off == set()
+    client.close()
+
+
+def test_a_new_connection_starts_with_every_message_on_again(tcp_link):
+    link, _ = tcp_link
+    first = socket.create_connection(("127.0.0.1", link.port))
+    first.sendall(heartbeat_frame() + interval_frame(107, -1) + interval_frame(113, -1))
+    pump(link, lambda: link.counters.commands == 2)
+    assert link.off == {107, 113}
+    first.close()
+    second = socket.create_connection(("127.0.0.1", link.port))
+    second.sendall(heartbeat_frame())
+    pump(link, lambda: link.counters.connects == 2 and link.up)
+    assert link.off == set()
+    assert tick_types(link, second, 0) == ["HIL_SENSOR", "HIL_GPS", "HIL_STATE_QUATERNION", "ODOMETRY"]
+    second.close()
+
+
+def test_a_rider_turns_off_its_own_messages_only(shared_pair):
+    owner, rider, _ = shared_pair
+    client = socket.create_connection(("127.0.0.1", owner.port))
+    client.sendall(heartbeat_frame(3) + heartbeat_frame(5) + interval_frame(107, -1, sysid=5))
+    pump_all([owner, rider], lambda: rider.counters.commands == 1)
+    assert rider.off == {107} and owner.off == set()
+    ((msgid, _, compid, _),) = receive_frames(client, 1)
+    assert (msgid, compid) == (mavlink.MAVLINK_MSG_ID_COMMAND_ACK, 5)
+    client.close()
