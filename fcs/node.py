@@ -317,7 +317,8 @@ class MavlinkNode:
         spent = self._begun_s + self.answered_at - start
         self.samples += 1
         self.compute_s += spent
-        self.load_permille = int(min(1000, 1000 * spent / 1e-3))
+        permille = 1000 * spent / 1e-3
+        self.load_permille = int(permille) if permille < 1000 else 1000
         if spent > 1e-3:
             self.overruns += 1
 

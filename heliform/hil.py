@@ -104,6 +104,7 @@ _ODO_TAIL = struct.pack("<42f5B", *_UNKNOWN_COVARIANCE, *_UNKNOWN_COVARIANCE, MA
 assert _ODO_HEAD.size + len(_ODO_TAIL) == _ODO_SIZE
 _HAC_PACK = _HAC.unpacker  # <QQ16fB: time_usec, flags, controls[16], mode
 _ZERO_CHANNELS = (0.0,) * 12
+_INF = math.inf
 
 
 def _scales(a: Airframe) -> tuple[float, float, float, float]:
@@ -114,20 +115,26 @@ def inputs_to_controls(u: tuple[float, float, float, float] | list[float], a: Ai
     """[T_M N, T_T N, a rad, b rad] -> the four normalised channels, clipped to their ranges
     (T_M to [0, 1], the others to [-1, 1]); a non-finite input gives 0."""
     s_tm, s_tt, s_a, s_b = _scales(a)
-    t_m, t_t, fa, fb = (float(v) for v in u)  # (exactly four: a ValueError otherwise)
+    # plain floats (an array's tolist is ten times cheaper than float() of each element);
+    # exactly four: a ValueError otherwise
+    t_m, t_t, fa, fb = u.tolist() if hasattr(u, "tolist") else [float(v) for v in u]
     return [_clip(t_m / s_tm, 0.0), _clip(t_t / s_tt, -1.0), _clip(fa / s_a, -1.0), _clip(fb / s_b, -1.0)]
 
 
 def _clip(c: float, lo: float) -> float:
+    if lo <= c <= 1.0:  # in range (the usual case; False for NaN)
+        return c
     if c != c or c in (math.inf, -math.inf):  # NaN, or an infinite input
         return 0.0
-    return 1.0 if c > 1.0 else lo if c < lo else c
+    return 1.0 if c > 1.0 else lo
 
 
 def controls_to_inputs(controls, a: Airframe) -> list[float]:
     """The first four channels -> [T_M N, T_T N, a rad, b rad]; a non-finite channel becomes 0."""
-    scales = _scales(a)
-    return [float(c) * s if math.isfinite(c) else 0.0 for c, s in zip(controls[:4], scales, strict=True)]
+    s_tm, s_tt, s_a, s_b = _scales(a)
+    c0, c1, c2, c3 = controls[:4]  # (spelled out, without math.isfinite calls: once per vehicle and step)
+    return [float(c0) * s_tm if -_INF < c0 < _INF else 0.0, float(c1) * s_tt if -_INF < c1 < _INF else 0.0,
+            float(c2) * s_a if -_INF < c2 < _INF else 0.0, float(c3) * s_b if -_INF < c3 < _INF else 0.0]
 
 
 # -- the two messages of the link ---------------------------------------------------------------------

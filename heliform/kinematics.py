@@ -122,6 +122,8 @@ def quaternion_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, 
         raise ValueError("quaternion of zero norm")
     w, x, y, z = w / norm, x / norm, y / norm, z / norm
     phi = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    theta = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    s = 2.0 * (w * y - z * x)
+    s = s if s < 1.0 else 1.0  # max(-1, min(1, s)) without the calls (a hot path)
+    theta = math.asin(s if s > -1.0 else -1.0)
     psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return phi, theta, psi
