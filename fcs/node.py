@@ -14,7 +14,11 @@ loop (:class:`fcs.host.NodeHost`, which may serve several nodes in one process):
    every parameter request, TIMESYNC, ...);
 4. send the telemetry streams that are due on the link's clock: simulated time while the
    world is stepping; the wall clock when no state has arrived for half a second, so a
-   ground station still sees the heartbeat of a vehicle whose plant link is down.
+   ground station still sees the heartbeat of a vehicle whose plant link is down. Each stream
+   comes due at its period plus a phase of its own (:data:`STREAM_PHASE_NODE_US` per system id,
+   :data:`STREAM_PHASE_STREAM_US` per stream), so the nodes of one process do not all send
+   their telemetry after the same state: that work is done while the world steps, and is free
+   only while it is shorter than the world's step.
 
 The heartbeat comes from this loop, never from a thread that does not know whether the
 controller is healthy (conventions.md section 3).
@@ -52,6 +56,11 @@ DEFAULT_STREAMS_US = {
     MSG.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 1_000_000,  # loop timing (followers; docs/protocol.md)
 }
 
+
+#: Phase of a node's telemetry streams per system id, and of its streams one to the next, us of
+#: the link clock (modulo each stream's period).
+STREAM_PHASE_NODE_US = 2_500
+STREAM_PHASE_STREAM_US = 1_000
 
 #: Real time: up to this many waiting states are all flown in order (catch-up, so every loop tick
 #: runs and the fixed steps of observers and filters stay true); beyond it, only the newest.
@@ -341,12 +350,13 @@ class MavlinkNode:
             return
         boot_ms = t // 1000
         earliest = None
-        for msg_id, period in self.streams_us.items():
+        for k, (msg_id, period) in enumerate(self.streams_us.items()):
             if period <= 0:
                 continue
             due = self.next_due_us.get(msg_id, 0)
             if t >= due:
-                due = self.next_due_us[msg_id] = (t // period + 1) * period
+                phase = (self.system_id * STREAM_PHASE_NODE_US + k * STREAM_PHASE_STREAM_US) % period
+                due = self.next_due_us[msg_id] = ((t - phase) // period + 1) * period + phase
                 msg = self._heartbeat() if msg_id == MSG.MAVLINK_MSG_ID_HEARTBEAT else self.telemetry(msg_id, boot_ms)
                 self._send_telemetry(msg)
             earliest = due if earliest is None else min(earliest, due)

@@ -191,7 +191,8 @@ class FormationLaw:
         self.work = buffer(work, (N_WORK,))
 
     def step(
-        self, x_i, i: int, delta, delta_dot, delta_ddot, nb, nb_idx, nb_w, a_i0: float, leader, psi_d: float = 0.0
+        self, x_i, i: int, delta, delta_dot, delta_ddot, nb, nb_idx, nb_w, a_i0: float, leader, psi_d: float = 0.0,
+        c_i: float | None = None,
     ):
         """Run one outer sample; return [T_M (N), phi_d (rad), theta_d (rad)] (internal buffer).
 
@@ -215,8 +216,13 @@ class FormationLaw:
             [p_0, v_0, ...], NED.
         psi_d : float
             Commanded yaw, rad.
+        c_i : float, optional
+            ``sum_j a_ij + a_i0`` (theory 4.4). Computed from ``nb_w`` and ``a_i0`` when not
+            given; a caller whose graph is fixed between samples passes it (a numpy sum of a
+            small array costs more than the rest of this method's Python).
         """
-        c_i = float(nb_w.sum()) + a_i0
+        if c_i is None:
+            c_i = float(nb_w.sum()) + a_i0
         if c_i <= 0.0:
             raise ValueError("follower has neither neighbours nor the leader: c_i = 0")
         o = self.observer

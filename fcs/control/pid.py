@@ -86,11 +86,14 @@ class PidFormation:
         self.work = buffer(work, (N_QWORK,))
 
     def step(
-        self, x_i, i: int, delta, delta_dot, delta_ddot, nb, nb_idx, nb_w, a_i0: float, leader, psi_d: float = 0.0
+        self, x_i, i: int, delta, delta_dot, delta_ddot, nb, nb_idx, nb_w, a_i0: float, leader, psi_d: float = 0.0,
+        c_i: float | None = None,
     ):
         """One sample; returns [T_M, phi_d, theta_d] (internal buffer). ``nb`` (k, 9) and ``leader``
-        (>= 9,) carry the accelerations in columns 6:9."""
-        c_i = float(nb_w.sum()) + a_i0
+        (>= 9,) carry the accelerations in columns 6:9. ``c_i``: as for
+        :meth:`fcs.control.formation.FormationLaw.step`."""
+        if c_i is None:
+            c_i = float(nb_w.sum()) + a_i0
         if c_i <= 0.0:
             raise ValueError("follower has neither neighbours nor the leader: c_i = 0")
         pid_formation_step(

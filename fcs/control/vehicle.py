@@ -174,6 +174,7 @@ class FollowerController:
         self.neighbours = graph.in_neighbours(self.index)
         self.nb_w = np.ascontiguousarray(graph.adjacency[self.index, self.neighbours], dtype=float)
         self.a_i0 = float(graph.leader[self.index])
+        self.c_i = float(self.nb_w.sum()) + self.a_i0  # the law's degree term, fixed with the graph
 
     def due(self, t_us: int) -> tuple[bool, bool, bool]:
         """Which of (outer, filter, inner) run at ``t_us``."""
@@ -226,12 +227,13 @@ class FollowerController:
             ref[3:6] -= delta_dot[self.index]
             ref[6:9] -= delta_ddot[self.index]
             cmd = self.outer.step(
-                x, self.index, delta, delta_dot, delta_ddot, self._no_nb, self._no_idx, self._no_w, 1.0, ref, psi_d
+                x, self.index, delta, delta_dot, delta_ddot, self._no_nb, self._no_idx, self._no_w, 1.0, ref, psi_d,
+                c_i=1.0,
             )
         else:
             cmd = self.outer.step(
                 x, self.index, delta, delta_dot, delta_ddot, neighbours, self.neighbours, self.nb_w, self.a_i0,
-                leader, psi_d,
+                leader, psi_d, c_i=self.c_i,
             )
         self.u[0] = cmd[0]
         self.theta_d[0], self.theta_d[1], self.theta_d[2] = cmd[1], cmd[2], psi_d
