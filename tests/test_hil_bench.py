@@ -91,8 +91,12 @@ def test_the_link_comes_up_and_the_vehicle_sends_a_disarmed_helicopter_heartbeat
     assert (beat.type, beat.autopilot, beat.system_status) == (M.MAV_TYPE_HELICOPTER, M.MAV_AUTOPILOT_GENERIC,
                                                                 STANDBY)
     assert not beat.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
-    if bench["relay"] is not None:
-        assert min(bench["relay"].moved) > 10_000  # the states and answers really cross the line
+    relay = bench["relay"]
+    if relay is not None:  # the states and answers really cross the line
+        end = time.monotonic() + 10.0
+        while min(relay.moved) <= 10_000 and time.monotonic() < end:
+            bench["gs"].pump(0.1)
+        assert min(relay.moved) > 10_000, relay.moved
 
 
 def test_takeoff_while_disarmed_is_refused_with_a_reason(bench) -> None:
