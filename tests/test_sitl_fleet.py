@@ -73,6 +73,20 @@ def test_every_vehicle_sends_a_helicopter_heartbeat_with_its_id(fleet) -> None:
     assert heartbeats(gs, 100), "the virtual leader is addressable too"
 
 
+def test_the_vehicles_telemetry_is_phased_so_they_do_not_all_send_after_the_same_state(fleet) -> None:
+    # ATTITUDE (10 Hz) is stream 2: phase 2.5 ms x id + 2 ms (fcs.node.STREAM_PHASE_*); it goes
+    # out after the first state at or after that, and states come at 0, 2, 4, 5, 6, 8 ms of every
+    # 10 (the inner and outer ticks): 4.5 -> 5, 7.0 -> 8, 9.5 -> 10 ms past each 100 ms
+    gs = fleet["gs"]
+    start = len(gs.by_type["ATTITUDE"])
+    gs.pump(1.5)
+    for sysid, offset_ms in ((1, 5), (2, 8), (3, 10)):
+        stamps = [m.time_boot_ms for m in gs.by_type["ATTITUDE"][start:] if m.get_srcSystem() == sysid][1:]
+        assert len(stamps) >= 8, f"vehicle {sysid}: {len(stamps)} ATTITUDE"
+        assert {t % 100 for t in stamps} == {offset_ms}, (sysid, stamps)
+        assert set(np.diff(stamps)) == {100}, (sysid, stamps)
+
+
 def test_parameter_list_returns_every_parameter_once_with_its_count(fleet) -> None:
     gs = fleet["gs"]
     seen_before = len(gs.by_type["PARAM_VALUE"])
