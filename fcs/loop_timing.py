@@ -60,6 +60,6 @@ class LoopTiming:
         if periods.size == 0:
             return {**out, "period_mean_us": None, "period_max_us": None, "jitter_p50_us": None, "jitter_p99_us": None}
         jitter = np.abs(periods - self.period_s)
+        p50, p99 = np.percentile(jitter, (50, 99))  # one call: each costs tens of us, whatever its size
         return {**out, "period_mean_us": 1e6 * float(periods.mean()), "period_max_us": 1e6 * float(periods.max()),
-                "jitter_p50_us": 1e6 * float(np.percentile(jitter, 50)),
-                "jitter_p99_us": 1e6 * float(np.percentile(jitter, 99))}
+                "jitter_p50_us": 1e6 * float(p50), "jitter_p99_us": 1e6 * float(p99)}
