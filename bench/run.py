@@ -20,7 +20,7 @@ Runs each benchmark of ``bench/`` as its own process (``--json``) and gathers:
   (``bench/realtime.py``), one process per vehicle; 8 also with ``SCHED_FIFO``;
 - ``targets``: issue 10's (and issue 4's) acceptance figures against what was measured.
 
-It takes about 12 minutes (``--quick``: about 4, with shorter runs). Run it on an otherwise
+It takes 6-12 minutes (``--quick``: about 4, with shorter runs). Run it on an otherwise
 idle machine; this 2-core VM's figures move by about +-30 % between runs.
 """
 
