@@ -441,7 +441,6 @@ class HilLink:
     def _detach(self, why: str) -> None:
         """Stop riding on the carrier's connection (it was lost, or this link got its own)."""
         self.carrier = None
-        self.off = set()
         self.mav.srcComponent = WORLD_COMPONENT_ID
         was_up, self.up = self.up, False
         self.counters.disconnects += 1
