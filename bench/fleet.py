@@ -23,8 +23,8 @@ import tempfile
 from importlib import resources
 from pathlib import Path
 
-from gcs_tools.fleet_up import prepare_fleet_file, run_fleet
-from gcs_tools.scale_scenario import scale_scenario_text
+from gcs_tools.fleet.up import prepare_fleet_file, run_fleet
+from gcs_tools.sim.scale_scenario import scale_scenario_text
 from heliform.fleet import load_fleet
 
 TIMING = re.compile(r"sys (\d+): timing: (\d+) states, control ([\d.]+) s, (\d+) neighbour waits averaging (\d+) us")
@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--spin-wait-us", type=int, default=None,
                         help="[fleet] spin_wait_us (heliform.busy_poll); default: what heli-fleet up chooses")
     parser.add_argument("--followers", type=int, default=4,
-                        help="4: the paper scenario; other sizes: the scale scenario (gcs_tools.scale_scenario)")
+                        help="4: the paper scenario; other sizes: the scale scenario (gcs_tools.sim.scale_scenario)")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)

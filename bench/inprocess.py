@@ -11,7 +11,7 @@ filter 500 Hz) flown for 30 s by each controller after a warm-up run (numba comp
 excluded), ``--repeats`` times; ``real_time_factor`` = simulated / wall seconds of the
 stepping loop (recording included, metrics and files excluded), best and median.
 
-``scale``: the scale scenarios (``gcs_tools.scale_scenario``: the paper's plant, leader and
+``scale``: the scale scenarios (``gcs_tools.sim.scale_scenario``: the paper's plant, leader and
 gusts, N followers on a depth-2 tree), fmnndo, with the formation error at the end.
 
 ``blocks``: microseconds per call of each block on its own, for one vehicle (the plant for
@@ -31,9 +31,9 @@ import numpy as np
 from timing import best_us_per_call  # bench/timing.py (bench/ is on sys.path when run)
 
 from fcs.control.vehicle import LEADER_FIELDS, FollowerController
-from gcs_tools.inprocess import build_graph, build_slots, controller_config, initial_states, run_inprocess
-from gcs_tools.metrics import formation_errors
-from gcs_tools.scale_scenario import write_scale_scenario
+from gcs_tools.sim.inprocess import build_graph, build_slots, controller_config, initial_states, run_inprocess
+from gcs_tools.sim.metrics import formation_errors
+from gcs_tools.sim.scale_scenario import write_scale_scenario
 from heliform import jit
 from heliform.scenario import load_scenario
 from sitl.disturbances import disturbance_from_table
@@ -103,7 +103,7 @@ def runs(duration: float, repeats: int) -> list[dict]:
 
 
 def scale_runs(sizes: list[int], duration: float, repeats: int, directory: Path) -> list[dict]:
-    """The scale scenarios (gcs_tools.scale_scenario, depth-2 tree) of each size, fmnndo."""
+    """The scale scenarios (gcs_tools.sim.scale_scenario, depth-2 tree) of each size, fmnndo."""
     out = []
     for n in sizes:
         scenario = load_scenario(write_scale_scenario(directory / f"scale{n}.toml", n))

@@ -6,7 +6,7 @@ Usage::
     python bench/neighbours.py --json     # one JSON object
     python bench/neighbours.py --samples 5000 --inprocess
 
-Three processes, as deployed: the router (``python -m gcs_tools.router``), vehicle 1 (this
+Three processes, as deployed: the router (``python -m gcs_tools.fleet.router``), vehicle 1 (this
 process) and vehicle 2 (an echo subprocess). Per sample ``k`` (``t_us = 5000 k``), lockstep
 ping-pong: vehicle 1 publishes its 92-byte state for ``t_us`` and waits for vehicle 2's;
 vehicle 2 waits for vehicle 1's, then publishes its own. Reported, over ``--samples`` samples
@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from fcs.neighbours import NeighbourLink
-from gcs_tools.router import start_router
+from gcs_tools.fleet.router import start_router
 
 TICK_US = 5_000
 WARMUP = 200
@@ -69,9 +69,9 @@ def _link(system_id: int, endpoint: str, prefix: str) -> NeighbourLink:
 
 def _secure_fleet(directory: Path, endpoint: str, tls: bool) -> Path:
     """A 2-follower fleet file at ``endpoint``'s port with its security folder (all in ``directory``)."""
-    from gcs_tools.fleet_up import idle_scenario
-    from gcs_tools.launcher import write_fleet_file
-    from gcs_tools.secure import secure_fleet
+    from gcs_tools.fleet.launcher import write_fleet_file
+    from gcs_tools.fleet.secure import secure_fleet
+    from gcs_tools.fleet.up import idle_scenario
 
     scenario = idle_scenario(directory / "idle2.toml", 2)
     path = write_fleet_file(directory / "fleet.toml", str(scenario), name=f"bench{os.getpid()}",
@@ -132,7 +132,7 @@ def bench_processes(samples: int, security: str | None = None) -> dict[str, obje
 def _bench_processes(endpoint: str, prefix: str, count: int) -> dict[str, object]:
     where = ["--fleet", prefix] if prefix.endswith(".toml") else ["--listen", endpoint]
     router = subprocess.Popen(
-        [sys.executable, "-m", "gcs_tools.router", *where],
+        [sys.executable, "-m", "gcs_tools.fleet.router", *where],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,

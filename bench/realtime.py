@@ -29,8 +29,8 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools.fleet_up import idle_scenario
-from gcs_tools.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.up import idle_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 TIMING = re.compile(r"sys (\d+): loop timing: (\{.*\})")
@@ -50,7 +50,7 @@ def _command(sock: socket.socket, mav, address, target: int, command: int, *para
 def run_once(out: Path, offset: int, hover_s: float, serial_baud: int | None, rt_priority: int,
              vehicles: int = 1) -> dict:
     """Fly ``vehicles`` followers up to 5 m in real time, hover, stop; their loop timing, by system id."""
-    from gcs_tools.fleet_up import start_fleet
+    from gcs_tools.fleet.up import start_fleet
     from heliform.fleet import load_fleet
 
     scenario = idle_scenario(out / "bench.toml", vehicles)

@@ -39,5 +39,5 @@ WORKDIR /home/heli
 
 # GCS (hub) 14550/udp, Zenoh router 7447/tcp, world HIL links 4560 + id - 1 (tcp).
 EXPOSE 14550/udp 7447/tcp
-HEALTHCHECK --interval=10s --timeout=10s --start-period=120s --retries=3 CMD ["python", "-m", "gcs_tools.health"]
+HEALTHCHECK --interval=10s --timeout=10s --start-period=120s --retries=3 CMD ["python", "-m", "gcs_tools.fleet.health"]
 CMD ["heli-fleet", "sim", "--scenario", "paper", "--out", "/home/heli/runs/paper"]

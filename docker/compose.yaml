@@ -9,7 +9,7 @@ services:
       context: ".."
       dockerfile: "docker/Dockerfile"
     init: true
-    command: ["python", "-m", "gcs_tools.hub", "--listen", "udp:0.0.0.0:14550", "--out", "/var/lib/heliform/runs/tlogs", "--fleet", "/etc/heliform/fleet.toml"]
+    command: ["python", "-m", "gcs_tools.fleet.hub", "--listen", "udp:0.0.0.0:14550", "--out", "/var/lib/heliform/runs/tlogs", "--fleet", "/etc/heliform/fleet.toml"]
     environment:
       HELIFORM_ROLE: "gcs"
       HELIFORM_FLEET: "/etc/heliform/fleet.toml"
@@ -23,7 +23,7 @@ services:
   router:
     image: "heliform:latest"
     init: true
-    command: ["python", "-m", "gcs_tools.router", "--fleet", "/etc/heliform/fleet.toml"]
+    command: ["python", "-m", "gcs_tools.fleet.router", "--fleet", "/etc/heliform/fleet.toml"]
     environment:
       HELIFORM_ROLE: "router"
       HELIFORM_FLEET: "/etc/heliform/fleet.toml"

@@ -20,22 +20,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import IntEnum
 
 import numpy as np
 
+from heliform.protocol import Mode
+
 __all__ = ["Mode", "ModeMachine", "RefusedError", "SmoothMove"]
-
-
-class Mode(IntEnum):
-    """Flight modes; the values go into HEARTBEAT.custom_mode."""
-
-    STANDBY = 0
-    ARMED = 1
-    TAKEOFF = 2
-    HOLD = 3
-    FORMATION = 4
-    LAND = 5
 
 
 class RefusedError(Exception):

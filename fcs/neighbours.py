@@ -56,6 +56,7 @@ from fcs.state_codec import (
     encode_leader,
     encode_vehicle,
 )
+from heliform.protocol import DEFAULT_LEADER_SYSTEM_ID
 from heliform.zenoh_config import DEFAULT_LEASE_MS, lockstep_publisher_options, zenoh_config
 
 if TYPE_CHECKING:
@@ -79,7 +80,7 @@ __all__ = [
 #: Samples kept per sender (distinct times); older times are evicted first.
 DEFAULT_BUFFER_LEN = 16
 #: The leader's system id when no fleet file says otherwise (``[leader] system_id``).
-DEFAULT_LEADER_ID = 100
+DEFAULT_LEADER_ID = DEFAULT_LEADER_SYSTEM_ID
 
 _HALF = 1 << 31
 _U32 = 1 << 32

@@ -1,7 +1,7 @@
 """Zenoh session configurations: scouting off, every endpoint explicit, a short lease.
 
 Shared by every heliform process that opens a Zenoh session: the flight controllers'
-neighbour links (:mod:`fcs.neighbours`), the embedded router (:mod:`gcs_tools.router`) and the
+neighbour links (:mod:`fcs.neighbours`), the embedded router (:mod:`gcs_tools.fleet.router`) and the
 worlds' fleet clock (:mod:`sitl.fleet_clock`).
 """
 

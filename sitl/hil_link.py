@@ -61,6 +61,7 @@ from heliform.hil import (
 )
 from heliform.kinematics import euler_to_quaternion, rotation
 from heliform.mavframe import FrameReader, encode_frame, pack_message
+from heliform.protocol import WORLD_COMPONENT_ID, WORLD_SYSTEM_ID
 from heliform.serial_port import SerialEndpoint, SerialPort
 
 __all__ = [
@@ -79,8 +80,6 @@ __all__ = [
 ]
 
 #: System and component id of the world on every link (HIL and GCS).
-WORLD_SYSTEM_ID = 250
-WORLD_COMPONENT_ID = 1
 #: The fixed earth magnetic field, gauss, NED (about that of the default home, Zurich).
 MAG_NED_GAUSS = (0.21523, 0.00771, 0.42741)
 #: Sphere radius of the flat-earth conversion, m (WGS-84 equatorial radius).

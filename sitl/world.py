@@ -1,7 +1,7 @@
 """The world: one process simulating a whole fleet, one MAVLink HIL link per participant.
 
 ``World(fleet)`` builds the plant exactly as the in-process runner does
-(:func:`gcs_tools.inprocess.run_inprocess`: the scenario's true airframe, its disturbances from
+(:func:`gcs_tools.sim.inprocess.run_inprocess`: the scenario's true airframe, its disturbances from
 ``disturbance_from_table(root, n, seed, dt)``, the same initial states), adds the ground of
 :mod:`sitl.ground`, and serves one :class:`sitl.hil_link.HilLink` per follower (system ids 1..n)
 plus one for the virtual leader (``fleet.leader_system_id``: no helicopter, only the clock).
@@ -100,7 +100,7 @@ def initial_states(scenario: Scenario, start: str = "scenario") -> np.ndarray:
     scenario : Scenario
     start : {"scenario", "ground"}
         ``scenario``: leader start + slot + the scenario's initial offset, at rest and level
-        (as ``gcs_tools.inprocess.initial_states``); ``ground``: the same north and east,
+        (as ``gcs_tools.sim.inprocess.initial_states``); ``ground``: the same north and east,
         ``z = 0``, at rest and level (an idle fleet on the ground).
     """
     if start not in START_MODES:

@@ -30,8 +30,8 @@ def reaped(process: subprocess.Popen):
 def scenario_run(name: str, variant: str = "fmnndo", overrides: tuple = (), plant_rate_hz: float | None = None):
     """Fly a shipped scenario in process; return (recording, metrics). ``overrides`` are
     ``(field, value)`` pairs applied to the ControllerConfig with ``dataclasses.replace``."""
-    from gcs_tools.inprocess import controller_config, run_inprocess
-    from gcs_tools.metrics import compute_metrics
+    from gcs_tools.sim.inprocess import controller_config, run_inprocess
+    from gcs_tools.sim.metrics import compute_metrics
     from heliform.config import Table
     from heliform.scenario import load_scenario, parse_scenario
 

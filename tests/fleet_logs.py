@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import time
 
-from gcs_tools.fleet_up import sim_time
-from gcs_tools.launcher import ProcessRecord
+from gcs_tools.fleet.launcher import ProcessRecord
+from gcs_tools.fleet.up import sim_time
 
 __all__ = ["wait_log", "wait_sim_time"]
 

@@ -32,7 +32,7 @@ def test_paper_formation_converges_to_ten_centimetres_within_five_seconds(paper)
 
 
 def test_paper_starts_from_initial_errors_up_to_3p8_metres(paper) -> None:
-    from gcs_tools.metrics import formation_errors
+    from gcs_tools.sim.metrics import formation_errors
 
     rec, _ = paper
     np.testing.assert_allclose(formation_errors(rec)[0], [1.5, 2.25, 3.0, 3.75], rtol=1e-12)
@@ -147,7 +147,7 @@ def test_other_scenarios_end_in_formation_within_limits(name: str) -> None:
 
 
 def test_same_scenario_and_seed_give_bit_identical_runs() -> None:
-    from gcs_tools.inprocess import run_inprocess
+    from gcs_tools.sim.inprocess import run_inprocess
     from heliform.scenario import load_scenario
 
     scenario = load_scenario("turbulence")
@@ -160,7 +160,7 @@ def test_same_scenario_and_seed_give_bit_identical_runs() -> None:
 
 def test_controller_config_rejects_rates_that_do_not_divide_the_plant_step() -> None:
     from fcs.control.gains import Rates
-    from gcs_tools.inprocess import controller_config, run_inprocess
+    from gcs_tools.sim.inprocess import controller_config, run_inprocess
     from heliform.config import ConfigError
     from heliform.scenario import load_scenario
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from gcs_tools.compose import compose_document, render_yaml
+from gcs_tools.fleet.compose import compose_document, render_yaml
 from tests.conftest import ROOT
 from tests.netns_compose import HOST_ADDRESS, NetnsDeployment, dockerfile_healthcheck, start_order
 
@@ -24,7 +24,7 @@ GENERATED = ("compose.yaml", "fleet/fleet.toml", "fleet/idle4.toml")
 
 
 def test_the_checked_in_compose_file_and_its_fleet_folder_are_what_heli_fleet_compose_writes(run_cli, tmp_path) -> None:
-    result = run_cli("gcs_tools.fleet_cli", "compose", "--vehicles", "4", "--out", str(tmp_path / "compose.yaml"),
+    result = run_cli("gcs_tools.cli.fleet", "compose", "--vehicles", "4", "--out", str(tmp_path / "compose.yaml"),
                      "--build-context", "..")
     assert result.returncode == 0, result.stderr
     for name in GENERATED:
@@ -44,7 +44,7 @@ def test_the_emitted_yaml_means_the_document_it_was_built_from() -> None:
 
 
 def test_heli_fleet_compose_refuses_a_fleet_size_out_of_range_with_a_clear_error(run_cli, tmp_path) -> None:
-    result = run_cli("gcs_tools.fleet_cli", "compose", "--vehicles", "0", "--out", str(tmp_path / "c.yaml"))
+    result = run_cli("gcs_tools.cli.fleet", "compose", "--vehicles", "0", "--out", str(tmp_path / "c.yaml"))
     assert result.returncode == 2
     assert "--vehicles 0: must be 1..64" in result.stderr
     assert not (tmp_path / "c.yaml").exists()
@@ -53,7 +53,7 @@ def test_heli_fleet_compose_refuses_a_fleet_size_out_of_range_with_a_clear_error
 def test_heli_fleet_compose_realtime_writes_a_realtime_fleet_file(run_cli, tmp_path) -> None:
     from heliform.fleet import load_fleet
 
-    result = run_cli("gcs_tools.fleet_cli", "compose", "--vehicles", "2", "--realtime", "--out",
+    result = run_cli("gcs_tools.cli.fleet", "compose", "--vehicles", "2", "--realtime", "--out",
                      str(tmp_path / "c.yaml"), "--build-context", "none")
     assert result.returncode == 0, result.stderr
     fleet = load_fleet(tmp_path / "fleet" / "fleet.toml")
@@ -83,7 +83,7 @@ def test_the_dockerfile_runs_as_a_non_root_user_with_the_health_probe_and_copies
     lines = [line.split() for line in text.splitlines() if line and not line.startswith("#")]
     users = [words[1] for words in lines if words[0] == "USER"]
     assert users and users[-1] not in ("root", "0")
-    assert dockerfile_healthcheck(DOCKER / "Dockerfile") == ["python", "-m", "gcs_tools.health"]
+    assert dockerfile_healthcheck(DOCKER / "Dockerfile") == ["python", "-m", "gcs_tools.fleet.health"]
     ignored = {line.strip() for line in (ROOT / ".dockerignore").read_text().splitlines()}
     for words in lines:
         if words[0] == "COPY":

@@ -18,7 +18,7 @@ import json, sys
 import numpy as np
 from heliform import jit
 from heliform.scenario import load_scenario
-from gcs_tools.inprocess import run_inprocess
+from gcs_tools.sim.inprocess import run_inprocess
 rec = run_inprocess(load_scenario("paper"), sys.argv[1], duration_s=0.5)
 np.save(sys.argv[2], rec.x)
 print(json.dumps({"backend": jit.backend()}))

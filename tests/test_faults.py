@@ -29,12 +29,13 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from fcs.modes import Mode
-from gcs_tools.fleet_up import recording_from_world, sim_time, start_fleet
-from gcs_tools.hub import read_tlog
-from gcs_tools.launcher import FleetProcesses, write_fleet_file
-from gcs_tools.metrics import formation_errors
+from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.up import sim_time, start_fleet
+from gcs_tools.sim.metrics import formation_errors
+from gcs_tools.sim.tlog import read_tlog
+from gcs_tools.sim.world_record import recording_from_world
 from heliform.fleet import load_fleet
+from heliform.protocol import Mode
 from tests.conftest import ROOT
 from tests.fleet_logs import wait_log, wait_sim_time
 from tests.gcs_client import GroundStation
@@ -124,7 +125,7 @@ def test_after_a_router_restart_every_vehicle_that_held_resumes_the_formation(tm
             # which loss a vehicle hears of first (the leader's or a follower's liveliness) is a race
             wait_log(r, ": holding", 10, since=since)
         time.sleep(1.0)
-        again = procs.start("router-restarted", ["-m", "gcs_tools.router", "--listen", endpoint])
+        again = procs.start("router-restarted", ["-m", "gcs_tools.fleet.router", "--listen", endpoint])
         procs.wait_for_line(again, "ready: zenoh router", 30.0)
         waits = [wait_log(r, "formation resumed", 20) for r in followers]
         resumed_at = sim_time(world.log_path)
@@ -153,8 +154,8 @@ def _pids_of_run(run_dir: Path, router: str = "") -> dict[int, str]:
 
 
 _ROLE = {  # the process to kill, found by its command line
-    "world": "sitl.cli serve", "fcs2": "--id 2", "leader": "--leader", "router": "gcs_tools.router",
-    "tlog": "gcs_tools.hub", "launcher": "gcs_tools.fleet_cli up",
+    "world": "sitl.cli serve", "fcs2": "--id 2", "leader": "--leader", "router": "gcs_tools.fleet.router",
+    "tlog": "gcs_tools.fleet.hub", "launcher": "gcs_tools.cli.fleet up",
 }
 
 
@@ -167,7 +168,7 @@ def test_after_a_sigkill_of_any_one_process_every_log_is_complete_and_readable(t
     def running() -> dict[int, str]:
         return _pids_of_run(out, router)
     launcher = subprocess.Popen(
-        [sys.executable, "-m", "gcs_tools.fleet_cli", "up", "--scenario", "paper", "--out", str(out),
+        [sys.executable, "-m", "gcs_tools.cli.fleet", "up", "--scenario", "paper", "--out", str(out),
          # paced at 1x, so the kill lands mid-run: the first progress line comes 2 wall seconds in, and
          # as fast as possible the run could reach its end before the kill
          "--duration", "5", "--speed", "1", "--port-offset", str(offset), "--no-plots"],
@@ -245,8 +246,8 @@ def encode_odometry_at(mav, t_us: int) -> bytes:
 def test_a_flight_controller_fed_hostile_bytes_on_its_plant_link_answers_every_good_state_and_counts_the_rest(
         tmp_path: Path) -> None:
     from fcs.neighbours import NeighbourLink
-    from gcs_tools.fleet_up import idle_scenario
-    from gcs_tools.router import start_router
+    from gcs_tools.fleet.router import start_router
+    from gcs_tools.fleet.up import idle_scenario
     from heliform.mavframe import FrameCounters, FrameReader
 
     ports = _ports()

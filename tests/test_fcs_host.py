@@ -12,8 +12,8 @@ import sys
 import pytest
 
 from fcs.host import NodeHost, parse_ids
-from gcs_tools.fleet_up import AUTO_SPIN_WAIT_US, auto_spin_wait_us, process_groups
-from gcs_tools.launcher import write_fleet_file
+from gcs_tools.fleet.launcher import write_fleet_file
+from gcs_tools.fleet.up import AUTO_SPIN_WAIT_US, auto_spin_wait_us, process_groups
 from heliform.fleet import load_fleet
 from tests.conftest import ROOT
 
@@ -56,7 +56,7 @@ def test_a_host_needs_a_node() -> None:
     (4, 8, [[1, 2, 3, 4]]),
 ])
 def test_the_launcher_groups_consecutive_followers_per_process(tmp_path, n, per_process, groups) -> None:
-    from gcs_tools.fleet_up import idle_scenario
+    from gcs_tools.fleet.up import idle_scenario
 
     scenario = idle_scenario(tmp_path / "idle.toml", n)
     fleet = load_fleet(write_fleet_file(tmp_path / "fleet.toml", str(scenario), vehicles_per_process=per_process))
@@ -104,7 +104,7 @@ def test_the_launcher_busy_polls_only_when_each_busy_process_has_a_core(tmp_path
 
 
 def test_a_lone_follower_with_room_for_more_per_process_still_counts_the_leaders_own_process(tmp_path) -> None:
-    from gcs_tools.fleet_up import idle_scenario, leader_apart
+    from gcs_tools.fleet.up import idle_scenario, leader_apart
 
     scenario = idle_scenario(tmp_path / "idle1.toml", 1)
     fleet = load_fleet(write_fleet_file(tmp_path / "fleet.toml", str(scenario), vehicles_per_process=4))

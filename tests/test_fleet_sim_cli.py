@@ -17,7 +17,7 @@ REPORT_METRICS = {
 
 def test_sim_writes_report_time_series_and_plots(tmp_path: Path, run_cli) -> None:
     out = tmp_path / "run"
-    result = run_cli("gcs_tools.fleet_cli", "sim", "--scenario", "paper", "--out", str(out), "--duration", "16")
+    result = run_cli("gcs_tools.cli.fleet", "sim", "--scenario", "paper", "--out", str(out), "--duration", "16")
     assert result.returncode == 0, result.stderr
     report = json.loads((out / "report.json").read_text())
     assert report["scenario"] == "paper" and report["controller"] == "fmnndo" and report["mode"] == "inprocess"
@@ -38,7 +38,7 @@ def test_sim_writes_report_time_series_and_plots(tmp_path: Path, run_cli) -> Non
 
 def test_sim_with_pid_reports_no_estimation_metrics(tmp_path: Path, run_cli) -> None:
     out = tmp_path / "pid"
-    result = run_cli("gcs_tools.fleet_cli", "sim", "--scenario", "paper", "--controller", "pid", "--out", str(out),
+    result = run_cli("gcs_tools.cli.fleet", "sim", "--scenario", "paper", "--controller", "pid", "--out", str(out),
                      "--duration", "2", "--no-plots", "--quiet")
     assert result.returncode == 0, result.stderr
     metrics = json.loads((out / "report.json").read_text())["metrics"]
@@ -49,13 +49,13 @@ def test_sim_with_pid_reports_no_estimation_metrics(tmp_path: Path, run_cli) -> 
 def test_sim_with_a_bad_scenario_file_names_the_field_and_exits_2(tmp_path: Path, run_cli) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text('[scenario]\nname = "x"\nduration_s = "long"\n')
-    result = run_cli("gcs_tools.fleet_cli", "sim", "--scenario", str(bad), "--out", str(tmp_path / "o"))
+    result = run_cli("gcs_tools.cli.fleet", "sim", "--scenario", str(bad), "--out", str(tmp_path / "o"))
     assert result.returncode == 2
     assert f"{bad}:3: scenario.duration_s" in result.stderr
     assert "Traceback" not in result.stderr
 
 
 def test_sim_rejects_an_unknown_controller(tmp_path: Path, run_cli) -> None:
-    result = run_cli("gcs_tools.fleet_cli", "sim", "--scenario", "paper", "--out", str(tmp_path), "--controller", "lqr")
+    result = run_cli("gcs_tools.cli.fleet", "sim", "--scenario", "paper", "--out", str(tmp_path), "--controller", "lqr")
     assert result.returncode == 2
     assert "invalid choice: 'lqr'" in result.stderr

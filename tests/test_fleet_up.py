@@ -21,15 +21,15 @@ from pathlib import Path
 
 import pytest
 
-from gcs_tools.fleet_up import start_fleet
-from gcs_tools.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.up import start_fleet
 from heliform.fleet import load_fleet
 from tests.conftest import ROOT, scenario_run
 
 
 def fleet_up(out: Path, offset: int, duration: float, scenario: str = "paper", per_process: int = 1) -> dict:
     result = subprocess.run(
-        [sys.executable, "-m", "gcs_tools.fleet_cli", "up", "--scenario", scenario, "--out", str(out),
+        [sys.executable, "-m", "gcs_tools.cli.fleet", "up", "--scenario", scenario, "--out", str(out),
          "--duration", str(duration), "--port-offset", str(offset), "--no-plots",
          "--vehicles-per-process", str(per_process)],
         capture_output=True, text=True, timeout=900, cwd=ROOT,
@@ -165,8 +165,8 @@ def test_a_killed_flight_controller_is_named_within_two_seconds(tmp_path: Path, 
 def test_when_a_follower_dies_its_out_neighbours_fly_the_remaining_graph_and_keep_formation(tmp_path: Path) -> None:
     """Paper graph: 3 feeds only 4, and 4 also hears the leader, so without 3 every survivor is
     still reachable: 4 drops the edge (degree term recomputed) instead of holding."""
-    from gcs_tools.fleet_up import recording_from_world
-    from gcs_tools.metrics import formation_errors
+    from gcs_tools.sim.metrics import formation_errors
+    from gcs_tools.sim.world_record import recording_from_world
 
     offset = random.randrange(0, 900)
     fleet_path = write_fleet_file(tmp_path / "fleet.toml", "paper", base_port=30000 + offset,
@@ -203,7 +203,7 @@ def test_an_idle_fleet_stays_on_the_ground_disarmed_for_a_ground_station_and_shu
     offset = random.randrange(0, 400, 7)
     gs = GroundStation(14550 + offset)
     process = subprocess.Popen(
-        [sys.executable, "-m", "gcs_tools.fleet_cli", "up", "--vehicles", "2", "--out", str(tmp_path),
+        [sys.executable, "-m", "gcs_tools.cli.fleet", "up", "--vehicles", "2", "--out", str(tmp_path),
          "--duration", "25", "--port-offset", str(offset)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     try:
         deadline = time.monotonic() + 60

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from gcs_tools.launcher import Wiring, write_fleet_file
+from gcs_tools.fleet.launcher import Wiring, write_fleet_file
 from heliform.config import ConfigError, Table
 from heliform.fleet import load_fleet, parse_fleet
 from tests.conftest import ROOT

@@ -1,11 +1,11 @@
-"""Formation shapes, graphs and path files of the ground station (gcs_tools.formation_shapes)."""
+"""Formation shapes, graphs and path files of the ground station (gcs_tools.station.formation_shapes)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from gcs_tools.formation_shapes import SHAPES, graph_masks, graph_rows, load_shape, shape_slots
+from gcs_tools.station.formation_shapes import SHAPES, graph_masks, graph_rows, load_shape, shape_slots
 from heliform.config import ConfigError
 
 

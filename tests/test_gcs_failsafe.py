@@ -10,10 +10,10 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcs.gcs_failsafe import GcsFailsafe
-from fcs.modes import Mode
-from gcs_tools.fleet_up import idle_scenario, start_fleet
-from gcs_tools.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.up import idle_scenario, start_fleet
 from heliform.fleet import load_fleet
+from heliform.protocol import Mode
 from tests.gcs_client import GroundStation
 
 M = mavlink

@@ -1,7 +1,7 @@
 """heli-gcs against an idle fleet of four: real processes, real MAVLink (heliform dialect), loopback.
 
 The fleet (router, world, leader, four heli-fcs; lockstep at 1x real time) streams to two GCS
-ports: one for the ground station of the test (:class:`gcs_tools.ground_station.GroundStation`,
+ports: one for the ground station of the test (:class:`gcs_tools.station.ground_station.GroundStation`,
 which watches), one for the ``heli-gcs`` subprocesses under test. Tests run in file order: the
 refusals on the ground first, then takeoff, formations, a shape change and the leader's circle.
 """
@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs_tools.fleet_up import idle_scenario, start_fleet
-from gcs_tools.ground_station import GroundStation
-from gcs_tools.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.up import idle_scenario, start_fleet
+from gcs_tools.station.ground_station import GroundStation
 from heliform.fleet import load_fleet
 from heliform.mavlink import heliform_dialect as mavlink
 
@@ -63,7 +63,7 @@ def fleet(tmp_path_factory):
 
 
 def heli_gcs(fleet, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-    command = [sys.executable, "-m", "gcs_tools.gcs_cli", "--listen", f"127.0.0.1:{fleet['cli_port']}", *args]
+    command = [sys.executable, "-m", "gcs_tools.cli.gcs", "--listen", f"127.0.0.1:{fleet['cli_port']}", *args]
     return subprocess.run(command, capture_output=True, text=True, timeout=timeout)
 
 
@@ -310,7 +310,7 @@ def test_a_shape_change_mid_flight_and_a_leader_circle_keep_the_formation(fleet)
 
 def test_heli_gcs_says_the_fleet_is_unreachable_and_exits_3(tmp_path: Path) -> None:
     port = 29000 + random.randrange(0, 900)
-    run = subprocess.run([sys.executable, "-m", "gcs_tools.gcs_cli", "--listen", f"127.0.0.1:{port}", "--wait", "0.5",
+    run = subprocess.run([sys.executable, "-m", "gcs_tools.cli.gcs", "--listen", f"127.0.0.1:{port}", "--wait", "0.5",
                           "arm", "--all"], capture_output=True, text=True, timeout=30)
     assert run.returncode == 3 and "fleet unreachable" in run.stderr
 

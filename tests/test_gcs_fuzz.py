@@ -12,8 +12,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools.fleet_up import idle_scenario, start_fleet
-from gcs_tools.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.up import idle_scenario, start_fleet
 from heliform.fleet import load_fleet
 from tests.gcs_client import GroundStation
 

@@ -1,11 +1,11 @@
-"""The ground station's request discipline (gcs_tools.ground_station), against a scripted vehicle socket."""
+"""The ground station's request discipline (gcs_tools.station.ground_station), against a scripted vehicle socket."""
 
 from __future__ import annotations
 
 import socket
 import threading
 
-from gcs_tools.ground_station import GroundStation
+from gcs_tools.station.ground_station import GroundStation
 from heliform.mavlink import heliform_dialect as mavlink
 
 M = mavlink

@@ -22,8 +22,8 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools.fleet_up import idle_scenario
-from gcs_tools.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.up import idle_scenario
 from tests.gcs_client import GroundStation
 from tests.pty_relay import PtyRelay
 
@@ -49,7 +49,7 @@ def bench(tmp_path_factory):
     relay = None if PLANT else PtyRelay(BAUD, rt_priority=RT_PRIORITY + 1 if RT_PRIORITY else 0)
     gs = GroundStation(26000 + offset)
     with FleetProcesses(out) as procs:
-        router = procs.start("router", ["-m", "gcs_tools.router", "--listen", f"tcp/127.0.0.1:{25000 + offset}"])
+        router = procs.start("router", ["-m", "gcs_tools.fleet.router", "--listen", f"tcp/127.0.0.1:{25000 + offset}"])
         procs.wait_for_line(router, "ready", 30.0)
         if relay is not None:
             procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet), "--start", "ground",

@@ -15,9 +15,10 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools.health import heartbeat_seen, open_ports
-from gcs_tools.hub import Hub, HubSystems, split_frames, tlog_frames
-from gcs_tools.launcher import write_fleet_file
+from gcs_tools.fleet.health import heartbeat_seen, open_ports
+from gcs_tools.fleet.hub import Hub, HubSystems
+from gcs_tools.fleet.launcher import write_fleet_file
+from gcs_tools.sim.tlog import split_frames, tlog_frames
 from tests.conftest import ROOT
 
 SYSTEMS = HubSystems(frozenset({1, 2}), 100)
@@ -121,8 +122,9 @@ def test_a_clients_command_goes_to_its_target_node_and_the_nodes_stream_to_the_c
 
 def test_the_hub_process_says_ready_and_writes_its_summary_on_sigterm(tmp_path) -> None:
     port = random.randrange(21000, 22000)
-    process = subprocess.Popen([sys.executable, "-m", "gcs_tools.hub", "--listen", f"udp:127.0.0.1:{port}", "--out",
-                                str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    process = subprocess.Popen([sys.executable, "-m", "gcs_tools.fleet.hub", "--listen", f"udp:127.0.0.1:{port}",
+                                "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True, cwd=ROOT)
     assert process.stdout.readline().startswith("ready")
     sock = udp()
     sock.sendto(frame(7), ("127.0.0.1", port))
@@ -177,7 +179,7 @@ def test_the_heartbeat_probe_is_healthy_only_when_the_right_system_sends_a_heart
 
 def test_the_probe_command_exits_1_with_the_reason_for_a_world_that_does_not_listen(tmp_path, run_cli) -> None:
     fleet = write_fleet_file(tmp_path / "fleet.toml", "paper", base_port=random.randrange(40000, 41000))
-    result = run_cli("gcs_tools.health", "--role", "world", "--config", str(fleet))
+    result = run_cli("gcs_tools.fleet.health", "--role", "world", "--config", str(fleet))
     assert result.returncode == 1 and "unhealthy: world: world tcp ports not open" in result.stdout
-    result = run_cli("gcs_tools.health", "--role", "fcs", "--config", str(fleet))
+    result = run_cli("gcs_tools.fleet.health", "--role", "fcs", "--config", str(fleet))
     assert result.returncode == 2 and "needs --id" in result.stderr

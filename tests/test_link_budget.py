@@ -64,7 +64,7 @@ def test_a_bad_plant_endpoint_is_refused(text):
 
 
 def test_heli_fcs_refuses_an_over_budget_serial_line_before_starting(run_cli, tmp_path):
-    from gcs_tools.launcher import write_fleet_file
+    from gcs_tools.fleet.launcher import write_fleet_file
 
     fleet = write_fleet_file(tmp_path / "fleet.toml", "paper", clock="realtime")
     result = run_cli("fcs.cli", "--config", str(fleet), "--id", "1", "--plant", "serial:/dev/ttyUSB9:921600")
@@ -73,7 +73,7 @@ def test_heli_fcs_refuses_an_over_budget_serial_line_before_starting(run_cli, tm
 
 
 def test_heli_sitl_refuses_an_over_budget_vehicle_link_before_opening_anything(run_cli, tmp_path):
-    from gcs_tools.launcher import write_fleet_file
+    from gcs_tools.fleet.launcher import write_fleet_file
 
     fleet = write_fleet_file(tmp_path / "fleet.toml", "paper", clock="realtime")
     result = run_cli("sitl.cli", "serve", "--config", str(fleet), "--vehicle-link", "2=serial:/dev/ttyUSB9:115200")

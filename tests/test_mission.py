@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs_tools.mission_fleet import mission_metrics
-from gcs_tools.mission_script import ACTIONS, load_mission, shipped_mission
+from gcs_tools.missions.script import ACTIONS, load_mission, shipped_mission
+from gcs_tools.sim.mission_metrics import mission_metrics
 from heliform.config import ConfigError
 from tests.conftest import ROOT, reaped
 from tests.report_page import assert_figures_embedded, heartbeats, read_page
@@ -79,7 +79,7 @@ def test_formation_errors_count_only_samples_in_formation_inside_each_steps_wind
 
 
 def heli_fleet(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "gcs_tools.fleet_cli", *args], cwd=ROOT, stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", "gcs_tools.cli.fleet", *args], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
 
 

@@ -23,9 +23,10 @@ from pathlib import Path
 
 import pytest
 
-from gcs_tools.fleet_up import recording_from_world, sim_time
-from gcs_tools.launcher import FleetProcesses, Wiring, write_fleet_file
-from gcs_tools.metrics import formation_errors
+from gcs_tools.fleet.launcher import FleetProcesses, Wiring, write_fleet_file
+from gcs_tools.fleet.up import sim_time
+from gcs_tools.sim.metrics import formation_errors
+from gcs_tools.sim.world_record import recording_from_world
 from heliform.fleet import load_fleet
 from tests.fleet_logs import wait_log
 from tests.two_hosts import RADIO_A, RADIO_B, SIM_A, TwoHosts
@@ -57,9 +58,11 @@ def test_vehicles_on_two_hosts_fly_the_formation_degrade_when_the_radio_is_cut_a
         return ["ip", "netns", "exec", ns, sys.executable, *args]
 
     with FleetProcesses(tmp_path) as procs:
-        router_a = procs.start("router_a", on(hosts.a, "-m", "gcs_tools.router", "--listen", f"tcp/{RADIO_A}:7447"))
+        router_a = procs.start("router_a", on(hosts.a, "-m", "gcs_tools.fleet.router",
+                                              "--listen", f"tcp/{RADIO_A}:7447"))
         procs.wait_for_line(router_a, "ready: zenoh router", 30)
-        router_b = procs.start("router_b", on(hosts.b, "-m", "gcs_tools.router", "--listen", f"tcp/{RADIO_B}:7447",
+        router_b = procs.start("router_b", on(hosts.b, "-m", "gcs_tools.fleet.router",
+                                              "--listen", f"tcp/{RADIO_B}:7447",
                                               "--connect", f"tcp/{RADIO_A}:7447"))
         procs.wait_for_line(router_b, "ready: zenoh router", 30)
         world = procs.start("world", on(hosts.a, "-m", "sitl.cli", "serve", "--config", str(fleet_a),

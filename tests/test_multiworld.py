@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs_tools.fleet_up import start_fleet
-from gcs_tools.launcher import FleetProcesses, Wiring, write_fleet_file
+from gcs_tools.fleet.launcher import FleetProcesses, Wiring, write_fleet_file
+from gcs_tools.fleet.up import start_fleet
 from heliform.config import ConfigError
 from heliform.fleet import load_fleet
 from tests.fleet_logs import wait_sim_time
@@ -44,7 +44,7 @@ def _split_run(tmp_path: Path, fleets: dict[str, Path], on=lambda host, args: ar
             fleet = load_fleet(fleets[w])
             listen = ["--listen", fleet.zenoh_router_listen[0]]
             connect = [arg for endpoint in fleet.zenoh_router_connect for arg in ("--connect", endpoint)]
-            router = procs.start(f"router_{w}", on(w, ["-m", "gcs_tools.router", *listen, *connect]))
+            router = procs.start(f"router_{w}", on(w, ["-m", "gcs_tools.fleet.router", *listen, *connect]))
             procs.wait_for_line(router, "ready: zenoh router", 30)
         worlds = {w: procs.start(f"world_{w}", on(w, ["-m", "sitl.cli", "serve", "--config", str(f), "--duration",
                                                       str(duration_s), "--record", str(records[w]),

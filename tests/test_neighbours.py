@@ -20,7 +20,7 @@ import zenoh
 
 from fcs.neighbours import NeighbourLink, alive_key, leader_key, vehicle_key, zenoh_config
 from fcs.state_codec import HEADER, STATUS_ARMED, STATUS_IN_FORMATION, encode_leader, encode_vehicle
-from gcs_tools.router import start_router
+from gcs_tools.fleet.router import start_router
 from heliform.config import Table
 from heliform.fleet import parse_fleet
 

@@ -14,7 +14,7 @@ import pytest
 import zenoh
 
 from fcs.neighbours import NeighbourLink, zenoh_config
-from gcs_tools.router import start_router
+from gcs_tools.fleet.router import start_router
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -27,7 +27,7 @@ def free_endpoint() -> str:
 
 def spawn(*args: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [sys.executable, "-m", "gcs_tools.router", *args],
+        [sys.executable, "-m", "gcs_tools.fleet.router", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -70,7 +70,7 @@ def test_the_router_process_exits_1_naming_the_endpoint_when_it_is_in_use():
     endpoint = free_endpoint()
     with start_router([endpoint]):
         result = subprocess.run(
-            [sys.executable, "-m", "gcs_tools.router", "--listen", endpoint],
+            [sys.executable, "-m", "gcs_tools.fleet.router", "--listen", endpoint],
             capture_output=True,
             text=True,
             timeout=30,

@@ -23,7 +23,7 @@ FOLLOWER_TYPE = 4  # MAV_TYPE_HELICOPTER
 
 
 def up(out: Path, offset: int, *extra: str) -> subprocess.Popen:
-    command = [sys.executable, "-m", "gcs_tools.fleet_cli", "up", "--scenario", "paper", "--out", str(out),
+    command = [sys.executable, "-m", "gcs_tools.cli.fleet", "up", "--scenario", "paper", "--out", str(out),
                "--port-offset", str(offset), *extra]
     return subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
@@ -121,7 +121,7 @@ def test_a_killed_flight_controller_ends_the_run_and_the_report_names_it_with_it
 
 
 def test_an_in_process_run_also_leaves_its_scenario_and_a_report_html_with_its_figures(run_cli, tmp_path) -> None:
-    result = run_cli("gcs_tools.fleet_cli", "sim", "--scenario", "reshape", "--out", str(tmp_path), "--duration", "0.5",
+    result = run_cli("gcs_tools.cli.fleet", "sim", "--scenario", "reshape", "--out", str(tmp_path), "--duration", "0.5",
                      "--quiet")
     assert result.returncode == 0, result.stderr
     report = json.loads((tmp_path / "report.json").read_text())

@@ -1,4 +1,4 @@
-"""Scale scenarios (gcs_tools.scale_scenario): any fleet size on a graph the law is stable on.
+"""Scale scenarios (gcs_tools.sim.scale_scenario): any fleet size on a graph the law is stable on.
 
 The paper's law couples each follower to its in-neighbours only, so its cost per vehicle does
 not grow with the fleet; what does limit the size is the graph. A shallow tree (depth 2)
@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from fcs.control.graph import CommGraph
-from gcs_tools.inprocess import run_inprocess
-from gcs_tools.metrics import formation_errors
-from gcs_tools.scale_scenario import scale_graph, write_scale_scenario
+from gcs_tools.sim.inprocess import run_inprocess
+from gcs_tools.sim.metrics import formation_errors
+from gcs_tools.sim.scale_scenario import scale_graph, write_scale_scenario
 from heliform.scenario import load_scenario
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from fcs.control.gains import load_controller_config
-from gcs_tools.inprocess import build_graph
+from gcs_tools.sim.inprocess import build_graph
 from heliform.config import ConfigError, Table, key_lines
 from heliform.scenario import available_scenarios, load_scenario
 

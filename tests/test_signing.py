@@ -11,9 +11,9 @@ import time
 
 import pytest
 
-from gcs_tools.fleet_up import idle_scenario, start_fleet
-from gcs_tools.ground_station import GroundStation
-from gcs_tools.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.up import idle_scenario, start_fleet
+from gcs_tools.station.ground_station import GroundStation
 from heliform.config import ConfigError
 from heliform.fleet import load_fleet
 from heliform.mavlink import heliform_dialect as mavlink
@@ -165,7 +165,7 @@ def test_a_signed_fleet_obeys_only_signed_commands_counts_the_rest_and_keeps_the
         assert counted["SIGN_REF"] == 7  # 3 unsigned, 3 with another key, 1 replay
         assert any("signing on: refused 3 unsigned" in text for text in gs.texts_since(1, 0.0))
         api = f"127.0.0.1:{ports['api_base_port'] + 1}"  # heli-gcs on the vehicle's own API port
-        heli_gcs = [sys.executable, "-m", "gcs_tools.gcs_cli", "--listen", api]
+        heli_gcs = [sys.executable, "-m", "gcs_tools.cli.gcs", "--listen", api]
         plain = subprocess.run([*heli_gcs, "disarm", "--id", "1"], cwd=ROOT, capture_output=True, text=True,
                                timeout=60)
         assert plain.returncode == 3 and "no answer" in plain.stdout  # refused: unsigned

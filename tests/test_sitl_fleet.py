@@ -17,8 +17,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcs.params import PARAMS
-from gcs_tools.fleet_up import start_fleet
-from gcs_tools.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.up import start_fleet
 from heliform.fleet import load_fleet
 from tests.gcs_client import GroundStation
 

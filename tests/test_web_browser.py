@@ -41,14 +41,14 @@ FOLLOWERS = ["1", "2", "3", "4"]
 
 
 def heli_gcs(port: int, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-    command = [sys.executable, "-m", "gcs_tools.gcs_cli", "--listen", f"127.0.0.1:{port}", *args]
+    command = [sys.executable, "-m", "gcs_tools.cli.gcs", "--listen", f"127.0.0.1:{port}", *args]
     return subprocess.run(command, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
 
 @contextlib.contextmanager
 def web_server(*args: str):
     """``heli-gcs ARGS web --port 0 ...`` as a subprocess; yields (process, url) once it serves."""
-    process = subprocess.Popen([sys.executable, "-m", "gcs_tools.gcs_cli", *args, "--port", "0"], cwd=ROOT,
+    process = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli.gcs", *args, "--port", "0"], cwd=ROOT,
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     with reaped(process):
         line = process.stdout.readline()  # it prints this one line, then serves
@@ -137,13 +137,13 @@ def start_idle_fleet(run: Path, log_path: Path, tries: int = 3) -> tuple[subproc
     """``heli-fleet up --vehicles 4`` with a random port offset; another offset when a port is
     taken (the machine is shared). Returns the launcher, once every follower says STANDBY, and
     the fleet's GCS port."""
-    from gcs_tools.ground_station import GroundStation
+    from gcs_tools.station.ground_station import GroundStation
 
     for attempt in range(tries):
         offset = random.randrange(3300, 3360)  # every port of the fleet below 18000
         gcs_port = 14550 + offset
         with open(log_path, "w") as log:
-            command = [sys.executable, "-m", "gcs_tools.fleet_cli", "up", "--vehicles", "4", "--out", str(run),
+            command = [sys.executable, "-m", "gcs_tools.cli.fleet", "up", "--vehicles", "4", "--out", str(run),
                        "--port-offset", str(offset)]
             launcher = subprocess.Popen(command, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
         try:

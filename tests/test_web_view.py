@@ -1,5 +1,5 @@
-"""The web view without a browser or a fleet: frames (gcs_tools.fleet_view), the replay of a
-recorded run (gcs_tools.replay) from tlogs written here, and the HTTP server (gcs_tools.web_server)
+"""The web view without a browser or a fleet: frames (gcs_tools.web.fleet_view), the replay of a
+recorded run (gcs_tools.web.replay) from tlogs written here, and the HTTP server (gcs_tools.web.server)
 with a fake vehicle on loopback that answers commands."""
 
 from __future__ import annotations
@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fcs.modes import Mode
-from gcs_tools.fleet_view import ErrorHistory, build_frame, heading_deg, vehicle_view
-from gcs_tools.ground_station import GroundStation, VehicleState
-from gcs_tools.replay import NpzReplay, ReplayError, TlogReplay, load_replay
-from gcs_tools.web_server import LiveSource, ReplaySource, WebView, to_json
+from gcs_tools.station.ground_station import GroundStation, VehicleState
+from gcs_tools.web.fleet_view import ErrorHistory, build_frame, heading_deg, vehicle_view
+from gcs_tools.web.replay import NpzReplay, ReplayError, TlogReplay, load_replay
+from gcs_tools.web.server import LiveSource, ReplaySource, WebView, to_json
 from heliform.mavlink import heliform_dialect as mavlink
+from heliform.protocol import Mode
 
 M = mavlink
 ROOT = Path(__file__).resolve().parent.parent
@@ -226,7 +226,7 @@ def test_a_path_that_is_not_a_run_cannot_be_replayed_and_the_error_names_it(tmp_
 
 
 def test_heli_gcs_web_with_a_bad_replay_dir_says_so_and_exits_2(tmp_path) -> None:
-    run = subprocess.run([sys.executable, "-m", "gcs_tools.gcs_cli", "web", "--replay", str(tmp_path / "missing"),
+    run = subprocess.run([sys.executable, "-m", "gcs_tools.cli.gcs", "web", "--replay", str(tmp_path / "missing"),
                           "--port", "0"], capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert run.returncode == 2
     assert f"--replay {tmp_path / 'missing'}: no such run directory" in run.stderr
@@ -424,7 +424,7 @@ def test_a_confirmed_hold_reaches_every_follower_heard_and_answers_with_their_ac
 
 def test_heli_gcs_web_refuses_a_rate_outside_1_to_20_and_a_port_that_is_taken(tmp_path) -> None:
     def web(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-m", "gcs_tools.gcs_cli", "web", *args], capture_output=True,
+        return subprocess.run([sys.executable, "-m", "gcs_tools.cli.gcs", "web", *args], capture_output=True,
                               text=True, timeout=60, cwd=ROOT)
 
     run = web("--rate", "50", "--port", "0")

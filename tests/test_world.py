@@ -21,7 +21,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcs.control.trajectory import trajectory_from_table
-from gcs_tools import inprocess
+from gcs_tools.sim import inprocess
 from heliform.fleet import load_fleet
 from heliform.hil import controls_to_inputs
 from heliform.scenario import available_scenarios, load_scenario

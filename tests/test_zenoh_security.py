@@ -1,6 +1,6 @@
 """Zenoh deployment security (docs/security.md): authentication, per-key access control, TLS.
 
-Real router processes (``python -m gcs_tools.router --fleet``) with the generated files; the
+Real router processes (``python -m gcs_tools.fleet.router --fleet``) with the generated files; the
 genuine vehicles are :class:`NeighbourLink` s, the rogue a raw session holding vehicle 5's
 credentials. Zenoh ports 30100-30400.
 """
@@ -22,10 +22,10 @@ import zenoh
 
 from fcs.neighbours import LinkCounters, NeighbourLink, zenoh_config
 from fcs.state_codec import encode_vehicle
-from gcs_tools.fleet_up import idle_scenario
-from gcs_tools.launcher import write_fleet_file
-from gcs_tools.router import AclAudit
-from gcs_tools.secure import secure_fleet
+from gcs_tools.fleet.launcher import write_fleet_file
+from gcs_tools.fleet.router import AclAudit
+from gcs_tools.fleet.secure import secure_fleet
+from gcs_tools.fleet.up import idle_scenario
 from heliform.config import ConfigError
 from heliform.fleet import Fleet, load_fleet
 from heliform.zenoh_security import SessionSecurity, read_credential
@@ -46,7 +46,7 @@ def make_fleet(directory: Path, port: int, tls: bool = False, acl: bool = True, 
 def router_process(fleet_path: Path) -> Iterator[dict]:
     """A router process for ``fleet_path``; yields a dict that gets ``"out"`` (its whole stdout)
     once the block ends and the router has stopped on SIGTERM."""
-    process = subprocess.Popen([sys.executable, "-m", "gcs_tools.router", "--fleet", str(fleet_path)],
+    process = subprocess.Popen([sys.executable, "-m", "gcs_tools.fleet.router", "--fleet", str(fleet_path)],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     result: dict = {}
     with reaped(process):
@@ -213,7 +213,7 @@ def test_a_fleet_file_with_security_on_and_a_missing_file_is_an_error_naming_the
     with pytest.raises(ConfigError) as err:
         fleet.zenoh_security.router_session(fleet.key_prefix(), fleet.system_ids, fleet.leader_system_id)
     assert "users.txt: no such file" in str(err.value)
-    router = subprocess.run([sys.executable, "-m", "gcs_tools.router", "--fleet", str(path)], capture_output=True,
+    router = subprocess.run([sys.executable, "-m", "gcs_tools.fleet.router", "--fleet", str(path)], capture_output=True,
                             text=True, timeout=60, cwd=ROOT)
     assert router.returncode == 1 and f":{line_of(path, 'credentials_dir')}: zenoh.security.credentials_dir" \
         in router.stderr
@@ -242,7 +242,7 @@ def test_the_generator_writes_every_file_0600_with_distinct_passwords_and_never_
     secrets = tmp_path / "secrets"
 
     def secure(*extra: str) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-m", "gcs_tools.fleet_cli", "secure", str(secrets), "--fleet",
+        return subprocess.run([sys.executable, "-m", "gcs_tools.cli.fleet", "secure", str(secrets), "--fleet",
                                str(fleet_path), *extra], capture_output=True, text=True, timeout=60, cwd=ROOT)
 
     first = secure()
@@ -323,7 +323,7 @@ def test_the_audit_counts_denied_messages_but_not_the_permissions_zenoh_caches_f
 @pytest.mark.slow
 def test_a_secure_fleet_flies_the_paper_scenario_with_every_process_authenticated_and_nothing_denied(
         tmp_path: Path) -> None:
-    run = subprocess.run([sys.executable, "-m", "gcs_tools.fleet_cli", "up", "--scenario", "paper", "--secure",
+    run = subprocess.run([sys.executable, "-m", "gcs_tools.cli.fleet", "up", "--scenario", "paper", "--secure",
                           "--duration", "5", "--port-offset", "3870", "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
@@ -344,7 +344,7 @@ def test_a_secure_fleet_flies_the_paper_scenario_with_every_process_authenticate
 def test_compose_secure_writes_a_tls_fleet_for_the_router_service_and_reuses_its_secrets(tmp_path: Path) -> None:
     from cryptography import x509
 
-    from gcs_tools.compose import write_compose
+    from gcs_tools.fleet.compose import write_compose
 
     written = write_compose(tmp_path / "compose.yaml", 2, build_context=None, secure=True)
     secrets = tmp_path / "fleet" / "zenoh-secure"

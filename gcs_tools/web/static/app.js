@@ -1,4 +1,4 @@
-// heli-gcs web: draws the frames of gcs_tools.fleet_view (docs/web.md) by hand in SVG.
+// heli-gcs web: draws the frames of gcs_tools.web.fleet_view (docs/web.md) by hand in SVG.
 // Live: server-sent events from /api/stream. Replay: /api/frame?t=S, driven by play/pause and a slider.
 // window.heliformView exposes what the page shows (frames received, the measured rate, the last frame).
 "use strict";

@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fcs.control.graph import CommGraph
-from fcs.modes import Mode
 from heliform.mavlink import heliform_dialect as mavlink
+from heliform.protocol import DEFAULT_LEADER_SYSTEM_ID, Mode
 
 __all__ = [
     "Answer",
@@ -36,7 +36,7 @@ __all__ = [
 ]
 
 M = mavlink
-LEADER_SYSTEM_ID = 100
+LEADER_SYSTEM_ID = DEFAULT_LEADER_SYSTEM_ID
 HEARTBEAT_LOST_S = 4.5
 """A node is lost after this many wall seconds without a heartbeat (4-5 missed beats at 1 Hz)."""
 RECEIVE_BUFFER_BYTES = 1 << 20

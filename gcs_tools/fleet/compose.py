@@ -2,9 +2,9 @@
 
 Services (one image for every role, ``docker/Dockerfile``):
 
-- ``gcs``: the ground-station hub (:mod:`gcs_tools.hub`), which records a ``.tlog`` per system
+- ``gcs``: the ground-station hub (:mod:`gcs_tools.fleet.hub`), which records a ``.tlog`` per system
   and relays to ground stations; reached as ``gcs``, UDP 14550, published on the host;
-- ``router``: the Zenoh router (:mod:`gcs_tools.router`; the official ``eclipse/zenoh`` image
+- ``router``: the Zenoh router (:mod:`gcs_tools.fleet.router`; the official ``eclipse/zenoh`` image
   can take its place), reached as ``tcp/router:7447``;
 - ``world``: ``heli-sitl serve --start ground``, reached as ``world``, TCP 4560 + id - 1;
 - ``leader``: ``heli-fcs --leader``;
@@ -17,7 +17,7 @@ read-only at ``/etc/heliform`` in every container (one file for all, so nothing 
 service). Service names are the hosts: the world binds ``0.0.0.0`` and the controllers reach it
 as ``world``, everybody connects to ``tcp/router:7447``, and every node streams to ``gcs:14550``.
 Start order: ``gcs`` and ``router`` first; ``world`` once both are healthy; the leader and the
-followers once the world is healthy (:mod:`gcs_tools.health` is each container's probe).
+followers once the world is healthy (:mod:`gcs_tools.fleet.health` is each container's probe).
 
 ``--secure``: the Zenoh traffic is authenticated, access-controlled and over TLS
 (``docs/security.md``): ``fleet/zenoh-secure`` holds the credentials, the CA and the router's
@@ -35,7 +35,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from gcs_tools.launcher import Wiring, write_fleet_file
+from gcs_tools.fleet.launcher import Wiring, write_fleet_file
 
 __all__ = ["CONFIG_DIR", "DATA_DIR", "compose_document", "render_yaml", "write_compose"]
 
@@ -82,10 +82,10 @@ def compose_document(vehicles: int, build_context: str | None = "..") -> dict:
     runs = f"runs:{DATA_DIR}/runs"
     build = None if build_context is None else {"context": build_context, "dockerfile": "docker/Dockerfile"}
     services = {
-        "gcs": _service("gcs", ["python", "-m", "gcs_tools.hub", "--listen", f"udp:0.0.0.0:{GCS_PORT}",
+        "gcs": _service("gcs", ["python", "-m", "gcs_tools.fleet.hub", "--listen", f"udp:0.0.0.0:{GCS_PORT}",
                                 "--out", f"{DATA_DIR}/runs/tlogs", "--fleet", FLEET_FILE], [config, runs],
                         build=build),
-        "router": _service("router", ["python", "-m", "gcs_tools.router", "--fleet", FLEET_FILE], [config]),
+        "router": _service("router", ["python", "-m", "gcs_tools.fleet.router", "--fleet", FLEET_FILE], [config]),
         "world": _service("world", ["heli-sitl", "serve", "--config", FLEET_FILE, "--start", "ground",
                                     "--connect-timeout", "300", "--summary", f"{DATA_DIR}/runs/world_summary.json"],
                           [config, runs], depends_on=["gcs", "router"]),
@@ -136,17 +136,17 @@ def write_compose(out: Path, vehicles: int, realtime: bool = False, build_contex
     """Write ``out`` (the compose file) and its ``fleet/`` folder; return the written paths.
 
     ``secure``: also ``fleet/zenoh-secure`` (reused when it exists) and ``[zenoh.security]``
-    in the fleet file (:func:`gcs_tools.secure.secure_generated_fleet`).
+    in the fleet file (:func:`gcs_tools.fleet.secure.secure_generated_fleet`).
 
     ``build_context`` is the repository relative to ``out``'s folder; "auto" finds it when this
     package runs from a checkout, None leaves ``build:`` out.
 
     ``fleet/fleet.toml`` wires the services by name (:data:`WIRING`); ``fleet/idle<N>.toml`` is
-    the scenario (:func:`gcs_tools.fleet_up.idle_scenario`). The fleet file is loaded once
+    the scenario (:func:`gcs_tools.fleet.up.idle_scenario`). The fleet file is loaded once
     written, so a file that would not validate is never left behind silently.
     """
-    from gcs_tools.fleet_up import idle_scenario
-    from gcs_tools.secure import DEFAULT_DIR, secure_generated_fleet
+    from gcs_tools.fleet.secure import DEFAULT_DIR, secure_generated_fleet
+    from gcs_tools.fleet.up import idle_scenario
     from heliform.fleet import load_fleet
 
     out = Path(out)

@@ -5,19 +5,19 @@
 and writes ``DIR/report.json``, ``DIR/report.html``, ``DIR/timeseries.npz`` and PNG plots.
 
 ``heli-fleet up --scenario NAME --out DIR [...]`` flies it as separate processes and writes a run
-record (:mod:`gcs_tools.run_record`); ``heli-fleet up --vehicles N`` keeps an idle fleet up for a
+record (:mod:`gcs_tools.fleet.run_record`); ``heli-fleet up --vehicles N`` keeps an idle fleet up for a
 ground station.
 
 ``heli-fleet up --mission FILE [--scenario NAME] [--vehicles N]`` starts the fleet on the ground
-and flies the mission script from a ground station (:mod:`gcs_tools.mission_fleet`);
+and flies the mission script from a ground station (:mod:`gcs_tools.missions.flight`);
 ``heli-fleet demo [--out DIR]`` does that with the shipped demo fleet and mission.
 
 ``heli-fleet secure DIR --fleet FLEET.toml [--apply]`` writes a fleet's Zenoh credentials, CA and
-router certificate (:mod:`gcs_tools.secure`, ``docs/security.md``); ``heli-fleet up --secure``
+router certificate (:mod:`gcs_tools.fleet.secure`, ``docs/security.md``); ``heli-fleet up --secure``
 flies a generated fleet with them.
 
 ``heli-fleet compose --vehicles N [--realtime] [--out FILE]`` writes a docker compose
-deployment of an idle fleet (:mod:`gcs_tools.compose`, ``docs/deploy.md``).
+deployment of an idle fleet (:mod:`gcs_tools.fleet.compose`, ``docs/deploy.md``).
 """
 
 from __future__ import annotations
@@ -109,12 +109,12 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _sim(args: argparse.Namespace) -> int:
-    from gcs_tools.html_report import write_html
-    from gcs_tools.inprocess import run_inprocess
-    from gcs_tools.metrics import compute_metrics
-    from gcs_tools.progress import ProgressBar
-    from gcs_tools.report import build_report, write_timeseries
-    from gcs_tools.run_record import copy_scenario
+    from gcs_tools.fleet.run_record import copy_scenario
+    from gcs_tools.sim.html_report import write_html
+    from gcs_tools.sim.inprocess import run_inprocess
+    from gcs_tools.sim.metrics import compute_metrics
+    from gcs_tools.sim.progress import ProgressBar
+    from gcs_tools.sim.report import build_report, write_timeseries
     from heliform.atomic import write_json_atomic
 
     scenario = load_scenario(args.scenario)
@@ -129,7 +129,7 @@ def _sim(args: argparse.Namespace) -> int:
     extra: dict = {"plots": []}
     if not args.no_plots:
         try:
-            from gcs_tools.plots import plot_run
+            from gcs_tools.sim.plots import plot_run
 
             figures = plot_run(out / "timeseries.npz", out, f"{scenario.name} / {args.controller}")
             extra["plots"] = [p.name for p in figures]
@@ -151,9 +151,9 @@ def _sim(args: argparse.Namespace) -> int:
 
 
 def _up(args: argparse.Namespace) -> int:
-    from gcs_tools.fleet_up import prepare_fleet_file, run_fleet
-    from gcs_tools.progress import ProgressBar
-    from gcs_tools.run_record import recorder_endpoint
+    from gcs_tools.fleet.run_record import recorder_endpoint
+    from gcs_tools.fleet.up import prepare_fleet_file, run_fleet
+    from gcs_tools.sim.progress import ProgressBar
     from heliform.fleet import load_fleet
 
     out: Path = args.out
@@ -165,7 +165,7 @@ def _up(args: argparse.Namespace) -> int:
         return _mission(args.mission, args.scenario, args.vehicles, out, args.speed, args.realtime, args.seed,
                         args.port_offset, args.secure, args.vehicles_per_process)
     if args.fleet is None and args.scenario is None:  # an idle fleet, for a ground station to command
-        from gcs_tools.fleet_up import idle_scenario, run_idle
+        from gcs_tools.fleet.up import idle_scenario, run_idle
 
         n = args.vehicles or 4
         scenario_path = idle_scenario(out / f"idle{n}.toml", n)
@@ -212,10 +212,10 @@ def _mission(mission_path: Path, scenario: str | None, vehicles: int | None, out
              realtime: bool, seed: int | None, port_offset: int, secure: bool = False,
              vehicles_per_process: int = 1) -> int:
     """Start a fleet on the ground and fly a mission script from a ground station; 0 when it completed."""
-    from gcs_tools.fleet_up import idle_scenario, prepare_fleet_file
-    from gcs_tools.mission_fleet import run_mission_fleet
-    from gcs_tools.mission_script import load_mission
-    from gcs_tools.run_record import recorder_endpoint
+    from gcs_tools.fleet.run_record import recorder_endpoint
+    from gcs_tools.fleet.up import idle_scenario, prepare_fleet_file
+    from gcs_tools.missions.flight import run_mission_fleet
+    from gcs_tools.missions.script import load_mission
     from heliform.fleet import load_fleet
 
     mission = load_mission(mission_path)
@@ -262,7 +262,7 @@ def _keygen(path: Path) -> int:
 
 
 def _secure(args: argparse.Namespace) -> int:
-    from gcs_tools.secure import secure_fleet
+    from gcs_tools.fleet.secure import secure_fleet
 
     try:
         written, lines = secure_fleet(args.fleet, args.dir, tls=not args.no_tls, acl=not args.no_acl,
@@ -285,7 +285,7 @@ def _secure(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from gcs_tools.mission_script import shipped_mission
+    from gcs_tools.missions.script import shipped_mission
 
     fleet = shipped_mission("demo").with_name("demo_fleet.toml")
     return _mission(shipped_mission("demo"), str(fleet), None, args.out, args.speed, False, None, args.port_offset,
@@ -293,7 +293,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _compose(args: argparse.Namespace) -> int:
-    from gcs_tools.compose import MAX_VEHICLES, write_compose
+    from gcs_tools.fleet.compose import MAX_VEHICLES, write_compose
 
     if not 1 <= args.vehicles <= MAX_VEHICLES:
         print(f"heli-fleet compose: --vehicles {args.vehicles}: must be 1..{MAX_VEHICLES}", file=sys.stderr)

@@ -1,8 +1,8 @@
-"""Command line of ``heli-gcs``, the ground-station tool (over :class:`gcs_tools.ground_station.GroundStation`).
+"""Command line of ``heli-gcs``, the ground-station tool (over :class:`gcs_tools.station.ground_station.GroundStation`).
 
 Exit status: 0 when every vehicle accepted; 1 when a vehicle refused (its reason is printed);
 3 when the fleet or a vehicle is unreachable (no answer); 2 for usage errors and bad files.
-``heli-gcs web`` (:mod:`gcs_tools.web_server`, ``docs/web.md``) serves until Ctrl-C or SIGTERM and
+``heli-gcs web`` (:mod:`gcs_tools.web.server`, ``docs/web.md``) serves until Ctrl-C or SIGTERM and
 exits 0; 2 when its HTTP port is taken or ``--replay`` names no run.
 """
 
@@ -15,11 +15,11 @@ import sys
 import time
 from pathlib import Path
 
-from fcs.modes import Mode
-from gcs_tools.fleet_commands import hold, land
-from gcs_tools.ground_station import Answer, FleetUnreachableError, GroundStation, parse_endpoint
+from gcs_tools.station.fleet_commands import hold, land
+from gcs_tools.station.ground_station import Answer, FleetUnreachableError, GroundStation, parse_endpoint
 from heliform.config import ConfigError
 from heliform.mavlink import heliform_dialect as mavlink
+from heliform.protocol import Mode
 from heliform.signing import SigningKeyError, load_signing_key
 
 __all__ = ["main"]
@@ -250,7 +250,7 @@ def _dash(value, fmt: str = "") -> str:
 # -- formation ------------------------------------------------------------------------------------
 def _formation(gs: GroundStation, followers: list[int], args: argparse.Namespace) -> int:
     from fcs.control.graph import GraphError
-    from gcs_tools.fleet_commands import formation_order, send_formation
+    from gcs_tools.station.fleet_commands import formation_order, send_formation
 
     order = formation_order(gs, followers, args.shape, args.spacing, args.graph, args.at, args.transition, args.down)
     if not args.no_check:
@@ -292,8 +292,8 @@ def _leader(gs: GroundStation, args: argparse.Namespace) -> int:
 
 def _leader_path(gs: GroundStation, leader: int, args: argparse.Namespace) -> int:
     """Upload the path (mission protocol), set the speed, start it; wait for the last waypoint."""
-    from gcs_tools.fleet_commands import fly_leader_path
-    from gcs_tools.formation_shapes import load_path
+    from gcs_tools.station.fleet_commands import fly_leader_path
+    from gcs_tools.station.formation_shapes import load_path
 
     points, speed = load_path(args.file)
 
@@ -350,14 +350,14 @@ def _param(gs: GroundStation, ids: list[int], args: argparse.Namespace) -> int:
 
 # -- the web view ---------------------------------------------------------------------------------
 def _web_live(gs: GroundStation, source: str, args: argparse.Namespace) -> int:
-    from gcs_tools.web_server import LiveSource
+    from gcs_tools.web.server import LiveSource
 
     return _serve(LiveSource(gs, source, args.rate), args, f"live, MAVLink on {source}")
 
 
 def _web_replay(args: argparse.Namespace) -> int:
-    from gcs_tools.replay import ReplayError, load_replay
-    from gcs_tools.web_server import ReplaySource
+    from gcs_tools.web.replay import ReplayError, load_replay
+    from gcs_tools.web.server import ReplaySource
 
     try:
         replay = load_replay(args.replay)
@@ -373,7 +373,7 @@ def _serve(source, args: argparse.Namespace, what: str) -> int:
     """Serve the page over ``source`` until Ctrl-C or SIGTERM."""
     import signal
 
-    from gcs_tools.web_server import WebView
+    from gcs_tools.web.server import WebView
 
     try:
         view = WebView(source, args.port, verbose=args.verbose)
@@ -403,7 +403,7 @@ def _plot(args: argparse.Namespace) -> int:
         print(f"heli-gcs: {npz}: no timeseries.npz (record a run with heli-fleet sim --out DIR)", file=sys.stderr)
         return EXIT_USAGE
     try:
-        from gcs_tools.plots import plot_run
+        from gcs_tools.sim.plots import plot_run
     except ImportError as exc:
         print(f"heli-gcs: plots need matplotlib (pip install 'heliform[plots]'): {exc}", file=sys.stderr)
         return EXIT_USAGE

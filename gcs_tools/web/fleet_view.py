@@ -1,9 +1,9 @@
 """The fleet as the web view shows it: JSON frames built from ground-station snapshots (pure).
 
 A *frame* is one picture of the fleet at one time. The live source (a
-:class:`gcs_tools.ground_station.GroundStation`, :mod:`gcs_tools.web_server`) and the replay of a
-recorded run (:mod:`gcs_tools.replay`) both produce the rows of
-:meth:`gcs_tools.ground_station.GroundStation.snapshot` (what ``heli-gcs status --json`` prints);
+:class:`gcs_tools.station.ground_station.GroundStation`, :mod:`gcs_tools.web.server`) and the replay of a
+recorded run (:mod:`gcs_tools.web.replay`) both produce the rows of
+:meth:`gcs_tools.station.ground_station.GroundStation.snapshot` (what ``heli-gcs status --json`` prints);
 :func:`build_frame` turns such rows into the frame the page draws, so the page cannot tell the two
 apart except by its controls. The keys are listed in ``docs/web.md``.
 
@@ -17,7 +17,7 @@ import math
 from collections import deque
 from collections.abc import Iterable, Sequence
 
-from gcs_tools.ground_station import HEARTBEAT_LOST_S
+from gcs_tools.station.ground_station import HEARTBEAT_LOST_S
 from heliform.mavlink import heliform_dialect as mavlink
 
 __all__ = [

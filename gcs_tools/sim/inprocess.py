@@ -14,7 +14,7 @@ meet without a link. Per plant step k (time ``t_us = k * plant_period_us``):
    ``t_us`` and returns its held input;
 3. the plant takes one RK4 step.
 
-Everything is recorded in preallocated arrays; :mod:`gcs_tools.metrics` turns them into
+Everything is recorded in preallocated arrays; :mod:`gcs_tools.sim.metrics` turns them into
 the report's numbers.
 """
 

@@ -1,8 +1,8 @@
 """The fleet-level commands of a ground station, as functions of a :class:`GroundStation`.
 
-``heli-gcs hold``, ``land``, ``formation set`` and ``leader path`` (:mod:`gcs_tools.gcs_cli`),
-the steps of a mission script (:mod:`gcs_tools.mission_script`) and the buttons of the web view
-(:mod:`gcs_tools.web_server`) are the same operations; they live here once. Each returns what
+``heli-gcs hold``, ``land``, ``formation set`` and ``leader path`` (:mod:`gcs_tools.cli.gcs`),
+the steps of a mission script (:mod:`gcs_tools.missions.script`) and the buttons of the web view
+(:mod:`gcs_tools.web.server`) are the same operations; they live here once. Each returns what
 the vehicles answered; printing and exit codes are the callers'.
 """
 
@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fcs.control.graph import CommGraph
-from fcs.modes import Mode
-from gcs_tools.formation_shapes import graph_masks, graph_rows, load_shape, shape_slots
-from gcs_tools.ground_station import Answer, FleetUnreachableError, GroundStation
+from gcs_tools.station.formation_shapes import graph_masks, graph_rows, load_shape, shape_slots
+from gcs_tools.station.ground_station import Answer, FleetUnreachableError, GroundStation
 from heliform.mavlink import heliform_dialect as mavlink
+from heliform.protocol import Mode
 
 __all__ = ["FormationOrder", "PathRun", "fly_leader_path", "formation_order", "hold", "land", "send_formation"]
 
@@ -76,7 +76,7 @@ def formation_order(gs: GroundStation, followers: list[int], shape: str, spacing
     Parameters
     ----------
     shape : str
-        ``line``, ``wedge``, ``square``, ``circle`` (:func:`gcs_tools.formation_shapes.shape_slots`)
+        ``line``, ``wedge``, ``square``, ``circle`` (:func:`gcs_tools.station.formation_shapes.shape_slots`)
         or a shape file (``.toml``).
     graph : str
         ``chain``, ``star``, ``tree``, a graph file, or ``current`` (the graph every follower

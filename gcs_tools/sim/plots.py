@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fcs.modes import Mode
-from gcs_tools.metrics import running_mean
+from gcs_tools.sim.metrics import running_mean
+from heliform.protocol import Mode
 
 __all__ = ["plot_mission", "plot_run"]
 
@@ -122,7 +122,7 @@ def plot_run(npz_path: Path, out_dir: Path, title: str) -> list[Path]:
 
 
 def plot_mission(npz_path: Path, steps: list[dict], out_dir: Path, title: str) -> list[Path]:
-    """The figures of a mission run (:mod:`gcs_tools.mission_fleet`): a top-down map (north up,
+    """The figures of a mission run (:mod:`gcs_tools.missions.flight`): a top-down map (north up,
     metres) of the true tracks and the leader's, the altitudes, and each follower's formation error
     from its telemetry (log axis), with the steps' start times marked; return their paths.
 

@@ -15,46 +15,11 @@ import os
 import time
 from pathlib import Path
 
-import numpy as np
-
-from fcs.control.graph import CommGraph
-from fcs.control.trajectory import trajectory_from_table
-from gcs_tools.inprocess import Recording, build_slots, controller_config
-from gcs_tools.launcher import FleetProcesses, ProcessRecord, write_fleet_file
+from gcs_tools.fleet.launcher import FleetProcesses, ProcessRecord, write_fleet_file
 from heliform.atomic import write_json_atomic
 from heliform.fleet import Fleet, load_fleet
 
-__all__ = ["idle_scenario", "recording_from_world", "run_fleet", "run_idle", "start_fleet"]
-
-
-def recording_from_world(fleet: Fleet, record_path: Path) -> Recording:
-    """A :class:`Recording` of the true states and inputs the world recorded (no controller internals)."""
-    data = np.load(record_path)
-    t, x, u = data["t"], data["x"], data["u"]
-    scenario = fleet.scenario
-    slots = build_slots(scenario)
-    delta = np.empty_like(x[:, :, 0:3])
-    delta_dot = np.empty_like(delta)
-    for k in range(len(t)):
-        d, dd, _ = slots.sample(float(t[k]))
-        delta[k], delta_dot[k] = d, dd
-    config = controller_config(scenario, "fmnndo")
-    inner_us, outer_us, _ = config.rates.periods_us()
-    t_us = np.round(t * 1e6).astype(np.int64)
-    airframe = scenario.true_airframe
-    return Recording(
-        t=t, x=x, u=u, theta_d=None, theta_ref=None,
-        leader=trajectory_from_table(scenario.table("leader")).sample(t),
-        delta=delta, delta_dot=delta_dot,
-        outer_k=np.flatnonzero(t_us % outer_us == 0), inner_k=np.flatnonzero(t_us % inner_us == 0),
-        outer_d_hat=None, outer_fgu=None, inner_d_hat=None, inner_fgu=None,
-        outer_w_norm=None, outer_rho=None, inner_w_norm=None, inner_rho=None,
-        graph=CommGraph(scenario.adjacency, scenario.leader_links),
-        limits={"T_M_N": (airframe.T_M_min_N, airframe.T_M_max_N), "T_T_N": (airframe.T_T_min_N, airframe.T_T_max_N),
-                "a_rad": (-airframe.a_max_rad, airframe.a_max_rad), "b_rad": (-airframe.b_max_rad, airframe.b_max_rad)},
-        inner_period_s=inner_us * 1e-6, outer_period_s=outer_us * 1e-6,
-        info={"plant_dt_s": float(t[1] - t[0]) if len(t) > 1 else 1e-3},
-    )
+__all__ = ["idle_scenario", "run_fleet", "run_idle", "start_fleet"]
 
 
 def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_args: list[str],
@@ -68,7 +33,7 @@ def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_arg
     where = ["--fleet", str(fleet_path)] if fleet.zenoh_security is not None else \
         [arg for endpoint in fleet.zenoh_router_listen for arg in ("--listen", endpoint)] + \
         [arg for endpoint in fleet.zenoh_router_connect for arg in ("--connect", endpoint)]
-    router = procs.start("router", ["-m", "gcs_tools.router", *where])
+    router = procs.start("router", ["-m", "gcs_tools.fleet.router", *where])
     procs.wait_for_line(router, "ready: zenoh router", 30.0)  # not "ready" ("already in use")
     world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet_path), *world_args],
                         stop_first=True)
@@ -114,8 +79,8 @@ def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, tim
     everything else; the report says ``ended_by = "interrupted by SIGINT"``. A process that
     ends on its own is an event in the report, with its exit status.
     """
-    from gcs_tools.run_record import StopSignals, copy_config, finish_record, start_recorder, telemetry_table
-    from gcs_tools.run_record import watch_processes as watch
+    from gcs_tools.fleet.run_record import StopSignals, copy_config, finish_record, start_recorder, telemetry_table
+    from gcs_tools.fleet.run_record import watch_processes as watch
 
     fleet = load_fleet(fleet_path)
     out.mkdir(parents=True, exist_ok=True)
@@ -194,16 +159,16 @@ def prepare_fleet_file(out: Path, scenario: str, clock: str, speed: float, seed:
                        port_offset: int = 0, secure: bool = False, vehicles_per_process: int = 1,
                        spin_wait_us: int | None = None) -> Path:
     """A fleet file in ``out`` for one machine, standard ports shifted by ``port_offset``; every node
-    also streams to the telemetry recorder (:func:`gcs_tools.run_record.recorder_endpoint`).
+    also streams to the telemetry recorder (:func:`gcs_tools.fleet.run_record.recorder_endpoint`).
 
     ``spin_wait_us`` None: :func:`auto_spin_wait_us` of the fleet (busy polling when the lockstep's
     processes have a core each).
 
-    ``secure``: Zenoh with authentication, access control and TLS (:mod:`gcs_tools.secure`); the
+    ``secure``: Zenoh with authentication, access control and TLS (:mod:`gcs_tools.fleet.secure`); the
     secrets go to ``out/zenoh-secure``, or are reused from there when a previous run wrote them.
     """
-    from gcs_tools.run_record import recorder_endpoint
-    from gcs_tools.secure import secure_generated_fleet
+    from gcs_tools.fleet.run_record import recorder_endpoint
+    from gcs_tools.fleet.secure import secure_generated_fleet
 
     def write(spin: int) -> Path:
         return write_fleet_file(out / "fleet.toml", scenario, clock=clock, speed=speed, seed=seed,
@@ -282,9 +247,9 @@ def run_idle(fleet_path: Path, out: Path, duration_s: float | None, telemetry: s
     """Start the fleet on the ground, disarmed, and keep it up until SIGINT/SIGTERM or ``duration_s``
     of wall time; then stop every process and write the run record (``report.json`` with their
     exit statuses, ``report.html``, config copies, telemetry logs from the recorder at ``telemetry``)."""
-    from gcs_tools.html_report import write_html
-    from gcs_tools.run_record import StopSignals, copy_config, start_recorder, telemetry_table
-    from gcs_tools.run_record import watch_processes as watch
+    from gcs_tools.fleet.run_record import StopSignals, copy_config, start_recorder, telemetry_table
+    from gcs_tools.fleet.run_record import watch_processes as watch
+    from gcs_tools.sim.html_report import write_html
 
     fleet = load_fleet(fleet_path)
     start = time.monotonic()

@@ -3,8 +3,8 @@
 Run inside the container (the image's ``HEALTHCHECK``); the role and the fleet file come from
 the environment the compose file sets, or from the command line::
 
-    python -m gcs_tools.health                       # HELIFORM_ROLE, HELIFORM_FLEET, HELIFORM_ID
-    python -m gcs_tools.health --role fcs --config FLEET.toml --id 3 [--timeout 5]
+    python -m gcs_tools.fleet.health                       # HELIFORM_ROLE, HELIFORM_FLEET, HELIFORM_ID
+    python -m gcs_tools.fleet.health --role fcs --config FLEET.toml --id 3 [--timeout 5]
 
 Healthy when, by role:
 
@@ -111,8 +111,8 @@ def check(role: str, config: str, system_id: int | None, timeout_s: float) -> st
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m gcs_tools.health``: exit 0 healthy, 1 unhealthy, 2 usage error."""
-    parser = argparse.ArgumentParser(prog="python -m gcs_tools.health", description=__doc__.split("\n")[0])
+    """``python -m gcs_tools.fleet.health``: exit 0 healthy, 1 unhealthy, 2 usage error."""
+    parser = argparse.ArgumentParser(prog="python -m gcs_tools.fleet.health", description=__doc__.split("\n")[0])
     parser.add_argument("--role", default=os.environ.get("HELIFORM_ROLE") or None, choices=ROLES)
     parser.add_argument("--config", default=os.environ.get("HELIFORM_FLEET"), help="fleet file")
     parser.add_argument("--id", type=int, default=int(os.environ["HELIFORM_ID"]) if os.environ.get("HELIFORM_ID")

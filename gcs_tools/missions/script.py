@@ -1,7 +1,7 @@
 """Mission scripts: what a ground-station operator does, step by step, as data (TOML).
 
 A mission is a list of steps, each one ``heli-gcs`` command or a wait, flown through a
-:class:`gcs_tools.ground_station.GroundStation` (the same MAVLink the command line speaks)::
+:class:`gcs_tools.station.ground_station.GroundStation` (the same MAVLink the command line speaks)::
 
     [mission]
     name = "demo"
@@ -58,12 +58,12 @@ from pathlib import Path
 
 import numpy as np
 
-from fcs.modes import Mode
-from gcs_tools.fleet_commands import hold, land
-from gcs_tools.formation_shapes import GRAPHS, SHAPES, load_path
-from gcs_tools.ground_station import Answer, FleetUnreachableError, GroundStation
+from gcs_tools.station.fleet_commands import hold, land
+from gcs_tools.station.formation_shapes import GRAPHS, SHAPES, load_path
+from gcs_tools.station.ground_station import Answer, FleetUnreachableError, GroundStation
 from heliform.config import Table
 from heliform.mavlink import heliform_dialect as mavlink
+from heliform.protocol import Mode
 
 __all__ = ["ACTIONS", "Mission", "MissionRunner", "Step", "StepResult", "load_mission", "shipped_mission"]
 
@@ -373,7 +373,7 @@ class MissionRunner:
 
     def _formation(self, step: Step, result: StepResult) -> tuple[bool, str]:
         from fcs.control.graph import GraphError
-        from gcs_tools.fleet_commands import formation_order, send_formation
+        from gcs_tools.station.fleet_commands import formation_order, send_formation
 
         a = step.args
         order = formation_order(self.gs, self.followers, a["shape"], a["spacing_m"], a["graph"], a["at"],
@@ -389,7 +389,7 @@ class MissionRunner:
         return ok, detail
 
     def _leader(self, step: Step, result: StepResult) -> tuple[bool, str]:
-        from gcs_tools.fleet_commands import fly_leader_path
+        from gcs_tools.station.fleet_commands import fly_leader_path
 
         gs, a = self.gs, step.args
         leader = gs.leader().system_id

@@ -14,9 +14,9 @@ external library) and a small JSON API (``docs/web.md``):
                                    is each vehicle's COMMAND_ACK. Nothing else is accepted: no arm,
                                    no takeoff, no mode, no parameter (404), no other method (405)
 
-The live source is a :class:`gcs_tools.ground_station.GroundStation` that one thread owns: it
+The live source is a :class:`gcs_tools.station.ground_station.GroundStation` that one thread owns: it
 pumps the socket, runs the commands the page asks for, and publishes a frame
-(:func:`gcs_tools.fleet_view.build_frame`) every ``1 / rate`` s, also while a command waits for
+(:func:`gcs_tools.web.fleet_view.build_frame`) every ``1 / rate`` s, also while a command waits for
 its acknowledgements. Browser connections only read the published frames.
 """
 
@@ -35,9 +35,9 @@ from urllib.parse import parse_qs, urlsplit
 
 import numpy as np
 
-from gcs_tools.fleet_commands import hold, land
-from gcs_tools.fleet_view import ERROR_WINDOW_S, LOST_AFTER_S, SILENT_AFTER_S, ErrorHistory, build_frame
-from gcs_tools.ground_station import Answer, GroundStation
+from gcs_tools.station.fleet_commands import hold, land
+from gcs_tools.station.ground_station import Answer, GroundStation
+from gcs_tools.web.fleet_view import ERROR_WINDOW_S, LOST_AFTER_S, SILENT_AFTER_S, ErrorHistory, build_frame
 from heliform.mavlink import heliform_dialect as mavlink
 
 __all__ = ["COMMANDS", "FrameFeed", "LiveSource", "ReplaySource", "WebView", "to_json"]
@@ -248,7 +248,7 @@ class LiveSource:
 
 
 class ReplaySource:
-    """Frames of a recorded run (:func:`gcs_tools.replay.load_replay`), by link time."""
+    """Frames of a recorded run (:func:`gcs_tools.web.replay.load_replay`), by link time."""
 
     mode = "replay"
 

@@ -1,4 +1,4 @@
-"""The numbers of a run report, computed from a :class:`gcs_tools.inprocess.Recording`.
+"""The numbers of a run report, computed from a :class:`gcs_tools.sim.inprocess.Recording`.
 
 Definitions (also in ``docs/report.md``):
 
@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from gcs_tools.inprocess import Recording
+from gcs_tools.sim.inprocess import Recording
 from sitl.model import euler_rate_matrix
 
 __all__ = ["compute_metrics", "formation_errors", "settle_time"]

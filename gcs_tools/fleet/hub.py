@@ -24,7 +24,7 @@ any dialect passes through.
 
 Usage::
 
-    python -m gcs_tools.hub --listen udp:0.0.0.0:14550 --out DIR [--fleet FLEET.toml] [--no-relay]
+    python -m gcs_tools.fleet.hub --listen udp:0.0.0.0:14550 --out DIR [--fleet FLEET.toml] [--no-relay]
         [--summary FILE]
 
 It prints one line starting with ``ready`` once it listens, runs until SIGINT or SIGTERM, then
@@ -41,79 +41,23 @@ import os
 import select
 import signal
 import socket
-import struct
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from gcs_tools.sim.tlog import STAMP as _STAMP
+from gcs_tools.sim.tlog import split_frames
 from heliform.fleet import parse_udp_endpoint
+from heliform.protocol import WORLD_SYSTEM_ID
 
-__all__ = ["Hub", "HubSystems", "main", "read_tlog", "split_frames", "tlog_frames", "tlog_name"]
+__all__ = ["Hub", "HubSystems", "main", "tlog_name"]
 
-WORLD_SYSTEM_ID = 250
 CLIENT_TIMEOUT_S = 10.0
 DEDUP_DEPTH = 64
-_STAMP = struct.Struct(">Q")
-
-
-def split_frames(data: bytes) -> Iterator[tuple[int, bytes]]:
-    """The MAVLink frames of a datagram as ``(system id, frame bytes)``; bytes before a start
-    marker and a truncated last frame are skipped."""
-    i, n = 0, len(data)
-    while i < n:
-        magic = data[i]
-        if magic == 0xFD and i + 10 <= n:  # MAVLink 2: header 10, CRC 2, signature 13 if flagged
-            length = 10 + data[i + 1] + 2 + (13 if data[i + 2] & 0x01 else 0)
-            system = data[i + 5]
-        elif magic == 0xFE and i + 6 <= n:  # MAVLink 1: header 6, CRC 2
-            length = 6 + data[i + 1] + 2
-            system = data[i + 3]
-        else:
-            i += 1
-            continue
-        if i + length > n:
-            return
-        yield system, data[i:i + length]
-        i += length
-
-
-def _tlog_entries(data: bytes) -> Iterator[tuple[int, bytes]]:
-    """``(receive time us, frame)`` of every complete entry of a tlog's bytes, stopping at a torn one."""
-    i = 0
-    while i + _STAMP.size < len(data):
-        frames = split_frames(data[i + _STAMP.size:i + _STAMP.size + 280])
-        first = next(frames, None)
-        if first is None or not data.startswith(first[1], i + _STAMP.size):
-            return
-        yield _STAMP.unpack_from(data, i)[0], first[1]
-        i += _STAMP.size + len(first[1])
-
-
-def tlog_frames(path: str | Path) -> int:
-    """Number of complete (timestamp, frame) entries of a ``.tlog`` (a torn last entry is not counted)."""
-    return sum(1 for _ in _tlog_entries(Path(path).read_bytes()))
-
-
-def read_tlog(path: str | Path, types: set[str] | None = None) -> Iterator[tuple[int, object]]:
-    """The messages of a ``.tlog`` as ``(receive time us since the epoch, message)``, decoded with
-    the heliform dialect (common.xml and the formation messages); frames that do not decode (a bad
-    CRC, an unknown id) are skipped. ``types``: only messages of these names."""
-    from heliform.mavlink import heliform_dialect as dialect
-
-    parser = dialect.MAVLink(None)
-    parser.robust_parsing = True
-    for stamp, frame in _tlog_entries(Path(path).read_bytes()):
-        try:
-            messages = parser.parse_buffer(frame) or []
-        except dialect.MAVError:
-            continue
-        for msg in messages:
-            if msg.get_type() != "BAD_DATA" and (types is None or msg.get_type() in types):
-                yield stamp, msg
 
 
 @dataclass(frozen=True)
@@ -324,8 +268,8 @@ class Hub:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m gcs_tools.hub``: record (and relay) until SIGINT/SIGTERM."""
-    parser = argparse.ArgumentParser(prog="python -m gcs_tools.hub", description=__doc__.split("\n")[0])
+    """``python -m gcs_tools.fleet.hub``: record (and relay) until SIGINT/SIGTERM."""
+    parser = argparse.ArgumentParser(prog="python -m gcs_tools.fleet.hub", description=__doc__.split("\n")[0])
     parser.add_argument("--listen", default="udp:0.0.0.0:14550", help="udp:HOST:PORT to bind")
     parser.add_argument("--out", required=True, type=Path, help="folder for the .tlog files")
     parser.add_argument("--fleet", help="fleet file: which system ids are the fleet's (default: all but clients)")

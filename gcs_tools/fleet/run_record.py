@@ -1,13 +1,13 @@
 """The run record of a fleet run (``heli-fleet up``): one directory with everything about it.
 
 ``DIR/config/fleet.toml``, ``DIR/config/scenario.toml``  copies of the configuration used
-``DIR/tlogs/<who>.tlog``                 MAVLink telemetry per system (:mod:`gcs_tools.hub`)
-``DIR/logs/<process>.log``               every process's output (:mod:`gcs_tools.launcher`)
+``DIR/tlogs/<who>.tlog``                 MAVLink telemetry per system (:mod:`gcs_tools.fleet.hub`)
+``DIR/logs/<process>.log``               every process's output (:mod:`gcs_tools.fleet.launcher`)
 ``DIR/world_record.npz``, ``world_summary.json``  the world's record of true states and its summary
-``DIR/timeseries.npz``, ``DIR/*.png``    the time series and the figures (:mod:`gcs_tools.report`, ``plots``)
+``DIR/timeseries.npz``, ``DIR/*.png``    the time series and the figures (:mod:`gcs_tools.sim.report`, ``plots``)
 ``DIR/report.json``, ``DIR/report.html`` the report, and a self-contained page of it
 
-The telemetry recorder is a :mod:`gcs_tools.hub` process (record only) on
+The telemetry recorder is a :mod:`gcs_tools.fleet.hub` process (record only) on
 ``udp:127.0.0.1:(14530 + port offset)``, an extra ``[gcs] endpoints`` entry of the fleet files
 the launcher writes. It runs in its own process, writes every datagram unbuffered, starts first
 and stops last, so a killed flight controller or a Ctrl-C loses nothing it received.
@@ -22,7 +22,7 @@ from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
 
-from gcs_tools.launcher import FleetProcesses, ProcessRecord
+from gcs_tools.fleet.launcher import FleetProcesses, ProcessRecord
 from heliform.fleet import Fleet
 from heliform.scenario import Scenario
 
@@ -83,7 +83,7 @@ def start_recorder(procs: FleetProcesses, fleet_path: Path, out: Path, endpoint:
     """Start the telemetry recorder on ``endpoint`` (None: no recorder) and wait until it listens."""
     if endpoint is None:
         return None
-    record = procs.start("tlog", ["-m", "gcs_tools.hub", "--listen", endpoint, "--out", str(out / "tlogs"),
+    record = procs.start("tlog", ["-m", "gcs_tools.fleet.hub", "--listen", endpoint, "--out", str(out / "tlogs"),
                                   "--fleet", str(fleet_path), "--no-relay"])
     procs.wait_for_line(record, "ready: hub", 30.0)
     return record
@@ -91,7 +91,7 @@ def start_recorder(procs: FleetProcesses, fleet_path: Path, out: Path, endpoint:
 
 def watch_processes(procs: FleetProcesses, start: float, seen: set[str], events: list[dict]) -> None:
     """Add an event for every process that has ended on its own since the last call."""
-    from gcs_tools.html_report import describe_exit
+    from gcs_tools.sim.html_report import describe_exit
 
     for record in procs.records:
         code = record.process.poll()
@@ -103,7 +103,7 @@ def watch_processes(procs: FleetProcesses, start: float, seen: set[str], events:
 
 def telemetry_table(out: Path, endpoint: str | None, skipped: str | None = None) -> dict:
     """The ``telemetry`` entry of the report: every ``.tlog`` with its frames and bytes."""
-    from gcs_tools.hub import tlog_frames
+    from gcs_tools.sim.tlog import tlog_frames
 
     if endpoint is None:
         return {"skipped": skipped or "no telemetry recorder"}
@@ -118,12 +118,12 @@ def finish_record(out: Path, fleet: Fleet, report: dict, record_path: Path | Non
     """Time series, metrics, figures (unless ``plots`` is False) and ``report.html`` from the
     world's record; returns the report with ``metrics``, ``plots`` (or why not) added. Every step
     that fails is named in the report instead of losing it."""
-    from gcs_tools.metrics import compute_metrics
-    from gcs_tools.report import write_timeseries
+    from gcs_tools.sim.metrics import compute_metrics
+    from gcs_tools.sim.report import write_timeseries
 
     report.setdefault("plots", [])
     if record_path is not None and record_path.exists():
-        from gcs_tools.fleet_up import recording_from_world
+        from gcs_tools.sim.world_record import recording_from_world
 
         try:
             rec = recording_from_world(fleet, record_path)
@@ -138,7 +138,7 @@ def finish_record(out: Path, fleet: Fleet, report: dict, record_path: Path | Non
         report["metrics_skipped"] = "the world left no record"
 
     def draw() -> list[Path]:
-        from gcs_tools.plots import plot_run
+        from gcs_tools.sim.plots import plot_run
 
         return plot_run(out / "timeseries.npz", out, title)
 
@@ -149,7 +149,7 @@ def _figures_and_page(out: Path, report: dict, draw: Callable[[], list[Path]] | 
     """The figures (``draw()``, when ``timeseries.npz`` exists; None: none asked for),
     ``report.json`` and ``report.html``: a figure or page that cannot be made is named in the
     report instead of costing it."""
-    from gcs_tools.html_report import write_html
+    from gcs_tools.sim.html_report import write_html
     from heliform.atomic import write_json_atomic
 
     if draw is None:
@@ -172,10 +172,10 @@ def _figures_and_page(out: Path, report: dict, draw: Callable[[], list[Path]] | 
 
 def finish_mission_record(out: Path, fleet: Fleet, report: dict, record_path: Path, telemetry: str | None,
                           title: str) -> dict:
-    """The record of a mission run (:mod:`gcs_tools.mission_fleet`): the telemetry table, formation
+    """The record of a mission run (:mod:`gcs_tools.missions.flight`): the telemetry table, formation
     errors by step from the tlogs, ``timeseries.npz`` (true states from the world's record), the
     figures and ``report.html``. Every step that fails is named in the report instead of losing it."""
-    from gcs_tools.mission_fleet import formation_series, leader_track, mission_metrics, write_mission_timeseries
+    from gcs_tools.sim.mission_metrics import formation_series, leader_track, mission_metrics, write_mission_timeseries
 
     report["telemetry"] = telemetry_table(out, telemetry)
     report.setdefault("plots", [])
@@ -190,7 +190,7 @@ def finish_mission_record(out: Path, fleet: Fleet, report: dict, record_path: Pa
         report["metrics_skipped"] = f"cannot read the telemetry or the world's record: {exc!r}"
 
     def draw() -> list[Path]:
-        from gcs_tools.plots import plot_mission
+        from gcs_tools.sim.plots import plot_mission
 
         return plot_mission(out / "timeseries.npz", report["mission"]["steps"], out, title)
 

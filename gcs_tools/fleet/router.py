@@ -7,8 +7,9 @@ connect to it as clients. In a container deployment the official router image
 
 Usage::
 
-    python -m gcs_tools.router --listen tcp/127.0.0.1:7447 [--listen ...] [--connect tcp/HOST:7447] [--lease-ms 1000]
-    python -m gcs_tools.router --fleet FLEET.toml      # [zenoh] router_listen and router_connect of the fleet file
+    python -m gcs_tools.fleet.router --listen tcp/127.0.0.1:7447 [--listen ...] [--connect tcp/HOST:7447]
+        [--lease-ms 1000]
+    python -m gcs_tools.fleet.router --fleet FLEET.toml   # the fleet file's [zenoh] router_listen, router_connect
 
 It prints one line starting with ``ready`` to stdout once it listens, runs until SIGINT or
 SIGTERM, then closes the session and exits 0 (1 with a message on stderr if it cannot listen).
@@ -254,8 +255,8 @@ def _start_audit(audit: AclAudit) -> Callable[[], None]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m gcs_tools.router``: serve until SIGINT/SIGTERM; 0 on a clean stop."""
-    parser = argparse.ArgumentParser(prog="python -m gcs_tools.router", description=__doc__.split("\n")[0])
+    """``python -m gcs_tools.fleet.router``: serve until SIGINT/SIGTERM; 0 on a clean stop."""
+    parser = argparse.ArgumentParser(prog="python -m gcs_tools.fleet.router", description=__doc__.split("\n")[0])
     parser.add_argument("--listen", action="append", help=f"endpoint to listen on (repeatable; {DEFAULT_LISTEN})")
     parser.add_argument("--connect", action="append", default=[],
                         help="another host's router to connect to (repeatable)")

@@ -2,7 +2,7 @@
 
 ``DIR/report.json``   scenario, controller, mode, vehicles, durations, real-time factor, metrics
 ``DIR/timeseries.npz`` the recording at the outer-loop rate (see :func:`write_timeseries`)
-``DIR/*.png``          the figures a reader of the paper expects (:mod:`gcs_tools.plots`)
+``DIR/*.png``          the figures a reader of the paper expects (:mod:`gcs_tools.sim.plots`)
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs_tools.inprocess import Recording
-from gcs_tools.metrics import formation_errors, inner_true_disturbance, outer_true_disturbance
+from gcs_tools.sim.inprocess import Recording
+from gcs_tools.sim.metrics import formation_errors, inner_true_disturbance, outer_true_disturbance
 from heliform import jit
 
 __all__ = ["build_report", "write_timeseries"]

@@ -3,10 +3,10 @@
 Two kinds of record are read:
 
 - the MAVLink telemetry of a fleet run (``heli-fleet up ... --out DIR``, ``heli-fleet demo``):
-  ``DIR/tlogs/vehicle_<I>.tlog`` and ``leader_<S>.tlog`` (:mod:`gcs_tools.hub`). What a ground
+  ``DIR/tlogs/vehicle_<I>.tlog`` and ``leader_<S>.tlog`` (:mod:`gcs_tools.fleet.hub`). What a ground
   station heard is replayed as it heard it: at time t every node is the
-  :class:`gcs_tools.ground_station.VehicleState` it had after its last message before t, and
-  its row is that state's :meth:`~gcs_tools.ground_station.VehicleState.snapshot`, so a vehicle
+  :class:`gcs_tools.station.ground_station.VehicleState` it had after its last message before t, and
+  its row is that state's :meth:`~gcs_tools.station.ground_station.VehicleState.snapshot`, so a vehicle
   that fell silent shows LOST as it did live (ages on the link clock);
 - the ``timeseries.npz`` of an in-process run (``heli-fleet sim --out DIR``): true states, every
   follower in FORMATION, no link to lose.
@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs_tools.fleet_view import build_frame
-from gcs_tools.ground_station import LEADER_SYSTEM_ID, VehicleState
+from gcs_tools.station.ground_station import LEADER_SYSTEM_ID, VehicleState
+from gcs_tools.web.fleet_view import build_frame
 
 __all__ = ["NpzReplay", "ReplayError", "TlogReplay", "load_replay"]
 
@@ -103,7 +103,7 @@ class _Timeline:
 
 def _read_timeline(path: Path, system_id: int) -> _Timeline:
     """One node's tlog as a :class:`_Timeline` (only that node's own frames)."""
-    from gcs_tools.hub import read_tlog
+    from gcs_tools.sim.tlog import read_tlog
 
     line = _Timeline(system_id)
     untimed: list[tuple[int, str, object]] = []
@@ -191,8 +191,8 @@ class TlogReplay:
 
     def error_series(self, max_points: int = MAX_SERIES_POINTS) -> dict[str, list[list[float]]]:
         """Each follower's formation error over the whole run: ``{"<id>": [[t s, error m], ...]}``
-        (from :func:`gcs_tools.mission_fleet.formation_series`; NaN samples left out)."""
-        from gcs_tools.mission_fleet import formation_series
+        (from :func:`gcs_tools.sim.mission_metrics.formation_series`; NaN samples left out)."""
+        from gcs_tools.sim.mission_metrics import formation_series
 
         out = {}
         for sysid, data in formation_series(self.tlog_dir, self.followers).items():
@@ -246,7 +246,7 @@ class NpzReplay:
         self.t_start_s, self.t_end_s = float(self.t[0]), float(self.t[-1])
 
     def rows_at(self, t: float) -> list[dict]:
-        """Snapshot-like rows (the keys :func:`gcs_tools.fleet_view.vehicle_view` reads) at ``t`` s."""
+        """Snapshot-like rows (the keys :func:`gcs_tools.web.fleet_view.vehicle_view` reads) at ``t`` s."""
         a = self.arrays
         k = max(_last_at(self.t, t), 0)
         rows = []

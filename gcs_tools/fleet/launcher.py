@@ -144,7 +144,7 @@ class Wiring:
     """Where the processes of a fleet find each other: host names or addresses, not ports.
 
     The defaults put everything on loopback (one machine). A container deployment
-    (:mod:`gcs_tools.compose`) names the services instead and binds every interface.
+    (:mod:`gcs_tools.fleet.compose`) names the services instead and binds every interface.
 
     Attributes
     ----------
