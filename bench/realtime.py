@@ -32,7 +32,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
 from gcs_tools.fleet.up import idle_scenario
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 TIMING = re.compile(r"sys (\d+): loop timing: (\{.*\})")
 
 
@@ -69,7 +69,7 @@ def run_once(out: Path, offset: int, hover_s: float, serial_baud: int | None, rt
         if vehicles != 1:
             raise ValueError("--serial: one vehicle")
         sys.path.insert(0, str(ROOT))
-        from tests.pty_relay import PtyRelay
+        from tests.support.pty_relay import PtyRelay
 
         relay = PtyRelay(serial_baud, rt_priority=rt_priority + 1 if rt_priority else 0)
         world_extra = ["--vehicle-link", f"1=serial:{relay.a}:{serial_baud}"]

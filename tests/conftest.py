@@ -1,10 +1,13 @@
-"""Shared fixtures: closed-loop runs are cached per session (each is ~1-2 s with numba)."""
+"""Fixtures and the test tiers.
+
+Tiers by folder (``docs/testing.md``): ``tests/unit`` (pure code: no processes, no sockets),
+``tests/integration`` (real sockets and single processes), ``tests/system`` (whole fleets, network
+namespaces, browsers). Each test gets its tier's marker, so ``python -m pytest -m unit`` is the
+quick loop.
+"""
 
 from __future__ import annotations
 
-import contextlib
-import dataclasses
-import functools
 import os
 import subprocess
 import sys
@@ -12,39 +15,18 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from tests.support import ROOT, reaped, scenario_run
+
+__all__ = ["ROOT", "reaped", "scenario_run"]
+
+TIERS = ("unit", "integration", "system")
 
 
-@contextlib.contextmanager
-def reaped(process: subprocess.Popen):
-    """Yield ``process``; whatever happens inside, it does not outlive the block (killed, waited for)."""
-    try:
-        yield process
-    finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait()
-
-
-@functools.cache
-def scenario_run(name: str, variant: str = "fmnndo", overrides: tuple = (), plant_rate_hz: float | None = None):
-    """Fly a shipped scenario in process; return (recording, metrics). ``overrides`` are
-    ``(field, value)`` pairs applied to the ControllerConfig with ``dataclasses.replace``."""
-    from gcs_tools.sim.inprocess import controller_config, run_inprocess
-    from gcs_tools.sim.metrics import compute_metrics
-    from heliform.config import Table
-    from heliform.scenario import load_scenario, parse_scenario
-
-    scenario = load_scenario(name)
-    if plant_rate_hz is not None:
-        text = (ROOT / "heliform" / "scenarios" / f"{name}.toml").read_text()
-        text = text.replace("plant_rate_hz = 1000.0", f"plant_rate_hz = {plant_rate_hz}")
-        scenario = parse_scenario(Table.from_text(text, source=f"{name}@{plant_rate_hz}Hz"))
-    config = controller_config(scenario, variant)
-    if overrides:
-        config = dataclasses.replace(config, **dict(overrides))
-    rec = run_inprocess(scenario, variant, config=config)
-    return rec, compute_metrics(rec, observers=variant != "pid")
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        tier = Path(str(item.fspath)).parent.name
+        if tier in TIERS:
+            item.add_marker(getattr(pytest.mark, tier))
 
 
 @pytest.fixture

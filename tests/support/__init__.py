@@ -1,0 +1,45 @@
+"""What the tests share: the repository root, process reaping, cached closed-loop runs, and the
+helpers beside this file (fake ground stations and controllers, fleets in network namespaces,
+log readers). Nothing here is a test."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@contextlib.contextmanager
+def reaped(process: subprocess.Popen):
+    """Yield ``process``; whatever happens inside, it does not outlive the block (killed, waited for)."""
+    try:
+        yield process
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
+@functools.cache
+def scenario_run(name: str, variant: str = "fmnndo", overrides: tuple = (), plant_rate_hz: float | None = None):
+    """Fly a shipped scenario in process; return (recording, metrics). ``overrides`` are
+    ``(field, value)`` pairs applied to the ControllerConfig with ``dataclasses.replace``."""
+    from gcs_tools.sim.inprocess import controller_config, run_inprocess
+    from gcs_tools.sim.metrics import compute_metrics
+    from heliform.config import Table
+    from heliform.scenario import load_scenario, parse_scenario
+
+    scenario = load_scenario(name)
+    if plant_rate_hz is not None:
+        text = (ROOT / "heliform" / "scenarios" / f"{name}.toml").read_text()
+        text = text.replace("plant_rate_hz = 1000.0", f"plant_rate_hz = {plant_rate_hz}")
+        scenario = parse_scenario(Table.from_text(text, source=f"{name}@{plant_rate_hz}Hz"))
+    config = controller_config(scenario, variant)
+    if overrides:
+        config = dataclasses.replace(config, **dict(overrides))
+    rec = run_inprocess(scenario, variant, config=config)
+    return rec, compute_metrics(rec, observers=variant != "pid")
