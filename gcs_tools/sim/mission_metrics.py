@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fcs.modes import Mode
 from gcs_tools.sim.tlog import read_tlog
+from heliform.protocol import Mode
 
 __all__ = ["FORMATION_MODE", "formation_series", "leader_track", "mission_metrics", "write_mission_timeseries"]
 
