@@ -1,0 +1,578 @@
+"""Onboard state estimator: a 15-state error-state Kalman filter (ESKF) on IMU, GNSS, baro and mag.
+
+Reference: J. Sola, "Quaternion kinematics for the error-state Kalman filter", arXiv:1711.02508
+(2017), sections 5 (ESKF with an IMU), 6 (fusing observations, injection, reset) and 7.2 (discrete
+transition matrices). The nominal state is ``[p_ned(3), v_ned(3), q(4), b_g(3), b_a(3)]`` with the
+unit quaternion ``q = (w, x, y, z)`` rotating body FRD to NED (``heliform.kinematics``); the error
+state is ``[dp, dv, dtheta, db_g, db_a]`` (15) with the attitude error local (body):
+``q_true = q (x) Exp(dtheta)``. Gravity acts along +z NED.
+
+* :meth:`Estimator.predict` integrates one IMU sample (inner rate) and propagates the covariance;
+* :meth:`Estimator.fuse_gnss` fuses a position/velocity fix at its time of validity: the filter
+  keeps the last ``buffer_s`` of IMU samples with the state and covariance after each, rewinds
+  to the fix's time, fuses, and re-propagates (re-fusing the baro/mag samples of that span);
+* :meth:`Estimator.fuse_baro` (altitude) and :meth:`Estimator.fuse_mag` (heading) fuse at once;
+* every update is gated per axis by PX4 EKF2's innovation test ratio
+  ``innovation^2 / (gate^2 * innovation variance)``: a measurement group with a ratio > 1 is
+  rejected whole;
+* :meth:`Estimator.align` initialises on the ground: roll/pitch from the averaged accelerometer,
+  yaw from the tilt-compensated magnetometer, biases zero, the covariance from the config.
+
+:meth:`Estimator.state` gives the controller's 12-float vector ``[p, v, euler, omega_b]`` with
+the bias-corrected rate. Pure math: numpy and heliform only, no clocks; time is an argument.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from heliform.kinematics import euler_to_quaternion, quaternion_to_euler
+from heliform.sensor_profiles import DEFAULT_EARTH_FIELD, SensorProfile
+
+__all__ = ["EstimatorConfig", "Estimator", "Innovation", "align_attitude", "estimator_config"]
+
+N_ERR = 15
+_P, _V, _TH, _BG, _BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
+_I3 = np.eye(3)
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Noise model, gates and initial uncertainty of the filter.
+
+    Attributes
+    ----------
+    gyro_noise_density, accel_noise_density : float
+        IMU white noise, rad/s/sqrt(Hz) and m/s^2/sqrt(Hz).
+    gyro_bias_walk, accel_bias_walk : float
+        Bias random walks, rad/s/sqrt(s) and m/s^2/sqrt(s).
+    gnss_pos_sigma_min, gnss_vel_sigma_min : float
+        Floors on the fix's reported accuracies (EKF2_GPS_P_NOISE, EKF2_GPS_V_NOISE), m and m/s.
+    gnss_pos_gate, gnss_vel_gate, baro_gate, mag_gate : float
+        Innovation gates, in standard deviations (EKF2_GPS_P_GATE, ..., default 5 / 5 / 5 / 3).
+    baro_sigma : float
+        Baro altitude noise, m.
+    height_source : str
+        ``"gnss"``: the fix's altitude is the height reference and the baro is fused only when no
+        fix has been fused for ``baro_fallback_s``; ``"baro"``: the baro is, and fixes give
+        horizontal position and velocity only (EKF2_HGT_REF).
+    baro_fallback_s : float
+        See ``height_source``, s.
+    mag_heading_sigma : float
+        Heading noise of the magnetometer, rad.
+    earth_field : (3,) float
+        Earth magnetic field, NED, any unit (its declination is used).
+    gravity : float
+        m/s^2.
+    buffer_s : float
+        Span of the IMU history kept for delayed fixes, s (> the GNSS latency).
+    init_pos_sigma, init_vel_sigma, init_tilt_sigma, init_yaw_sigma, init_gyro_bias_sigma,
+    init_accel_bias_sigma : float
+        Initial 1-sigma uncertainties: m, m/s, rad, rad, rad/s, m/s^2.
+    """
+
+    gyro_noise_density: float = 3.0e-4
+    accel_noise_density: float = 3.0e-3
+    gyro_bias_walk: float = 4.0e-5
+    accel_bias_walk: float = 3.0e-4
+    gnss_pos_sigma_min: float = 0.005
+    gnss_vel_sigma_min: float = 0.02
+    gnss_pos_gate: float = 5.0
+    gnss_vel_gate: float = 5.0
+    baro_sigma: float = 0.5
+    baro_gate: float = 5.0
+    height_source: str = "gnss"
+    baro_fallback_s: float = 1.0
+    mag_heading_sigma: float = 0.05
+    mag_gate: float = 3.0
+    earth_field: tuple[float, float, float] = DEFAULT_EARTH_FIELD
+    gravity: float = 9.81
+    buffer_s: float = 0.3
+    init_pos_sigma: float = 0.5
+    init_vel_sigma: float = 0.3
+    init_tilt_sigma: float = 0.02
+    init_yaw_sigma: float = 0.1
+    init_gyro_bias_sigma: float = 0.01
+    init_accel_bias_sigma: float = 0.1
+
+
+def estimator_config(profile: SensorProfile, dt_s: float, **overrides: object) -> EstimatorConfig:
+    """An :class:`EstimatorConfig` tuned to a sensor profile (the same data as the world's sensors).
+
+    The rotor-vibration tone, which the filter cannot model, is folded into the white noise with
+    its per-sample variance ``A^2 / 2`` (density ``A sqrt(dt / 2)``); the RTK profile (fix type >= 5)
+    takes the GNSS as height reference, the others the baro.
+
+    Parameters
+    ----------
+    profile : SensorProfile
+        Sensor figures (``heliform.sensor_profiles``).
+    dt_s : float
+        IMU period, s.
+    **overrides
+        Any :class:`EstimatorConfig` field.
+    """
+    imu, gnss, baro, mag = profile.imu, profile.gnss, profile.baro, profile.mag
+    gyro = math.hypot(imu.gyro_noise_density, imu.vibration_gyro * math.sqrt(0.5 * dt_s))
+    accel = math.hypot(imu.accel_noise_density, imu.vibration_accel * math.sqrt(0.5 * dt_s))
+    horizontal = math.hypot(mag.earth_field[0], mag.earth_field[1])
+    heading = math.hypot(mag.noise_sigma, mag.hard_iron_sigma) / horizontal if horizontal > 0 else 0.1
+    values: dict[str, object] = {
+        "gyro_noise_density": max(gyro, 1e-6),
+        "accel_noise_density": max(accel, 1e-5),
+        "gyro_bias_walk": max(imu.gyro_bias_walk, 1e-7),
+        "accel_bias_walk": max(imu.accel_bias_walk, 1e-6),
+        "gnss_pos_sigma_min": max(0.5 * min(gnss.horizontal_sigma, gnss.vertical_sigma), 1e-3),
+        "gnss_vel_sigma_min": max(0.5 * gnss.velocity_sigma, 1e-3),
+        "baro_sigma": max(baro.noise_sigma, 0.05),
+        "height_source": "gnss" if gnss.fix_type >= 5 else "baro",
+        "mag_heading_sigma": max(heading, 0.02),
+        "earth_field": tuple(mag.earth_field),
+        "init_gyro_bias_sigma": max(imu.gyro_bias_sigma, 1e-3),
+        "init_accel_bias_sigma": max(imu.accel_bias_sigma, 1e-2),
+        "buffer_s": max(0.3, 2.0 * gnss.latency_s + 0.1),
+    }
+    values.update(overrides)
+    return EstimatorConfig(**values)  # type: ignore[arg-type]
+
+
+@dataclass
+class Innovation:
+    """The last innovation of one measurement group (for ESTIMATOR_STATUS).
+
+    Attributes
+    ----------
+    t_s : float
+        Time of validity of the measurement, s (nan before the first).
+    value, variance, test_ratio : (m,) ndarray
+        Innovation (measurement minus prediction), its variance, and EKF2's test ratio.
+    accepted : bool
+        Whether the group passed the gate and was fused.
+    """
+
+    t_s: float = math.nan
+    value: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    variance: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    test_ratio: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    accepted: bool = False
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _quat_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix body -> NED of a unit quaternion ``(w, x, y, z)``."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return np.array([
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+    ])
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a (x) b``."""
+    aw, ax, ay, az = a[0], a[1], a[2], a[3]
+    bw, bx, by, bz = b[0], b[1], b[2], b[3]
+    return np.array([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ])
+
+
+def _quat_exp(theta: np.ndarray) -> np.ndarray:
+    """``Exp(theta)``: the quaternion of the rotation vector ``theta`` (rad), Sola eq. 101."""
+    angle = math.sqrt(theta[0] * theta[0] + theta[1] * theta[1] + theta[2] * theta[2])
+    if angle < 1e-12:
+        return np.array([1.0, 0.5 * theta[0], 0.5 * theta[1], 0.5 * theta[2]])
+    s = math.sin(0.5 * angle) / angle
+    return np.array([math.cos(0.5 * angle), s * theta[0], s * theta[1], s * theta[2]])
+
+
+def _rot_exp(theta: np.ndarray) -> np.ndarray:
+    """Rotation matrix ``Exp([theta]x)`` (Rodrigues, Sola eq. 77)."""
+    angle = math.sqrt(float(theta @ theta))
+    K = _skew(theta)
+    if angle < 1e-12:
+        return _I3 + K
+    return _I3 + math.sin(angle) / angle * K + (1.0 - math.cos(angle)) / (angle * angle) * (K @ K)
+
+
+def align_attitude(accel_frd: np.ndarray, mag_frd: np.ndarray | None,
+                   earth_field: tuple[float, float, float] = DEFAULT_EARTH_FIELD) -> tuple[float, float, float]:
+    """Attitude of a vehicle at rest from its averaged accelerometer and magnetometer.
+
+    At rest ``f_b = -g R^T e3``, so roll and pitch follow from the direction of ``f_b``; the yaw
+    is the declination of ``earth_field`` minus the direction of the field levelled by them.
+
+    Parameters
+    ----------
+    accel_frd : (3,) float
+        Mean specific force, m/s^2, FRD.
+    mag_frd : (3,) float or None
+        Mean magnetic field, FRD (any unit); None gives yaw 0.
+    earth_field : (3,) float
+        Earth field NED, same unit.
+
+    Returns
+    -------
+    (phi, theta, psi) : float
+        Z-Y-X Euler angles, rad.
+    """
+    fx, fy, fz = float(accel_frd[0]), float(accel_frd[1]), float(accel_frd[2])
+    phi = math.atan2(-fy, -fz)
+    theta = math.atan2(fx, math.hypot(fy, fz))
+    if mag_frd is None:
+        return phi, theta, 0.0
+    return phi, theta, _heading(phi, theta, mag_frd, earth_field)
+
+
+def _heading(phi: float, theta: float, mag_frd: np.ndarray, earth_field: tuple[float, float, float]) -> float:
+    """Yaw of a magnetometer sample given roll and pitch, rad in (-pi, pi]."""
+    mx, my, mz = float(mag_frd[0]), float(mag_frd[1]), float(mag_frd[2])
+    cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+    # levelled field Ry(theta) Rx(phi) m_b = Rz(psi)^T m_ned
+    level_x = ct * mx + st * (sf * my + cf * mz)
+    level_y = cf * my - sf * mz
+    psi = math.atan2(earth_field[1], earth_field[0]) - math.atan2(level_y, level_x)
+    return math.atan2(math.sin(psi), math.cos(psi))
+
+
+@dataclass
+class _Step:
+    """One IMU step of the history: its sample, the state after it, and the updates fused after it."""
+
+    t_s: float
+    dt_s: float
+    accel: np.ndarray
+    gyro: np.ndarray
+    nominal: np.ndarray
+    P: np.ndarray
+    events: list = field(default_factory=list)
+
+
+class Estimator:
+    """The ESKF of one vehicle.
+
+    Parameters
+    ----------
+    config : EstimatorConfig
+        Noise model and gates (:func:`estimator_config` derives one from a sensor profile).
+
+    Attributes
+    ----------
+    aligned : bool
+        Whether :meth:`align` or :meth:`reset` has initialised the filter.
+    t_s : float
+        Time of the estimate, s.
+    nominal : (16,) ndarray
+        ``[p(3), v(3), q(4), b_g(3), b_a(3)]``.
+    P : (15, 15) ndarray
+        Error-state covariance.
+    innovations : dict of str to Innovation
+        Last innovations of ``"gnss_pos"``, ``"gnss_vel"``, ``"baro"`` and ``"mag"``.
+    """
+
+    def __init__(self, config: EstimatorConfig | None = None) -> None:
+        self.config = config if config is not None else EstimatorConfig()
+        self.aligned = False
+        self.t_s = 0.0
+        self.nominal = np.zeros(16)
+        self.nominal[6] = 1.0
+        self.P = np.eye(N_ERR)
+        self.innovations = {key: Innovation() for key in ("gnss_pos", "gnss_vel", "baro", "mag")}
+        self._gyro = np.zeros(3)
+        self._history: deque[_Step] = deque()
+        self._last_gnss_s = -math.inf
+        self._replaying = False
+
+    # -- initialisation --------------------------------------------------------------------------
+    def reset(self, t_s: float, p_ned: np.ndarray, v_ned: np.ndarray, euler_rad: np.ndarray,
+              sigmas: np.ndarray | None = None) -> None:
+        """Initialise the nominal state (biases zero) and a diagonal covariance.
+
+        Parameters
+        ----------
+        t_s : float
+            Time, s.
+        p_ned, v_ned, euler_rad : (3,) float
+            Position m, velocity m/s, Z-Y-X Euler angles rad.
+        sigmas : (15,) float, optional
+            1-sigma of the error state; the config's initial uncertainties when None.
+        """
+        c = self.config
+        if sigmas is None:
+            sigmas = np.array([c.init_pos_sigma] * 3 + [c.init_vel_sigma] * 3 + [c.init_tilt_sigma] * 2
+                              + [c.init_yaw_sigma] + [c.init_gyro_bias_sigma] * 3 + [c.init_accel_bias_sigma] * 3)
+        self.t_s = float(t_s)
+        self.nominal = np.zeros(16)
+        self.nominal[0:3] = p_ned
+        self.nominal[3:6] = v_ned
+        self.nominal[6:10] = euler_to_quaternion(float(euler_rad[0]), float(euler_rad[1]), float(euler_rad[2]))
+        self.P = np.diag(np.asarray(sigmas, dtype=float) ** 2)
+        self._history.clear()
+        self._last_gnss_s = -math.inf
+        self.aligned = True
+
+    def align(self, t_s: float, accel_mean_frd: np.ndarray, mag_mean_frd: np.ndarray | None,
+              p_ned: np.ndarray, v_ned: np.ndarray | None = None) -> None:
+        """Initial alignment at rest: attitude from :func:`align_attitude`, then :meth:`reset`.
+
+        Parameters
+        ----------
+        t_s : float
+            Time, s.
+        accel_mean_frd : (3,) float
+            Specific force averaged over the alignment span (e.g. 1-2 s), m/s^2.
+        mag_mean_frd : (3,) float or None
+            Magnetic field averaged likewise (None: yaw 0 with the config's yaw uncertainty).
+        p_ned : (3,) float
+            Initial position (e.g. the first fix), m.
+        v_ned : (3,) float, optional
+            Initial velocity, m/s (zero).
+        """
+        euler = align_attitude(accel_mean_frd, mag_mean_frd, self.config.earth_field)
+        self.reset(t_s, np.asarray(p_ned, dtype=float), np.zeros(3) if v_ned is None else v_ned, np.array(euler))
+
+    # -- prediction ------------------------------------------------------------------------------
+    def _propagate(self, dt: float, accel: np.ndarray, gyro: np.ndarray) -> None:
+        """Nominal kinematics and covariance over ``dt`` (Sola eqs. 260 and 269-270)."""
+        c, x = self.config, self.nominal
+        R = _quat_matrix(x[6:10])
+        a_b = accel - x[13:16]
+        w_b = gyro - x[10:13]
+        a_n = R @ a_b
+        a_n[2] += c.gravity
+        x[0:3] += x[3:6] * dt + 0.5 * a_n * dt * dt
+        x[3:6] += a_n * dt
+        q = _quat_mul(x[6:10], _quat_exp(w_b * dt))
+        x[6:10] = q / math.sqrt(float(q @ q))
+        F = np.eye(N_ERR)
+        F[_P, _V] = _I3 * dt
+        F[_V, _TH] = -(R @ _skew(a_b)) * dt
+        F[_V, _BA] = -R * dt
+        F[_TH, _TH] = _rot_exp(w_b * dt).T
+        F[_TH, _BG] = -_I3 * dt
+        q_diag = np.empty(N_ERR)
+        q_diag[_P] = 0.0
+        q_diag[_V] = c.accel_noise_density ** 2 * dt
+        q_diag[_TH] = c.gyro_noise_density ** 2 * dt
+        q_diag[_BG] = c.gyro_bias_walk ** 2 * dt
+        q_diag[_BA] = c.accel_bias_walk ** 2 * dt
+        P = F @ self.P @ F.T
+        P[np.diag_indices(N_ERR)] += q_diag
+        self.P = 0.5 * (P + P.T)
+
+    def predict(self, t_s: float, accel_frd: np.ndarray, gyro_frd: np.ndarray) -> None:
+        """Integrate one IMU sample taken at ``t_s`` over the span since the last one.
+
+        Parameters
+        ----------
+        t_s : float
+            Sample time, s.
+        accel_frd : (3,) float
+            Specific force, m/s^2, FRD.
+        gyro_frd : (3,) float
+            Angular rate, rad/s, FRD.
+        """
+        accel = np.asarray(accel_frd, dtype=float)
+        gyro = np.asarray(gyro_frd, dtype=float)
+        self._gyro = gyro
+        dt = float(t_s) - self.t_s
+        if not self.aligned or dt <= 0.0:
+            self.t_s = max(self.t_s, float(t_s))
+            return
+        self._propagate(dt, accel, gyro)
+        self.t_s = float(t_s)
+        history = self._history
+        history.append(_Step(self.t_s, dt, accel, gyro, self.nominal.copy(), self.P.copy()))
+        while history and history[0].t_s < self.t_s - self.config.buffer_s:
+            history.popleft()
+
+    # -- updates ---------------------------------------------------------------------------------
+    def _update(self, key: str, t_s: float, H: np.ndarray, residual: np.ndarray, noise_var: np.ndarray,
+                gate: float) -> bool:
+        """Gate, fuse, inject and reset (Sola 6.1-6.3); Joseph form for the covariance."""
+        P = self.P
+        PHt = P @ H.T
+        S = H @ PHt + np.diag(noise_var)
+        ratio = residual * residual / (gate * gate * np.diag(S))
+        accepted = bool(np.all(ratio <= 1.0))
+        if not self._replaying:
+            self.innovations[key] = Innovation(t_s, residual.copy(), np.diag(S).copy(), ratio, accepted)
+        if not accepted:
+            return False
+        K = np.linalg.solve(S, PHt.T).T
+        dx = K @ residual
+        IKH = np.eye(N_ERR) - K @ H
+        P = IKH @ P @ IKH.T + (K * noise_var) @ K.T
+        x = self.nominal
+        x[0:6] += dx[0:6]
+        q = _quat_mul(x[6:10], _quat_exp(dx[_TH]))
+        x[6:10] = q / math.sqrt(float(q @ q))
+        x[10:16] += dx[9:15]
+        G = np.eye(N_ERR)
+        G[_TH, _TH] = _I3 - _skew(0.5 * dx[_TH])
+        P = G @ P @ G.T
+        self.P = 0.5 * (P + P.T)
+        return True
+
+    def _fuse_gnss_now(self, t_s: float, p: np.ndarray, v: np.ndarray, eph: float, epv: float, sacc: float) -> None:
+        c = self.config
+        ph = max(eph, c.gnss_pos_sigma_min)
+        pv = max(epv, c.gnss_pos_sigma_min)
+        sv = max(sacc, c.gnss_vel_sigma_min)
+        rows = 3 if c.height_source == "gnss" else 2
+        H = np.zeros((rows, N_ERR))
+        H[:, 0:rows] = np.eye(rows)
+        noise = np.array([ph * ph, ph * ph, pv * pv][:rows])
+        fused = self._update("gnss_pos", t_s, H, p[:rows] - self.nominal[0:rows], noise, c.gnss_pos_gate)
+        H = np.zeros((3, N_ERR))
+        H[:, _V] = _I3
+        fused |= self._update("gnss_vel", t_s, H, v - self.nominal[3:6], np.full(3, sv * sv), c.gnss_vel_gate)
+        if fused:
+            self._last_gnss_s = max(self._last_gnss_s, t_s)
+
+    def _fuse_baro_now(self, t_s: float, altitude_m: float) -> None:
+        c = self.config
+        if c.height_source == "gnss" and t_s - self._last_gnss_s < c.baro_fallback_s:
+            return
+        H = np.zeros((1, N_ERR))
+        H[0, 2] = -1.0
+        residual = np.array([altitude_m + self.nominal[2]])
+        self._update("baro", t_s, H, residual, np.array([c.baro_sigma ** 2]), c.baro_gate)
+
+    def _fuse_mag_now(self, t_s: float, mag: np.ndarray) -> None:
+        c = self.config
+        phi, theta, psi = quaternion_to_euler(*self.nominal[6:10])
+        measured = _heading(phi, theta, mag, c.earth_field)
+        R = _quat_matrix(self.nominal[6:10])
+        # d psi / d dtheta of psi = atan2(R10, R00) with R <- R (I + [dtheta]x)
+        den = R[0, 0] ** 2 + R[1, 0] ** 2
+        d10 = np.array([0.0, -R[1, 2], R[1, 1]])
+        d00 = np.array([0.0, -R[0, 2], R[0, 1]])
+        H = np.zeros((1, N_ERR))
+        H[0, _TH] = (R[0, 0] * d10 - R[1, 0] * d00) / den
+        innovation = measured - psi
+        residual = np.array([math.atan2(math.sin(innovation), math.cos(innovation))])
+        self._update("mag", t_s, H, residual, np.array([c.mag_heading_sigma ** 2]), c.mag_gate)
+
+    def _fuse(self, event: tuple) -> None:
+        kind, t_s, args = event
+        if kind == "gnss":
+            self._fuse_gnss_now(t_s, *args)
+        elif kind == "baro":
+            self._fuse_baro_now(t_s, *args)
+        else:
+            self._fuse_mag_now(t_s, *args)
+
+    def _record(self, event: tuple) -> None:
+        if self._history:
+            self._history[-1].events.append(event)
+
+    def fuse_gnss(self, t_valid_s: float, p_ned: np.ndarray, v_ned: np.ndarray, eph_m: float, epv_m: float,
+                  sacc_mps: float) -> None:
+        """Fuse a GNSS fix at its time of validity (rewinding the IMU history when it is past).
+
+        Parameters
+        ----------
+        t_valid_s : float
+            Time of validity, s (``sitl.sensors.GnssFix.t_valid_s``).
+        p_ned, v_ned : (3,) float
+            Position m and velocity m/s, NED.
+        eph_m, epv_m, sacc_mps : float
+            Reported 1-sigma accuracies (floored by the config).
+        """
+        if not self.aligned:
+            return
+        event = ("gnss", float(t_valid_s), (np.asarray(p_ned, float), np.asarray(v_ned, float),
+                                            float(eph_m), float(epv_m), float(sacc_mps)))
+        history = self._history
+        half = 0.5 * history[-1].dt_s if history else 0.0
+        if not history or t_valid_s >= self.t_s - half:
+            self._fuse(event)
+            self._record(event)
+            return
+        # the step nearest the time of validity (the oldest kept when the fix is older still)
+        index = 0
+        for k in range(len(history) - 1, -1, -1):
+            if history[k].t_s <= t_valid_s + half:
+                index = k
+                break
+        self._rewind_and_fuse(index, event)
+
+    def _rewind_and_fuse(self, index: int, event: tuple) -> None:
+        """Restore the state after step ``index``, fuse ``event`` there, re-propagate to now."""
+        history = self._history
+        step = history[index]
+        self.nominal = step.nominal.copy()
+        self.P = step.P.copy()
+        self._replaying = True
+        try:
+            for old in step.events:
+                self._fuse(old)
+            self._replaying = False
+            self._fuse(event)
+            self._replaying = True
+            step.events.append(event)
+            for k in range(index + 1, len(history)):
+                later = history[k]
+                self._propagate(later.dt_s, later.accel, later.gyro)
+                later.nominal = self.nominal.copy()
+                later.P = self.P.copy()
+                for old in later.events:
+                    self._fuse(old)
+        finally:
+            self._replaying = False
+
+    def fuse_baro(self, t_s: float, altitude_m: float) -> None:
+        """Fuse a barometric altitude above home, m (taken as valid now; see ``height_source``)."""
+        if self.aligned:
+            event = ("baro", float(t_s), (float(altitude_m),))
+            self._fuse(event)
+            self._record(event)
+
+    def fuse_mag(self, t_s: float, mag_frd: np.ndarray) -> None:
+        """Fuse the heading of a magnetometer sample (FRD, the unit of ``config.earth_field``)."""
+        if self.aligned:
+            event = ("mag", float(t_s), (np.asarray(mag_frd, dtype=float),))
+            self._fuse(event)
+            self._record(event)
+
+    # -- outputs ---------------------------------------------------------------------------------
+    def state(self) -> np.ndarray:
+        """The controller's state ``[p_ned(3), v_ned(3), euler_rad(3), omega_b(3)]``, omega bias-corrected."""
+        x = self.nominal
+        out = np.empty(12)
+        out[0:6] = x[0:6]
+        out[6:9] = quaternion_to_euler(*x[6:10])
+        out[9:12] = self._gyro - x[10:13]
+        return out
+
+    def quaternion(self) -> np.ndarray:
+        """Attitude ``(w, x, y, z)``, body FRD -> NED."""
+        return self.nominal[6:10].copy()
+
+    def biases(self) -> tuple[np.ndarray, np.ndarray]:
+        """Estimated ``(gyro bias rad/s, accel bias m/s^2)``, FRD."""
+        return self.nominal[10:13].copy(), self.nominal[13:16].copy()
+
+    def covariance_diagonal(self) -> np.ndarray:
+        """``(15,)`` variances of ``[dp, dv, dtheta, db_g, db_a]`` (m^2, (m/s)^2, rad^2, ...)."""
+        return np.diag(self.P).copy()
+
+    def test_ratios(self) -> dict[str, float]:
+        """EKF2-style test ratios of the last updates: ``pos_horiz``, ``pos_vert``, ``vel``, ``hgt``, ``mag``."""
+        def worst(key: str, rows: slice) -> float:
+            ratio = self.innovations[key].test_ratio[rows]
+            return float(np.max(ratio)) if ratio.size else 0.0
+        return {"pos_horiz": worst("gnss_pos", slice(0, 2)), "pos_vert": worst("gnss_pos", slice(2, 3)),
+                "vel": worst("gnss_vel", slice(0, 3)), "hgt": worst("baro", slice(0, 1)),
+                "mag": worst("mag", slice(0, 1))}

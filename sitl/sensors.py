@@ -1,0 +1,255 @@
+"""Seeded sensor models of one vehicle: IMU, GNSS, barometer, magnetometer.
+
+The world samples what a vehicle's sensors read from the plant's exact state
+``x = [p_ned(3), v_ned(3), euler_rad(3), omega_b(3)]`` (``sitl.model``) and the true acceleration
+``a_ned``. The figures come from a :class:`heliform.sensor_profiles.SensorProfile`; the profile
+``truth`` reads exact values (today's ODOMETRY). Every sensor draws from its own random stream
+spawned from the vehicle's seed, so the same seed gives the same samples whichever sensors are
+sampled, and in what order.
+
+Conventions: NED world, FRD body, SI units, magnetic field in gauss; the specific force is
+``f_b = R^T (a_ned - g e3)`` as ``sitl.hil_link.specific_force_body`` derives it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from heliform.geodesy import ned_to_geodetic
+from heliform.kinematics import rotation
+from heliform.sensor_profiles import SensorProfile
+
+__all__ = ["GnssFix", "SensorSuite"]
+
+
+@dataclass(frozen=True)
+class GnssFix:
+    """One GNSS solution.
+
+    Attributes
+    ----------
+    t_valid_s : float
+        Time of validity (when the position was true), s.
+    t_arrival_s : float
+        When the fix is delivered (``t_valid_s + latency``), s.
+    p_ned : (3,) ndarray
+        Position, m, NED from home.
+    v_ned : (3,) ndarray
+        Velocity, m/s, NED.
+    fix_type : int
+        MAVLink GPS_FIX_TYPE (3 = 3D, 6 = RTK fixed).
+    eph_m, epv_m : float
+        Horizontal and vertical position accuracy (1 sigma), m.
+    sacc_mps : float
+        Speed accuracy (1 sigma), m/s.
+    satellites : int
+        Satellites used.
+    """
+
+    t_valid_s: float
+    t_arrival_s: float
+    p_ned: np.ndarray
+    v_ned: np.ndarray
+    fix_type: int
+    eph_m: float
+    epv_m: float
+    sacc_mps: float
+    satellites: int
+
+    def geodetic(self, home_lat_deg: float, home_lon_deg: float, home_alt_m: float) -> tuple[float, float, float]:
+        """``(lat deg, lon deg, alt m MSL)`` of the position, flat earth around the home (heliform.geodesy)."""
+        return ned_to_geodetic(self.p_ned, home_lat_deg, home_lon_deg, home_alt_m)
+
+
+def _markov_step(e: np.ndarray, sigma: np.ndarray, tau_s: float, dt_s: float, rng: np.random.Generator) -> None:
+    """First-order Gauss-Markov ``e <- a e + sigma sqrt(1 - a^2) n``, ``a = exp(-dt/tau)``, in place."""
+    if tau_s <= 0.0:
+        return
+    a = math.exp(-dt_s / tau_s)
+    e *= a
+    e += sigma * math.sqrt(max(0.0, 1.0 - a * a)) * rng.standard_normal(3)
+
+
+class SensorSuite:
+    """The sensors of one vehicle.
+
+    Parameters
+    ----------
+    profile : SensorProfile
+        Figures (``heliform.sensor_profiles.load_sensor_profile``).
+    seed : int
+        Vehicle seed; same seed, same samples.
+    dt_s : float
+        IMU sample period, s (the period of :meth:`imu` calls).
+    rotor_hz : float, optional
+        Rotor frequency of the vibration tone, Hz; the profile's ``imu.rotor_hz`` when None.
+    outages : sequence of (float, float), optional
+        Extra scheduled GNSS outages ``(start_s, end_s)`` added to the profile's.
+    g : float
+        Gravity, m/s^2.
+
+    Attributes
+    ----------
+    gyro_bias, accel_bias : (3,) ndarray
+        The current true IMU biases (rad/s, m/s^2), for tests and logs.
+    hard_iron : (3,) ndarray
+        The vehicle's magnetometer offset, gauss.
+    """
+
+    def __init__(self, profile: SensorProfile, seed: int, dt_s: float, rotor_hz: float | None = None,
+                 outages: tuple[tuple[float, float], ...] | list[tuple[float, float]] = (), g: float = 9.81) -> None:
+        if not dt_s > 0.0:
+            raise ValueError(f"dt_s = {dt_s}: must be > 0")
+        self.profile = profile
+        self.dt_s = float(dt_s)
+        self.g = float(g)
+        streams = np.random.SeedSequence(seed).spawn(5)
+        self._rng_imu, self._rng_gnss, self._rng_baro, self._rng_mag, self._rng_turn_on = (
+            np.random.default_rng(s) for s in streams
+        )
+        imu, mag = profile.imu, profile.mag
+        exact = profile.exact
+        turn_on = self._rng_turn_on.standard_normal(15) * (0.0 if exact else 1.0)
+        self.gyro_bias = imu.gyro_bias_sigma * turn_on[0:3]
+        self.accel_bias = imu.accel_bias_sigma * turn_on[3:6]
+        self.gyro_scale = imu.gyro_scale_sigma * turn_on[6:9]
+        self.accel_scale = imu.accel_scale_sigma * turn_on[9:12]
+        self.hard_iron = mag.hard_iron_sigma * turn_on[12:15]
+        self.rotor_hz = imu.rotor_hz if rotor_hz is None else float(rotor_hz)
+        self._phase = self._rng_turn_on.uniform(0.0, 2.0 * math.pi, 6)
+        self.earth_field = np.array(mag.earth_field, dtype=float)
+        self._R = np.zeros((3, 3))
+        gnss = profile.gnss
+        self.outages = tuple(gnss.outages) + tuple((float(a), float(b)) for a, b in outages)
+        self._gnss_k = 0  # index of the next fix
+        self._gnss_last_s: float | None = None
+        self._gnss_markov = np.zeros(3)
+        self._gnss_pending: deque[GnssFix] = deque()
+        self._random_outage_until_s = -1.0
+        self._baro_state: float | None = None
+        self._baro_drift = 0.0
+        self._baro_last_s: float | None = None
+
+    # -- IMU -------------------------------------------------------------------------------------
+    def imu(self, t_s: float, x: np.ndarray, a_ned: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Accelerometer and gyro, body FRD; call once per ``dt_s``.
+
+        Parameters
+        ----------
+        t_s : float
+            Sample time, s.
+        x : (12,) float
+            True state.
+        a_ned : (3,) float
+            True acceleration, m/s^2, NED.
+
+        Returns
+        -------
+        accel_frd : (3,) ndarray
+            Specific force, m/s^2.
+        gyro_frd : (3,) ndarray
+            Angular rate, rad/s.
+        """
+        R = self._R
+        rotation(float(x[6]), float(x[7]), float(x[8]), R)
+        f = R.T @ np.array([a_ned[0], a_ned[1], a_ned[2] - self.g])
+        w = np.array(x[9:12], dtype=float)
+        if self.profile.exact:
+            return f, w
+        imu, rng, dt = self.profile.imu, self._rng_imu, self.dt_s
+        # biases walk first, so the sample of step k carries the bias of step k
+        self.gyro_bias += imu.gyro_bias_walk * math.sqrt(dt) * rng.standard_normal(3)
+        self.accel_bias += imu.accel_bias_walk * math.sqrt(dt) * rng.standard_normal(3)
+        arg = 2.0 * math.pi * self.rotor_hz * t_s
+        tone = np.sin(arg + self._phase) if self.rotor_hz > 0.0 else np.zeros(6)
+        noise = rng.standard_normal(6) / math.sqrt(dt)
+        accel = (1.0 + self.accel_scale) * f + self.accel_bias + imu.accel_noise_density * noise[0:3]
+        accel += imu.vibration_accel * tone[0:3]
+        gyro = (1.0 + self.gyro_scale) * w + self.gyro_bias + imu.gyro_noise_density * noise[3:6]
+        gyro += imu.vibration_gyro * tone[3:6]
+        if imu.accel_range > 0.0:
+            np.clip(accel, -imu.accel_range, imu.accel_range, out=accel)
+        if imu.gyro_range > 0.0:
+            np.clip(gyro, -imu.gyro_range, imu.gyro_range, out=gyro)
+        return accel, gyro
+
+    # -- GNSS ------------------------------------------------------------------------------------
+    def _in_outage(self, t_s: float) -> bool:
+        if any(start <= t_s < end for start, end in self.outages):
+            return True
+        gnss = self.profile.gnss
+        if t_s < self._random_outage_until_s:
+            return True
+        if gnss.dropout_rate_hz > 0.0 and not self.profile.exact:
+            # one Bernoulli draw per fix: P(an outage starts within one fix period)
+            if self._rng_gnss.random() < 1.0 - math.exp(-gnss.dropout_rate_hz / gnss.rate_hz):
+                self._random_outage_until_s = t_s + self._rng_gnss.exponential(gnss.dropout_mean_s)
+                return True
+        return False
+
+    def _sample_fix(self, t_s: float, x: np.ndarray) -> GnssFix:
+        gnss = self.profile.gnss
+        p = np.array(x[0:3], dtype=float)
+        v = np.array(x[3:6], dtype=float)
+        if self.profile.exact:
+            return GnssFix(t_s, t_s, p, v, gnss.fix_type, 0.0, 0.0, 0.0, gnss.satellites)
+        rng = self._rng_gnss
+        sigma_m = np.array([gnss.horizontal_markov_sigma] * 2 + [gnss.vertical_markov_sigma])
+        if self._gnss_last_s is None:
+            self._gnss_markov = sigma_m * rng.standard_normal(3)  # start in steady state
+        else:
+            _markov_step(self._gnss_markov, sigma_m, gnss.markov_tau_s, t_s - self._gnss_last_s, rng)
+        self._gnss_last_s = t_s
+        sigma_w = np.array([gnss.horizontal_sigma] * 2 + [gnss.vertical_sigma])
+        p = p + self._gnss_markov + sigma_w * rng.standard_normal(3)
+        v = v + gnss.velocity_sigma * rng.standard_normal(3)
+        eph = math.hypot(gnss.horizontal_sigma, gnss.horizontal_markov_sigma)
+        epv = math.hypot(gnss.vertical_sigma, gnss.vertical_markov_sigma)
+        return GnssFix(t_s, t_s + gnss.latency_s, p, v, gnss.fix_type, eph, epv, gnss.velocity_sigma,
+                       gnss.satellites)
+
+    def gnss(self, t_s: float, x: np.ndarray) -> GnssFix | None:
+        """The GNSS fix delivered at ``t_s``, or None when none is due (or in an outage).
+
+        Call every step with the true state at ``t_s``: a fix is sampled from it when one is
+        valid (every ``1 / rate_hz``) and delivered ``latency_s`` later.
+        """
+        gnss = self.profile.gnss
+        if t_s >= self._gnss_k / gnss.rate_hz - 1e-9:
+            # skip the fixes of any missed periods; the k-th is valid at k / rate (no drift)
+            self._gnss_k = max(self._gnss_k + 1, math.floor(t_s * gnss.rate_hz + 1e-9) + 1)
+            if not self._in_outage(t_s):
+                self._gnss_pending.append(self._sample_fix(t_s, x))
+        if self._gnss_pending and self._gnss_pending[0].t_arrival_s <= t_s + 1e-9:
+            return self._gnss_pending.popleft()
+        return None
+
+    # -- barometer and magnetometer --------------------------------------------------------------
+    def baro(self, t_s: float, x: np.ndarray) -> float:
+        """Barometric altitude above home, m (``-z`` with lag, drift and noise)."""
+        h = -float(x[2])
+        if self.profile.exact:
+            return h
+        baro, rng = self.profile.baro, self._rng_baro
+        if self._baro_state is None or self._baro_last_s is None:
+            self._baro_state = h
+        else:
+            dt = max(0.0, t_s - self._baro_last_s)
+            a = math.exp(-dt / baro.tau_s) if baro.tau_s > 0.0 else 0.0
+            self._baro_state = a * self._baro_state + (1.0 - a) * h
+            self._baro_drift += baro.drift_walk * math.sqrt(dt) * rng.standard_normal()
+        self._baro_last_s = t_s
+        return self._baro_state + self._baro_drift + baro.noise_sigma * rng.standard_normal()
+
+    def mag(self, t_s: float, x: np.ndarray) -> np.ndarray:
+        """Magnetic field, gauss, body FRD (``R^T m_ned`` plus hard iron and noise)."""
+        R = self._R
+        rotation(float(x[6]), float(x[7]), float(x[8]), R)
+        m = R.T @ self.earth_field
+        if self.profile.exact:
+            return m
+        return m + self.hard_iron + self.profile.mag.noise_sigma * self._rng_mag.standard_normal(3)
