@@ -177,9 +177,9 @@ def _parse_section(table: Table, cls: type) -> object:
         else:
             values[name] = table.number(name, ge=0.0)
     section = cls(**values)
-    if cls is GnssProfile and (section.horizontal_markov_sigma > 0 or section.vertical_markov_sigma > 0):
-        if section.markov_tau_s <= 0:
-            raise table.error("markov_tau_s", "must be > 0 when a Markov sigma is set")
+    markov = cls is GnssProfile and (section.horizontal_markov_sigma > 0 or section.vertical_markov_sigma > 0)
+    if markov and section.markov_tau_s <= 0:
+        raise table.error("markov_tau_s", "must be > 0 when a Markov sigma is set")
     return section
 
 
@@ -202,7 +202,7 @@ def parse_sensor_profiles(root: Table) -> dict[str, SensorProfile]:
         A misspelt, mistyped or out-of-range field, named with its line.
     """
     profiles: dict[str, SensorProfile] = {}
-    for name in root.keys():
+    for name in list(root.data):
         table = root.table(name)
         table.reject_unknown({"description", "exact", *_SECTIONS})
         sections = {key: _parse_section(table.table(key, required=False), cls) for key, cls in _SECTIONS.items()}

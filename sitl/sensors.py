@@ -184,11 +184,11 @@ class SensorSuite:
         gnss = self.profile.gnss
         if t_s < self._random_outage_until_s:
             return True
-        if gnss.dropout_rate_hz > 0.0 and not self.profile.exact:
-            # one Bernoulli draw per fix: P(an outage starts within one fix period)
-            if self._rng_gnss.random() < 1.0 - math.exp(-gnss.dropout_rate_hz / gnss.rate_hz):
-                self._random_outage_until_s = t_s + self._rng_gnss.exponential(gnss.dropout_mean_s)
-                return True
+        # one Bernoulli draw per fix: P(an outage starts within one fix period)
+        random = gnss.dropout_rate_hz > 0.0 and not self.profile.exact
+        if random and self._rng_gnss.random() < 1.0 - math.exp(-gnss.dropout_rate_hz / gnss.rate_hz):
+            self._random_outage_until_s = t_s + self._rng_gnss.exponential(gnss.dropout_mean_s)
+            return True
         return False
 
     def _sample_fix(self, t_s: float, x: np.ndarray) -> GnssFix:

@@ -33,7 +33,7 @@ import numpy as np
 from heliform.kinematics import euler_to_quaternion, quaternion_to_euler
 from heliform.sensor_profiles import DEFAULT_EARTH_FIELD, SensorProfile
 
-__all__ = ["EstimatorConfig", "Estimator", "Innovation", "align_attitude", "estimator_config"]
+__all__ = ["Estimator", "EstimatorConfig", "Innovation", "align_attitude", "estimator_config"]
 
 N_ERR = 15
 _P, _V, _TH, _BG, _BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
@@ -100,30 +100,28 @@ class EstimatorConfig:
     init_accel_bias_sigma: float = 0.1
 
 
-def estimator_config(profile: SensorProfile, dt_s: float, **overrides: object) -> EstimatorConfig:
+def estimator_config(profile: SensorProfile, **overrides: object) -> EstimatorConfig:
     """An :class:`EstimatorConfig` tuned to a sensor profile (the same data as the world's sensors).
 
-    The rotor-vibration tone, which the filter cannot model, is folded into the white noise with
-    its per-sample variance ``A^2 / 2`` (density ``A sqrt(dt / 2)``); the RTK profile (fix type >= 5)
-    takes the GNSS as height reference, the others the baro.
+    The rotor-vibration tone is left out of the noise model: it is far above the filter's bandwidth
+    and integrates to a velocity ripple of only ``A / (2 pi f)`` (6 mm/s for 1 m/s^2 at 25 Hz),
+    whereas folding its power into the white noise (``A sqrt(dt / 2)`` per sqrt(Hz)) would spread it
+    over the low frequencies that observe tilt and degrade the attitude (measured: 0.1 -> 0.6 deg).
+    The RTK profile (fix type >= 5) takes the GNSS as height reference, the others the baro.
 
     Parameters
     ----------
     profile : SensorProfile
         Sensor figures (``heliform.sensor_profiles``).
-    dt_s : float
-        IMU period, s.
     **overrides
         Any :class:`EstimatorConfig` field.
     """
     imu, gnss, baro, mag = profile.imu, profile.gnss, profile.baro, profile.mag
-    gyro = math.hypot(imu.gyro_noise_density, imu.vibration_gyro * math.sqrt(0.5 * dt_s))
-    accel = math.hypot(imu.accel_noise_density, imu.vibration_accel * math.sqrt(0.5 * dt_s))
     horizontal = math.hypot(mag.earth_field[0], mag.earth_field[1])
     heading = math.hypot(mag.noise_sigma, mag.hard_iron_sigma) / horizontal if horizontal > 0 else 0.1
     values: dict[str, object] = {
-        "gyro_noise_density": max(gyro, 1e-6),
-        "accel_noise_density": max(accel, 1e-5),
+        "gyro_noise_density": max(imu.gyro_noise_density, 1e-6),
+        "accel_noise_density": max(imu.accel_noise_density, 1e-5),
         "gyro_bias_walk": max(imu.gyro_bias_walk, 1e-7),
         "accel_bias_walk": max(imu.accel_bias_walk, 1e-6),
         "gnss_pos_sigma_min": max(0.5 * min(gnss.horizontal_sigma, gnss.vertical_sigma), 1e-3),
@@ -289,6 +287,8 @@ class Estimator:
         self.P = np.eye(N_ERR)
         self.innovations = {key: Innovation() for key in ("gnss_pos", "gnss_vel", "baro", "mag")}
         self._gyro = np.zeros(3)
+        self._accel_prev: np.ndarray | None = None
+        self._gyro_prev: np.ndarray | None = None
         self._history: deque[_Step] = deque()
         self._last_gnss_s = -math.inf
         self._replaying = False
@@ -388,11 +388,16 @@ class Estimator:
         dt = float(t_s) - self.t_s
         if not self.aligned or dt <= 0.0:
             self.t_s = max(self.t_s, float(t_s))
+            self._accel_prev, self._gyro_prev = accel, gyro
             return
-        self._propagate(dt, accel, gyro)
+        # trapezoid: the mean of the samples at both ends of the span (second order in dt)
+        accel_mid = accel if self._accel_prev is None else 0.5 * (accel + self._accel_prev)
+        gyro_mid = gyro if self._gyro_prev is None else 0.5 * (gyro + self._gyro_prev)
+        self._accel_prev, self._gyro_prev = accel, gyro
+        self._propagate(dt, accel_mid, gyro_mid)
         self.t_s = float(t_s)
         history = self._history
-        history.append(_Step(self.t_s, dt, accel, gyro, self.nominal.copy(), self.P.copy()))
+        history.append(_Step(self.t_s, dt, accel_mid, gyro_mid, self.nominal.copy(), self.P.copy()))
         while history and history[0].t_s < self.t_s - self.config.buffer_s:
             history.popleft()
 
@@ -450,18 +455,21 @@ class Estimator:
         self._update("baro", t_s, H, residual, np.array([c.baro_sigma ** 2]), c.baro_gate)
 
     def _fuse_mag_now(self, t_s: float, mag: np.ndarray) -> None:
+        """Heading of the field levelled by the estimated attitude against the earth field's declination.
+
+        ``y = angle(m_n,h) - angle((R m_b)_h)`` is zero for a perfect estimate; to first order
+        ``y = [-m_x m_z, -m_y m_z, m_h^2] R dtheta / m_h^2`` (``m = m_n``, ``m_h^2 = m_x^2 + m_y^2``): the
+        tilt terms carry the coupling of a tilt error into the levelled heading.
+        """
         c = self.config
-        phi, theta, psi = quaternion_to_euler(*self.nominal[6:10])
-        measured = _heading(phi, theta, mag, c.earth_field)
+        mx, my, mz = c.earth_field
+        mh2 = mx * mx + my * my
         R = _quat_matrix(self.nominal[6:10])
-        # d psi / d dtheta of psi = atan2(R10, R00) with R <- R (I + [dtheta]x)
-        den = R[0, 0] ** 2 + R[1, 0] ** 2
-        d10 = np.array([0.0, -R[1, 2], R[1, 1]])
-        d00 = np.array([0.0, -R[0, 2], R[0, 1]])
+        levelled = R @ mag
+        y = math.atan2(my, mx) - math.atan2(levelled[1], levelled[0])
         H = np.zeros((1, N_ERR))
-        H[0, _TH] = (R[0, 0] * d10 - R[1, 0] * d00) / den
-        innovation = measured - psi
-        residual = np.array([math.atan2(math.sin(innovation), math.cos(innovation))])
+        H[0, _TH] = (np.array([-mx * mz, -my * mz, mh2]) / mh2) @ R
+        residual = np.array([math.atan2(math.sin(y), math.cos(y))])
         self._update("mag", t_s, H, residual, np.array([c.mag_heading_sigma ** 2]), c.mag_gate)
 
     def _fuse(self, event: tuple) -> None:
