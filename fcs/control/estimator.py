@@ -27,16 +27,28 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from fcs.control.eskf_math import (
+    N_ERR,
+    align_attitude,
+    process_noise,
+    quat_exp,
+    quat_matrix,
+    quat_mul,
+    skew,
+    transition_matrix,
+)
 from heliform.kinematics import euler_to_quaternion, quaternion_to_euler
-from heliform.sensor_profiles import DEFAULT_EARTH_FIELD, SensorProfile
+
+if TYPE_CHECKING:  # a profile is passed in as data; fcs.control reads no files (import-linter contract)
+    from heliform.sensor_profiles import SensorProfile
 
 __all__ = ["Estimator", "EstimatorConfig", "Innovation", "align_attitude", "estimator_config"]
 
-N_ERR = 15
-_P, _V, _TH, _BG, _BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
+_V, _TH = slice(3, 6), slice(6, 9)
 _I3 = np.eye(3)
 
 
@@ -62,6 +74,8 @@ class EstimatorConfig:
         horizontal position and velocity only (EKF2_HGT_REF).
     baro_fallback_s : float
         See ``height_source``, s.
+    baro_offset_tau_s : float
+        Time constant of the baro offset learnt from the GNSS height (``height_source = "gnss"``), s.
     mag_heading_sigma : float
         Heading noise of the magnetometer, rad.
     earth_field : (3,) float
@@ -87,9 +101,10 @@ class EstimatorConfig:
     baro_gate: float = 5.0
     height_source: str = "gnss"
     baro_fallback_s: float = 1.0
+    baro_offset_tau_s: float = 5.0
     mag_heading_sigma: float = 0.05
     mag_gate: float = 3.0
-    earth_field: tuple[float, float, float] = DEFAULT_EARTH_FIELD
+    earth_field: tuple[float, float, float] = (0.21523, 0.00771, 0.42741)  # as sitl.hil_link.MAG_NED_GAUSS
     gravity: float = 9.81
     buffer_s: float = 0.3
     init_pos_sigma: float = 0.5
@@ -126,7 +141,8 @@ def estimator_config(profile: SensorProfile, **overrides: object) -> EstimatorCo
         "accel_bias_walk": max(imu.accel_bias_walk, 1e-6),
         "gnss_pos_sigma_min": max(0.5 * min(gnss.horizontal_sigma, gnss.vertical_sigma), 1e-3),
         "gnss_vel_sigma_min": max(0.5 * gnss.velocity_sigma, 1e-3),
-        "baro_sigma": max(baro.noise_sigma, 0.05),
+        # inflated: the baro's drift and lag are no states (EKF2_BARO_NOISE's default is 3.5 m)
+        "baro_sigma": max(3.0 * baro.noise_sigma, 0.3),
         "height_source": "gnss" if gnss.fix_type >= 5 else "baro",
         "mag_heading_sigma": max(heading, 0.02),
         "earth_field": tuple(mag.earth_field),
@@ -157,90 +173,6 @@ class Innovation:
     variance: np.ndarray = field(default_factory=lambda: np.zeros(0))
     test_ratio: np.ndarray = field(default_factory=lambda: np.zeros(0))
     accepted: bool = False
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def _quat_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix body -> NED of a unit quaternion ``(w, x, y, z)``."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    return np.array([
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
-    ])
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a (x) b``."""
-    aw, ax, ay, az = a[0], a[1], a[2], a[3]
-    bw, bx, by, bz = b[0], b[1], b[2], b[3]
-    return np.array([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ])
-
-
-def _quat_exp(theta: np.ndarray) -> np.ndarray:
-    """``Exp(theta)``: the quaternion of the rotation vector ``theta`` (rad), Sola eq. 101."""
-    angle = math.sqrt(theta[0] * theta[0] + theta[1] * theta[1] + theta[2] * theta[2])
-    if angle < 1e-12:
-        return np.array([1.0, 0.5 * theta[0], 0.5 * theta[1], 0.5 * theta[2]])
-    s = math.sin(0.5 * angle) / angle
-    return np.array([math.cos(0.5 * angle), s * theta[0], s * theta[1], s * theta[2]])
-
-
-def _rot_exp(theta: np.ndarray) -> np.ndarray:
-    """Rotation matrix ``Exp([theta]x)`` (Rodrigues, Sola eq. 77)."""
-    angle = math.sqrt(float(theta @ theta))
-    K = _skew(theta)
-    if angle < 1e-12:
-        return _I3 + K
-    return _I3 + math.sin(angle) / angle * K + (1.0 - math.cos(angle)) / (angle * angle) * (K @ K)
-
-
-def align_attitude(accel_frd: np.ndarray, mag_frd: np.ndarray | None,
-                   earth_field: tuple[float, float, float] = DEFAULT_EARTH_FIELD) -> tuple[float, float, float]:
-    """Attitude of a vehicle at rest from its averaged accelerometer and magnetometer.
-
-    At rest ``f_b = -g R^T e3``, so roll and pitch follow from the direction of ``f_b``; the yaw
-    is the declination of ``earth_field`` minus the direction of the field levelled by them.
-
-    Parameters
-    ----------
-    accel_frd : (3,) float
-        Mean specific force, m/s^2, FRD.
-    mag_frd : (3,) float or None
-        Mean magnetic field, FRD (any unit); None gives yaw 0.
-    earth_field : (3,) float
-        Earth field NED, same unit.
-
-    Returns
-    -------
-    (phi, theta, psi) : float
-        Z-Y-X Euler angles, rad.
-    """
-    fx, fy, fz = float(accel_frd[0]), float(accel_frd[1]), float(accel_frd[2])
-    phi = math.atan2(-fy, -fz)
-    theta = math.atan2(fx, math.hypot(fy, fz))
-    if mag_frd is None:
-        return phi, theta, 0.0
-    return phi, theta, _heading(phi, theta, mag_frd, earth_field)
-
-
-def _heading(phi: float, theta: float, mag_frd: np.ndarray, earth_field: tuple[float, float, float]) -> float:
-    """Yaw of a magnetometer sample given roll and pitch, rad in (-pi, pi]."""
-    mx, my, mz = float(mag_frd[0]), float(mag_frd[1]), float(mag_frd[2])
-    cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
-    # levelled field Ry(theta) Rx(phi) m_b = Rz(psi)^T m_ned
-    level_x = ct * mx + st * (sf * my + cf * mz)
-    level_y = cf * my - sf * mz
-    psi = math.atan2(earth_field[1], earth_field[0]) - math.atan2(level_y, level_x)
-    return math.atan2(math.sin(psi), math.cos(psi))
 
 
 @dataclass
@@ -292,6 +224,8 @@ class Estimator:
         self._history: deque[_Step] = deque()
         self._last_gnss_s = -math.inf
         self._replaying = False
+        self._baro_offset = 0.0
+        self._baro_offset_s: float | None = None
 
     # -- initialisation --------------------------------------------------------------------------
     def reset(self, t_s: float, p_ned: np.ndarray, v_ned: np.ndarray, euler_rad: np.ndarray,
@@ -345,27 +279,17 @@ class Estimator:
     def _propagate(self, dt: float, accel: np.ndarray, gyro: np.ndarray) -> None:
         """Nominal kinematics and covariance over ``dt`` (Sola eqs. 260 and 269-270)."""
         c, x = self.config, self.nominal
-        R = _quat_matrix(x[6:10])
+        R = quat_matrix(x[6:10])
         a_b = accel - x[13:16]
         w_b = gyro - x[10:13]
         a_n = R @ a_b
         a_n[2] += c.gravity
         x[0:3] += x[3:6] * dt + 0.5 * a_n * dt * dt
         x[3:6] += a_n * dt
-        q = _quat_mul(x[6:10], _quat_exp(w_b * dt))
+        q = quat_mul(x[6:10], quat_exp(w_b * dt))
         x[6:10] = q / math.sqrt(float(q @ q))
-        F = np.eye(N_ERR)
-        F[_P, _V] = _I3 * dt
-        F[_V, _TH] = -(R @ _skew(a_b)) * dt
-        F[_V, _BA] = -R * dt
-        F[_TH, _TH] = _rot_exp(w_b * dt).T
-        F[_TH, _BG] = -_I3 * dt
-        q_diag = np.empty(N_ERR)
-        q_diag[_P] = 0.0
-        q_diag[_V] = c.accel_noise_density ** 2 * dt
-        q_diag[_TH] = c.gyro_noise_density ** 2 * dt
-        q_diag[_BG] = c.gyro_bias_walk ** 2 * dt
-        q_diag[_BA] = c.accel_bias_walk ** 2 * dt
+        F = transition_matrix(dt, R, a_b, w_b)
+        q_diag = process_noise(dt, c.accel_noise_density, c.gyro_noise_density, c.gyro_bias_walk, c.accel_bias_walk)
         P = F @ self.P @ F.T
         P[np.diag_indices(N_ERR)] += q_diag
         self.P = 0.5 * (P + P.T)
@@ -420,11 +344,11 @@ class Estimator:
         P = IKH @ P @ IKH.T + (K * noise_var) @ K.T
         x = self.nominal
         x[0:6] += dx[0:6]
-        q = _quat_mul(x[6:10], _quat_exp(dx[_TH]))
+        q = quat_mul(x[6:10], quat_exp(dx[_TH]))
         x[6:10] = q / math.sqrt(float(q @ q))
         x[10:16] += dx[9:15]
         G = np.eye(N_ERR)
-        G[_TH, _TH] = _I3 - _skew(0.5 * dx[_TH])
+        G[_TH, _TH] = _I3 - skew(0.5 * dx[_TH])
         P = G @ P @ G.T
         self.P = 0.5 * (P + P.T)
         return True
@@ -447,8 +371,19 @@ class Estimator:
 
     def _fuse_baro_now(self, t_s: float, altitude_m: float) -> None:
         c = self.config
-        if c.height_source == "gnss" and t_s - self._last_gnss_s < c.baro_fallback_s:
-            return
+        if c.height_source == "gnss":
+            if t_s - self._last_gnss_s < c.baro_fallback_s:
+                # learn the baro's offset from the GNSS height (its drift), as EKF2 does for a
+                # secondary height source; a first-order filter of time constant baro_offset_tau_s
+                offset = altitude_m + self.nominal[2]
+                if self._baro_offset_s is None:
+                    self._baro_offset = offset
+                else:
+                    gain = min(1.0, (t_s - self._baro_offset_s) / c.baro_offset_tau_s)
+                    self._baro_offset += gain * (offset - self._baro_offset)
+                self._baro_offset_s = t_s
+                return
+            altitude_m -= self._baro_offset
         H = np.zeros((1, N_ERR))
         H[0, 2] = -1.0
         residual = np.array([altitude_m + self.nominal[2]])
@@ -464,7 +399,7 @@ class Estimator:
         c = self.config
         mx, my, mz = c.earth_field
         mh2 = mx * mx + my * my
-        R = _quat_matrix(self.nominal[6:10])
+        R = quat_matrix(self.nominal[6:10])
         levelled = R @ mag
         y = math.atan2(my, mx) - math.atan2(levelled[1], levelled[0])
         H = np.zeros((1, N_ERR))
