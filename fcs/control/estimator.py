@@ -7,11 +7,14 @@ unit quaternion ``q = (w, x, y, z)`` rotating body FRD to NED (``heliform.kinema
 state is ``[dp, dv, dtheta, db_g, db_a]`` (15) with the attitude error local (body):
 ``q_true = q (x) Exp(dtheta)``. Gravity acts along +z NED.
 
-* :meth:`Estimator.predict` integrates one IMU sample (inner rate) and propagates the covariance;
+* :meth:`Estimator.predict` integrates one IMU sample (inner rate; the mean of the samples at both
+  ends of the span, a trapezoid) and propagates the covariance;
 * :meth:`Estimator.fuse_gnss` fuses a position/velocity fix at its time of validity: the filter
   keeps the last ``buffer_s`` of IMU samples with the state and covariance after each, rewinds
   to the fix's time, fuses, and re-propagates (re-fusing the baro/mag samples of that span);
-* :meth:`Estimator.fuse_baro` (altitude) and :meth:`Estimator.fuse_mag` (heading) fuse at once;
+* :meth:`Estimator.fuse_baro` (altitude; with the GNSS as height reference only after
+  ``baro_fallback_s`` without a fix, less the baro offset learnt meanwhile) and
+  :meth:`Estimator.fuse_mag` (heading of the levelled field) fuse at once;
 * every update is gated per axis by PX4 EKF2's innovation test ratio
   ``innovation^2 / (gate^2 * innovation variance)``: a measurement group with a ratio > 1 is
   rejected whole;
@@ -253,6 +256,7 @@ class Estimator:
         self.P = np.diag(np.asarray(sigmas, dtype=float) ** 2)
         self._history.clear()
         self._last_gnss_s = -math.inf
+        self._baro_offset, self._baro_offset_s = 0.0, None
         self.aligned = True
 
     def align(self, t_s: float, accel_mean_frd: np.ndarray, mag_mean_frd: np.ndarray | None,

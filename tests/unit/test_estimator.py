@@ -191,7 +191,7 @@ def test_exact_alignment_inverts_the_sensor_model():
 
 # -- consistency and accuracy ---------------------------------------------------------------------
 def test_nees_inside_chi_square_bounds():
-    """Clean RTK profile at the inner rate (500 Hz), 3 seeds x 18 s, NEES sampled every 0.1 s after 6 s.
+    """Clean RTK profile at the inner rate (500 Hz), 3 seeds x 14 s, NEES sampled every 0.1 s after 5 s.
 
     The runs are independent, the samples within one run are not: the bound on the mean uses the
     runs only, ``chi2(15 M) / M`` at 95 %; and 95 % of the single samples must lie below the 99.5 %
@@ -200,10 +200,12 @@ def test_nees_inside_chi_square_bounds():
     seeds = (1, 2, 3)
     nees = []
     for seed in seeds:
-        log, _, _ = run(clean(load_sensor_profile("rtk")), seed, 18.0, dt=0.002, log_every=50)
-        nees += [float(e @ np.linalg.solve(P, e)) for t, e, P in log if t >= 6.0]
+        log, _, _ = run(clean(load_sensor_profile("rtk")), seed, 14.0, dt=0.002, log_every=50)
+        nees += [float(e @ np.linalg.solve(P, e)) for t, e, P in log if t >= 5.0]
     m = len(seeds)
     mean = float(np.mean(nees))
+    print(f"NEES mean {mean:.2f} (15 states, bounds {chi2_quantile(0.025, 15 * m) / m:.2f}"
+          f"-{chi2_quantile(0.975, 15 * m) / m:.2f})")
     assert chi2_quantile(0.025, 15 * m) / m < mean < chi2_quantile(0.975, 15 * m) / m, mean
     assert np.mean(np.array(nees) < chi2_quantile(0.995, 15)) > 0.95
 
@@ -236,9 +238,10 @@ def test_delay_compensation():
     """Fused at the time of validity the 0.11 s latency costs nothing; fused on arrival it does."""
     profile = load_sensor_profile("rtk")
     slow = dataclasses.replace(profile, gnss=dataclasses.replace(profile.gnss, latency_s=0.11))
-    compensated, _, _ = run(slow, 2, 12.0)
-    naive, _, _ = run(slow, 2, 12.0, use_t_valid=False)
-    good, bad = rms_after(compensated, 6.0)[0], rms_after(naive, 6.0)[0]
+    compensated, _, _ = run(slow, 2, 10.0)
+    naive, _, _ = run(slow, 2, 10.0, use_t_valid=False)
+    good, bad = rms_after(compensated, 5.0)[0], rms_after(naive, 5.0)[0]
+    print(f"GNSS latency 0.11 s: position RMS {100 * good:.2f} cm compensated, {100 * bad:.2f} cm on arrival")
     assert good < 0.02 and bad > 5.0 * good, (good, bad)
 
 
