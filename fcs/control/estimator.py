@@ -1,0 +1,525 @@
+"""Onboard state estimator: a 15-state error-state Kalman filter (ESKF) on IMU, GNSS, baro and mag.
+
+Reference: J. Sola, "Quaternion kinematics for the error-state Kalman filter", arXiv:1711.02508
+(2017), sections 5 (ESKF with an IMU), 6 (fusing observations, injection, reset) and 7.2 (discrete
+transition matrices). The nominal state is ``[p_ned(3), v_ned(3), q(4), b_g(3), b_a(3)]`` with the
+unit quaternion ``q = (w, x, y, z)`` rotating body FRD to NED (``heliform.kinematics``); the error
+state is ``[dp, dv, dtheta, db_g, db_a]`` (15) with the attitude error local (body):
+``q_true = q (x) Exp(dtheta)``. Gravity acts along +z NED.
+
+* :meth:`Estimator.predict` integrates one IMU sample (inner rate; the mean of the samples at both
+  ends of the span, a trapezoid) and propagates the covariance;
+* :meth:`Estimator.fuse_gnss` fuses a position/velocity fix at its time of validity: the filter
+  keeps the last ``buffer_s`` of IMU samples with the state and covariance after each, rewinds
+  to the fix's time, fuses, and re-propagates (re-fusing the baro/mag samples of that span);
+* :meth:`Estimator.fuse_baro` (altitude; with the GNSS as height reference only after
+  ``baro_fallback_s`` without a fix, less the baro offset learnt meanwhile) and
+  :meth:`Estimator.fuse_mag` (heading of the levelled field) fuse at once;
+* every update is gated per axis by PX4 EKF2's innovation test ratio
+  ``innovation^2 / (gate^2 * innovation variance)``: a measurement group with a ratio > 1 is
+  rejected whole;
+* :meth:`Estimator.align` initialises on the ground: roll/pitch from the averaged accelerometer,
+  yaw from the tilt-compensated magnetometer, biases zero, the covariance from the config.
+
+:meth:`Estimator.state` gives the controller's 12-float vector ``[p, v, euler, omega_b]`` with
+the bias-corrected rate. Pure math: numpy and heliform only, no clocks; time is an argument.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from fcs.control.eskf_math import (
+    N_ERR,
+    align_attitude,
+    process_noise,
+    quat_exp,
+    quat_matrix,
+    quat_mul,
+    skew,
+    transition_matrix,
+)
+from heliform.kinematics import euler_to_quaternion, quaternion_to_euler
+
+if TYPE_CHECKING:  # a profile is passed in as data; fcs.control reads no files (import-linter contract)
+    from heliform.sensor_profiles import SensorProfile
+
+__all__ = ["Estimator", "EstimatorConfig", "Innovation", "align_attitude", "estimator_config"]
+
+_V, _TH = slice(3, 6), slice(6, 9)
+_I3 = np.eye(3)
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Noise model, gates and initial uncertainty of the filter.
+
+    Attributes
+    ----------
+    gyro_noise_density, accel_noise_density : float
+        IMU white noise, rad/s/sqrt(Hz) and m/s^2/sqrt(Hz).
+    gyro_bias_walk, accel_bias_walk : float
+        Bias random walks, rad/s/sqrt(s) and m/s^2/sqrt(s).
+    gnss_pos_sigma_min, gnss_vel_sigma_min : float
+        Floors on the fix's reported accuracies (EKF2_GPS_P_NOISE, EKF2_GPS_V_NOISE), m and m/s.
+    gnss_pos_gate, gnss_vel_gate, baro_gate, mag_gate : float
+        Innovation gates, in standard deviations (EKF2_GPS_P_GATE, ..., default 5 / 5 / 5 / 3).
+    baro_sigma : float
+        Baro altitude noise, m.
+    height_source : str
+        ``"gnss"``: the fix's altitude is the height reference and the baro is fused only when no
+        fix has been fused for ``baro_fallback_s``; ``"baro"``: the baro is, and fixes give
+        horizontal position and velocity only (EKF2_HGT_REF).
+    baro_fallback_s : float
+        See ``height_source``, s.
+    baro_offset_tau_s : float
+        Time constant of the baro offset learnt from the GNSS height (``height_source = "gnss"``), s.
+    mag_heading_sigma : float
+        Heading noise of the magnetometer, rad.
+    earth_field : (3,) float
+        Earth magnetic field, NED, any unit (its declination is used).
+    gravity : float
+        m/s^2.
+    buffer_s : float
+        Span of the IMU history kept for delayed fixes, s (> the GNSS latency).
+    init_pos_sigma, init_vel_sigma, init_tilt_sigma, init_yaw_sigma, init_gyro_bias_sigma,
+    init_accel_bias_sigma : float
+        Initial 1-sigma uncertainties: m, m/s, rad, rad, rad/s, m/s^2.
+    """
+
+    gyro_noise_density: float = 3.0e-4
+    accel_noise_density: float = 3.0e-3
+    gyro_bias_walk: float = 4.0e-5
+    accel_bias_walk: float = 3.0e-4
+    gnss_pos_sigma_min: float = 0.005
+    gnss_vel_sigma_min: float = 0.02
+    gnss_pos_gate: float = 5.0
+    gnss_vel_gate: float = 5.0
+    baro_sigma: float = 0.5
+    baro_gate: float = 5.0
+    height_source: str = "gnss"
+    baro_fallback_s: float = 1.0
+    baro_offset_tau_s: float = 5.0
+    mag_heading_sigma: float = 0.05
+    mag_gate: float = 3.0
+    earth_field: tuple[float, float, float] = (0.21523, 0.00771, 0.42741)  # as sitl.hil_link.MAG_NED_GAUSS
+    gravity: float = 9.81
+    buffer_s: float = 0.3
+    init_pos_sigma: float = 0.5
+    init_vel_sigma: float = 0.3
+    init_tilt_sigma: float = 0.02
+    init_yaw_sigma: float = 0.1
+    init_gyro_bias_sigma: float = 0.01
+    init_accel_bias_sigma: float = 0.1
+
+
+def estimator_config(profile: SensorProfile, **overrides: object) -> EstimatorConfig:
+    """An :class:`EstimatorConfig` tuned to a sensor profile (the same data as the world's sensors).
+
+    The rotor-vibration tone is left out of the noise model: it is far above the filter's bandwidth
+    and integrates to a velocity ripple of only ``A / (2 pi f)`` (6 mm/s for 1 m/s^2 at 25 Hz),
+    whereas folding its power into the white noise (``A sqrt(dt / 2)`` per sqrt(Hz)) would spread it
+    over the low frequencies that observe tilt and degrade the attitude (measured: 0.1 -> 0.6 deg).
+    The RTK profile (fix type >= 5) takes the GNSS as height reference, the others the baro.
+
+    Parameters
+    ----------
+    profile : SensorProfile
+        Sensor figures (``heliform.sensor_profiles``).
+    **overrides
+        Any :class:`EstimatorConfig` field.
+    """
+    imu, gnss, baro, mag = profile.imu, profile.gnss, profile.baro, profile.mag
+    horizontal = math.hypot(mag.earth_field[0], mag.earth_field[1])
+    heading = math.hypot(mag.noise_sigma, mag.hard_iron_sigma) / horizontal if horizontal > 0 else 0.1
+    values: dict[str, object] = {
+        "gyro_noise_density": max(imu.gyro_noise_density, 1e-6),
+        "accel_noise_density": max(imu.accel_noise_density, 1e-5),
+        "gyro_bias_walk": max(imu.gyro_bias_walk, 1e-7),
+        "accel_bias_walk": max(imu.accel_bias_walk, 1e-6),
+        "gnss_pos_sigma_min": max(0.5 * min(gnss.horizontal_sigma, gnss.vertical_sigma), 1e-3),
+        "gnss_vel_sigma_min": max(0.5 * gnss.velocity_sigma, 1e-3),
+        # inflated: the baro's drift and lag are no states (EKF2_BARO_NOISE's default is 3.5 m)
+        "baro_sigma": max(3.0 * baro.noise_sigma, 0.3),
+        "height_source": "gnss" if gnss.fix_type >= 5 else "baro",
+        "mag_heading_sigma": max(heading, 0.02),
+        "earth_field": tuple(mag.earth_field),
+        "init_gyro_bias_sigma": max(imu.gyro_bias_sigma, 1e-3),
+        "init_accel_bias_sigma": max(imu.accel_bias_sigma, 1e-2),
+        "buffer_s": max(0.3, 2.0 * gnss.latency_s + 0.1),
+    }
+    values.update(overrides)
+    return EstimatorConfig(**values)  # type: ignore[arg-type]
+
+
+@dataclass
+class Innovation:
+    """The last innovation of one measurement group (for ESTIMATOR_STATUS).
+
+    Attributes
+    ----------
+    t_s : float
+        Time of validity of the measurement, s (nan before the first).
+    value, variance, test_ratio : (m,) ndarray
+        Innovation (measurement minus prediction), its variance, and EKF2's test ratio.
+    accepted : bool
+        Whether the group passed the gate and was fused.
+    """
+
+    t_s: float = math.nan
+    value: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    variance: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    test_ratio: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    accepted: bool = False
+
+
+@dataclass
+class _Step:
+    """One IMU step of the history: its sample, the state after it, and the updates fused after it."""
+
+    t_s: float
+    dt_s: float
+    accel: np.ndarray
+    gyro: np.ndarray
+    nominal: np.ndarray
+    P: np.ndarray
+    events: list = field(default_factory=list)
+
+
+class Estimator:
+    """The ESKF of one vehicle.
+
+    Parameters
+    ----------
+    config : EstimatorConfig
+        Noise model and gates (:func:`estimator_config` derives one from a sensor profile).
+
+    Attributes
+    ----------
+    aligned : bool
+        Whether :meth:`align` or :meth:`reset` has initialised the filter.
+    t_s : float
+        Time of the estimate, s.
+    nominal : (16,) ndarray
+        ``[p(3), v(3), q(4), b_g(3), b_a(3)]``.
+    P : (15, 15) ndarray
+        Error-state covariance.
+    innovations : dict of str to Innovation
+        Last innovations of ``"gnss_pos"``, ``"gnss_vel"``, ``"baro"`` and ``"mag"``.
+    """
+
+    def __init__(self, config: EstimatorConfig | None = None) -> None:
+        self.config = config if config is not None else EstimatorConfig()
+        self.aligned = False
+        self.t_s = 0.0
+        self.nominal = np.zeros(16)
+        self.nominal[6] = 1.0
+        self.P = np.eye(N_ERR)
+        self.innovations = {key: Innovation() for key in ("gnss_pos", "gnss_vel", "baro", "mag")}
+        self._gyro = np.zeros(3)
+        self._accel_prev: np.ndarray | None = None
+        self._gyro_prev: np.ndarray | None = None
+        self._history: deque[_Step] = deque()
+        self._last_gnss_s = -math.inf
+        self._replaying = False
+        self._baro_offset = 0.0
+        self._baro_offset_s: float | None = None
+
+    # -- initialisation --------------------------------------------------------------------------
+    def reset(self, t_s: float, p_ned: np.ndarray, v_ned: np.ndarray, euler_rad: np.ndarray,
+              sigmas: np.ndarray | None = None) -> None:
+        """Initialise the nominal state (biases zero) and a diagonal covariance.
+
+        Parameters
+        ----------
+        t_s : float
+            Time, s.
+        p_ned, v_ned, euler_rad : (3,) float
+            Position m, velocity m/s, Z-Y-X Euler angles rad.
+        sigmas : (15,) float, optional
+            1-sigma of the error state; the config's initial uncertainties when None.
+        """
+        c = self.config
+        if sigmas is None:
+            sigmas = np.array([c.init_pos_sigma] * 3 + [c.init_vel_sigma] * 3 + [c.init_tilt_sigma] * 2
+                              + [c.init_yaw_sigma] + [c.init_gyro_bias_sigma] * 3 + [c.init_accel_bias_sigma] * 3)
+        self.t_s = float(t_s)
+        self.nominal = np.zeros(16)
+        self.nominal[0:3] = p_ned
+        self.nominal[3:6] = v_ned
+        self.nominal[6:10] = euler_to_quaternion(float(euler_rad[0]), float(euler_rad[1]), float(euler_rad[2]))
+        self.P = np.diag(np.asarray(sigmas, dtype=float) ** 2)
+        self._history.clear()
+        self._last_gnss_s = -math.inf
+        self._baro_offset, self._baro_offset_s = 0.0, None
+        self.aligned = True
+
+    def align(self, t_s: float, accel_mean_frd: np.ndarray, mag_mean_frd: np.ndarray | None,
+              p_ned: np.ndarray, v_ned: np.ndarray | None = None) -> None:
+        """Initial alignment at rest: attitude from :func:`align_attitude`, then :meth:`reset`.
+
+        Parameters
+        ----------
+        t_s : float
+            Time, s.
+        accel_mean_frd : (3,) float
+            Specific force averaged over the alignment span (e.g. 1-2 s), m/s^2.
+        mag_mean_frd : (3,) float or None
+            Magnetic field averaged likewise (None: yaw 0 with the config's yaw uncertainty).
+        p_ned : (3,) float
+            Initial position (e.g. the first fix), m.
+        v_ned : (3,) float, optional
+            Initial velocity, m/s (zero).
+        """
+        euler = align_attitude(accel_mean_frd, mag_mean_frd, self.config.earth_field)
+        self.reset(t_s, np.asarray(p_ned, dtype=float), np.zeros(3) if v_ned is None else v_ned, np.array(euler))
+
+    # -- prediction ------------------------------------------------------------------------------
+    def _propagate(self, dt: float, accel: np.ndarray, gyro: np.ndarray) -> None:
+        """Nominal kinematics and covariance over ``dt`` (Sola eqs. 260 and 269-270)."""
+        c, x = self.config, self.nominal
+        R = quat_matrix(x[6:10])
+        a_b = accel - x[13:16]
+        w_b = gyro - x[10:13]
+        a_n = R @ a_b
+        a_n[2] += c.gravity
+        x[0:3] += x[3:6] * dt + 0.5 * a_n * dt * dt
+        x[3:6] += a_n * dt
+        q = quat_mul(x[6:10], quat_exp(w_b * dt))
+        x[6:10] = q / math.sqrt(float(q @ q))
+        F = transition_matrix(dt, R, a_b, w_b)
+        q_diag = process_noise(dt, c.accel_noise_density, c.gyro_noise_density, c.gyro_bias_walk, c.accel_bias_walk)
+        P = F @ self.P @ F.T
+        P[np.diag_indices(N_ERR)] += q_diag
+        self.P = 0.5 * (P + P.T)
+
+    def predict(self, t_s: float, accel_frd: np.ndarray, gyro_frd: np.ndarray) -> None:
+        """Integrate one IMU sample taken at ``t_s`` over the span since the last one.
+
+        Parameters
+        ----------
+        t_s : float
+            Sample time, s.
+        accel_frd : (3,) float
+            Specific force, m/s^2, FRD.
+        gyro_frd : (3,) float
+            Angular rate, rad/s, FRD.
+        """
+        accel = np.asarray(accel_frd, dtype=float)
+        gyro = np.asarray(gyro_frd, dtype=float)
+        self._gyro = gyro
+        dt = float(t_s) - self.t_s
+        if not self.aligned or dt <= 0.0:
+            self.t_s = max(self.t_s, float(t_s))
+            self._accel_prev, self._gyro_prev = accel, gyro
+            return
+        # trapezoid: the mean of the samples at both ends of the span (second order in dt)
+        accel_mid = accel if self._accel_prev is None else 0.5 * (accel + self._accel_prev)
+        gyro_mid = gyro if self._gyro_prev is None else 0.5 * (gyro + self._gyro_prev)
+        self._accel_prev, self._gyro_prev = accel, gyro
+        self._propagate(dt, accel_mid, gyro_mid)
+        self.t_s = float(t_s)
+        history = self._history
+        history.append(_Step(self.t_s, dt, accel_mid, gyro_mid, self.nominal.copy(), self.P.copy()))
+        while history and history[0].t_s < self.t_s - self.config.buffer_s:
+            history.popleft()
+
+    # -- updates ---------------------------------------------------------------------------------
+    def _update(self, key: str, t_s: float, H: np.ndarray, residual: np.ndarray, noise_var: np.ndarray,
+                gate: float) -> bool:
+        """Gate, fuse, inject and reset (Sola 6.1-6.3); Joseph form for the covariance."""
+        P = self.P
+        PHt = P @ H.T
+        S = H @ PHt + np.diag(noise_var)
+        ratio = residual * residual / (gate * gate * np.diag(S))
+        accepted = bool(np.all(ratio <= 1.0))
+        if not self._replaying:
+            self.innovations[key] = Innovation(t_s, residual.copy(), np.diag(S).copy(), ratio, accepted)
+        if not accepted:
+            return False
+        K = np.linalg.solve(S, PHt.T).T
+        dx = K @ residual
+        IKH = np.eye(N_ERR) - K @ H
+        P = IKH @ P @ IKH.T + (K * noise_var) @ K.T
+        x = self.nominal
+        x[0:6] += dx[0:6]
+        q = quat_mul(x[6:10], quat_exp(dx[_TH]))
+        x[6:10] = q / math.sqrt(float(q @ q))
+        x[10:16] += dx[9:15]
+        G = np.eye(N_ERR)
+        G[_TH, _TH] = _I3 - skew(0.5 * dx[_TH])
+        P = G @ P @ G.T
+        self.P = 0.5 * (P + P.T)
+        return True
+
+    def _fuse_gnss_now(self, t_s: float, p: np.ndarray, v: np.ndarray, eph: float, epv: float, sacc: float) -> None:
+        c = self.config
+        ph = max(eph, c.gnss_pos_sigma_min)
+        pv = max(epv, c.gnss_pos_sigma_min)
+        sv = max(sacc, c.gnss_vel_sigma_min)
+        rows = 3 if c.height_source == "gnss" else 2
+        H = np.zeros((rows, N_ERR))
+        H[:, 0:rows] = np.eye(rows)
+        noise = np.array([ph * ph, ph * ph, pv * pv][:rows])
+        fused = self._update("gnss_pos", t_s, H, p[:rows] - self.nominal[0:rows], noise, c.gnss_pos_gate)
+        H = np.zeros((3, N_ERR))
+        H[:, _V] = _I3
+        fused |= self._update("gnss_vel", t_s, H, v - self.nominal[3:6], np.full(3, sv * sv), c.gnss_vel_gate)
+        if fused:
+            self._last_gnss_s = max(self._last_gnss_s, t_s)
+
+    def _fuse_baro_now(self, t_s: float, altitude_m: float) -> None:
+        c = self.config
+        if c.height_source == "gnss":
+            if t_s - self._last_gnss_s < c.baro_fallback_s:
+                # learn the baro's offset from the GNSS height (its drift), as EKF2 does for a
+                # secondary height source; a first-order filter of time constant baro_offset_tau_s
+                offset = altitude_m + self.nominal[2]
+                if self._baro_offset_s is None:
+                    self._baro_offset = offset
+                else:
+                    gain = min(1.0, (t_s - self._baro_offset_s) / c.baro_offset_tau_s)
+                    self._baro_offset += gain * (offset - self._baro_offset)
+                self._baro_offset_s = t_s
+                return
+            altitude_m -= self._baro_offset
+        H = np.zeros((1, N_ERR))
+        H[0, 2] = -1.0
+        residual = np.array([altitude_m + self.nominal[2]])
+        self._update("baro", t_s, H, residual, np.array([c.baro_sigma ** 2]), c.baro_gate)
+
+    def _fuse_mag_now(self, t_s: float, mag: np.ndarray) -> None:
+        """Heading of the field levelled by the estimated attitude against the earth field's declination.
+
+        ``y = angle(m_n,h) - angle((R m_b)_h)`` is zero for a perfect estimate; to first order
+        ``y = [-m_x m_z, -m_y m_z, m_h^2] R dtheta / m_h^2`` (``m = m_n``, ``m_h^2 = m_x^2 + m_y^2``): the
+        tilt terms carry the coupling of a tilt error into the levelled heading.
+        """
+        c = self.config
+        mx, my, mz = c.earth_field
+        mh2 = mx * mx + my * my
+        R = quat_matrix(self.nominal[6:10])
+        levelled = R @ mag
+        y = math.atan2(my, mx) - math.atan2(levelled[1], levelled[0])
+        H = np.zeros((1, N_ERR))
+        H[0, _TH] = (np.array([-mx * mz, -my * mz, mh2]) / mh2) @ R
+        residual = np.array([math.atan2(math.sin(y), math.cos(y))])
+        self._update("mag", t_s, H, residual, np.array([c.mag_heading_sigma ** 2]), c.mag_gate)
+
+    def _fuse(self, event: tuple) -> None:
+        kind, t_s, args = event
+        if kind == "gnss":
+            self._fuse_gnss_now(t_s, *args)
+        elif kind == "baro":
+            self._fuse_baro_now(t_s, *args)
+        else:
+            self._fuse_mag_now(t_s, *args)
+
+    def _record(self, event: tuple) -> None:
+        if self._history:
+            self._history[-1].events.append(event)
+
+    def fuse_gnss(self, t_valid_s: float, p_ned: np.ndarray, v_ned: np.ndarray, eph_m: float, epv_m: float,
+                  sacc_mps: float) -> None:
+        """Fuse a GNSS fix at its time of validity (rewinding the IMU history when it is past).
+
+        Parameters
+        ----------
+        t_valid_s : float
+            Time of validity, s (``sitl.sensors.GnssFix.t_valid_s``).
+        p_ned, v_ned : (3,) float
+            Position m and velocity m/s, NED.
+        eph_m, epv_m, sacc_mps : float
+            Reported 1-sigma accuracies (floored by the config).
+        """
+        if not self.aligned:
+            return
+        event = ("gnss", float(t_valid_s), (np.asarray(p_ned, float), np.asarray(v_ned, float),
+                                            float(eph_m), float(epv_m), float(sacc_mps)))
+        history = self._history
+        half = 0.5 * history[-1].dt_s if history else 0.0
+        if not history or t_valid_s >= self.t_s - half:
+            self._fuse(event)
+            self._record(event)
+            return
+        # the step nearest the time of validity (the oldest kept when the fix is older still)
+        index = 0
+        for k in range(len(history) - 1, -1, -1):
+            if history[k].t_s <= t_valid_s + half:
+                index = k
+                break
+        self._rewind_and_fuse(index, event)
+
+    def _rewind_and_fuse(self, index: int, event: tuple) -> None:
+        """Restore the state after step ``index``, fuse ``event`` there, re-propagate to now."""
+        history = self._history
+        step = history[index]
+        self.nominal = step.nominal.copy()
+        self.P = step.P.copy()
+        self._replaying = True
+        try:
+            for old in step.events:
+                self._fuse(old)
+            self._replaying = False
+            self._fuse(event)
+            self._replaying = True
+            step.events.append(event)
+            for k in range(index + 1, len(history)):
+                later = history[k]
+                self._propagate(later.dt_s, later.accel, later.gyro)
+                later.nominal = self.nominal.copy()
+                later.P = self.P.copy()
+                for old in later.events:
+                    self._fuse(old)
+        finally:
+            self._replaying = False
+
+    def fuse_baro(self, t_s: float, altitude_m: float) -> None:
+        """Fuse a barometric altitude above home, m (taken as valid now; see ``height_source``)."""
+        if self.aligned:
+            event = ("baro", float(t_s), (float(altitude_m),))
+            self._fuse(event)
+            self._record(event)
+
+    def fuse_mag(self, t_s: float, mag_frd: np.ndarray) -> None:
+        """Fuse the heading of a magnetometer sample (FRD, the unit of ``config.earth_field``)."""
+        if self.aligned:
+            event = ("mag", float(t_s), (np.asarray(mag_frd, dtype=float),))
+            self._fuse(event)
+            self._record(event)
+
+    # -- outputs ---------------------------------------------------------------------------------
+    def state(self) -> np.ndarray:
+        """The controller's state ``[p_ned(3), v_ned(3), euler_rad(3), omega_b(3)]``, omega bias-corrected."""
+        x = self.nominal
+        out = np.empty(12)
+        out[0:6] = x[0:6]
+        out[6:9] = quaternion_to_euler(*x[6:10])
+        out[9:12] = self._gyro - x[10:13]
+        return out
+
+    def quaternion(self) -> np.ndarray:
+        """Attitude ``(w, x, y, z)``, body FRD -> NED."""
+        return self.nominal[6:10].copy()
+
+    def biases(self) -> tuple[np.ndarray, np.ndarray]:
+        """Estimated ``(gyro bias rad/s, accel bias m/s^2)``, FRD."""
+        return self.nominal[10:13].copy(), self.nominal[13:16].copy()
+
+    def covariance_diagonal(self) -> np.ndarray:
+        """``(15,)`` variances of ``[dp, dv, dtheta, db_g, db_a]`` (m^2, (m/s)^2, rad^2, ...)."""
+        return np.diag(self.P).copy()
+
+    def test_ratios(self) -> dict[str, float]:
+        """EKF2-style test ratios of the last updates: ``pos_horiz``, ``pos_vert``, ``vel``, ``hgt``, ``mag``."""
+        def worst(key: str, rows: slice) -> float:
+            ratio = self.innovations[key].test_ratio[rows]
+            return float(np.max(ratio)) if ratio.size else 0.0
+        return {"pos_horiz": worst("gnss_pos", slice(0, 2)), "pos_vert": worst("gnss_pos", slice(2, 3)),
+                "vel": worst("gnss_vel", slice(0, 3)), "hgt": worst("baro", slice(0, 1)),
+                "mag": worst("mag", slice(0, 1))}
