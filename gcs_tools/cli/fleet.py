@@ -16,6 +16,9 @@ and flies the mission script from a ground station (:mod:`gcs_tools.missions.fli
 router certificate (:mod:`gcs_tools.fleet.secure`, ``docs/security.md``); ``heli-fleet up --secure``
 flies a generated fleet with them.
 
+``heli-fleet campaign FILE.toml --out DIR [--workers N | --scheduler tcp://HOST:8786 | --local-cluster N]``
+flies many in-process runs, resumably, and summarizes them (:mod:`gcs_tools.cli.campaign`).
+
 ``heli-fleet compose --vehicles N [--realtime] [--out FILE]`` writes a docker compose
 deployment of an idle fleet (:mod:`gcs_tools.fleet.compose`, ``docs/deploy.md``).
 """
@@ -27,6 +30,7 @@ import sys
 from pathlib import Path
 
 from fcs.control.gains import VARIANTS
+from gcs_tools.cli import campaign as campaign_cli
 from heliform.config import ConfigError
 from heliform.scenario import available_scenarios, load_scenario
 
@@ -105,6 +109,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--port-offset", type=int, default=0, help="shift every standard port by this much")
     demo.add_argument("--vehicles-per-process", type=int, default=1, metavar="K",
                       help="followers per heli-fcs process (default 1: one process per vehicle)")
+    campaign_cli.add_parser(sub)
     return parser
 
 
@@ -323,6 +328,8 @@ def main(argv: list[str] | None = None) -> int:
             return _keygen(args.file)
         if args.command == "secure":
             return _secure(args)
+        if args.command == "campaign":
+            return campaign_cli.run(args)
     except ConfigError as exc:
         print(f"heli-fleet: {exc}", file=sys.stderr)
         return 2
