@@ -22,8 +22,9 @@ from timing import best_us_per_call  # bench/timing.py (bench/ is on sys.path wh
 
 from fcs.state_codec import decode, encode_vehicle
 from heliform.hil import decode_actuator_controls, decode_odometry, encode_actuator_controls, encode_odometry
-from heliform.mavframe import FrameCounters, FrameReader
-from sitl.hil_link import Home, encode_hil_sensor
+from heliform.link.counters import LinkCounters
+from heliform.link.frames import FrameReader
+from sitl.hil_messages import Home, encode_hil_sensor
 
 X = [1.0, -2.0, -10.0, 0.1, 0.2, -0.1, 0.01, -0.02, 0.5, 0.001, 0.002, -0.003]
 
@@ -33,7 +34,7 @@ def blocks() -> list[dict]:
     import numpy as np
 
     mav = mavlink.MAVLink(None, 1, 1)
-    reader = FrameReader(FrameCounters())
+    reader = FrameReader(LinkCounters())
     odometry = encode_odometry(mav, 5000, X)
     controls = encode_actuator_controls(mav, 5000, [0.5, 0.1, -0.1, 0.05], 0)
     scratch = np.zeros((3, 3))

@@ -38,6 +38,7 @@ from fcs.plant_link import PlantLink, PlantSample
 from heliform.airframe import Airframe
 from heliform.fleet import Fleet
 from heliform.geodesy import ned_to_geodetic
+from heliform.link.endpoints import connect_endpoint
 from heliform.schedule import LoopSchedule
 from heliform.signing import load_signing_key
 
@@ -102,7 +103,8 @@ class MavlinkNode:
         self.system_id = system_id
         self.log_stream = log or sys.stderr
         if plant is None:
-            plant = PlantLink(fleet.world_host, fleet.plant_port(system_id), fleet.transport, system_id, airframe)
+            endpoint = connect_endpoint(fleet.transport, fleet.world_host, fleet.plant_port(system_id))
+            plant = PlantLink(endpoint, system_id, airframe)
         self.plant = plant
         endpoints = list(fleet.gcs_addresses)
         endpoints.append(("127.0.0.1", fleet.api_base_port + system_id))
@@ -235,11 +237,7 @@ class MavlinkNode:
         """Before the loop: warm up, and start the clock of the join deadline."""
         self.warm_up()
         self._join_deadline = time.monotonic() + connect_timeout_s
-        if self.plant.serial is not None:
-            self.log(f"plant link: will open {self.plant.serial}")
-        else:
-            host, port = self.plant.address
-            self.log(f"plant link: will connect to {self.plant.transport}://{host}:{port}")
+        self.log(f"plant link: will {self.plant.endpoint.opening()}")
 
     def sockets(self, now: float) -> list:
         """What the loop waits on for this node at ``now`` (``time.monotonic()``): the GCS socket

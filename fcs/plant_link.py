@@ -1,12 +1,12 @@
 """The flight controller's end of the HIL link (contract: :mod:`heliform.hil`).
 
-The world is the server (PX4 convention): the controller connects to TCP ``host:port`` (or
-sends to a UDP port, or opens a serial line: :mod:`heliform.serial_port`), sends a HEARTBEAT
-first, then receives ``ODOMETRY`` stamped with the simulated time and answers each with
-``HIL_ACTUATOR_CONTROLS`` for the same ``time_usec``.
+The world is the server (PX4 convention): the controller opens its endpoint
+(:mod:`heliform.link.endpoints`: connects to TCP ``host:port``, sends to a UDP port, or opens a
+serial line), sends a HEARTBEAT first, then receives ``ODOMETRY`` stamped with the simulated time
+and answers each with ``HIL_ACTUATOR_CONTROLS`` for the same ``time_usec``.
 Malformed or unexpected bytes are counted and dropped; nothing raised here stops the loop.
 
-Frames are split by :class:`heliform.mavframe.FrameReader` and the two messages of the
+Frames are split by :class:`heliform.link.frames.FrameReader` and the two messages of the
 contract are decoded and encoded by :mod:`heliform.hil` (about 5 us per exchange instead of
 pymavlink's 70 us). Other messages of the world are counted by id and not decoded: the
 controller flies on ``ODOMETRY`` only. When ``HIL_SENSOR``, ``HIL_GPS`` or ``HIL_STATE_QUATERNION``
@@ -16,7 +16,8 @@ coming (a lost request on UDP, a new connection), and not again once the world r
 
 Each link sits on a :class:`PlantConnection`, its own by default. A process hosting several
 vehicles (:mod:`fcs.host`) puts their TCP links on one (:func:`share_connection`): one socket,
-one read per tick for all their states, one write for all their answers (:meth:`PlantLink.cork`).
+one read per tick for all their states, one write for all their answers (:meth:`PlantLink.cork`,
+:class:`heliform.link.shared.Cork`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import math
 import socket
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -41,10 +43,13 @@ from heliform.hil import (
     inputs_to_controls,
 )
 from heliform.kinematics import quaternion_to_euler
-from heliform.mavframe import FrameReader, pack_message
-from heliform.serial_port import SerialEndpoint, SerialPort, parse_serial_endpoint
+from heliform.link.counters import LinkCounters
+from heliform.link.endpoints import Endpoint, SerialEndpoint, parse_endpoint
+from heliform.link.frames import FrameReader, pack_message
+from heliform.link.shared import Cork, Riders
 
-__all__ = ["PlantConnection", "PlantLink", "PlantSample", "plant_link_from_endpoint", "share_connection"]
+__all__ = ["PlantConnection", "PlantCounters", "PlantLink", "PlantSample", "plant_link_from_endpoint",
+           "share_connection"]
 
 
 @dataclass
@@ -56,15 +61,10 @@ class PlantSample:
 
 
 @dataclass
-class LinkCounters:
-    """What the link has seen."""
+class PlantCounters(LinkCounters):
+    """The link layer's counters and what the controller's end counts of the messages."""
 
     samples: int = 0
-    rx_frames: int = 0
-    malformed: int = 0  # runs of bytes that are no valid frame
-    garbage_bytes: int = 0
-    bad_crc: int = 0
-    unknown_id: int = 0
     rejected: int = 0  # well-formed ODOMETRY with bad content (NaN state, wrong frame, bad quaternion)
     stale: int = 0  # ODOMETRY not later than the last state of this connection (t = 0 starts a new run)
     other: int = 0  # well-formed messages of other kinds (HIL_SENSOR, HIL_GPS, ...)
@@ -86,25 +86,21 @@ class PlantConnection:
 
     Parameters
     ----------
-    host, port : str, int
-        The world's address for the (first) vehicle.
-    transport : str
-        ``"tcp"``, ``"udp"`` or ``"serial"``.
-    serial : SerialEndpoint, optional
-        The line, for ``transport = "serial"``.
+    endpoint : Endpoint
+        The world's end for the (first) vehicle: :class:`~heliform.link.endpoints.TcpConnect`, a
+        connected :class:`~heliform.link.endpoints.Udp` or a :class:`~heliform.link.endpoints.SerialEndpoint`.
     """
 
-    def __init__(self, host: str, port: int, transport: str, serial: SerialEndpoint | None = None) -> None:
-        self.address = (host, port)
-        self.transport = transport
-        self.serial = serial
-        self.sock: socket.socket | None = None
+    def __init__(self, endpoint: Endpoint) -> None:
+        self.endpoint = endpoint
+        self._datagram = endpoint.datagram
+        self.sock: Any = None
         #: counts the connections made; a link is on the current one when its ``generation`` is this
         self.generation = 0
         self.links: list[PlantLink] = []
         self._reader: FrameReader | None = None
-        self._queues: dict[int, list] = {}
-        self._corked: list[bytes] | None = None
+        self._queues: Riders[list] = Riders()
+        self._cork = Cork()
 
     @property
     def shared(self) -> bool:
@@ -113,10 +109,8 @@ class PlantConnection:
 
     def attach(self, link: PlantLink) -> None:
         """Add a link (the first one's counters also count the connection's malformed bytes)."""
-        if link.system_id in self._queues:
-            raise ValueError(f"system {link.system_id} is on this plant connection already")
+        self._queues.adopt(link.system_id, [])
         self.links.append(link)
-        self._queues[link.system_id] = []
         if self._reader is None:
             self._reader = FrameReader(link.counters)
 
@@ -125,16 +119,7 @@ class PlantConnection:
         end = time.monotonic() + deadline_s
         while True:
             try:
-                if self.transport == "serial":
-                    sock = SerialPort(self.serial)
-                elif self.transport == "tcp":
-                    sock = socket.create_connection(self.address, timeout=1.0)
-                    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                else:
-                    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                    sock.connect(self.address)
-                if self.transport != "serial":
-                    sock.setblocking(False)
+                sock = self.endpoint.open()
                 self.close()
                 self.sock = sock
                 self.generation += 1
@@ -160,7 +145,7 @@ class PlantConnection:
         on a shared connection one read usually brings a tick's states for every link."""
         sock = self.sock
         if sock is not None and not self._queues[system_id]:
-            udp = self.transport == "udp"
+            udp = self._datagram
             got = []
             while True:
                 try:
@@ -174,6 +159,7 @@ class PlantConnection:
                     if not udp:
                         self.close()
                     break
+                self._reader.counters.rx_bytes += len(data)
                 got += self._reader.feed(data, datagram=udp)
                 if not udp:
                     break
@@ -201,11 +187,12 @@ class PlantConnection:
         """Write (or, corked, keep for :meth:`uncork`); False: dropped (the world is not reading)."""
         if self.sock is None:
             return True
-        if self._corked is not None:
-            self._corked.append(data)
+        held = self._cork.held
+        if held is not None:
+            held += data
             return True
         try:
-            self.sock.send(data) if self.transport == "udp" else self.sock.sendall(data)
+            self.endpoint.send_all(self.sock, data)
         except (BlockingIOError, InterruptedError):
             return False  # the world is not reading (down or stalled: it names us); the packet is dropped
         except OSError:
@@ -215,23 +202,22 @@ class PlantConnection:
     def cork(self) -> None:
         """Keep what is sent until :meth:`uncork`: a tick's answers leave in one write. Only a shared
         connection keeps anything: on a link's own, its answer is one write already."""
-        if self._corked is None and self.shared:
-            self._corked = []
+        if self.shared:
+            self._cork.hold()
 
     def uncork(self) -> bool:
         """Write what :meth:`cork` kept; False: dropped."""
-        parts, self._corked = self._corked, None
-        return not parts or self.send(b"".join(parts))
+        data = self._cork.release()
+        return not data or self.send(data)
 
 
 def share_connection(links: list[PlantLink]) -> PlantConnection | None:
     """Put the TCP plant links of one process on one connection, to the port of the lowest system
     id (docs/world.md, "A shared connection"); None when fewer than two are TCP."""
-    tcp = sorted((link for link in links if link.transport == "tcp"), key=lambda link: link.system_id)
+    tcp = sorted((link for link in links if link.endpoint.shareable), key=lambda link: link.system_id)
     if len(tcp) < 2:
         return None
-    host, port = tcp[0].address
-    conn = PlantConnection(host, port, "tcp")
+    conn = PlantConnection(tcp[0].endpoint)
     for link in tcp:
         link.use(conn)
     return conn
@@ -242,39 +228,33 @@ class PlantLink:
 
     Parameters
     ----------
-    host, port : str, int
-        The world's address for this vehicle.
-    transport : str
-        ``"tcp"``, ``"udp"`` or ``"serial"``.
+    endpoint : Endpoint
+        The world's end for this vehicle (:class:`PlantConnection`).
     system_id : int
         This vehicle's MAVLink system id.
     airframe : Airframe
         For the actuator scaling.
-    serial : SerialEndpoint, optional
-        The line, for ``transport = "serial"`` (``host`` and ``port`` are then unused).
     """
 
-    def __init__(self, host: str, port: int, transport: str, system_id: int, airframe: Airframe,
-                 serial: SerialEndpoint | None = None) -> None:
-        if transport not in ("tcp", "udp", "serial"):
-            raise ValueError(f"transport = {transport!r}: expected 'tcp', 'udp' or 'serial'")
-        if (transport == "serial") != (serial is not None):
-            raise ValueError("a serial plant link needs its endpoint (and only a serial link has one)")
-        self.address = (host, port)
-        self.serial = serial
-        self.transport = transport
+    def __init__(self, endpoint: Endpoint, system_id: int, airframe: Airframe) -> None:
+        self.endpoint = endpoint
         self.system_id = system_id
         self.airframe = airframe
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
         self.mav.robust_parsing = True
-        self.counters = LinkCounters()
-        self.connection = PlantConnection(host, port, transport, serial)
+        self.counters = PlantCounters()
+        self.connection = PlantConnection(endpoint)
         self.connection.attach(self)
         self._generation = 0  # the connection's generation this link joined (sent its HEARTBEAT on)
         self.last_t_us = -1
         self.last_rx_wall = 0.0
         self._heartbeat_wall = 0.0
         self._off_request_wall = -math.inf
+
+    @property
+    def serial(self) -> SerialEndpoint | None:
+        """The line of a serial link (for its budget), else None."""
+        return self.endpoint if isinstance(self.endpoint, SerialEndpoint) else None
 
     def use(self, connection: PlantConnection) -> None:
         """Ride on ``connection`` (shared with other links of this process) instead of one's own."""
@@ -349,7 +329,7 @@ class PlantLink:
         line or a UDP port has no connection, and a HEARTBEAT sent before the world opened its
         end (pyserial flushes a port's input when it opens it) would otherwise be the only one.
         """
-        if self.sock is None or self.transport == "tcp":
+        if self.sock is None or self.endpoint.has_connection:
             return
         now = time.monotonic()
         if now - self.last_rx_wall > 1.0 and now - self._heartbeat_wall >= 1.0:
@@ -434,11 +414,4 @@ def plant_link_from_endpoint(text: str, system_id: int, airframe: Airframe) -> P
     ValueError
         The text names no valid endpoint (the message says which part is wrong).
     """
-    kind, _, rest = text.partition(":")
-    if kind == "serial":
-        return PlantLink("", 0, "serial", system_id, airframe, parse_serial_endpoint(text))
-    if kind in ("tcp", "udp"):
-        host, sep, port = rest.rpartition(":")
-        if sep and host and port.isdigit() and 1 <= int(port) <= 65535:
-            return PlantLink(host, int(port), kind, system_id, airframe)
-    raise ValueError(f"--plant {text!r}: expected tcp:HOST:PORT, udp:HOST:PORT or serial:DEVICE:BAUD")
+    return PlantLink(parse_endpoint(text, option="--plant"), system_id, airframe)

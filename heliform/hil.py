@@ -37,7 +37,7 @@ Controller -> world, one reply per exchange:
   controls[3]  b / b_max_rad              [-1, 1]
   ===========  =========================  =======
 
-Both messages are framed by :mod:`heliform.mavframe` with the generated classes' ``struct``
+Both messages are framed by :mod:`heliform.link.frames` with the generated classes' ``struct``
 layouts (byte-identical to pymavlink's ``pack``, about ten times faster; tests compare).
 """
 
@@ -51,7 +51,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from heliform.airframe import Airframe
 from heliform.kinematics import euler_to_quaternion
-from heliform.mavframe import SequenceSource, encode_frame
+from heliform.link.frames import SequenceSource, encode_frame
 
 __all__ = [
     "HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP",

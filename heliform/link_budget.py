@@ -22,8 +22,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from heliform.fleet import Fleet
 from heliform.hil import encode_actuator_controls, encode_odometry
+from heliform.link.endpoints import SerialEndpoint
 from heliform.schedule import LoopSchedule
-from heliform.serial_port import SerialEndpoint
 
 __all__ = ["LinkBudget", "LinkBudgetError", "check_budget", "fleet_link_budget", "hil_link_budget"]
 

@@ -27,7 +27,7 @@ from pathlib import Path
 from heliform.airframe import load_airframe
 from heliform.config import ConfigError
 from heliform.fleet import load_fleet
-from heliform.serial_port import SerialEndpoint, parse_serial_endpoint
+from heliform.link.endpoints import SerialEndpoint, parse_serial_endpoint
 from sitl.trim import hover_trim
 from sitl.world import START_MODES, World
 

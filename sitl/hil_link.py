@@ -3,17 +3,18 @@
 PX4's convention: the simulator is the server, the flight controller the client; the controller
 sends a ``HEARTBEAT`` first and the link counts as *up* once the world has seen one.
 
-- TCP (default): listen on ``host:port``, accept one controller; a new connection replaces the
-  old one (the controller may reconnect).
-- UDP: bind ``host:port`` and reply to the last sender of a valid frame.
-- serial (``serial:DEVICE:BAUD``, hardware in the loop): open the port; the byte stream is
-  handled like a TCP connection that exists from the start (:mod:`heliform.serial_port`).
+The link serves one endpoint (:mod:`heliform.link.endpoints`):
+
+- :class:`~heliform.link.endpoints.TcpListen` (default): accept one controller; a new connection
+  replaces the old one (the controller may reconnect).
+- :class:`~heliform.link.endpoints.Udp` (bound): reply to the last sender of a valid HEARTBEAT.
+- :class:`~heliform.link.endpoints.SerialEndpoint` (hardware in the loop): the byte stream is
+  handled like a TCP connection that exists from the start.
 
 World -> controller (:meth:`HilLink.tick`, one ``send`` per exchange): ``HIL_SENSOR``,
-``HIL_GPS`` and ``HIL_STATE_QUATERNION`` when due, then ``ODOMETRY`` (every exchange, last, so a
-controller that steps on ``ODOMETRY`` has the sensors of the same instant). All stamped with
-``time_usec`` = simulated time (us). Frames: positions and velocities NED, attitude the body (FRD)
--> NED quaternion ``(w, x, y, z)``, rates and sensors body FRD.
+``HIL_GPS`` and ``HIL_STATE_QUATERNION`` when due (:mod:`sitl.hil_messages`), then ``ODOMETRY``
+(every exchange, last, so a controller that steps on ``ODOMETRY`` has the sensors of the same
+instant).
 
 Controller -> world: ``HIL_ACTUATOR_CONTROLS`` (decoded with the generated class's own
 ``struct`` layout and CRC extra), ``HEARTBEAT``, and ``COMMAND_LONG``
@@ -24,20 +25,18 @@ counted and ignored.
 
 A shared connection (a heli-fcs hosting several vehicles, :mod:`fcs.host`): a ``HEARTBEAT``
 from another participant's system id on a link's TCP connection (or serial line) makes that
-participant's link ride on it, if it has no connection of its own. From then on the frames of
+participant's link ride on it (found in the ``peers`` mapping the world hands the link), if it has
+no connection of its own (:class:`heliform.link.shared.Riders`). From then on the frames of
 every link on the connection carry the vehicle's system id as their component id (the world
 is system 250, and its component 1 on an unshared link), frames from that system id go to its
 link, and :meth:`HilLink.cork` / :meth:`HilLink.uncork` send a tick's messages for all of them
-in one write. The connection's loss takes its riders down with it; a rider's controller that
-connects on its own port takes the link back to a connection of its own.
+in one write (:class:`heliform.link.shared.Cork`). The connection's loss takes its riders down with
+it; a rider's controller that connects on its own port takes the link back to a connection of its own.
 
-Bytes in are split into frames by :class:`heliform.mavframe.FrameReader`: a frame counts only
+Bytes in are split into frames by :class:`heliform.link.frames.FrameReader`: a frame counts only
 with a valid CRC; malformed bytes, bad CRCs, unknown ids and non-finite controls are counted in
-:class:`LinkCounters` and dropped; no exception leaves the link.
-
-Every message of the link is packed with the generated class's own ``struct`` layout and CRC
-extra (:func:`heliform.mavframe.encode_frame`: about 3 us instead of pymavlink's 25 us,
-byte-identical, tests compare). Every frame advances the link's sequence number.
+:class:`HilCounters` and dropped; no exception leaves the link. Every frame advances the link's
+sequence number.
 """
 
 from __future__ import annotations
@@ -45,8 +44,8 @@ from __future__ import annotations
 import contextlib
 import math
 import socket
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -59,76 +58,41 @@ from heliform.hil import (
     decode_command_long,
     encode_odometry,
 )
-from heliform.kinematics import euler_to_quaternion, rotation
-from heliform.mavframe import FrameReader, encode_frame, pack_message
+from heliform.link.counters import LinkCounters
+from heliform.link.endpoints import Endpoint
+from heliform.link.frames import FrameReader, pack_message
+from heliform.link.shared import Cork, Riders
 from heliform.protocol import WORLD_COMPONENT_ID, WORLD_SYSTEM_ID
-from heliform.serial_port import SerialEndpoint, SerialPort
+from sitl.hil_messages import (
+    MSG_HIL_GPS,
+    MSG_HIL_SENSOR,
+    MSG_HIL_STATE_QUATERNION,
+    Home,
+    encode_hil_gps,
+    encode_hil_sensor,
+    encode_hil_state_quaternion,
+    specific_force_body,
+)
 
 __all__ = [
-    "MAG_NED_GAUSS",
+    "MSG_HIL_SENSOR",
+    "MSG_HIL_STATE_QUATERNION",
     "WORLD_COMPONENT_ID",
     "WORLD_SYSTEM_ID",
+    "HilCounters",
     "HilLink",
     "Home",
-    "LinkCounters",
-    "encode_hil_gps",
-    "encode_hil_sensor",
-    "encode_hil_state_quaternion",
-    "isa_pressure_hpa",
-    "ned_to_geodetic",
     "specific_force_body",
 ]
 
-#: System and component id of the world on every link (HIL and GCS).
-#: The fixed earth magnetic field, gauss, NED (about that of the default home, Zurich).
-MAG_NED_GAUSS = (0.21523, 0.00771, 0.42741)
-#: Sphere radius of the flat-earth conversion, m (WGS-84 equatorial radius).
-EARTH_RADIUS_M = 6378137.0
-#: HIL_SENSOR fields_updated: accel 0x7, gyro 0x38, mag 0x1C0, abs pressure 0x200,
-#: pressure altitude 0x800, temperature 0x1000.
-HIL_SENSOR_FIELDS = 0x7 | 0x38 | 0x1C0 | 0x200 | 0x800 | 0x1000
-
 MSG_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
-MSG_HIL_SENSOR = mavlink.MAVLINK_MSG_ID_HIL_SENSOR
-MSG_HIL_GPS = mavlink.MAVLINK_MSG_ID_HIL_GPS
-MSG_HIL_STATE_QUATERNION = mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
-_SENSOR = mavlink.MAVLink_hil_sensor_message
-_GPS = mavlink.MAVLink_hil_gps_message
-_STATE = mavlink.MAVLink_hil_state_quaternion_message
 _MAX_BACKLOG = 1 << 20  # bytes queued for a slow TCP reader before new data is dropped
 
 
-@dataclass(frozen=True)
-class Home:
-    """Geodetic origin of the NED frame (the fleet's ``[gcs]`` home fields).
-
-    Attributes
-    ----------
-    lat_deg, lon_deg : float
-        WGS-84 latitude and longitude of ``p_ned = 0``, degrees.
-    alt_m : float
-        Altitude above mean sea level of ``p_ned = 0``, m (``z_ned = 0`` is the ground).
-    """
-
-    lat_deg: float = 47.397742
-    lon_deg: float = 8.545594
-    alt_m: float = 488.0
-
-
 @dataclass
-class LinkCounters:
-    """What a link received and sent, and what it dropped (all counts).
+class HilCounters(LinkCounters):
+    """The link layer's counters and what the world's end counts of the messages (all counts)."""
 
-    ``malformed`` counts runs of discarded bytes between good frames (``garbage_bytes`` their
-    length); a bad frame may be counted again when bytes before it are still incomplete.
-    """
-
-    rx_bytes: int = 0
-    rx_frames: int = 0
-    malformed: int = 0
-    garbage_bytes: int = 0
-    bad_crc: int = 0
-    unknown_id: int = 0
     ignored: int = 0
     heartbeats: int = 0
     controls: int = 0
@@ -145,117 +109,7 @@ class LinkCounters:
     connects: int = 0
     disconnects: int = 0
 
-    def as_dict(self) -> dict[str, int]:
-        """The counters as a plain dict."""
-        return asdict(self)
 
-
-def _int(value: float, lo: int, hi: int) -> int:
-    """Round and clamp to an integer field; a non-finite value becomes 0."""
-    if not math.isfinite(value):
-        return 0
-    return int(min(hi, max(lo, round(value))))
-
-
-def specific_force_body(x: Sequence[float], a_ned: Sequence[float], g: float, out33: np.ndarray
-                        ) -> tuple[float, float, float]:
-    """What an accelerometer reads: ``R^T (a_ned - g e3)``, m/s^2, body FRD.
-
-    Parameters
-    ----------
-    x : (12,) float
-        State; the attitude ``x[6:9]`` is used.
-    a_ned : (3,) float
-        True acceleration, m/s^2, NED (zero for a vehicle resting on the ground).
-    g : float
-        Gravity, m/s^2.
-    out33 : (3, 3) float
-        Scratch, written with R (body -> NED).
-    """
-    rotation(x[6], x[7], x[8], out33)
-    R = out33.tolist()
-    ax, ay, az = a_ned[0], a_ned[1], a_ned[2] - g
-    return (
-        R[0][0] * ax + R[1][0] * ay + R[2][0] * az,
-        R[0][1] * ax + R[1][1] * ay + R[2][1] * az,
-        R[0][2] * ax + R[1][2] * ay + R[2][2] * az,
-    )
-
-
-def isa_pressure_hpa(altitude_m: float) -> float:
-    """Static pressure of the ISA troposphere at an altitude above mean sea level, hPa."""
-    return 1013.25 * (1.0 - 2.25577e-5 * altitude_m) ** 5.25588
-
-
-def ned_to_geodetic(north_m: float, east_m: float, down_m: float, home: Home) -> tuple[float, float, float]:
-    """Flat-earth conversion of a NED position to ``(lat deg, lon deg, alt m MSL)`` around ``home``."""
-    lat = home.lat_deg + math.degrees(north_m / EARTH_RADIUS_M)
-    lon = home.lon_deg + math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))))
-    return lat, lon, home.alt_m - down_m
-
-
-def encode_hil_sensor(mav: mavlink.MAVLink, t_us: int, x: Sequence[float], a_ned: Sequence[float],
-                      home: Home, g: float, scratch33: np.ndarray) -> bytes:
-    """``HIL_SENSOR``: accelerometer (specific force), gyro, magnetometer, barometer; body FRD.
-
-    Parameters
-    ----------
-    a_ned : (3,) float
-        True acceleration, m/s^2, NED.
-    home : Home
-        ``home.alt_m - z`` is the pressure altitude, m.
-    g : float
-        Gravity, m/s^2.
-    scratch33 : (3, 3) float
-        Scratch for the rotation.
-    """
-    f = specific_force_body(x, a_ned, g, scratch33)
-    R = scratch33.tolist()
-    mn, me, md = MAG_NED_GAUSS
-    mag = [R[0][k] * mn + R[1][k] * me + R[2][k] * md for k in range(3)]
-    h = home.alt_m - x[2]
-    payload = _SENSOR.unpacker.pack(
-        t_us, f[0], f[1], f[2], x[9], x[10], x[11], mag[0], mag[1], mag[2],
-        isa_pressure_hpa(h), 0.0, h, 15.0 - 0.0065 * h, HIL_SENSOR_FIELDS, 0,
-    )
-    return encode_frame(mav, _SENSOR.id, _SENSOR.crc_extra, payload)
-
-
-def encode_hil_gps(mav: mavlink.MAVLink, t_us: int, x: Sequence[float], home: Home) -> bytes:
-    """``HIL_GPS``: 3D fix, lat/lon 1e-7 deg, alt mm MSL, NED velocity cm/s (flat earth)."""
-    lat, lon, alt = ned_to_geodetic(x[0], x[1], x[2], home)
-    vn, ve, vd = 100.0 * x[3], 100.0 * x[4], 100.0 * x[5]
-    cog = math.degrees(math.atan2(ve, vn)) % 360.0 if math.isfinite(vn + ve) else 0.0
-    # wire order: time_usec, lat, lon, alt, eph, epv, vel, vn, ve, vd, cog, fix_type, satellites, id, yaw
-    payload = _GPS.unpacker.pack(
-        t_us, _int(lat * 1e7, -(2**31), 2**31 - 1), _int(lon * 1e7, -(2**31), 2**31 - 1),
-        _int(alt * 1000.0, -(2**31), 2**31 - 1), 100, 100, _int(math.hypot(vn, ve), 0, 65534),
-        _int(vn, -32768, 32767), _int(ve, -32768, 32767), _int(vd, -32768, 32767),
-        _int(100.0 * cog, 0, 35999), 3, 10, 0, 0,
-    )
-    return encode_frame(mav, _GPS.id, _GPS.crc_extra, payload)
-
-
-def encode_hil_state_quaternion(mav: mavlink.MAVLink, t_us: int, x: Sequence[float], a_ned: Sequence[float],
-                                home: Home, g: float, scratch33: np.ndarray) -> bytes:
-    """``HIL_STATE_QUATERNION``: PX4-style ground truth (attitude, rates, lat/lon/alt, cm/s, mG)."""
-    q = euler_to_quaternion(x[6], x[7], x[8])
-    lat, lon, alt = ned_to_geodetic(x[0], x[1], x[2], home)
-    f = specific_force_body(x, a_ned, g, scratch33)
-    speed = 100.0 * math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5])
-    mg = 1000.0 / g
-    payload = _STATE.unpacker.pack(
-        t_us, *q, x[9], x[10], x[11],
-        _int(lat * 1e7, -(2**31), 2**31 - 1), _int(lon * 1e7, -(2**31), 2**31 - 1),
-        _int(alt * 1000.0, -(2**31), 2**31 - 1),
-        _int(100.0 * x[3], -32768, 32767), _int(100.0 * x[4], -32768, 32767), _int(100.0 * x[5], -32768, 32767),
-        _int(speed, 0, 65535), _int(speed, 0, 65535),
-        _int(f[0] * mg, -32768, 32767), _int(f[1] * mg, -32768, 32767), _int(f[2] * mg, -32768, 32767),
-    )
-    return encode_frame(mav, _STATE.id, _STATE.crc_extra, payload)
-
-
-# -- the link ---------------------------------------------------------------------------------------
 class HilLink:
     """The world's end of one vehicle's (or the leader's) HIL link.
 
@@ -263,11 +117,9 @@ class HilLink:
     ----------
     system_id : int
         MAVLink system id of the controller on this link (1..n, or the leader's).
-    host : str
-        Address to listen on (``Fleet.world_host``).
-    port : int
-        Port (``Fleet.plant_port(system_id)``).
-    transport : {"tcp", "udp"}
+    endpoint : Endpoint
+        What to serve: :class:`~heliform.link.endpoints.TcpListen`, a bound
+        :class:`~heliform.link.endpoints.Udp` or a :class:`~heliform.link.endpoints.SerialEndpoint`.
     home : Home
         Geodetic origin for ``HIL_GPS`` / ``HIL_STATE_QUATERNION`` and the barometer.
     g : float
@@ -280,11 +132,12 @@ class HilLink:
         ``on_up(link)``: a first HEARTBEAT arrived on a new connection (or from a new UDP peer).
     log : callable, optional
         ``log(text)`` for connection events.
-    serial : SerialEndpoint, optional
-        The line of a serial link.
-    resolve : callable, optional
-        ``resolve(system_id) -> HilLink or None``: another participant's link, which may ride
-        on this link's connection (see the module docstring). None: no shared connections.
+    peers : mapping of int to HilLink, optional
+        The other participants' links by system id, which may ride on this link's connection
+        (see the module docstring); read when a HEARTBEAT of another system id arrives. None:
+        no shared connections.
+    port : int, optional
+        The port to name in messages (default: the endpoint's; a serial link has none).
 
     Attributes
     ----------
@@ -298,12 +151,12 @@ class HilLink:
         Their ``time_usec`` (-1 before the first).
     controls_finite : bool
         The first four channels of :attr:`controls` are finite.
-    counters : LinkCounters
+    counters : HilCounters
     sockets : list of socket
         What to read (listener and connection, or the UDP socket).
     carrier : HilLink or None
         The link whose connection this one rides on (shared connection).
-    riders : dict of int to HilLink
+    riders : Riders of HilLink
         The links riding on this link's connection, by system id.
     off : set of int
         The optional messages the controller turned off (message ids); empty on a new connection.
@@ -312,9 +165,7 @@ class HilLink:
     def __init__(
         self,
         system_id: int,
-        host: str,
-        port: int,
-        transport: str = "tcp",
+        endpoint: Endpoint,
         *,
         home: Home | None = None,
         g: float = 9.81,
@@ -322,29 +173,23 @@ class HilLink:
         on_change: Callable[[], None] | None = None,
         on_up: Callable[[HilLink], None] | None = None,
         log: Callable[[str], None] | None = None,
-        serial: SerialEndpoint | None = None,
-        resolve: Callable[[int], HilLink | None] | None = None,
+        peers: Mapping[int, HilLink] | None = None,
+        port: int | None = None,
     ) -> None:
-        if transport not in ("tcp", "udp", "serial"):
-            raise ValueError(f"transport = {transport!r}: expected 'tcp', 'udp' or 'serial'")
-        if (transport == "serial") != (serial is not None):
-            raise ValueError("a serial link needs its endpoint (and only a serial link has one)")
-        self.serial = serial
+        self.endpoint = endpoint
         self.system_id = int(system_id)
-        self.host = host
-        self.port = int(port)
-        self.transport = transport
+        self.port = port if port is not None else getattr(endpoint, "port", None)
         self.home = home or Home()
         self.g = float(g)
         self.name = name or f"system {system_id}"
         self._on_change = on_change or (lambda: None)
         self._on_up = on_up or (lambda link: None)
         self._log = log or (lambda text: None)
-        self._resolve = resolve or (lambda system_id: None)
+        self._peers: Mapping[int, HilLink] = peers if peers is not None else {}
         self.carrier: HilLink | None = None
-        self.riders: dict[int, HilLink] = {}
-        self._corked: bytearray | None = None
-        self.counters = LinkCounters()
+        self.riders: Riders[HilLink] = Riders()
+        self._cork = Cork()
+        self.counters = HilCounters()
         self.mav = mavlink.MAVLink(None, WORLD_SYSTEM_ID, WORLD_COMPONENT_ID)
         self._reader = FrameReader(self.counters)
         self._scratch = np.zeros((3, 3))
@@ -365,46 +210,27 @@ class HilLink:
 
     # -- sockets ---------------------------------------------------------------------------------
     def open(self) -> None:
-        """Bind (and for TCP listen); raises OSError if the port is taken."""
-        if self.transport == "serial":
-            self._conn = SerialPort(self.serial)
-            self._reader.reset()
-            self.sockets = [self._conn]
-            self._on_change()
-            self._log(f"{self.name}: serial link open on {self.serial}")
-            return
-        family = socket.AF_INET6 if ":" in self.host else socket.AF_INET
-        if self.transport == "tcp":
-            s = socket.socket(family, socket.SOCK_STREAM)
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            try:
-                s.bind((self.host, self.port))
-                s.listen(4)
-            except OSError:
-                s.close()
-                raise
-            s.setblocking(False)
-            self._listener = s
+        """Bind (and for TCP listen), or open the serial line; raises OSError (e.g. the port is taken)."""
+        self._listener, sock = self.endpoint.serve()
+        if sock is None:
+            self.sockets = [self._listener]
         else:
-            s = socket.socket(family, socket.SOCK_DGRAM)
-            try:
-                s.bind((self.host, self.port))
-            except OSError:
-                s.close()
-                raise
-            s.setblocking(False)
-            self._udp = s
-        self.sockets = [s]
+            if self.endpoint.datagram:
+                self._udp = sock
+            else:  # a connection that exists from the start (a serial line)
+                self._conn = sock
+                self._reader.reset()
+                self._log(f"{self.name}: {self.endpoint.kind} link open on {self.endpoint}")
+            self.sockets = [sock]
         self._on_change()
 
     def close(self) -> None:
         """Close every socket of the link (its riders are let go, down)."""
         if self.carrier is not None:
-            self.carrier.riders.pop(self.system_id, None)
+            self.carrier.riders.leave(self.system_id)
             self.carrier = None
-        for rider in self.riders.values():
+        for rider in self.riders.release():
             rider.carrier, rider.up = None, False
-        self.riders = {}
         for s in (self._conn, self._listener, self._udp):
             if s is not None:
                 with contextlib.suppress(OSError):
@@ -432,9 +258,8 @@ class HilLink:
         self.sockets = [self._listener] if self._listener is not None else []
         self._on_change()
         self._log(f"{self.name}: controller {why}" + ("" if was_up else " (before its HEARTBEAT)"))
-        for rider in self.riders.values():
+        for rider in self.riders.release():
             rider._detach(f"{why} (it shared {self.name}'s connection)")
-        self.riders = {}
         self.mav.srcComponent = WORLD_COMPONENT_ID
 
     def _detach(self, why: str) -> None:
@@ -447,12 +272,12 @@ class HilLink:
 
     def _adopt(self, system_id: int) -> HilLink | None:
         """Let another participant's link ride on this link's connection (its HEARTBEAT came here)."""
-        link = self._resolve(system_id)
+        link = self._peers.get(system_id)
         if link is None or link is self or link.connected:
             return None
         link.carrier = self
         link.off = set()
-        self.riders[system_id] = link
+        self.riders.adopt(system_id, link)
         link.mav.srcComponent = link.system_id  # from now on the frames on the connection say whose they are
         self.mav.srcComponent = self.system_id
         link.counters.connects += 1
@@ -492,16 +317,14 @@ class HilLink:
             self._log(f"{self.name}: dropped input after an internal error: {exc!r}")
 
     def _accept(self) -> None:
-        try:
-            conn, addr = self._listener.accept()
-        except (BlockingIOError, InterruptedError):
+        accepted = self.endpoint.accept(self._listener)
+        if accepted is None:
             return
-        conn.setblocking(False)
-        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        conn, where = accepted
         if self._conn is not None:
             self._drop_connection("replaced by a new connection")
         if self.carrier is not None:
-            self.carrier.riders.pop(self.system_id, None)
+            self.carrier.riders.leave(self.system_id)
             self._detach("moved to a connection of its own")
         self._conn = conn
         self._reader.reset()
@@ -509,7 +332,7 @@ class HilLink:
         self.counters.connects += 1
         self.sockets = [self._listener, conn]
         self._on_change()
-        self._log(f"{self.name}: controller connected from {addr[0]}:{addr[1]}")
+        self._log(f"{self.name}: controller connected from {where}")
 
     def _handle(self, frames: list[tuple[int, int, int, bytes]], addr: tuple | None) -> None:
         for msgid, sysid, _compid, payload in frames:
@@ -647,8 +470,8 @@ class HilLink:
             How many frames ``data`` holds (for the counters).
         """
         c = self.counters
-        if self.transport == "udp":
-            if self._peer is None or self._udp is None:
+        if self._udp is not None:  # a datagram endpoint: to the peer
+            if self._peer is None:
                 return False
             try:
                 self._udp.sendto(data, self._peer)
@@ -659,8 +482,9 @@ class HilLink:
             owner = self.carrier or self
             if owner._conn is None:
                 return False
-            if owner._corked is not None:
-                owner._corked += data
+            held = owner._cork.held
+            if held is not None:
+                held += data
             elif not owner._write(data):
                 c.tx_dropped += frames
                 return False
@@ -696,14 +520,14 @@ class HilLink:
 
         Only a shared connection is held: on a link's own, a tick is one write already."""
         owner = self.carrier or self
-        if owner._corked is None and owner.riders:
-            owner._corked = bytearray()
+        if owner.riders:
+            owner._cork.hold()
 
     def uncork(self) -> None:
         """Write what :meth:`cork` held (nothing if another link of the connection did already)."""
         owner = self.carrier or self
-        data, owner._corked = owner._corked, None
-        if data and not owner._write(bytes(data)):
+        data = owner._cork.release()
+        if data and not owner._write(data):
             owner.counters.tx_dropped += 1
 
     def tick(self, t_us: int, x: Sequence[float], a_ned: Sequence[float] | None = None, *,

@@ -46,11 +46,11 @@ from heliform.busy_poll import wait_readable
 from heliform.config import ConfigError, key_lines
 from heliform.fleet import Fleet
 from heliform.hil import controls_to_inputs
+from heliform.link.endpoints import SerialEndpoint, listen_endpoint
+from heliform.link.frames import pack_message
 from heliform.link_budget import check_budget, fleet_link_budget
-from heliform.mavframe import pack_message
 from heliform.scenario import Scenario
 from heliform.schedule import LoopSchedule
-from heliform.serial_port import SerialEndpoint
 from sitl.disturbances import FleetRows, disturbance_from_table
 from sitl.fleet import FleetPlant
 
@@ -299,14 +299,15 @@ class World:
             budget = fleet_link_budget(fleet)
             for endpoint in serial_links.values():
                 check_budget(budget, endpoint)  # LinkBudgetError (a ValueError) with the numbers
+        self._links: dict[int, HilLink] = {}  # by system id: who may ride on another's connection
         for sid, role, row in ids:
-            serial = serial_links.get(sid)
-            link = HilLink(sid, fleet.world_listen_host, fleet.plant_port(sid), "serial" if serial else fleet.transport,
-                           home=self.home, g=g, name=_label(role, sid), on_change=self._sockets_changed,
-                           on_up=self._link_up, log=self.log, serial=serial, resolve=self._link_of)
+            port = fleet.plant_port(sid)
+            endpoint = serial_links.get(sid) or listen_endpoint(fleet.transport, fleet.world_listen_host, port)
+            self._links[sid] = link = HilLink(sid, endpoint, home=self.home, g=g, name=_label(role, sid), port=port,
+                                              on_change=self._sockets_changed, on_up=self._link_up, log=self.log,
+                                              peers=self._links)
             self.participants.append(Participant(sid, role, row, link))
         self._by_link = {p.link: p for p in self.participants}
-        self._links = {p.system_id: p.link for p in self.participants}
         self._lockstep: list[Participant] = []
         self._rejoining = False  # a dropped participant's controller is up again
         self._sensor = _Schedule(max(1, round(1e6 / fleet.hil_sensor_hz)))
@@ -412,10 +413,6 @@ class World:
         return self.plant.t
 
     # -- sockets -----------------------------------------------------------------------------------
-    def _link_of(self, system_id: int) -> HilLink | None:
-        """The link of a participant (for a shared connection, :mod:`sitl.hil_link`)."""
-        return self._links.get(system_id)
-
     def _sockets_changed(self) -> None:
         self._rlist = None
 

@@ -1,4 +1,4 @@
-"""The HIL link's own framing (heliform.mavframe, heliform.hil): the bytes pymavlink would send."""
+"""The HIL link's own framing (heliform.link.frames, heliform.hil): the bytes pymavlink would send."""
 
 from __future__ import annotations
 
@@ -20,8 +20,10 @@ from heliform.hil import (
     encode_odometry,
 )
 from heliform.kinematics import euler_to_quaternion, quaternion_to_euler
-from heliform.mavframe import FrameCounters, FrameReader
-from sitl.hil_link import Home, encode_hil_gps, encode_hil_sensor, encode_hil_state_quaternion
+from heliform.link.counters import LinkCounters
+from heliform.link.endpoints import TcpConnect
+from heliform.link.frames import FrameReader
+from sitl.hil_messages import Home, encode_hil_gps, encode_hil_sensor, encode_hil_state_quaternion
 
 X = [1.0, -2.0, -10.0, 0.5, -0.25, 0.125, 0.04, -0.02, 1.2, 0.01, 0.02, -0.03]
 HOME = Home()
@@ -45,7 +47,7 @@ def test_actuator_controls_are_byte_identical_to_pymavlinks_packing_with_advanci
 
 def test_actuator_controls_decode_back_to_their_float32_channels_mode_and_flags():
     frame = encode_actuator_controls(mavlink.MAVLink(None, 1, 1), 5_000, (0.4, -0.25, 0.0, 0.0), 128)
-    (msgid, sysid, _, payload), = FrameReader(FrameCounters()).feed(frame)
+    (msgid, sysid, _, payload), = FrameReader(LinkCounters()).feed(frame)
     t_us, controls, mode, flags = decode_actuator_controls(payload)
     assert (msgid, sysid, t_us, mode, flags) == (93, 1, 5_000, 128, 1)
     assert controls[:4] == (pytest.approx(0.4), -0.25, 0.0, 0.0) and len(controls) == 16
@@ -53,7 +55,7 @@ def test_actuator_controls_decode_back_to_their_float32_channels_mode_and_flags(
 
 def test_odometry_decodes_to_the_float32_state_and_the_body_to_ned_quaternion():
     frame = encode_odometry(mavlink.MAVLink(None, 250, 1), 42_000, X)
-    (_, _, _, payload), = FrameReader(FrameCounters()).feed(frame)
+    (_, _, _, payload), = FrameReader(LinkCounters()).feed(frame)
     t_us, (x, y, z, qw, qx, qy, qz, vx, vy, vz, p, q, r) = decode_odometry(payload)
     assert t_us == 42_000
     want = [X[i] for i in (0, 1, 2, 3, 4, 5, 9, 10, 11)]
@@ -66,11 +68,11 @@ def test_an_odometry_in_another_frame_than_local_ned_is_not_the_contracts_and_de
     q = euler_to_quaternion(*X[6:9])
     nan_cov = [math.nan] + [0.0] * 20
     body_frame = mav.odometry_encode(1, 8, 8, *X[0:3], q, *X[3:6], *X[9:12], nan_cov, nan_cov, 0, 0, 100).pack(mav)
-    (_, _, _, payload), = FrameReader(FrameCounters()).feed(body_frame)
+    (_, _, _, payload), = FrameReader(LinkCounters()).feed(body_frame)
     assert decode_odometry(payload) is None
     local = mav.odometry_encode(1, MAV_FRAME_LOCAL_NED, MAV_FRAME_LOCAL_NED, *X[0:3], q, *X[3:6], *X[9:12],
                                 nan_cov, nan_cov, 0, 0, 100).pack(mav)
-    (_, _, _, payload), = FrameReader(FrameCounters()).feed(local)
+    (_, _, _, payload), = FrameReader(LinkCounters()).feed(local)
     assert decode_odometry(payload)[0] == 1
 
 
@@ -98,7 +100,7 @@ def linked():
     listener = socket.socket()
     listener.bind(("127.0.0.1", 0))
     listener.listen(1)
-    link = PlantLink("127.0.0.1", listener.getsockname()[1], "tcp", 1, load_airframe())
+    link = PlantLink(TcpConnect("127.0.0.1", listener.getsockname()[1]), 1, load_airframe())
     assert link.connect(5.0)
     world, _ = listener.accept()
     world.settimeout(2.0)
@@ -199,7 +201,7 @@ def world_odometry(compid: int, t_us: int) -> bytes:
 
 
 def read_frames(sock: socket.socket, count: int) -> list:
-    reader, frames = FrameReader(FrameCounters()), []
+    reader, frames = FrameReader(LinkCounters()), []
     while len(frames) < count:
         frames += reader.feed(sock.recv(65536))
     return frames
@@ -210,11 +212,11 @@ def test_the_links_of_one_process_share_one_connection_to_the_lowest_ids_port_an
     listener.bind(("127.0.0.1", 0))
     listener.listen(4)
     airframe = load_airframe()
-    first = PlantLink("127.0.0.1", listener.getsockname()[1], "tcp", 2, airframe)
-    second = PlantLink("127.0.0.1", 1, "tcp", 7, airframe)  # its own port is never used
+    first = PlantLink(TcpConnect("127.0.0.1", listener.getsockname()[1]), 2, airframe)
+    second = PlantLink(TcpConnect("127.0.0.1", 1), 7, airframe)  # its own port is never used
     conn = share_connection([second, first])
     try:
-        assert conn.shared and conn.address == first.address
+        assert conn.shared and conn.endpoint == first.endpoint
         assert second.connect(5.0) and first.connect(5.0)
         world, _ = listener.accept()
         world.settimeout(2.0)

@@ -15,12 +15,13 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from heliform.hil import _UNKNOWN_COVARIANCE, decode_actuator_controls, encode_odometry
 from heliform.kinematics import euler_to_quaternion, quaternion_to_euler
-from heliform.mavframe import FrameReader
-from sitl.hil_link import (
+from heliform.link.counters import LinkCounters
+from heliform.link.endpoints import TcpListen, Udp
+from heliform.link.frames import FrameReader
+from sitl.hil_link import HilLink
+from sitl.hil_messages import (
     MAG_NED_GAUSS,
-    HilLink,
     Home,
-    LinkCounters,
     encode_hil_gps,
     encode_hil_sensor,
     encode_hil_state_quaternion,
@@ -218,7 +219,7 @@ def pump(link: HilLink, until, timeout: float = 2.0) -> None:
 @pytest.fixture
 def tcp_link():
     events = []
-    link = HilLink(1, "127.0.0.1", free_port(), "tcp", name="vehicle 1", log=events.append,
+    link = HilLink(1, TcpListen("127.0.0.1", free_port()), name="vehicle 1", log=events.append,
                    on_up=lambda lk: events.append("UP"))
     link.open()
     yield link, events
@@ -277,7 +278,7 @@ def test_a_controller_that_reconnects_replaces_the_old_connection_and_is_up_afte
 
 
 def test_a_udp_link_replies_to_the_sender_of_the_heartbeat_and_ignores_strangers():
-    link = HilLink(2, "127.0.0.1", free_port(), "udp")
+    link = HilLink(2, Udp("127.0.0.1", free_port(), bind=True))
     link.open()
     try:
         ctrl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -305,7 +306,7 @@ def test_a_udp_link_replies_to_the_sender_of_the_heartbeat_and_ignores_strangers
 
 def test_a_second_link_on_a_taken_port_fails_to_open_with_an_os_error(tcp_link):
     link, _ = tcp_link
-    other = HilLink(1, "127.0.0.1", link.port, "tcp")
+    other = HilLink(1, TcpListen("127.0.0.1", link.port))
     with pytest.raises(OSError):
         other.open()
     assert other.sockets == []
@@ -318,8 +319,8 @@ def shared_pair():
     events = []
     links = {}
     for sid in (3, 5):
-        links[sid] = HilLink(sid, "127.0.0.1", free_port(), "tcp", name=f"vehicle {sid}", log=events.append,
-                             on_up=lambda lk: events.append(f"UP {lk.system_id}"), resolve=links.get)
+        links[sid] = HilLink(sid, TcpListen("127.0.0.1", free_port()), name=f"vehicle {sid}", log=events.append,
+                             on_up=lambda lk: events.append(f"UP {lk.system_id}"), peers=links)
         links[sid].open()
     yield links[3], links[5], events
     for link in links.values():

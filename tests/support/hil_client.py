@@ -29,7 +29,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from heliform.fleet import Fleet, load_fleet
 from heliform.hil import HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP, MAV_MODE_FLAG_SAFETY_ARMED, inputs_to_controls
-from heliform.mavframe import FrameCounters, FrameReader
+from heliform.link.counters import LinkCounters
+from heliform.link.frames import FrameReader
 from sitl.trim import hover_trim
 
 #: policy(t_us) -> (controls or None to stay silent, delay_s before answering)
@@ -68,7 +69,7 @@ class FakeController:
         ``policy(t_us) -> (controls or None, delay_s)``; overrides ``controls``.
     decode : bool
         Decode every message with pymavlink's parser (default). False: split frames with
-        :class:`heliform.mavframe.FrameReader` and read only the ODOMETRY ``time_usec`` (the lean
+        :class:`heliform.link.frames.FrameReader` and read only the ODOMETRY ``time_usec`` (the lean
         client of the benchmark).
     noise : callable, optional
         ``noise(t_us) -> bytes`` sent just before the answer for ``t_us`` (malformed input tests).
@@ -103,7 +104,7 @@ class FakeController:
         self.paused = False
         self.decode = decode
         self.ended = False  # the world closed the connection
-        self._frames = FrameReader(FrameCounters())
+        self._frames = FrameReader(LinkCounters())
 
     def connect(self, timeout: float = 10.0) -> None:
         """Connect (retrying while the world is not listening yet) and send the HEARTBEAT."""

@@ -248,7 +248,8 @@ def test_a_flight_controller_fed_hostile_bytes_on_its_plant_link_answers_every_g
     from fcs.neighbours import NeighbourLink
     from gcs_tools.fleet.router import start_router
     from gcs_tools.fleet.up import idle_scenario
-    from heliform.mavframe import FrameCounters, FrameReader
+    from heliform.link.counters import LinkCounters
+    from heliform.link.frames import FrameReader
 
     ports = _ports()
     scenario = idle_scenario(tmp_path / "idle1.toml", 1)
@@ -274,7 +275,7 @@ def test_a_flight_controller_fed_hostile_bytes_on_its_plant_link_answers_every_g
         world, _ = listener.accept()
         world.settimeout(5.0)
         world.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # as the world does (no Nagle delay)
-        reader = FrameReader(FrameCounters())
+        reader = FrameReader(LinkCounters())
         answers: list[int] = []
         for k in range(1, 1501):  # 3 s of link time at the inner rate
             t_us = 2000 * k

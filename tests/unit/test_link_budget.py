@@ -8,10 +8,10 @@ import pytest
 from fcs.loop_timing import LoopTiming
 from fcs.plant_link import plant_link_from_endpoint
 from heliform.airframe import load_airframe
+from heliform.link.endpoints import parse_serial_endpoint
 from heliform.link_budget import LinkBudgetError, check_budget, exchanges_per_second, hil_link_budget
 from heliform.scenario import load_scenario
 from heliform.schedule import LoopSchedule
-from heliform.serial_port import parse_serial_endpoint
 
 SCHEDULE = LoopSchedule.from_scenario(load_scenario("paper"))
 

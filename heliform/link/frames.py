@@ -16,13 +16,12 @@ from __future__ import annotations
 
 import re
 import struct
-from dataclasses import dataclass
 from typing import Protocol
 
 from fastcrc import crc16
 from pymavlink.dialects.v20 import common as mavlink
 
-__all__ = ["CRC_EXTRA", "FrameCounters", "FrameReader", "SequenceSource", "encode_frame", "pack_message"]
+__all__ = ["CRC_EXTRA", "FrameReader", "SequenceSource", "encode_frame", "pack_message"]
 
 #: CRC extra byte of every message id of the common dialect.
 CRC_EXTRA = {msgid: cls.crc_extra for msgid, cls in mavlink.mavlink_map.items()}
@@ -33,24 +32,14 @@ _MAX_BUFFER = 8192  # bytes kept while waiting for the rest of a frame
 
 
 class Counters(Protocol):
-    """What :class:`FrameReader` updates (any object with these integer attributes)."""
+    """What :class:`FrameReader` updates (any object with these integer attributes, e.g.
+    :class:`heliform.link.counters.LinkCounters`)."""
 
     rx_frames: int
     malformed: int
     garbage_bytes: int
     bad_crc: int
     unknown_id: int
-
-
-@dataclass
-class FrameCounters:
-    """The counters of a :class:`FrameReader` used on its own."""
-
-    rx_frames: int = 0
-    malformed: int = 0
-    garbage_bytes: int = 0
-    bad_crc: int = 0
-    unknown_id: int = 0
 
 
 class SequenceSource(Protocol):
@@ -95,12 +84,11 @@ class FrameReader:
         list of (msgid, sysid, compid, payload)
             Payloads as sent (MAVLink 2 may have truncated trailing zeros).
         """
-        c = self.counters
-        buf = self._buf
         out = []
-        if not buf:
+        if not self._buf:
             # fast path: whole unsigned MAVLink 2 frames back to back, the usual traffic; from the
-            # first byte that does not start one, the general search below takes over
+            # first byte that does not start one, the general search takes over
+            c = self.counters
             n = len(data)
             pos = 0
             while n - pos >= 12 and data[pos] == 0xFD and not data[pos + 2]:
@@ -119,16 +107,32 @@ class FrameReader:
                 return out
             if pos:
                 data = data[pos:]
+        buf = self._buf
         buf += data
+        pos, keep = self._search(buf, out)
+        self._carry(buf, pos, keep, datagram)
+        return out
+
+    def _search(self, buf: bytearray, out: list) -> tuple[int, int]:
+        """Find the valid frames in ``buf`` (appended to ``out``), resynchronising a byte after a bad one.
+
+        Returns
+        -------
+        pos : int
+            The first byte not consumed by a good frame.
+        keep : int
+            The first incomplete candidate frame after ``pos`` (-1: none).
+        """
+        c = self.counters
         n = len(buf)
-        pos = 0  # first byte not yet consumed by a good frame
-        keep = -1  # first incomplete candidate after pos
+        pos = 0
+        keep = -1
         search = _MARKERS.search
         i = 0
         while True:
             m = search(buf, i)
             if m is None:
-                break
+                return pos, keep
             j = m.start()
             i = j + 1
             if buf[j] == 0xFD:
@@ -174,6 +178,11 @@ class FrameReader:
             out.append((msgid, sysid, compid, bytes(buf[j + hdr:end])))
             pos = i = j + total
             keep = -1
+
+    def _carry(self, buf: bytearray, pos: int, keep: int, datagram: bool) -> None:
+        """Count what :meth:`_search` left and keep an incomplete frame for the next call (a stream)."""
+        c = self.counters
+        n = len(buf)
         if datagram or keep < 0:
             if n > pos:
                 c.malformed += 1
@@ -189,7 +198,6 @@ class FrameReader:
                 self._buf = bytearray()
             else:
                 self._buf = buf[keep:]
-        return out
 
 
 def encode_frame(sender: SequenceSource, msgid: int, crc_extra: int, payload: bytes) -> bytes:

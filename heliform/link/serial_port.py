@@ -1,11 +1,11 @@
-"""A serial HIL link endpoint that reads and writes like a non-blocking stream socket.
+"""A serial line that reads and writes like a non-blocking stream socket.
 
 ``serial:DEVICE:BAUD`` (e.g. ``serial:/dev/ttyUSB0:921600``) names a UART or a pseudo-terminal.
 The port is opened with pyserial (the library pymavlink's own serial support,
 ``mavutil.mavserial``, is built on), in raw 8N1 mode at the given baud rate, without flow
 control, and then used through its file descriptor without blocking. Both ends of the HIL
 link (``sitl.hil_link``, ``fcs.plant_link``) treat it like a TCP connection: a byte stream,
-split into frames by :class:`heliform.mavframe.FrameReader`. A serial line has no
+split into frames by :class:`heliform.link.frames.FrameReader`. A serial line has no
 connection state: the link is up once a HEARTBEAT has been seen, and a peer that goes away
 is noticed by its silence.
 """
@@ -13,44 +13,12 @@ is noticed by its silence.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-__all__ = ["SerialEndpoint", "SerialPort", "parse_serial_endpoint"]
+if TYPE_CHECKING:
+    from heliform.link.endpoints import SerialEndpoint
 
-#: UART character on the wire: start bit, 8 data bits, stop bit.
-BITS_PER_BYTE = 10
-
-
-@dataclass(frozen=True)
-class SerialEndpoint:
-    """``serial:DEVICE:BAUD``."""
-
-    device: str
-    baud: int
-
-    @property
-    def bytes_per_s(self) -> float:
-        """What the line carries per direction, bytes/s (8N1)."""
-        return self.baud / BITS_PER_BYTE
-
-    def __str__(self) -> str:
-        return f"serial:{self.device}:{self.baud}"
-
-
-def parse_serial_endpoint(text: str) -> SerialEndpoint:
-    """Parse ``serial:DEVICE:BAUD``; raise ValueError saying what is wrong."""
-    if not text.startswith("serial:"):
-        raise ValueError(f"{text!r}: a serial endpoint is serial:DEVICE:BAUD")
-    device, sep, baud = text[len("serial:"):].rpartition(":")
-    if not sep or not device:
-        raise ValueError(f"{text!r}: a serial endpoint is serial:DEVICE:BAUD, e.g. serial:/dev/ttyUSB0:921600")
-    try:
-        rate = int(baud)
-    except ValueError:
-        raise ValueError(f"{text!r}: baud rate {baud!r} is not an integer") from None
-    if not 1200 <= rate <= 20_000_000:
-        raise ValueError(f"{text!r}: baud rate {rate} outside 1200..20000000")
-    return SerialEndpoint(device, rate)
+__all__ = ["SerialPort"]
 
 
 class SerialPort:
