@@ -11,10 +11,10 @@ signatures (another key, a replay) are dropped and counted apart from malformed 
 
 from __future__ import annotations
 
-import socket
 import time
 from dataclasses import dataclass
 
+from heliform.link.endpoints import Udp
 from heliform.mavlink import heliform_dialect as mavlink
 from heliform.signing import VerifyingParser, signing_timestamp, verifier_signing
 
@@ -63,9 +63,7 @@ class GcsLink:
     def __init__(self, system_id: int, bind_host: str, endpoints: list[tuple[str, int]], bind_port: int = 0,
                  signing_key: bytes | None = None) -> None:
         self.system_id = system_id
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind((bind_host, bind_port))
-        self.sock.setblocking(False)
+        self.sock = Udp(bind_host, bind_port, bind=True).open()
         self.endpoints = list(endpoints)
         self.peers: dict[tuple[str, int], float] = {}  # who talked to us, and when (wall)
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
