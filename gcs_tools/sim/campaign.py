@@ -230,7 +230,8 @@ def table_rows(campaign: Campaign, rows: dict[str, dict]) -> list[dict]:
         flat.update({f"sample.{k}": v for k, v in sorted(spec.sample.items())})
         flat.update({f"gain.{k}": v for k, v in sorted(spec.gains.items())})
         flat.update(status=row["status"], error=row["error"], success=is_success(row, campaign.success))
-        flat.update(flatten(row.get("metrics") or {}))
+        # sorted: a row read back from rows.jsonl and one fresh from a worker order their keys differently
+        flat.update(sorted(flatten(row.get("metrics") or {}).items()))
         out.append(flat)
     return out
 
