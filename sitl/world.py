@@ -25,13 +25,18 @@ set and gives its helicopter zero inputs (it falls to the ground).
 ``clock = "realtime"`` paces steps by the wall clock and never waits for answers: the inputs
 are the latest received (held); a participant silent for longer than ``step_timeout_s`` is
 handled as above. ``speed`` paces lockstep at that many times real time (0: as fast as possible).
+
+:class:`World` wires the parts, one module each: the participants' links and the waits for their
+answers (:mod:`sitl.world_hil`), the clock and the stepping (:mod:`sitl.world_stepping`; several
+worlds of one fleet also keep :mod:`sitl.fleet_clock`), the recorder of true states
+(:mod:`sitl.world_record`), the world's own MAVLink stream to the GCS (:mod:`sitl.world_gcs`) and
+the participant records (:mod:`sitl.world_participants`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import socket
 import sys
 import time
 from collections.abc import Callable
@@ -42,39 +47,27 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from heliform.busy_poll import wait_readable
-from heliform.config import ConfigError, key_lines
 from heliform.fleet import Fleet
-from heliform.hil import controls_to_inputs
-from heliform.link_budget import check_budget, fleet_link_budget
-from heliform.mavframe import pack_message
 from heliform.scenario import Scenario
 from heliform.schedule import LoopSchedule
 from heliform.serial_port import SerialEndpoint
 from sitl.disturbances import FleetRows, disturbance_from_table
 from sitl.fleet import FleetPlant
+from sitl.hil_link import Home, specific_force_body
+from sitl.world_gcs import GcsStream
+from sitl.world_hil import HilFace
+from sitl.world_participants import Participant, names, ports
+from sitl.world_record import Recorder, save_npz
+from sitl.world_stepping import PROGRESS_S, Outcome, Stepper
 
 if TYPE_CHECKING:
     from sitl.fleet_clock import FleetClock
-from sitl.hil_link import (
-    MSG_HIL_SENSOR,
-    MSG_HIL_STATE_QUATERNION,
-    WORLD_COMPONENT_ID,
-    WORLD_SYSTEM_ID,
-    HilLink,
-    Home,
-    specific_force_body,
-)
 
 __all__ = [
-    "START_MODES", "Participant", "Recorder", "World", "initial_states", "leader_start_ned",
+    "PROGRESS_S", "START_MODES", "Participant", "Recorder", "World", "initial_states", "leader_start_ned",
 ]
 
 START_MODES = ("scenario", "ground")
-#: Wall seconds between progress lines on the log.
-PROGRESS_S = 2.0
-_ZERO_ROW = [0.0] * 12
-_CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
 
 
 def leader_start_ned(scenario: Scenario) -> np.ndarray:
@@ -112,107 +105,15 @@ def initial_states(scenario: Scenario, start: str = "scenario") -> np.ndarray:
     return x0
 
 
-def _fleet_error(fleet: Fleet, field_name: str, message: str) -> ConfigError:
-    line = None
-    with contextlib.suppress(OSError):
-        line = key_lines(Path(fleet.source).read_text(encoding="utf-8")).get(field_name)
-    return ConfigError(fleet.source, line, field_name, message)
-
-
 @dataclass
-class Participant:
-    """One lockstep participant: a follower (with a helicopter row) or the virtual leader.
+class _Times:
+    """``perf_counter`` at run(), at the first and after the last step; ``process_time`` over the stepping."""
 
-    Attributes
-    ----------
-    status : str
-        ``waiting`` (not connected yet), ``flying``, ``dropped``, ``timeout`` (ended the run)
-        or ``missing`` (never connected). A dropped participant whose controller connects
-        again flies again (``rejoins`` counts it).
-    event_t_s : float or None
-        Simulated time of the (last) drop or timeout, s.
-    """
-
-    system_id: int
-    role: str
-    row: int | None
-    link: HilLink
-    status: str = "waiting"
-    event_t_s: float | None = None
-    reason: str | None = None
-    last_tick: bytes = b""
-    heard_wall: float = 0.0
-    heard_count: int = 0
-    used_controls: tuple | None = None
-    rejoins: int = 0
-
-    @property
-    def label(self) -> str:
-        """``vehicle 3`` or ``leader 100``."""
-        return _label(self.role, self.system_id)
-
-
-def _label(role: str, system_id: int) -> str:
-    return f"{'leader' if role == 'leader' else 'vehicle'} {system_id}"
-
-
-class Recorder:
-    """Recorded samples in growing chunks: ``t (K,)``, ``x (K, N, 12)``, ``u (K, N, 4)``, ``on_ground (K, N)``."""
-
-    def __init__(self, n: int, chunk: int = 4096) -> None:
-        self.n = n
-        self.chunk = chunk
-        self._chunks: list[tuple[np.ndarray, ...]] = []
-        self._k = chunk
-
-    def add(self, t: float, x: np.ndarray, u: np.ndarray, on_ground: np.ndarray) -> None:
-        """Append one sample (copies)."""
-        if self._k == self.chunk:
-            n = self.n
-            self._chunks.append((np.empty(self.chunk), np.empty((self.chunk, n, 12)),
-                                 np.empty((self.chunk, n, 4)), np.empty((self.chunk, n), dtype=bool)))
-            self._k = 0
-        ct, cx, cu, cg = self._chunks[-1]
-        k = self._k
-        ct[k] = t
-        cx[k] = x
-        cu[k] = u
-        cg[k] = on_ground
-        self._k = k + 1
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The samples as contiguous arrays."""
-        if not self._chunks:
-            n = self.n
-            return {"t": np.empty(0), "x": np.empty((0, n, 12)), "u": np.empty((0, n, 4)),
-                    "on_ground": np.empty((0, n), dtype=bool)}
-        parts = [tuple(a[: self.chunk if i < len(self._chunks) - 1 else self._k] for a in c)
-                 for i, c in enumerate(self._chunks)]
-        keys = ("t", "x", "u", "on_ground")
-        return {key: np.concatenate([p[j] for p in parts]) for j, key in enumerate(keys)}
-
-
-@dataclass
-class _Schedule:
-    """A message rate on the simulated clock, in whole microseconds."""
-
-    period_us: int
-    next_us: int = 0
-
-    def due(self, t_us: int) -> bool:
-        if t_us < self.next_us:
-            return False
-        self.next_us = t_us - t_us % self.period_us + self.period_us
-        return True
-
-
-@dataclass
-class _Stats:
-    wait_s: float = 0.0
-    late_steps: int = 0
-    max_late_s: float = 0.0
-    gcs_tx: int = 0
-    gcs_errors: int = 0
+    run_start: float | None = None
+    step_start: float | None = None
+    step_end: float | None = None
+    cpu_start: float = 0.0
+    cpu_end: float | None = None
 
 
 def _stderr(text: str) -> None:
@@ -221,6 +122,10 @@ def _stderr(text: str) -> None:
 
 class World:
     """The fleet's plant behind one MAVLink HIL link per participant, on one clock.
+
+    Wires the plant, the HIL face (:class:`sitl.world_hil.HilFace`), the GCS stream
+    (:class:`sitl.world_gcs.GcsStream`), the clock (:class:`sitl.world_stepping.Stepper`) and
+    the recorder (:class:`sitl.world_record.Recorder`), and reports the run.
 
     Parameters
     ----------
@@ -266,78 +171,50 @@ class World:
         self.start = start
         self.connect_timeout_s = float(connect_timeout_s)
         self.log = log or _stderr
-        sc = fleet.scenario
         #: the followers this world simulates (``[world] vehicles``; all of them unless the fleet
         #: is split across worlds), in plant-row order
         self.vehicles = list(fleet.world_vehicles)
-        rows = [i - 1 for i in self.vehicles]
-        n = len(rows)
-        self.dt_us = round(1e6 / sc.plant_rate_hz)
+        self.dt_us = round(1e6 / fleet.scenario.plant_rate_hz)
         self.dt = self.dt_us * 1e-6
-        self.airframe = sc.true_airframe
-        disturbance = disturbance_from_table(sc.root, sc.n, fleet.seed, self.dt)
-        if n != sc.n:  # one world of several: every vehicle gets what it would in one world
-            disturbance = FleetRows(disturbance, sc.n, rows)
-        u0 = None if start == "scenario" else np.zeros((n, 4))
-        self.plant = FleetPlant([sc.true_airframe] * n, initial_states(sc, start)[rows], dt=self.dt,
-                                disturbance=disturbance, u0=u0, ground=True)
-        self._u = self.plant.u_applied.copy()
-        self.schedule = LoopSchedule.from_scenario(sc)
+        self.airframe = fleet.scenario.true_airframe
+        self.plant = _build_plant(fleet, self.vehicles, start, self.dt)
+        self.schedule = LoopSchedule.from_scenario(fleet.scenario)
         _warm_up(self.plant)
         self.gcs_endpoints = list(fleet.gcs_addresses)
         self.home = Home(fleet.home_lat_deg, fleet.home_lon_deg, fleet.home_alt_m)
-        g = self.airframe.g_mps2
-        self.participants: list[Participant] = []
-        ids = [(i, "follower", row) for row, i in enumerate(self.vehicles)]
-        if fleet.world_leader:
-            ids.append((fleet.leader_system_id, "leader", None))
-        serial_links = dict(serial_links or {})
-        unknown = sorted(set(serial_links) - {sid for sid, _, _ in ids})
-        if unknown:
-            raise ValueError(f"--vehicle-link for system ids {unknown}: the fleet has {[sid for sid, _, _ in ids]}")
-        if serial_links:
-            budget = fleet_link_budget(fleet)
-            for endpoint in serial_links.values():
-                check_budget(budget, endpoint)  # LinkBudgetError (a ValueError) with the numbers
-        for sid, role, row in ids:
-            serial = serial_links.get(sid)
-            link = HilLink(sid, fleet.world_listen_host, fleet.plant_port(sid), "serial" if serial else fleet.transport,
-                           home=self.home, g=g, name=_label(role, sid), on_change=self._sockets_changed,
-                           on_up=self._link_up, log=self.log, serial=serial, resolve=self._link_of)
-            self.participants.append(Participant(sid, role, row, link))
-        self._by_link = {p.link: p for p in self.participants}
-        self._links = {p.system_id: p.link for p in self.participants}
-        self._lockstep: list[Participant] = []
-        self._rejoining = False  # a dropped participant's controller is up again
-        self._sensor = _Schedule(max(1, round(1e6 / fleet.hil_sensor_hz)))
-        self._gps = _Schedule(max(1, round(1e6 / fleet.hil_gps_hz)))
-        self._state = _Schedule(max(1, round(1e6 / fleet.hil_state_hz)))
+        self.gcs = GcsStream(self.gcs_endpoints)
+        self.hil = HilFace(fleet, self.vehicles, self.plant, self.home, self.airframe.g_mps2, self.gcs, self.log,
+                           dict(serial_links or {}))
+        self.participants: list[Participant] = self.hil.participants
         self.record_every = int(record_every)
-        self.recorder = Recorder(n) if record_every else None
-        self._rlist: list[socket.socket] | None = None
-        self._owners: dict[socket.socket, HilLink | None] = {}
-        self._wake_r: socket.socket | None = None
-        self._wake_w: socket.socket | None = None
-        self._gcs: socket.socket | None = None
-        self._gcs_mav = mavlink.MAVLink(None, WORLD_SYSTEM_ID, WORLD_COMPONENT_ID)
-        self._next_hb = 0.0
-        self._system_status = mavlink.MAV_STATE_STANDBY
-        self._stop = False
-        self._running = False
-        self._stats = _Stats()
-        self.status = "new"
-        self.reason: str | None = None
-        self.exit_code = 0
+        self.recorder = Recorder(len(self.vehicles)) if record_every else None
+        self.outcome = Outcome()
+        self.stepper = Stepper(fleet, self.plant, self.dt_us, self.airframe, self.schedule, self.hil, self.outcome,
+                               self.log, self.recorder, self.record_every, self.connect_timeout_s)
+        self._times = _Times()
         self._opened = False
-        self._run_start: float | None = None  # perf_counter at run(), at the first and after the last step
-        self._step_start: float | None = None
-        self._step_end: float | None = None
-        self._cpu_start = 0.0  # process_time over the stepping
-        self._cpu_end: float | None = None
-        self._next_progress = 0.0
         #: the other worlds' clocks when the fleet is split across worlds (sitl.fleet_clock)
         self.fleet_clock: FleetClock | None = None
-        self._peers_heard = False
+
+    @property
+    def status(self) -> str:
+        """``new``, ``running``, ``ok``, ``stopped`` or ``failed``."""
+        return self.outcome.status
+
+    @property
+    def reason(self) -> str | None:
+        """Why the run failed or stopped early, or None."""
+        return self.outcome.reason
+
+    @property
+    def exit_code(self) -> int:
+        """0, or 1 when the run failed."""
+        return self.outcome.exit_code
+
+    @property
+    def t(self) -> float:
+        """Current simulated time, s."""
+        return self.plant.t
 
     # -- life cycle --------------------------------------------------------------------------------
     def open(self) -> None:
@@ -345,51 +222,36 @@ class World:
         if self._opened:
             return
         try:
-            for p in self.participants:
-                try:
-                    p.link.open()
-                except OSError as exc:
-                    where = f"{self.fleet.transport} {self.fleet.world_listen_host}:{p.link.port}"
-                    raise OSError(exc.errno, f"{p.label}: cannot listen on {where}: {exc.strerror or exc}") from None
-            self._wake_r, self._wake_w = socket.socketpair()
-            self._wake_r.setblocking(False)
-            self._wake_w.setblocking(False)
-            self._gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            self._gcs.setblocking(False)
+            self.hil.open()
+            self.gcs.open()
         except OSError:
             self.close()
             raise
-        if self.fleet.world_peers and self.fleet.clock == "lockstep" and self.fleet_clock is None:
+        fleet = self.fleet
+        if fleet.world_peers and fleet.clock == "lockstep" and self.fleet_clock is None:
             import zenoh
 
             from sitl.fleet_clock import FleetClock
 
             try:
-                self.fleet_clock = FleetClock(self.fleet, self.schedule.outer_us)
+                self.fleet_clock = FleetClock(fleet, self.schedule.outer_us)
             except zenoh.ZError as exc:
                 self.close()
-                raise OSError(f"fleet clock: no Zenoh router at {', '.join(self.fleet.zenoh_connect)}: {exc}") from None
-            self.log(f"world {self.fleet.world_name!r}: fleet clock with {', '.join(self.fleet.world_peers)} "
-                     f"(lookahead {self.fleet.world_lookahead_ticks} outer ticks)")
+                raise OSError(f"fleet clock: no Zenoh router at {', '.join(fleet.zenoh_connect)}: {exc}") from None
+            self.log(f"world {fleet.world_name!r}: fleet clock with {', '.join(fleet.world_peers)} "
+                     f"(lookahead {fleet.world_lookahead_ticks} outer ticks)")
         self._opened = True
-        self._sockets_changed()
-        kind = self.fleet.transport
-        ports = ", ".join(f"{p.label} {p.link.port}" for p in self.participants)
-        self.log(f"world listening ({kind} {self.fleet.world_listen_host}): {ports}")
+        listening = ", ".join(f"{p.label} {p.link.port}" for p in self.participants)
+        self.log(f"world listening ({fleet.transport} {fleet.world_listen_host}): {listening}")
 
     def close(self) -> None:
         """Close every socket (idempotent)."""
-        for p in self.participants:
-            p.link.close()
-        for s in (self._wake_r, self._wake_w, self._gcs):
-            if s is not None:
-                s.close()
-        self._wake_r = self._wake_w = self._gcs = None
+        self.hil.close()
+        self.gcs.close()
         if self.fleet_clock is not None:
             self.fleet_clock.close()
             self.fleet_clock = None
         self._opened = False
-        self._rlist = None
 
     def __enter__(self) -> World:
         self.open()
@@ -400,104 +262,11 @@ class World:
 
     def stop(self) -> None:
         """Ask the run to end after the current step (safe from a signal handler or another thread)."""
-        self._stop = True
-        w = self._wake_w
-        if w is not None:
-            with contextlib.suppress(OSError):
-                w.send(b"x")
-
-    @property
-    def t(self) -> float:
-        """Current simulated time, s."""
-        return self.plant.t
-
-    # -- sockets -----------------------------------------------------------------------------------
-    def _link_of(self, system_id: int) -> HilLink | None:
-        """The link of a participant (for a shared connection, :mod:`sitl.hil_link`)."""
-        return self._links.get(system_id)
-
-    def _sockets_changed(self) -> None:
-        self._rlist = None
-
-    def _rebuild(self) -> list[socket.socket]:
-        owners: dict[socket.socket, HilLink | None] = {}
-        for p in self.participants:
-            for s in p.link.sockets:
-                owners[s] = p.link
-        if self._wake_r is not None:
-            owners[self._wake_r] = None
-        self._owners = owners
-        self._rlist = list(owners)
-        return self._rlist
-
-    def _poll(self, timeout: float, spin_s: float = 0.0) -> None:
-        """Wait up to ``timeout`` s for input and handle it (polling without sleeping for the first
-        ``spin_s``: :mod:`heliform.busy_poll`); sends the GCS heartbeat when due."""
-        now = time.perf_counter()
-        if now >= self._next_hb:
-            self._heartbeat(now)
-        timeout = min(timeout, self._next_hb - now)
-        rlist = self._rlist if self._rlist is not None else self._rebuild()
-        for p in self._lockstep:
-            if p.link.has_backlog:
-                p.link.flush()
-        try:
-            ready = wait_readable(rlist, max(0.0, timeout), spin_s)
-        except (OSError, ValueError):  # a socket closed under us: rebuild next time
-            self._rlist = None
-            ready = []
-        self._stats.wait_s += time.perf_counter() - now
-        owners = self._owners
-        for s in ready:
-            link = owners.get(s)
-            if link is not None:
-                link.on_readable(s)
-            elif s is self._wake_r:
-                with contextlib.suppress(OSError):
-                    s.recv(4096)
-
-    def _sleep_until(self, target: float) -> None:
-        while not self._stop:
-            now = time.perf_counter()
-            if now >= target:
-                return
-            self._poll(target - now)
-
-    def _heartbeat(self, now: float) -> None:
-        self._next_hb = now + 1.0
-        mav = self._gcs_mav
-        self._to_gcs(pack_message(mav, mav.heartbeat_encode(mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID,
-                                                            0, 0, self._system_status)))
-
-    def _to_gcs(self, data: bytes) -> None:
-        if self._gcs is None:
-            return
-        for addr in self.gcs_endpoints:
-            try:
-                self._gcs.sendto(data, addr)
-                self._stats.gcs_tx += 1
-            except OSError:
-                self._stats.gcs_errors += 1
+        self.hil.stop()
 
     def announce(self, text: str, exclude: Participant | None = None) -> None:
         """Log ``text`` and send it as a CRITICAL STATUSTEXT to the GCS and every other link."""
-        self.log(text)
-        mav = self._gcs_mav
-        self._to_gcs(pack_message(mav, mav.statustext_encode(_CRITICAL, text[:50].encode("ascii", "replace"))))
-        for p in self.participants:
-            if p is not exclude and p.link.connected:
-                p.link.statustext(_CRITICAL, text)
-
-    def _link_up(self, link: HilLink) -> None:
-        p = self._by_link[link]
-        if self._running:
-            self.log(f"{p.label}: controller up again at t={self.t:.3f} s")
-            if p in self._lockstep and not link.answered and p.last_tick:
-                link.send(p.last_tick)  # it missed this step's messages
-            elif p.status == "dropped":
-                self._rejoining = True  # taken back at the next step (_admit_rejoined)
-        else:
-            self.log(f"{p.label}: up (HEARTBEAT seen)")
+        self.hil.announce(text, exclude)
 
     # -- the run -----------------------------------------------------------------------------------
     def run(self, duration_s: float | None = None) -> dict:
@@ -517,36 +286,30 @@ class World:
             raise ValueError(f"duration_s = {duration_s}: must be > 0")
         self.open()
         steps = None if duration_s is None else round(duration_s / self.dt)
-        self._run_start = time.perf_counter()
-        self.status = "running"
+        times, outcome, hil = self._times, self.outcome, self.hil
+        times.run_start = time.perf_counter()
+        outcome.status = "running"
         try:
             if self._await_participants():
-                self._running = True
-                self._system_status = mavlink.MAV_STATE_ACTIVE
-                self._stats.wait_s = 0.0  # count only the waits of the stepping
-                self._step_start = time.perf_counter()
-                self._next_progress = self._step_start + PROGRESS_S
-                self._cpu_start = time.process_time()
-                if self.fleet.clock == "lockstep":
-                    self._run_lockstep(steps)
-                else:
-                    self._run_realtime(steps)
-                if self.status == "running":
-                    self.status = "stopped" if self._stop else "ok"
+                hil.running = True
+                self.gcs.system_status = mavlink.MAV_STATE_ACTIVE
+                hil.wait_s = 0.0  # count only the waits of the stepping
+                times.step_start = time.perf_counter()
+                times.cpu_start = time.process_time()
+                self.stepper.run(steps, times.step_start, self.fleet_clock)
+                if outcome.status == "running":
+                    outcome.status = "stopped" if hil.stopping else "ok"
         except BaseException as exc:
-            self.status, self.exit_code = "failed", 1
-            self.reason = f"internal error: {exc!r}"
+            outcome.status, outcome.exit_code = "failed", 1
+            outcome.reason = f"internal error: {exc!r}"
             raise
         finally:
-            self._running = False
-            self._step_end = time.perf_counter()
-            self._cpu_end = time.process_time()
+            hil.running = False
+            times.step_end = time.perf_counter()
+            times.cpu_end = time.process_time()
             with contextlib.suppress(Exception):
                 self.log(self._final_line())
         return self.summary()
-
-    def _fail(self, reason: str) -> None:
-        self.status, self.exit_code, self.reason = "failed", 1, reason
 
     def _await_participants(self) -> bool:
         fleet = self.fleet
@@ -557,9 +320,9 @@ class World:
             missing = [p for p in self.participants if not p.link.up]
             if not missing:
                 break
-            if self._stop:
-                self.status = "stopped"
-                self.reason = "stopped while waiting for " + _names(missing)
+            if self.hil.stopping:
+                self.outcome.status = "stopped"
+                self.outcome.reason = "stopped while waiting for " + names(missing)
                 for p in missing:
                     p.status = "missing"
                 return False
@@ -567,252 +330,24 @@ class World:
             if now >= deadline:
                 for p in missing:
                     p.status = "missing"
-                text = f"world: {_names(missing)} did not connect"
+                text = f"world: {names(missing)} did not connect"
                 self.announce(text)
-                self._fail(f"{_names(missing)} did not connect within {self.connect_timeout_s:g} s")
+                self.outcome.fail(f"{names(missing)} did not connect within {self.connect_timeout_s:g} s")
                 self.log(self.reason)
                 return False
             if now >= next_note:
-                self.log(f"waiting for {_names(missing)} ({fleet.transport} {fleet.world_listen_host}, "
-                         f"{_ports(missing)}; {deadline - now:.0f} s left)")
+                self.log(f"waiting for {names(missing)} ({fleet.transport} {fleet.world_listen_host}, "
+                         f"{ports(missing)}; {deadline - now:.0f} s left)")
                 next_note = now + 5.0
-            self._poll(min(deadline, next_note) - now)
+            self.hil.poll(min(deadline, next_note) - now)
         for p in self.participants:
             p.status = "flying"
-        self._lockstep = list(self.participants)
-        self.log(f"all {len(self.participants)} participants up: {self.fleet.clock} clock"
+        self.hil.lockstep = list(self.participants)
+        self.log(f"all {len(self.participants)} participants up: {fleet.clock} clock"
                  + (f", speed {fleet.speed:g}" if fleet.clock == "lockstep" else "")
                  + (f", polling {fleet.spin_wait_us} us for answers" if fleet.spin_wait_us else "")
                  + f", dt {self.dt_us} us, start {self.start}")
         return True
-
-    def _due(self, t_us: int) -> list[Participant]:
-        """The participants that need the state of ``t_us`` (heliform.schedule): followers when one
-        of their loops runs, the leader at the outer ticks. The others hold their inputs."""
-        if self.fleet.exchange == "every_step":
-            return self._lockstep
-        follower = self.schedule.follower_due(t_us)
-        leader = self.schedule.leader_due(t_us)
-        return [p for p in self._lockstep if (leader if p.row is None else follower)]
-
-    def _send_ticks(self, t_us: int, expect: int | None, due: list[Participant]) -> None:
-        plant = self.plant
-        sensor = self._sensor.due(t_us)
-        gps = self._gps.due(t_us)
-        state = self._state.due(t_us)
-        a_rows = None
-        if (sensor or state) and any(p.link.sends(MSG_HIL_SENSOR) or p.link.sends(MSG_HIL_STATE_QUATERNION)
-                                     for p in due if p.row is not None):
-            d = plant.derivative_now()
-            a = d[:, 3:6]
-            a[plant.on_ground] = 0.0  # the ground holds it: no acceleration
-            a_rows = a.tolist()
-        rows = plant.x.tolist()
-        for p in due:  # a shared connection takes its links' messages of this tick in one write
-            p.link.cork()
-        for p in due:
-            link = p.link
-            link.expect(expect)
-            if p.row is None:
-                p.last_tick = link.tick(t_us, _ZERO_ROW)
-            else:
-                p.last_tick = link.tick(t_us, rows[p.row], a_rows[p.row] if a_rows else None,
-                                        sensor=sensor, gps=gps, state=state)
-        for p in due:
-            p.link.uncork()
-
-    def _set_inputs(self) -> None:
-        u = self._u
-        af = self.airframe
-        for p in self._lockstep:
-            if p.row is None:
-                continue
-            c = p.link.controls
-            if c is p.used_controls:
-                continue
-            p.used_controls = c
-            row = controls_to_inputs(c, af)
-            if not p.link.controls_finite:  # a non-finite channel holds the previous command
-                for j in range(4):
-                    if not math.isfinite(c[j]):
-                        row[j] = u[p.row, j]
-            u[p.row] = row
-
-    def _drop(self, p: Participant, t_s: float, reason: str) -> None:
-        p.status, p.event_t_s, p.reason = "dropped", t_s, reason
-        self._lockstep.remove(p)
-        p.link.expect(None)
-        if p.row is not None:
-            self._u[p.row] = 0.0
-
-    def _admit_rejoined(self, t_us: int) -> None:
-        """Take back dropped participants whose controller is up again (a restarted heli-fcs).
-
-        The participant gets states again from this step on, in its original place in the
-        lockstep; its helicopter is wherever the drop left it (on the ground, after a fall) and
-        keeps zero inputs until the controller answers. Flying again is the operator's call: a
-        restarted heli-fcs starts disarmed (docs/reliability.md).
-        """
-        self._rejoining = False
-        back = [p for p in self.participants if p.status == "dropped" and p.link.up]
-        if not back:
-            return
-        for p in back:
-            p.status = "flying"
-            p.used_controls = p.link.controls  # the dead controller's last command is not applied again
-            p.rejoins += 1
-            p.heard_wall, p.heard_count = time.perf_counter(), p.link.counters.controls
-            p.link.expect(None)
-            self.log(f"{p.label} rejoined at t={t_us / 1e6:.3f} s")
-            self.announce(f"world: {p.label} rejoined at t={t_us / 1e6:.3f} s", exclude=p)
-        self._lockstep = [p for p in self.participants if p.status == "flying"]
-
-    def _silent(self, late: list[Participant], t_us: int) -> bool:
-        """Handle participants that did not answer in time; False ends the run."""
-        t_s = t_us / 1e6
-        timeout = self.fleet.step_timeout_s
-        why = {id(p): "did not answer" if p.link.up else "disconnected" for p in late}
-        for p in late:
-            self.announce(f"world: {p.label} {why[id(p)]} at t={t_s:.3f} s", exclude=p)
-            self.log(f"{p.label}: no HIL_ACTUATOR_CONTROLS for t={t_s:.6f} s within {timeout:g} s"
-                     f" ({why[id(p)]}); on_timeout = {self.fleet.on_timeout}")
-        if self.fleet.on_timeout == "fail":
-            for p in late:
-                p.status, p.event_t_s, p.reason = "timeout", t_s, why[id(p)]
-            self._fail(f"{_names(late)} did not answer at t={t_s:.3f} s (step_timeout_s = {timeout:g})")
-            return False
-        for p in late:
-            self._drop(p, t_s, why[id(p)])
-            self.log(f"{p.label} dropped at t={t_s:.3f} s" + (": zero inputs, it falls" if p.row is not None else ""))
-        if not self._lockstep:
-            self._fail(f"no participant left at t={t_s:.3f} s")
-            return False
-        return True
-
-    def _progress(self) -> None:
-        """A progress line on the log every ``PROGRESS_S`` wall seconds ("t = X s", parsed by launchers)."""
-        now = time.perf_counter()
-        if now >= self._next_progress:
-            self._next_progress = now + PROGRESS_S
-            wall = now - self._step_start
-            self.log(f"t = {self.plant.t:.3f} s, x{self.plant.t / wall:.2f} real time" if wall > 0 else
-                     f"t = {self.plant.t:.3f} s")
-
-    def _record(self, k: int) -> None:
-        rec = self.recorder
-        if rec is not None and k % self.record_every == 0:
-            rec.add(self.plant.t, self.plant.x, self._u, self.plant.on_ground)
-
-    def _integrate(self, k: int) -> int:
-        """Apply the latest inputs, record step ``k``, integrate it; return ``k + 1``."""
-        self._set_inputs()
-        self._record(k)
-        self.plant.step(self._u)
-        k += 1
-        if not k % 32:  # often enough that a slowed world still logs its progress
-            self._progress()
-        return k
-
-    def _run_lockstep(self, steps: int | None) -> None:
-        plant = self.plant
-        dt_us = self.dt_us
-        speed = self.fleet.speed
-        timeout = self.fleet.step_timeout_s
-        t0 = self._step_start
-        k = plant.steps
-        outer_us = self.schedule.outer_us
-        spin_s = self.fleet.spin_wait_us * 1e-6  # poll for the answers before sleeping (heliform.busy_poll)
-        while k != steps and not self._stop:
-            t_us = k * dt_us
-            if self.fleet_clock is not None and t_us % outer_us == 0 and not self._keep_fleet_clock(t_us):
-                return
-            if self._rejoining:
-                self._admit_rejoined(t_us)
-            due = self._due(t_us)
-            if due:
-                self._send_ticks(t_us, t_us, due)
-            deadline = time.perf_counter() + timeout
-            while due:
-                late = [p for p in due if not p.link.answered]
-                if not late:
-                    break
-                if self._stop:  # SIGINT/SIGTERM while waiting: end without this step
-                    return
-                now = time.perf_counter()
-                if now >= deadline:
-                    if not self._silent(late, t_us):
-                        return
-                    break
-                self._poll(deadline - now, spin_s)
-            if speed > 0.0:  # the clock reaches t_{k+1} no earlier than wall t_{k+1} / speed
-                self._sleep_until(t0 + (t_us + dt_us) * 1e-6 / speed)
-                if self._stop:
-                    break
-            k = self._integrate(k)
-
-    def _keep_fleet_clock(self, t_us: int) -> bool:
-        """Several worlds: say this one is at ``t_us``, and wait while a peer is too far behind.
-
-        Until every peer has been heard the wait is the connect timeout (the others may still
-        be starting); after, ``step_timeout_s``. A peer still behind then ends the run, named
-        (a world cannot be dropped: its vehicles would be lost to everyone)."""
-        clock = self.fleet_clock
-        clock.reached(t_us)
-        if not self._peers_heard:
-            self._peers_heard = len(clock.heard()) == len(clock.peers)
-        if not clock.behind(t_us):
-            return True
-        timeout = self.fleet.step_timeout_s if self._peers_heard else self.connect_timeout_s
-        waited = time.perf_counter()
-        late = []
-        while not self._stop:
-            late = clock.wait(t_us, min(0.1, timeout))
-            if not late or time.perf_counter() - waited >= timeout:
-                break
-            self._poll(0.0)  # keep the links and the GCS heartbeat served meanwhile
-        if self._stop:
-            return False
-        if not late:
-            return True
-        names = ", ".join(f"world {w!r}" for w in late)
-        text = f"world: {names} behind at t={t_us / 1e6:.3f} s (fleet clock, {timeout:g} s)"
-        self.announce(text)
-        self.log(text)
-        self._fail(f"{names} did not keep the fleet clock at t={t_us / 1e6:.3f} s")
-        return False
-
-    def _run_realtime(self, steps: int | None) -> None:
-        plant = self.plant
-        dt = self.dt
-        timeout = self.fleet.step_timeout_s
-        t0 = self._step_start
-        for p in self._lockstep:
-            p.heard_wall, p.heard_count = t0, p.link.counters.controls
-        k = plant.steps
-        while k != steps and not self._stop:
-            t_us = k * self.dt_us
-            if self._rejoining:
-                self._admit_rejoined(t_us)
-            self._send_ticks(t_us, None, self._due(t_us))
-            target = t0 + (k + 1) * dt
-            self._sleep_until(target)
-            if self._stop:
-                break
-            now = time.perf_counter()
-            late_by = now - target
-            if late_by > dt:
-                self._stats.late_steps += 1
-            self._stats.max_late_s = max(self._stats.max_late_s, late_by)
-            silent = []
-            for p in self._lockstep:
-                count = p.link.counters.controls
-                if count != p.heard_count:
-                    p.heard_count, p.heard_wall = count, now
-                elif now - p.heard_wall > timeout:
-                    silent.append(p)
-            if silent and not self._silent(silent, t_us):
-                return
-            k = self._integrate(k)
 
     # -- results -----------------------------------------------------------------------------------
     def recording(self) -> dict[str, np.ndarray]:
@@ -821,14 +356,11 @@ class World:
         ``system_ids (N,)`` and ``dt_s`` (the plant step)."""
         if self.recorder is None:
             raise RuntimeError("this world records nothing (record_every = 0)")
-        out = self.recorder.arrays()
-        out["system_ids"] = np.array(self.vehicles)
-        out["dt_s"] = np.array(self.dt)
-        return out
+        return self.recorder.recording(self.vehicles, self.dt)
 
     def save_record(self, path: str | Path) -> None:
         """Write :meth:`recording` to an ``.npz`` file."""
-        np.savez(path, **self.recording())
+        save_npz(path, self.recording())
 
     def summary(self) -> dict:
         """The run's outcome as a JSON-ready dict.
@@ -848,26 +380,14 @@ class World:
         """
         steps = self.plant.steps
         now = time.perf_counter()
-        start, end = self._step_start, self._step_end or now
+        tm = self._times
+        start, end = tm.step_start, tm.step_end or now
         wall = end - start if start is not None else 0.0
-        startup = (start or end) - self._run_start if self._run_start is not None else 0.0
-        cpu = (self._cpu_end or time.process_time()) - self._cpu_start if start is not None else 0.0
-        wait = self._stats.wait_s if start is not None else 0.0
+        startup = (start or end) - tm.run_start if tm.run_start is not None else 0.0
+        cpu = (tm.cpu_end or time.process_time()) - tm.cpu_start if start is not None else 0.0
+        wait = self.hil.wait_s if start is not None else 0.0
         sim = steps * self.dt
-        vehicles = []
-        totals: dict[str, int] = {}
-        for p in self.participants:
-            counters = p.link.counters.as_dict()
-            for key, value in counters.items():
-                totals[key] = totals.get(key, 0) + value
-            v = {"system_id": p.system_id, "role": p.role, "status": p.status,
-                 "answered": p.link.counters.controls, "event_t_s": p.event_t_s, "reason": p.reason,
-                 "rejoins": p.rejoins,
-                 "on_ground": None, "z_m": None, "counters": counters}
-            if p.row is not None:
-                v["on_ground"] = bool(self.plant.on_ground[p.row])
-                v["z_m"] = float(self.plant.x[p.row, 2])
-            vehicles.append(v)
+        vehicles, totals = _vehicle_rows(self.participants, self.plant)
         culprits = [p.system_id for p in self.participants
                     if p.status in ("timeout", "dropped", "missing") or p.rejoins]
         per = 1e6 / steps if steps else math.nan
@@ -878,9 +398,9 @@ class World:
             "us_per_step": _num(wall * per), "world_us_per_step": _num(max(0.0, wall - wait) * per),
             "wait_us_per_step": _num(wait * per), "cpu_us_per_step": _num(cpu * per),
             "clock": self.fleet.clock, "speed": self.fleet.speed, "transport": self.fleet.transport,
-            "start": self.start, "dt_s": self.dt, "late_steps": self._stats.late_steps,
-            "max_late_s": self._stats.max_late_s, "gcs_tx": self._stats.gcs_tx,
-            "gcs_errors": self._stats.gcs_errors, "vehicles": vehicles, "counters": totals,
+            "start": self.start, "dt_s": self.dt, "late_steps": self.stepper.late_steps,
+            "max_late_s": self.stepper.max_late_s, "gcs_tx": self.gcs.tx,
+            "gcs_errors": self.gcs.errors, "vehicles": vehicles, "counters": totals,
             "fleet_clock": None if not self.fleet.world_peers else {
                 "world": self.fleet.world_name, "peers": list(self.fleet.world_peers),
                 **({"waits": self.fleet_clock.waits, "wait_s": self.fleet_clock.wait_s,
@@ -894,6 +414,38 @@ class World:
             text += (f" (x{s['real_time_factor']:.2f} real time; world {s['world_us_per_step']:.1f} us/step busy,"
                      f" {s['cpu_us_per_step']:.1f} us/step CPU)")
         return text + (f"; {self.reason}" if self.reason else "")
+
+
+def _build_plant(fleet: Fleet, vehicles: list[int], start: str, dt: float) -> FleetPlant:
+    """The plant of ``vehicles`` (plant rows in that order) as the in-process runner builds it, ground on."""
+    sc = fleet.scenario
+    rows = [i - 1 for i in vehicles]
+    n = len(rows)
+    disturbance = disturbance_from_table(sc.root, sc.n, fleet.seed, dt)
+    if n != sc.n:  # one world of several: every vehicle gets what it would in one world
+        disturbance = FleetRows(disturbance, sc.n, rows)
+    u0 = None if start == "scenario" else np.zeros((n, 4))
+    return FleetPlant([sc.true_airframe] * n, initial_states(sc, start)[rows], dt=dt,
+                      disturbance=disturbance, u0=u0, ground=True)
+
+
+def _vehicle_rows(participants: list[Participant], plant: FleetPlant) -> tuple[list[dict], dict[str, int]]:
+    """The summary's ``vehicles`` (one dict per participant) and ``counters`` (every link counter summed)."""
+    vehicles = []
+    totals: dict[str, int] = {}
+    for p in participants:
+        counters = p.link.counters.as_dict()
+        for key, value in counters.items():
+            totals[key] = totals.get(key, 0) + value
+        v = {"system_id": p.system_id, "role": p.role, "status": p.status,
+             "answered": p.link.counters.controls, "event_t_s": p.event_t_s, "reason": p.reason,
+             "rejoins": p.rejoins,
+             "on_ground": None, "z_m": None, "counters": counters}
+        if p.row is not None:
+            v["on_ground"] = bool(plant.on_ground[p.row])
+            v["z_m"] = float(plant.x[p.row, 2])
+        vehicles.append(v)
+    return vehicles, totals
 
 
 def _warm_up(plant: FleetPlant) -> None:
@@ -911,20 +463,5 @@ def _warm_up(plant: FleetPlant) -> None:
 def _num(value: float) -> float | None:
     """A finite float, or None (JSON has no NaN)."""
     return value if math.isfinite(value) else None
-
-
-def _names(ps: list[Participant]) -> str:
-    """``vehicle 2``, ``vehicles 2, 4 and leader 100``."""
-    followers = [str(p.system_id) for p in ps if p.role != "leader"]
-    parts = []
-    if followers:
-        word = "vehicle" if len(followers) == 1 else "vehicles"
-        parts.append(f"{word} {', '.join(followers)}")
-    parts += [p.label for p in ps if p.role == "leader"]
-    return " and ".join(parts)
-
-
-def _ports(ps: list[Participant]) -> str:
-    return "port" + ("s " if len(ps) > 1 else " ") + ", ".join(str(p.link.port) for p in ps)
 
 

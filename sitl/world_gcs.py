@@ -1,0 +1,82 @@
+"""The world's own MAVLink face to the ground stations: system 250 on the fleet's GCS endpoints.
+
+One unbound UDP socket sends a ``HEARTBEAT`` every wall second (``MAV_STATE_STANDBY`` while
+waiting for the participants, ``MAV_STATE_ACTIVE`` while stepping) and the world's
+announcements as ``STATUSTEXT`` (CRITICAL) to every endpoint; send errors are counted, never
+raised.
+"""
+
+from __future__ import annotations
+
+import socket
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from heliform.mavframe import pack_message
+from sitl.hil_link import WORLD_COMPONENT_ID, WORLD_SYSTEM_ID
+
+__all__ = ["CRITICAL", "GcsStream"]
+
+CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
+
+
+class GcsStream:
+    """The world's MAVLink stream to the GCS endpoints.
+
+    Parameters
+    ----------
+    endpoints : list of (host, port)
+        Where every frame goes (``fleet.gcs_addresses``).
+
+    Attributes
+    ----------
+    next_heartbeat : float
+        ``time.perf_counter()`` at which the next HEARTBEAT is due, s.
+    system_status : int
+        The HEARTBEAT's ``MAV_STATE``.
+    tx, errors : int
+        Datagrams sent and send errors.
+    """
+
+    def __init__(self, endpoints: list) -> None:
+        self.endpoints = endpoints
+        self.mav = mavlink.MAVLink(None, WORLD_SYSTEM_ID, WORLD_COMPONENT_ID)
+        self.next_heartbeat = 0.0
+        self.system_status = mavlink.MAV_STATE_STANDBY
+        self.tx = 0
+        self.errors = 0
+        self._sock: socket.socket | None = None
+
+    def open(self) -> None:
+        """Create the (non-blocking) UDP socket."""
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setblocking(False)
+
+    def close(self) -> None:
+        """Close the socket (idempotent)."""
+        if self._sock is not None:
+            self._sock.close()
+        self._sock = None
+
+    def heartbeat(self, now: float) -> None:
+        """Send a HEARTBEAT and schedule the next one second after ``now`` (perf_counter, s)."""
+        self.next_heartbeat = now + 1.0
+        mav = self.mav
+        self.send(pack_message(mav, mav.heartbeat_encode(mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID,
+                                                         0, 0, self.system_status)))
+
+    def statustext(self, text: str) -> None:
+        """A CRITICAL STATUSTEXT of ``text`` (the first 50 characters, ASCII)."""
+        mav = self.mav
+        self.send(pack_message(mav, mav.statustext_encode(CRITICAL, text[:50].encode("ascii", "replace"))))
+
+    def send(self, data: bytes) -> None:
+        """Send one frame to every endpoint (nothing before :meth:`open`)."""
+        if self._sock is None:
+            return
+        for addr in self.endpoints:
+            try:
+                self._sock.sendto(data, addr)
+                self.tx += 1
+            except OSError:
+                self.errors += 1
