@@ -204,9 +204,6 @@ def derivative(
     m = prm[P_MASS]
     g = prm[P_G]
     k_drag = prm[P_DRAG]
-    Jx = prm[P_JX]
-    Jy = prm[P_JY]
-    Jz = prm[P_JZ]
     T_M = u[0]
     T_T = u[1]
     a = u[2]
@@ -214,9 +211,6 @@ def derivative(
     phi = x[6]
     theta = x[7]
     psi = x[8]
-    wp = x[9]
-    wq = x[10]
-    wr = x[11]
 
     fx, fy, fz = _force(T_M, T_T, a, b)
     L, M, N = _torque(T_M, T_T, a, b, prm)
@@ -243,6 +237,34 @@ def derivative(
     out12[3] = (fn - drag * vr0) / m + d_acc_ned[0]
     out12[4] = (fe - drag * vr1) / m + d_acc_ned[1]
     out12[5] = (fd - drag * vr2) / m + g + d_acc_ned[2]
+    _rotational_rates(x, prm, sf, cf, st, ct, L, M, N, d_tau_b, out12)
+
+
+@kernel
+def _rotational_rates(
+    x: np.ndarray,
+    prm: np.ndarray,
+    sf: float,
+    cf: float,
+    st: float,
+    ct: float,
+    L: float,
+    M: float,
+    N: float,
+    d_tau_b: np.ndarray,
+    out12: np.ndarray,
+) -> None:
+    """The rotational half of :func:`derivative`: ``out12[6:12]`` = Th_dot and omega_dot.
+
+    ``sf, cf, st, ct`` are sin and cos of roll and pitch, ``L, M, N`` the rotor torque
+    tau^b (N m, FRD); the arithmetic is that of :func:`derivative`, in the same order.
+    """
+    Jx = prm[P_JX]
+    Jy = prm[P_JY]
+    Jz = prm[P_JZ]
+    wp = x[9]
+    wq = x[10]
+    wr = x[11]
     # W omega, W of theory 1.4
     tt = st / ct
     out12[6] = wp + sf * tt * wq + cf * tt * wr
@@ -367,6 +389,18 @@ def derivative_reference(
     omega = x[9:12]
     m, g, k = prm[P_MASS], prm[P_G], prm[P_DRAG]
     J = np.diag([prm[P_JX], prm[P_JY], prm[P_JZ]])
+    R, W = _rotations_reference(phi, theta, psi)
+    f_b, tau_b = _force_torque_reference(T_M, T_T, a, b, prm)
+    v_rel = v - wind
+    e3 = np.array([0.0, 0.0, 1.0])
+    v_dot = (R @ f_b + m * g * e3 - k * v_rel * np.linalg.norm(v_rel) + m * d_acc) / m
+    theta_dot = W @ omega
+    omega_dot = np.linalg.solve(J, -np.cross(omega, J @ omega) + tau_b + d_tau)
+    return np.concatenate([v, v_dot, theta_dot, omega_dot])
+
+
+def _rotations_reference(phi: float, theta: float, psi: float) -> tuple[np.ndarray, np.ndarray]:
+    """``R`` (body FRD -> NED, theory 1.3) and ``W`` (body rates -> Euler rates, theory 1.4), both (3, 3)."""
 
     def Rx(t: float) -> np.ndarray:
         return np.array([[1, 0, 0], [0, np.cos(t), -np.sin(t)], [0, np.sin(t), np.cos(t)]])
@@ -385,6 +419,12 @@ def derivative_reference(
             [0.0, np.sin(phi) / np.cos(theta), np.cos(phi) / np.cos(theta)],
         ]
     )
+    return R, W
+
+
+def _force_torque_reference(T_M: float, T_T: float, a: float, b: float,
+                            prm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotor force f^b (N) and torque tau^b (N m), body FRD, theory 2.2 / 2.3, each (3,)."""
     # force, theory 2.2
     X_M = -T_M * np.sin(a)
     Y_M = T_M * np.sin(b)
@@ -402,9 +442,4 @@ def derivative_reference(
             l_M * Y_M - y_M * X_M - Q_M * np.cos(a) * np.cos(b) + l_T * T_T,
         ]
     )
-    v_rel = v - wind
-    e3 = np.array([0.0, 0.0, 1.0])
-    v_dot = (R @ f_b + m * g * e3 - k * v_rel * np.linalg.norm(v_rel) + m * d_acc) / m
-    theta_dot = W @ omega
-    omega_dot = np.linalg.solve(J, -np.cross(omega, J @ omega) + tau_b + d_tau)
-    return np.concatenate([v, v_dot, theta_dot, omega_dot])
+    return f_b, tau_b
