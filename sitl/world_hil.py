@@ -242,7 +242,7 @@ class HilFace:
             if p in self.lockstep and not link.answered and p.last_tick:
                 link.send(p.last_tick)  # it missed this step's messages
             elif p.status == "dropped":
-                self.rejoining = True  # taken back at the next step (Stepper.admit_rejoined)
+                self.rejoining = True  # taken back at the next step (sitl.world_stepping.Stepper._admit_rejoined)
         else:
             self.log(f"{p.label}: up (HEARTBEAT seen)")
 
