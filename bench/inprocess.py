@@ -31,13 +31,14 @@ import numpy as np
 from timing import best_us_per_call  # bench/timing.py (bench/ is on sys.path when run)
 
 from fcs.control.vehicle import LEADER_FIELDS, FollowerController
-from gcs_tools.sim.inprocess import build_graph, build_slots, controller_config, initial_states, run_inprocess
+from gcs_tools.sim.inprocess import build_graph, build_slots, controller_config, run_inprocess
 from gcs_tools.sim.metrics import formation_errors
 from gcs_tools.sim.scale_scenario import write_scale_scenario
 from heliform import jit
 from heliform.scenario import load_scenario
 from sitl.disturbances import disturbance_from_table
 from sitl.fleet import FleetPlant
+from sitl.start_state import initial_states
 
 VARIANTS = ("fmnndo", "no-observer", "no-nn", "pid")
 
@@ -48,7 +49,7 @@ def blocks() -> list[dict]:
     from fcs.control.trajectory import trajectory_from_table
 
     trajectory = trajectory_from_table(scenario.table("leader"))
-    x0 = initial_states(scenario, trajectory)
+    x0 = initial_states(scenario)
     plant = FleetPlant([scenario.true_airframe] * 4, x0, disturbance=disturbance_from_table(scenario.root, 4, 1))
     u = np.tile(plant.u_applied[0], (4, 1))
     controller = FollowerController(config, scenario.nominal, 2, build_graph(scenario), build_slots(scenario))

@@ -48,11 +48,11 @@ from heliform.fleet import Fleet
 from heliform.hil import controls_to_inputs
 from heliform.link_budget import check_budget, fleet_link_budget
 from heliform.mavframe import pack_message
-from heliform.scenario import Scenario
 from heliform.schedule import LoopSchedule
 from heliform.serial_port import SerialEndpoint
 from sitl.disturbances import FleetRows, disturbance_from_table
 from sitl.fleet import FleetPlant
+from sitl.start_state import START_MODES, initial_states, leader_start_ned  # re-exported
 
 if TYPE_CHECKING:
     from sitl.fleet_clock import FleetClock
@@ -70,46 +70,10 @@ __all__ = [
     "START_MODES", "Participant", "Recorder", "World", "initial_states", "leader_start_ned",
 ]
 
-START_MODES = ("scenario", "ground")
 #: Wall seconds between progress lines on the log.
 PROGRESS_S = 2.0
 _ZERO_ROW = [0.0] * 12
 _CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
-
-
-def leader_start_ned(scenario: Scenario) -> np.ndarray:
-    """The leader's position at t = 0, m, NED, from the scenario's ``[leader]`` table.
-
-    The plant does not import the controller package, where the trajectories live
-    (``fcs.control.trajectory``); their start points are simple (``arc`` and ``figure8``
-    start at ``[0, 0, z0_m]``, ``hover`` at ``position_ned_m``), and a test checks this against
-    the trajectories themselves for every shipped scenario.
-    """
-    t = scenario.table("leader")
-    kind = t.string("type", choices=("arc", "figure8", "hover"))
-    if kind == "hover":
-        return np.array(t.vector("position_ned_m", 3, default=[0.0, 0.0, -10.0]))
-    return np.array([0.0, 0.0, t.number("z0_m", -10.0)])
-
-
-def initial_states(scenario: Scenario, start: str = "scenario") -> np.ndarray:
-    """``(N, 12)`` initial states of the followers.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    start : {"scenario", "ground"}
-        ``scenario``: leader start + slot + the scenario's initial offset, at rest and level
-        (as ``gcs_tools.sim.inprocess.initial_states``); ``ground``: the same north and east,
-        ``z = 0``, at rest and level (an idle fleet on the ground).
-    """
-    if start not in START_MODES:
-        raise ValueError(f"start = {start!r}: expected one of {START_MODES}")
-    x0 = np.zeros((scenario.n, 12))
-    x0[:, 0:3] = leader_start_ned(scenario) + scenario.slots_ned_m + scenario.initial_offsets_ned_m
-    if start == "ground":
-        x0[:, 2] = 0.0
-    return x0
 
 
 def _fleet_error(fleet: Fleet, field_name: str, message: str) -> ConfigError:

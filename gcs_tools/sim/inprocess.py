@@ -39,6 +39,7 @@ from heliform.config import ConfigError
 from heliform.scenario import Scenario
 from sitl.disturbances import disturbance_from_table
 from sitl.fleet import FleetPlant
+from sitl.start_state import initial_states
 
 __all__ = ["Recording", "build_graph", "run_inprocess"]
 
@@ -127,14 +128,6 @@ def leader_vector(trajectory: Trajectory, t: float, out: np.ndarray) -> np.ndarr
     return out
 
 
-def initial_states(scenario: Scenario, trajectory: Trajectory) -> np.ndarray:
-    """``(N, 12)`` initial states: leader start + slot + the scenario's offset; at rest, level."""
-    x0 = np.zeros((scenario.n, 12))
-    p0 = trajectory.sample(0.0)[0:3]
-    x0[:, 0:3] = p0 + scenario.slots_ned_m + scenario.initial_offsets_ned_m
-    return x0
-
-
 def run_inprocess(
     scenario: Scenario,
     variant: str = "fmnndo",
@@ -176,130 +169,208 @@ def run_inprocess(
     n = scenario.n
     plant_us = round(1e6 / scenario.plant_rate_hz)
     dt = plant_us * 1e-6
-    for name, period in zip(("inner", "outer", "filter"), config.rates.periods_us(), strict=True):
-        if period % plant_us:
-            raise ConfigError(scenario.root.source, None, f"controller.rates.{name}_hz",
-                              f"period {period} us is not a multiple of the plant period {plant_us} us")
+    _check_rates(scenario, config, plant_us)
     disturbance = disturbance_from_table(scenario.root, n, seed, dt)
-    x0 = initial_states(scenario, trajectory)
+    x0 = initial_states(scenario)
     if x0_perturbation is not None:
         x0 = x0 + x0_perturbation
     plant = FleetPlant([scenario.true_airframe] * n, x0, dt=dt, disturbance=disturbance)
     buffers = FleetBuffers.allocate(n, config)
     controllers = [FollowerController(config, scenario.nominal, i, graph, slots, buffers) for i in range(n)]
-    neighbour_index = [c.neighbours for c in controllers]
 
     steps = round(duration / dt)
-    inner_us, outer_us, filter_us = config.rates.periods_us()
+    inner_us, outer_us, _ = config.rates.periods_us()
     outer_samples = [k for k in range(steps) if (k * plant_us) % outer_us == 0]
     inner_samples = [k for k in range(steps) if (k * plant_us) % inner_us == 0]
-    K, Ko, Ki = steps, len(outer_samples), len(inner_samples)
-    rec_x = np.empty((K, n, 12))
-    rec_u = np.empty((K, n, 4))
-    rec_theta_d = np.empty((Ko, n, 3))
-    rec_theta_ref = np.empty((Ki, n, 3))
-    out_dhat = np.zeros((Ko, n, 3))
-    out_fgu = np.zeros((Ko, n, 3))
-    in_dhat = np.zeros((Ki, n, 3))
-    in_fgu = np.zeros((Ki, n, 3))
-    out_w2 = np.zeros((Ko, n))  # sum of squares of W_hat (its norm is taken after the run)
-    out_rho = np.zeros((Ko, n))
-    in_w2 = np.zeros((Ko, n))
-    in_rho = np.zeros((Ko, n))
+    trace = _Trace.allocate(buffers, n, steps, len(outer_samples), len(inner_samples), observers=variant != "pid")
+    tick = _NeighbourTick.allocate(n, config.neighbour_tick == "previous", outer_us * 1e-6)
+    start = time.perf_counter()
+    _fly(plant, controllers, buffers, trajectory, tick, trace, plant_us, config.rates.periods_us(), steps, progress)
+    wall = time.perf_counter() - start
+    if progress is not None:
+        progress(1.0)
 
-    shared = np.zeros((n, NEIGHBOUR_FIELDS))  # what the followers share at this outer tick
-    leader = np.zeros(LEADER_FIELDS)
-    previous_rule = config.neighbour_tick == "previous"
-    outer_dt = outer_us * 1e-6
-    shared_prev = np.zeros((n, NEIGHBOUR_FIELDS))  # shared at the previous outer tick
-    leader_prev = np.zeros(LEADER_FIELDS)
-    shared_in = np.zeros((n, NEIGHBOUR_FIELDS))  # what the law reads at this outer tick
-    leader_in = np.zeros(LEADER_FIELDS)
-    shared_prev2 = np.zeros((n, NEIGHBOUR_FIELDS))  # and at the one before
+    t_axis = np.arange(steps) * dt
+    delta, delta_dot = _slot_series(slots, t_axis, n)
+    return Recording(
+        t=t_axis, x=trace.x, u=trace.u, theta_d=trace.theta_d, theta_ref=trace.theta_ref,
+        leader=trajectory.sample(t_axis), delta=delta, delta_dot=delta_dot,
+        outer_k=np.array(outer_samples, dtype=int), inner_k=np.array(inner_samples, dtype=int),
+        outer_d_hat=trace.out_dhat, outer_fgu=trace.out_fgu,
+        inner_d_hat=trace.in_dhat, inner_fgu=trace.in_fgu,
+        outer_w_norm=np.sqrt(trace.out_w2), outer_rho=trace.out_rho, inner_w_norm=np.sqrt(trace.in_w2),
+        inner_rho=trace.in_rho, graph=graph, limits=_input_limits(scenario), inner_period_s=inner_us * 1e-6,
+        outer_period_s=outer_us * 1e-6, wall_s=wall,
+        info={"variant": variant, "seed": seed, "duration_s": duration, "plant_dt_s": dt,
+              "rates_hz": {"inner": config.rates.inner_hz, "outer": config.rates.outer_hz,
+                           "filter": config.rates.filter_hz}},
+    )
+
+
+def _check_rates(scenario: Scenario, config: ControllerConfig, plant_us: int) -> None:
+    """Every loop period must be a whole number of plant periods (``plant_us``, us): a ConfigError."""
+    for name, period in zip(("inner", "outer", "filter"), config.rates.periods_us(), strict=True):
+        if period % plant_us:
+            raise ConfigError(scenario.root.source, None, f"controller.rates.{name}_hz",
+                              f"period {period} us is not a multiple of the plant period {plant_us} us")
+
+
+@dataclass
+class _NeighbourTick:
+    """What the followers read at an outer tick, by the ``[neighbours] tick`` rule.
+
+    ``shared (N, NEIGHBOUR_FIELDS)`` and ``leader (LEADER_FIELDS,)`` are this tick's; ``*_prev``
+    the previous tick's (``shared_prev2`` the one before); ``shared_in`` and ``leader_in`` what
+    the law reads. ``ticks`` counts the outer ticks formed so far.
+    """
+
+    previous_rule: bool
+    outer_dt: float
+    shared: np.ndarray
+    leader: np.ndarray
+    shared_prev: np.ndarray
+    leader_prev: np.ndarray
+    shared_in: np.ndarray
+    leader_in: np.ndarray
+    shared_prev2: np.ndarray
+    ticks: int = 0
+
+    @classmethod
+    def allocate(cls, n: int, previous_rule: bool, outer_dt: float) -> _NeighbourTick:
+        def rows() -> np.ndarray:
+            return np.zeros((n, NEIGHBOUR_FIELDS))
+
+        return cls(previous_rule, outer_dt, rows(), np.zeros(LEADER_FIELDS), rows(), np.zeros(LEADER_FIELDS),
+                   rows(), np.zeros(LEADER_FIELDS), rows())
+
+    def form(self, trajectory: Trajectory, t_us: int, x: np.ndarray, controllers: list[FollowerController]) -> None:
+        """This tick's shared states (positions, velocities of ``x``; each follower's last ``a_cmd``)
+        and the leader at ``t_us``; then what the law reads (this tick's, or the previous predicted)."""
+        leader_vector(trajectory, t_us * 1e-6, self.leader)
+        self.shared[:, 0:6] = x[:, 0:6]
+        for i in range(len(controllers)):
+            self.shared[i, 6:9] = controllers[i].a_cmd
+        if self.previous_rule and self.ticks > 0:
+            predict_previous_tick(self.shared_prev, self.shared_prev2 if self.ticks > 1 else None, self.leader_prev,
+                                  self.outer_dt, self.shared_in, self.leader_in)
+        else:
+            self.shared_in[...] = self.shared
+            self.leader_in[...] = self.leader
+
+    def advance(self) -> None:
+        """After the controllers ran: this tick becomes the previous one."""
+        self.shared_prev2[...] = self.shared_prev
+        self.shared_prev[...] = self.shared
+        self.leader_prev[...] = self.leader
+        self.ticks += 1
+
+
+@dataclass
+class _Trace:
+    """The preallocated record of one run (the :class:`Recording` arrays) and what it samples.
+
+    ``out_w2`` and ``in_w2`` hold the sums of squares of W_hat (the norms are taken after the run).
+    ``views`` are taken from the buffers once, before the run: the held inputs ``(N, 4)``, the outer
+    and inner observer estimates and model terms ``(N, 3)`` each, and W_hat of every follower,
+    flattened ``(N, -1)`` (outer, inner).
+    """
+
+    buffers: FleetBuffers
+    observers: bool
+    views: tuple[np.ndarray, ...]
+    x: np.ndarray
+    u: np.ndarray
+    theta_d: np.ndarray
+    theta_ref: np.ndarray
+    out_dhat: np.ndarray
+    out_fgu: np.ndarray
+    in_dhat: np.ndarray
+    in_fgu: np.ndarray
+    out_w2: np.ndarray
+    out_rho: np.ndarray
+    in_w2: np.ndarray
+    in_rho: np.ndarray
+    ko: int = 0
+    ki: int = 0
+
+    @classmethod
+    def allocate(cls, buffers: FleetBuffers, n: int, K: int, Ko: int, Ki: int, observers: bool) -> _Trace:
+        views = (buffers.u, buffers.outer_work[:, W_DHAT:W_DHAT + 3], buffers.outer_work[:, W_FGU:W_FGU + 3],
+                 buffers.inner_work[:, A_DHAT:A_DHAT + 3], buffers.inner_work[:, A_FGU:A_FGU + 3],
+                 buffers.outer_W.reshape(n, -1), buffers.inner_W.reshape(n, -1))
+        return cls(buffers, observers, views, np.empty((K, n, 12)), np.empty((K, n, 4)), np.empty((Ko, n, 3)),
+                   np.empty((Ki, n, 3)), np.zeros((Ko, n, 3)), np.zeros((Ko, n, 3)), np.zeros((Ki, n, 3)),
+                   np.zeros((Ki, n, 3)), np.zeros((Ko, n)), np.zeros((Ko, n)), np.zeros((Ko, n)), np.zeros((Ko, n)))
+
+    def record(self, k: int, x: np.ndarray, outer_due: bool, inner_due: bool) -> None:
+        """Sample step ``k``: the states ``x`` before it, the inputs, and at outer/inner ticks the loops."""
+        b = self.buffers
+        u_cmd, outer_d_hat, outer_fgu, inner_d_hat, inner_fgu, outer_W, inner_W = self.views
+        self.x[k] = x
+        self.u[k] = u_cmd
+        if outer_due:
+            ko = self.ko
+            self.theta_d[ko] = b.theta_d
+            if self.observers:
+                self.out_dhat[ko] = outer_d_hat
+                self.out_fgu[ko] = outer_fgu
+                np.einsum("ij,ij->i", outer_W, outer_W, out=self.out_w2[ko])
+                self.out_rho[ko] = b.outer_state[:, S_RHO]
+                np.einsum("ij,ij->i", inner_W, inner_W, out=self.in_w2[ko])
+                self.in_rho[ko] = b.inner_state[:, S_RHO]
+            self.ko += 1
+        if inner_due:
+            self.theta_ref[self.ki] = b.ref[:, :, 0]
+            if self.observers:
+                self.in_dhat[self.ki] = inner_d_hat
+                self.in_fgu[self.ki] = inner_fgu
+            self.ki += 1
+
+
+def _fly(plant: FleetPlant, controllers: list[FollowerController], buffers: FleetBuffers, trajectory: Trajectory,
+         tick: _NeighbourTick, trace: _Trace, plant_us: int, periods_us: tuple[int, int, int], steps: int,
+         progress: Callable[[float], None] | None) -> None:
+    """The loop: ``steps`` plant steps of ``plant_us`` us, the loops due at each (module docstring)."""
+    inner_us, outer_us, filter_us = periods_us
+    neighbour_index = [c.neighbours for c in controllers]
     u_cmd = buffers.u  # every controller holds its input in its row
     x = plant.x
-    observers = variant != "pid"
-    outer_d_hat = buffers.outer_work[:, W_DHAT:W_DHAT + 3]
-    outer_fgu = buffers.outer_work[:, W_FGU:W_FGU + 3]
-    inner_d_hat = buffers.inner_work[:, A_DHAT:A_DHAT + 3]
-    inner_fgu = buffers.inner_work[:, A_FGU:A_FGU + 3]
-    outer_W = buffers.outer_W.reshape(n, -1)  # views: W_hat of every follower, flattened
-    inner_W = buffers.inner_W.reshape(n, -1)
     report_every = max(1, steps // 100)
-    ko = ki = 0
-    start = time.perf_counter()
     for k in range(steps):
         t_us = k * plant_us
         outer_due = t_us % outer_us == 0
         inner_due = t_us % inner_us == 0
         if outer_due:
-            leader_vector(trajectory, t_us * 1e-6, leader)
-            shared[:, 0:6] = x[:, 0:6]
-            for i in range(n):
-                shared[i, 6:9] = controllers[i].a_cmd
-            if previous_rule and ko > 0:
-                predict_previous_tick(shared_prev, shared_prev2 if ko > 1 else None, leader_prev, outer_dt,
-                                      shared_in, leader_in)
-            else:
-                shared_in[...] = shared
-                leader_in[...] = leader
+            tick.form(trajectory, t_us, x, controllers)
         if outer_due or inner_due or t_us % filter_us == 0:  # otherwise every input is held
-            for i in range(n):
-                nb = shared_in[neighbour_index[i]] if outer_due else None
-                controllers[i].step(t_us, x[i], nb, leader_in)
+            for i in range(len(controllers)):
+                nb = tick.shared_in[neighbour_index[i]] if outer_due else None
+                controllers[i].step(t_us, x[i], nb, tick.leader_in)
         if outer_due:
-            shared_prev2[...] = shared_prev
-            shared_prev[...] = shared
-            leader_prev[...] = leader
-        rec_x[k] = x
-        rec_u[k] = u_cmd
-        if outer_due:
-            rec_theta_d[ko] = buffers.theta_d
-            if observers:
-                out_dhat[ko] = outer_d_hat
-                out_fgu[ko] = outer_fgu
-                np.einsum("ij,ij->i", outer_W, outer_W, out=out_w2[ko])
-                out_rho[ko] = buffers.outer_state[:, S_RHO]
-                np.einsum("ij,ij->i", inner_W, inner_W, out=in_w2[ko])
-                in_rho[ko] = buffers.inner_state[:, S_RHO]
-            ko += 1
-        if inner_due:
-            rec_theta_ref[ki] = buffers.ref[:, :, 0]
-            if observers:
-                in_dhat[ki] = inner_d_hat
-                in_fgu[ki] = inner_fgu
-            ki += 1
+            tick.advance()
+        trace.record(k, x, outer_due, inner_due)
         plant.step(u_cmd)
         if progress is not None and k % report_every == 0:
             progress(k / steps)
-    wall = time.perf_counter() - start
-    if progress is not None:
-        progress(1.0)
 
-    t_axis = np.arange(K) * dt
-    rec_leader = trajectory.sample(t_axis)
-    delta = np.empty((K, n, 3))
-    delta_dot = np.empty((K, n, 3))
-    for k in range(K):
+
+def _slot_series(slots: FormationSlots, t_axis: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(K, N, 3)`` formation slots and their rates at the times ``t_axis``."""
+    delta = np.empty((len(t_axis), n, 3))
+    delta_dot = np.empty((len(t_axis), n, 3))
+    for k in range(len(t_axis)):
         d, dd, _ = slots.sample(t_axis[k])
         delta[k] = d
         delta_dot[k] = dd
+    return delta, delta_dot
+
+
+def _input_limits(scenario: Scenario) -> dict[str, tuple[float, float]]:
+    """The true airframe's input limits: N for the thrusts, rad for the flapping angles."""
     a = scenario.true_airframe
-    limits = {
+    return {
         "T_M_N": (a.T_M_min_N, a.T_M_max_N),
         "T_T_N": (a.T_T_min_N, a.T_T_max_N),
         "a_rad": (-a.a_max_rad, a.a_max_rad),
         "b_rad": (-a.b_max_rad, a.b_max_rad),
     }
-    return Recording(
-        t=t_axis, x=rec_x, u=rec_u, theta_d=rec_theta_d, theta_ref=rec_theta_ref, leader=rec_leader,
-        delta=delta, delta_dot=delta_dot,
-        outer_k=np.array(outer_samples, dtype=int), inner_k=np.array(inner_samples, dtype=int),
-        outer_d_hat=out_dhat, outer_fgu=out_fgu,
-        inner_d_hat=in_dhat, inner_fgu=in_fgu,
-        outer_w_norm=np.sqrt(out_w2), outer_rho=out_rho, inner_w_norm=np.sqrt(in_w2), inner_rho=in_rho,
-        graph=graph, limits=limits, inner_period_s=inner_us * 1e-6, outer_period_s=outer_us * 1e-6, wall_s=wall,
-        info={"variant": variant, "seed": seed, "duration_s": duration, "plant_dt_s": dt,
-              "rates_hz": {"inner": config.rates.inner_hz, "outer": config.rates.outer_hz,
-                           "filter": config.rates.filter_hz}},
-    )

@@ -94,31 +94,37 @@ def plot_run(npz_path: Path, out_dir: Path, title: str) -> list[Path]:
     save(fig, "inputs")
 
     if "outer_d_hat" in d:
-        for loop, tt, window_s in (("outer", t, 0.05), ("inner", d["t_inner"], 0.05)):
-            period = float(tt[1] - tt[0])
-            w = max(1, round(window_s / period))
-            est = running_mean(d[f"{loop}_d_hat"], w)
-            true = running_mean(d[f"{loop}_d_true"], w)
-            fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-            for k in range(3):
-                axes[k].plot(tt, true[:, 0, k], label="true (follower 1)")
-                axes[k].plot(tt, est[:, 0, k], "--", label="estimate")
-                axes[k].set_ylabel(AXES[k] if loop == "outer" else ANGLES[k])
-            axes[0].legend(fontsize=7)
-            axes[-1].set_xlabel("t (s), 50 ms running means")
-            save(fig, f"disturbance_{loop}")
-        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-        for i in range(n):
-            axes[0].plot(t, d["outer_w_norm"][:, i], label=f"outer {i + 1}")
-            axes[0].plot(t, d["inner_w_norm"][:, i], "--", label=f"inner {i + 1}")
-            axes[1].plot(t, d["outer_rho"][:, i])
-            axes[1].plot(t, d["inner_rho"][:, i], "--")
-        axes[0].set_ylabel("|W_hat|_F")
-        axes[1].set_ylabel("rho_hat")
-        axes[0].legend(fontsize=6, ncol=2)
-        axes[-1].set_xlabel("t (s)")
-        save(fig, "adaptive_parameters")
+        _plot_observers(plt, save, d, t, n)
     return written
+
+
+def _plot_observers(plt, save, d, t: np.ndarray, n: int) -> None:
+    """The observers' figures of an in-process run: disturbance against estimate (outer and inner,
+    50 ms running means) and the adaptive parameters; ``d`` is the loaded ``timeseries.npz``."""
+    for loop, tt, window_s in (("outer", t, 0.05), ("inner", d["t_inner"], 0.05)):
+        period = float(tt[1] - tt[0])
+        w = max(1, round(window_s / period))
+        est = running_mean(d[f"{loop}_d_hat"], w)
+        true = running_mean(d[f"{loop}_d_true"], w)
+        fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+        for k in range(3):
+            axes[k].plot(tt, true[:, 0, k], label="true (follower 1)")
+            axes[k].plot(tt, est[:, 0, k], "--", label="estimate")
+            axes[k].set_ylabel(AXES[k] if loop == "outer" else ANGLES[k])
+        axes[0].legend(fontsize=7)
+        axes[-1].set_xlabel("t (s), 50 ms running means")
+        save(fig, f"disturbance_{loop}")
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for i in range(n):
+        axes[0].plot(t, d["outer_w_norm"][:, i], label=f"outer {i + 1}")
+        axes[0].plot(t, d["inner_w_norm"][:, i], "--", label=f"inner {i + 1}")
+        axes[1].plot(t, d["outer_rho"][:, i])
+        axes[1].plot(t, d["inner_rho"][:, i], "--")
+    axes[0].set_ylabel("|W_hat|_F")
+    axes[1].set_ylabel("rho_hat")
+    axes[0].legend(fontsize=6, ncol=2)
+    axes[-1].set_xlabel("t (s)")
+    save(fig, "adaptive_parameters")
 
 
 def plot_mission(npz_path: Path, steps: list[dict], out_dir: Path, title: str) -> list[Path]:
