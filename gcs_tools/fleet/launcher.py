@@ -5,7 +5,9 @@ stopped and the error is raised again. On any exit they are stopped (SIGTERM, th
 after a grace period): those started with ``stop_first`` (the world: it ends the lockstep, so
 no controller leaving afterwards counts as a vehicle that stopped answering), then the others
 in reverse order. Each process's output goes to
-``<out>/logs/<name>.log``, and its exit status goes into the report.
+``<out>/logs/<name>.log``, and its exit status goes into the report. :func:`start_fleet` starts
+a fleet's processes in order (the router first, once it listens; the heli-fcs processes as
+:func:`process_groups` packs the followers).
 """
 
 from __future__ import annotations
@@ -21,7 +23,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
-__all__ = ["LOOPBACK", "FleetProcesses", "ProcessRecord", "Wiring", "write_fleet_file"]
+from heliform.fleet import Fleet
+
+__all__ = ["LOOPBACK", "FleetProcesses", "ProcessRecord", "Wiring", "leader_apart", "process_groups", "start_fleet",
+           "write_fleet_file"]
 
 
 @dataclass
@@ -115,6 +120,48 @@ class FleetProcesses:
         for record in order:
             if not record.log.closed:
                 self.stop(record)
+
+
+def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_args: list[str],
+                fcs_args: list[str]) -> ProcessRecord:
+    """Start the router (and wait until it listens), the world, the leader and every follower's
+    heli-fcs; return the world's record. ``world_args`` and ``fcs_args`` are appended to their
+    command lines."""
+    if fleet.zenoh_security is not None:  # every process runs here: all their files must be
+        fleet.zenoh_security.check_files(fleet.system_ids, fleet.leader_system_id)
+    # --fleet when it has [zenoh.security] (the router needs it all), else just the endpoints
+    where = ["--fleet", str(fleet_path)] if fleet.zenoh_security is not None else \
+        [arg for endpoint in fleet.zenoh_router_listen for arg in ("--listen", endpoint)] + \
+        [arg for endpoint in fleet.zenoh_router_connect for arg in ("--connect", endpoint)]
+    router = procs.start("router", ["-m", "gcs_tools.fleet.router", *where])
+    procs.wait_for_line(router, "ready: zenoh router", 30.0)  # not "ready" ("already in use")
+    world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet_path), *world_args],
+                        stop_first=True)
+    groups = process_groups(fleet)
+    apart = leader_apart(groups)
+    if apart:
+        procs.start("leader", ["-m", "fcs.cli", "--config", str(fleet_path), "--leader"])
+    for k, ids in enumerate(groups):
+        leader = ["--leader"] if k == 0 and not apart else []
+        name = f"fcs{ids[0]}" if len(ids) == 1 else f"{'leader+' if leader else ''}fcs{ids[0]}-{ids[-1]}"
+        procs.start(name, ["-m", "fcs.cli", "--config", str(fleet_path), "--id", ",".join(map(str, ids)), *leader,
+                           *fcs_args])
+    return world
+
+
+def process_groups(fleet: Fleet) -> list[list[int]]:
+    """The followers' system ids as the launcher puts them into heli-fcs processes:
+    ``[fleet] vehicles_per_process`` consecutive ids each (the last process may have fewer).
+    With more than one per process, the first process also runs the leader (whose state
+    every follower waits for at each outer tick: there it is published before they wait)."""
+    ids, k = list(fleet.system_ids), fleet.vehicles_per_process
+    return [ids[i:i + k] for i in range(0, len(ids), k)]
+
+
+def leader_apart(groups: list[list[int]]) -> bool:
+    """Whether the launcher gives the leader a heli-fcs of its own: when the first of
+    :func:`process_groups` hosts a single follower (else the leader joins that process)."""
+    return len(groups[0]) == 1
 
 
 def process_cpu_s(pid: int) -> float | None:

@@ -16,8 +16,6 @@ and stops last, so a killed flight controller or a Ctrl-C loses nothing it recei
 from __future__ import annotations
 
 import shutil
-import signal
-import time
 from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
@@ -26,8 +24,8 @@ from gcs_tools.fleet.launcher import FleetProcesses, ProcessRecord
 from heliform.fleet import Fleet
 from heliform.scenario import Scenario
 
-__all__ = ["RECORDER_BASE_PORT", "StopSignals", "copy_config", "copy_scenario", "finish_mission_record",
-           "finish_record", "recorder_endpoint", "start_recorder", "telemetry_table", "watch_processes"]
+__all__ = ["RECORDER_BASE_PORT", "copy_config", "copy_scenario", "finish_mission_record", "finish_record",
+           "recorder_endpoint", "start_recorder", "telemetry_table"]
 
 RECORDER_BASE_PORT = 14530
 
@@ -35,26 +33,6 @@ RECORDER_BASE_PORT = 14530
 def recorder_endpoint(port_offset: int = 0) -> str:
     """The telemetry recorder's endpoint for a fleet on one machine."""
     return f"udp:127.0.0.1:{RECORDER_BASE_PORT + port_offset}"
-
-
-class StopSignals:
-    """While active, SIGINT and SIGTERM only set :attr:`name` (the first signal's name), so the
-    launcher can stop its processes in order and still write its report."""
-
-    def __init__(self) -> None:
-        self.name: str | None = None
-        self._previous: dict = {}
-
-    def _handler(self, signum: int, _frame: object) -> None:
-        self.name = self.name or signal.Signals(signum).name
-
-    def __enter__(self) -> StopSignals:
-        self._previous = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for s, handler in self._previous.items():
-            signal.signal(s, handler)
 
 
 def copy_config(fleet: Fleet, fleet_path: Path, out: Path) -> dict:
@@ -87,18 +65,6 @@ def start_recorder(procs: FleetProcesses, fleet_path: Path, out: Path, endpoint:
                                   "--fleet", str(fleet_path), "--no-relay"])
     procs.wait_for_line(record, "ready: hub", 30.0)
     return record
-
-
-def watch_processes(procs: FleetProcesses, start: float, seen: set[str], events: list[dict]) -> None:
-    """Add an event for every process that has ended on its own since the last call."""
-    from gcs_tools.sim.html_report import describe_exit
-
-    for record in procs.records:
-        code = record.process.poll()
-        if code is not None and record.name not in seen and not record.stopped_by_launcher:
-            seen.add(record.name)
-            events.append({"wall_s": round(time.monotonic() - start, 3),
-                           "what": f"{record.name} ended: {describe_exit(code, False)}"})
 
 
 def telemetry_table(out: Path, endpoint: str | None, skipped: str | None = None) -> dict:

@@ -10,58 +10,17 @@ from the world's record of the true states.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from pathlib import Path
 
-from gcs_tools.fleet.launcher import FleetProcesses, ProcessRecord, write_fleet_file
+from gcs_tools.fleet.fleet_run import FleetRun
+from gcs_tools.fleet.launcher import leader_apart, process_groups, start_fleet, write_fleet_file
 from heliform.atomic import write_json_atomic
 from heliform.fleet import Fleet, load_fleet
 
-__all__ = ["idle_scenario", "run_fleet", "run_idle", "start_fleet"]
-
-
-def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_args: list[str],
-                fcs_args: list[str]) -> ProcessRecord:
-    """Start the router (and wait until it listens), the world, the leader and every follower's
-    heli-fcs; return the world's record. ``world_args`` and ``fcs_args`` are appended to their
-    command lines."""
-    if fleet.zenoh_security is not None:  # every process runs here: all their files must be
-        fleet.zenoh_security.check_files(fleet.system_ids, fleet.leader_system_id)
-    # --fleet when it has [zenoh.security] (the router needs it all), else just the endpoints
-    where = ["--fleet", str(fleet_path)] if fleet.zenoh_security is not None else \
-        [arg for endpoint in fleet.zenoh_router_listen for arg in ("--listen", endpoint)] + \
-        [arg for endpoint in fleet.zenoh_router_connect for arg in ("--connect", endpoint)]
-    router = procs.start("router", ["-m", "gcs_tools.fleet.router", *where])
-    procs.wait_for_line(router, "ready: zenoh router", 30.0)  # not "ready" ("already in use")
-    world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet_path), *world_args],
-                        stop_first=True)
-    groups = process_groups(fleet)
-    apart = leader_apart(groups)
-    if apart:
-        procs.start("leader", ["-m", "fcs.cli", "--config", str(fleet_path), "--leader"])
-    for k, ids in enumerate(groups):
-        leader = ["--leader"] if k == 0 and not apart else []
-        name = f"fcs{ids[0]}" if len(ids) == 1 else f"{'leader+' if leader else ''}fcs{ids[0]}-{ids[-1]}"
-        procs.start(name, ["-m", "fcs.cli", "--config", str(fleet_path), "--id", ",".join(map(str, ids)), *leader,
-                           *fcs_args])
-    return world
-
-
-def process_groups(fleet: Fleet) -> list[list[int]]:
-    """The followers' system ids as the launcher puts them into heli-fcs processes:
-    ``[fleet] vehicles_per_process`` consecutive ids each (the last process may have fewer).
-    With more than one per process, the first process also runs the leader (whose state
-    every follower waits for at each outer tick: there it is published before they wait)."""
-    ids, k = list(fleet.system_ids), fleet.vehicles_per_process
-    return [ids[i:i + k] for i in range(0, len(ids), k)]
-
-
-def leader_apart(groups: list[list[int]]) -> bool:
-    """Whether the launcher gives the leader a heli-fcs of its own: when the first of
-    :func:`process_groups` hosts a single follower (else the leader joins that process)."""
-    return len(groups[0]) == 1
+# start_fleet, process_groups and leader_apart live in gcs_tools.fleet.launcher, re-exported here for their callers
+__all__ = ["idle_scenario", "leader_apart", "process_groups", "run_fleet", "run_idle", "start_fleet"]
 
 
 def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, timeout_s: float | None = None,
@@ -79,48 +38,34 @@ def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, tim
     everything else; the report says ``ended_by = "interrupted by SIGINT"``. A process that
     ends on its own is an event in the report, with its exit status.
     """
-    from gcs_tools.fleet.run_record import StopSignals, copy_config, finish_record, start_recorder, telemetry_table
-    from gcs_tools.fleet.run_record import watch_processes as watch
+    from gcs_tools.fleet.run_record import finish_record, telemetry_table
 
-    fleet = load_fleet(fleet_path)
-    out.mkdir(parents=True, exist_ok=True)
-    record_path, summary_path = out / "world_record.npz", out / "world_summary.json"
-    start = time.monotonic()
-    deadline = start + (timeout_s if timeout_s is not None else 600.0 + 60.0 * duration_s)
-    events: list[dict] = []
-    seen: set[str] = set()
-    with StopSignals() as stop:
-        config = copy_config(fleet, fleet_path, out)
-        with FleetProcesses(out) as procs:
-            world_args = ["--duration", str(duration_s), "--start", "scenario", "--record", str(record_path),
-                          "--summary", str(summary_path)]
-            ended_by = "duration"
-            try:
-                start_recorder(procs, fleet_path, out, telemetry)
-                world = start_fleet(procs, fleet, fleet_path, world_args, ["--autostart", "formation"])
-            except RuntimeError as exc:  # a process died before it was ready (a port taken, ...)
-                world, ended_by = None, f"start-up failed: {exc}"
-            while world is not None and world.process.poll() is None:
-                if stop.name is not None:
-                    ended_by = f"interrupted by {stop.name}"
-                    break
-                if time.monotonic() > deadline:
-                    ended_by = "launcher timeout"
-                    break
-                watch(procs, start, seen, events)
-                if progress is not None:
-                    progress(min(1.0, sim_time(world.log_path) / duration_s))
-                time.sleep(0.2)
-            wall = time.monotonic() - start
-            watch(procs, start, seen, events)
-            world_code = world.process.poll() if world is not None else None
-            if world is not None:
-                procs.stop(world)  # first, so that it writes its record and summary before its clients go
-            procs.stop_all()
-            processes = [r.status() for r in procs.records]
-        summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
-        if world_code not in (None, 0):
-            ended_by = f"world failed: {summary.get('reason') or f'exit status {world_code}'}"
+    with FleetRun(fleet_path, out, telemetry) as run:
+        fleet = run.fleet
+        deadline = run.start + (timeout_s if timeout_s is not None else 600.0 + 60.0 * duration_s)
+        world_args = ["--duration", str(duration_s), "--start", "scenario", "--record", str(run.record_path),
+                      "--summary", str(run.summary_path)]
+        ended_by = "duration"
+        try:
+            world = run.launch(world_args, ["--autostart", "formation"])
+        except RuntimeError as exc:  # a process died before it was ready (a port taken, ...)
+            world, ended_by = None, f"start-up failed: {exc}"
+        while world is not None and world.process.poll() is None:
+            if run.stop.name is not None:
+                ended_by = f"interrupted by {run.stop.name}"
+                break
+            if time.monotonic() > deadline:
+                ended_by = "launcher timeout"
+                break
+            run.watch()
+            if progress is not None:
+                progress(min(1.0, sim_time(world.log_path) / duration_s))
+            time.sleep(0.2)
+        wall = time.monotonic() - run.start
+        processes = run.finish()
+        summary = run.summary()
+        if run.world_code not in (None, 0):
+            ended_by = f"world failed: {summary.get('reason') or f'exit status {run.world_code}'}"
         report = {
             "scenario": fleet.scenario.name,
             "controller": "fmnndo",
@@ -130,13 +75,13 @@ def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, tim
             "wall_s": summary.get("wall_s", wall),
             "real_time_factor": summary.get("real_time_factor"),
             "ended_by": ended_by,
-            "events": events,
+            "events": run.events,
             "processes": processes,
-            "config": config,
+            "config": run.config,
             "telemetry": telemetry_table(out, telemetry, telemetry_skipped),
             "world": summary,
         }
-        return finish_record(out, fleet, report, record_path, f"{fleet.scenario.name} / {fleet.clock} (SITL)",
+        return finish_record(out, fleet, report, run.record_path, f"{fleet.scenario.name} / {fleet.clock} (SITL)",
                              plots=plots)
 
 
@@ -247,45 +192,33 @@ def run_idle(fleet_path: Path, out: Path, duration_s: float | None, telemetry: s
     """Start the fleet on the ground, disarmed, and keep it up until SIGINT/SIGTERM or ``duration_s``
     of wall time; then stop every process and write the run record (``report.json`` with their
     exit statuses, ``report.html``, config copies, telemetry logs from the recorder at ``telemetry``)."""
-    from gcs_tools.fleet.run_record import StopSignals, copy_config, start_recorder, telemetry_table
-    from gcs_tools.fleet.run_record import watch_processes as watch
+    from gcs_tools.fleet.run_record import telemetry_table
     from gcs_tools.sim.html_report import write_html
 
-    fleet = load_fleet(fleet_path)
-    start = time.monotonic()
-    ended_by = "duration"
-    events: list[dict] = []
-    seen: set[str] = set()
-    with StopSignals() as stop:
-        out.mkdir(parents=True, exist_ok=True)
-        config = copy_config(fleet, fleet_path, out)
-        with FleetProcesses(out) as procs:
-            world_args = ["--start", "ground", "--summary", str(out / "world_summary.json")]
-            try:
-                start_recorder(procs, fleet_path, out, telemetry)
-                world = start_fleet(procs, fleet, fleet_path, world_args, [])
-                procs.wait_for_line(world, "participants up", 120.0)
-                print(f"fleet up: {fleet.n} followers on the ground, disarmed; GCS on "
-                      f"{', '.join(fleet.gcs_endpoints)}; Ctrl-C to stop", flush=True)
-            except RuntimeError as exc:  # a process died (or never came up) before the fleet was ready
-                world, ended_by = None, f"start-up failed: {exc}"
-            while world is not None and stop.name is None:
-                if duration_s is not None and time.monotonic() - start >= duration_s:
-                    break
-                watch(procs, start, seen, events)
-                if procs.failed():
-                    ended_by = "process failed: " + ", ".join(r.name for r in procs.failed())
-                    break
-                time.sleep(0.2)
-            if world is not None and stop.name is not None:
-                ended_by = "stopped by signal"
-            if world is not None:
-                procs.stop(world)
-            procs.stop_all()
-            processes = [r.status() for r in procs.records]
+    with FleetRun(fleet_path, out, telemetry) as run:
+        fleet = run.fleet
+        ended_by = "duration"
+        try:
+            world = run.launch(["--start", "ground", "--summary", str(run.summary_path)], [], up_timeout_s=120.0)
+            print(f"fleet up: {fleet.n} followers on the ground, disarmed; GCS on "
+                  f"{', '.join(fleet.gcs_endpoints)}; Ctrl-C to stop", flush=True)
+        except RuntimeError as exc:  # a process died (or never came up) before the fleet was ready
+            world, ended_by = None, f"start-up failed: {exc}"
+        while world is not None and run.stop.name is None:
+            if duration_s is not None and time.monotonic() - run.start >= duration_s:
+                break
+            run.watch()
+            if run.procs.failed():
+                ended_by = "process failed: " + ", ".join(r.name for r in run.procs.failed())
+                break
+            time.sleep(0.2)
+        if world is not None and run.stop.name is not None:
+            ended_by = "stopped by signal"
+        processes = run.finish()
         report = {"scenario": fleet.scenario.name, "mode": f"{fleet.clock} (idle)", "vehicles": fleet.n,
-                  "wall_s": time.monotonic() - start, "ended_by": ended_by, "signal": stop.name, "events": events,
-                  "processes": processes, "config": config, "telemetry": telemetry_table(out, telemetry),
+                  "wall_s": time.monotonic() - run.start, "ended_by": ended_by, "signal": run.stop.name,
+                  "events": run.events, "processes": processes, "config": run.config,
+                  "telemetry": telemetry_table(out, telemetry),
                   "metrics_skipped": "an idle fleet records no states (fly it from a ground station; see tlogs/)"}
         write_json_atomic(out / "report.json", report)
         write_html(report, out)

@@ -17,18 +17,14 @@ a process that died) it stops the world first, then everything else, and writes 
 
 from __future__ import annotations
 
-import json
-import shutil
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-from gcs_tools.fleet.launcher import FleetProcesses
-from gcs_tools.fleet.up import start_fleet
+from gcs_tools.fleet.fleet_run import FleetRun
 from gcs_tools.missions.script import Mission, MissionRunner
 from gcs_tools.station.ground_station import FleetUnreachableError, GroundStation, parse_endpoint
-from heliform.fleet import load_fleet
 from heliform.signing import load_signing_key
 
 __all__ = ["RECORD_EVERY", "run_mission_fleet"]
@@ -56,89 +52,79 @@ def run_mission_fleet(fleet_path: Path, out: Path, mission: Mission, telemetry: 
     dict
         The report (also in ``out/report.json``); ``ended_by`` says what ended the run.
     """
-    from gcs_tools.fleet.run_record import StopSignals, copy_config, finish_mission_record, start_recorder
-    from gcs_tools.fleet.run_record import watch_processes as watch
+    from gcs_tools.fleet.run_record import finish_mission_record
 
-    fleet = load_fleet(fleet_path)
-    out.mkdir(parents=True, exist_ok=True)
-    record_path, summary_path = out / "world_record.npz", out / "world_summary.json"
     live = sys.stdout.isatty() if live is None else live
-    start = time.monotonic()
-    events: list[dict] = []
-    seen: set[str] = set()
     runner: MissionRunner | None = None
     ended_by = "mission complete"
-    with StopSignals() as stop:
-        config = copy_config(fleet, fleet_path, out)
-        shutil.copyfile(mission.source, out / "config" / "mission.toml")
-        config["mission"] = "config/mission.toml"
-        with FleetProcesses(out) as procs:
-            world_args = ["--start", "ground", "--record", str(record_path), "--record-every", str(RECORD_EVERY),
-                          "--summary", str(summary_path)]
-            gs = None
-            try:
-                start_recorder(procs, fleet_path, out, telemetry)
-                world = start_fleet(procs, fleet, fleet_path, world_args, [])
-                procs.wait_for_line(world, "participants up", 120.0)
-                host, port = parse_endpoint(fleet.gcs_endpoints[0].removeprefix("udp:"))
-                key = load_signing_key(fleet.signing_key_path) if fleet.signing_key_path is not None else None
-                gs = GroundStation(listen=(host, port), signing_key=key)
-                say(f"fleet up: {fleet.n} followers on the ground; ground station on {host}:{port}")
-                _wait_for_followers(gs, fleet.n, 30.0)
-                printer = _StatusPrinter(live)
+    with FleetRun(fleet_path, out, telemetry, extra_config={"mission": mission.source}) as run:
+        fleet, procs, stop = run.fleet, run.procs, run.stop
+        world_args = ["--start", "ground", "--record", str(run.record_path), "--record-every", str(RECORD_EVERY),
+                      "--summary", str(run.summary_path)]
+        gs = None
+        try:
+            run.launch(world_args, [], up_timeout_s=120.0)
+            host, port = parse_endpoint(fleet.gcs_endpoints[0].removeprefix("udp:"))
+            key = load_signing_key(fleet.signing_key_path) if fleet.signing_key_path is not None else None
+            gs = GroundStation(listen=(host, port), signing_key=key)
+            say(f"fleet up: {fleet.n} followers on the ground; ground station on {host}:{port}")
+            _wait_for_followers(gs, fleet.n, 30.0)
+            printer = _StatusPrinter(live)
 
-                def should_stop() -> bool:
-                    watch(procs, start, seen, events)
-                    return stop.name is not None or bool(procs.failed())
+            def should_stop() -> bool:
+                run.watch()
+                return stop.name is not None or bool(procs.failed())
 
-                runner = MissionRunner(gs, mission, lambda line: (printer.clear(), say(line)), printer,
-                                       should_stop)
-                ok = runner.run()
-                printer.clear()
-                if stop.name is not None:
-                    ended_by = f"interrupted by {stop.name}"
-                elif procs.failed():
-                    ended_by = "process failed: " + ", ".join(r.name for r in procs.failed())
-                elif not ok:
-                    failed = runner.results[-1]
-                    ended_by = f"mission failed at step {failed.index + 1} ({failed.label}): {failed.detail}"
-            except FleetUnreachableError as exc:
-                ended_by = f"fleet unreachable: {exc}"
-            except RuntimeError as exc:  # a process died (or never came up) before the fleet was ready
-                ended_by = f"start-up failed: {exc}"
-            except OSError as exc:  # the GCS port taken (another ground station listening there)
-                ended_by = f"ground station failed: {exc}"
-            except Exception as exc:  # a defect of the launcher: still stop the fleet and write the report
-                ended_by = f"launcher error: {exc!r}"
-            finally:
-                if gs is not None:
-                    gs.close()
-            watch(procs, start, seen, events)
-            world_record = next((r for r in procs.records if r.name == "world"), None)
-            if world_record is not None:
-                procs.stop(world_record)  # first: it writes its record and summary before its clients go
-            procs.stop_all()
-            processes = [r.status() for r in procs.records]
-    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+            runner = MissionRunner(gs, mission, lambda line: (printer.clear(), say(line)), printer,
+                                   should_stop)
+            ok = runner.run()
+            printer.clear()
+            if stop.name is not None:
+                ended_by = f"interrupted by {stop.name}"
+            elif procs.failed():
+                ended_by = "process failed: " + ", ".join(r.name for r in procs.failed())
+            elif not ok:
+                failed = runner.results[-1]
+                ended_by = f"mission failed at step {failed.index + 1} ({failed.label}): {failed.detail}"
+        except FleetUnreachableError as exc:
+            ended_by = f"fleet unreachable: {exc}"
+        except RuntimeError as exc:  # a process died (or never came up) before the fleet was ready
+            ended_by = f"start-up failed: {exc}"
+        except OSError as exc:  # the GCS port taken (another ground station listening there)
+            ended_by = f"ground station failed: {exc}"
+        except Exception as exc:  # a defect of the launcher: still stop the fleet and write the report
+            ended_by = f"launcher error: {exc!r}"
+        finally:
+            if gs is not None:
+                gs.close()
+        processes = run.finish()
+    report = _mission_report(run, mission, runner, ended_by, processes)
+    return finish_mission_record(out, fleet, report, run.record_path, telemetry,
+                                 f"{mission.name} / {fleet.scenario.name} ({fleet.clock})")
+
+
+def _mission_report(run: FleetRun, mission: Mission, runner: MissionRunner | None, ended_by: str,
+                    processes: list[dict]) -> dict:
+    """The report of a finished mission run (before :func:`gcs_tools.fleet.run_record.finish_mission_record`
+    adds the telemetry, metrics and figures); ``runner`` None: the mission never started."""
+    fleet, summary = run.fleet, run.summary()
     steps = [r.as_dict() for r in runner.results] if runner is not None else []
-    report = {
+    return {
         "scenario": fleet.scenario.name,
         "mode": f"{fleet.clock} (mission)",
         "vehicles": fleet.n,
         "duration_s": summary.get("sim_time_s"),
-        "wall_s": round(time.monotonic() - start, 3),
+        "wall_s": round(time.monotonic() - run.start, 3),
         "real_time_factor": summary.get("real_time_factor"),
         "ended_by": ended_by,
-        "signal": stop.name,
+        "signal": run.stop.name,
         "mission": {"name": mission.name, "description": mission.description, "source": mission.source,
                     "ok": ended_by == "mission complete", "steps_total": len(mission.steps), "steps": steps},
-        "events": events,
+        "events": run.events,
         "processes": processes,
-        "config": config,
+        "config": run.config,
         "world": summary,
     }
-    return finish_mission_record(out, fleet, report, record_path, telemetry,
-                                 f"{mission.name} / {fleet.scenario.name} ({fleet.clock})")
 
 
 def _wait_for_followers(gs: GroundStation, n: int, timeout_s: float) -> None:
