@@ -234,14 +234,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
     name = f.string("name", default="demo")
     if not name.replace("-", "").replace("_", "").isalnum():
         raise f.error("name", f"= {name!r}: use letters, digits, - and _ only (it is a Zenoh key chunk)")
-    scenario_ref = f.string("scenario")
-    candidate = base / scenario_ref
-    try:
-        scenario = load_scenario(candidate if candidate.suffix == ".toml" else scenario_ref)
-    except ConfigError as exc:
-        if exc.source == scenario_ref:  # an unknown shipped name: the fleet file's fault
-            raise f.error("scenario", exc.message) from None
-        raise
+    scenario = _scenario(f, base)
     w = root.table("world", required=False)
     w.reject_unknown({"host", "listen_host", "transport", "base_port", "step_timeout_s", "on_timeout", "exchange",
                       "hil_sensor_hz", "hil_gps_hz", "hil_state_hz", "vehicles", "leader", "name", "peers",
@@ -261,11 +254,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
     s = root.table("storage", required=False)
     s.reject_unknown({"params_dir"})
     leader_id = ld.integer("system_id", default=100, ge=1, le=254)
-    endpoints = _strings(g, "endpoints", ["udp:127.0.0.1:14550"])
-    try:
-        addresses = tuple(parse_udp_endpoint(e) for e in endpoints)
-    except ValueError as exc:
-        raise g.error("endpoints", str(exc)) from None
+    endpoints, addresses = _gcs_endpoints(g)
     world_host = _host(w, "host", "127.0.0.1")
     if leader_id <= scenario.n:
         raise ld.error("system_id", f"= {leader_id}: collides with a follower id (1..{scenario.n})")
@@ -310,6 +299,28 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
         signing_key_path=_signing_key_path(g, base),
         zenoh_security=security,
     )
+
+
+def _scenario(f: Table, base: Path) -> Scenario:
+    """``[fleet] scenario``: a scenario file (relative to ``base``) or a shipped scenario's name."""
+    scenario_ref = f.string("scenario")
+    candidate = base / scenario_ref
+    try:
+        return load_scenario(candidate if candidate.suffix == ".toml" else scenario_ref)
+    except ConfigError as exc:
+        if exc.source == scenario_ref:  # an unknown shipped name: the fleet file's fault
+            raise f.error("scenario", exc.message) from None
+        raise
+
+
+def _gcs_endpoints(g: Table) -> tuple[tuple[str, ...], tuple[tuple[str, int], ...]]:
+    """``[gcs] endpoints`` (``udp:HOST:PORT`` strings) and their (host, port) addresses."""
+    endpoints = _strings(g, "endpoints", ["udp:127.0.0.1:14550"])
+    try:
+        addresses = tuple(parse_udp_endpoint(e) for e in endpoints)
+    except ValueError as exc:
+        raise g.error("endpoints", str(exc)) from None
+    return endpoints, addresses
 
 
 def _vehicles_per_process(f: Table) -> int:

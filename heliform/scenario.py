@@ -104,6 +104,25 @@ def _initial_offsets(t: Table, n: int) -> np.ndarray:
     return offsets
 
 
+def _reshapes(f: Table, n: int) -> tuple[ReshapeSpec, ...]:
+    """The ``[[formation.reshape]]`` entries of ``[formation]`` ``f`` for ``n`` followers, in time order
+    (each must start after the previous one ends)."""
+    reshapes = []
+    last_end = -np.inf
+    for r in f.tables("reshape"):
+        r.reject_unknown({"start_s", "duration_s", "slots_ned_m"})
+        start = r.number("start_s", ge=0.0)
+        span = r.number("duration_s", gt=0.0)
+        target = np.array(r.matrix("slots_ned_m"))
+        if target.shape != (n, 3):
+            raise r.error("slots_ned_m", f"has shape {target.shape}, expected ({n}, 3)")
+        if start < last_end:
+            raise r.error("start_s", f"= {start}: overlaps the previous reshape (ends at {last_end})")
+        last_end = start + span
+        reshapes.append(ReshapeSpec(start, span, target))
+    return tuple(reshapes)
+
+
 def parse_scenario(root: Table) -> Scenario:
     """Validate a scenario file's own fields.
 
@@ -147,19 +166,7 @@ def parse_scenario(root: Table) -> Scenario:
     slots = np.array(f.matrix("slots_ned_m"))
     if slots.shape != (n, 3):
         raise f.error("slots_ned_m", f"has shape {slots.shape}, expected ({n}, 3)")
-    reshapes = []
-    last_end = -np.inf
-    for r in f.tables("reshape"):
-        r.reject_unknown({"start_s", "duration_s", "slots_ned_m"})
-        start = r.number("start_s", ge=0.0)
-        span = r.number("duration_s", gt=0.0)
-        target = np.array(r.matrix("slots_ned_m"))
-        if target.shape != (n, 3):
-            raise r.error("slots_ned_m", f"has shape {target.shape}, expected ({n}, 3)")
-        if start < last_end:
-            raise r.error("start_s", f"= {start}: overlaps the previous reshape (ends at {last_end})")
-        last_end = start + span
-        reshapes.append(ReshapeSpec(start, span, target))
+    reshapes = _reshapes(f, n)
 
     u = root.table("uncertainty", required=False)
     u.reject_unknown({"mass", "inertia", "h_M", "k_beta", "CQ_M", "drag_kg_per_m"})
@@ -180,7 +187,7 @@ def parse_scenario(root: Table) -> Scenario:
         adjacency=adjacency,
         leader_links=leader_links,
         slots_ned_m=slots,
-        reshapes=tuple(reshapes),
+        reshapes=reshapes,
         initial_offsets_ned_m=_initial_offsets(root.table("initial", required=False), n),
         nominal=nominal,
         true_airframe=true_airframe,
