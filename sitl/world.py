@@ -49,11 +49,11 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from heliform.fleet import Fleet
 from heliform.link.endpoints import SerialEndpoint
-from heliform.scenario import Scenario
 from heliform.schedule import LoopSchedule
 from sitl.disturbances import FleetRows, disturbance_from_table
 from sitl.fleet import FleetPlant
 from sitl.hil_messages import Home, specific_force_body
+from sitl.start_state import START_MODES, initial_states, leader_start_ned  # re-exported
 from sitl.world_gcs import GcsStream
 from sitl.world_hil import HilFace
 from sitl.world_participants import Participant, names, ports
@@ -66,44 +66,6 @@ if TYPE_CHECKING:
 __all__ = [
     "PROGRESS_S", "START_MODES", "Participant", "Recorder", "World", "initial_states", "leader_start_ned",
 ]
-
-START_MODES = ("scenario", "ground")
-
-
-def leader_start_ned(scenario: Scenario) -> np.ndarray:
-    """The leader's position at t = 0, m, NED, from the scenario's ``[leader]`` table.
-
-    The plant does not import the controller package, where the trajectories live
-    (``fcs.control.trajectory``); their start points are simple (``arc`` and ``figure8``
-    start at ``[0, 0, z0_m]``, ``hover`` at ``position_ned_m``), and a test checks this against
-    the trajectories themselves for every shipped scenario.
-    """
-    t = scenario.table("leader")
-    kind = t.string("type", choices=("arc", "figure8", "hover"))
-    if kind == "hover":
-        return np.array(t.vector("position_ned_m", 3, default=[0.0, 0.0, -10.0]))
-    return np.array([0.0, 0.0, t.number("z0_m", -10.0)])
-
-
-def initial_states(scenario: Scenario, start: str = "scenario") -> np.ndarray:
-    """``(N, 12)`` initial states of the followers.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    start : {"scenario", "ground"}
-        ``scenario``: leader start + slot + the scenario's initial offset, at rest and level
-        (as ``gcs_tools.sim.inprocess.initial_states``); ``ground``: the same north and east,
-        ``z = 0``, at rest and level (an idle fleet on the ground).
-    """
-    if start not in START_MODES:
-        raise ValueError(f"start = {start!r}: expected one of {START_MODES}")
-    x0 = np.zeros((scenario.n, 12))
-    x0[:, 0:3] = leader_start_ned(scenario) + scenario.slots_ned_m + scenario.initial_offsets_ned_m
-    if start == "ground":
-        x0[:, 2] = 0.0
-    return x0
-
 
 @dataclass
 class _Times:
