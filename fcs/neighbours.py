@@ -28,34 +28,28 @@ enough: it is the publisher that has to know its subscribers exist.
 
 Callbacks run on Zenoh's threads; all shared state is guarded by one condition variable, on
 which :meth:`~NeighbourLink.wait_for` sleeps (no polling).
+
+This module is the Zenoh wiring; the parts are :mod:`fcs.neighbour_keys` (the key layout),
+:mod:`fcs.neighbour_store` (the per-sender buffers, the lockstep waits and the counters) and
+:mod:`fcs.neighbour_liveliness` (the liveliness tokens: loss detection).
 """
 
 from __future__ import annotations
 
 import contextlib
-import math
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 import zenoh
 
+from fcs.neighbour_keys import alive_key, leader_key, vehicle_key
+from fcs.neighbour_liveliness import Liveliness, LivelinessTracker
+from fcs.neighbour_store import DEFAULT_BUFFER_LEN, U32, Latest, LinkCounters, SampleStore
 from fcs.shared_session import SharedSession
-from fcs.state_codec import (
-    KIND_LEADER,
-    KIND_VEHICLE,
-    LEADER_FIELDS,
-    NEIGHBOUR_FIELDS,
-    REASONS,
-    DecodeError,
-    StateSample,
-    decode,
-    encode_leader,
-    encode_vehicle,
-)
+from fcs.state_codec import KIND_LEADER, KIND_VEHICLE, DecodeError, StateSample, decode, encode_leader, encode_vehicle
 from heliform.protocol import DEFAULT_LEADER_SYSTEM_ID
 from heliform.zenoh_config import DEFAULT_LEASE_MS, lockstep_publisher_options, zenoh_config
 
@@ -77,119 +71,8 @@ __all__ = [
     "zenoh_config",
 ]
 
-#: Samples kept per sender (distinct times); older times are evicted first.
-DEFAULT_BUFFER_LEN = 16
 #: The leader's system id when no fleet file says otherwise (``[leader] system_id``).
 DEFAULT_LEADER_ID = DEFAULT_LEADER_SYSTEM_ID
-
-_HALF = 1 << 31
-_U32 = 1 << 32
-
-
-def vehicle_key(prefix: str, system_id: int) -> str:
-    """Key of follower ``system_id``'s state: ``<prefix>/vehicle/<id>/state``."""
-    return f"{prefix}/vehicle/{system_id}/state"
-
-
-def leader_key(prefix: str) -> str:
-    """Key of the leader's state: ``<prefix>/leader/state``."""
-    return f"{prefix}/leader/state"
-
-
-def alive_key(prefix: str, system_id: int | str) -> str:
-    """Liveliness token of process ``system_id`` (``"*"`` matches all): ``<prefix>/alive/<id>``."""
-    return f"{prefix}/alive/{system_id}"
-
-
-@dataclass
-class LinkCounters:
-    """Counters of one link (a snapshot).
-
-    Attributes
-    ----------
-    published : int
-        Own samples put.
-    received : int
-        Samples accepted into a buffer.
-    duplicates : int
-        A sequence number seen twice in a row, or a second sample for a time already buffered
-        (the first one is kept).
-    out_of_order : int
-        A sequence number older than the newest seen from that sender (still buffered if its
-        time is new and not stale).
-    stale : int
-        Samples for a time before the one last waited for (dropped).
-    evicted : int
-        Buffered samples dropped unused because the buffer was full.
-    timeouts : int
-        :meth:`NeighbourLink.wait_for` calls that returned False.
-    rejected : dict of str to int
-        Payloads that failed :func:`fcs.state_codec.decode`, by reason (every reason present).
-    """
-
-    published: int = 0
-    received: int = 0
-    duplicates: int = 0
-    out_of_order: int = 0
-    stale: int = 0
-    evicted: int = 0
-    timeouts: int = 0
-    rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REASONS, 0))
-
-    @property
-    def rejected_total(self) -> int:
-        return sum(self.rejected.values())
-
-
-@dataclass(frozen=True)
-class Liveliness:
-    """What a link knows about one process's liveliness token.
-
-    Attributes
-    ----------
-    alive : bool
-        The token is present.
-    since_s : float
-        ``time.monotonic()`` of the last change, s.
-    lost_at_s : float or None
-        ``time.monotonic()`` when the token was last deleted (lost), s; None if never.
-    losses : int
-        How many times the token was lost.
-    """
-
-    alive: bool
-    since_s: float
-    lost_at_s: float | None
-    losses: int
-
-
-@dataclass(frozen=True, eq=False)
-class Latest:
-    """The newest sample of one sender (real-time mode).
-
-    Attributes
-    ----------
-    sample : StateSample
-        The sample (``fields``, ``t_us``, ``seq``, ``status``).
-    age_s : float
-        Wall time since it arrived, s.
-    """
-
-    sample: StateSample
-    age_s: float
-
-
-class _Sender:
-    __slots__ = ("buffer", "key", "kind", "last_seq", "latest", "latest_at", "subscriber")
-
-    def __init__(self, kind: int, key: str):
-        self.kind = kind
-        self.key = key
-        self.buffer: dict[int, StateSample] = {}
-        self.last_seq: int | None = None
-        self.latest: StateSample | None = None
-        self.latest_at = 0.0
-        self.subscriber = None
 
 
 class NeighbourLink:
@@ -258,8 +141,7 @@ class NeighbourLink:
     ):
         if mode not in ("client", "peer"):
             raise ValueError(f"mode {mode!r}: a NeighbourLink is a client or a peer")
-        if buffer_len < 2:
-            raise ValueError("buffer_len must be at least 2 (this tick and the next)")
+        store = SampleStore(buffer_len)  # checks buffer_len
         if prefix is None:
             if fleet is None:
                 raise ValueError("give a fleet or a key prefix")
@@ -281,15 +163,12 @@ class NeighbourLink:
         self._encode = encode_leader if self.is_leader else encode_vehicle
         self._own_key = leader_key(self.prefix) if self.is_leader else vehicle_key(self.prefix, self.system_id)
 
-        self._cond = threading.Condition(threading.Lock())
+        self._store = store
+        self._cond = store.cond  # also guards the sequence number and the liveliness tracker
         self._announce_lock = threading.Lock()
-        self._senders: dict[int, _Sender] = {}
-        self._counters = LinkCounters()
-        self._live: dict[int, Liveliness] = {}
-        self._live_version = 0  # counts liveliness events (a cheap "did anything change?")
-        self._floor_t: int | None = None  # the time last waited for; older samples are stale
+        self._live = LivelinessTracker()
+        self._subscribers: list[zenoh.Subscriber] = []  # in the order declared
         self._seq = 0
-        self._closed = False
         self._token = None
 
         self._shared = session
@@ -341,16 +220,11 @@ class NeighbourLink:
         for sender, kind, key in wanted:
             if sender == self.system_id:
                 raise ValueError(f"system id {sender} is this process")
-            with self._cond:
-                if self._closed:
-                    raise RuntimeError("link closed")
-                if sender in self._senders:
-                    continue
-                state = _Sender(kind, key)
-                self._senders[sender] = state
-            state.subscriber = self._session.declare_subscriber(
+            if not self._store.add_sender(sender, kind, key):
+                continue
+            self._subscribers.append(self._session.declare_subscriber(
                 key, lambda s, sender=sender, kind=kind: self._on_sample(sender, kind, s), allowed_origin=self._origin
-            )
+            ))
             if self._shared is not None:
                 def local(payload: bytes, sample: StateSample, sender: int = sender, kind: int = kind) -> None:
                     self._on_payload(sender, kind, payload, time.monotonic(), sample)
@@ -362,15 +236,14 @@ class NeighbourLink:
     def announce(self) -> None:
         """Declare this process's liveliness token ``<prefix>/alive/<id>`` (idempotent)."""
         with self._announce_lock:  # not the condition's lock: Zenoh may call back while declaring
-            if self._token is not None or self._closed:
+            if self._token is not None or self._store.closed:
                 return
             self._token = self._session.liveliness().declare_token(alive_key(self.prefix, self.system_id))
 
     @property
     def subscribed(self) -> list[int]:
         """System ids this link waits for (the leader's included if subscribed), sorted."""
-        with self._cond:
-            return sorted(self._senders)
+        return self._store.subscribed()
 
     # ------------------------------------------------------------------ publishing
 
@@ -398,11 +271,11 @@ class NeighbourLink:
         if self._token is None:
             self.announce()
         with self._cond:
-            if self._closed:
+            if self._store.closed:
                 raise RuntimeError("link closed")
             seq = self._seq
             payload = self._encode(self.system_id, seq, int(t_us), fields, status)  # raises before seq moves
-            self._seq = (seq + 1) % _U32
+            self._seq = (seq + 1) % U32
         self._publisher.put(payload)
         if self._shared is not None:  # the co-hosted subscribers get the sample as decoding would give it
             values = np.array(fields, dtype=np.float64)
@@ -410,8 +283,7 @@ class NeighbourLink:
             sample = StateSample(kind=self._kind, sender=self.system_id, seq=seq, t_us=int(t_us), fields=values,
                                  status=status)
             self._shared.deliver(self._own_key, payload, sample)
-        with self._cond:
-            self._counters.published += 1
+        self._store.count_published()
 
     # ------------------------------------------------------------------ callbacks (Zenoh threads)
 
@@ -428,40 +300,9 @@ class NeighbourLink:
             try:
                 state = decode(payload, key_sender=sender, kind=kind)
             except DecodeError as exc:
-                with self._cond:
-                    self._counters.rejected[exc.reason] += 1
+                self._store.reject(exc.reason)
                 return
-        with self._cond:
-            entry = self._senders.get(sender)
-            if entry is None or self._closed:
-                return
-            c = self._counters
-            if entry.last_seq is None:
-                entry.last_seq = state.seq
-            else:
-                ahead = (state.seq - entry.last_seq) % _U32
-                if ahead == 0:
-                    c.duplicates += 1
-                    return
-                if ahead >= _HALF:
-                    c.out_of_order += 1
-                else:
-                    entry.last_seq = state.seq
-            if state.t_us in entry.buffer:
-                c.duplicates += 1
-                return
-            if self._floor_t is not None and state.t_us < self._floor_t:
-                c.stale += 1
-                return
-            entry.buffer[state.t_us] = state
-            if len(entry.buffer) > self.buffer_len:
-                del entry.buffer[min(entry.buffer)]
-                c.evicted += 1
-            if entry.latest is None or state.t_us >= entry.latest.t_us:
-                entry.latest = state
-                entry.latest_at = arrived
-            c.received += 1
-            self._cond.notify_all()
+        self._store.accept(sender, state, arrived)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         try:
@@ -471,16 +312,11 @@ class NeighbourLink:
         if sender == self.system_id:
             return
         now = time.monotonic()
+        present = sample.kind == zenoh.SampleKind.PUT
         with self._cond:
-            self._live_version += 1
-            old = self._live.get(sender)
-            if sample.kind == zenoh.SampleKind.PUT:
-                self._live[sender] = Liveliness(True, now, old.lost_at_s if old else None, old.losses if old else 0)
-            else:
-                self._live[sender] = Liveliness(False, now, now, (old.losses if old else 0) + 1)
-                entry = self._senders.get(sender)
-                if entry is not None:
-                    entry.last_seq = None  # a restarted sender counts from 0 again
+            self._live.update(sender, present, now)
+            if not present:
+                self._store.restart_sequence(sender)  # a restarted sender counts from 0 again
             self._cond.notify_all()
 
     # ------------------------------------------------------------------ lockstep
@@ -510,40 +346,15 @@ class NeighbourLink:
             Wait only for these subscribed senders (system ids; the leader's included), e.g.
             the neighbours a degraded graph still has. Default: every subscribed sender.
         """
-        t_us = int(t_us)
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            if self._floor_t is not None and t_us < self._floor_t:
-                raise ValueError(f"wait_for({t_us}) after wait_for({self._floor_t}): time runs forward")
-            self._floor_t = t_us
-            for entry in self._senders.values():
-                for t in [t for t in entry.buffer if t < t_us]:
-                    del entry.buffer[t]
-            while not self._closed:
-                missing = [s for s, entry in self._senders.items()
-                           if t_us not in entry.buffer and (senders is None or s in senders)]
-                if not missing:
-                    return True
-                if give_up_on_lost and any(s in self._live and not self._live[s].alive for s in missing):
-                    break
-                remaining = deadline - time.monotonic()
-                if remaining <= 0.0:
-                    break
-                self._cond.wait(remaining)
-            self._counters.timeouts += 1
-            return False
+        return self._store.wait_for(t_us, timeout_s, self._live.lost if give_up_on_lost else None, senders)
 
     def missing(self, t_us: int | None = None) -> list[int]:
         """Subscribed senders without a sample for ``t_us`` (default: the time last waited for)."""
-        with self._cond:
-            t = self._time(t_us)
-            return sorted(s for s, entry in self._senders.items() if t not in entry.buffer)
+        return self._store.missing(t_us)
 
     def has(self, sender: int, t_us: int | None = None) -> bool:
         """Whether ``sender``'s sample for ``t_us`` (default: the time last waited for) is buffered."""
-        with self._cond:
-            entry = self._senders.get(sender)
-            return entry is not None and self._time(t_us) in entry.buffer
+        return self._store.has(sender, t_us)
 
     def neighbour_array(self, ids: Sequence[int], t_us: int | None = None, out: np.ndarray | None = None) -> np.ndarray:
         """The followers' states for ``t_us``, one row per id, in the order of ``ids``.
@@ -567,14 +378,7 @@ class NeighbourLink:
         LookupError
             A sender has no sample for ``t_us`` (or is not subscribed).
         """
-        rows = np.empty((len(ids), NEIGHBOUR_FIELDS)) if out is None else out
-        if rows.shape != (len(ids), NEIGHBOUR_FIELDS):
-            raise ValueError(f"out has shape {rows.shape}, expected {(len(ids), NEIGHBOUR_FIELDS)}")
-        with self._cond:
-            t = self._time(t_us)
-            for row, sender in enumerate(ids):
-                rows[row] = self._sample(sender, t, KIND_VEHICLE).fields
-        return rows
+        return self._store.neighbour_array(ids, t_us, out)
 
     def leader_array(self, t_us: int | None = None, out: np.ndarray | None = None) -> np.ndarray:
         """The leader's state for ``t_us`` (default: the time last waited for).
@@ -589,43 +393,17 @@ class NeighbourLink:
         LookupError
             No leader sample for ``t_us`` (or the leader is not subscribed).
         """
-        value = np.empty(LEADER_FIELDS) if out is None else out
-        with self._cond:
-            value[...] = self._sample(self.leader_id, self._time(t_us), KIND_LEADER).fields
-        return value
+        return self._store.leader_array(self.leader_id, t_us, out)
 
     def sample(self, sender: int, t_us: int | None = None) -> StateSample:
         """The buffered sample of ``sender`` for ``t_us`` (with its status and sequence number)."""
-        with self._cond:
-            entry = self._senders.get(sender)
-            return self._sample(sender, self._time(t_us), entry.kind if entry else KIND_VEHICLE)
-
-    def _time(self, t_us: int | None) -> int:
-        if t_us is not None:
-            return int(t_us)
-        if self._floor_t is None:
-            raise LookupError("no time given and wait_for was never called")
-        return self._floor_t
-
-    def _sample(self, sender: int, t_us: int, kind: int) -> StateSample:
-        entry = self._senders.get(sender)
-        if entry is None or entry.kind != kind:
-            what = "the leader" if kind == KIND_LEADER else f"vehicle {sender}"
-            raise LookupError(f"{what} is not subscribed")
-        state = entry.buffer.get(t_us)
-        if state is None:
-            raise LookupError(f"no sample from {sender} for t = {t_us} us")
-        return state
+        return self._store.sample(sender, t_us)
 
     # ------------------------------------------------------------------ real time
 
     def latest(self, sender: int) -> Latest | None:
         """The newest sample of ``sender`` (by simulated time) and its age; None if none arrived."""
-        with self._cond:
-            entry = self._senders.get(sender)
-            if entry is None or entry.latest is None:
-                return None
-            return Latest(entry.latest, time.monotonic() - entry.latest_at)
+        return self._store.latest(sender)
 
     def latest_neighbours(self, ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         """The newest states of followers ``ids`` and their ages.
@@ -637,96 +415,58 @@ class NeighbourLink:
         ages_s : (k,) float64 ndarray
             Wall time since each row's sample arrived, s; inf for a sender never heard from.
         """
-        states = np.full((len(ids), NEIGHBOUR_FIELDS), math.nan)
-        ages = np.full(len(ids), math.inf)
-        for row, sender in enumerate(ids):
-            last = self.latest(sender)
-            if last is not None:
-                states[row] = last.sample.fields
-                ages[row] = last.age_s
-        return states, ages
+        return self._store.latest_neighbours(ids)
 
     def latest_leader(self) -> tuple[np.ndarray, float]:
         """The newest leader state (NaN if none) and its age, s (inf if none)."""
-        last = self.latest(self.leader_id)
-        if last is None:
-            return np.full(LEADER_FIELDS, math.nan), math.inf
-        return last.sample.fields.copy(), last.age_s
+        return self._store.latest_leader(self.leader_id)
 
     # ------------------------------------------------------------------ liveliness, counters
 
     def liveliness(self) -> dict[int, Liveliness]:
         """Every other process whose token this link has seen, by system id."""
         with self._cond:
-            return dict(self._live)
+            return self._live.snapshot()
 
     @property
     def liveliness_version(self) -> int:
         """A number that changes whenever a liveliness token of another process comes or goes."""
-        return self._live_version
+        return self._live.version
 
     def alive(self, sender: int) -> bool:
         """Whether ``sender``'s liveliness token is present."""
         with self._cond:
-            state = self._live.get(sender)
-            return state is not None and state.alive
-
-    def _wait_until(self, condition, timeout_s: float) -> bool:
-        """Block (on the condition variable) until ``condition()`` holds; False on timeout or close."""
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            while not self._closed:
-                if condition():
-                    return True
-                remaining = deadline - time.monotonic()
-                if remaining <= 0.0:
-                    return False
-                self._cond.wait(remaining)
-            return False
+            return self._live.alive(sender)
 
     def wait_alive(self, ids: Sequence[int], timeout_s: float) -> bool:
         """Block until every process in ``ids`` has its liveliness token up (or timeout, s)."""
-        return self._wait_until(lambda: all(i in self._live and self._live[i].alive for i in ids), timeout_s)
+        return self._store.wait_until(lambda: self._live.all_alive(ids), timeout_s)
 
     def wait_lost(self, sender: int, timeout_s: float) -> bool:
         """Block until ``sender``'s token is deleted (or timeout, s); True if it is lost."""
-        return self._wait_until(lambda: sender in self._live and not self._live[sender].alive, timeout_s)
+        return self._store.wait_until(lambda: self._live.lost(sender), timeout_s)
 
     def counters(self) -> LinkCounters:
         """A snapshot of the counters."""
-        with self._cond:
-            c = self._counters
-            return LinkCounters(
-                published=c.published,
-                received=c.received,
-                duplicates=c.duplicates,
-                out_of_order=c.out_of_order,
-                stale=c.stale,
-                evicted=c.evicted,
-                timeouts=c.timeouts,
-                rejected=dict(c.rejected),
-            )
+        return self._store.counters()
 
     # ------------------------------------------------------------------ lifetime
 
     @property
     def closed(self) -> bool:
-        return self._closed
+        return self._store.closed
 
     def close(self) -> None:
         """Undeclare everything and close the session (idempotent); wakes any waiter."""
-        with self._cond:
-            if self._closed:
-                return
-            self._closed = True
-            self._cond.notify_all()
+        if not self._store.close():
+            return
         if self._shared is None:
             self._session.close()  # undeclares the token (peers see it deleted at once), subscribers, publisher
             return
         for key, callback in self._local_callbacks:
             self._shared.unsubscribe_local(key, callback)
         for entity in [self._token, self._publisher, self._live_sub,
-                       *(sender.subscriber for sender in self._senders.values())]:
+                       *self._subscribers]:
             if entity is not None:
                 with contextlib.suppress(zenoh.ZError):
                     entity.undeclare()
