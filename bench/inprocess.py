@@ -45,9 +45,10 @@ VARIANTS = ("fmnndo", "no-observer", "no-nn", "pid")
 def blocks() -> list[dict]:
     scenario = load_scenario("paper")
     config = controller_config(scenario, "fmnndo")
-    from fcs.control.trajectory import trajectory_from_table
+    from fcs.control.trajectory import trajectory_from_spec
+    from heliform.trajectory_spec import parse_trajectory
 
-    trajectory = trajectory_from_table(scenario.table("leader"))
+    trajectory = trajectory_from_spec(parse_trajectory(scenario.table("leader")))
     x0 = initial_states(scenario, trajectory)
     plant = FleetPlant([scenario.true_airframe] * 4, x0, disturbance=disturbance_from_table(scenario.root, 4, 1))
     u = np.tile(plant.u_applied[0], (4, 1))

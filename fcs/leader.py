@@ -19,8 +19,7 @@ from typing import TextIO
 
 import numpy as np
 
-from fcs.control.gains import load_controller_config
-from fcs.control.trajectory import trajectory_from_table
+from fcs.control.trajectory import trajectory_from_spec
 from fcs.control.vehicle import LEADER_FIELDS
 from fcs.leader_paths import RampedCircle, RampedFigureEight, WaypointPath
 from fcs.mission import MissionReceiver
@@ -29,8 +28,10 @@ from fcs.neighbours import NeighbourLink
 from fcs.node import MavlinkNode
 from fcs.plant_link import PlantSample
 from fcs.shared_session import SharedSession
+from heliform.controller_config import load_controller_config
 from heliform.fleet import Fleet
 from heliform.mavlink import heliform_dialect as mavlink
+from heliform.trajectory_spec import parse_trajectory
 
 __all__ = ["LeaderService"]
 
@@ -48,7 +49,7 @@ class LeaderService(MavlinkNode):
     def __init__(self, fleet: Fleet, log: TextIO | None = None, session: SharedSession | None = None) -> None:
         super().__init__(fleet, fleet.leader_system_id, fleet.scenario.nominal, log)
         scenario = fleet.scenario
-        self.trajectory = trajectory_from_table(scenario.table("leader"))
+        self.trajectory = trajectory_from_spec(parse_trajectory(scenario.table("leader")))
         override = scenario.table("controller") if "controller" in scenario.root else None
         config = load_controller_config(override)
         self.outer_us = config.rates.periods_us()[1]

@@ -32,7 +32,6 @@ import numpy as np
 
 from fcs.control.attitude import AttitudeController
 from fcs.control.formation import FormationLaw
-from fcs.control.gains import controller_tree
 from fcs.control.graph import CommGraph, GraphError, without_lost
 from fcs.control.offsets import FormationSlots, Reshape
 from fcs.control.prediction import predict_previous_tick
@@ -46,6 +45,7 @@ from fcs.node import DEFAULT_STREAMS_US, MavlinkNode
 from fcs.params import ParamError, ParamStore
 from fcs.plant_link import PlantLink, PlantSample
 from fcs.shared_session import SharedSession
+from heliform.controller_config import controller_tree
 from heliform.fleet import Fleet
 from heliform.mavlink import heliform_dialect as mavlink
 

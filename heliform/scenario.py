@@ -9,7 +9,7 @@ A scenario file (shipped ones in ``heliform/scenarios/``) holds:
 ``[initial]``      how the followers start (``paper``: theory 9.2; ``slots``; ``explicit``)
 ``[uncertainty]``  relative errors of the true plant against the nominal airframe
 ``[[disturbance]]`` the disturbances of the true plant (``sitl.disturbances``)
-``[controller]``   overrides of the reference controller parameters (``fcs.control.gains``)
+``[controller]``   overrides of the reference controller parameters (``heliform.controller_config``)
 
 This module validates the file's own fields; the plant and the controller validate the
 tables they own (``disturbance``, ``leader``, ``controller``) and name the same file and line.

@@ -1,4 +1,7 @@
-"""Pure mathematics of the method: no sockets, no clocks, no globals.
+"""Pure mathematics of the method: no sockets, no clocks, no globals, no configuration files.
+
+The parameters come as plain records from ``heliform.controller`` (read from TOML by
+``heliform.controller_config``).
 
 One module per concept (theory section in brackets):
 
@@ -13,8 +16,7 @@ One module per concept (theory section in brackets):
 - ``formation``    the distributed outer (position) loop (4.3, 6)
 - ``attitude``     the NFTSM + FMNNDO inner (attitude) loop (8)
 - ``pid``          the cascaded PID baseline (13.2)
-- ``gains``        controller parameters as validated data
-- ``trajectory``   leader reference trajectories
+- ``trajectory``   leader reference trajectories (built from ``heliform.trajectory_spec``)
 - ``offsets``      formation slots, constant or reshaping over time
 - ``vehicle``      one follower's multi-rate controller: the object heli-fcs and the in-process runner step
 """

@@ -22,10 +22,10 @@ import numpy as np
 from fcs.control.allocation import allocate
 from fcs.control.buffers import buffer
 from fcs.control.fmnndo import Fmnndo, fmnndo_correct, fmnndo_predict
-from fcs.control.gains import ControllerConfig
 from fcs.control.levant import wrap_pi
 from fcs.control.nftsm import nftsm_reaching
 from heliform.airframe import P_JX, P_JY, P_JZ, Airframe
+from heliform.controller import ControllerConfig
 from heliform.jit import kernel
 from heliform.kinematics import euler_rate_matrix, euler_rate_matrix_dot
 

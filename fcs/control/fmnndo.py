@@ -26,73 +26,33 @@ sample k uses the estimate of sample k (theory 13.1, "observer sample order"):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from fcs.control.buffers import buffer
-from fcs.control.rbf import RbfNetwork, rbf_features
+from fcs.control.rbf import rbf_features
 from fcs.control.sig import sig
+from heliform.controller import (
+    G_GAMMA,
+    G_GAMMA_RHO,
+    G_K1,
+    G_K2,
+    G_K3,
+    G_K4,
+    G_MULTIVARIABLE,
+    G_SIGMA_RHO,
+    G_SIGMA_W,
+    ObserverGains,
+    RbfNetwork,
+)
 from heliform.jit import kernel
 
 __all__ = ["Fmnndo", "ObserverGains", "fmnndo_correct", "fmnndo_predict"]
 
 # Packed observer state: z (3), zeta (3), rho_hat, e (3), initialised flag.
 S_Z, S_ZETA, S_RHO, S_E, S_INIT, N_STATE = 0, 3, 6, 7, 10, 11
-# Packed gains.
-G_K1, G_K2, G_K3, G_K4, G_GAMMA, G_SIGMA_W, G_GAMMA_RHO, G_SIGMA_RHO, G_MULTIVARIABLE, N_GAINS = range(10)
 
 _EPS = 1e-12
-
-
-@dataclass(frozen=True)
-class ObserverGains:
-    """Gains of one FMNNDO (theory 5.5).
-
-    Parameters
-    ----------
-    k1, k2 : float
-        Finite-time (super-twisting) gains, > 0.
-    k3, k4 : float
-        Linear gains, >= 0.
-    Gamma : float
-        NN adaptation rate, >= 0 (0 switches the network off: the ``no-nn`` baseline).
-    sigma_W : float
-        Leakage of W_hat, >= 0.
-    gamma_rho, sigma_rho : float
-        Adaptation rate and leakage of rho_hat, >= 0.
-    multivariable : bool
-        Norm-based (True) or componentwise (False) finite-time terms.
-    """
-
-    k1: float
-    k2: float
-    k3: float = 0.0
-    k4: float = 0.0
-    Gamma: float = 0.0
-    sigma_W: float = 0.05
-    gamma_rho: float = 1.0
-    sigma_rho: float = 0.1
-    multivariable: bool = True
-
-    def __post_init__(self) -> None:
-        for name in ("k1", "k2"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"observer {name} = {value}: must be > 0 (theory 10 item 9)")
-        for name in ("k3", "k4", "Gamma", "sigma_W", "gamma_rho", "sigma_rho"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"observer {name} = {value}: must be >= 0")
-
-    def vector(self) -> np.ndarray:
-        """Packed ``(N_GAINS,)`` form for the kernels."""
-        g = np.zeros(N_GAINS)
-        g[G_K1], g[G_K2], g[G_K3], g[G_K4] = self.k1, self.k2, self.k3, self.k4
-        g[G_GAMMA], g[G_SIGMA_W] = self.Gamma, self.sigma_W
-        g[G_GAMMA_RHO], g[G_SIGMA_RHO] = self.gamma_rho, self.sigma_rho
-        g[G_MULTIVARIABLE] = 1.0 if self.multivariable else 0.0
-        return g
 
 
 @kernel
@@ -115,7 +75,7 @@ def fmnndo_correct(state, W, h, x2, xi, centres, inv_two_b2, gains, dt, d_hat) -
         RBF centres.
     inv_two_b2 : float
         RBF ``1/(2 b^2)``.
-    gains : (N_GAINS,) float
+    gains : (G_GAINS,) float
         Packed gains.
     dt : float
         Sample period, s.
@@ -167,7 +127,7 @@ def fmnndo_predict(state, f_plus_Gu, d_hat, gains, dt) -> None:
         Known part of x2' with the input actually applied at sample k.
     d_hat : (3,) float
         D_hat_k from the correct step.
-    gains : (N_GAINS,) float
+    gains : (G_GAINS,) float
         Packed gains.
     dt : float
         Sample period, s.

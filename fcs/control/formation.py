@@ -21,9 +21,9 @@ import numpy as np
 
 from fcs.control.buffers import buffer
 from fcs.control.fmnndo import Fmnndo, fmnndo_correct, fmnndo_predict
-from fcs.control.gains import ControllerConfig
 from fcs.control.nftsm import nftsm_reaching
 from fcs.control.thrust import saturate_specific_force, thrust_attitude
+from heliform.controller import ControllerConfig
 from heliform.jit import kernel
 
 __all__ = ["FormationLaw", "formation_errors", "formation_step"]

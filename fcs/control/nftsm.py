@@ -15,54 +15,11 @@ g1 > g2), so the law is nonsingular at e = 0.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
-import numpy as np
-
 from fcs.control.sig import sig
+from heliform.controller import N_C1, N_C2, N_G1, N_G2, N_K1, N_K2, N_RHO, NftsmGains
 from heliform.jit import kernel
 
 __all__ = ["NftsmGains", "nftsm_reaching", "settling_time"]
-
-N_C1, N_C2, N_G1, N_G2, N_K1, N_K2, N_RHO, N_GAINS = range(8)
-
-
-@dataclass(frozen=True)
-class NftsmGains:
-    """Surface and reaching-law gains (theory 6.2, 8).
-
-    Raises
-    ------
-    ValueError
-        Unless ``1 < gamma2 < 2``, ``gamma1 > gamma2``, ``0 < rho < 1`` and
-        ``c1, c2, k1, k2 > 0`` (theory 10 item 9).
-    """
-
-    c1: float
-    c2: float
-    gamma1: float
-    gamma2: float
-    k1: float
-    k2: float
-    rho: float
-
-    def __post_init__(self) -> None:
-        for name in ("c1", "c2", "k1", "k2"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"NFTSM {name} = {value}: must be > 0 (theory 10 item 9)")
-        if not 1.0 < self.gamma2 < 2.0:
-            raise ValueError(f"NFTSM gamma2 = {self.gamma2}: must satisfy 1 < gamma2 < 2 (nonsingular)")
-        if not self.gamma1 > self.gamma2:
-            raise ValueError(f"NFTSM gamma1 = {self.gamma1}: must exceed gamma2 = {self.gamma2}")
-        if not 0.0 < self.rho < 1.0:
-            raise ValueError(f"NFTSM rho = {self.rho}: must satisfy 0 < rho < 1")
-
-    def vector(self) -> np.ndarray:
-        """Packed ``(N_GAINS,)`` form for the kernels."""
-        return np.array([self.c1, self.c2, self.gamma1, self.gamma2, self.k1, self.k2, self.rho])
-
 
 @kernel
 def nftsm_reaching(e, e_dot, gains, s_out, nu_out) -> None:

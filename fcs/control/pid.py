@@ -30,10 +30,10 @@ from fcs.control.allocation import allocate
 from fcs.control.attitude import attitude_dynamics
 from fcs.control.buffers import buffer
 from fcs.control.formation import formation_errors, slot_motion
-from fcs.control.gains import ControllerConfig
 from fcs.control.levant import wrap_pi
 from fcs.control.thrust import saturate_specific_force, thrust_attitude
 from heliform.airframe import P_A_MAX, P_B_MAX, P_JX, P_JY, P_JZ, P_TT_MAX, P_TT_MIN, Airframe
+from heliform.controller import ControllerConfig
 from heliform.jit import kernel
 
 __all__ = ["PidAttitude", "PidFormation"]

@@ -1,28 +1,23 @@
 """Reference trajectories of the virtual leader, as data.
 
 Each trajectory is a pure function of time returning position, velocity and acceleration
-in NED plus a heading. Built from a TOML table by :func:`trajectory_from_table`:
-
-.. code-block:: toml
-
-    [leader]
-    type = "arc"            # theory 9.2: p0 = [R sin(w t), R (1 - cos(w t)), z0 + vz t]
-    radius_m = 8.0
-    omega_rad_s = 0.1
-    z0_m = -10.0
-    climb_rate_mps = 0.2    # positive climbs (z decreases)
+in NED plus a heading. Built by :func:`trajectory_from_spec` from a scenario's ``[leader]``
+table as :func:`heliform.trajectory_spec.parse_trajectory` validates it.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from heliform.config import Table
+if TYPE_CHECKING:  # a type only: fcs.control reads no configuration
+    from heliform.trajectory_spec import TrajectorySpec
 
-__all__ = ["ArcTrajectory", "FigureEightTrajectory", "HoverTrajectory", "Trajectory", "trajectory_from_table"]
+
+__all__ = ["ArcTrajectory", "FigureEightTrajectory", "HoverTrajectory", "Trajectory", "trajectory_from_spec"]
 
 
 class Trajectory:
@@ -95,21 +90,9 @@ class HoverTrajectory(Trajectory):
         return out
 
 
-def trajectory_from_table(t: Table) -> Trajectory:
-    """Build a leader trajectory from a ``[leader]`` table (field errors name their line)."""
-    kind = t.string("type", choices=("arc", "figure8", "hover"))
-    if kind == "arc":
-        t.reject_unknown({"type", "radius_m", "omega_rad_s", "z0_m", "climb_rate_mps"})
-        return ArcTrajectory(
-            t.number("radius_m", 8.0, ge=0.0), t.number("omega_rad_s", 0.1), t.number("z0_m", -10.0),
-            t.number("climb_rate_mps", 0.2),
-        )
-    if kind == "figure8":
-        t.reject_unknown({"type", "a_m", "b_m", "omega_rad_s", "z0_m"})
-        return FigureEightTrajectory(
-            t.number("a_m", 10.0, ge=0.0), t.number("b_m", 6.0, ge=0.0), t.number("omega_rad_s", 0.3),
-            t.number("z0_m", -10.0),
-        )
-    t.reject_unknown({"type", "position_ned_m"})
-    p = t.vector("position_ned_m", 3, default=[0.0, 0.0, -10.0])
-    return HoverTrajectory((p[0], p[1], p[2]))
+def trajectory_from_spec(spec: TrajectorySpec) -> Trajectory:
+    """Build a leader trajectory from its validated spec (:func:`heliform.trajectory_spec.parse_trajectory`)."""
+    kinds: dict[str, type[Trajectory]] = {
+        "arc": ArcTrajectory, "figure8": FigureEightTrajectory, "hover": HoverTrajectory,
+    }
+    return kinds[spec.kind](**spec.params)

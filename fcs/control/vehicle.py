@@ -23,12 +23,12 @@ from fcs.control.buffers import buffer
 from fcs.control.fmnndo import N_STATE
 from fcs.control.formation import N_WORK as N_OUTER_WORK
 from fcs.control.formation import FormationLaw
-from fcs.control.gains import ControllerConfig
 from fcs.control.graph import CommGraph
 from fcs.control.levant import LevantFilter
 from fcs.control.offsets import FormationSlots
 from fcs.control.pid import N_QWORK, N_RWORK, PidAttitude, PidFormation
 from heliform.airframe import Airframe
+from heliform.controller import ControllerConfig
 
 __all__ = ["LEADER_FIELDS", "NEIGHBOUR_FIELDS", "FleetBuffers", "FollowerController"]
 

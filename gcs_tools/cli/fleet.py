@@ -26,8 +26,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from fcs.control.gains import VARIANTS
 from heliform.config import ConfigError
+from heliform.controller import VARIANTS
 from heliform.scenario import available_scenarios, load_scenario
 
 __all__ = ["main"]

@@ -331,15 +331,13 @@ def _param(gs: GroundStation, ids: list[int], args: argparse.Namespace) -> int:
         for name in names:
             print(f"{name:<16} " + " ".join(f"{tables[s].get(name, math.nan):>10.4g}" for s in ids))
         return 0
-    from fcs.control.gains import controller_tree
-    from fcs.params import ParamStore
+    from heliform.param_table import default_values
 
-    defaults = ParamStore(controller_tree(None), None)
+    defaults = default_values()
     print(f"{'parameter':<16} {'default':>10} " + " ".join(f"{'v' + str(s):>10}" for s in ids))
     differing = 0
-    for name in defaults.names():
+    for name, default in defaults.items():
         values = [tables[s].get(name, math.nan) for s in ids]
-        default = defaults.value(name)
         if any(v != values[0] for v in values) or any(abs(v - default) > 1e-6 * max(1.0, abs(default)) for v in values):
             differing += 1
             print(f"{name:<16} {default:>10.4g} " + " ".join(f"{v:>10.4g}" for v in values))

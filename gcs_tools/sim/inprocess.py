@@ -29,14 +29,16 @@ import numpy as np
 from fcs.control.attitude import A_DHAT, A_FGU
 from fcs.control.fmnndo import S_RHO
 from fcs.control.formation import W_DHAT, W_FGU
-from fcs.control.gains import ControllerConfig, load_controller_config
 from fcs.control.graph import CommGraph, GraphError
 from fcs.control.offsets import FormationSlots, Reshape
 from fcs.control.prediction import predict_previous_tick
-from fcs.control.trajectory import Trajectory, trajectory_from_table
+from fcs.control.trajectory import Trajectory, trajectory_from_spec
 from fcs.control.vehicle import LEADER_FIELDS, NEIGHBOUR_FIELDS, FleetBuffers, FollowerController
 from heliform.config import ConfigError
+from heliform.controller import ControllerConfig
+from heliform.controller_config import load_controller_config
 from heliform.scenario import Scenario
+from heliform.trajectory_spec import parse_trajectory
 from sitl.disturbances import disturbance_from_table
 from sitl.fleet import FleetPlant
 
@@ -172,7 +174,7 @@ def run_inprocess(
     config = config or controller_config(scenario, variant)
     graph = build_graph(scenario)
     slots = build_slots(scenario)
-    trajectory = trajectory_from_table(scenario.table("leader"))
+    trajectory = trajectory_from_spec(parse_trajectory(scenario.table("leader")))
     n = scenario.n
     plant_us = round(1e6 / scenario.plant_rate_hz)
     dt = plant_us * 1e-6

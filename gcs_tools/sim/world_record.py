@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from fcs.control.graph import CommGraph
-from fcs.control.trajectory import trajectory_from_table
+from fcs.control.trajectory import trajectory_from_spec
 from gcs_tools.sim.inprocess import Recording, build_slots, controller_config
 from heliform.fleet import Fleet
+from heliform.trajectory_spec import parse_trajectory
 
 __all__ = ["recording_from_world"]
 
@@ -36,7 +37,7 @@ def recording_from_world(fleet: Fleet, record_path: Path) -> Recording:
     airframe = scenario.true_airframe
     return Recording(
         t=t, x=x, u=u, theta_d=None, theta_ref=None,
-        leader=trajectory_from_table(scenario.table("leader")).sample(t),
+        leader=trajectory_from_spec(parse_trajectory(scenario.table("leader"))).sample(t),
         delta=delta, delta_dot=delta_dot,
         outer_k=np.flatnonzero(t_us % outer_us == 0), inner_k=np.flatnonzero(t_us % inner_us == 0),
         outer_d_hat=None, outer_fgu=None, inner_d_hat=None, inner_fgu=None,

@@ -88,7 +88,7 @@ def test_network_off_flies_the_paper_scenario_about_as_well(paper) -> None:
 
 
 def test_a_two_millisecond_plant_step_reproduces_the_settle_times_within_five_percent(paper) -> None:
-    from fcs.control.gains import Rates
+    from heliform.controller import Rates
 
     _, fine = paper
     _, coarse = scenario_run("paper", overrides=(("rates", Rates(500.0, 250.0, 500.0)),), plant_rate_hz=500.0)
@@ -159,9 +159,9 @@ def test_same_scenario_and_seed_give_bit_identical_runs() -> None:
 
 
 def test_controller_config_rejects_rates_that_do_not_divide_the_plant_step() -> None:
-    from fcs.control.gains import Rates
     from gcs_tools.sim.inprocess import controller_config, run_inprocess
     from heliform.config import ConfigError
+    from heliform.controller import Rates
     from heliform.scenario import load_scenario
 
     scenario = load_scenario("paper")

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from fcs.control.gains import controller_tree
 from fcs.params import PARAMS, ParamError, ParamStore
 from heliform.config import ConfigError
+from heliform.controller_config import controller_tree
 
 
 def store(tmp_path: Path) -> ParamStore:
@@ -78,7 +78,7 @@ def test_a_broken_parameter_file_is_a_clear_error(tmp_path: Path) -> None:
 _WRITER = """
 import sys
 from pathlib import Path
-from fcs.control.gains import controller_tree
+from heliform.controller_config import controller_tree
 from fcs.params import ParamStore
 store = ParamStore(controller_tree(), Path(sys.argv[1]))
 print("ready", flush=True)

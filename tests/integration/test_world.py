@@ -20,11 +20,12 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from fcs.control.trajectory import trajectory_from_table
+from fcs.control.trajectory import trajectory_from_spec
 from gcs_tools.sim import inprocess
 from heliform.fleet import load_fleet
 from heliform.hil import controls_to_inputs
 from heliform.scenario import available_scenarios, load_scenario
+from heliform.trajectory_spec import parse_trajectory
 from sitl.disturbances import disturbance_from_table
 from sitl.fleet import FleetPlant
 from sitl.world import World, initial_states
@@ -114,7 +115,7 @@ def reference_flight(transport: str = "tcp") -> dict[str, np.ndarray]:
 @pytest.mark.parametrize("name", available_scenarios())
 def test_initial_states_equal_the_in_process_runners_and_the_ground_start_only_zeroes_z(name):
     scenario = load_scenario(name)
-    expected = inprocess.initial_states(scenario, trajectory_from_table(scenario.table("leader")))
+    expected = inprocess.initial_states(scenario, trajectory_from_spec(parse_trajectory(scenario.table("leader"))))
     np.testing.assert_array_equal(initial_states(scenario), expected)
     ground = initial_states(scenario, "ground")
     expected[:, 2] = 0.0
@@ -125,7 +126,7 @@ def test_a_sitl_run_equals_the_in_process_plant_stepped_with_the_decoded_inputs_
     rec = reference_flight()
     scenario = load_scenario("paper")
     n, dt = scenario.n, 1e-3
-    x0 = inprocess.initial_states(scenario, trajectory_from_table(scenario.table("leader")))
+    x0 = inprocess.initial_states(scenario, trajectory_from_spec(parse_trajectory(scenario.table("leader"))))
     plant = FleetPlant([scenario.true_airframe] * n, x0, dt=dt,
                        disturbance=disturbance_from_table(scenario.root, n, scenario.seed, dt))
     assert len(rec["t"]) == 200

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fcs.control.gains import load_controller_config
 from fcs.control.prediction import predict_shared, velocity_difference
 from heliform.config import ConfigError, Table
+from heliform.controller_config import load_controller_config
 from tests.support import scenario_run
 
 

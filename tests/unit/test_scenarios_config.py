@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from fcs.control.gains import load_controller_config
 from gcs_tools.sim.inprocess import build_graph
 from heliform.config import ConfigError, Table, key_lines
+from heliform.controller_config import load_controller_config
 from heliform.scenario import available_scenarios, load_scenario
 
 PAPER = (Path(__file__).resolve().parents[2] / "heliform" / "scenarios" / "paper.toml").read_text()
@@ -48,9 +48,10 @@ def test_bad_scenario_field_is_named_with_its_line(tmp_path: Path, old: str, new
     assert text != PAPER
     with pytest.raises(ConfigError) as info:
         scenario = load_scenario(write(tmp_path, text))
-        from fcs.control.trajectory import trajectory_from_table
+        from fcs.control.trajectory import trajectory_from_spec
+        from heliform.trajectory_spec import parse_trajectory
 
-        trajectory_from_table(scenario.table("leader"))
+        trajectory_from_spec(parse_trajectory(scenario.table("leader")))
     assert info.value.field == field
     assert info.value.line == line_of(text, needle)
     assert str(info.value).startswith(f"{tmp_path / 'scenario.toml'}:{info.value.line}: {field}")

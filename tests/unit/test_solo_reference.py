@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fcs.control.gains import load_controller_config
 from fcs.control.graph import CommGraph
 from fcs.control.offsets import FormationSlots
 from fcs.control.vehicle import LEADER_FIELDS, FollowerController
+from heliform.controller_config import load_controller_config
 from heliform.scenario import load_scenario
 
 

@@ -1,100 +1,32 @@
-"""Controller parameters as validated data.
+"""Controller parameters from TOML: the reference table, overrides merged on top, validated.
 
 The reference set lives in ``heliform/data/controller.toml`` (shared: the world reads its
 loop rates to know when the controllers need a state); a scenario or a fleet file
 overrides any field through a table of the same shape (merged key by key). Every value is
-checked on load (theory 10 item 9) and an error names the field and its line.
+checked on load (theory 10 item 9) and an error names the field and its line. The result
+is a :class:`heliform.controller.ControllerConfig`.
 """
 
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
 from importlib import resources
 from typing import Any
 
-import numpy as np
-
-from fcs.control.fmnndo import ObserverGains
-from fcs.control.nftsm import NftsmGains
-from fcs.control.rbf import RbfNetwork
 from heliform.config import ConfigError, Table
+from heliform.controller import (
+    NEIGHBOUR_TICKS,
+    VARIANTS,
+    ControllerConfig,
+    NftsmGains,
+    ObserverGains,
+    PidGains,
+    Rates,
+    RbfNetwork,
+    Saturation,
+)
 
-__all__ = ["ControllerConfig", "PidGains", "Rates", "Saturation", "controller_tree", "load_controller_config", "merge"]
-
-VARIANTS = ("fmnndo", "no-observer", "no-nn", "pid")
-NEIGHBOUR_TICKS = ("same", "previous")
-
-
-@dataclass(frozen=True)
-class Rates:
-    """Loop rates, Hz. Each period must be a whole number of microseconds."""
-
-    inner_hz: float = 500.0
-    outer_hz: float = 200.0
-    filter_hz: float = 1000.0
-
-    def periods_us(self) -> tuple[int, int, int]:
-        """(inner, outer, filter) periods in whole microseconds."""
-        return tuple(round(1e6 / hz) for hz in (self.inner_hz, self.outer_hz, self.filter_hz))  # type: ignore[return-value]
-
-
-@dataclass(frozen=True)
-class Saturation:
-    """Outer-loop limits (theory 3.2): specific force in units of g, tilt in rad."""
-
-    xy_max_g: float = 0.5
-    z_min_g: float = -2.0
-    z_max_g: float = -0.3
-    tilt_max_rad: float = 0.6
-
-
-@dataclass(frozen=True)
-class PidGains:
-    """Cascaded PID baseline (theory 13.2)."""
-
-    kp: float = 27.0
-    ki: float = 27.0
-    kd: float = 9.0
-    integrator_limit_mps2: float = 3.0
-    attitude_p: tuple[float, float, float] = (12.0, 12.0, 7.2)
-    rate_p: tuple[float, float, float] = (60.0, 60.0, 36.0)
-    rate_i_over_p: float = 2.5
-
-
-@dataclass(frozen=True)
-class ControllerConfig:
-    """Everything a follower's controller needs besides the airframe and the graph.
-
-    Attributes
-    ----------
-    variant : str
-        ``fmnndo`` (the method), ``no-observer`` (estimates forced to 0), ``no-nn``
-        (Gamma = 0 in both observers) or ``pid`` (the cascaded baseline).
-    neighbour_tick : str
-        ``same`` or ``previous``: which outer tick's neighbour and leader states the formation
-        law uses (``NEIGHBOUR_TICKS``; docs/neighbours.md section 3).
-    """
-
-    rates: Rates
-    outer_nftsm: NftsmGains
-    outer_observer: ObserverGains
-    outer_rbf: RbfNetwork
-    saturation: Saturation
-    inner_nftsm: NftsmGains
-    inner_observer: ObserverGains
-    inner_rbf: RbfNetwork
-    filter_L: tuple[float, float, float]
-    pid: PidGains
-    variant: str = "fmnndo"
-    neighbour_tick: str = "same"
-
-    @property
-    def use_observer(self) -> bool:
-        return self.variant in ("fmnndo", "no-nn")
-
-    def filter_L_array(self) -> np.ndarray:
-        return np.array(self.filter_L, dtype=float)
+__all__ = ["controller_tree", "load_controller_config", "merge", "parse_controller"]
 
 
 def merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
