@@ -29,9 +29,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from fcs.control.gains import VARIANTS
 from gcs_tools.cli import campaign as campaign_cli
 from heliform.config import ConfigError
+from heliform.controller import VARIANTS
 from heliform.scenario import available_scenarios, load_scenario
 
 __all__ = ["main"]
