@@ -14,7 +14,8 @@ from sitl.start_state import initial_states
 @pytest.mark.parametrize("name", available_scenarios())
 def test_initial_states_start_at_the_leaders_trajectory_and_the_ground_start_only_zeroes_z(name):
     scenario = load_scenario(name)
-    p0 = trajectory_from_spec(parse_trajectory(scenario.table("leader"))).sample(0.0)[0:3]  # the controllers' leader at t = 0
+    leader = trajectory_from_spec(parse_trajectory(scenario.table("leader")))
+    p0 = leader.sample(0.0)[0:3]  # the controllers' leader at t = 0
     expected = np.zeros((scenario.n, 12))
     expected[:, 0:3] = p0 + scenario.slots_ned_m + scenario.initial_offsets_ned_m
     np.testing.assert_array_equal(initial_states(scenario), expected)
