@@ -8,20 +8,22 @@ they share one Zenoh session (:mod:`fcs.shared_session`). It is the scale path o
 on few cores (docs/performance.md): in lockstep every exchange of the world wakes one process
 instead of one per vehicle.
 
-The loop (:meth:`NodeHost._iterate`):
+The loop (:meth:`NodeHost._iterate`) drives every node through the tick protocol of
+:mod:`fcs.tick` (:class:`fcs.tick.TickNode`), in the order documented there:
 
 1. wait (select) for every node's sockets; in lockstep with ``[fleet] spin_wait_us``, poll
    without sleeping first while states flow (:mod:`heliform.busy_poll`);
 2. read the states that arrived; in lockstep, with several nodes, also wait (bounded by
    ``GATHER_TIMEOUT_S``) for the state of this tick of every other node the world sends it
-   to (connected, and due then: :meth:`fcs.node.MavlinkNode.expects_state`). The world sends
+   to (connected, and due then: :meth:`fcs.tick.TickNode.expects_state`). The world sends
    a tick's states to all its due nodes before it waits for any answer, so they are in
    flight;
-3. prepare every node's first state (:meth:`fcs.node.MavlinkNode.prepare`: a follower
+3. begin every node's first state (:meth:`fcs.tick.TickNode.begin_state`: a follower
    publishes its own sample), then run each node's control step, then send all the answers
    (back to back: the world, waiting for all of them, wakes once instead of once per node; on
    a shared plant connection, :func:`fcs.plant_link.share_connection`, in one write), and only
-   then each node's ``after_answer`` and telemetry.
+   then each node's ``after_state`` (``after_answer`` and telemetry); a real-time backlog's
+   further states then go through the same four steps one by one.
    Under the ``same`` neighbour rule a follower waits for its neighbours' samples of this
    tick: none of them can then be a state this process has not read yet;
 4. each node's GCS messages, tick and telemetry.
@@ -37,8 +39,8 @@ import signal
 import time
 from collections.abc import Sequence
 
-from fcs.node import MavlinkNode, Shutdown
 from fcs.plant_link import PlantSample
+from fcs.tick import Shutdown, TickNode
 from heliform.busy_poll import wait_readable
 
 __all__ = ["GATHER_TIMEOUT_S", "STATES_FLOWING_S", "NodeHost", "parse_ids"]
@@ -78,12 +80,12 @@ class NodeHost:
 
     Parameters
     ----------
-    nodes : sequence of MavlinkNode
+    nodes : sequence of TickNode
         One node, or several (followers, and the leader) of one fleet. Several in lockstep:
         a tick's states are gathered (see the module docstring).
     """
 
-    def __init__(self, nodes: Sequence[MavlinkNode]) -> None:
+    def __init__(self, nodes: Sequence[TickNode]) -> None:
         if not nodes:
             raise ValueError("a host needs at least one node")
         self.nodes = list(nodes)
@@ -92,7 +94,7 @@ class NodeHost:
         #: lockstep: poll for the next states this long before sleeping, while states flow (heliform.busy_poll)
         self.spin_s = fleet.spin_wait_us * 1e-6 if fleet.clock == "lockstep" else 0.0
         self._states_wall = 0.0  # time.monotonic() of the last pass with a state
-        self._missed: set[MavlinkNode] = set()  # nodes whose state of a tick did not come with the others
+        self._missed: set[TickNode] = set()  # nodes whose state of a tick did not come with the others
 
     def run(self, duration_s: float | None = None, connect_timeout_s: float = 60.0) -> int:
         """Serve until SIGTERM/SIGINT, every node has stopped, or ``duration_s`` of link time; exit status."""
@@ -145,11 +147,13 @@ class NodeHost:
         for node, states in batches:  # real time, behind: the rest of a backlog, in order
             for state in states[1:]:
                 node.begin_state(state)
-                node.finish_state(state)
+                node.control_state(state)
+                node.answer_state(state)
+                node.after_state()
         for node in nodes:
             node.serve_ground(readable)
 
-    def _gather(self, batches: list[tuple[MavlinkNode, list[PlantSample]]]) -> None:
+    def _gather(self, batches: list[tuple[TickNode, list[PlantSample]]]) -> None:
         """Wait until every node the world sends this tick to (connected, due at this time) has
         its state too. One that did not get it in time is not waited for again until it does."""
         times = [states[0].t_us for _, states in batches if states]

@@ -54,7 +54,6 @@ class LeaderService(MavlinkNode):
         self.outer_us = config.rates.periods_us()[1]
         self.previous_rule = config.neighbour_tick == "previous"
         self._unpublished: int | None = None
-        self._prepared_us: int | None = None
         self.link = NeighbourLink(fleet.leader_system_id, fleet, session=session)
         self.link.subscribe([], leader=False)
         self.move: SmoothMove | None = None
@@ -62,6 +61,8 @@ class LeaderService(MavlinkNode):
         self.mission = MissionReceiver()
         self._reached_reported = 0
         self.state = np.zeros(LEADER_FIELDS)
+        self.handle(self._mission_message, MSG.MAVLINK_MSG_ID_MISSION_COUNT, MSG.MAVLINK_MSG_ID_MISSION_ITEM_INT)
+        self.handle(self._setpoint, MSG.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED)
 
     def reference(self, t: float) -> np.ndarray:
         """The leader state ``(10,)`` at t: the path, or the move to a setpoint."""
@@ -73,7 +74,7 @@ class LeaderService(MavlinkNode):
             self.state[0:3], self.state[3:6], self.state[6:9] = p, v, a
         return self.state
 
-    def prepare(self, sample: PlantSample) -> None:
+    def begin(self, sample: PlantSample) -> None:
         """The leader's state at this tick; at an outer tick published now (``same`` rule) or
         after the answer (``previous``)."""
         state = self.reference(sample.t_us * 1e-6)
@@ -84,12 +85,9 @@ class LeaderService(MavlinkNode):
                 self._unpublished = sample.t_us  # nobody waits for it inside this tick
             else:
                 self.link.publish(sample.t_us, state)
-        self._prepared_us = sample.t_us
 
-    def on_sample(self, sample: PlantSample) -> tuple[np.ndarray, bool]:
-        if self._prepared_us != sample.t_us:
-            self.prepare(sample)
-        self._prepared_us = None
+    def control(self, sample: PlantSample) -> tuple[np.ndarray, bool]:
+        """No helicopter: zero inputs, disarmed (the state was formed by :meth:`begin`)."""
         return np.zeros(4), False
 
     def after_answer(self) -> None:
@@ -109,16 +107,19 @@ class LeaderService(MavlinkNode):
             if self._reached_reported == len(self.trajectory.durations):
                 self.statustext(f"leader: path done at {self.state[0:3].round(2).tolist()}")
 
-    def on_message(self, msg, address) -> None:
-        kind = msg.get_type()
-        if kind in ("MISSION_COUNT", "MISSION_ITEM_INT") and msg.target_system in (0, self.system_id):
-            replies, reason = (self.mission.on_count if kind == "MISSION_COUNT" else self.mission.on_item)(msg)
+    def _mission_message(self, msg, address) -> None:
+        """MISSION_COUNT and MISSION_ITEM_INT: the upload of a waypoint path (:mod:`fcs.mission`)."""
+        if msg.target_system in (0, self.system_id):
+            count = msg.get_msgId() == MSG.MAVLINK_MSG_ID_MISSION_COUNT
+            replies, reason = (self.mission.on_count if count else self.mission.on_item)(msg)
             for reply in replies:
                 self.gcs.send(reply, to=address)
             if reason:
                 self.statustext(reason, MSG.MAV_SEVERITY_WARNING)
-            return
-        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and msg.target_system in (0, self.system_id):
+
+    def _setpoint(self, msg, address) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED: a smooth move to the target, echoed as POSITION_TARGET_LOCAL_NED."""
+        if msg.target_system in (0, self.system_id):
             target = np.array([msg.x, msg.y, msg.z], dtype=float)
             if msg.coordinate_frame != MSG.MAV_FRAME_LOCAL_NED or not np.all(np.isfinite(target)):
                 self.statustext("leader setpoint refused: need a finite LOCAL_NED position", MSG.MAV_SEVERITY_WARNING)

@@ -1,16 +1,18 @@
 """What every heliform MAVLink node does: plant link, GCS face, telemetry scheduling.
 
-A node (a follower's flight controller, or the virtual leader) is served by a single-threaded
-loop (:class:`fcs.host.NodeHost`, which may serve several nodes in one process):
+A node (a follower's flight controller, or the virtual leader) implements the tick protocol
+(:class:`fcs.tick.TickNode`) a single-threaded loop drives (:class:`fcs.host.NodeHost`, which
+may serve several nodes in one process):
 
 1. wait (select) for the plant link and the GCS socket;
-2. for every state from the world: prepare it (:meth:`MavlinkNode.prepare`: a follower
+2. for every state from the world: begin it (:meth:`fcs.tick.StateSteps.begin`: a follower
    publishes its own sample), run the node's control step on it and answer with
    HIL_ACTUATOR_CONTROLS for the same time (lockstep; in real time a backlog of more than
    ``CATCH_UP_STATES`` states is skipped to the newest, counted), then do what can wait until
    the world has its answer (``after_answer``: publishing under the ``previous`` neighbour
    rule);
-3. for every GCS message: answer it (COMMAND_ACK for every command, PARAM_VALUE for
+3. for every GCS message: answer it through the node's dispatch table keyed by MAVLink
+   message id (:attr:`MavlinkNode.handlers`: COMMAND_ACK for every command, PARAM_VALUE for
    every parameter request, TIMESYNC, ...);
 4. send the telemetry streams that are due on the link's clock: simulated time while the
    world is stepping; the wall clock when no state has arrived for half a second, so a
@@ -29,12 +31,14 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Callable
 from typing import ClassVar, TextIO
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcs.gcs_link import GcsLink
 from fcs.plant_link import PlantLink, PlantSample
+from fcs.tick import Shutdown, StateSteps
 from heliform.airframe import Airframe
 from heliform.fleet import Fleet
 from heliform.geodesy import ned_to_geodetic
@@ -67,15 +71,13 @@ STREAM_PHASE_STREAM_US = 1_000
 CATCH_UP_STATES = 8
 
 
-class Shutdown(BaseException):
-    """Raised inside the loop by SIGTERM/SIGINT so every exit path runs the same cleanup.
-
-    A BaseException (as KeyboardInterrupt): the signal can arrive inside any ``except Exception``
-    guard of the loop (a parser's, a message handler's), which must not swallow it."""
+#: A GCS message handler of the dispatch table: (message, sender address) -> None.
+Handler = Callable[[object, tuple], None]
 
 
-class MavlinkNode:
-    """Base class of the vehicle and leader services.
+class MavlinkNode(StateSteps):
+    """Base class of the vehicle and leader services: the tick protocol (:class:`fcs.tick.TickNode`)
+    around a subclass's flight code (:class:`fcs.tick.StateSteps`).
 
     Parameters
     ----------
@@ -133,6 +135,18 @@ class MavlinkNode:
         self._answer: tuple = ([0.0] * 4, False)  # the current state's (inputs, armed), for answer_state
         self.answered_at = 0.0  # time.perf_counter() when the current state's answer went out
         self._plant_lost = False  # the plant link dropped while reading: say so after the states
+        #: GCS messages by MAVLink message id; subclasses add theirs (:meth:`handle`). Others are ignored.
+        self.handlers: dict[int, Handler] = {
+            MSG.MAVLINK_MSG_ID_COMMAND_LONG: self._command,
+            MSG.MAVLINK_MSG_ID_COMMAND_INT: self._command,
+            MSG.MAVLINK_MSG_ID_HEARTBEAT: self._gcs_heartbeat,
+            MSG.MAVLINK_MSG_ID_TIMESYNC: self._timesync,
+        }
+
+    def handle(self, handler: Handler, *msg_ids: int) -> None:
+        """Route the GCS messages of ``msg_ids`` to ``handler``."""
+        for msg_id in msg_ids:
+            self.handlers[msg_id] = handler
 
     # -- logging ---------------------------------------------------------------------------
     def log(self, text: str) -> None:
@@ -163,11 +177,7 @@ class MavlinkNode:
             return self._schedule.leader_due(t_us)
         return self._schedule.follower_due(t_us)
 
-    # -- hooks for subclasses --------------------------------------------------------------
-    def on_sample(self, sample: PlantSample) -> tuple[list[float], bool]:  # pragma: no cover - interface
-        """Control step on one state; return (inputs [T_M, T_T, a, b], armed)."""
-        raise NotImplementedError
-
+    # -- what subclasses give besides their StateSteps -------------------------------------
     def heartbeat_modes(self) -> tuple[int, int, int]:  # pragma: no cover - interface
         """(base_mode, custom_mode, system_status)."""
         raise NotImplementedError
@@ -180,22 +190,8 @@ class MavlinkNode:
         """Handle a COMMAND_LONG/INT not handled here; return (MAV_RESULT, reason)."""
         return MSG.MAV_RESULT_UNSUPPORTED, f"command {command} is not supported"
 
-    def on_message(self, msg, address) -> None:
-        """Any other GCS message."""
-
     def on_tick(self) -> None:
         """Called once per loop iteration (after samples and messages)."""
-
-    def after_answer(self) -> None:
-        """Called after each state's answer has gone to the world (work off the lockstep's path)."""
-
-    def prepare(self, sample: PlantSample) -> None:
-        """First part of a state's work, before any node of the process waits for its neighbours.
-
-        A follower publishes its own sample here: a process hosting several vehicles prepares all
-        their states of a tick before it runs their control steps (:mod:`fcs.host`), so none
-        waits for a neighbour whose state is still unread in the same process.
-        """
 
     def warm_up(self) -> None:
         """Called once before the loop (compile kernels, ...)."""
@@ -224,13 +220,7 @@ class MavlinkNode:
             self._join_warned = True
             self.statustext("plant link: world not reachable", MSG.MAV_SEVERITY_CRITICAL)
 
-    # -- the loop (fcs.host.NodeHost drives one node, or several in one process) -----------
-    def run(self, duration_s: float | None = None, connect_timeout_s: float = 60.0) -> int:
-        """Serve until shut down (SIGTERM/SIGINT), the plant link ends, or ``duration_s`` of link time."""
-        from fcs.host import NodeHost
-
-        return NodeHost([self]).run(duration_s, connect_timeout_s)
-
+    # -- the tick protocol (fcs.tick.TickNode; fcs.host.NodeHost drives one node or several) --
     def start(self, connect_timeout_s: float) -> None:
         """Before the loop: warm up, and start the clock of the join deadline."""
         self.warm_up()
@@ -272,7 +262,7 @@ class MavlinkNode:
         return []
 
     def serve_ground(self, readable) -> None:
-        """After the states: the GCS messages, the node's own tick, the telemetry that is due."""
+        """Step 4, after the states: the GCS messages, the node's own tick, the telemetry that is due."""
         if self._plant_lost:
             self._plant_lost = False
             self.statustext("plant link lost", MSG.MAV_SEVERITY_CRITICAL)
@@ -296,29 +286,23 @@ class MavlinkNode:
                             MSG.MAV_SEVERITY_WARNING)
 
     def begin_state(self, sample: PlantSample) -> None:
-        """First half of a state: the link clock moves to it, then :meth:`prepare` (the publish)."""
+        """Step 3a: the link clock moves to the state, then :meth:`begin` (the publish)."""
         started = time.perf_counter()
         self.clock_us = sample.t_us
         self._clock_wall = time.monotonic()
         self.last_state_us = sample.t_us
-        self.prepare(sample)
+        self.begin(sample)
         self._begun_s = time.perf_counter() - started
 
-    def finish_state(self, sample: PlantSample) -> None:
-        """Second half: the control step, the answer, what follows it (:meth:`control_state`,
-        :meth:`answer_state`, :meth:`after_state`)."""
-        self.control_state(sample)
-        self.answer_state(sample)
-        self.after_state()
-
     def control_state(self, sample: PlantSample) -> None:
-        """The control step (:meth:`on_sample`) on a begun state; the answer is kept for :meth:`answer_state`."""
+        """Step 3b: the control step (:meth:`control`) on the begun state; the answer is kept for
+        :meth:`answer_state`."""
         start = time.perf_counter()
-        self._answer = self.on_sample(sample)
+        self._answer = self.control(sample)
         self._begun_s += time.perf_counter() - start
 
     def answer_state(self, sample: PlantSample) -> None:
-        """The answer to the world, and the state's accounting (:attr:`answered_at`)."""
+        """Step 3c: the answer to the world, and the state's accounting (:attr:`answered_at`)."""
         start = time.perf_counter()
         u, armed = self._answer
         self.plant.send_controls(sample.t_us, u, armed)
@@ -332,8 +316,8 @@ class MavlinkNode:
             self.overruns += 1
 
     def after_state(self) -> None:
-        """After the answer (and, in a process of several nodes, after all their answers: the
-        world waits for every one of them): ``after_answer``, then the telemetry that is due."""
+        """Step 3d, after the answer (and, in a process of several nodes, after all their answers:
+        the world waits for every one of them): :meth:`after_answer`, then the telemetry that is due."""
         self.after_answer()
         self._send_due_telemetry()
 
@@ -386,22 +370,24 @@ class MavlinkNode:
 
     # -- GCS messages ----------------------------------------------------------------------
     def _gcs_message(self, msg, address) -> None:
-        kind = msg.get_type()
+        """One GCS message through the dispatch table (:attr:`handlers`)."""
+        handler = self.handlers.get(msg.get_msgId())
+        if handler is None:
+            return
         try:
-            if kind in ("COMMAND_LONG", "COMMAND_INT"):
-                self._command(msg, address)
-            elif kind == "HEARTBEAT":
-                if msg.type == MSG.MAV_TYPE_GCS:  # not the heartbeats a hub relays from other nodes
-                    self.gcs.last_gcs_heartbeat = time.monotonic()
-            elif kind == "TIMESYNC":
-                if msg.tc1 == 0:
-                    now_ns = int(self.clock_us * 1000)
-                    self.gcs.send(MSG.MAVLink_timesync_message(now_ns, msg.ts1), to=address)
-            else:
-                self.on_message(msg, address)
+            handler(msg, address)
         except Exception as exc:  # a message must never take the node down
             self.errors["handler_errors"] = self.errors.get("handler_errors", 0) + 1
-            self.log(f"error handling {kind}: {exc!r}")
+            self.log(f"error handling {msg.get_type()}: {exc!r}")
+
+    def _gcs_heartbeat(self, msg, address) -> None:
+        if msg.type == MSG.MAV_TYPE_GCS:  # not the heartbeats a hub relays from other nodes
+            self.gcs.last_gcs_heartbeat = time.monotonic()
+
+    def _timesync(self, msg, address) -> None:
+        if msg.tc1 == 0:
+            now_ns = int(self.clock_us * 1000)
+            self.gcs.send(MSG.MAVLink_timesync_message(now_ns, msg.ts1), to=address)
 
     def _command(self, msg, address) -> None:
         if msg.target_system not in (0, self.system_id):

@@ -1,0 +1,165 @@
+"""The commander of a follower: arming, mode requests, setpoints and the GCS link-loss failsafe.
+
+The pilot's side of :class:`fcs.service.VehicleService` (PX4's commander): it turns
+COMMAND_LONG/INT requests (one dispatch table keyed by MAV_CMD), SET_POSITION_TARGET_LOCAL_NED
+and the ground-station failsafe (:mod:`fcs.gcs_failsafe`) into requests to the pure
+:class:`fcs.modes.ModeMachine`. A refusal is a ``(MAV_RESULT, reason)`` pair; the node sends the
+COMMAND_ACK and the STATUSTEXT (conventions.md section 3).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from fcs.gcs_failsafe import FailsafeAction, GcsFailsafe
+from fcs.modes import Mode, RefusedError
+from heliform.mavlink import heliform_dialect as mavlink
+
+if TYPE_CHECKING:
+    from fcs.service import VehicleService
+
+__all__ = ["Commander"]
+
+MSG = mavlink
+#: ``param2`` of MAV_CMD_COMPONENT_ARM_DISARM that forces a disarm in the air (the MAVLink magic number).
+FORCE_DISARM = 21196.0
+#: Wall seconds between two checks of the ground-station failsafe.
+FAILSAFE_CHECK_S = 0.1
+
+Result = tuple[int, str]
+
+
+class Commander:
+    """Arming and mode requests of ``vehicle`` (its modes, parameters, state and controller).
+
+    Parameters
+    ----------
+    vehicle : VehicleService
+        The follower whose :attr:`~fcs.service.VehicleService.modes` this commands.
+    """
+
+    def __init__(self, vehicle: VehicleService) -> None:
+        self.vehicle = vehicle
+        self.gcs_failsafe = GcsFailsafe()
+        self._next_failsafe_check = 0.0  # time.monotonic() of the next failsafe check
+        self._commands: dict[int, Callable[[list[float], float], Result]] = {
+            MSG.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
+            MSG.MAV_CMD_NAV_TAKEOFF: self._takeoff,
+            MSG.MAV_CMD_NAV_LAND: self._land,
+            MSG.MAV_CMD_DO_SET_MODE: self._set_mode,
+        }
+
+    # -- commands --------------------------------------------------------------------------
+    def command(self, command: int, params: list[float]) -> Result:
+        """A COMMAND_LONG/INT of the follower: (MAV_RESULT, reason); any command ends an automatic hold."""
+        v = self.vehicle
+        v.loss_hold = v.missing_hold = False  # the pilot decides from here on
+        t = v.clock_us * 1e-6
+        handler = self._commands.get(command)
+        if handler is None:
+            return MSG.MAV_RESULT_UNSUPPORTED, f"command {command} is not supported"
+        try:
+            return handler(params, t)
+        except RefusedError as refusal:
+            return MSG.MAV_RESULT_DENIED, str(refusal)
+
+    def _arm_disarm(self, params: list[float], t: float) -> Result:
+        v = self.vehicle
+        if params[0] == 1.0:
+            v.modes.arm(v.plant.up)
+            v.controller = v.new_controller()
+        elif params[0] == 0.0:
+            v.modes.disarm(-float(v.x[2]), force=params[1] == FORCE_DISARM)
+        else:
+            return MSG.MAV_RESULT_DENIED, f"arm/disarm: param1 must be 0 or 1, got {params[0]}"
+        return MSG.MAV_RESULT_ACCEPTED, ""
+
+    def _takeoff(self, params: list[float], t: float) -> Result:
+        v = self.vehicle
+        target = params[6] if math.isfinite(params[6]) and params[6] != 0.0 else None
+        if target is None and not math.isnan(params[6]):
+            target = v.params.service("takeoff_alt_m")
+        if target is None:
+            return MSG.MAV_RESULT_DENIED, "takeoff refused: altitude is NaN"
+        if v.modes.mode == Mode.ARMED:
+            v.controller = v.new_controller()
+        v.modes.takeoff(t, v.x[0:3], float(target), v.params.service("takeoff_speed_mps"))
+        v.heading_hold = float(v.x[8])
+        return MSG.MAV_RESULT_ACCEPTED, ""
+
+    def _land(self, params: list[float], t: float) -> Result:
+        v = self.vehicle
+        v.modes.land(t, v.x[0:3], v.params.service("land_speed_mps"))
+        v.heading_hold = float(v.x[8])
+        return MSG.MAV_RESULT_ACCEPTED, ""
+
+    def _set_mode(self, params: list[float], t: float) -> Result:
+        v = self.vehicle
+        custom = params[1]
+        if not math.isfinite(custom) or custom != int(custom) or int(custom) not in Mode._value2member_map_:
+            return MSG.MAV_RESULT_DENIED, f"set mode: unknown custom mode {custom}"
+        mode = Mode(int(custom))
+        if mode == Mode.HOLD:
+            v.modes.hold(t, v.x[0:3])
+            v.heading_hold = float(v.x[8])
+        elif mode == Mode.FORMATION:
+            v.modes.formation()
+        elif mode == Mode.LAND:
+            v.modes.land(t, v.x[0:3], v.params.service("land_speed_mps"))
+        else:
+            return MSG.MAV_RESULT_DENIED, f"set mode {mode.name}: use arm/disarm or takeoff"
+        return MSG.MAV_RESULT_ACCEPTED, ""
+
+    # -- setpoints -------------------------------------------------------------------------
+    def on_setpoint(self, msg, address) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED: hold at the target (reached smoothly), echoed as POSITION_TARGET_LOCAL_NED."""
+        v = self.vehicle
+        if msg.target_system not in (0, v.system_id):
+            return
+        target = np.array([msg.x, msg.y, msg.z], dtype=float)
+        if msg.coordinate_frame != MSG.MAV_FRAME_LOCAL_NED or (msg.type_mask & 0b111):
+            v.statustext("setpoint refused: only LOCAL_NED positions", MSG.MAV_SEVERITY_WARNING)
+            return
+        try:
+            v.modes.hold(v.clock_us * 1e-6, v.x[0:3], target, v.params.service("takeoff_speed_mps"))
+        except RefusedError as refusal:
+            v.statustext(str(refusal), MSG.MAV_SEVERITY_WARNING)
+            return
+        v.setpoint = target
+        v.heading_hold = float(v.x[8])
+        v.gcs.send(MSG.MAVLink_position_target_local_ned_message(
+            v.clock_us // 1000, MSG.MAV_FRAME_LOCAL_NED, msg.type_mask, *target, 0, 0, 0, 0, 0, 0, 0, 0))
+
+    # -- failsafe --------------------------------------------------------------------------
+    def check_failsafe(self) -> None:
+        """The ground-station link-loss failsafe (:mod:`fcs.gcs_failsafe`), checked every 0.1 wall s."""
+        now = time.monotonic()
+        if now < self._next_failsafe_check:
+            return
+        self._next_failsafe_check = now + FAILSAFE_CHECK_S
+        v = self.vehicle
+        flying = v.modes.armed and v.modes.mode in (Mode.TAKEOFF, Mode.HOLD, Mode.FORMATION)
+        timeout = v.params.service("gcs_failsafe_timeout_s")
+        event = self.gcs_failsafe.check(now, v.gcs.last_gcs_heartbeat, timeout, flying)
+        if event == "regained":
+            v.statustext("ground station link regained")
+        elif event == "lost":
+            action = FailsafeAction(int(v.params.service("gcs_failsafe_action")))
+            t = v.clock_us * 1e-6
+            why = f"ground station link lost for {timeout:g} s"
+            if action == FailsafeAction.HOLD:
+                v.loss_hold = v.missing_hold = False  # the pilot's failsafe: no automatic resume
+                v.modes.hold(t, v.x[0:3])
+                v.heading_hold = float(v.x[8])
+                v.statustext(f"{why}: holding (GCS_FS_ACT 1)", MSG.MAV_SEVERITY_CRITICAL)
+            elif action == FailsafeAction.LAND:
+                v.modes.land(t, v.x[0:3], v.params.service("land_speed_mps"))
+                v.heading_hold = float(v.x[8])
+                v.statustext(f"{why}: landing (GCS_FS_ACT 2)", MSG.MAV_SEVERITY_CRITICAL)
+            else:
+                v.statustext(f"{why}: continuing (GCS_FS_ACT 0)", MSG.MAV_SEVERITY_WARNING)
