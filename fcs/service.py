@@ -14,11 +14,23 @@ Per state from the world (lockstep: simulated time; real time: the wall clock):
    FORMATION, on the vehicle's own reference in TAKEOFF, HOLD and LAND;
 4. answer with the inputs (zeros while disarmed).
 
-Parameters (``fcs.params``) cover every gain and rate; commands follow conventions.md
-section 3 (one COMMAND_ACK each; refusals carry a STATUSTEXT saying why). Formation changes
-from the ground (the heliform dialect, :mod:`fcs.formation_change`) replace the graph and
-reshape the slots at a fleet-agreed link-clock time; ``HELIFORM_FORMATION_STATUS`` streams the
-vehicle's formation state.
+These are the steps of the tick protocol (:class:`fcs.tick.StateSteps`): 1 and 2 up to the
+wait in :meth:`VehicleService.begin`, the rest in :meth:`VehicleService.control`, the
+``previous`` rule's publish in :meth:`VehicleService.after_answer`.
+
+The service wires the parts that serve the ground, each a module of its own, into the node's
+dispatch table keyed by MAVLink message id (:attr:`fcs.node.MavlinkNode.handlers`):
+
+- :mod:`fcs.commander`: arming, mode requests and setpoints (on the pure
+  :class:`fcs.modes.ModeMachine`) and the ground-station failsafe; commands follow
+  conventions.md section 3 (one COMMAND_ACK each; refusals carry a STATUSTEXT saying why);
+- :mod:`fcs.param_protocol`: the parameter messages over :class:`fcs.params.ParamStore`
+  (every gain and rate);
+- :mod:`fcs.formation_protocol`: formation changes from the ground (the heliform dialect; the
+  pure part is :mod:`fcs.formation_change`), which replace the graph and reshape the slots at
+  a fleet-agreed link-clock time (:meth:`VehicleService.activate_due_formation`);
+- :mod:`fcs.vehicle_telemetry`: the streams, ``HELIFORM_FORMATION_STATUS`` (the vehicle's
+  formation state) and the loop-timing values.
 """
 
 from __future__ import annotations
