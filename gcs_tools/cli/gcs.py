@@ -15,7 +15,6 @@ import sys
 import time
 from pathlib import Path
 
-from gcs_tools.station.fleet_commands import hold, land
 from gcs_tools.station.ground_station import Answer, FleetUnreachableError, GroundStation, parse_endpoint
 from heliform.config import ConfigError
 from heliform.mavlink import heliform_dialect as mavlink
@@ -178,17 +177,17 @@ def _dispatch(gs: GroundStation, followers: list[int], args: argparse.Namespace)
     if command == "formation":
         return _formation(gs, followers, args)
     if command == "arm":
-        answers = gs.command(ids, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        answers = gs.action.arm(ids)
     elif command == "disarm":
-        answers = gs.command(ids, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        answers = gs.action.disarm(ids)
     elif command == "takeoff":
-        answers = gs.command(ids, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, args.alt)
+        answers = gs.action.takeoff(ids, args.alt)
     elif command == "land":
-        answers = land(gs, ids)
+        answers = gs.action.land(ids)
     elif command == "hold":
-        answers = hold(gs, ids)
+        answers = gs.action.hold(ids)
     else:  # mode
-        answers = gs.command(ids, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(Mode[args.name]))
+        answers = gs.action.set_mode(ids, Mode[args.name])
     return _report(answers)
 
 
@@ -208,9 +207,9 @@ STATUS_STREAMS = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAV
 
 def _status(gs: GroundStation, followers: list[int], args: argparse.Namespace) -> int:
     if args.once:
-        gs.request(followers, STATUS_STREAMS)
+        gs.action.request(followers, STATUS_STREAMS)
         if 100 in gs.vehicles:
-            gs.request([100], (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,))
+            gs.action.request([100], (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,))
         rows = gs.snapshot()
         print(json.dumps(rows, indent=1) if args.json else _table(rows))
         return 0
@@ -261,7 +260,7 @@ def _formation(gs: GroundStation, followers: list[int], args: argparse.Namespace
             return EXIT_USAGE
     now_us = gs.link_time_us()
     answers = send_formation(gs, order)
-    fid = gs.last_formation_id
+    fid = gs.formation.last_id
     code = _report(answers)
     if code == 0:
         print(f"formation {fid} accepted by all {len(followers)} followers, in force at "
@@ -279,15 +278,15 @@ def _leader(gs: GroundStation, args: argparse.Namespace) -> int:
     sub = args.leader_command
     if sub == "goto":
         if args.speed is not None:
-            code = _report(gs.command([leader], M.MAV_CMD_DO_CHANGE_SPEED, 1, args.speed, -1))
+            code = _report(gs.leader_path.set_speed(args.speed))
             if code:
                 return code
-        return _report([gs.leader_goto([args.north, args.east, args.down])])
+        return _report([gs.leader_path.goto([args.north, args.east, args.down])])
     if sub == "path":
         return _leader_path(gs, leader, args)
     if sub == "circle":
-        return _report(gs.command([leader], M.MAV_CMD_HELIFORM_LEADER_CIRCLE, args.radius, args.speed, args.ramp))
-    return _report(gs.command([leader], M.MAV_CMD_HELIFORM_LEADER_FIGURE8, args.a, args.b, args.speed, args.ramp))
+        return _report(gs.leader_path.circle(args.radius, args.speed, args.ramp))
+    return _report(gs.leader_path.figure8(args.a, args.b, args.speed, args.ramp))
 
 
 def _leader_path(gs: GroundStation, leader: int, args: argparse.Namespace) -> int:
@@ -314,14 +313,14 @@ def _param(gs: GroundStation, ids: list[int], args: argparse.Namespace) -> int:
     if sub == "get":
         missing = []
         for sysid in ids:
-            value = gs.param_get(sysid, args.name)
+            value = gs.param.get(sysid, args.name)
             print(f"vehicle {sysid}: {args.name} = {'no answer' if value is None else f'{value:g}'}")
             if value is None:
                 missing.append(sysid)
         return EXIT_UNREACHABLE if missing else 0
     if sub == "set":
-        return _report([gs.param_set(sysid, args.name, args.value) for sysid in ids])
-    tables = {sysid: gs.param_list(sysid) for sysid in ids}
+        return _report([gs.param.set(sysid, args.name, args.value) for sysid in ids])
+    tables = {sysid: gs.param.list_all(sysid) for sysid in ids}
     if sub == "list":
         if args.json:
             print(json.dumps({str(k): v for k, v in tables.items()}, indent=1))

@@ -58,7 +58,6 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs_tools.station.fleet_commands import hold, land
 from gcs_tools.station.formation_shapes import GRAPHS, SHAPES, load_path
 from gcs_tools.station.ground_station import Answer, FleetUnreachableError, GroundStation
 from heliform.config import Table
@@ -333,7 +332,7 @@ class MissionRunner:
         flying = [s for s in self.followers if s in self.gs.vehicles and self.gs.vehicles[s].armed]
         if not flying:
             return
-        answers = land(self.gs, flying) if what == "land" else hold(self.gs, flying)
+        answers = self.gs.action.land(flying) if what == "land" else self.gs.action.hold(flying)
         self.say(f"on_failure = {what}: " + "; ".join(a.describe() for a in answers))
 
     # -- one step --------------------------------------------------------------------------------
@@ -351,20 +350,19 @@ class MissionRunner:
             gs.require(ids)
         action = step.action
         if action == "arm":
-            return self._answered(result, gs.command(ids, M.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+            return self._answered(result, gs.action.arm(ids))
         if action == "disarm":
-            return self._answered(result, gs.command(ids, M.MAV_CMD_COMPONENT_ARM_DISARM, 0))
+            return self._answered(result, gs.action.disarm(ids))
         if action == "takeoff":
-            return self._answered(result, gs.command(ids, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, a["alt_m"]))
+            return self._answered(result, gs.action.takeoff(ids, a["alt_m"]))
         if action == "land":
-            return self._answered(result, land(gs, ids))
+            return self._answered(result, gs.action.land(ids))
         if action == "hold":
-            return self._answered(result, hold(gs, ids))
+            return self._answered(result, gs.action.hold(ids))
         if action == "mode":
-            return self._answered(result, gs.command(ids, M.MAV_CMD_DO_SET_MODE,
-                                                     M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(Mode[a["mode"]])))
+            return self._answered(result, gs.action.set_mode(ids, Mode[a["mode"]]))
         if action == "param":
-            return self._answered(result, [gs.param_set(s, a["name"], a["value"]) for s in ids])
+            return self._answered(result, [gs.param.set(s, a["name"], a["value"]) for s in ids])
         if action == "formation":
             return self._formation(step, result)
         if action in LEADER_ACTIONS:
@@ -384,28 +382,26 @@ class MissionRunner:
             return False, f"graph refused before sending: {exc}"
         ok, detail = self._answered(result, send_formation(self.gs, order))
         if ok:
-            self._formation_id = self.gs.last_formation_id
-            detail += f"; formation {self.gs.last_formation_id} in force at t={order.activation_us / 1e6:.2f} s"
+            self._formation_id = self.gs.formation.last_id
+            detail += f"; formation {self.gs.formation.last_id} in force at t={order.activation_us / 1e6:.2f} s"
         return ok, detail
 
     def _leader(self, step: Step, result: StepResult) -> tuple[bool, str]:
         from gcs_tools.station.fleet_commands import fly_leader_path
 
         gs, a = self.gs, step.args
-        leader = gs.leader().system_id
+        gs.leader()  # raises FleetUnreachableError before any step of a leader that is not heard
         if step.action == "leader_goto":
             answers = []
             if "speed_mps" in a:
-                answers = gs.command([leader], M.MAV_CMD_DO_CHANGE_SPEED, 1, a["speed_mps"], -1)
+                answers = gs.leader_path.set_speed(a["speed_mps"])
                 if not all(x.accepted for x in answers):
                     return self._answered(result, answers)
-            return self._answered(result, [*answers, gs.leader_goto([a["north_m"], a["east_m"], a["down_m"]])])
+            return self._answered(result, [*answers, gs.leader_path.goto([a["north_m"], a["east_m"], a["down_m"]])])
         if step.action == "leader_circle":
-            return self._answered(result, gs.command([leader], M.MAV_CMD_HELIFORM_LEADER_CIRCLE, a["radius_m"],
-                                                     a["speed_mps"], a["ramp_s"]))
+            return self._answered(result, gs.leader_path.circle(a["radius_m"], a["speed_mps"], a["ramp_s"]))
         if step.action == "leader_figure8":
-            return self._answered(result, gs.command([leader], M.MAV_CMD_HELIFORM_LEADER_FIGURE8, a["a_m"], a["b_m"],
-                                                     a["speed_mps"], a["ramp_s"]))
+            return self._answered(result, gs.leader_path.figure8(a["a_m"], a["b_m"], a["speed_mps"], a["ramp_s"]))
         points = np.array(a["waypoints_ned_m"], dtype=float)
 
         def reached(k: int) -> None:

@@ -1,6 +1,6 @@
-"""The fleet-level commands of a ground station, as functions of a :class:`GroundStation`.
+"""The fleet-level operations of a ground station, as functions of a :class:`GroundStation`.
 
-``heli-gcs hold``, ``land``, ``formation set`` and ``leader path`` (:mod:`gcs_tools.cli.gcs`),
+``heli-gcs formation set`` and ``leader path`` (:mod:`gcs_tools.cli.gcs`),
 the steps of a mission script (:mod:`gcs_tools.missions.script`) and the buttons of the web view
 (:mod:`gcs_tools.web.server`) are the same operations; they live here once. Each returns what
 the vehicles answered; printing and exit codes are the callers'.
@@ -17,23 +17,10 @@ from fcs.control.graph import CommGraph
 from gcs_tools.station.formation_shapes import graph_masks, graph_rows, load_shape, shape_slots
 from gcs_tools.station.ground_station import Answer, FleetUnreachableError, GroundStation
 from heliform.mavlink import heliform_dialect as mavlink
-from heliform.protocol import Mode
 
-__all__ = ["FormationOrder", "PathRun", "fly_leader_path", "formation_order", "hold", "land", "send_formation"]
+__all__ = ["FormationOrder", "PathRun", "fly_leader_path", "formation_order", "send_formation"]
 
 M = mavlink
-
-
-def hold(gs: GroundStation, ids: Sequence[int]) -> list[Answer]:
-    """Switch the followers ``ids`` to HOLD (MAV_CMD_DO_SET_MODE, custom mode HOLD): each holds
-    where it is. One answer each (COMMAND_ACK, retried; ``result`` None: no answer)."""
-    return gs.command(ids, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(Mode.HOLD))
-
-
-def land(gs: GroundStation, ids: Sequence[int]) -> list[Answer]:
-    """Land the followers ``ids`` where they are (MAV_CMD_NAV_LAND; each disarms 1 s after
-    touchdown). One answer each."""
-    return gs.command(ids, M.MAV_CMD_NAV_LAND)
 
 
 @dataclass(frozen=True)
@@ -100,9 +87,9 @@ def formation_order(gs: GroundStation, followers: list[int], shape: str, spacing
         raise FleetUnreachableError(f"followers heard: {followers}; a formation needs all of 1..{max(followers)}")
     slots = load_shape(shape, n) if shape.endswith(".toml") else shape_slots(shape, n, spacing_m)
     slots[:, 2] += down_m
-    gs.request(followers, (M.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS,))
+    gs.action.request(followers, (M.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS,))
     if graph == "current":
-        current = gs.current_graph(followers)
+        current = gs.formation.current_graph(followers)
         if current is None:
             raise FleetUnreachableError("no HELIFORM_FORMATION_STATUS from every follower: name a graph")
         adjacency, leader = current.adjacency, current.leader
@@ -118,7 +105,7 @@ def formation_order(gs: GroundStation, followers: list[int], shape: str, spacing
 def send_formation(gs: GroundStation, order: FormationOrder) -> list[Answer]:
     """Send ``order`` to every follower; one answer each (on any refusal none switches)."""
     masks, links = graph_masks(order.adjacency, order.leader, order.followers)
-    return gs.set_formation(order.followers, order.slots_ned_m, masks, links, order.activation_us, order.transition_s)
+    return gs.formation.set(order.followers, order.slots_ned_m, masks, links, order.activation_us, order.transition_s)
 
 
 @dataclass
@@ -165,8 +152,7 @@ def fly_leader_path(gs: GroundStation, points_ned_m: np.ndarray, speed_mps: floa
             run.reason = bad[0].describe()
         return bool(bad)
 
-    if refused([gs.upload_path(points_ned_m)]) or refused(
-            gs.command([leader], M.MAV_CMD_DO_CHANGE_SPEED, 1, speed_mps, -1)):
+    if refused([gs.leader_path.upload(points_ned_m)]) or refused(gs.leader_path.set_speed(speed_mps)):
         return run
 
     def listener(msg) -> None:
@@ -177,7 +163,7 @@ def fly_leader_path(gs: GroundStation, points_ned_m: np.ndarray, speed_mps: floa
 
     gs.listeners.append(listener)
     try:
-        if refused(gs.command([leader], M.MAV_CMD_MISSION_START, 0, len(points_ned_m) - 1)):
+        if refused(gs.leader_path.start(len(points_ned_m) - 1)):
             return run
         if not wait:
             run.completed = True

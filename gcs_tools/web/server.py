@@ -35,7 +35,7 @@ from urllib.parse import parse_qs, urlsplit
 
 import numpy as np
 
-from gcs_tools.station.fleet_commands import hold, land
+from gcs_tools.station.action import Action
 from gcs_tools.station.ground_station import Answer, GroundStation
 from gcs_tools.web.fleet_view import ERROR_WINDOW_S, LOST_AFTER_S, SILENT_AFTER_S, ErrorHistory, build_frame
 from heliform.mavlink import heliform_dialect as mavlink
@@ -43,8 +43,9 @@ from heliform.mavlink import heliform_dialect as mavlink
 __all__ = ["COMMANDS", "FrameFeed", "LiveSource", "ReplaySource", "WebView", "to_json"]
 
 M = mavlink
-COMMANDS = {"hold": hold, "land": land}
-"""What the page may ask for, each sent to every follower heard. Nothing that arms or takes off."""
+COMMANDS = {"hold": Action.hold, "land": Action.land}
+"""What the page may ask for (methods of ``GroundStation.action``), each sent to every follower heard.
+Nothing that arms or takes off."""
 CONFIRM_HEADER = "X-Heliform-Confirm"
 """A command request carries this header, equal to the command's name: the page sets it after its
 confirmation dialog. A form or link on another site cannot set it (the browser would need a CORS
@@ -212,7 +213,7 @@ class LiveSource:
             if not ids:
                 raise CommandRefusedError(HTTPStatus.SERVICE_UNAVAILABLE,
                                           f"no vehicle heard on {self.source}: nothing to {name}")
-            answers = COMMANDS[name](self.gs, ids)
+            answers = COMMANDS[name](self.gs.action, ids)
             future.set_result({"command": name, "ok": all(a.accepted for a in answers),
                                "answers": [_answer(a) for a in answers]})
         except Exception as exc:  # answered to the page, never lost in the pump thread

@@ -42,7 +42,7 @@ def test_what_waited_in_the_socket_is_handled_before_a_command_and_never_taken_f
 
         responder = threading.Thread(target=answer, daemon=True)
         responder.start()
-        answers = gs.command([VEHICLE], M.MAV_CMD_NAV_LAND)
+        answers = gs.action.land([VEHICLE])
         responder.join(2.0)
     got = [(a.system_id, a.accepted, a.result, a.text) for a in answers]
     assert got == [(VEHICLE, True, M.MAV_RESULT_ACCEPTED, "")]

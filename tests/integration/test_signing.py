@@ -138,7 +138,7 @@ def test_a_signed_fleet_obeys_only_signed_commands_counts_the_rest_and_keeps_the
                                                               0, 0).pack(mav), vehicle.address)
         gs.pump(1.5)
         assert not vehicle.armed
-        [arm] = gs.command([1], M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        [arm] = gs.action.arm([1])
         assert arm.accepted
         disarm_frame = bytes(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0,
                                                             0, 0).pack(gs.mav))
@@ -147,7 +147,7 @@ def test_a_signed_fleet_obeys_only_signed_commands_counts_the_rest_and_keeps_the
         while time.monotonic() < end and vehicle.armed:
             gs.pump(0.1)
         assert not vehicle.armed
-        assert gs.command([1], M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].accepted
+        assert gs.action.arm([1])[0].accepted
         gs.pump(1.5)
         gs.sock.sendto(disarm_frame, vehicle.address)  # the recorded disarm, replayed
         gs.pump(1.5)

@@ -139,10 +139,12 @@ def test_the_formation_status_stream_arrives_at_4_hz_of_link_time_and_its_rate_c
     gs.listeners.append(record)
     try:
         assert np.median(np.diff(collect(1, 8))) == 250_000
-        (answer,) = gs.command([2], M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS, 50_000)
+        (answer,) = gs.action.command([2], M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS,
+                                      50_000)
         assert answer.accepted
         assert np.median(np.diff(collect(2, 20))) == 50_000
-        (answer,) = gs.command([2], M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS, 0)
+        (answer,) = gs.action.command([2], M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS,
+                                      0)
         assert answer.accepted
     finally:
         gs.listeners.remove(record)
@@ -159,7 +161,7 @@ def test_a_formation_with_duplicate_slots_is_refused_by_every_vehicle_and_nothin
     slots = np.array([[0.0, -4.0, 0.0], [0.0, 4.0, 0.0], [0.0, 4.2, 0.0], [-4.0, 0.0, 0.0]])
     masks, links = [0, 0, 1, 2], [True, True, False, False]
     activation = gs.link_time_us() + 2_000_000
-    answers = gs.set_formation(FOLLOWERS, slots, masks, links, activation, 3.0, formation_id=500)
+    answers = gs.formation.set(FOLLOWERS, slots, masks, links, activation, 3.0, formation_id=500)
     assert [a.accepted for a in answers] == [False] * 4
     assert {a.reason for a in answers} == {M.HELIFORM_FORMATION_REASON_DUPLICATE_SLOTS}
     assert {a.detail for a in answers} == {0b0110}  # vehicles 2 and 3
