@@ -27,38 +27,37 @@ M = mavlink
 EXIT_REFUSED, EXIT_USAGE, EXIT_UNREACHABLE = 1, 2, 3
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="heli-gcs", description="Ground station for a heliform fleet (MAVLink 2).")
-    parser.add_argument("--listen", default="127.0.0.1:14550", metavar="HOST:PORT",
-                        help="bind and listen here, like QGroundControl (default: the fleet's GCS port)")
-    parser.add_argument("--connect", metavar="udp:HOST:PORT",
-                        help="instead, send heartbeats to this address and talk to whoever answers")
-    parser.add_argument("--wait", type=float, default=3.0, metavar="S", help="wall s to wait for the fleet (default 3)")
-    parser.add_argument("--key", type=Path, metavar="FILE",
-                        help="sign every message with this key file (a fleet with [gcs] signing_key_file)")
-    sub = parser.add_subparsers(dest="command", required=True)
+def _targets(p: argparse.ArgumentParser) -> None:
+    """``--all`` or ``--id I`` (repeatable): the followers a command goes to."""
+    group = p.add_mutually_exclusive_group(required=True)
+    group.add_argument("--all", action="store_true", help="every follower heard")
+    group.add_argument("--id", type=int, action="append", dest="ids", metavar="I", help="follower I (repeatable)")
 
+
+def _add_status(sub: argparse._SubParsersAction) -> None:
+    """``status``: the live table or one snapshot."""
     status = sub.add_parser("status", help="live table of every vehicle (--once --json: one snapshot)")
     status.add_argument("--once", action="store_true", help="one snapshot, then exit")
     status.add_argument("--json", action="store_true", help="print JSON (a list of vehicles)")
     status.add_argument("--duration", type=float, help="stop the live table after S wall seconds")
     status.add_argument("--rate", type=float, default=2.0, help="refreshes per second (default 2)")
 
-    def targets(p: argparse.ArgumentParser) -> None:
-        group = p.add_mutually_exclusive_group(required=True)
-        group.add_argument("--all", action="store_true", help="every follower heard")
-        group.add_argument("--id", type=int, action="append", dest="ids", metavar="I", help="follower I (repeatable)")
 
+def _add_follower_commands(sub: argparse._SubParsersAction) -> None:
+    """``arm``, ``disarm``, ``land``, ``hold``, ``takeoff``, ``mode``: one command to followers."""
     for name, text in (("arm", "arm"), ("disarm", "disarm (on the ground)"), ("land", "land (and disarm)"),
                        ("hold", "hold position (HOLD mode)")):
-        targets(sub.add_parser(name, help=text))
+        _targets(sub.add_parser(name, help=text))
     takeoff = sub.add_parser("takeoff", help="climb to an altitude, then HOLD")
     takeoff.add_argument("--alt", type=float, required=True, help="altitude above home, m")
-    targets(takeoff)
+    _targets(takeoff)
     mode = sub.add_parser("mode", help="set a flight mode (HOLD, FORMATION, LAND)")
     mode.add_argument("name", type=str.upper, choices=[m.name for m in Mode])
-    targets(mode)
+    _targets(mode)
 
+
+def _add_formation(sub: argparse._SubParsersAction) -> None:
+    """``formation set``."""
     formation = sub.add_parser("formation", help="formations (heliform dialect)")
     fsub = formation.add_subparsers(dest="formation_command", required=True)
     fset = fsub.add_parser("set", help="compute slots, check the graph, send, wait for every acknowledgement")
@@ -71,6 +70,9 @@ def _parser() -> argparse.ArgumentParser:
     fset.add_argument("--no-check", action="store_true",
                       help="send even if the graph has no spanning tree (to see the vehicles refuse it)")
 
+
+def _add_leader(sub: argparse._SubParsersAction) -> None:
+    """``leader goto|circle|figure8|path``: the virtual leader."""
     leader = sub.add_parser("leader", help="command the virtual leader")
     lsub = leader.add_subparsers(dest="leader_command", required=True)
     goto = lsub.add_parser("goto", help="move smoothly to a point and hold")
@@ -90,21 +92,27 @@ def _parser() -> argparse.ArgumentParser:
     path.add_argument("file", help="TOML: [path] speed_mps, waypoints_ned_m")
     path.add_argument("--no-wait", action="store_true", help="return once started (default: until the last point)")
 
+
+def _add_param(sub: argparse._SubParsersAction) -> None:
+    """``param get|set|list|diff``."""
     param = sub.add_parser("param", help="parameters per vehicle or fleet-wide")
     psub = param.add_subparsers(dest="param_command", required=True)
     pget = psub.add_parser("get", help="read one parameter")
     pget.add_argument("name")
-    targets(pget)
+    _targets(pget)
     pset = psub.add_parser("set", help="change one parameter")
     pset.add_argument("name")
     pset.add_argument("value", type=float)
-    targets(pset)
+    _targets(pset)
     plist = psub.add_parser("list", help="every parameter")
-    targets(plist)
+    _targets(plist)
     plist.add_argument("--json", action="store_true")
     pdiff = psub.add_parser("diff", help="parameters that differ between vehicles or from the defaults")
-    targets(pdiff)
+    _targets(pdiff)
 
+
+def _add_viewers(sub: argparse._SubParsersAction) -> None:
+    """``web`` (live view or replay) and ``plot`` (figures of a recorded run)."""
     web = sub.add_parser("web", help="a live view of the fleet in the browser, or the replay of a recorded run")
     web.add_argument("--port", type=int, default=8080, help="HTTP port on 127.0.0.1 (default 8080; 0: any free one)")
     web.add_argument("--replay", type=Path, metavar="RUN_DIR",
@@ -115,6 +123,21 @@ def _parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="the figures of a recorded run directory (or its timeseries.npz)")
     plot.add_argument("run", type=Path)
     plot.add_argument("--out", type=Path, help="where to write the PNGs (default: the run directory)")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="heli-gcs", description="Ground station for a heliform fleet (MAVLink 2).")
+    parser.add_argument("--listen", default="127.0.0.1:14550", metavar="HOST:PORT",
+                        help="bind and listen here, like QGroundControl (default: the fleet's GCS port)")
+    parser.add_argument("--connect", metavar="udp:HOST:PORT",
+                        help="instead, send heartbeats to this address and talk to whoever answers")
+    parser.add_argument("--wait", type=float, default=3.0, metavar="S", help="wall s to wait for the fleet (default 3)")
+    parser.add_argument("--key", type=Path, metavar="FILE",
+                        help="sign every message with this key file (a fleet with [gcs] signing_key_file)")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    for add in (_add_status, _add_follower_commands, _add_formation, _add_leader, _add_param, _add_viewers):
+        add(sub)
     return parser
 
 
