@@ -1,9 +1,10 @@
 """The fleet-level operations of a ground station, as functions of a :class:`GroundStation`.
 
-``heli-gcs formation set`` and ``leader path`` (:mod:`gcs_tools.cli.gcs`),
-the steps of a mission script (:mod:`gcs_tools.missions.script`) and the buttons of the web view
-(:mod:`gcs_tools.web.server`) are the same operations; they live here once. Each returns what
-the vehicles answered; printing and exit codes are the callers'.
+``heli-gcs formation set`` and ``leader path`` (:mod:`gcs_tools.cli.gcs`) and the steps of a
+mission script (:mod:`gcs_tools.missions.script`) are the same operations; they live here once,
+over the station's parts (``gs.formation``, ``gs.leader_path``, ``gs.action``; one command to
+followers, such as hold or land, is ``gs.action`` itself). Each returns what the vehicles
+answered; printing and exit codes are the callers'.
 """
 
 from __future__ import annotations

@@ -132,4 +132,3 @@ class FormationProtocol:
         text = self._link.reason(sysid, since)
         return Answer(sysid, False, ack.result, f"{reason_name}: {text}" if text else reason_name, ack.reason,
                       ack.detail)
-

@@ -117,4 +117,3 @@ class LeaderPath:
         finally:
             self._link.listeners.remove(listener)
         return Answer(leader, False, None)
-

@@ -28,7 +28,6 @@ DRAIN_LIMIT = 10_000
 """At most this many waiting datagrams are handled before a request (:meth:`StationLink.drain`)."""
 
 
-
 def parse_endpoint(text: str) -> tuple[str, int]:
     """``udp:HOST:PORT``, ``udpin:HOST:PORT`` or ``HOST:PORT`` -> (host, port).
 
@@ -49,7 +48,6 @@ def parse_endpoint(text: str) -> tuple[str, int]:
     if not 1 <= port <= 65535:
         raise ValueError(f"{text!r}: port outside 1..65535")
     return parts[0], port
-
 
 
 class StationLink:
@@ -333,6 +331,7 @@ class StationLink:
         self._sendto(msg, self.vehicles[system_id].address)
 
     def send_command(self, system_id: int, command: int, *params: float) -> None:
+        """One COMMAND_LONG to ``system_id`` (parameters padded with 0 to seven), no retry."""
         values = [float(p) for p in params] + [0.0] * (7 - len(params))
         self.send(system_id, M.MAVLink_command_long_message(system_id, 1, command, 0, *values))
 

@@ -83,4 +83,3 @@ class Params:
                               self._link.reason(system_id, since) or f"value stays {reply.param_value:g}")
         reason = self._link.reason(system_id, since)
         return Answer(system_id, False, M.MAV_RESULT_DENIED if reason else None, reason)
-

@@ -150,4 +150,3 @@ class Answer:
         name = M.enums["MAV_RESULT"][self.result].name.removeprefix("MAV_RESULT_") \
             if self.result in M.enums["MAV_RESULT"] else str(self.result)
         return f"vehicle {self.system_id}: {name}" + (f": {self.text}" if self.text else "")
-

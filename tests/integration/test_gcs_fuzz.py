@@ -10,12 +10,12 @@ import time
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
 from gcs_tools.fleet.up import idle_scenario, start_fleet
+from gcs_tools.station.ground_station import GroundStation
 from heliform.fleet import load_fleet
-from tests.support.gcs_client import GroundStation
+from heliform.mavlink import heliform_dialect as mavlink
 
 M = mavlink
 COMMANDS = [M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND, M.MAV_CMD_DO_SET_MODE,
@@ -32,29 +32,32 @@ def vehicle(tmp_path_factory):
     fleet_path = write_fleet_file(out / "fleet.toml", str(scenario), name="fuzz", clock="lockstep", speed=1.0,
                                   base_port=18000 + offset, zenoh_port=19000 + offset, gcs_port=20000 + offset,
                                   api_base_port=23000 + offset)
-    gs = GroundStation(20000 + offset)
+    gs = GroundStation(listen=("127.0.0.1", 20000 + offset))
+    acks: list = []  # every COMMAND_ACK, in arrival order
+    gs.listeners.append(lambda m: acks.append(m) if m.get_type() == "COMMAND_ACK" else None)
     with FleetProcesses(out) as procs:
         start_fleet(procs, load_fleet(fleet_path), fleet_path, ["--start", "ground"], [])
         assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
                            and m.system_status == M.MAV_STATE_STANDBY, 90.0) is not None
         fcs = next(r for r in procs.records if r.name == "fcs1")
-        yield {"gs": gs, "fcs": fcs}
+        yield {"gs": gs, "fcs": fcs, "acks": acks}
     gs.close()
 
 
 def sys_status(gs: GroundStation):
-    before = len(gs.by_type["SYS_STATUS"])
-    gs.command(1, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_SYS_STATUS)
+    """A SYS_STATUS of vehicle 1 newer than the request for it."""
+    before = gs.vehicles[1].sys_status
+    gs.action.command([1], M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_SYS_STATUS)
     end = time.monotonic() + 3
-    while time.monotonic() < end and len(gs.by_type["SYS_STATUS"]) == before:
+    while time.monotonic() < end and gs.vehicles[1].sys_status is before:
         gs.pump(0.05)
-    return gs.by_type["SYS_STATUS"][-1]
+    return gs.vehicles[1].sys_status
 
 
 @FUZZ
 @given(data=st.binary(max_size=300))
 def test_random_datagrams_are_dropped_and_counted(vehicle, data) -> None:
-    vehicle["gs"].sock.sendto(data, vehicle["gs"].addresses[1])
+    vehicle["gs"].sock.sendto(data, vehicle["gs"].vehicles[1].address)
 
 
 @FUZZ
@@ -66,24 +69,24 @@ def test_truncated_and_corrupted_frames_are_dropped(vehicle, cut, flip, bit) -> 
     if flip < len(frame):
         frame[flip] ^= 1 << bit
     if flip >= 2:  # a changed byte past the header breaks the CRC: no arming may come of it
-        gs.sock.sendto(bytes(frame[:max(1, len(frame) - cut)]), gs.addresses[1])
+        gs.sock.sendto(bytes(frame[:max(1, len(frame) - cut)]), gs.vehicles[1].address)
 
 
 @FUZZ
 @given(command=st.sampled_from(COMMANDS), params=st.lists(ANY_FLOAT, min_size=7, max_size=7),
        target=st.sampled_from([1, 0, 7]))
 def test_every_command_gets_an_answer_whatever_its_parameters(vehicle, command, params, target) -> None:
-    gs = vehicle["gs"]
-    since = len(gs.by_type["COMMAND_ACK"])
+    gs, log = vehicle["gs"], vehicle["acks"]
+    since = len(log)
     gs.send(1, M.MAVLink_command_long_message(target, 1, command, 0, *params))
     end = time.monotonic() + 2.0
     while time.monotonic() < end:
         gs.pump(0.02)
-        acks = [a for a in gs.by_type["COMMAND_ACK"][since:] if a.command == command]
+        acks = [a for a in log[since:] if a.command == command]
         if acks or target == 7:
             break
     if target == 7:  # for another vehicle: not ours to answer
-        assert not [a for a in gs.by_type["COMMAND_ACK"][since:] if a.command == command]
+        assert not [a for a in log[since:] if a.command == command]
     else:
         assert acks, f"no COMMAND_ACK for command {command} with {params}"
         assert acks[-1].result in (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED,
@@ -96,8 +99,8 @@ def test_after_the_fuzzing_the_vehicle_is_alive_answering_and_counted_what_it_dr
     status = sys_status(gs)
     assert status.errors_comm > 0  # the random and corrupted datagrams
     assert status.errors_count4 > 0  # refused commands (NaN altitudes, unknown ids ...)
-    ack = gs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)  # forced disarm: whatever the fuzz left
-    assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+    [ack] = gs.action.command([1], M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)  # forced disarm: whatever the fuzz left
+    assert ack.result == M.MAV_RESULT_ACCEPTED
     log = fcs.log_path.read_text(errors="replace")
     assert "Traceback" not in log
 

@@ -20,7 +20,7 @@ from fcs.params import PARAMS
 from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
 from gcs_tools.fleet.up import start_fleet
 from heliform.fleet import load_fleet
-from tests.support.gcs_client import GroundStation
+from tests.support.mavlink_recorder import MavlinkRecorder
 
 M = mavlink
 
@@ -39,7 +39,7 @@ def fleet(tmp_path_factory):
     out = tmp_path_factory.mktemp("idle")
     offset = random.randrange(0, 900)
     procs, fleet_path = start_idle_fleet(out, offset)
-    gs = GroundStation(22000 + offset)
+    gs = MavlinkRecorder(22000 + offset)
     state = {"gs": gs, "procs": procs, "out": out, "offset": offset, "fleet": fleet_path}
     try:
         deadline = time.monotonic() + 90
@@ -51,7 +51,7 @@ def fleet(tmp_path_factory):
         state["procs"].stop_all()
 
 
-def heartbeats(gs: GroundStation, system_id: int) -> list:
+def heartbeats(gs: MavlinkRecorder, system_id: int) -> list:
     return [m for m in gs.by_type["HEARTBEAT"] if m.get_srcSystem() == system_id]
 
 
@@ -176,7 +176,7 @@ def test_a_changed_parameter_survives_a_restart_of_the_fleet(fleet) -> None:
     fleet["gs"].close()
     procs, _ = start_idle_fleet(fleet["out"], fleet["offset"])
     fleet["procs"] = procs  # the fixture's teardown stops these
-    gs = GroundStation(22000 + fleet["offset"])
+    gs = MavlinkRecorder(22000 + fleet["offset"])
     fleet["gs"] = gs
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline and not {1, 2} <= set(gs.addresses):  # both are asked below

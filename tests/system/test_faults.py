@@ -38,7 +38,7 @@ from heliform.fleet import load_fleet
 from heliform.protocol import Mode
 from tests.support import ROOT
 from tests.support.fleet_logs import wait_log, wait_sim_time
-from tests.support.gcs_client import GroundStation
+from tests.support.mavlink_recorder import MavlinkRecorder
 
 M = mavlink
 
@@ -55,7 +55,7 @@ def test_a_killed_and_restarted_flight_controller_rejoins_disarmed_and_the_fleet
                                   step_timeout_s=1.0, **ports)
     fleet = load_fleet(fleet_path)
     record = tmp_path / "record.npz"
-    gs = GroundStation(ports["gcs_port"])
+    gs = MavlinkRecorder(ports["gcs_port"])
     with FleetProcesses(tmp_path) as procs:
         world = start_fleet(procs, fleet, fleet_path, ["--duration", "45", "--record", str(record)],
                             ["--autostart", "formation"])
@@ -257,7 +257,7 @@ def test_a_flight_controller_fed_hostile_bytes_on_its_plant_link_answers_every_g
     rng = random.Random(11)
     mav = mavlink.MAVLink(None, 250, 1)
     listener = socket.create_server(("127.0.0.1", fleet.plant_port(1)))
-    gs = GroundStation(ports["gcs_port"])
+    gs = MavlinkRecorder(ports["gcs_port"])
     with start_router(fleet.zenoh_router_listen), FleetProcesses(tmp_path) as procs, \
             NeighbourLink(fleet.leader_system_id, fleet) as leader:
         fcs = procs.start("fcs1", ["-m", "fcs.cli", "--config", str(fleet_path), "--id", "1"])
@@ -316,7 +316,7 @@ def test_floods_on_a_vehicles_gcs_port_and_on_a_neighbours_zenoh_key_leave_the_f
                                   step_timeout_s=2.0, **ports)
     fleet = load_fleet(fleet_path)
     record = tmp_path / "record.npz"
-    gs = GroundStation(ports["gcs_port"])
+    gs = MavlinkRecorder(ports["gcs_port"])
     sent = {"gcs": 0, "zenoh": 0}
     with FleetProcesses(tmp_path) as procs:
         world = start_fleet(procs, fleet, fleet_path, ["--duration", "16", "--record", str(record)],

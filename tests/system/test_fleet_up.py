@@ -198,10 +198,10 @@ def test_when_a_follower_dies_its_out_neighbours_fly_the_remaining_graph_and_kee
 
 
 def test_an_idle_fleet_stays_on_the_ground_disarmed_for_a_ground_station_and_shuts_down_cleanly(tmp_path) -> None:
-    from tests.support.gcs_client import GroundStation
+    from tests.support.mavlink_recorder import MavlinkRecorder
 
     offset = random.randrange(0, 400, 7)
-    gs = GroundStation(14550 + offset)
+    gs = MavlinkRecorder(14550 + offset)
     process = subprocess.Popen(
         [sys.executable, "-m", "gcs_tools.cli.fleet", "up", "--vehicles", "2", "--out", str(tmp_path),
          "--duration", "25", "--port-offset", str(offset)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)

@@ -14,7 +14,7 @@ from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
 from gcs_tools.fleet.up import idle_scenario, start_fleet
 from heliform.fleet import load_fleet
 from heliform.protocol import Mode
-from tests.support.gcs_client import GroundStation
+from tests.support.mavlink_recorder import MavlinkRecorder
 
 M = mavlink
 
@@ -41,15 +41,15 @@ def test_a_vehicle_that_loses_its_ground_station_in_flight_lands_as_configured_a
     scenario = idle_scenario(tmp_path / "idle1.toml", 1)
     fleet_path = write_fleet_file(tmp_path / "fleet.toml", str(scenario), name="fs", clock="lockstep", speed=1.0,
                                   **ports)
-    gs = GroundStation(ports["gcs_port"])
-    watcher = GroundStation(ports["api_base_port"] + 1)  # the vehicle streams to its API port too
+    gs = MavlinkRecorder(ports["gcs_port"])
+    watcher = MavlinkRecorder(ports["api_base_port"] + 1)  # the vehicle streams to its API port too
     me = M.MAVLink(None, srcSystem=255, srcComponent=190)
 
     def beat() -> None:
         gs.sock.sendto(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3).pack(me),
                        gs.addresses[1])
 
-    def mode_of(station: GroundStation) -> int | None:
+    def mode_of(station: MavlinkRecorder) -> int | None:
         beats = [m for m in station.by_type["HEARTBEAT"] if m.get_srcSystem() == 1]
         return beats[-1].custom_mode if beats else None
 

@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
 from gcs_tools.fleet.up import idle_scenario
-from tests.support.gcs_client import GroundStation
+from tests.support.mavlink_recorder import MavlinkRecorder
 from tests.support.pty_relay import PtyRelay
 
 pytestmark = pytest.mark.hil
@@ -47,7 +47,7 @@ def bench(tmp_path_factory):
                              base_port=24000 + offset, zenoh_port=25000 + offset, gcs_port=26000 + offset,
                              api_base_port=27000 + offset, step_timeout_s=5.0, rt_priority=RT_PRIORITY)
     relay = None if PLANT else PtyRelay(BAUD, rt_priority=RT_PRIORITY + 1 if RT_PRIORITY else 0)
-    gs = GroundStation(26000 + offset)
+    gs = MavlinkRecorder(26000 + offset)
     with FleetProcesses(out) as procs:
         router = procs.start("router", ["-m", "gcs_tools.fleet.router", "--listen", f"tcp/127.0.0.1:{25000 + offset}"])
         procs.wait_for_line(router, "ready", 30.0)
@@ -67,12 +67,12 @@ def bench(tmp_path_factory):
                 relay.close()
 
 
-def last_heartbeat(gs: GroundStation):
+def last_heartbeat(gs: MavlinkRecorder):
     beats = [m for m in gs.by_type["HEARTBEAT"] if m.get_srcSystem() == 1]
     return beats[-1] if beats else None
 
 
-def wait_status(gs: GroundStation, status: int, timeout: float) -> bool:
+def wait_status(gs: MavlinkRecorder, status: int, timeout: float) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         gs.pump(0.2)
@@ -82,7 +82,7 @@ def wait_status(gs: GroundStation, status: int, timeout: float) -> bool:
     return False
 
 
-def positions(gs: GroundStation, since: int) -> list:
+def positions(gs: MavlinkRecorder, since: int) -> list:
     return [m for m in gs.by_type["LOCAL_POSITION_NED"][since:] if m.get_srcSystem() == 1]
 
 

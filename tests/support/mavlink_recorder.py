@@ -1,4 +1,11 @@
-"""A minimal ground station for the integration tests: real UDP, real MAVLink 2 (pymavlink)."""
+"""A raw MAVLink port for the tests that need every frame and a ground station the vehicle hears only when
+the test says: real UDP, real MAVLink 2 (pymavlink's common dialect).
+
+Unlike :class:`gcs_tools.station.ground_station.GroundStation` (the product's client, which keeps the
+latest state of each node and sends its own HEARTBEAT every second), :class:`MavlinkRecorder` logs
+every message it receives and sends nothing but what the test sends: the ground-station failsafe and
+the idle-fleet tests depend on that silence, the stream tests on the full log.
+"""
 
 from __future__ import annotations
 
@@ -9,8 +16,9 @@ from collections import defaultdict
 from pymavlink.dialects.v20 import common as mavlink
 
 
-class GroundStation:
-    """Binds the fleet's GCS port, remembers where each system id streams from, sends to it."""
+class MavlinkRecorder:
+    """Binds a UDP port (a fleet's GCS port, or a vehicle's API port), logs every message received,
+    remembers where each system id streams from and sends there only what the test asks."""
 
     def __init__(self, port: int, system_id: int = 255) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
