@@ -56,8 +56,8 @@ class FormationProtocol:
         return CommGraph(adjacency, leader)
 
     def set(self, followers: Sequence[int], slots_ned_m: np.ndarray, in_neighbours: Sequence[int],
-                      leader_links: Sequence[bool], activation_us: int, transition_s: float,
-                      formation_id: int | None = None, retries: int = 3, timeout_s: float = 0.6) -> list[Answer]:
+            leader_links: Sequence[bool], activation_us: int, transition_s: float,
+            formation_id: int | None = None, retries: int = 3, timeout_s: float = 0.6) -> list[Answer]:
         """Send a formation to every follower and collect their HELIFORM_FORMATION_ACKs.
 
         Every follower receives every row (its slot and in-neighbour mask), then the commit; rows
@@ -104,7 +104,7 @@ class FormationProtocol:
         return answers
 
     def cancel(self, followers: Sequence[int], formation_id: int, retries: int = 3,
-                         timeout_s: float = 0.5) -> list[Answer]:
+               timeout_s: float = 0.5) -> list[Answer]:
         """HELIFORM_FORMATION_CANCEL to each follower (retried); their answers."""
         since = self._link.request_start()
         acks = self._formation_exchange(

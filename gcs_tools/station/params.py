@@ -74,7 +74,7 @@ class Params:
 
         for _ in range(3):
             self._link.send(system_id, M.MAVLink_param_set_message(system_id, 1, name.encode(), value,
-                                                               M.MAV_PARAM_TYPE_REAL32))
+                                                                     M.MAV_PARAM_TYPE_REAL32))
             reply = self._link.wait_for(match, timeout_s / 3)
             if reply is not None:
                 if np.float32(reply.param_value) == np.float32(value):
