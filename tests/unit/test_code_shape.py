@@ -2,7 +2,8 @@
 
 The layer rules themselves are import-linter contracts in ``pyproject.toml`` (``lint-imports``);
 import-linter has no rule against a circle between modules of one layer, so that is checked here
-on the same import graph (grimp, import-linter's own graph builder), lazy imports included.
+on the same import graph (grimp, import-linter's own graph builder): imports inside functions count,
+imports made only for type checking (``if TYPE_CHECKING:``) do not, as they never run.
 """
 
 from __future__ import annotations
@@ -97,6 +98,6 @@ def test_the_cycle_finder_finds_exactly_the_circles(edges, expected) -> None:
 
 
 def test_no_module_imports_itself_back_through_others() -> None:
-    graph = grimp.build_graph(*PACKAGES, cache_dir=None)
+    graph = grimp.build_graph(*PACKAGES, cache_dir=None, exclude_type_checking_imports=True)
     edges = {m: graph.find_modules_directly_imported_by(m) & graph.modules for m in graph.modules}
     assert _cycles(edges) == []
