@@ -83,3 +83,13 @@ def idle_fleet(out: Path, n_clients: int = 1, speed: float = 1.0) -> Iterator[In
     finally:
         gs.close()
         procs.stop_all()
+
+
+def px4_mode(heartbeat) -> tuple[int, int]:
+    """(main, sub) of a HEARTBEAT's custom_mode read as PX4's ``px4_custom_mode`` (main in bits 16-23, sub in
+    bits 24-31): how MAVSDK, QGroundControl and MAVProxy decode it for MAV_AUTOPILOT_PX4."""
+    return (heartbeat.custom_mode >> 16) & 0xFF, (heartbeat.custom_mode >> 24) & 0xFF
+
+
+#: PX4 (main, sub) modes of the Part 13 scheme (docs/interop.md).
+PX4_HOLD, PX4_RTL, PX4_LAND, PX4_FOLLOW = (4, 3), (4, 5), (4, 6), (4, 8)
