@@ -92,4 +92,4 @@ def px4_mode(heartbeat) -> tuple[int, int]:
 
 
 #: PX4 (main, sub) modes of the Part 13 scheme (docs/interop.md).
-PX4_HOLD, PX4_RTL, PX4_LAND, PX4_FOLLOW = (4, 3), (4, 5), (4, 6), (4, 8)
+PX4_READY, PX4_TAKEOFF, PX4_HOLD, PX4_RTL, PX4_LAND, PX4_FORMATION = (4, 1), (4, 2), (4, 3), (4, 5), (4, 6), (6, 0)

@@ -11,7 +11,9 @@ from __future__ import annotations
 import re
 import shutil
 import subprocess
+import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -19,7 +21,8 @@ from heliform.mavlink import heliform_dialect as mavlink
 from tests.support.interop_fleet import LEADER, PX4_HOLD, PX4_LAND, PX4_RTL, idle_fleet, px4_mode
 
 M = mavlink
-MAVPROXY = shutil.which("mavproxy.py")
+#: On PATH, or next to this interpreter (a venv run without activating it).
+MAVPROXY = shutil.which("mavproxy.py") or shutil.which("mavproxy.py", path=str(Path(sys.executable).parent))
 pytestmark = [pytest.mark.system,
               pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy not installed (pip install -e '.[interop]')")]
 
@@ -78,13 +81,13 @@ def modes_seen(fleet, sysid: int, seen: list) -> None:
 
 
 @pytest.mark.xfail(strict=True, reason="Part 13: HEARTBEAT.autopilot is GENERIC, so MAVProxy uses ArduCopter's "
-                                       "mode table for a helicopter (no MISSION, TAKEOFF, FOLLOWME)")
+                                       "mode table for a helicopter (no MISSION, TAKEOFF, OFFBOARD)")
 def test_mavproxy_mode_lists_the_px4_mode_names_for_a_follower(fleet, tmp_path) -> None:
     out = mavproxy(fleet, tmp_path, 1, "mode", settle_s=5.0, each_s=2.0)
     assert "Detected vehicle 1:1" in out
     (listed,) = re.findall(r"Available modes:\s+(.*)", out)[:1] or [""]
     names = {name.strip() for name in listed.split(",")}
-    assert {"LOITER", "MISSION", "RTL", "LAND", "TAKEOFF", "FOLLOWME"} <= names
+    assert {"LOITER", "MISSION", "RTL", "LAND", "TAKEOFF", "OFFBOARD"} <= names
 
 
 @pytest.mark.xfail(strict=True, reason="Part 13: MAVProxy sends ArduCopter's LOITER (custom_mode 5), which "

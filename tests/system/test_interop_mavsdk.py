@@ -32,8 +32,8 @@ from tests.support.interop_fleet import FOLLOWERS, LEADER, PX4_HOLD, idle_fleet,
 M = mavlink
 pytestmark = pytest.mark.system
 
-#: What heliform's FORMATION shows as in MAVSDK once it is encoded as PX4 AUTO.FOLLOW_TARGET (docs/interop.md).
-FORMATION_AS = FlightMode.FOLLOW_ME
+#: What heliform's FORMATION shows as in MAVSDK once it is encoded as PX4 OFFBOARD (main 6; docs/interop.md).
+FORMATION_AS = FlightMode.OFFBOARD
 EARTH_R_M = 6_371_000.0
 
 
@@ -364,8 +364,8 @@ def test_the_formation_flies_the_leaders_mission_followers_tracking_within_3_m(f
     assert plan is not None, "the upload above succeeded"
     for sysid in FOLLOWERS:
         fly(fleet, sysid)
-    for sysid in FOLLOWERS:  # FORMATION as PX4 AUTO.FOLLOW_TARGET (main 4, sub 8)
-        (answer,) = fleet.gs.command([sysid], M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 8)
+    for sysid in FOLLOWERS:  # FORMATION as PX4 OFFBOARD (main 6, sub 0)
+        (answer,) = fleet.gs.command([sysid], M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
         assert answer.accepted
     assert wait(lambda: all(fleet.client.telemetry(s).flight_mode() == FORMATION_AS for s in FOLLOWERS), 5.0, fleet)
     mission = fleet.client.plugin(LEADER, Mission)
