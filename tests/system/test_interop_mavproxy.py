@@ -36,8 +36,8 @@ def fleet(tmp_path_factory):
 def mavproxy(fleet, cwd, sysid: int, *commands: str, settle_s: float = 6.0, each_s: float = 4.0,
              watch=None) -> str:
     """Run MAVProxy against ``sysid``: wait ``settle_s``, type each command ``each_s`` apart, exit; pump the
-    ground station meanwhile (``watch()`` after each pump); return MAVProxy's output."""
-    lines = [f"sleep {settle_s}", f"echo 'vehicle {sysid}'", "sleep 1"]
+    ground station meanwhile (``watch()`` after each pump); return MAVProxy's output (also in ``cwd/mavproxy.log``)."""
+    lines = [f"sleep {settle_s}", "echo 'set moddebug 3'", f"echo 'vehicle {sysid}'", "sleep 1"]  # tracebacks
     for command in commands:
         lines += [f"echo '{command}'", f"sleep {each_s}"]
     lines.append("echo exit")
@@ -60,7 +60,9 @@ def mavproxy(fleet, cwd, sysid: int, *commands: str, settle_s: float = 6.0, each
     feeder.wait(5)
     if proc.poll() is None:
         proc.kill()
-    return proc.communicate(timeout=10)[0]
+    output = proc.communicate(timeout=10)[0]
+    (Path(cwd) / "mavproxy.log").write_text(output)  # kept for reading after a failure
+    return output
 
 
 def airborne(fleet, sysid: int) -> None:
