@@ -33,7 +33,7 @@ def fleet(tmp_path_factory):
         yield running
 
 
-def mavproxy(fleet, cwd, sysid: int, *commands: str, settle_s: float = 6.0, each_s: float = 4.0,
+def mavproxy(fleet, cwd, sysid: int, *commands: str, settle_s: float = 4.0, each_s: float = 3.0,
              watch=None) -> str:
     """Run MAVProxy against ``sysid``: wait ``settle_s``, type each command ``each_s`` apart, exit; pump the
     ground station meanwhile (``watch()`` after each pump); return MAVProxy's output (also in ``cwd/mavproxy.log``)."""
@@ -85,7 +85,7 @@ def modes_seen(fleet, sysid: int, seen: list) -> None:
 @pytest.mark.xfail(strict=True, reason="Part 13: HEARTBEAT.autopilot is GENERIC, so MAVProxy uses ArduCopter's "
                                        "mode table for a helicopter (no MISSION, TAKEOFF, OFFBOARD)")
 def test_mavproxy_mode_lists_the_px4_mode_names_for_a_follower(fleet, tmp_path) -> None:
-    out = mavproxy(fleet, tmp_path, 1, "mode", settle_s=5.0, each_s=2.0)
+    out = mavproxy(fleet, tmp_path, 1, "mode", each_s=2.0)
     assert "Detected vehicle 1:1" in out
     (listed,) = re.findall(r"Available modes:\s+(.*)", out)[:1] or [""]
     names = {name.strip() for name in listed.split(",")}
@@ -137,13 +137,13 @@ def _plan(fleet, path) -> int:
                                        "global-relative ones) and the upload does not complete")
 def test_mavproxy_wp_load_uploads_a_global_mission_to_the_leader(fleet, tmp_path) -> None:
     count = _plan(fleet, tmp_path / "square.txt")
-    out = mavproxy(fleet, tmp_path, LEADER, f"wp load {tmp_path / 'square.txt'}", each_s=6.0)
+    out = mavproxy(fleet, tmp_path, LEADER, f"wp load {tmp_path / 'square.txt'}", each_s=5.0)
     assert f"Loaded {count} waypoints from" in out
     assert f"Sent all {count} waypoints" in out
 
 
 @pytest.mark.xfail(strict=True, reason="Part 13: no mission download (MISSION_REQUEST_LIST unanswered)")
 def test_mavproxy_wp_list_downloads_the_leaders_mission(fleet, tmp_path) -> None:
-    out = mavproxy(fleet, tmp_path, LEADER, "wp list", each_s=5.0)
+    out = mavproxy(fleet, tmp_path, LEADER, "wp list", each_s=4.0)
     assert re.search(r"Requesting \d+ waypoints", out), out[-2000:]
     assert re.search(r"Saved \d+ waypoints", out), out[-2000:]
