@@ -22,11 +22,18 @@ __all__ = ["ROOT", "reaped", "scenario_run"]
 TIERS = ("unit", "integration", "system")
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         tier = Path(str(item.fspath)).parent.name
         if tier in TIERS:
             item.add_marker(getattr(pytest.mark, tier))
+    # The interoperability targets (docs/interop.md: most are strict xfails until the autopilot dialect is built)
+    # take minutes of fleets and clients: run with `-m interop` (CI does, as a step of its own).
+    if not config.option.markexpr:
+        kept = [item for item in items if item.get_closest_marker("interop") is None]
+        if len(kept) != len(items):
+            config.hook.pytest_deselected(items=[item for item in items if item not in kept])
+            items[:] = kept
 
 
 @pytest.fixture
