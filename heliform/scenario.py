@@ -10,6 +10,8 @@ A scenario file (shipped ones in ``heliform/scenarios/``) holds:
 ``[uncertainty]``  relative errors of the true plant against the nominal airframe
 ``[[disturbance]]`` the disturbances of the true plant (``sitl.disturbances``)
 ``[controller]``   overrides of the reference controller parameters (``heliform.controller_config``)
+``[sensors]``      ``profile``: what the followers fly on (``heliform/data/sensors.toml``; default
+                   ``truth``, the true states)
 
 This module validates the file's own fields; the plant and the controller validate the
 tables they own (``disturbance``, ``leader``, ``controller``) and name the same file and line.
@@ -25,6 +27,7 @@ import numpy as np
 
 from heliform.airframe import Airframe, load_airframe
 from heliform.config import ConfigError, Table
+from heliform.sensor_profiles import available_sensor_profiles
 
 __all__ = ["Scenario", "available_scenarios", "load_scenario", "parse_scenario"]
 
@@ -56,6 +59,8 @@ class Scenario:
         The controller's model.
     true_airframe : Airframe
         The plant that flies (nominal plus the uncertainty).
+    sensor_profile : str
+        Name of the sensor profile the followers fly on (``truth``: the true states).
     root : Table
         The whole file, for the tables other packages validate.
     """
@@ -73,6 +78,7 @@ class Scenario:
     nominal: Airframe
     true_airframe: Airframe
     root: Table
+    sensor_profile: str = "truth"
 
     @property
     def n(self) -> int:
@@ -132,7 +138,7 @@ def parse_scenario(root: Table) -> Scenario:
         Naming the file, the field and its line.
     """
     root.reject_unknown({
-        "scenario", "graph", "formation", "leader", "initial", "uncertainty", "disturbance", "controller",
+        "scenario", "graph", "formation", "leader", "initial", "uncertainty", "disturbance", "controller", "sensors",
     })
     head = root.table("scenario")
     head.reject_unknown({"name", "description", "duration_s", "seed", "airframe", "plant_rate_hz"})
@@ -192,7 +198,14 @@ def parse_scenario(root: Table) -> Scenario:
         nominal=nominal,
         true_airframe=true_airframe,
         root=root,
+        sensor_profile=_sensor_profile(root.table("sensors", required=False)),
     )
+
+
+def _sensor_profile(t: Table) -> str:
+    """The ``[sensors]`` table: ``profile``, one of the shipped sensor profiles (default ``truth``)."""
+    t.reject_unknown({"profile"})
+    return t.string("profile", default="truth", choices=tuple(available_sensor_profiles()))
 
 
 def available_scenarios() -> list[str]:

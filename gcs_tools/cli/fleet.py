@@ -1,8 +1,8 @@
 """Command line of ``heli-fleet``: run fleets in one process, as processes, or as containers.
 
 ``heli-fleet sim --scenario NAME --out DIR [--controller fmnndo|no-observer|no-nn|pid]
-[--duration S] [--seed N]`` flies a scenario with leader, followers and plant in one process
-and writes ``DIR/report.json``, ``DIR/report.html``, ``DIR/timeseries.npz`` and PNG plots.
+[--duration S] [--seed N] [--sensors truth|rtk|standard]`` flies a scenario with leader, followers and plant
+in one process and writes ``DIR/report.json``, ``DIR/report.html``, ``DIR/timeseries.npz`` and PNG plots.
 
 ``heli-fleet up --scenario NAME --out DIR [...]`` flies it as separate processes and writes a run
 record (:mod:`gcs_tools.fleet.run_record`); ``heli-fleet up --vehicles N`` keeps an idle fleet up for a
@@ -33,6 +33,7 @@ from gcs_tools.cli import campaign as campaign_cli
 from heliform.config import ConfigError
 from heliform.controller import VARIANTS
 from heliform.scenario import available_scenarios, load_scenario
+from heliform.sensor_profiles import available_sensor_profiles
 
 __all__ = ["main"]
 
@@ -57,6 +58,8 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--controller", default="fmnndo", choices=VARIANTS)
     sim.add_argument("--duration", type=_positive, help="simulated seconds (default: the scenario's)")
     sim.add_argument("--seed", type=int, help="seed of the stochastic disturbances (default: the scenario's)")
+    sim.add_argument("--sensors", choices=available_sensor_profiles(),
+                     help="sensor profile the followers fly on (default: the scenario's [sensors] profile, truth)")
     sim.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     up = sub.add_parser("up", help="start a SITL fleet as separate processes (router, world, leader, heli-fcs)")
@@ -125,7 +128,8 @@ def _sim(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     duration = args.duration or scenario.duration_s
     progress = None if args.quiet else ProgressBar(f"{scenario.name}/{args.controller}", duration)
-    rec = run_inprocess(scenario, args.controller, duration_s=duration, seed=args.seed, progress=progress)
+    rec = run_inprocess(scenario, args.controller, duration_s=duration, seed=args.seed, progress=progress,
+                        sensors=args.sensors)
     observers = args.controller != "pid"
     metrics = compute_metrics(rec, observers=observers)
     out: Path = args.out
@@ -141,6 +145,7 @@ def _sim(args: argparse.Namespace) -> int:
         except ImportError as exc:
             extra["plots_skipped"] = f"matplotlib not installed ({exc}); pip install 'heliform[plots]'"
     extra["config"] = copy_scenario(scenario, out)
+    extra["sensors"] = rec.info["sensors"]
     report = build_report(scenario.name, args.controller, "inprocess", rec, metrics, extra)
     write_json_atomic(out / "report.json", report)
     write_html(report, out)

@@ -14,6 +14,13 @@ meet without a link. Per plant step k (time ``t_us = k * plant_period_us``):
    ``t_us`` and returns its held input;
 3. the plant takes one RK4 step.
 
+With a sensor profile other than ``truth`` (``[sensors] profile``, ``heli-fleet sim --sensors``)
+the followers fly on estimates: :class:`gcs_tools.sim.sensing.FleetSensing` reads each vehicle's
+sensors and updates its estimator at every inner sample before the controllers run, and both a
+follower's own state and the neighbour states it shares are the estimates (step 1 and 2 read
+``x_hat`` instead of the true ``x``). The profile ``truth`` bypasses the estimators: the run is
+bit for bit the one without sensors.
+
 Everything is recorded in preallocated arrays; :mod:`gcs_tools.sim.metrics` turns them into
 the report's numbers.
 """
@@ -34,10 +41,12 @@ from fcs.control.offsets import FormationSlots, Reshape
 from fcs.control.prediction import predict_previous_tick
 from fcs.control.trajectory import Trajectory, trajectory_from_spec
 from fcs.control.vehicle import LEADER_FIELDS, NEIGHBOUR_FIELDS, FleetBuffers, FollowerController
+from gcs_tools.sim.sensing import FleetSensing, fleet_sensing
 from heliform.config import ConfigError
 from heliform.controller import ControllerConfig
 from heliform.controller_config import load_controller_config
 from heliform.scenario import Scenario
+from heliform.sensor_profiles import SensorProfile
 from heliform.trajectory_spec import parse_trajectory
 from sitl.disturbances import disturbance_from_table
 from sitl.fleet import FleetPlant
@@ -74,6 +83,8 @@ class Recording:
         Inner estimate of D_Theta and its model term f_Theta + G tau.
     outer_w_norm, outer_rho, inner_w_norm, inner_rho : (Ko, N) float
         Adaptive parameters |W_hat|_F and rho_hat (sampled at the outer rate).
+    x_hat : (K, N, 12) float or None
+        The estimates the controllers flew on (None with the ``truth`` profile: the true ``x``).
     """
 
     t: np.ndarray
@@ -100,6 +111,7 @@ class Recording:
     outer_period_s: float
     wall_s: float = 0.0
     info: dict = field(default_factory=dict)
+    x_hat: np.ndarray | None = None
 
 
 def build_graph(scenario: Scenario) -> CommGraph:
@@ -138,6 +150,7 @@ def run_inprocess(
     config: ControllerConfig | None = None,
     progress: Callable[[float], None] | None = None,
     x0_perturbation: np.ndarray | None = None,
+    sensors: str | SensorProfile | None = None,
 ) -> Recording:
     """Fly a scenario in one process and record it.
 
@@ -157,6 +170,8 @@ def run_inprocess(
         Called with the fraction done (0..1) about 100 times.
     x0_perturbation : (N, 12) float, optional
         Added to the initial states (for sensitivity studies).
+    sensors : str or SensorProfile, optional
+        Sensor profile flown on (default: the scenario's ``[sensors] profile``; ``truth``: the true states).
 
     Returns
     -------
@@ -173,21 +188,22 @@ def run_inprocess(
     dt = plant_us * 1e-6
     _check_rates(scenario, config, plant_us)
     disturbance = disturbance_from_table(scenario.root, n, seed, dt)
-    x0 = initial_states(scenario)
-    if x0_perturbation is not None:
-        x0 = x0 + x0_perturbation
+    x0 = initial_states(scenario) if x0_perturbation is None else initial_states(scenario) + x0_perturbation
     plant = FleetPlant([scenario.true_airframe] * n, x0, dt=dt, disturbance=disturbance)
     buffers = FleetBuffers.allocate(n, config)
     controllers = [FollowerController(config, scenario.nominal, i, graph, slots, buffers) for i in range(n)]
+    inner_us, outer_us, _ = config.rates.periods_us()
+    sensing = fleet_sensing(sensors or scenario.sensor_profile, plant, seed, inner_us, g=scenario.true_airframe.g_mps2)
 
     steps = round(duration / dt)
-    inner_us, outer_us, _ = config.rates.periods_us()
     outer_samples = [k for k in range(steps) if (k * plant_us) % outer_us == 0]
     inner_samples = [k for k in range(steps) if (k * plant_us) % inner_us == 0]
     trace = _Trace.allocate(buffers, n, steps, len(outer_samples), len(inner_samples), observers=variant != "pid")
     tick = _NeighbourTick.allocate(n, config.neighbour_tick == "previous", outer_us * 1e-6)
     start = time.perf_counter()
-    _fly(plant, controllers, buffers, trajectory, tick, trace, plant_us, config.rates.periods_us(), steps, progress)
+    x_hat = None if sensing is None else np.empty((steps, n, 12))  # the estimates flown on
+    _fly(plant, controllers, buffers, trajectory, tick, trace, plant_us, config.rates.periods_us(), steps, progress,
+         sensing, x_hat)
     wall = time.perf_counter() - start
     if progress is not None:
         progress(1.0)
@@ -202,11 +218,22 @@ def run_inprocess(
         inner_d_hat=trace.in_dhat, inner_fgu=trace.in_fgu,
         outer_w_norm=np.sqrt(trace.out_w2), outer_rho=trace.out_rho, inner_w_norm=np.sqrt(trace.in_w2),
         inner_rho=trace.in_rho, graph=graph, limits=_input_limits(scenario), inner_period_s=inner_us * 1e-6,
-        outer_period_s=outer_us * 1e-6, wall_s=wall,
-        info={"variant": variant, "seed": seed, "duration_s": duration, "plant_dt_s": dt,
-              "rates_hz": {"inner": config.rates.inner_hz, "outer": config.rates.outer_hz,
-                           "filter": config.rates.filter_hz}},
+        outer_period_s=outer_us * 1e-6, wall_s=wall, info=_info(variant, seed, duration, dt, config, sensing, sensors),
+        x_hat=x_hat,
     )
+
+
+def _info(variant: str, seed: int, duration: float, dt: float, config: ControllerConfig,
+          sensing: FleetSensing | None, sensors: str | SensorProfile | None) -> dict:
+    """``Recording.info``: what was flown, at which rates, on which sensors."""
+    if sensing is not None:
+        on = sensing.summary()
+    else:
+        on = {"profile": sensors.name if isinstance(sensors, SensorProfile) else (sensors or "truth")}
+    return {"variant": variant, "seed": seed, "duration_s": duration, "plant_dt_s": dt,
+            "rates_hz": {"inner": config.rates.inner_hz, "outer": config.rates.outer_hz,
+                         "filter": config.rates.filter_hz},
+            "sensors": on}
 
 
 def _check_rates(scenario: Scenario, config: ControllerConfig, plant_us: int) -> None:
@@ -331,26 +358,35 @@ class _Trace:
 
 def _fly(plant: FleetPlant, controllers: list[FollowerController], buffers: FleetBuffers, trajectory: Trajectory,
          tick: _NeighbourTick, trace: _Trace, plant_us: int, periods_us: tuple[int, int, int], steps: int,
-         progress: Callable[[float], None] | None) -> None:
-    """The loop: ``steps`` plant steps of ``plant_us`` us, the loops due at each (module docstring)."""
+         progress: Callable[[float], None] | None, sensing: FleetSensing | None = None,
+         x_hat: np.ndarray | None = None) -> None:
+    """The loop: ``steps`` plant steps of ``plant_us`` us, the loops due at each (module docstring).
+
+    With ``sensing`` the controllers read its estimates, recorded into ``x_hat (steps, N, 12)``.
+    """
     inner_us, outer_us, filter_us = periods_us
     neighbour_index = [c.neighbours for c in controllers]
     u_cmd = buffers.u  # every controller holds its input in its row
     x = plant.x
+    xs = x if sensing is None else sensing.x_hat  # what the controllers read
     report_every = max(1, steps // 100)
     for k in range(steps):
         t_us = k * plant_us
         outer_due = t_us % outer_us == 0
         inner_due = t_us % inner_us == 0
+        if sensing is not None and inner_due:
+            sensing.step(t_us, plant)
         if outer_due:
-            tick.form(trajectory, t_us, x, controllers)
+            tick.form(trajectory, t_us, xs, controllers)
         if outer_due or inner_due or t_us % filter_us == 0:  # otherwise every input is held
             for i in range(len(controllers)):
                 nb = tick.shared_in[neighbour_index[i]] if outer_due else None
-                controllers[i].step(t_us, x[i], nb, tick.leader_in)
+                controllers[i].step(t_us, xs[i], nb, tick.leader_in)
         if outer_due:
             tick.advance()
         trace.record(k, x, outer_due, inner_due)
+        if x_hat is not None:
+            x_hat[k] = xs
         plant.step(u_cmd)
         if progress is not None and k % report_every == 0:
             progress(k / steps)

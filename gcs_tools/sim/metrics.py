@@ -19,6 +19,14 @@ Definitions (also in ``docs/report.md``):
 - ``chattering_*``: mean absolute change of a, b and T_T between consecutive inner samples;
 - ``inputs_within_limits``: every commanded input inside the airframe's limits and T_M > 0
   after the first second.
+
+A run flown on sensors (``Recording.x_hat`` set; absent for the ``truth`` profile, whose
+metrics stay exactly the above) adds ``estimation`` (:func:`estimation_metrics`): per follower
+the RMS and max over t > 15 s of the estimation errors ``|p_hat - p|`` (m), ``|v_hat - v|``
+(m/s) and the attitude error angle (rad, the angle of ``R_hat^T R``), the fleet's values (RMS
+over followers and samples, max), the formation error computed from the estimates
+(``formation_error_estimated_*``: what the controllers believe) beside the true one above, and
+the largest innovation test ratio per group (``test_ratio_max``).
 """
 
 from __future__ import annotations
@@ -30,12 +38,59 @@ import numpy as np
 from gcs_tools.sim.inprocess import Recording
 from sitl.model import euler_rate_matrix
 
-__all__ = ["compute_metrics", "formation_errors", "settle_time"]
+__all__ = ["attitude_error_angle", "compute_metrics", "estimation_metrics", "formation_errors", "settle_time"]
 
 
-def formation_errors(rec: Recording) -> np.ndarray:
-    """``(K, N)`` distance of every follower from its slot, m."""
-    return np.linalg.norm(rec.x[:, :, 0:3] - rec.delta - rec.leader[:, None, 0:3], axis=2)
+def formation_errors(rec: Recording, x: np.ndarray | None = None) -> np.ndarray:
+    """``(K, N)`` distance of every follower from its slot, m (of the states ``x``: default the true ones)."""
+    x = rec.x if x is None else x
+    return np.linalg.norm(x[:, :, 0:3] - rec.delta - rec.leader[:, None, 0:3], axis=2)
+
+
+def _quaternions(euler: np.ndarray) -> np.ndarray:
+    """``(..., 4)`` unit quaternions (w, x, y, z) of Z-Y-X Euler angles ``(..., 3)`` rad."""
+    c, s = np.cos(0.5 * euler), np.sin(0.5 * euler)
+    cr, cp, cy = c[..., 0], c[..., 1], c[..., 2]
+    sr, sp, sy = s[..., 0], s[..., 1], s[..., 2]
+    return np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], axis=-1)
+
+
+def attitude_error_angle(euler_hat: np.ndarray, euler: np.ndarray) -> np.ndarray:
+    """Angle of the rotation between two attitudes given as Euler angles ``(..., 3)``, rad, in [0, pi]."""
+    dot = np.abs(np.sum(_quaternions(euler_hat) * _quaternions(euler), axis=-1))
+    return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
+
+
+def _rms_max(e: np.ndarray) -> tuple[list[float], list[float], float, float]:
+    """Per-column RMS and max of ``e (K, N)``, and those over the whole array."""
+    return (np.sqrt(np.mean(e ** 2, axis=0)).tolist(), e.max(axis=0).tolist(), float(np.sqrt(np.mean(e ** 2))),
+            float(e.max()))
+
+
+def estimation_metrics(rec: Recording, after_s: float = 15.0) -> dict | None:
+    """The ``estimation`` table of a run on sensors (module docstring); None without estimates or samples."""
+    late = rec.t > after_s
+    if rec.x_hat is None or not late.any():
+        return None
+    x, xh = rec.x[late], rec.x_hat[late]
+    out: dict = {"after_s": after_s, "profile": rec.info.get("sensors", {}).get("profile")}
+    errors = {"position_m": np.linalg.norm(xh[:, :, 0:3] - x[:, :, 0:3], axis=2),
+              "velocity_mps": np.linalg.norm(xh[:, :, 3:6] - x[:, :, 3:6], axis=2),
+              "attitude_rad": attitude_error_angle(xh[:, :, 6:9], x[:, :, 6:9])}
+    for name, e in errors.items():
+        per_rms, per_max, rms, peak = _rms_max(e)
+        out[f"{name}_rms"] = rms
+        out[f"{name}_max"] = peak
+        out[f"{name}_rms_per_vehicle"] = per_rms
+        out[f"{name}_max_per_vehicle"] = per_max
+    fe = formation_errors(rec, rec.x_hat)[late]
+    out["formation_error_estimated_max_after_15s_m"] = float(fe.max())
+    out["formation_error_estimated_rms_after_15s_m"] = float(np.sqrt(np.mean(fe ** 2)))
+    ratios = rec.info.get("sensors", {}).get("test_ratio_max", {})
+    out["test_ratio_max"] = {k: float(max(v)) for k, v in ratios.items()}
+    out["innovations_rejected"] = {k: int(sum(v)) for k, v in rec.info.get("sensors", {}).get("rejected", {}).items()}
+    return out
 
 
 def settle_time(t: np.ndarray, e: np.ndarray, bound: float) -> float | None:
@@ -162,6 +217,8 @@ def compute_metrics(rec: Recording, observers: bool = True) -> dict:
     inside &= bool(np.all(rec.u[after_1s, :, 0] > 0.0)) if after_1s.any() else True
     metrics["inputs_within_limits"] = bool(inside)
     metrics["input_ranges"] = ranges
+    if rec.x_hat is not None:
+        metrics["estimation"] = estimation_metrics(rec)
     return metrics
 
 

@@ -43,3 +43,15 @@ def scenario_run(name: str, variant: str = "fmnndo", overrides: tuple = (), plan
         config = dataclasses.replace(config, **dict(overrides))
     rec = run_inprocess(scenario, variant, config=config)
     return rec, compute_metrics(rec, observers=variant != "pid")
+
+
+@functools.cache
+def sensor_run(name: str, sensors: str | None = None, duration_s: float | None = None, seed: int | None = None):
+    """Fly a shipped scenario in process on a sensor profile (default: the scenario's); return
+    (recording, metrics). Cached: the 20 s RTK run of tests/integration/test_sensor_runs.py flies once."""
+    from gcs_tools.sim.inprocess import run_inprocess
+    from gcs_tools.sim.metrics import compute_metrics
+    from heliform.scenario import load_scenario
+
+    rec = run_inprocess(load_scenario(name), duration_s=duration_s, seed=seed, sensors=sensors)
+    return rec, compute_metrics(rec)
