@@ -30,6 +30,7 @@ from heliform.fleet import load_fleet
 from heliform.link.endpoints import SerialEndpoint, parse_serial_endpoint
 from sitl.trim import hover_trim
 from sitl.world import START_MODES, World
+from sitl.world_connect import CONNECT_STALL_S
 
 __all__ = ["main"]
 
@@ -57,8 +58,9 @@ def _parser() -> argparse.ArgumentParser:
     serve.add_argument("--summary", metavar="FILE", help="write the JSON summary here instead of stdout")
     serve.add_argument("--vehicle-link", action="append", default=[], metavar="ID=serial:DEVICE:BAUD",
                        help="serve vehicle ID over a serial line instead of its TCP/UDP port (repeatable)")
-    serve.add_argument("--connect-timeout", type=_positive, default=30.0, metavar="S",
-                       help="wall seconds to wait for every participant to connect (default 30)")
+    serve.add_argument("--connect-timeout", type=_positive, default=CONNECT_STALL_S, metavar="S",
+                       help="give up waiting for the participants to connect after S wall seconds in which "
+                            f"none connected (default {CONNECT_STALL_S:g}; each one that connects restarts it)")
     return parser
 
 

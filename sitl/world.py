@@ -54,6 +54,7 @@ from sitl.disturbances import FleetRows, disturbance_from_table
 from sitl.fleet import FleetPlant
 from sitl.hil_messages import Home, specific_force_body
 from sitl.start_state import START_MODES, initial_states, leader_start_ned  # re-exported
+from sitl.world_connect import CONNECT_STALL_S, ConnectWait
 from sitl.world_gcs import GcsStream
 from sitl.world_hil import HilFace
 from sitl.world_participants import Participant, names, ports
@@ -98,7 +99,9 @@ class World:
         (as the in-process runner); ``ground``: every vehicle on the ground below its initial
         position, level, at rest, rotor idle (zero inputs).
     connect_timeout_s : float
-        Wall seconds to wait for every participant to connect (HEARTBEAT) before stepping.
+        Before stepping, wall seconds **without progress** (no new participant's first HEARTBEAT)
+        after which the world gives up waiting (:mod:`sitl.world_connect`; default 120). Each
+        participant that connects starts the count again, so a slow start is slower, not a failure.
     record_every : int
         Record every k-th plant sample (0: record nothing).
     log : callable, optional
@@ -108,6 +111,8 @@ class World:
         (hardware in the loop). Each is checked against the link budget
         (:mod:`heliform.link_budget`): a line too slow for the configured rates raises
         ``LinkBudgetError`` with the numbers.
+    clock : callable, optional
+        Wall clock of the connect wait, s (default ``time.perf_counter``; a test injects one).
 
     Attributes
     ----------
@@ -120,9 +125,10 @@ class World:
         Plant step, us.
     """
 
-    def __init__(self, fleet: Fleet, start: str = "scenario", *, connect_timeout_s: float = 30.0,
+    def __init__(self, fleet: Fleet, start: str = "scenario", *, connect_timeout_s: float = CONNECT_STALL_S,
                  record_every: int = 0, log: Callable[[str], None] | None = None,
-                 serial_links: dict[int, SerialEndpoint] | None = None) -> None:
+                 serial_links: dict[int, SerialEndpoint] | None = None,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
         if start not in START_MODES:
             raise ValueError(f"start = {start!r}: expected one of {START_MODES}")
         if not connect_timeout_s > 0.0:
@@ -132,6 +138,7 @@ class World:
         self.fleet = fleet
         self.start = start
         self.connect_timeout_s = float(connect_timeout_s)
+        self.clock = clock
         self.log = log or _stderr
         #: the followers this world simulates (``[world] vehicles``; all of them unless the fleet
         #: is split across worlds), in plant-row order
@@ -141,7 +148,7 @@ class World:
         self.airframe = fleet.scenario.true_airframe
         self.plant = _build_plant(fleet, self.vehicles, start, self.dt)
         self.schedule = LoopSchedule.from_scenario(fleet.scenario)
-        _warm_up(self.plant)
+        warm_up_plant(self.plant)
         self.gcs_endpoints = list(fleet.gcs_addresses)
         self.home = Home(fleet.home_lat_deg, fleet.home_lon_deg, fleet.home_alt_m)
         self.gcs = GcsStream(self.gcs_endpoints)
@@ -274,10 +281,11 @@ class World:
         return self.summary()
 
     def _await_participants(self) -> bool:
+        """Serve the links until every participant is up (:class:`sitl.world_connect.ConnectWait`:
+        fails only after ``connect_timeout_s`` wall seconds in which none came up)."""
         fleet = self.fleet
-        now = time.perf_counter()
-        deadline = now + self.connect_timeout_s
-        next_note = now
+        wait = ConnectWait(self.connect_timeout_s, self.clock)
+        next_note = wait.last_progress
         while True:
             missing = [p for p in self.participants if not p.link.up]
             if not missing:
@@ -288,20 +296,22 @@ class World:
                 for p in missing:
                     p.status = "missing"
                 return False
-            now = time.perf_counter()
-            if now >= deadline:
+            left = wait.update(len(self.participants) - len(missing))
+            now = self.clock()
+            if left <= 0.0:
                 for p in missing:
                     p.status = "missing"
                 text = f"world: {names(missing)} did not connect"
                 self.announce(text)
-                self.outcome.fail(f"{names(missing)} did not connect within {self.connect_timeout_s:g} s")
+                self.outcome.fail(wait.stalled_text(names(missing)))
                 self.log(self.reason)
                 return False
             if now >= next_note:
                 self.log(f"waiting for {names(missing)} ({fleet.transport} {fleet.world_listen_host}, "
-                         f"{ports(missing)}; {deadline - now:.0f} s left)")
+                         f"{ports(missing)}; not connected yet: starting or compiling kernels; "
+                         f"gives up after {left:.0f} wall s more without progress)")
                 next_note = now + 5.0
-            self.hil.poll(min(deadline, next_note) - now)
+            self.hil.poll(max(0.0, min(left, next_note - now)))
         for p in self.participants:
             p.status = "flying"
         self.hil.lockstep = list(self.participants)
@@ -410,7 +420,7 @@ def _vehicle_rows(participants: list[Participant], plant: FleetPlant) -> tuple[l
     return vehicles, totals
 
 
-def _warm_up(plant: FleetPlant) -> None:
+def warm_up_plant(plant: FleetPlant) -> None:
     """Compile (or load) the plant's kernels now, not in the first lockstep step.
 
     A spare one-vehicle plant takes a step (actuators, RK4, ground); the real plant's

@@ -19,6 +19,9 @@ flies a generated fleet with them.
 ``heli-fleet campaign FILE.toml --out DIR [--workers N | --scheduler tcp://HOST:8786 | --local-cluster N]``
 flies many in-process runs, resumably, and summarizes them (:mod:`gcs_tools.cli.campaign`).
 
+``heli-fleet warmup`` compiles every numba kernel once (:mod:`gcs_tools.fleet.warmup`), as a
+fleet launch also does first.
+
 ``heli-fleet compose --vehicles N [--realtime] [--out FILE]`` writes a docker compose
 deployment of an idle fleet (:mod:`gcs_tools.fleet.compose`, ``docs/deploy.md``).
 """
@@ -109,6 +112,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--port-offset", type=int, default=0, help="shift every standard port by this much")
     demo.add_argument("--vehicles-per-process", type=int, default=1, metavar="K",
                       help="followers per heli-fcs process (default 1: one process per vehicle)")
+    sub.add_parser("warmup", help="compile every numba kernel once (a first run; a fleet launch also does it)")
     campaign_cli.add_parser(sub)
     return parser
 
@@ -328,6 +332,11 @@ def main(argv: list[str] | None = None) -> int:
             return _keygen(args.file)
         if args.command == "secure":
             return _secure(args)
+        if args.command == "warmup":
+            from gcs_tools.fleet.warmup import warm_up_kernels
+
+            warm_up_kernels(lambda line: print(line, flush=True))
+            return 0
         if args.command == "campaign":
             return campaign_cli.run(args)
     except ConfigError as exc:

@@ -16,6 +16,7 @@ import json
 import shutil
 import signal
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from gcs_tools.fleet.launcher import FleetProcesses, ProcessRecord, start_fleet
@@ -43,6 +44,10 @@ class StopSignals:
     def __exit__(self, *exc: object) -> None:
         for s, handler in self._previous.items():
             signal.signal(s, handler)
+
+
+def _say(line: str) -> None:
+    print(line, flush=True)
 
 
 def watch_processes(procs: FleetProcesses, start: float, seen: set[str], events: list[dict]) -> None:
@@ -124,20 +129,37 @@ class FleetRun:
     def __exit__(self, *exc: object) -> None:
         self._stack.close()  # the processes (stop_all), then the signal handlers
 
-    def launch(self, world_args: list[str], fcs_args: list[str], up_timeout_s: float | None = None) -> ProcessRecord:
-        """Start the telemetry recorder (and wait until it listens), then the fleet
-        (:func:`gcs_tools.fleet.launcher.start_fleet`); with ``up_timeout_s``, wait that many wall
-        seconds at most for the world to say "participants up". Return the world's record.
+    def launch(self, world_args: list[str], fcs_args: list[str], up_timeout_s: float | None = None,
+               say: Callable[[str], None] | None = None, warm_up: bool = True) -> ProcessRecord:
+        """Compile the kernels (:func:`gcs_tools.fleet.warmup.warm_up_kernels`, unless ``warm_up``
+        is False: loading them from the cache takes about a second), start the telemetry recorder
+        (and wait until it listens), then the fleet (:func:`gcs_tools.fleet.launcher.start_fleet`);
+        with ``up_timeout_s``, wait for the world to say "participants up", echoing its "waiting
+        for ..." lines to ``say``: the wait fails only when the world exits or says nothing new for
+        ``up_timeout_s`` wall seconds (a stall). Return the world's record.
 
         Raises
         ------
         RuntimeError
-            A process died (or never said it was ready) before the fleet was up.
+            A process died (or never said it was ready) before the fleet was up; the message has
+            the last error line of its log.
         """
+        say = say or _say
+        if warm_up:
+            from gcs_tools.fleet.warmup import warm_up_kernels
+
+            warm_up_kernels(say)
         start_recorder(self.procs, self.fleet_path, self.out, self.telemetry)
-        world = start_fleet(self.procs, self.fleet, self.fleet_path, world_args, fcs_args)
+        fleet = self.fleet
+        say(f"starting the fleet: world, leader {fleet.leader_system_id}, {fleet.n} followers "
+            f"({fleet.clock}); logs in {self.out / 'logs'}")
+        world = start_fleet(self.procs, fleet, self.fleet_path, world_args, fcs_args)
         if up_timeout_s is not None:
-            self.procs.wait_for_line(world, "participants up", up_timeout_s)
+            def progress(line: str) -> None:
+                if "waiting for" in line:
+                    say("  world: " + line.removeprefix("heli-sitl: "))
+
+            self.procs.wait_for_line(world, "participants up", up_timeout_s, on_line=progress)
         self.world = world
         return world
 

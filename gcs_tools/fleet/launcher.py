@@ -19,14 +19,15 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
 from heliform.fleet import Fleet
 
-__all__ = ["LOOPBACK", "FleetProcesses", "ProcessRecord", "Wiring", "leader_apart", "process_groups", "start_fleet",
-           "write_fleet_file"]
+__all__ = ["LOOPBACK", "FleetProcesses", "ProcessRecord", "Wiring", "failed_processes", "last_error_line",
+           "leader_apart", "process_groups", "start_fleet", "write_fleet_file"]
 
 
 @dataclass
@@ -85,17 +86,35 @@ class FleetProcesses:
         self.records.append(record)
         return record
 
-    def wait_for_line(self, record: ProcessRecord, text: str, timeout_s: float) -> None:
-        """Block until ``text`` appears in the process's log; raise if it exits or time runs out."""
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if text in record.log_path.read_text(errors="replace"):
+    def wait_for_line(self, record: ProcessRecord, text: str, timeout_s: float,
+                      on_line: Callable[[str], None] | None = None) -> None:
+        """Block until ``text`` appears in the process's log; raise if it exits or time runs out.
+
+        Without ``on_line`` the limit is ``timeout_s`` wall seconds from now; with it, every new
+        log line is passed to ``on_line`` (a progress display) and the limit is ``timeout_s`` wall
+        seconds **without a new line** (a stall: a process still saying what it waits for is not
+        stalled). The error of a process that exited names its log's last error line.
+        """
+        last_output = time.monotonic()
+        seen = 0
+        while time.monotonic() - last_output < timeout_s:
+            log = record.log_path.read_text(errors="replace")
+            end = log.rfind("\n") + 1  # only whole lines
+            if on_line is not None and end > seen:
+                for line in log[seen:end].splitlines():
+                    on_line(line)
+                seen, last_output = end, time.monotonic()
+            if text in log:
                 return
             if record.process.poll() is not None:
-                raise RuntimeError(f"{record.name} exited ({record.process.returncode}) before saying {text!r}; "
-                                   f"see {record.log_path}")
+                cause = last_error_line(record.log_path)
+                raise RuntimeError(f"{record.name} exited ({record.process.returncode}) before saying {text!r}"
+                                   + (f": {cause}" if cause else "") + f"; see {record.log_path}")
             time.sleep(0.05)
-        raise RuntimeError(f"{record.name} did not say {text!r} within {timeout_s} s; see {record.log_path}")
+        what = "no new output for" if on_line is not None else "did not say it within"
+        raise RuntimeError(f"{record.name} stalled: {what} {timeout_s:g} wall s while waiting for {text!r}"
+                           + (f" (last line: {last_error_line(record.log_path, any_line=True)})" if on_line else "")
+                           + f"; see {record.log_path}")
 
     def failed(self) -> list[ProcessRecord]:
         """Processes that have exited with a non-zero status on their own."""
@@ -120,6 +139,33 @@ class FleetProcesses:
         for record in order:
             if not record.log.closed:
                 self.stop(record)
+
+
+_ERROR_WORDS = ("error", "fail", "did not", "not connect", "stalled", "exception", "refused", "cannot", "no progress")
+
+
+def last_error_line(path: Path, any_line: bool = False) -> str:
+    """The last line of a log that reads as an error (a traceback's last line, "... did not connect
+    ...", "... failed ..."); with ``any_line``, or when none does, the last non-empty line ("" if none)."""
+    try:
+        lines = [line.strip() for line in path.read_text(errors="replace").splitlines() if line.strip()]
+    except OSError:
+        return ""
+    if not any_line:
+        for line in reversed(lines):
+            if any(word in line.lower() for word in _ERROR_WORDS):
+                return line[:300]
+    return lines[-1][:300] if lines else ""
+
+
+def failed_processes(records: list[ProcessRecord]) -> str:
+    """``world (exit 1: vehicles 1, 3 did not connect ...)``: each failed process with its exit status
+    and its log's last error line (:func:`gcs_tools.fleet.launcher.last_error_line`), the first cause."""
+    parts = []
+    for r in records:
+        cause = last_error_line(r.log_path)
+        parts.append(f"{r.name} (exit {r.process.returncode}" + (f": {cause})" if cause else ")"))
+    return ", ".join(parts)
 
 
 def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_args: list[str],

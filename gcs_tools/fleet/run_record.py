@@ -112,12 +112,13 @@ def finish_record(out: Path, fleet: Fleet, report: dict, record_path: Path | Non
 
 
 def _figures_and_page(out: Path, report: dict, draw: Callable[[], list[Path]] | None) -> dict:
-    """The figures (``draw()``, when ``timeseries.npz`` exists; None: none asked for),
-    ``report.json`` and ``report.html``: a figure or page that cannot be made is named in the
-    report instead of costing it."""
+    """``report.json`` (first, before any figure), the figures (``draw()``, when ``timeseries.npz``
+    exists; None: none asked for), ``report.json`` again and ``report.html``: a figure or page that
+    cannot be made is named in the report instead of costing it."""
     from gcs_tools.sim.html_report import write_html
     from heliform.atomic import write_json_atomic
 
+    write_json_atomic(out / "report.json", report)  # before the figures: a crash while drawing loses no metric
     if draw is None:
         report["plots_skipped"] = "not asked for (--no-plots)"
     elif (out / "timeseries.npz").exists():
@@ -148,6 +149,8 @@ def finish_mission_record(out: Path, fleet: Fleet, report: dict, record_path: Pa
     try:
         series = formation_series(out / "tlogs", list(fleet.system_ids))
         report["metrics"] = mission_metrics(series, report["mission"]["steps"])
+        steps_ok = sum(1 for step in report["mission"]["steps"] if step["ok"])
+        report["metrics"]["mission_steps_ok"] = f"{steps_ok}/{report['mission']['steps_total']}"  # not only those tried
         track = leader_track(out / "tlogs", fleet.leader_system_id)
         write_mission_timeseries(out / "timeseries.npz", record_path, series, track)
         if not record_path.exists():

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from gcs_tools.fleet.fleet_run import FleetRun
-from gcs_tools.fleet.launcher import leader_apart, process_groups, start_fleet, write_fleet_file
+from gcs_tools.fleet.launcher import failed_processes, leader_apart, process_groups, start_fleet, write_fleet_file
 from heliform.atomic import write_json_atomic
 from heliform.fleet import Fleet, load_fleet
 
@@ -209,7 +209,7 @@ def run_idle(fleet_path: Path, out: Path, duration_s: float | None, telemetry: s
                 break
             run.watch()
             if run.procs.failed():
-                ended_by = "process failed: " + ", ".join(r.name for r in run.procs.failed())
+                ended_by = "process failed: " + failed_processes(run.procs.failed())
                 break
             time.sleep(0.2)
         if world is not None and run.stop.name is not None:

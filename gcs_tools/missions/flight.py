@@ -17,12 +17,15 @@ a process that died) it stops the world first, then everything else, and writes 
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 from gcs_tools.fleet.fleet_run import FleetRun
+from gcs_tools.fleet.launcher import failed_processes
+from gcs_tools.missions.deadline import LinkDeadline, raw_link_time_us
 from gcs_tools.missions.script import Mission, MissionRunner
 from gcs_tools.station.ground_station import FleetUnreachableError, GroundStation, parse_endpoint
 from heliform.signing import load_signing_key
@@ -34,15 +37,16 @@ RECORD_EVERY = 20
 
 
 def run_mission_fleet(fleet_path: Path, out: Path, mission: Mission, telemetry: str | None,
-                      say: Callable[[str], None] = print, live: bool | None = None) -> dict:
+                      say: Callable[[str], None] | None = None, live: bool | None = None) -> dict:
     """Start the fleet of ``fleet_path``, fly ``mission`` from a ground station, write the run record.
 
     Parameters
     ----------
     telemetry : str, optional
         ``udp:HOST:PORT`` of the telemetry recorder (one of the fleet's ``[gcs] endpoints``).
-    say : callable
-        Receives the console lines (steps, answers, the end).
+    say : callable, optional
+        Receives the console lines (start-up progress, steps, answers, the end); default: printed
+        and flushed at once (stdout is made line-buffered: a pipe reads each line as it happens).
     live : bool, optional
         Redraw one status line in place (default: when stdout is a terminal); otherwise a status
         line is printed every 5 wall seconds.
@@ -54,6 +58,10 @@ def run_mission_fleet(fleet_path: Path, out: Path, mission: Mission, telemetry: 
     """
     from gcs_tools.fleet.run_record import finish_mission_record
 
+    if say is None:
+        with contextlib.suppress(AttributeError, ValueError):  # a replaced sys.stdout may not reconfigure
+            sys.stdout.reconfigure(line_buffering=True)
+        say = _say
     live = sys.stdout.isatty() if live is None else live
     runner: MissionRunner | None = None
     ended_by = "mission complete"
@@ -63,12 +71,12 @@ def run_mission_fleet(fleet_path: Path, out: Path, mission: Mission, telemetry: 
                       "--summary", str(run.summary_path)]
         gs = None
         try:
-            run.launch(world_args, [], up_timeout_s=120.0)
+            run.launch(world_args, [], up_timeout_s=120.0, say=say)
             host, port = parse_endpoint(fleet.gcs_endpoints[0].removeprefix("udp:"))
             key = load_signing_key(fleet.signing_key_path) if fleet.signing_key_path is not None else None
             gs = GroundStation(listen=(host, port), signing_key=key)
             say(f"fleet up: {fleet.n} followers on the ground; ground station on {host}:{port}")
-            _wait_for_followers(gs, fleet.n, 30.0)
+            _wait_for_followers(gs, fleet.n, 30.0, fleet.clock == "lockstep", say)
             printer = _StatusPrinter(live)
 
             def should_stop() -> bool:
@@ -76,13 +84,13 @@ def run_mission_fleet(fleet_path: Path, out: Path, mission: Mission, telemetry: 
                 return stop.name is not None or bool(procs.failed())
 
             runner = MissionRunner(gs, mission, lambda line: (printer.clear(), say(line)), printer,
-                                   should_stop)
+                                   should_stop, lockstep=fleet.clock == "lockstep")
             ok = runner.run()
             printer.clear()
             if stop.name is not None:
                 ended_by = f"interrupted by {stop.name}"
             elif procs.failed():
-                ended_by = "process failed: " + ", ".join(r.name for r in procs.failed())
+                ended_by = "process failed: " + failed_processes(procs.failed())
             elif not ok:
                 failed = runner.results[-1]
                 ended_by = f"mission failed at step {failed.index + 1} ({failed.label}): {failed.detail}"
@@ -127,29 +135,47 @@ def _mission_report(run: FleetRun, mission: Mission, runner: MissionRunner | Non
     }
 
 
-def _wait_for_followers(gs: GroundStation, n: int, timeout_s: float) -> None:
+def _wait_for_followers(gs: GroundStation, n: int, timeout_s: float, lockstep: bool,
+                        say: Callable[[str], None] = print) -> None:
     """Listen until the followers 1..n have all sent a heartbeat saying STANDBY (plant link up:
     before it, arming is refused).
+
+    ``timeout_s`` counts on the fleet's link clock in lockstep (simulated seconds: a slow machine
+    takes longer, never fails), with a stall guard of :data:`gcs_tools.missions.deadline.STALL_S`
+    wall seconds without the clock advancing; in real time it is wall seconds.
 
     Raises
     ------
     FleetUnreachableError
-        Naming those not ready within ``timeout_s`` wall seconds.
+        Naming those not ready by the deadline, or the stall.
     """
     from heliform.mavlink import heliform_dialect as dialect
 
-    end = time.monotonic() + timeout_s
-    gs.discover(min(10.0, timeout_s))
+    deadline = LinkDeadline(timeout_s, lockstep)
 
     def not_ready() -> list[int]:
         return [s for s in range(1, n + 1) if s not in gs.vehicles or gs.vehicles[s].heartbeat is None
                 or gs.vehicles[s].heartbeat.system_status != dialect.MAV_STATE_STANDBY]
 
-    while missing := not_ready():
-        if time.monotonic() > end:
-            raise FleetUnreachableError(f"followers not ready (heard, plant link up) within {timeout_s:g} s: "
+    next_note = time.monotonic() + 5.0
+    while True:
+        with contextlib.suppress(FleetUnreachableError):  # nothing heard in this second: the deadline decides
+            gs.discover(1.0, settle_s=0.0)
+        missing = not_ready()
+        if not missing:
+            return
+        why = deadline.check(raw_link_time_us(gs.vehicles))
+        if why is not None:
+            raise FleetUnreachableError(f"followers not ready (heard, plant link up) {deadline.describe(why)}: "
                                         f"{missing}")
-        gs.discover(1.0, settle_s=0.0)
+        if time.monotonic() >= next_note:
+            next_note = time.monotonic() + 5.0
+            say(f"  waiting for followers {missing} to be ready (plant link up) at "
+                f"t={raw_link_time_us(gs.vehicles) / 1e6:.1f} s")
+
+
+def _say(line: str) -> None:
+    print(line, flush=True)
 
 
 class _StatusPrinter:

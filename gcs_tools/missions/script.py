@@ -58,6 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gcs_tools.missions.deadline import STALL_S, raw_link_time_us
 from gcs_tools.station.formation_shapes import GRAPHS, SHAPES, load_path
 from gcs_tools.station.ground_station import Answer, FleetUnreachableError, GroundStation
 from heliform.config import Table
@@ -73,7 +74,9 @@ ACTIONS = (*FOLLOWER_ACTIONS, "formation", *LEADER_ACTIONS, "wait")
 WAITS = ("mode", "formed", "disarmed")
 ON_FAILURE = ("land", "hold", "none")
 LINK_SILENCE_S = 5.0
-"""Wall seconds without a heartbeat from any follower after which a step fails (fleet gone)."""
+"""Seconds without a heartbeat from any follower after which a step fails (fleet gone): simulated
+seconds of the link clock in lockstep (with the wall-clock stall guard of
+:data:`gcs_tools.missions.deadline.STALL_S`), wall seconds in real time."""
 
 
 @dataclass(frozen=True)
@@ -273,12 +276,23 @@ class MissionRunner:
         Called about twice a wall second during waits with a one-line fleet summary (live view).
     should_stop : callable, optional
         Polled while waiting; True ends the mission (Ctrl-C in the launcher).
+    lockstep : bool
+        The fleet's clock is lockstep: a silent follower is judged on the link clock (simulated s),
+        and only a link clock that does not advance for ``stall_s`` wall seconds is a stall.
+    stall_s : float
+        Lockstep: wall seconds without the link clock advancing that fail a wait.
+    clock : callable, optional
+        Wall clock, s (default ``time.monotonic``).
     """
 
     def __init__(self, gs: GroundStation, mission: Mission, say: Callable[[str], None],
                  status: Callable[[str], None] | None = None,
-                 should_stop: Callable[[], bool] | None = None) -> None:
+                 should_stop: Callable[[], bool] | None = None, lockstep: bool = False,
+                 stall_s: float = STALL_S, clock: Callable[[], float] = time.monotonic) -> None:
         self.gs = gs
+        self.lockstep, self.stall_s, self.clock = lockstep, stall_s, clock
+        self._heard: dict[int, tuple[float, int]] = {}  # follower -> (heartbeat_wall, link us then)
+        self._progress = (0, clock())  # (newest link stamp, wall time it was first seen)
         self.mission = mission
         self.say = say
         self.status = status
@@ -436,9 +450,34 @@ class MissionRunner:
                 if until is None:
                     return True, ""
                 return False, f"not {until} within {timeout:g} s: {self._condition(step)[1]}"
-            if min((gs.vehicles[s].heartbeat_age_s() for s in self.followers), default=math.inf) > LINK_SILENCE_S:
-                return False, f"no follower heard for {LINK_SILENCE_S:g} s"
+            silence = self.silence()
+            if silence:
+                return False, silence
             self._pump_with_status(0.1)
+
+    def silence(self) -> str:
+        """Why the fleet counts as gone ("" while it does not): no follower heard for
+        :data:`LINK_SILENCE_S` (link-clock seconds in lockstep, wall seconds in real time), or in
+        lockstep the link clock not advancing for ``stall_s`` wall seconds."""
+        gs = self.gs
+        if not self.lockstep:
+            if min((gs.vehicles[s].heartbeat_age_s() for s in self.followers), default=math.inf) > LINK_SILENCE_S:
+                return f"no follower heard for {LINK_SILENCE_S:g} s"
+            return ""
+        now_wall, link_us = self.clock(), raw_link_time_us(gs.vehicles)
+        if link_us > self._progress[0]:
+            self._progress = (link_us, now_wall)
+        for s in self.followers:
+            v = gs.vehicles.get(s)
+            if v is not None and v.heartbeat is not None and self._heard.get(s, (None,))[0] != v.heartbeat_wall:
+                self._heard[s] = (v.heartbeat_wall, link_us)
+        newest = max((us for _, us in self._heard.values()), default=None)
+        if newest is not None and link_us - newest > LINK_SILENCE_S * 1e6:
+            return f"no follower heard for {LINK_SILENCE_S:g} simulated s (link clock t={link_us / 1e6:.1f} s)"
+        if now_wall - self._progress[1] >= self.stall_s:
+            return (f"no progress for {self.stall_s:g} wall s: the fleet's link clock stalled at "
+                    f"t={self._progress[0] / 1e6:.1f} s")
+        return ""
 
     def _condition(self, step: Step) -> tuple[bool, str]:
         """(met, the state in words) of a wait's ``until``."""

@@ -149,6 +149,8 @@ def plot_mission(npz_path: Path, steps: list[dict], out_dir: Path, title: str) -
     if "p_ned" in d:
         for i, sysid in enumerate(ids):
             p = d["p_ned"][:, i]
+            if not len(p):  # the world recorded no sample: an empty map, not an IndexError
+                continue
             line, = ax.plot(p[:, 1], p[:, 0], lw=1, label=f"follower {sysid}")
             ax.plot(p[0, 1], p[0, 0], "o", color=line.get_color(), ms=4)
             ax.plot(p[-1, 1], p[-1, 0], "s", color=line.get_color(), ms=4)
