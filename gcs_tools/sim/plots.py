@@ -158,7 +158,7 @@ def plot_mission(npz_path: Path, steps: list[dict], out_dir: Path, title: str) -
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
+    _legend(ax)
     save(fig, "map")
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
@@ -170,7 +170,7 @@ def plot_mission(npz_path: Path, steps: list[dict], out_dir: Path, title: str) -
     ax.set_xlabel("t (s, simulated)")
     ax.set_ylabel("altitude (m)")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
+    _legend(ax)
     save(fig, "altitude")
 
     fig, ax = plt.subplots(figsize=(8, 4))
@@ -193,6 +193,12 @@ def plot_mission(npz_path: Path, steps: list[dict], out_dir: Path, title: str) -
     ax.set_xlabel("t (s, simulated)")
     ax.set_ylabel("formation error (m), in FORMATION")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
+    _legend(ax)
     save(fig, "formation_error")
     return written
+
+
+def _legend(ax) -> None:
+    """A legend when something was drawn (an empty record draws empty axes, without a warning)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
