@@ -15,7 +15,7 @@ import pytest
 from gcs_tools.missions.deadline import STALL_S, LinkDeadline, raw_link_time_us
 from gcs_tools.missions.script import LINK_SILENCE_S, MissionRunner, load_mission, shipped_mission
 from gcs_tools.station.vehicle_state import VehicleState
-from heliform.mavlink import heliform_dialect as M
+from heliform.mavlink import heliform_dialect as mavlink
 from sitl.world import World
 from sitl.world_connect import CONNECT_STALL_S, ConnectWait
 
@@ -100,8 +100,8 @@ def fleet_view(*ids: int) -> SimpleNamespace:
     return SimpleNamespace(vehicles={i: VehicleState(i) for i in ids})
 
 
-def heartbeat(autopilot: int = M.MAV_AUTOPILOT_GENERIC):
-    return M.MAVLink_heartbeat_message(M.MAV_TYPE_HELICOPTER, autopilot, 0, 0, M.MAV_STATE_ACTIVE, 3)
+def heartbeat(autopilot: int = mavlink.MAV_AUTOPILOT_GENERIC):
+    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_HELICOPTER, autopilot, 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
 
 
 def hear(gs: SimpleNamespace, ids: tuple[int, ...], link_s: float, wall: float) -> None:
@@ -157,6 +157,6 @@ def test_in_real_time_a_follower_silent_for_5_wall_s_is_the_fleet_gone() -> None
 
 def test_the_link_clock_is_the_newest_stamp_of_any_node_but_the_world() -> None:
     gs = fleet_view(1, 2, 250)
-    gs.vehicles[250].heartbeat = heartbeat(M.MAV_AUTOPILOT_INVALID)
+    gs.vehicles[250].heartbeat = heartbeat(mavlink.MAV_AUTOPILOT_INVALID)
     gs.vehicles[1].link_time_us, gs.vehicles[2].link_time_us, gs.vehicles[250].link_time_us = 3, 7, 99
     assert raw_link_time_us(gs.vehicles) == 7
