@@ -280,11 +280,11 @@ def test_a_controller_that_reconnects_mid_step_gets_the_step_again_and_the_run_c
 
 
 # -- start-up and pacing -----------------------------------------------------------------------------------
-def test_the_world_names_who_is_missing_when_not_everyone_connects_within_the_timeout(tmp_path):
+def test_the_world_names_who_is_missing_when_no_one_more_connects_within_the_stall_guard(tmp_path):
     flight = fly(tmp_path, 1.0, connect_timeout_s=0.5, fake={"only": [1, 2, 3, 100]})
     s = flight.summary
     assert (s["status"], s["exit_code"], s["steps"], s["culprits"]) == ("failed", 1, 0, [4])
-    assert s["reason"] == "vehicle 4 did not connect within 0.5 s"
+    assert s["reason"] == "no progress for 0.5 wall s: vehicle 4 stalled (not connected)"
     assert flight.vehicle(4)["status"] == "missing"
 
 
