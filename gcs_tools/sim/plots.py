@@ -149,6 +149,8 @@ def plot_mission(npz_path: Path, steps: list[dict], out_dir: Path, title: str) -
     if "p_ned" in d:
         for i, sysid in enumerate(ids):
             p = d["p_ned"][:, i]
+            if not len(p):  # the world recorded no sample: an empty map, not an IndexError
+                continue
             line, = ax.plot(p[:, 1], p[:, 0], lw=1, label=f"follower {sysid}")
             ax.plot(p[0, 1], p[0, 0], "o", color=line.get_color(), ms=4)
             ax.plot(p[-1, 1], p[-1, 0], "s", color=line.get_color(), ms=4)
@@ -156,7 +158,7 @@ def plot_mission(npz_path: Path, steps: list[dict], out_dir: Path, title: str) -
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
+    _legend(ax)
     save(fig, "map")
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
@@ -168,7 +170,7 @@ def plot_mission(npz_path: Path, steps: list[dict], out_dir: Path, title: str) -
     ax.set_xlabel("t (s, simulated)")
     ax.set_ylabel("altitude (m)")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
+    _legend(ax)
     save(fig, "altitude")
 
     fig, ax = plt.subplots(figsize=(8, 4))
@@ -191,6 +193,12 @@ def plot_mission(npz_path: Path, steps: list[dict], out_dir: Path, title: str) -
     ax.set_xlabel("t (s, simulated)")
     ax.set_ylabel("formation error (m), in FORMATION")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
+    _legend(ax)
     save(fig, "formation_error")
     return written
+
+
+def _legend(ax) -> None:
+    """A legend when something was drawn (an empty record draws empty axes, without a warning)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
