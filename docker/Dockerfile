@@ -34,7 +34,7 @@ RUN pip install '.[fast,plots]' \
 USER heli
 # Compile the numba kernels into the image's cache: a flight controller that compiled on its
 # first start would keep the lockstep world waiting for seconds.
-RUN heli-fleet sim --scenario paper --duration 0.3 --no-plots --quiet --out /tmp/warm && rm -rf /tmp/warm
+RUN heli-fleet warmup
 WORKDIR /home/heli
 
 # GCS (hub) 14550/udp, Zenoh router 7447/tcp, world HIL links 4560 + id - 1 (tcp).
