@@ -5,6 +5,9 @@
 ``heli-fcs --config FLEET.toml --id 1,2,3 | --id 1-4 [--leader]``: several nodes in one process
 (:mod:`fcs.host`; each is still a whole vehicle with its own links and system id)
 
+``--audit-dir DIR`` keeps each follower's audit log (:mod:`fcs.audit`) in ``DIR/vehicle_<id>.jsonl``
+(the fleet launcher gives ``<out>/audit``).
+
 ``--plant tcp:HOST:PORT | udp:HOST:PORT | serial:DEVICE:BAUD`` replaces the fleet's plant
 port (hardware in the loop over a serial line). A serial line is checked against the link
 budget (:mod:`heliform.link_budget`) before anything starts: one too slow for the configured
@@ -15,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from heliform.config import ConfigError
 from heliform.fleet import load_fleet
@@ -35,6 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--connect-timeout", type=float, default=60.0, help="wall seconds to wait for the world")
     parser.add_argument("--plant", metavar="ENDPOINT",
                         help="plant link instead of the fleet's port: tcp:HOST:PORT, udp:HOST:PORT, serial:DEVICE:BAUD")
+    parser.add_argument("--audit-dir", metavar="DIR", help="keep the audit logs in DIR/vehicle_<id>.jsonl")
     args = parser.parse_args(argv)
     if args.id is None and not args.leader:
         parser.error("give --id I (or a list of followers), --leader, or both")
@@ -99,7 +104,9 @@ def _nodes(args: argparse.Namespace, fleet, ids: list[int]) -> tuple:
             if plant.serial is not None:
                 load = check_budget(fleet_link_budget(fleet), plant.serial)
                 print(f"heli-fcs: {plant.serial}: HIL traffic {100 * load:.0f} % of the line", file=sys.stderr)
-        nodes.extend(VehicleService(fleet, i, autostart=args.autostart, plant=plant, session=session) for i in ids)
+        audit = Path(args.audit_dir) if args.audit_dir else None
+        nodes.extend(VehicleService(fleet, i, autostart=args.autostart, plant=plant, session=session,
+                                    audit_path=audit / f"vehicle_{i}.jsonl" if audit else None) for i in ids)
     if len(nodes) > 1 and fleet.share_plant_connection:
         from fcs.plant_link import share_connection
 

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from fcs.envelope import Envelope, EnvelopeAction
 from fcs.gcs_failsafe import FailsafeAction, GcsFailsafe
 from fcs.modes import Mode, RefusedError
 from heliform.mavlink import heliform_dialect as mavlink
@@ -47,6 +48,9 @@ class Commander:
         self.vehicle = vehicle
         self.gcs_failsafe = GcsFailsafe()
         self._next_failsafe_check = 0.0  # time.monotonic() of the next failsafe check
+        self._breach: str | None = None  # the envelope breach in progress
+        #: envelope breaches in flight so far (each told once)
+        self.breaches = 0
         self._commands: dict[int, Callable[[list[float], float], Result]] = {
             MSG.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
             MSG.MAV_CMD_NAV_TAKEOFF: self._takeoff,
@@ -71,21 +75,34 @@ class Commander:
     def _arm_disarm(self, params: list[float], t: float) -> Result:
         v = self.vehicle
         if params[0] == 1.0:
+            if v.modes.armed:
+                return MSG.MAV_RESULT_ACCEPTED, ""  # already armed (maybe airborne): changes nothing
             v.modes.arm(v.plant.up)
             v.controller = v.new_controller()
         elif params[0] == 0.0:
-            v.modes.disarm(-float(v.x[2]), force=params[1] == FORCE_DISARM)
+            force = params[1] == FORCE_DISARM
+            altitude = -float(v.x[2])
+            airborne = v.modes.armed and altitude > 0.2
+            v.modes.disarm(altitude, force=force)
+            if force and airborne:  # the pilot's kill switch: possible, never silent
+                v.statustext(f"FORCED DISARM in flight at {altitude:.1f} m by {v.source_text()}",
+                             MSG.MAV_SEVERITY_CRITICAL)
         else:
             return MSG.MAV_RESULT_DENIED, f"arm/disarm: param1 must be 0 or 1, got {params[0]}"
         return MSG.MAV_RESULT_ACCEPTED, ""
 
     def _takeoff(self, params: list[float], t: float) -> Result:
         v = self.vehicle
-        target = params[6] if math.isfinite(params[6]) and params[6] != 0.0 else None
-        if target is None and not math.isnan(params[6]):
-            target = v.params.service("takeoff_alt_m")
-        if target is None:
-            return MSG.MAV_RESULT_DENIED, "takeoff refused: altitude is NaN"
+        p7 = params[6]
+        if math.isinf(p7):
+            return MSG.MAV_RESULT_DENIED, f"takeoff refused: altitude {p7} is not a number of metres"
+        # NaN (the MAVLink spec's "default") and 0 mean TKO_ALT_M
+        target = v.params.service("takeoff_alt_m") if math.isnan(p7) or p7 == 0.0 else float(p7)
+        envelope = self.envelope()
+        if math.isfinite(target) and target > envelope.alt_max_m:
+            return MSG.MAV_RESULT_DENIED, f"takeoff refused: {target:g} m above GF_ALT_MAX {envelope.alt_max_m:g} m"
+        if math.isfinite(target) and 0.0 < target < envelope.alt_min_m:
+            return MSG.MAV_RESULT_DENIED, f"takeoff refused: {target:g} m below GF_ALT_MIN {envelope.alt_min_m:g} m"
         if v.modes.mode == Mode.ARMED:
             v.controller = v.new_controller()
         v.modes.takeoff(t, v.x[0:3], float(target), v.params.service("takeoff_speed_mps"))
@@ -125,6 +142,11 @@ class Commander:
         if msg.coordinate_frame != MSG.MAV_FRAME_LOCAL_NED or (msg.type_mask & 0b111):
             v.statustext("setpoint refused: only LOCAL_NED positions", MSG.MAV_SEVERITY_WARNING)
             return
+        outside = self.envelope().refusal(target)
+        if outside is not None:
+            v.statustext(f"setpoint refused: {outside}", MSG.MAV_SEVERITY_WARNING)
+            v.audit_event("setpoint", address, msg, result="refused", target=target, reason=outside)
+            return
         try:
             v.modes.hold(v.clock_us * 1e-6, v.x[0:3], target, v.params.service("takeoff_speed_mps"))
         except RefusedError as refusal:
@@ -132,8 +154,53 @@ class Commander:
             return
         v.setpoint = target
         v.heading_hold = float(v.x[8])
+        v.audit_event("setpoint", address, msg, result="accepted", target=target)
         v.gcs.send(MSG.MAVLink_position_target_local_ned_message(
             v.clock_us // 1000, MSG.MAV_FRAME_LOCAL_NED, msg.type_mask, *target, 0, 0, 0, 0, 0, 0, 0, 0))
+
+    # -- envelope ---------------------------------------------------------------------------
+    def envelope(self) -> Envelope:
+        """The envelope of the current ``GF_*`` parameters."""
+        return Envelope.from_params(self.vehicle.params.service)
+
+    def check_envelope(self, t: float, x: np.ndarray, neighbours_ned: np.ndarray | None = None) -> str | None:
+        """The true position against the envelope in flight; a new breach triggers ``GF_ACTION``.
+
+        Returns the breach (text) or None. A breach is told once until the vehicle is back inside.
+        """
+        v = self.vehicle
+        mode = v.modes.mode
+        if not v.modes.armed or mode == Mode.ARMED:
+            self._breach = None
+            return None
+        envelope = self.envelope()
+        breach = envelope.refusal(x[0:3], floor=mode in (Mode.HOLD, Mode.FORMATION))
+        if breach is None and neighbours_ned is not None:
+            close = envelope.too_close(x[0:3], neighbours_ned)
+            if close is not None:
+                breach = f"{close[1]:.2f} m from a neighbour, below GF_MIN_SEP {envelope.min_sep_m:g} m"
+        if breach is None or self._breach is not None:
+            self._breach = breach
+            return breach
+        self._breach = breach
+        self.breaches += 1
+        action = envelope.action
+        if action == EnvelopeAction.HOLD and mode != Mode.LAND:
+            v.loss_hold = v.missing_hold = False
+            v.modes.hold(t, x[0:3], envelope.clamp(x[0:3], floor=True), v.params.service("takeoff_speed_mps"))
+            v.controller.set_solo(True)
+            v.heading_hold = float(x[8])
+            what = "holding inside (GF_ACTION 1)"
+        elif action == EnvelopeAction.LAND and mode != Mode.LAND:
+            v.modes.land(t, x[0:3], v.params.service("land_speed_mps"))
+            v.controller.set_solo(True)
+            v.heading_hold = float(x[8])
+            what = "landing (GF_ACTION 2)"
+        else:
+            what = "warning only (GF_ACTION 0)" if action == EnvelopeAction.WARN else "already landing"
+        v.statustext(f"envelope breach: {breach}: {what}", MSG.MAV_SEVERITY_CRITICAL)
+        v.audit_event("envelope", None, None, breach=breach, action=int(action), mode=v.modes.mode.name)
+        return breach
 
     # -- failsafe --------------------------------------------------------------------------
     def check_failsafe(self) -> None:

@@ -26,13 +26,18 @@ The rules, in the order they are checked (the first that fails is the reason giv
 10. a repeat of the formation in force or of the pending one is accepted again, unchanged
     (retries are harmless); another pending formation (``BUSY``) or the in-force id with other
     content (``BAD_ID``) is refused;
-11. activation at least ``MIN_LEAD_US`` after the vehicle's clock (``ACTIVATION_TOO_SOON``);
-12. activation not inside the transition now running (``TRANSITION_IN_PROGRESS``).
+11. every slot inside the safety envelope (``OUTSIDE_ENVELOPE``, detail: the vehicles; the check
+    the vehicle passes in, :mod:`fcs.envelope`: the slot under the leader's current position);
+12. activation at least ``MIN_LEAD_US`` after the vehicle's clock (``ACTIVATION_TOO_SOON``) and at
+    most ``MAX_TRANSITION_S`` ahead of it (``ACTIVATION_TOO_LATE``: a formation pending for ever
+    would make every later change ``BUSY``);
+13. activation not inside the transition now running (``TRANSITION_IN_PROGRESS``).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -156,7 +161,8 @@ class FormationRequests:
         self.rows[int(vehicle_id)] = row
 
     def commit(self, formation_id: int, slot_count: int, leader_system_id: int, activation_us: int,
-               transition_s: float, now_us: int, transition_end_us: int) -> FormationChange:
+               transition_s: float, now_us: int, transition_end_us: int,
+               slot_check: Callable[[np.ndarray], tuple[list[int], str] | None] | None = None) -> FormationChange:
         """Validate a HELIFORM_FORMATION_COMMIT; on success the returned change is pending.
 
         Parameters
@@ -165,6 +171,8 @@ class FormationRequests:
             The vehicle's link clock, us.
         transition_end_us : int
             When the reshape now running ends (0 if none), us.
+        slot_check : callable, optional
+            ``slots (n, 3) -> None`` or ``(vehicle ids, why)`` of slots outside the envelope.
 
         Raises
         ------
@@ -183,6 +191,17 @@ class FormationRequests:
             raise FormationRefusedError(M.HELIFORM_FORMATION_REASON_BUSY,
                                         f"formation {formation_id} refused: formation {self.pending.formation_id} "
                                         "is pending (cancel it first)")
+        outside = slot_check(change.slots_ned_m) if slot_check is not None else None
+        if outside:
+            bad, why = outside
+            raise FormationRefusedError(M.HELIFORM_FORMATION_REASON_OUTSIDE_ENVELOPE,
+                                        f"formation {formation_id} refused: slot of {_names(bad)} {why}",
+                                        mask_of(bad))
+        if change.activation_us > now_us + round(MAX_TRANSITION_S * 1e6):
+            ahead = (change.activation_us - now_us) / 1e6
+            raise FormationRefusedError(M.HELIFORM_FORMATION_REASON_ACTIVATION_TOO_LATE,
+                                        f"formation {formation_id} refused: activation {ahead:.3g} s from now, "
+                                        f"at most {MAX_TRANSITION_S:g} s ahead")
         if change.activation_us < now_us + MIN_LEAD_US:
             ahead = (change.activation_us - now_us) / 1e6
             raise FormationRefusedError(M.HELIFORM_FORMATION_REASON_ACTIVATION_TOO_SOON,

@@ -67,10 +67,15 @@ class FormationProtocol:
         try:
             change = formations.commit(msg.formation_id, msg.slot_count, msg.leader_system_id,
                                        msg.activation_time_usec, msg.transition_s, v.clock_us,
-                                       transition_end_us(v.slots))
+                                       transition_end_us(v.slots), v.slot_check)
         except FormationRefusedError as refusal:
             self._ack(msg, address, op, refusal)
+            v.audit_event("formation", address, msg, op="commit", formation_id=msg.formation_id, result="refused",
+                          reason=str(refusal))
             return
+        v.audit_event("formation", address, msg, op="commit", formation_id=msg.formation_id, result="accepted",
+                      activation_us=change.activation_us, transition_s=change.transition_s,
+                      slots_ned_m=change.slots_ned_m)
         # subscribe to new in-neighbours now, so their states flow before the activation time
         v.link.subscribe([int(j) + 1 for j in change.graph.in_neighbours(v.index)])
         self._ack(msg, address, op, None, change)
@@ -84,6 +89,8 @@ class FormationProtocol:
         except FormationRefusedError as refusal:
             self._ack(msg, address, op, refusal)
             return
+        self.vehicle.audit_event("formation", address, msg, op="cancel", formation_id=msg.formation_id,
+                                 result="accepted")
         self._ack(msg, address, op, None)
 
     def _ack(self, msg, address, op: int, refusal: FormationRefusedError | None,

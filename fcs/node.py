@@ -137,6 +137,7 @@ class MavlinkNode(StateSteps):
         self._answer: tuple = ([0.0] * 4, False)  # the current state's (inputs, armed), for answer_state
         self.answered_at = 0.0  # time.perf_counter() when the current state's answer went out
         self._plant_lost = False  # the plant link dropped while reading: say so after the states
+        self.command_origin: tuple = (None, None)  # (message, address) of the command being handled
         #: GCS messages by MAVLink message id; subclasses add theirs (:meth:`handle`). Others are ignored.
         self.handlers: dict[int, Handler] = {
             MSG.MAVLINK_MSG_ID_COMMAND_LONG: self._command,
@@ -396,6 +397,7 @@ class MavlinkNode(StateSteps):
         else:
             params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z]
         command = msg.command
+        self.command_origin = (msg, address)  # who asked (the audit log, a forced disarm's STATUSTEXT)
         if command == MSG.MAV_CMD_SET_MESSAGE_INTERVAL:
             result, reason = self._set_interval(params)
         elif command == MSG.MAV_CMD_REQUEST_MESSAGE:

@@ -71,6 +71,7 @@ class ParamProtocol:
             v.params.set(name, float(msg.param_value), v.modes.armed)
             v.controller = v.new_controller() if not v.modes.armed else v.controller
             v.log(f"param {name} = {v.params.value(name):g}")
+            v.audit_event("param", address, msg, name=name, value=v.params.value(name))
         except ParamError as exc:
             v.statustext(f"param refused: {exc}"[:50], MSG.MAV_SEVERITY_WARNING)
             v.log(f"param refused: {exc}")

@@ -46,6 +46,8 @@ class ParamStore:
         self.path = path
         self._base = {"controller": controller_tree, "service": dict(SERVICE_DEFAULTS)}
         self.changed: dict[str, float] = {}
+        #: what was wrong with the parameter file (each fell back to its default), for the log and the GCS
+        self.warnings: list[str] = []
         if path is not None:
             # a write cut short by a crash leaves its temporary file (heliform.atomic); the file
             # itself is whole. This process is the file's only writer: clear them.
@@ -56,18 +58,30 @@ class ParamStore:
         self._tree = self._build(self.changed)
         self.config = self._config(self._tree)
 
-    @staticmethod
-    def _load(path: Path) -> dict[str, float]:
+    def _load(self, path: Path) -> dict[str, float]:
+        """The file's values that pass the checks of :meth:`set` (disarmed); every other one keeps
+        its default, with a warning naming the parameter and the file. Never raises."""
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ConfigError(str(path), None, "", f"unreadable parameter file: {exc}") from None
-        if not isinstance(data, dict) or not all(isinstance(v, int | float) for v in data.values()):
-            raise ConfigError(str(path), None, "", "parameter file must map names to numbers")
-        for name in data:
-            if name not in BY_NAME:
-                raise ConfigError(str(path), None, name, "unknown parameter")
-        return {k: float(v) for k, v in data.items()}
+            data = json.loads(path.read_bytes().decode("utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            self.warnings.append(f"parameter file {path}: unreadable ({exc}): all defaults")
+            return {}
+        if not isinstance(data, dict):
+            self.warnings.append(f"parameter file {path}: not a table of names to numbers: all defaults")
+            return {}
+        loaded: dict[str, float] = {}
+        for name, value in data.items():
+            try:
+                if isinstance(value, bool) or not isinstance(value, int | float):
+                    raise ParamError(f"{name}: {value!r} is not a number")
+                self._check(name, float(value), armed=False)
+                self._config(self._build({**loaded, name: float(value)}))
+            except (ParamError, ConfigError, ValueError, OverflowError) as exc:
+                why = exc.message if isinstance(exc, ConfigError) else str(exc)
+                self.warnings.append(f"parameter file {path}: {name} refused ({why}): default kept")
+                continue
+            loaded[name] = float(value)
+        return loaded
 
     def _build(self, changed: dict[str, float]) -> dict:
         tree = merge(self._base, {})
@@ -96,16 +110,10 @@ class ParamStore:
     def index(self, name: str) -> int:
         return self.names().index(name)
 
-    # -- changes -----------------------------------------------------------------------------
-    def set(self, name: str, value: float, armed: bool) -> float:
-        """Validate and apply a change; persist it. Returns the new value.
-
-        Raises
-        ------
-        ParamError
-            Unknown name, non-finite or out-of-range value, a controller parameter while
-            armed, or a value the controller configuration rejects.
-        """
+    # -- changes ---------------------------------------------------------------------------
+    @staticmethod
+    def _check(name: str, value: float, armed: bool) -> None:
+        """The checks of one value on its own (name, finite, range, integer, when it may change)."""
         spec = BY_NAME.get(name)
         if spec is None:
             raise ParamError(f"unknown parameter {name!r}")
@@ -119,6 +127,17 @@ class ParamStore:
             raise ParamError(f"{name}: loop rates are fleet-wide: set [controller.rates] in the scenario file")
         if (spec.controller or name == "CTRL_VARIANT") and armed:
             raise ParamError(f"{name}: controller parameters change only while disarmed")
+
+    def set(self, name: str, value: float, armed: bool) -> float:
+        """Validate and apply a change; persist it. Returns the new value.
+
+        Raises
+        ------
+        ParamError
+            Unknown name, non-finite or out-of-range value, a controller parameter while
+            armed, or a value the controller configuration rejects.
+        """
+        self._check(name, value, armed)
         changed = dict(self.changed)
         changed[name] = float(value)
         tree = self._build(changed)

@@ -37,10 +37,12 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 from typing import ClassVar, TextIO
 
 import numpy as np
 
+from fcs.audit import AuditLog, source_of
 from fcs.commander import Commander
 from fcs.control.graph import CommGraph, GraphError, without_lost
 from fcs.control.offsets import FormationSlots, Reshape
@@ -86,12 +88,15 @@ class VehicleService(MavlinkNode):
     session : SharedSession, optional
         A Zenoh session shared with the other nodes of this process (:mod:`fcs.shared_session`;
         default: a session of its own).
+    audit_path : Path, optional
+        The audit log (:mod:`fcs.audit`; default: none kept).
     """
 
     default_streams_us: ClassVar[dict[int, int]] = VEHICLE_STREAMS_US
 
     def __init__(self, fleet: Fleet, system_id: int, autostart: str | None = None, log: TextIO | None = None,
-                 plant: PlantLink | None = None, session: SharedSession | None = None) -> None:
+                 plant: PlantLink | None = None, session: SharedSession | None = None,
+                 audit_path: Path | None = None) -> None:
         scenario = fleet.scenario
         if not 1 <= system_id <= scenario.n:
             raise ValueError(f"--id {system_id}: the fleet has followers 1..{scenario.n}")
@@ -99,7 +104,10 @@ class VehicleService(MavlinkNode):
         self.index = system_id - 1
         self.nominal = scenario.nominal
         override = scenario.table("controller") if "controller" in scenario.root else None
+        self.audit = AuditLog(audit_path, system_id)
         self.params = ParamStore(controller_tree(override), fleet.params_dir / f"vehicle_{system_id}.json")
+        for warning in self.params.warnings:  # a bad parameter file: defaults, said aloud
+            self.statustext(warning[:150], MSG.MAV_SEVERITY_WARNING)
         self.graph = CommGraph(scenario.adjacency, scenario.leader_links)
         self.slots = FormationSlots(
             scenario.slots_ned_m, [Reshape(r.start_s, r.duration_s, r.slots_ned_m) for r in scenario.reshapes]
@@ -182,12 +190,17 @@ class VehicleService(MavlinkNode):
         message = self.modes.update(t, x[0:3], x[3:6])
         if message:
             self.statustext(message)
+            self.audit_event("mode", None, None, mode=self.modes.mode.name, reason=message)
         controller = self.controller
         outer_due = controller.outer_due(t_us)
         self._due_loops = (started, t_us % controller.inner_us == 0, outer_due)
         # the sample of an outer tick waited for: this one, or (previous rule) the one before
         wait_us = t_us - self.outer_us if self.previous_rule and t_us >= self.outer_us else t_us
         if outer_due:
+            nearby = None
+            if self.modes.mode == Mode.FORMATION and self.neighbour_ids:
+                nearby = self.link.latest_neighbours(self.neighbour_ids)[0][:, 0:3]
+            self.commander.check_envelope(t, x, nearby)
             self._share(t_us, x, now=wait_us == t_us)
             if self.modes.mode == Mode.FORMATION or self.loss_hold:
                 self._follow_losses(t, x)
@@ -225,6 +238,10 @@ class VehicleService(MavlinkNode):
         if self.modes.solo:
             self._start_solo()
             p, v, a = self.modes.reference(t)
+            if mode in (Mode.HOLD, Mode.TAKEOFF):  # never fly a reference outside the envelope
+                inside = self.commander.envelope().clamp(p, floor=mode == Mode.HOLD)
+                if not np.array_equal(inside, p):
+                    p, v, a = inside, np.zeros(3), np.zeros(3)
             self.ref[0:3], self.ref[3:6], self.ref[6:9], self.ref[9] = p, v, a, self.heading_hold
             self.u = controller.step(t_us, x, None, self.ref)
             return self.u, True
@@ -380,8 +397,42 @@ class VehicleService(MavlinkNode):
 
     # -- commands, formation changes (fcs.commander, fcs.formation_protocol) -------------------
     def on_command(self, command: int, params: list[float], msg) -> tuple[int, str]:
-        """The follower's commands (:class:`fcs.commander.Commander`)."""
-        return self.commander.command(command, params)
+        """The follower's commands (:class:`fcs.commander.Commander`), each in the audit log."""
+        before = self.modes.mode
+        result, reason = self.commander.command(command, params)
+        _, address = self.command_origin
+        self.audit_event("command", address, msg, command=int(command), params=list(params), result=int(result),
+                         reason=reason, mode_before=before.name, mode_after=self.modes.mode.name)
+        return result, reason
+
+    # -- audit log, envelope (fcs.audit, fcs.envelope) ----------------------------------------
+    def audit_event(self, kind: str, address, msg, **fields) -> None:
+        """One line of the audit log: ``kind`` by the sender of ``msg`` at ``address`` (None: the vehicle)."""
+        source = source_of(msg, address) if msg is not None else None
+        self.audit.record(self.clock_us * 1e-6, kind, source, **fields)
+
+    def source_text(self) -> str:
+        """The sender of the command being handled, in words (system/component, address)."""
+        msg, address = self.command_origin
+        if msg is None:
+            return "the vehicle"
+        where = f" at {address[0]}:{address[1]}" if address else ""
+        return f"system {msg.get_srcSystem()}/{msg.get_srcComponent()}{where}"
+
+    def slot_check(self, slots_ned_m: np.ndarray) -> tuple[list[int], str] | None:
+        """The formation slots under the leader's last heard position against the envelope (rule 11 of
+        :mod:`fcs.formation_change`); without a leader state, the slots from the leader at the floor."""
+        envelope = self.commander.envelope()
+        fields, _ = self.link.latest_leader()
+        leader = np.asarray(fields[0:3], dtype=float) if np.all(np.isfinite(fields[0:3])) else None
+        bad, why = [], ""
+        for i, slot in enumerate(slots_ned_m):
+            base = leader if leader is not None else np.array([0.0, 0.0, -envelope.alt_min_m])
+            refusal = envelope.refusal(base + slot)
+            if refusal is not None:
+                bad.append(i + 1)
+                why = why or refusal
+        return (bad, why) if bad else None
 
     def activate_due_formation(self, t_us: int) -> None:
         """Put the pending formation in force at its activation tick: new graph, slots reshaping."""
@@ -430,6 +481,7 @@ class VehicleService(MavlinkNode):
         loops = {key: timing.summary() for key, timing in self.loop_timing.items()}
         self.log("loop timing: " + json.dumps({"clock": self.fleet.clock, "skipped_states": self.skipped_states,
                                               "loops": loops}))
+        self.audit.close()
         try:
             self.link.close()
         finally:

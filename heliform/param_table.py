@@ -103,6 +103,15 @@ PARAMS: tuple[ParamSpec, ...] = (
               "ground station link lost: 0 continue, 1 hold, 2 land", integer=True),
     ParamSpec("GCS_FS_TMO", ("service", "gcs_failsafe_timeout_s"), 1.0, 120.0,
               "ground station silence that counts as link lost, wall s"),
+    # the safety envelope (fcs.envelope; PX4's GF_* in spirit): altitudes above the ground (NED z = 0)
+    ParamSpec("GF_ALT_MIN", ("service", "gf_alt_min_m"), 0.0, 100.0,
+              "floor outside takeoff and landing, m above ground"),
+    ParamSpec("GF_ALT_MAX", ("service", "gf_alt_max_m"), 1.0, 500.0, "ceiling, m above ground"),
+    ParamSpec("GF_MAX_HOR_DIST", ("service", "gf_max_hor_dist_m"), 1.0, 10000.0,
+              "horizontal fence around home (NED origin), m"),
+    ParamSpec("GF_MIN_SEP", ("service", "gf_min_sep_m"), 0.0, 50.0, "minimum separation from a neighbour, m"),
+    ParamSpec("GF_ACTION", ("service", "gf_action"), 0, 2, "envelope breach: 0 warn, 1 hold inside, 2 land",
+              integer=True),
 )
 
 SERVICE_DEFAULTS: dict[str, float] = {
@@ -113,6 +122,11 @@ SERVICE_DEFAULTS: dict[str, float] = {
     "neighbour_timeout_s": 2.0,
     "gcs_failsafe_action": 0.0,
     "gcs_failsafe_timeout_s": 5.0,
+    "gf_alt_min_m": 1.0,
+    "gf_alt_max_m": 120.0,
+    "gf_max_hor_dist_m": 1000.0,
+    "gf_min_sep_m": 1.0,
+    "gf_action": 1.0,
 }
 
 #: The parameters by name.

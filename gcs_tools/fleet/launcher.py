@@ -145,7 +145,7 @@ def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_arg
         leader = ["--leader"] if k == 0 and not apart else []
         name = f"fcs{ids[0]}" if len(ids) == 1 else f"{'leader+' if leader else ''}fcs{ids[0]}-{ids[-1]}"
         procs.start(name, ["-m", "fcs.cli", "--config", str(fleet_path), "--id", ",".join(map(str, ids)), *leader,
-                           *fcs_args])
+                           "--audit-dir", str(procs.out_dir / "audit"), *fcs_args])
     return world
 
 

@@ -169,3 +169,23 @@ def wrap_pi_array(x: np.ndarray) -> np.ndarray:
     """Angles wrapped to [-pi, pi), elementwise (the rule of ``fcs.control.levant.wrap_pi``)."""
     return (x + math.pi) % (2.0 * math.pi) - math.pi
 
+
+def safety_metrics(rec: Recording, alt_max_m: float = 120.0, max_hor_dist_m: float = 1000.0) -> dict:
+    """``min_separation_m`` and ``envelope_breaches`` from the world's true states.
+
+    ``min_separation_m``: the least 3-D distance between two followers over the run (None for one
+    follower); ``envelope_breaches``: the times a follower crossed the default ceiling or horizontal
+    fence (:mod:`fcs.envelope`), counted per vehicle as entries into the outside. The floor is not
+    counted here: the world does not know the modes, and takeoff and landing pass through it.
+    """
+    p = np.asarray(rec.x[:, :, 0:3], dtype=float)
+    n = p.shape[1]
+    separation = None
+    if n > 1 and len(p):
+        i, j = np.triu_indices(n, 1)
+        separation = float(np.linalg.norm(p[:, i] - p[:, j], axis=2).min())
+    alt = -p[:, :, 2]
+    hor = np.hypot(p[:, :, 0], p[:, :, 1])
+    outside = (alt > alt_max_m) | (hor > max_hor_dist_m)
+    entries = int(np.sum(outside[1:] & ~outside[:-1]) + np.sum(outside[:1])) if len(p) else 0
+    return {"min_separation_m": separation, "envelope_breaches": entries}

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from gcs_tools.sim.inprocess import Recording
-from gcs_tools.sim.metrics import formation_errors, inner_true_disturbance, outer_true_disturbance
+from gcs_tools.sim.metrics import formation_errors, inner_true_disturbance, outer_true_disturbance, safety_metrics
 from heliform import jit
 
 __all__ = ["build_report", "write_timeseries"]
@@ -36,6 +36,7 @@ def build_report(
         "plant_dt_s": rec.info.get("plant_dt_s"),
         "kernel_backend": jit.backend(),
         "metrics": metrics,
+        "safety": safety_metrics(rec),
     }
     if extra:
         report.update(extra)

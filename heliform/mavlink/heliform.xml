@@ -56,6 +56,12 @@
       <entry value="13" name="HELIFORM_FORMATION_REASON_BAD_ID">
         <description>formation_id 0 is reserved (the formation a vehicle starts with), or the id is already in force with other content.</description>
       </entry>
+      <entry value="14" name="HELIFORM_FORMATION_REASON_ACTIVATION_TOO_LATE">
+        <description>The activation time is more than the longest transition (600 s) ahead of the vehicle's link clock.</description>
+      </entry>
+      <entry value="15" name="HELIFORM_FORMATION_REASON_OUTSIDE_ENVELOPE">
+        <description>A slot would put its vehicle outside its safety envelope (GF_ALT_MIN, GF_ALT_MAX, GF_MAX_HOR_DIST; detail: the vehicles).</description>
+      </entry>
     </enum>
     <enum name="HELIFORM_FORMATION_OP">
       <description>Which request a HELIFORM_FORMATION_ACK answers.</description>

@@ -389,8 +389,12 @@ HELIFORM_FORMATION_REASON_ALREADY_ACTIVE = 12
 enums["HELIFORM_FORMATION_REASON"][12] = EnumEntry("HELIFORM_FORMATION_REASON_ALREADY_ACTIVE", """Cancel of a formation that is already in force.""")
 HELIFORM_FORMATION_REASON_BAD_ID = 13
 enums["HELIFORM_FORMATION_REASON"][13] = EnumEntry("HELIFORM_FORMATION_REASON_BAD_ID", """formation_id 0 is reserved (the formation a vehicle starts with), or the id is already in force with other content.""")
-HELIFORM_FORMATION_REASON_ENUM_END = 14
-enums["HELIFORM_FORMATION_REASON"][14] = EnumEntry("HELIFORM_FORMATION_REASON_ENUM_END", """""")
+HELIFORM_FORMATION_REASON_ACTIVATION_TOO_LATE = 14
+enums["HELIFORM_FORMATION_REASON"][14] = EnumEntry("HELIFORM_FORMATION_REASON_ACTIVATION_TOO_LATE", """The activation time is more than the longest transition (600 s) ahead of the vehicle's link clock.""")
+HELIFORM_FORMATION_REASON_OUTSIDE_ENVELOPE = 15
+enums["HELIFORM_FORMATION_REASON"][15] = EnumEntry("HELIFORM_FORMATION_REASON_OUTSIDE_ENVELOPE", """A slot would put its vehicle outside its safety envelope (GF_ALT_MIN, GF_ALT_MAX, GF_MAX_HOR_DIST; detail: the vehicles).""")
+HELIFORM_FORMATION_REASON_ENUM_END = 16
+enums["HELIFORM_FORMATION_REASON"][16] = EnumEntry("HELIFORM_FORMATION_REASON_ENUM_END", """""")
 
 # HELIFORM_FORMATION_OP
 enums["HELIFORM_FORMATION_OP"] = Enum()
