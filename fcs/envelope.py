@@ -83,7 +83,7 @@ class Envelope:
     def clamp(self, p_ned: np.ndarray, floor: bool = True) -> np.ndarray:
         """The nearest point of the envelope to ``p_ned`` (m, NED): ``p_ned`` itself when inside."""
         p = np.array(p_ned, dtype=float)
-        low = self.alt_min_m if floor else -math.inf
+        low = self.alt_min_m if floor else 0.0  # never below the ground
         alt = min(max(-p[2], low), self.alt_max_m)
         p[2] = -alt
         hor = math.hypot(p[0], p[1])

@@ -398,11 +398,12 @@ class VehicleService(MavlinkNode):
     # -- commands, formation changes (fcs.commander, fcs.formation_protocol) -------------------
     def on_command(self, command: int, params: list[float], msg) -> tuple[int, str]:
         """The follower's commands (:class:`fcs.commander.Commander`), each in the audit log."""
-        before = self.modes.mode
+        before, controller = self.modes.mode, self.controller
         result, reason = self.commander.command(command, params)
         _, address = self.command_origin
         self.audit_event("command", address, msg, command=int(command), params=list(params), result=int(result),
-                         reason=reason, mode_before=before.name, mode_after=self.modes.mode.name)
+                         reason=reason, mode_before=before.name, mode_after=self.modes.mode.name,
+                         rebuilt_controller=self.controller is not controller)
         return result, reason
 
     # -- audit log, envelope (fcs.audit, fcs.envelope) ----------------------------------------

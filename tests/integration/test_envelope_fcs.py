@@ -1,0 +1,116 @@
+"""The safety envelope and the audit log of one real heli-fcs against the world (lockstep, loopback):
+what is refused at the door with a reason naming the limit, what changes nothing, and who did what."""
+
+from __future__ import annotations
+
+import json
+import random
+import time
+
+import pytest
+
+from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.up import idle_scenario, start_fleet
+from gcs_tools.station.ground_station import GroundStation
+from heliform.fleet import load_fleet
+from heliform.mavlink import heliform_dialect as mavlink
+
+M = mavlink
+
+
+@pytest.fixture(scope="module")
+def flying(tmp_path_factory):
+    """Vehicle 1 armed and holding at 3 m."""
+    out = tmp_path_factory.mktemp("envelope")
+    offset = random.randrange(0, 900)
+    scenario = idle_scenario(out / "idle1.toml", 1)
+    fleet_path = write_fleet_file(out / "fleet.toml", str(scenario), name="envelope", clock="lockstep", speed=1.0,
+                                  base_port=18000 + offset, zenoh_port=19000 + offset, gcs_port=20000 + offset,
+                                  api_base_port=23000 + offset)
+    gs = GroundStation(listen=("127.0.0.1", 20000 + offset))
+    with FleetProcesses(out) as procs:
+        start_fleet(procs, load_fleet(fleet_path), fleet_path, ["--start", "ground"], [])
+        assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
+                           and m.system_status == M.MAV_STATE_STANDBY, 90.0) is not None
+        [ack] = gs.action.command([1], M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        [ack] = gs.action.command([1], M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        assert gs.wait_for(lambda m: m.get_type() == "STATUSTEXT" and "takeoff complete" in m.text, 60.0) is not None
+        fcs = next(r for r in procs.records if r.name == "fcs1")
+        yield {"gs": gs, "out": out, "fcs": fcs}
+    gs.close()
+
+
+def _refused_text(gs: GroundStation, since: float, needle: str, timeout: float = 3.0) -> str:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        gs.pump(0.05)
+        texts = [t for t in gs.texts_since(1, since) if needle in t]
+        if texts:
+            return texts[-1]
+    return ""
+
+
+def _audit(out) -> list[dict]:
+    return [json.loads(line) for line in (out / "audit" / "vehicle_1.jsonl").read_text().splitlines()]
+
+
+def test_an_underground_setpoint_is_refused_with_the_limit_named(flying) -> None:
+    gs = flying["gs"]
+    since = time.monotonic()
+    gs.send(1, M.MAVLink_set_position_target_local_ned_message(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b110111111000,
+                                                               0.0, 0.0, 5.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    text = _refused_text(gs, since, "setpoint refused")
+    assert "GF_ALT_MIN" in text
+    time.sleep(1.0)
+    gs.pump(0.2)
+    assert -gs.vehicles[1].position_ned_m[2] > 2.0  # still up there
+
+
+@pytest.mark.parametrize("p7", [float("inf"), float("-inf")])
+def test_takeoff_to_an_infinite_altitude_is_refused(flying, p7) -> None:
+    [ack] = flying["gs"].action.command([1], M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, p7)
+    assert ack.result == M.MAV_RESULT_DENIED
+
+
+def test_takeoff_above_the_ceiling_is_refused_naming_it(flying) -> None:
+    gs = flying["gs"]
+    since = time.monotonic()
+    [ack] = gs.action.command([1], M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 300.0)
+    assert ack.result == M.MAV_RESULT_DENIED
+    assert "GF_ALT_MAX" in _refused_text(gs, since, "takeoff refused")
+
+
+def test_arm_while_airborne_is_accepted_and_changes_nothing(flying) -> None:
+    gs = flying["gs"]
+    [ack] = gs.action.command([1], M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    arm = [e for e in _audit(flying["out"]) if e["kind"] == "command" and e["params"][0] == 1.0
+           and e["command"] == M.MAV_CMD_COMPONENT_ARM_DISARM][-1]
+    assert arm["mode_before"] == arm["mode_after"] == "HOLD"
+    assert arm["rebuilt_controller"] is False
+
+
+def test_the_audit_log_has_every_command_with_its_source(flying) -> None:
+    entries = _audit(flying["out"])
+    commands = [e for e in entries if e["kind"] == "command"]
+    assert [e["command"] for e in commands[:2]] == [M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_CMD_NAV_TAKEOFF]
+    assert all(e["source"]["system"] == 255 and e["source"]["address"].startswith("127.0.0.1:") for e in commands)
+    assert any(e["kind"] == "setpoint" and e["result"] == "refused" for e in entries)
+    assert any(e["kind"] == "mode" and e["mode"] == "HOLD" for e in entries)  # takeoff complete
+
+
+def test_a_forced_disarm_in_flight_is_accepted_and_told_as_critical_with_its_source(flying) -> None:
+    gs = flying["gs"]
+    critical = []
+    gs.listeners.append(lambda m: critical.append(m.text) if m.get_type() == "STATUSTEXT"
+                        and m.severity == M.MAV_SEVERITY_CRITICAL else None)
+    since = time.monotonic()
+    [ack] = gs.action.command([1], M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    text = _refused_text(gs, since, "FORCED DISARM")
+    assert "system 255/" in text and "127.0.0.1:" in text
+    assert any("FORCED DISARM" in t for t in critical)
+    entry = [e for e in _audit(flying["out"]) if e["kind"] == "command"][-1]
+    assert entry["params"][1] == 21196.0 and entry["mode_after"] == "STANDBY" and entry["source"]["system"] == 255
