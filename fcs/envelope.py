@@ -94,9 +94,9 @@ class Envelope:
     def too_close(self, p_ned: np.ndarray, others_ned: np.ndarray) -> tuple[int, float] | None:
         """(row, distance m) of the nearest of ``others_ned`` (M, 3) closer than ``GF_MIN_SEP``, or None."""
         others = np.asarray(others_ned, dtype=float).reshape(-1, 3)
-        others = others[np.all(np.isfinite(others), axis=1)]  # never heard from: NaN rows
         if not len(others) or self.min_sep_m <= 0.0:
             return None
         d = np.linalg.norm(others - np.asarray(p_ned, dtype=float)[None, :], axis=1)
+        d[~np.isfinite(d)] = math.inf  # never heard from: NaN rows
         k = int(np.argmin(d))
         return (k, float(d[k])) if d[k] < self.min_sep_m else None

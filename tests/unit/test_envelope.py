@@ -47,7 +47,7 @@ def test_the_clamp_lifts_to_the_floor_and_pulls_inside_the_fence() -> None:
 def test_a_neighbour_closer_than_the_minimum_separation_is_found_and_never_heard_ones_ignored() -> None:
     others = np.array([[math.nan] * 3, [0.5, 0.0, -10.0], [5.0, 0.0, -10.0]])
     row, distance = ENVELOPE.too_close(np.array([0.0, 0.0, -10.0]), others)
-    assert distance == pytest.approx(0.5)
+    assert (row, distance) == (1, pytest.approx(0.5))
     assert ENVELOPE.too_close(np.array([0.0, 0.0, -10.0]), others[[0, 2]]) is None
 
 
