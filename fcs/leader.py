@@ -10,6 +10,11 @@ smoothly to the target, where it holds (echoed as ``POSITION_TARGET_LOCAL_NED``)
 figure eight from where it is (:mod:`fcs.leader_paths`). A waypoint path is uploaded with the
 standard mission protocol (:mod:`fcs.mission`) and started with ``MAV_CMD_MISSION_START``; the
 leader reports each waypoint with ``MISSION_ITEM_REACHED``.
+
+Every setpoint, waypoint and path is checked against the default safety envelope
+(:class:`fcs.envelope.Envelope`: the leader has no parameters of its own) when it arrives, and
+refused with a STATUSTEXT naming the limit; a circle or figure eight is checked by its extent
+(it stays within ``2 r``, ``2 max(A, B)`` of its start, at the start's altitude).
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import numpy as np
 
 from fcs.control.trajectory import trajectory_from_spec
 from fcs.control.vehicle import LEADER_FIELDS
+from fcs.envelope import Envelope
 from fcs.leader_paths import RampedCircle, RampedFigureEight, WaypointPath
 from fcs.mission import MissionReceiver
 from fcs.modes import SmoothMove
@@ -59,7 +65,8 @@ class LeaderService(MavlinkNode):
         self.link.subscribe([], leader=False)
         self.move: SmoothMove | None = None
         self.move_speed_mps = 1.0
-        self.mission = MissionReceiver()
+        self.envelope = Envelope()
+        self.mission = MissionReceiver(self.envelope)
         self._reached_reported = 0
         self.state = np.zeros(LEADER_FIELDS)
         self.handle(self._mission_message, MSG.MAVLINK_MSG_ID_MISSION_COUNT, MSG.MAVLINK_MSG_ID_MISSION_ITEM_INT)
@@ -125,6 +132,10 @@ class LeaderService(MavlinkNode):
             if msg.coordinate_frame != MSG.MAV_FRAME_LOCAL_NED or not np.all(np.isfinite(target)):
                 self.statustext("leader setpoint refused: need a finite LOCAL_NED position", MSG.MAV_SEVERITY_WARNING)
                 return
+            outside = self.envelope.refusal(target)
+            if outside is not None:
+                self.statustext(f"leader setpoint refused: {outside}", MSG.MAV_SEVERITY_WARNING)
+                return
             t = self.clock_us * 1e-6
             self.move = SmoothMove(self.reference(t)[0:3].copy(), target, t, self.move_speed_mps)
             self.statustext(f"leader: moving to {target.round(2).tolist()}")
@@ -161,14 +172,19 @@ class LeaderService(MavlinkNode):
             radius, speed, ramp = params[0], params[1], params[2] or 5.0
             if not 0.5 <= radius <= 1000.0 or not 0.0 < abs(speed) <= 20.0 or ramp < 0.0:
                 return MSG.MAV_RESULT_DENIED, "leader circle refused: radius in [0.5, 1000] m, |speed| in (0, 20]"
+            reach = 2.0 * radius
             path = RampedCircle(start, t, radius, speed, ramp, float(now[9]))
             what = f"circle r={radius:g} m at {speed:g} m/s"
         else:
             a, b, speed, ramp = params[0], params[1], params[2], params[3] or 5.0
             if not 0.5 <= a <= 1000.0 or not 0.0 <= b <= 1000.0 or not 0.0 < speed <= 20.0 or ramp < 0.0:
                 return MSG.MAV_RESULT_DENIED, "leader figure8 refused: A in [0.5, 1000] m, B [0, 1000], speed (0, 20]"
+            reach = 2.0 * max(a, b)
             path = RampedFigureEight(start, t, a, b, speed, ramp, float(now[9]))
             what = f"figure eight {a:g} x {b:g} m at {speed:g} m/s"
+        fence = self.envelope.max_hor_dist_m
+        if math.hypot(start[0], start[1]) + reach > fence:
+            return MSG.MAV_RESULT_DENIED, f"leader path refused: {what} may leave GF_MAX_HOR_DIST {fence:g} m"
         self.trajectory, self.move = path, None
         self.statustext(f"leader: {what} from {start.round(2).tolist()}")
         return MSG.MAV_RESULT_ACCEPTED, ""

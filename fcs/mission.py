@@ -6,7 +6,9 @@ asks for each item in turn with ``MISSION_REQUEST_INT(seq)``; the ground answers
 ``MAV_CMD_NAV_WAYPOINT`` in ``MAV_FRAME_LOCAL_NED``, where ``x`` and ``y`` are north and east in
 units of 1e-4 m and ``z`` is down in metres (MAVLink's MISSION_ITEM_INT convention for local
 frames). A repeated item (the ground retrying) is answered again; ``MISSION_COUNT`` with 0 items
-clears the mission. Anything else ends the upload with a ``MISSION_ACK`` error and a reason.
+clears the mission. Anything else ends the upload with a ``MISSION_ACK`` error and a reason,
+a waypoint outside the safety envelope (:class:`fcs.envelope.Envelope`) included (``MAV_MISSION_INVALID``,
+the reason naming the limit).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import math
 
 import numpy as np
 
+from fcs.envelope import Envelope
 from heliform.mavlink import heliform_dialect as mavlink
 
 __all__ = ["MAX_ITEMS", "MissionReceiver"]
@@ -31,9 +34,15 @@ class MissionReceiver:
     ----------
     waypoints_ned_m : (k, 3) float ndarray or None
         The last complete mission (None: none uploaded, or cleared).
+
+    Parameters
+    ----------
+    envelope : Envelope, optional
+        Where waypoints may be (default: the default envelope).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, envelope: Envelope | None = None) -> None:
+        self.envelope = envelope or Envelope()
         self.waypoints_ned_m: np.ndarray | None = None
         self._count: int | None = None
         self._items: list[tuple[float, float, float]] = []
@@ -71,6 +80,8 @@ class MissionReceiver:
             error, reason = M.MAV_MISSION_UNSUPPORTED, f"mission item {msg.seq}: command {msg.command}, need WAYPOINT"
         elif not all(math.isfinite(v) for v in point):
             error, reason = M.MAV_MISSION_INVALID, f"mission item {msg.seq}: non-finite position"
+        elif (outside := self.envelope.refusal(np.array(point))) is not None:
+            error, reason = M.MAV_MISSION_INVALID, f"mission item {msg.seq}: {outside}"
         if error is not None:
             self._count = None
             return [M.MAVLink_mission_ack_message(sys_id, comp, error)], f"mission refused: {reason}"
