@@ -7,6 +7,7 @@ import json
 import random
 import time
 
+import numpy as np
 import pytest
 
 from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
@@ -92,6 +93,20 @@ def test_arm_while_airborne_is_accepted_and_changes_nothing(flying) -> None:
     assert arm["rebuilt_controller"] is False
 
 
+@pytest.mark.parametrize(("down_m", "ahead_us", "reason"), [
+    (900.0, 1_000_000, M.HELIFORM_FORMATION_REASON_OUTSIDE_ENVELOPE),  # a slot 900 m below the leader
+    (0.0, 2**63, M.HELIFORM_FORMATION_REASON_ACTIVATION_TOO_LATE),  # pending for ever: all later changes BUSY
+])
+def test_a_formation_outside_the_envelope_or_activating_far_ahead_is_refused(flying, down_m, ahead_us,
+                                                                              reason) -> None:
+    gs = flying["gs"]
+    activation = min(gs.link_time_us() + ahead_us, 2**64 - 1)
+    [answer] = gs.formation.set([1], np.array([[2.0, 0.0, down_m]]), [0], [True], activation, 5.0)
+    assert not answer.accepted and answer.reason == reason, answer.describe()
+    [status] = [gs.wait_for(lambda m: m.get_type() == "HELIFORM_FORMATION_STATUS" and m.get_srcSystem() == 1, 3.0)]
+    assert status is not None and status.pending_id == 0  # nothing pending: later changes are not BUSY
+
+
 def test_the_audit_log_has_every_command_with_its_source(flying) -> None:
     entries = _audit(flying["out"])
     commands = [e for e in entries if e["kind"] == "command"]
@@ -99,6 +114,8 @@ def test_the_audit_log_has_every_command_with_its_source(flying) -> None:
     assert all(e["source"]["system"] == 255 and e["source"]["address"].startswith("127.0.0.1:") for e in commands)
     assert any(e["kind"] == "setpoint" and e["result"] == "refused" for e in entries)
     assert any(e["kind"] == "mode" and e["mode"] == "HOLD" for e in entries)  # takeoff complete
+    refused = [e for e in entries if e["kind"] == "formation"]
+    assert [e["result"] for e in refused] == ["refused", "refused"] and "GF_ALT_MIN" in refused[0]["reason"]
 
 
 def test_a_forced_disarm_in_flight_is_accepted_and_told_as_critical_with_its_source(flying) -> None:

@@ -8,7 +8,6 @@ from pathlib import Path
 import pytest
 
 from fcs.params import PARAMS, ParamError, ParamStore
-from heliform.config import ConfigError
 from heliform.controller_config import controller_tree
 
 
@@ -66,13 +65,13 @@ def test_service_parameters_change_in_flight(tmp_path: Path) -> None:
     assert s.service("takeoff_speed_mps") == 2.0
 
 
-def test_a_broken_parameter_file_is_a_clear_error(tmp_path: Path) -> None:
-    (tmp_path / "vehicle_1.json").write_text('{"OO_K2": "fast"}')
-    with pytest.raises(ConfigError, match="map names to numbers"):
-        store(tmp_path)
-    (tmp_path / "vehicle_1.json").write_text('{"XX": 1}')
-    with pytest.raises(ConfigError, match="unknown parameter"):
-        store(tmp_path)
+def test_a_broken_parameter_file_keeps_the_defaults_with_a_clear_warning(tmp_path: Path) -> None:
+    # (the whole table of corruptions: tests/unit/test_envelope.py)
+    for text, says in (('{"OO_K2": "fast"}', "is not a number"), ('{"XX": 1}', "unknown parameter")):
+        (tmp_path / "vehicle_1.json").write_text(text)
+        s = store(tmp_path)
+        assert s.value("OO_K2") == store(tmp_path / "fresh").value("OO_K2")
+        assert len(s.warnings) == 1 and says in s.warnings[0] and "vehicle_1.json" in s.warnings[0]
 
 
 _WRITER = """

@@ -107,7 +107,7 @@ def test_commands_get_one_ack_each_and_refusals_say_why(fleet) -> None:
     assert ack.result == M.MAV_RESULT_UNSUPPORTED
     ack = gs.command(3, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack.result == M.MAV_RESULT_ACCEPTED
-    for altitude in (-5.0, math.nan):
+    for altitude in (-5.0, math.inf):  # NaN is the MAVLink "default" (TKO_ALT_M): it would take off
         ack = gs.command(3, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude)
         assert ack.result == M.MAV_RESULT_DENIED
     gs.pump(0.5)
