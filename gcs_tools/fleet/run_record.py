@@ -84,7 +84,7 @@ def finish_record(out: Path, fleet: Fleet, report: dict, record_path: Path | Non
     """Time series, metrics, figures (unless ``plots`` is False) and ``report.html`` from the
     world's record; returns the report with ``metrics``, ``plots`` (or why not) added. Every step
     that fails is named in the report instead of losing it."""
-    from gcs_tools.sim.metrics import compute_metrics
+    from gcs_tools.sim.metrics import compute_metrics, safety_metrics
     from gcs_tools.sim.report import write_timeseries
 
     report.setdefault("plots", [])
@@ -95,6 +95,7 @@ def finish_record(out: Path, fleet: Fleet, report: dict, record_path: Path | Non
             rec = recording_from_world(fleet, record_path)
             if len(rec.t) > 1:
                 report["metrics"] = compute_metrics(rec, observers=False)
+                report["safety"] = safety_metrics(rec)
                 write_timeseries(out / "timeseries.npz", rec, observers=False)
             else:
                 report["metrics_skipped"] = "the world recorded fewer than two samples"
