@@ -149,6 +149,7 @@ class VehicleService(MavlinkNode):
         if autostart == "formation":
             self.modes.force_formation()
             self.log("autostart: armed, in FORMATION")
+            self.audit_event("mode", None, None, mode="FORMATION", reason="autostart (--autostart formation)")
         elif autostart is not None:
             raise ValueError(f"autostart {autostart!r}: only 'formation'")
 
