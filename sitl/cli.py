@@ -142,6 +142,8 @@ def _serve(args: argparse.Namespace) -> int:
         priority = fleet.request_scheduling()
         world = World(fleet, args.start, connect_timeout_s=args.connect_timeout,
                       record_every=args.record_every if args.record else 0, serial_links=serial_links)
+        if args.record:
+            world.stream_record(args.record)  # a killed world keeps all but its last simulated second
     except (ConfigError, ValueError) as exc:
         print(f"heli-sitl: {exc}", file=sys.stderr)
         return 2

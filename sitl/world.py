@@ -57,7 +57,7 @@ from sitl.start_state import START_MODES, initial_states, leader_start_ned  # re
 from sitl.world_gcs import GcsStream
 from sitl.world_hil import HilFace
 from sitl.world_participants import Participant, names, ports
-from sitl.world_record import Recorder, save_npz
+from sitl.world_record import Recorder, RecordStream, save_npz, stream_path
 from sitl.world_stepping import PROGRESS_S, Outcome, Stepper
 
 if TYPE_CHECKING:
@@ -320,8 +320,21 @@ class World:
             raise RuntimeError("this world records nothing (record_every = 0)")
         return self.recorder.recording(self.vehicles, self.dt)
 
+    def stream_record(self, path: str | Path) -> None:
+        """Stream every recorded sample to ``path``'s raw stream (:func:`sitl.world_record.stream_path`)
+        as it is taken, so a killed world leaves all but its last simulated second
+        (:meth:`save_record` turns it into the ``.npz``)."""
+        if self.recorder is None:
+            raise RuntimeError("this world records nothing (record_every = 0)")
+        try:
+            self.recorder.stream = RecordStream(stream_path(path), self.vehicles, self.dt)
+        except OSError as exc:
+            raise ValueError(f"--record {path}: {exc.strerror or exc}") from None
+
     def save_record(self, path: str | Path) -> None:
-        """Write :meth:`recording` to an ``.npz`` file."""
+        """Write :meth:`recording` to an ``.npz`` file (and remove its stream, closed)."""
+        if self.recorder is not None and self.recorder.stream is not None:
+            self.recorder.stream.close()
         save_npz(path, self.recording())
 
     def summary(self) -> dict:

@@ -4,6 +4,7 @@
 ``DIR/tlogs/<who>.tlog``                 MAVLink telemetry per system (:mod:`gcs_tools.fleet.hub`)
 ``DIR/logs/<process>.log``               every process's output (:mod:`gcs_tools.fleet.launcher`)
 ``DIR/world_record.npz``, ``world_summary.json``  the world's record of true states and its summary
+                                         (``world_record.stream`` instead if the world was killed)
 ``DIR/timeseries.npz``, ``DIR/*.png``    the time series and the figures (:mod:`gcs_tools.sim.report`, ``plots``)
 ``DIR/report.json``, ``DIR/report.html`` the report, and a self-contained page of it
 
@@ -82,17 +83,20 @@ def telemetry_table(out: Path, endpoint: str | None, skipped: str | None = None)
 def finish_record(out: Path, fleet: Fleet, report: dict, record_path: Path | None, title: str,
                   plots: bool = True) -> dict:
     """Time series, metrics, figures (unless ``plots`` is False) and ``report.html`` from the
-    world's record; returns the report with ``metrics``, ``plots`` (or why not) added. Every step
+    world's record; returns the report with ``metrics``, ``plots`` (or why not) and
+    ``world_record`` (how much the record kept: ``complete``, ``samples``, ``kept_s``; a killed
+    world leaves all but its last simulated second, :mod:`sitl.world_record`) added. Every step
     that fails is named in the report instead of losing it."""
     from gcs_tools.sim.metrics import compute_metrics
     from gcs_tools.sim.report import write_timeseries
+    from gcs_tools.sim.world_record import load_world_record, record_exists, record_kept, recording_from_world
 
     report.setdefault("plots", [])
-    if record_path is not None and record_path.exists():
-        from gcs_tools.sim.world_record import recording_from_world
-
+    if record_path is not None and record_exists(record_path):
         try:
-            rec = recording_from_world(fleet, record_path)
+            data = load_world_record(record_path)
+            report["world_record"] = record_kept(data)
+            rec = recording_from_world(fleet, data)
             if len(rec.t) > 1:
                 report["metrics"] = compute_metrics(rec, observers=False)
                 write_timeseries(out / "timeseries.npz", rec, observers=False)
