@@ -322,6 +322,11 @@ class PlantLink:
         self._send(pack_message(self.mav, msg))
         self._heartbeat_wall = time.monotonic()
 
+    def send_statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """Send a ``STATUSTEXT`` to the world (text cut to 50 characters), e.g. a
+        :func:`heliform.hil.waiting_text` note."""
+        self._send(pack_message(self.mav, mavlink.MAVLink_statustext_message(severity, text[:50].encode("ascii"))))
+
     def keep_alive(self) -> None:
         """While no state arrives, repeat the HEARTBEAT once a second.
 

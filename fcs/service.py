@@ -59,12 +59,15 @@ from fcs.shared_session import SharedSession
 from fcs.vehicle_telemetry import VEHICLE_STREAMS_US, VehicleTelemetry
 from heliform.controller_config import controller_tree
 from heliform.fleet import Fleet
+from heliform.hil import waiting_text
 from heliform.mavlink import heliform_dialect as mavlink
 
 __all__ = ["VehicleService"]
 
 MSG = mavlink
 STATUS_ARMED, STATUS_FORMATION, STATUS_HOLDING = 1, 2, 4
+#: Wall seconds of a neighbour wait after which the world is told whom the vehicle waits for.
+WAIT_NOTE_S = 0.2
 
 
 class VehicleService(MavlinkNode):
@@ -236,9 +239,20 @@ class VehicleService(MavlinkNode):
         return [*self.neighbour_ids, *([self.fleet.leader_system_id] if self.uses_leader else [])]
 
     def _wait_neighbours(self, wait_us: int) -> bool:
+        """Wait for the neighbours' states of ``wait_us``, at most ``NB_TIMEOUT_S`` bounded by the
+        fleet's ``neighbour_timeout_s`` (shorter than the world's step timeout). A wait past
+        :data:`WAIT_NOTE_S` tells the world whom it waits for (:func:`heliform.hil.waiting_text`),
+        so a late answer blames the neighbour, not this vehicle (docs/world.md, "Who is blamed")."""
         waited = time.perf_counter()
-        arrived = self.link.wait_for(wait_us, self.params.service("neighbour_timeout_s"), give_up_on_lost=True,
-                                     senders=self.waited_ids())
+        timeout = min(self.params.service("neighbour_timeout_s"), self.fleet.neighbour_timeout_s)
+        senders = self.waited_ids()
+        first = min(timeout, WAIT_NOTE_S)
+        arrived = self.link.wait_for(wait_us, first, give_up_on_lost=True, senders=senders)
+        if not arrived and timeout > first:
+            missing = [m for m in self.link.missing() if m in senders]
+            if missing and all(self.link.alive(m) for m in missing):  # not lost: worth the rest of the wait
+                self.plant.send_statustext(waiting_text(missing, self._prepared[0]))
+                arrived = self.link.wait_for(wait_us, timeout - first, give_up_on_lost=True, senders=senders)
         self.timing["neighbour_wait_s"] += time.perf_counter() - waited
         self.timing["neighbour_waits"] += 1
         return arrived

@@ -19,6 +19,10 @@ uncertainty, controller gains) and says how the processes are wired::
     spin_wait_us = 0              # lockstep: wall us the world and every heli-fcs poll for the other's
                                   # messages before they sleep (heliform.busy_poll): worth it only
                                   # with a core for each of them; heli-fleet up sets it then
+    neighbour_timeout_s = 1.0     # lockstep: wall seconds a heli-fcs waits at most for its neighbours'
+                                  # states (its NB_TIMEOUT_S can only lower it); shorter than [world]
+                                  # step_timeout_s, so a vehicle waiting for a dead neighbour still
+                                  # answers in time (default: 1.0, or half step_timeout_s if less)
 
     [world]                       # heli-sitl serve
     host = "127.0.0.1"            # where the flight controllers reach the world (address or host name)
@@ -120,6 +124,7 @@ class Fleet:
     vehicles_per_process: int
     share_plant_connection: bool
     spin_wait_us: int
+    neighbour_timeout_s: float
     world_host: str
     world_listen_host: str
     transport: str
@@ -230,7 +235,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
     root.reject_unknown({"fleet", "world", "zenoh", "gcs", "leader", "storage"})
     f = root.table("fleet")
     f.reject_unknown({"name", "scenario", "clock", "speed", "seed", "rt_priority", "vehicles_per_process",
-                     "share_plant_connection", "spin_wait_us"})
+                     "share_plant_connection", "spin_wait_us", "neighbour_timeout_s"})
     name = f.string("name", default="demo")
     if not name.replace("-", "").replace("_", "").isalnum():
         raise f.error("name", f"= {name!r}: use letters, digits, - and _ only (it is a Zenoh key chunk)")
@@ -253,6 +258,7 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
     ld.reject_unknown({"system_id"})
     s = root.table("storage", required=False)
     s.reject_unknown({"params_dir"})
+    step_timeout_s, neighbour_timeout_s = _timeouts(f, w)
     leader_id = ld.integer("system_id", default=100, ge=1, le=254)
     endpoints, addresses = _gcs_endpoints(g)
     world_host = _host(w, "host", "127.0.0.1")
@@ -268,12 +274,12 @@ def parse_fleet(root: Table, base_dir: Path | None = None, check_security_files:
         rt_priority=f.integer("rt_priority", default=0, ge=0, le=99),
         vehicles_per_process=_vehicles_per_process(f),
         share_plant_connection=f.boolean("share_plant_connection", default=True),
-        spin_wait_us=_spin_wait_us(f),
+        spin_wait_us=_spin_wait_us(f), neighbour_timeout_s=neighbour_timeout_s,
         world_host=world_host,
         world_listen_host=_host(w, "listen_host", world_host),
         transport=w.string("transport", default="tcp", choices=("tcp", "udp")),
         base_port=w.integer("base_port", default=4560, ge=1024, le=65000),
-        step_timeout_s=w.number("step_timeout_s", 2.0, gt=0.0),
+        step_timeout_s=step_timeout_s,
         on_timeout=w.string("on_timeout", default="fail", choices=("fail", "drop")),
         exchange=w.string("exchange", default="due", choices=("due", "every_step")),
         hil_sensor_hz=w.number("hil_sensor_hz", 250.0, gt=0.0),
@@ -337,6 +343,24 @@ def _spin_wait_us(f: Table) -> int:
     _lockstep_only(f, "spin_wait_us", us > 0, f"= {us}: busy polling is for the lockstep clock (in real time a "
                    "process would burn its core between the ticks)")
     return us
+
+
+def _timeouts(f: Table, w: Table) -> tuple[float, float]:
+    """``[world] step_timeout_s`` and ``[fleet] neighbour_timeout_s``, the second shorter.
+
+    A follower waits for its neighbours' states before it answers the world; were that wait as
+    long as the world's for the answer, a dead neighbour would get the waiting vehicle dropped
+    (or the run ended) in its place (docs/reliability.md)."""
+    step = w.number("step_timeout_s", 2.0, gt=0.0)
+    if "neighbour_timeout_s" not in f:
+        return step, min(1.0, step / 2.0)
+    wait = f.number("neighbour_timeout_s", gt=0.0)
+    if wait >= step:
+        at = f"{w.source}:{w.line('step_timeout_s')}" if "step_timeout_s" in w else "default"
+        raise f.error("neighbour_timeout_s", f"= {wait!r}: must be shorter than {w.name('step_timeout_s')} = "
+                      f"{step!r} ({at}): a follower's wait for its neighbours must end before the world's "
+                      "wait for its answer, or a dead neighbour gets the waiting vehicle blamed")
+    return step, wait
 
 
 def _lockstep_only(f: Table, key: str, used: bool, why: str) -> None:

@@ -61,6 +61,7 @@ __all__ = [
     "MSG_COMMAND_LONG",
     "MSG_HIL_ACTUATOR_CONTROLS",
     "MSG_ODOMETRY",
+    "MSG_STATUSTEXT",
     "OPTIONAL_MESSAGES",
     "controls_to_inputs",
     "decode_actuator_controls",
@@ -70,6 +71,8 @@ __all__ = [
     "encode_actuator_controls",
     "encode_odometry",
     "inputs_to_controls",
+    "parse_waiting",
+    "waiting_text",
 ]
 
 MAV_FRAME_LOCAL_NED = 1
@@ -85,6 +88,7 @@ _CMD = mavlink.MAVLink_command_long_message
 _ACK = mavlink.MAVLink_command_ack_message
 MSG_COMMAND_LONG = _CMD.id
 MSG_COMMAND_ACK = _ACK.id
+MSG_STATUSTEXT = mavlink.MAVLINK_MSG_ID_STATUSTEXT
 #: What a controller may turn off on its link (``MAV_CMD_SET_MESSAGE_INTERVAL``): HIL_SENSOR,
 #: HIL_GPS, HIL_STATE_QUATERNION, by message id and name.
 OPTIONAL_MESSAGES = {
@@ -220,3 +224,30 @@ def decode_command_ack(payload: bytes) -> tuple[int, int]:
     """``COMMAND_ACK`` payload -> ``(command, result)`` (MAVLink 2's truncated zeros restored)."""
     fields = _ACK.unpacker.unpack_from(_padded(payload, _ACK.unpacker.size))
     return fields[0], fields[1]
+
+
+# -- the controller's note that it is waiting for its neighbours (docs/world.md, "Who is blamed") --
+_WAITING = "waiting for "
+
+
+def waiting_text(senders: Sequence[int], t_us: int) -> str:
+    """The ``STATUSTEXT`` a controller sends on its HIL link while its answer to the state of
+    ``t_us`` waits for ``senders``' neighbour states: ``waiting for 1,100 at t=7592000`` (the
+    first senders that fit in the 50 characters)."""
+    ids = [str(int(s)) for s in senders]
+    while len(text := f"{_WAITING}{','.join(ids)} at t={int(t_us)}") > 50 and len(ids) > 1:
+        ids.pop()
+    return text
+
+
+def parse_waiting(payload: bytes) -> tuple[tuple[int, ...], int] | None:
+    """``(senders, t_us)`` of a :func:`waiting_text` ``STATUSTEXT`` payload, None for any other text."""
+    text = payload[1:51].split(b"\0", 1)[0].decode("ascii", "replace")
+    if not text.startswith(_WAITING):
+        return None
+    ids, sep, t = text[len(_WAITING):].partition(" at t=")
+    try:
+        senders = tuple(int(i) for i in ids.split(","))
+        return (senders, int(t)) if sep and senders else None
+    except ValueError:
+        return None

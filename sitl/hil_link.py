@@ -20,8 +20,9 @@ Controller -> world: ``HIL_ACTUATOR_CONTROLS`` (decoded with the generated class
 ``struct`` layout and CRC extra), ``HEARTBEAT``, and ``COMMAND_LONG``
 ``MAV_CMD_SET_MESSAGE_INTERVAL`` to turn ``HIL_SENSOR``, ``HIL_GPS`` or ``HIL_STATE_QUATERNION``
 off (-1) or on again (0) on this link (:data:`heliform.hil.OPTIONAL_MESSAGES`; every
-``COMMAND_LONG`` gets a ``COMMAND_ACK``, a refusal a ``STATUSTEXT`` too). Anything else is
-counted and ignored.
+``COMMAND_LONG`` gets a ``COMMAND_ACK``, a refusal a ``STATUSTEXT`` too), and the ``STATUSTEXT``
+saying whom its answer waits for (:func:`heliform.hil.waiting_text`, kept in
+:attr:`HilLink.waiting_for`). Anything else is counted and ignored.
 
 A shared connection (a heli-fcs hosting several vehicles, :mod:`fcs.host`): a ``HEARTBEAT``
 from another participant's system id on a link's TCP connection (or serial line) makes that
@@ -53,10 +54,12 @@ from pymavlink.dialects.v20 import common as mavlink
 from heliform.hil import (
     MSG_COMMAND_LONG,
     MSG_HIL_ACTUATOR_CONTROLS,
+    MSG_STATUSTEXT,
     OPTIONAL_MESSAGES,
     decode_actuator_controls,
     decode_command_long,
     encode_odometry,
+    parse_waiting,
 )
 from heliform.link.counters import LinkCounters
 from heliform.link.endpoints import Endpoint
@@ -207,6 +210,9 @@ class HilLink:
         self.controls_us = -1
         self.controls_finite = True
         self.off: set[int] = set()
+        #: ``(senders, t_us)``: the controller said its answer to ``t_us`` waits for these senders'
+        #: neighbour states (:func:`heliform.hil.waiting_text`); cleared at every :meth:`expect`
+        self.waiting_for: tuple[tuple[int, ...], int] | None = None
 
     # -- sockets ---------------------------------------------------------------------------------
     def open(self) -> None:
@@ -371,6 +377,8 @@ class HilLink:
                 self._on_up(self)
         elif msgid == MSG_COMMAND_LONG and self.up and (addr is None or addr == self._peer):
             self._command(payload)
+        elif msgid == MSG_STATUSTEXT and self.up and (waiting := parse_waiting(payload)) is not None:
+            self.waiting_for = waiting  # whom its answer waits for (sitl.world_stepping blames them)
         else:
             c.ignored += 1
 
@@ -438,6 +446,7 @@ class HilLink:
         """Await ``HIL_ACTUATOR_CONTROLS`` for ``t_us`` (lockstep); None accepts any (realtime)."""
         self.expect_us = t_us
         self.answered = False
+        self.waiting_for = None
 
     @property
     def has_backlog(self) -> bool:

@@ -6,6 +6,12 @@ and the plant takes one step with their inputs. Several worlds of one fleet also
 fleet clock (:mod:`sitl.fleet_clock`) at every outer tick. Realtime: the wall clock paces the
 steps and the inputs are the latest received. A silent participant ends the run
 (``on_timeout = "fail"``) or is dropped (``"drop"``: zero inputs) and may rejoin.
+
+Who is blamed: a follower whose answer is late because it waits for a neighbour's state says
+so on its HIL link (:func:`heliform.hil.waiting_text`); the log then names the neighbour it
+waits for, and the follower gets one more ``step_timeout_s`` (its own wait, ``[fleet]
+neighbour_timeout_s``, is shorter than the step timeout, so it answers) instead of being dropped
+in the neighbour's place.
 """
 
 from __future__ import annotations
@@ -160,11 +166,34 @@ class Stepper:
             hil.announce(f"world: {p.label} rejoined at t={t_us / 1e6:.3f} s", exclude=p)
         hil.lockstep = [p for p in hil.participants if p.status == "flying"]
 
+    def _waited_for(self, p: Participant, t_us: int) -> str | None:
+        """Whom ``p`` said its answer to ``t_us`` waits for (``vehicle 1, leader 100``), or None."""
+        note = p.link.waiting_for
+        if note is None or note[1] != t_us or not p.link.up:
+            return None
+        by_id = {q.system_id: q.label for q in self.hil.participants}
+        return ", ".join(by_id.get(s, f"system {s}") for s in note[0])
+
+    def _waiters(self, late: list[Participant], t_us: int) -> list[Participant]:
+        """The late participants that said they wait for a neighbour's state: the neighbour is
+        blamed on the log, not they (their wait is shorter than the step timeout)."""
+        waiters = []
+        for p in late:
+            if (whom := self._waited_for(p, t_us)) is not None:
+                waiters.append(p)
+                self.log(f"{p.label}: its answer for t={t_us / 1e6:.6f} s waits for {whom}'s state: {whom} stalled,"
+                         f" not {p.label} (waiting {self.fleet.step_timeout_s:g} s more)")
+        return waiters
+
     def _silent(self, late: list[Participant], t_us: int) -> bool:
         """Handle participants that did not answer in time; False ends the run."""
         t_s = t_us / 1e6
         timeout = self.fleet.step_timeout_s
-        why = {id(p): "did not answer" if p.link.up else "disconnected" for p in late}
+        why = {}
+        for p in late:
+            whom = self._waited_for(p, t_us)
+            why[id(p)] = "disconnected" if not p.link.up else \
+                "did not answer" if whom is None else f"did not answer, waiting for {whom}"
         for p in late:
             self.hil.announce(f"world: {p.label} {why[id(p)]} at t={t_s:.3f} s", exclude=p)
             self.log(f"{p.label}: no HIL_ACTUATOR_CONTROLS for t={t_s:.6f} s within {timeout:g} s"
@@ -236,6 +265,11 @@ class Stepper:
             if due:
                 hil.send_ticks(t_us, t_us, due)
             late = hil.wait_answers(due, timeout, spin_s)
+            if late and (waiters := self._waiters(late, t_us)):
+                stalled = [p for p in late if p not in waiters]
+                if stalled and not self._silent(stalled, t_us):
+                    return
+                late = hil.wait_answers(waiters, timeout, spin_s)  # their neighbour wait is bounded: they answer
             if late is None or (late and not self._silent(late, t_us)):
                 return
             if speed > 0.0:  # the clock reaches t_{k+1} no earlier than wall t_{k+1} / speed

@@ -1,0 +1,143 @@
+"""Who the world blames, and what a killed world keeps (Part 14): real processes on loopback,
+lockstep, the paper scenario (leader -> 1, 1 -> 2, 1 -> 3, 3 -> 4, leader -> 4).
+
+- SIGKILL (or SIGSTOP) of one follower's heli-fcs with ``on_timeout = "drop"``: only that
+  vehicle is dropped; its out-neighbours (2 and 3) keep answering, and the world's log and
+  summary name only it;
+- SIGKILL of the world mid-run: its streamed record of true states covers every simulated
+  second but the last, and the run's report says how much of it was kept.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.up import sim_time, start_fleet
+from gcs_tools.sim.world_record import load_world_record, stream_path
+from heliform.fleet import load_fleet
+from tests.support import ROOT
+from tests.support.fleet_logs import wait_log, wait_sim_time
+from tests.support.mavlink_recorder import MavlinkRecorder
+
+
+def _ports() -> dict[str, int]:
+    offset = random.randrange(0, 900)
+    return {"base_port": 30000 + offset, "zenoh_port": 31000 + offset, "gcs_port": 32000 + offset,
+            "api_base_port": 33000 + offset}
+
+
+@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGSTOP], ids=["killed", "hung"])
+def test_a_killed_or_hung_follower_is_the_only_vehicle_dropped_and_its_out_neighbours_keep_answering(
+        tmp_path: Path, signum: int) -> None:
+    """Vehicle 1's out-neighbours 2 and 3 wait for its states: killed (its liveliness token goes
+    at once) or hung (SIGSTOP: the token stays, the wait runs out), they stop waiting before the
+    world stops waiting for them, and hold (without 1 the leader cannot reach them)."""
+    ports = _ports()
+    fleet_path = write_fleet_file(tmp_path / "fleet.toml", "paper", speed=2.0, on_timeout="drop", **ports)
+    fleet = load_fleet(fleet_path)
+    summary_path = tmp_path / "summary.json"
+    gs = MavlinkRecorder(ports["gcs_port"])
+    with FleetProcesses(tmp_path) as procs:
+        world = start_fleet(procs, fleet, fleet_path, ["--duration", "16", "--summary", str(summary_path)],
+                            ["--autostart", "formation"])
+        procs.wait_for_line(world, "participants up", 90)
+        wait_sim_time(world, 7.0, gs)
+        fcs1 = next(r for r in procs.records if r.name == "fcs1").process.pid
+        os.killpg(fcs1, signum)
+        killed_at = sim_time(world.log_path)
+        wait_log(world, "vehicle 1 dropped", 20, pump=gs)
+        for name in ("fcs2", "fcs3"):  # hung: 1's token stays, so they wait out their neighbour wait first
+            wait_log(next(r for r in procs.records if r.name == name), ": holding", 20, pump=gs)
+        wait_sim_time(world, sim_time(world.log_path) + 1.0, gs)
+        if signum == signal.SIGSTOP:
+            os.killpg(fcs1, signal.SIGKILL)
+        while world.process.poll() is None:
+            gs.pump(0.1)
+        assert world.process.returncode == 0, world.log_path.read_text()[-2000:]
+    log = world.log_path.read_text()
+    dropped = re.findall(r"(vehicle \d+|leader \d+) dropped", log)
+    assert dropped == ["vehicle 1"], log[-3000:]
+    assert not re.search(r"(vehicle [234]|leader 100)\b[^\n]*(did not answer|no HIL_ACTUATOR)", log), log[-3000:]
+    summary = json.loads(summary_path.read_text())
+    assert summary["culprits"] == [1], summary["culprits"]
+    rows = {v["system_id"]: v for v in summary["vehicles"]}
+    assert [rows[i]["status"] for i in (1, 2, 3, 4, 100)] == ["dropped", "flying", "flying", "flying", "flying"]
+    assert summary["sim_time_s"] > killed_at + 5.0
+
+
+def test_a_world_killed_mid_run_leaves_a_record_of_all_but_the_last_simulated_second(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    offset = 4300 + random.randrange(0, 100)
+    launcher = subprocess.Popen(
+        [sys.executable, "-m", "gcs_tools.cli.fleet", "up", "--scenario", "paper", "--out", str(out),
+         "--duration", "30", "--speed", "1", "--port-offset", str(offset), "--no-plots"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    world_log = out / "logs" / "world.log"
+    try:
+        end = time.monotonic() + 120
+        while not (world_log.exists() and sim_time(world_log) >= 4.0):
+            assert time.monotonic() < end and launcher.poll() is None, launcher.stdout.read() if launcher.poll() else ""
+            time.sleep(0.05)
+        world_pid = _world_pid(out)
+        stopped_us = time.time() * 1e6
+        os.kill(world_pid, signal.SIGSTOP)  # hold it still: the simulated time it is killed at is then known
+        time.sleep(0.3)
+        stream = stream_path(out / "world_record.npz")
+        size_stopped = stream.stat().st_size
+        os.kill(world_pid, signal.SIGKILL)
+        launcher.wait(120)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    t_killed = _telemetry_time(out, stopped_us)
+    rec = load_world_record(out / "world_record.npz")
+    assert stream.stat().st_size == size_stopped
+    t = rec["t"]
+    assert not rec["complete"]
+    assert len(t) > 1 and t[0] == 0.0
+    assert np.allclose(np.diff(t), float(rec["dt_s"]))  # every sample from 0 on, none lost in the middle
+    assert t[-1] >= t_killed - 1.0, (t[-1], t_killed)
+    report = json.loads((out / "report.json").read_text())
+    kept = report["world_record"]
+    assert kept["complete"] is False
+    assert kept["kept_s"] == float(t[-1]), kept
+    assert kept["samples"] == len(t)
+
+
+def _world_pid(out: Path) -> int:
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                cmd = Path(f"/proc/{entry}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            if "sitl.cli serve" in cmd and str(out) in cmd:
+                return int(entry)
+    raise AssertionError("no world process")
+
+
+def _telemetry_time(out: Path, before_us: float) -> float:
+    """The latest simulated time the followers' telemetry received before wall time ``before_us``
+    (epoch us) carries: in lockstep their clock is the last state's, within a stream period of the
+    world's (after the world goes silent it follows the wall clock, hence the bound)."""
+    from gcs_tools.sim.tlog import read_tlog
+
+    latest = 0.0
+    for path in (out / "tlogs").glob("*.tlog"):
+        for stamp, msg in read_tlog(path, {"LOCAL_POSITION_NED"}):
+            if stamp < before_us and msg.get_srcSystem() in (1, 2, 3, 4):
+                latest = max(latest, msg.time_boot_ms * 1e-3)
+    assert latest > 0.0, "no telemetry before the kill"
+    return latest
