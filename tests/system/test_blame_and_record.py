@@ -1,9 +1,9 @@
 """Who the world blames, and what a killed world keeps (Part 14): real processes on loopback,
 lockstep, the paper scenario (leader -> 1, 1 -> 2, 1 -> 3, 3 -> 4, leader -> 4).
 
-- SIGKILL (or SIGSTOP) of one follower's heli-fcs with ``on_timeout = "drop"``: only that
-  vehicle is dropped; its out-neighbours (2 and 3) keep answering, and the world's log and
-  summary name only it;
+- SIGKILL of one follower's heli-fcs, or a leader hung past the step timeout, with
+  ``on_timeout = "drop"``: only that one is dropped; its out-neighbours keep answering, and the
+  world's log and summary name only it;
 - SIGKILL of the world mid-run: its streamed record of true states covers every simulated
   second but the last, and the run's report says how much of it was kept.
 """
@@ -38,42 +38,52 @@ def _ports() -> dict[str, int]:
             "api_base_port": 33000 + offset}
 
 
-@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGSTOP], ids=["killed", "hung"])
-def test_a_killed_or_hung_follower_is_the_only_vehicle_dropped_and_its_out_neighbours_keep_answering(
-        tmp_path: Path, signum: int) -> None:
-    """Vehicle 1's out-neighbours 2 and 3 wait for its states: killed (its liveliness token goes
-    at once) or hung (SIGSTOP: the token stays, the wait runs out), they stop waiting before the
-    world stops waiting for them, and hold (without 1 the leader cannot reach them)."""
+_CASES = {  # victim -> (its process, the signal, its label, its out-neighbours' processes, what they log)
+    # killed: its liveliness token goes at once, 2 and 3 hold (without 1 the leader cannot reach them)
+    "follower killed": ("fcs1", signal.SIGKILL, "vehicle 1", ("fcs2", "fcs3"), ": holding"),
+    # hung past the step timeout, then going on: the world has dropped it, so it gets no more states
+    # and publishes none, but its token is back: 1 and 4 resume the formation and wait for states
+    # that never come, which must cost them their wait, not their place in the lockstep
+    "leader hung": ("leader", signal.SIGSTOP, "leader 100", ("fcs1", "fcs4"), "neighbour states missing"),
+}
+
+
+@pytest.mark.parametrize("case", list(_CASES))
+def test_a_killed_or_hung_participant_is_the_only_one_dropped_and_its_out_neighbours_keep_answering(
+        tmp_path: Path, case: str) -> None:
+    victim, signum, label, waiters, waiters_say = _CASES[case]
     ports = _ports()
     fleet_path = write_fleet_file(tmp_path / "fleet.toml", "paper", speed=2.0, on_timeout="drop", **ports)
     fleet = load_fleet(fleet_path)
     summary_path = tmp_path / "summary.json"
     gs = MavlinkRecorder(ports["gcs_port"])
     with FleetProcesses(tmp_path) as procs:
-        world = start_fleet(procs, fleet, fleet_path, ["--duration", "16", "--summary", str(summary_path)],
+        world = start_fleet(procs, fleet, fleet_path, ["--duration", "18", "--summary", str(summary_path)],
                             ["--autostart", "formation"])
         procs.wait_for_line(world, "participants up", 90)
         wait_sim_time(world, 7.0, gs)
-        fcs1 = next(r for r in procs.records if r.name == "fcs1").process.pid
-        os.killpg(fcs1, signum)
+        pid = next(r for r in procs.records if r.name == victim).process.pid
+        os.killpg(pid, signum)
         killed_at = sim_time(world.log_path)
-        wait_log(world, "vehicle 1 dropped", 20, pump=gs)
-        for name in ("fcs2", "fcs3"):  # hung: 1's token stays, so they wait out their neighbour wait first
-            wait_log(next(r for r in procs.records if r.name == name), ": holding", 20, pump=gs)
-        wait_sim_time(world, sim_time(world.log_path) + 1.0, gs)
+        wait_log(world, f"{label} dropped", 20, pump=gs)
         if signum == signal.SIGSTOP:
-            os.killpg(fcs1, signal.SIGKILL)
+            os.killpg(pid, signal.SIGCONT)
+        for name in waiters:
+            wait_log(next(r for r in procs.records if r.name == name), waiters_say, 20, pump=gs)
+        wait_sim_time(world, sim_time(world.log_path) + 2.0, gs)
         while world.process.poll() is None:
             gs.pump(0.1)
         assert world.process.returncode == 0, world.log_path.read_text()[-2000:]
     log = world.log_path.read_text()
     dropped = re.findall(r"(vehicle \d+|leader \d+) dropped", log)
-    assert dropped == ["vehicle 1"], log[-3000:]
-    assert not re.search(r"(vehicle [234]|leader 100)\b[^\n]*(did not answer|no HIL_ACTUATOR)", log), log[-3000:]
+    assert dropped == [label], log[-3000:]
+    others = "|".join(x for x in ("vehicle 1", "vehicle 2", "vehicle 3", "vehicle 4", "leader 100") if x != label)
+    assert not re.search(rf"({others})\b[^\n]*(did not answer|no HIL_ACTUATOR)", log), log[-3000:]
     summary = json.loads(summary_path.read_text())
-    assert summary["culprits"] == [1], summary["culprits"]
-    rows = {v["system_id"]: v for v in summary["vehicles"]}
-    assert [rows[i]["status"] for i in (1, 2, 3, 4, 100)] == ["dropped", "flying", "flying", "flying", "flying"]
+    victim_id = int(label.split()[1])
+    assert summary["culprits"] == [victim_id], summary["culprits"]
+    rows = {v["system_id"]: v["status"] for v in summary["vehicles"]}
+    assert rows == {i: "dropped" if i == victim_id else "flying" for i in (1, 2, 3, 4, 100)}, rows
     assert summary["sim_time_s"] > killed_at + 5.0
 
 
