@@ -111,7 +111,9 @@ class MavlinkNode(StateSteps):
         endpoints = list(fleet.gcs_addresses)
         endpoints.append(("127.0.0.1", fleet.api_base_port + system_id))
         key = load_signing_key(fleet.signing_key_path) if fleet.signing_key_path is not None else None
-        self.gcs = GcsLink(system_id, fleet.gcs_bind_host, endpoints, signing_key=key)
+        self.gcs = GcsLink(system_id, fleet.gcs_bind_host, endpoints, signing_key=key,
+                           signing_state_path=fleet.params_dir / f"signing_{system_id}.json")
+        self._setup_signing_told = 0.0  # when a refused SETUP_SIGNING was last reported (wall)
         self._refused_told = (0, 0.0)  # signing refusals last reported, and when (wall)
         self.streams_us = dict(self.default_streams_us)
         self.next_due_us: dict[int, int] = {}
@@ -143,6 +145,7 @@ class MavlinkNode(StateSteps):
             MSG.MAVLINK_MSG_ID_COMMAND_INT: self._command,
             MSG.MAVLINK_MSG_ID_HEARTBEAT: self._gcs_heartbeat,
             MSG.MAVLINK_MSG_ID_TIMESYNC: self._timesync,
+            MSG.MAVLINK_MSG_ID_SETUP_SIGNING: self._setup_signing,
         }
 
     def handle(self, handler: Handler, *msg_ids: int) -> None:
@@ -344,11 +347,12 @@ class MavlinkNode(StateSteps):
             earliest = due if earliest is None else min(earliest, due)
         self._telemetry_due_us = earliest if earliest is not None else 1 << 62
 
-    def _send_telemetry(self, msg) -> None:
-        """Send what :meth:`telemetry` gave: a message, a list of them, or None (nothing)."""
+    def _send_telemetry(self, msg, to: tuple[str, int] | None = None) -> None:
+        """Send what :meth:`telemetry` gave (a message, a list of them, or None: nothing) to the
+        stream's addresses, or only to ``to``."""
         for one in msg if isinstance(msg, list) else [msg]:
             if one is not None:
-                self.gcs.send(one)
+                self.gcs.send(one, to=to)
 
     def _heartbeat(self):
         base_mode, custom_mode, status = self.heartbeat_modes()
@@ -387,6 +391,18 @@ class MavlinkNode(StateSteps):
             now_ns = int(self.clock_us * 1000)
             self.gcs.send(MSG.MAVLink_timesync_message(now_ns, msg.ts1), to=address)
 
+    def _setup_signing(self, msg, address) -> None:
+        """SETUP_SIGNING is refused, always: the key comes from the fleet file, never from a link
+        (the MAVLink spec allows it only over a secure channel; an unsigned UDP link is none). The
+        refusal is counted, and logged with the sender at most every 10 s."""
+        self.errors["setup_signing_refused"] = self.errors.get("setup_signing_refused", 0) + 1
+        now = time.monotonic()
+        if now - self._setup_signing_told >= 10.0:
+            self._setup_signing_told = now
+            link = "a signed" if self.fleet.signing_key_path is not None else "an unsigned"
+            self.statustext(f"SETUP_SIGNING from {address[0]}:{address[1]} refused ({link} link): the key is "
+                            "set by [gcs] signing_key_file only", MSG.MAV_SEVERITY_WARNING)
+
     def _command(self, msg, address) -> None:
         if msg.target_system not in (0, self.system_id):
             self.errors["not_for_us"] += 1
@@ -399,7 +415,7 @@ class MavlinkNode(StateSteps):
         if command == MSG.MAV_CMD_SET_MESSAGE_INTERVAL:
             result, reason = self._set_interval(params)
         elif command == MSG.MAV_CMD_REQUEST_MESSAGE:
-            result, reason = self._request_message(params)
+            result, reason = self._request_message(params, address)
         else:
             result, reason = self.on_command(command, params, msg)
         if result != MSG.MAV_RESULT_ACCEPTED:  # the reason first: a GCS holding the ACK has its text too
@@ -428,7 +444,8 @@ class MavlinkNode(StateSteps):
         self._telemetry_due_us = 0
         return MSG.MAV_RESULT_ACCEPTED, ""
 
-    def _request_message(self, params: list[float]) -> tuple[int, str]:
+    def _request_message(self, params: list[float], address: tuple[str, int]) -> tuple[int, str]:
+        """MAV_CMD_REQUEST_MESSAGE: the message goes to the requester only (the link it was asked on)."""
         msg_id = params[0]
         if not math.isfinite(msg_id) or msg_id != int(msg_id):
             return MSG.MAV_RESULT_DENIED, "request message: invalid message id"
@@ -439,7 +456,7 @@ class MavlinkNode(StateSteps):
             msg = self.telemetry(msg_id, self.clock_us // 1000)
         if msg is None:
             return MSG.MAV_RESULT_DENIED, f"request message: {msg_id} not available"
-        self._send_telemetry(msg)
+        self._send_telemetry(msg, to=address)
         return MSG.MAV_RESULT_ACCEPTED, ""
 
     def close(self) -> None:

@@ -6,6 +6,12 @@ bits, with a 48-bit timestamp in units of 10 µs since 2015-01-01 UTC). Unsigned
 signed with another key, and replays (a timestamp not newer than the last one of the same
 stream, or a new stream more than a minute behind the vehicle's clock) are dropped and counted.
 
+The verifier's clock and the last timestamp of every stream it accepted are kept in a state file
+(:func:`save_signing_state`, :func:`load_signing_state`; heli-fcs keeps it next to its parameter
+file, ``<params_dir>/signing_<id>.json``), written atomically after every batch of accepted
+frames and before they are acted on, so a frame captured before a restart (even a ``kill -9``)
+is still a replay after it. The key itself is never in that file.
+
 The key file holds 32 bytes as 64 hexadecimal characters (a trailing newline is allowed);
 ``heli-fleet keygen FILE`` writes a fresh one with mode 0600. The key is read where it is used
 and never appears in a parameter, a log line or an error message.
@@ -14,6 +20,7 @@ and never appears in a parameter, a log line or an error message.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import secrets
 import time
@@ -21,8 +28,9 @@ from pathlib import Path
 
 from heliform.mavlink import heliform_dialect as dialect
 
-__all__ = ["KEY_BYTES", "SigningKeyError", "VerifyingParser", "load_signing_key", "sender_signing",
-           "signing_timestamp", "verifier_signing", "write_signing_key"]
+__all__ = ["KEY_BYTES", "SigningKeyError", "SigningStateError", "VerifyingParser", "load_signing_key",
+           "load_signing_state", "save_signing_state", "sender_signing", "signing_timestamp", "verifier_signing",
+           "write_signing_key"]
 
 KEY_BYTES = 32
 _EPOCH_2015 = 1420070400.0  # 2015-01-01T00:00:00Z, s since the Unix epoch
@@ -31,6 +39,10 @@ _NEW_STREAM_WINDOW = 6000 * 1000  # a new stream may start at most one minute (i
 
 class SigningKeyError(ValueError):
     """A key file that cannot be used; the message names the file, never its content."""
+
+
+class SigningStateError(ValueError):
+    """A signing state file that cannot be read back; the message names the file and what is wrong."""
 
 
 def signing_timestamp(now_s: float | None = None) -> int:
@@ -82,6 +94,60 @@ def verifier_signing(key: bytes) -> dialect.MAVLinkSigning:
     state.timestamp = signing_timestamp()
     state.allow_unsigned_callback = lambda _mav, _msg_id: False
     return state
+
+
+def save_signing_state(path: str | Path, signing: dialect.MAVLinkSigning, durable: bool = False) -> None:
+    """Write the verifier's clock and stream timestamps to ``path`` atomically (a temporary file renamed over it).
+
+    A process killed at any moment leaves the old file or the new one. ``durable`` also syncs it
+    to the disk (survives a power cut; slower, so for periodic and shutdown saves, not per frame).
+    """
+    path = Path(path)
+    streams = [[*key, int(ts)] for key, ts in sorted(signing.stream_timestamps.items())]
+    data = json.dumps({"timestamp": int(signing.timestamp), "streams": streams}).encode()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            if durable:
+                handle.flush()
+                os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def load_signing_state(path: str | Path, signing: dialect.MAVLinkSigning) -> bool:
+    """Restore what :func:`save_signing_state` wrote into ``signing`` (its clock never goes back).
+
+    Returns False when there is no file yet (a first start).
+
+    Raises
+    ------
+    SigningStateError
+        The file exists but is not a signing state (its streams are not restored: no frame is
+        trusted on a guess).
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return False
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise SigningStateError(f"{path}: not a signing state file ({exc}); remove it to start afresh") from None
+    try:
+        timestamp = int(data["timestamp"])
+        streams = {(int(a), int(b), int(c)): int(ts) for a, b, c, ts in data["streams"]}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise SigningStateError(f"{path}: not a signing state file (bad field {exc}); remove it to start afresh") \
+            from None
+    signing.timestamp = max(signing.timestamp, timestamp)
+    for key, ts in streams.items():
+        signing.stream_timestamps[key] = max(ts, signing.stream_timestamps.get(key, ts))
+    return True
 
 
 def sender_signing(mav: dialect.MAVLink, key: bytes, link_id: int = 0) -> None:

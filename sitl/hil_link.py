@@ -5,9 +5,10 @@ sends a ``HEARTBEAT`` first and the link counts as *up* once the world has seen 
 
 The link serves one endpoint (:mod:`heliform.link.endpoints`):
 
-- :class:`~heliform.link.endpoints.TcpListen` (default): accept one controller; a new connection
-  replaces the old one (the controller may reconnect).
-- :class:`~heliform.link.endpoints.Udp` (bound): reply to the last sender of a valid HEARTBEAT.
+- :class:`~heliform.link.endpoints.TcpListen` (default): accept one controller; it holds the link
+  until it is closed or declared dead, a second one meanwhile is refused (:mod:`sitl.hil_hold`).
+- :class:`~heliform.link.endpoints.Udp` (bound): reply to the sender of a valid HEARTBEAT (another
+  address takes over only from a silent or dead controller, :mod:`sitl.hil_hold`).
 - :class:`~heliform.link.endpoints.SerialEndpoint` (hardware in the loop): the byte stream is
   handled like a TCP connection that exists from the start.
 
@@ -44,8 +45,8 @@ from __future__ import annotations
 import contextlib
 import math
 import socket
+import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -58,11 +59,11 @@ from heliform.hil import (
     decode_command_long,
     encode_odometry,
 )
-from heliform.link.counters import LinkCounters
 from heliform.link.endpoints import Endpoint
 from heliform.link.frames import FrameReader, pack_message
 from heliform.link.shared import Cork, Riders
 from heliform.protocol import WORLD_COMPONENT_ID, WORLD_SYSTEM_ID
+from sitl.hil_hold import UDP_SILENT_S, HilCounters, RefusalLog, held
 from sitl.hil_messages import (
     MSG_HIL_GPS,
     MSG_HIL_SENSOR,
@@ -87,27 +88,6 @@ __all__ = [
 
 MSG_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 _MAX_BACKLOG = 1 << 20  # bytes queued for a slow TCP reader before new data is dropped
-
-
-@dataclass
-class HilCounters(LinkCounters):
-    """The link layer's counters and what the world's end counts of the messages (all counts)."""
-
-    ignored: int = 0
-    heartbeats: int = 0
-    controls: int = 0
-    stale: int = 0
-    duplicate: int = 0
-    nan_controls: int = 0
-    before_heartbeat: int = 0
-    wrong_sysid: int = 0
-    commands: int = 0
-    commands_refused: int = 0
-    tx_frames: int = 0
-    tx_bytes: int = 0
-    tx_dropped: int = 0
-    connects: int = 0
-    disconnects: int = 0
 
 
 class HilLink:
@@ -175,6 +155,7 @@ class HilLink:
         log: Callable[[str], None] | None = None,
         peers: Mapping[int, HilLink] | None = None,
         port: int | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.endpoint = endpoint
         self.system_id = int(system_id)
@@ -207,6 +188,11 @@ class HilLink:
         self.controls_us = -1
         self.controls_finite = True
         self.off: set[int] = set()
+        self._clock = clock
+        self._where: str | None = None  # the holding controller's address, for messages
+        self._heard_at = -1e18  # wall time of the last valid frame from the controller
+        self.released: str | None = None  # why the world declared the controller dead (then it may be replaced)
+        self._refusals = RefusalLog(self.name, self._log, clock)
 
     # -- sockets ---------------------------------------------------------------------------------
     def open(self) -> None:
@@ -251,6 +237,7 @@ class HilLink:
         with contextlib.suppress(OSError):
             self._conn.close()
         self._conn = None
+        self._where = None
         self._backlog = bytearray()
         was_up = self.up
         self.up = False
@@ -321,18 +308,44 @@ class HilLink:
         if accepted is None:
             return
         conn, where = accepted
+        if self._held():
+            self._refuse(where, close=conn)
+            return
         if self._conn is not None:
-            self._drop_connection("replaced by a new connection")
+            dead = f" declared dead ({self.released})" if self.released is not None and self.up else ""
+            self._drop_connection(f"at {self._where}{dead} replaced by a new connection from {where}")
         if self.carrier is not None:
             self.carrier.riders.leave(self.system_id)
             self._detach("moved to a connection of its own")
         self._conn = conn
+        self._where = where
+        self.released = None
         self._reader.reset()
         self.off = set()
         self.counters.connects += 1
         self.sockets = [self._listener, conn]
         self._on_change()
         self._log(f"{self.name}: controller connected from {where}")
+
+    def release(self, why: str) -> None:
+        """The world declares the controller dead (``why``: it timed out): a new connection may take over.
+
+        Hearing from the controller again (a valid frame) makes it live again."""
+        if self.released is None:
+            self.released = why
+            self._log(f"{self.name}: controller declared dead ({why}); a new connection may take the link over")
+
+    def _held(self) -> bool:
+        """Whether a live controller holds the link (:func:`sitl.hil_hold.held`)."""
+        return held(self.up, self.released, self.carrier is not None, self._conn)
+
+    def _refuse(self, where: str, close: socket.socket | None = None) -> None:
+        if close is not None:
+            with contextlib.suppress(OSError):
+                close.close()
+        self.counters.refused += 1
+        holder = self._where or (f"{self.carrier.name}'s connection" if self.carrier is not None else "?")
+        self._refusals.refused(where, holder)
 
     def _handle(self, frames: list[tuple[int, int, int, bytes]], addr: tuple | None) -> None:
         for msgid, sysid, _compid, payload in frames:
@@ -354,18 +367,24 @@ class HilLink:
             if sysid != self.system_id:
                 self._wrong_sysid(sysid)
             t_us, controls, _mode, _flags = decode_actuator_controls(payload)
+            self._heard()
             self._accept_controls(t_us, controls)
         elif msgid == MSG_HEARTBEAT:
             c.heartbeats += 1
             if sysid != self.system_id:
                 self._wrong_sysid(sysid)
             if addr is not None and addr != self._peer:
+                if self._peer is not None and held(self.up, self.released, True, None) \
+                        and self._clock() - self._heard_at < UDP_SILENT_S:
+                    self._refuse(f"{addr[0]}:{addr[1]}")
+                    return
                 if self._peer is not None:
                     self._log(f"{self.name}: controller now at {addr[0]}:{addr[1]}")
-                self._peer = addr
+                self._peer, self._where, self.released = addr, f"{addr[0]}:{addr[1]}", None
                 self.up = False
                 self.off = set()
                 c.connects += 1
+            self._heard()
             if not self.up:
                 self.up = True
                 self._on_up(self)
@@ -373,6 +392,10 @@ class HilLink:
             self._command(payload)
         else:
             c.ignored += 1
+
+    def _heard(self) -> None:
+        """A valid frame from the controller: it is alive (a declaration of death is withdrawn)."""
+        self._heard_at, self.released = self._clock(), None
 
     def _command(self, payload: bytes) -> None:
         """A ``COMMAND_LONG`` from the controller: answered with a ``COMMAND_ACK`` (a refusal with a

@@ -134,6 +134,7 @@ class Stepper:
         p.status, p.event_t_s, p.reason = "dropped", t_s, reason
         self.hil.lockstep.remove(p)
         p.link.expect(None)
+        p.link.release(f"dropped at t={t_s:.3f} s: {reason}")  # a restarted controller may take the link over
         if p.row is not None:
             self.u[p.row] = 0.0
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import socket
@@ -277,6 +278,70 @@ def test_a_controller_that_reconnects_replaces_the_old_connection_and_is_up_afte
     second.close()
 
 
+def test_a_second_connection_to_a_held_link_is_refused_and_logged_with_its_address_while_the_first_flies_on(
+        tcp_link):
+    link, events = tcp_link
+    first = socket.create_connection(("127.0.0.1", link.port))
+    first.sendall(heartbeat_frame())
+    pump(link, lambda: link.up)
+    intruder = socket.create_connection(("127.0.0.1", link.port))
+    intruder.sendall(heartbeat_frame() + controls_frame(1000, [-1.0] * 4))  # minimum thrust, as in the attack
+    pump(link, lambda: link.counters.refused == 1)
+    intruder.settimeout(2.0)
+    with contextlib.suppress(ConnectionResetError):  # closed with its bytes unread: a reset
+        assert intruder.recv(4096) == b""  # closed at once
+    where = f"127.0.0.1:{intruder.getsockname()[1]}"
+    assert any(f"refused a second controller from {where}" in e for e in events)
+    link.expect(1000)
+    first.sendall(controls_frame(1000, [0.5, 0.5, 0.5, 0.5]))
+    pump(link, lambda: link.answered)
+    assert link.controls[:4] == (0.5, 0.5, 0.5, 0.5) and link.counters.connects == 1
+    link.tick(2000, X)
+    first.settimeout(2.0)
+    assert [m.get_type() for m in decode_all(first.recv(4096))] == ["ODOMETRY"]  # the first keeps flying
+    intruder.close()
+    first.close()
+
+
+def test_a_reconnect_storm_is_refused_and_named_in_one_log_line_per_5_s():
+    clock = [0.0]
+    events: list[str] = []
+    link = HilLink(4, TcpListen("127.0.0.1", free_port()), name="vehicle 4", log=events.append,
+                   clock=lambda: clock[0])
+    link.open()
+    try:
+        holder = socket.create_connection(("127.0.0.1", link.port))
+        holder.sendall(heartbeat_frame(4))
+        pump(link, lambda: link.up)
+        for k in range(21):  # every 100 ms of the test clock
+            storm = socket.create_connection(("127.0.0.1", link.port))
+            pump(link, lambda k=k: link.counters.refused == k + 1)
+            storm.close()
+            clock[0] += 0.1 if k < 19 else 5.0
+        refusals = [e for e in events if "refused a second controller" in e]
+        assert len(refusals) == 2 and "20 refused since the last report (a reconnect storm)" in refusals[1]
+        assert link.up and link.counters.disconnects == 0
+        holder.close()
+    finally:
+        link.close()
+
+
+def test_a_controller_declared_dead_is_replaced_by_a_new_connection_and_the_log_says_so(tcp_link):
+    link, events = tcp_link
+    hung = socket.create_connection(("127.0.0.1", link.port))
+    hung.sendall(heartbeat_frame())
+    pump(link, lambda: link.up)
+    link.release("dropped at t=1.000 s: no answer within 2 s")
+    fresh = socket.create_connection(("127.0.0.1", link.port))
+    pump(link, lambda: link.counters.connects == 2)
+    assert link.counters.refused == 0
+    assert any("declared dead (dropped at t=1.000 s" in e and "replaced by a new connection from" in e for e in events)
+    fresh.sendall(heartbeat_frame())
+    pump(link, lambda: link.up)
+    hung.close()
+    fresh.close()
+
+
 def test_a_udp_link_replies_to_the_sender_of_the_heartbeat_and_ignores_strangers():
     link = HilLink(2, Udp("127.0.0.1", free_port(), bind=True))
     link.open()
@@ -287,6 +352,8 @@ def test_a_udp_link_replies_to_the_sender_of_the_heartbeat_and_ignores_strangers
         stranger.connect(("127.0.0.1", link.port))
         ctrl.send(heartbeat_frame(2))
         pump(link, lambda: link.up)
+        stranger.send(heartbeat_frame(2))  # the controller is live: its address is not taken
+        pump(link, lambda: link.counters.refused == 1)
         link.expect(3000)
         stranger.send(controls_frame(3000, [0.9], sysid=2))
         ctrl.send(os.urandom(50))
@@ -394,6 +461,11 @@ def test_a_rider_whose_controller_connects_on_its_own_port_leaves_the_shared_con
     client = socket.create_connection(("127.0.0.1", owner.port))
     client.sendall(heartbeat_frame(3) + heartbeat_frame(5))
     pump_all([owner, rider], lambda: rider.up)
+    refused = socket.create_connection(("127.0.0.1", rider.port))  # while the shared connection flies it: refused
+    pump_all([owner, rider], lambda: rider.counters.refused == 1)
+    assert rider.carrier is owner and rider.up
+    refused.close()
+    rider.release("timed out")  # the world declares its controller dead: now a connection of its own may take it
     own = socket.create_connection(("127.0.0.1", rider.port))
     pump_all([owner, rider], lambda: rider.carrier is None)
     assert owner.riders == {} and not rider.up and "vehicle 5: controller moved to a connection of its own" in events

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import random
+import socket
 import subprocess
 import sys
 import time
@@ -175,3 +176,70 @@ def test_a_signed_fleet_obeys_only_signed_commands_counts_the_rest_and_keeps_the
     # the key is not a parameter (they are numbers: fcs.params.PARAMS) and no log line holds it
     for log in (tmp_path / "logs").iterdir():
         assert key.hex() not in log.read_text(errors="replace"), log.name
+
+
+# -- replay across a restart: the verifier's timestamps survive a kill -9 -------------------------------------
+_RECEIVER = """
+import sys, time, select
+from pathlib import Path
+from fcs.gcs_link import GcsLink
+link = GcsLink(1, "127.0.0.1", [], signing_key=bytes(range(32)), signing_state_path=Path(sys.argv[1]))
+print(link.local_address[1], flush=True)
+while True:
+    select.select([link.sock], [], [], 0.5)
+    for msg, _ in link.receive():
+        print(msg.get_type(), int(msg.param1), flush=True)
+"""
+
+
+def _receiver(state: os.PathLike) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([sys.executable, "-c", _RECEIVER, str(state)], stdout=subprocess.PIPE, text=True,
+                            env=env, cwd=ROOT)
+
+
+def _accepted(proc: subprocess.Popen, port: int, frames: list[bytes]) -> list[str]:
+    """What the receiver accepted of ``frames``: it echoes each message; a closing probe marks the end."""
+    probe = signed_frames(KEY, 1)[0]  # a fresh stream's frame, always accepted: "COMMAND_LONG 0"
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for frame in [*frames, probe]:
+            s.sendto(frame, ("127.0.0.1", port))
+    lines = []
+    while True:
+        line = proc.stdout.readline().strip()
+        lines.append(line)
+        if line == "COMMAND_LONG 0" and len(lines) > 0:
+            return lines[:-1]
+
+
+def test_signed_frames_replayed_after_a_kill_9_and_a_restart_are_refused(tmp_path) -> None:
+    state = tmp_path / "params" / "signing_1.json"
+    sender = M.MAVLink(None, srcSystem=255, srcComponent=190)
+    sender_signing(sender, KEY, link_id=7)
+    arm = bytes(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+                .pack(sender))
+    takeoff = bytes(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 1, 0, 0, 0, 0, 0, 10)
+                    .pack(sender))
+    first = _receiver(state)
+    try:
+        assert _accepted(first, int(first.stdout.readline()), [arm, takeoff]) == ["COMMAND_LONG 1", "COMMAND_LONG 1"]
+    finally:
+        first.kill()  # SIGKILL: no shutdown save
+        first.wait()
+    second = _receiver(state)
+    try:
+        assert _accepted(second, int(second.stdout.readline()), [arm, takeoff]) == []  # both replays refused
+    finally:
+        second.kill()
+        second.wait()
+    assert KEY.hex() not in state.read_text()
+
+
+def test_a_signing_state_file_that_is_not_one_is_refused_by_name(tmp_path) -> None:
+    from heliform.signing import SigningStateError, load_signing_state
+
+    path = tmp_path / "signing_1.json"
+    path.write_text("{not json")
+    with pytest.raises(SigningStateError) as info:
+        load_signing_state(path, verifier_signing(KEY))
+    assert str(path) in str(info.value) and "remove it" in str(info.value)
