@@ -93,6 +93,18 @@ def test_every_command_gets_an_answer_whatever_its_parameters(vehicle, command, 
                                    M.MAV_RESULT_FAILED, M.MAV_RESULT_TEMPORARILY_REJECTED)
 
 
+def test_setup_signing_over_an_unsigned_link_is_refused_with_a_statustext_naming_the_sender(vehicle) -> None:
+    gs = vehicle["gs"]
+    texts: list[str] = []
+    gs.listeners.append(lambda m: texts.append(m.text) if m.get_type() == "STATUSTEXT" else None)
+    gs.send(1, M.MAVLink_setup_signing_message(1, 1, bytes(32), 1))
+    end = time.monotonic() + 3.0
+    while time.monotonic() < end and not any("SETUP_SIGNING" in t for t in texts):
+        gs.pump(0.05)
+    port = gs.sock.getsockname()[1]
+    assert any(t.startswith(f"SETUP_SIGNING from 127.0.0.1:{port} refused") for t in texts), texts
+
+
 def test_after_the_fuzzing_the_vehicle_is_alive_answering_and_counted_what_it_dropped(vehicle) -> None:
     gs, fcs = vehicle["gs"], vehicle["fcs"]
     assert fcs.process.poll() is None
