@@ -25,15 +25,11 @@ off (-1) or on again (0) on this link (:data:`heliform.hil.OPTIONAL_MESSAGES`; e
 saying whom its answer waits for (:func:`heliform.hil.waiting_text`, kept in
 :attr:`HilLink.waiting_for`). Anything else is counted and ignored.
 
-A shared connection (a heli-fcs hosting several vehicles, :mod:`fcs.host`): a ``HEARTBEAT``
-from another participant's system id on a link's TCP connection (or serial line) makes that
-participant's link ride on it (found in the ``peers`` mapping the world hands the link), if it has
-no connection of its own (:class:`heliform.link.shared.Riders`). From then on the frames of
-every link on the connection carry the vehicle's system id as their component id (the world
-is system 250, and its component 1 on an unshared link), frames from that system id go to its
-link, and :meth:`HilLink.cork` / :meth:`HilLink.uncork` send a tick's messages for all of them
-in one write (:class:`heliform.link.shared.Cork`). The connection's loss takes its riders down with
-it; a rider's controller that connects on its own port takes the link back to a connection of its own.
+A shared connection (a heli-fcs hosting several vehicles, :mod:`fcs.host`; ``docs/world.md``, "A shared
+connection"): a ``HEARTBEAT`` from another participant's system id on a link's TCP connection (or serial line)
+makes that participant's link ride on it (:class:`heliform.link.shared.Riders`, found in the ``peers`` mapping the
+world hands the link); frames then carry the vehicle's system id as their component id, and :meth:`HilLink.cork`
+/ :meth:`HilLink.uncork` send a tick for all of them in one write (:class:`heliform.link.shared.Cork`).
 
 Bytes in are split into frames by :class:`heliform.link.frames.FrameReader`: a frame counts only
 with a valid CRC; malformed bytes, bad CRCs, unknown ids and non-finite controls are counted in
