@@ -5,17 +5,16 @@ sends a ``HEARTBEAT`` first and the link counts as *up* once the world has seen 
 
 The link serves one endpoint (:mod:`heliform.link.endpoints`):
 
-- :class:`~heliform.link.endpoints.TcpListen` (default): accept one controller; it holds the link
-  until it is closed or declared dead, a second one meanwhile is refused (:mod:`sitl.hil_hold`).
-- :class:`~heliform.link.endpoints.Udp` (bound): reply to the sender of a valid HEARTBEAT (another
-  address takes over only from a silent or dead controller, :mod:`sitl.hil_hold`).
+- :class:`~heliform.link.endpoints.TcpListen` (default): accept one controller; it holds the link until it is
+  closed or declared dead, a second one meanwhile is refused (:mod:`sitl.hil_hold`).
+- :class:`~heliform.link.endpoints.Udp` (bound): reply to the sender of a valid HEARTBEAT (another address takes
+  over only from a silent or dead controller, :mod:`sitl.hil_hold`).
 - :class:`~heliform.link.endpoints.SerialEndpoint` (hardware in the loop): the byte stream is
   handled like a TCP connection that exists from the start.
 
-World -> controller (:meth:`HilLink.tick`, one ``send`` per exchange): ``HIL_SENSOR``,
-``HIL_GPS`` and ``HIL_STATE_QUATERNION`` when due (:mod:`sitl.hil_messages`), then ``ODOMETRY``
-(every exchange, last, so a controller that steps on ``ODOMETRY`` has the sensors of the same
-instant).
+World -> controller (:meth:`HilLink.tick`, one ``send`` per exchange): ``HIL_SENSOR``, ``HIL_GPS`` and
+``HIL_STATE_QUATERNION`` when due (:mod:`sitl.hil_messages`), then ``ODOMETRY`` (every exchange, last, so a
+controller that steps on ``ODOMETRY`` has the sensors of the same instant).
 
 Controller -> world: ``HIL_ACTUATOR_CONTROLS`` (decoded with the generated class's own
 ``struct`` layout and CRC extra), ``HEARTBEAT``, and ``COMMAND_LONG``
@@ -105,16 +104,14 @@ class HilLink:
         Gravity, m/s^2 (for the accelerometer).
     name : str, optional
         For messages, e.g. ``"vehicle 3"``.
-    on_change : callable, optional
-        ``on_change()``: the set of sockets to read changed.
-    on_up : callable, optional
-        ``on_up(link)``: a first HEARTBEAT arrived on a new connection (or from a new UDP peer).
+    on_change, on_up : callable, optional
+        ``on_change()``: the set of sockets to read changed; ``on_up(link)``: a first HEARTBEAT arrived on a new
+        connection (or from a new UDP peer).
     log : callable, optional
         ``log(text)`` for connection events.
     peers : mapping of int to HilLink, optional
         The other participants' links by system id, which may ride on this link's connection
-        (see the module docstring); read when a HEARTBEAT of another system id arrives. None:
-        no shared connections.
+        (read when a HEARTBEAT of another system id arrives). None: no shared connections.
     port : int, optional
         The port to name in messages (default: the endpoint's; a serial link has none).
 
