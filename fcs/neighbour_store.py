@@ -24,7 +24,7 @@ import numpy as np
 
 from fcs.state_codec import KIND_LEADER, KIND_VEHICLE, LEADER_FIELDS, NEIGHBOUR_FIELDS, REASONS, StateSample
 
-__all__ = ["DEFAULT_BUFFER_LEN", "U32", "Latest", "LinkCounters", "SampleStore", "SenderBuffer"]
+__all__ = ["DEFAULT_BUFFER_LEN", "U32", "Latest", "LinkCounters", "Plausibility", "SampleStore", "SenderBuffer"]
 
 #: Samples kept per sender (distinct times); older times are evicted first.
 DEFAULT_BUFFER_LEN = 16
@@ -53,6 +53,15 @@ class LinkCounters:
         Samples for a time before the one last waited for (dropped).
     evicted : int
         Buffered samples dropped unused because the buffer was full.
+    future : int
+        Samples stamped further ahead of this process's time than the lockstep allows
+        (``max_ahead_us``): refused, so they can never push genuine samples out of the buffer.
+    implausible : int
+        Samples whose position or velocity the airframe cannot have reached from the sender's
+        previous accepted state in the elapsed time (refused).
+    conflicts : int
+        A second, different sample for a sender and time already buffered (the first one stays;
+        :meth:`SampleStore.take_conflicts` reports them).
     timeouts : int
         :meth:`NeighbourLink.wait_for` calls that returned False.
     rejected : dict of str to int
@@ -65,6 +74,9 @@ class LinkCounters:
     out_of_order: int = 0
     stale: int = 0
     evicted: int = 0
+    future: int = 0
+    implausible: int = 0
+    conflicts: int = 0
     timeouts: int = 0
     rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REASONS, 0))
 
@@ -100,7 +112,7 @@ class SenderBuffer:
         The Zenoh key its samples arrive on.
     """
 
-    __slots__ = ("buffer", "key", "kind", "last_seq", "latest", "latest_at")
+    __slots__ = ("buffer", "key", "kind", "last_seq", "latest", "latest_at", "refused", "trusted")
 
     def __init__(self, kind: int, key: str):
         self.kind = kind
@@ -109,6 +121,42 @@ class SenderBuffer:
         self.last_seq: int | None = None
         self.latest: StateSample | None = None
         self.latest_at = 0.0
+        #: times of samples refused as implausible and not (yet) answered by an accepted one
+        self.refused: dict[int, None] = {}
+        #: whether the newest accepted sample is the reference of the plausibility check
+        self.trusted = False
+
+
+@dataclass(frozen=True)
+class Plausibility:
+    """What a sender's airframe can fly between two of its samples.
+
+    A sample at ``t`` is plausible against the sender's previous accepted one (``p0``, ``v0`` at
+    ``t0``, ``dt = t - t0``) when ``|p - p0 - v0 dt| <= a_max dt^2 / 2 + tolerance_m`` and
+    ``|v - v0| <= a_max dt + tolerance_mps`` (Euclidean norms, NED, m and m/s).
+
+    Attributes
+    ----------
+    max_accel_mps2 : float
+        Largest acceleration the airframe flies, m/s^2.
+    tolerance_m : float
+        Allowance for estimation noise on the position, m.
+    tolerance_mps : float
+        Allowance on the velocity (estimation noise, a leader's path switching), m/s.
+    """
+
+    max_accel_mps2: float = 30.0
+    tolerance_m: float = 1.0
+    tolerance_mps: float = 5.0
+
+    def allows(self, before: StateSample, after: StateSample) -> bool:
+        """Whether ``after`` can follow ``before`` (``after.t_us > before.t_us``)."""
+        dt = (after.t_us - before.t_us) * 1e-6
+        p0, v0 = before.fields[0:3], before.fields[3:6]
+        jump = float(np.linalg.norm(after.fields[0:3] - p0 - v0 * dt))
+        dv = float(np.linalg.norm(after.fields[3:6] - v0))
+        a = self.max_accel_mps2
+        return jump <= 0.5 * a * dt * dt + self.tolerance_m and dv <= a * dt + self.tolerance_mps
 
 
 class SampleStore:
@@ -118,6 +166,11 @@ class SampleStore:
     ----------
     buffer_len : int
         Distinct sample times kept per sender (>= 2: this tick and the next).
+    max_ahead_us : int, optional
+        Refuse samples stamped more than this ahead of this process's own time (the newest of
+        its own published time and the time last waited for), microseconds. Default: no limit.
+    plausibility : Plausibility, optional
+        Refuse samples the sender's airframe cannot have flown to (default: no check).
 
     Attributes
     ----------
@@ -126,10 +179,17 @@ class SampleStore:
         accepted sample, liveliness change and on close.
     """
 
-    def __init__(self, buffer_len: int = DEFAULT_BUFFER_LEN):
+    def __init__(self, buffer_len: int = DEFAULT_BUFFER_LEN, max_ahead_us: int | None = None,
+                 plausibility: Plausibility | None = None):
         if buffer_len < 2:
             raise ValueError("buffer_len must be at least 2 (this tick and the next)")
+        if max_ahead_us is not None and max_ahead_us < 0:
+            raise ValueError("max_ahead_us must be >= 0")
         self.buffer_len = int(buffer_len)
+        self.max_ahead_us = max_ahead_us
+        self.plausibility = plausibility
+        self._own_t: int | None = None  # the newest own sample's time
+        self._conflicts: list[tuple[int, int]] = []  # (sender, t_us) not yet taken
         self.cond = threading.Condition(threading.Lock())
         self.senders: dict[int, SenderBuffer] = {}
         self._counters = LinkCounters()
@@ -167,6 +227,7 @@ class SampleStore:
         entry = self.senders.get(sender)
         if entry is not None:
             entry.last_seq = None
+            entry.trusted = False  # a restarted sender's first state is judged by nothing before it
 
     # ------------------------------------------------------------------ arrivals
 
@@ -175,10 +236,17 @@ class SampleStore:
         with self.cond:
             self._counters.rejected[reason] += 1
 
-    def count_published(self) -> None:
-        """Count one own sample put."""
+    def count_published(self, t_us: int | None = None) -> None:
+        """Count one own sample put (for simulated time ``t_us``: this process's time moves on)."""
         with self.cond:
             self._counters.published += 1
+            if t_us is not None and (self._own_t is None or t_us > self._own_t):
+                self._own_t = int(t_us)
+
+    def _now(self) -> int | None:
+        """This process's time: the newest of its own sample's and the one last waited for."""
+        known = [t for t in (self._own_t, self._floor_t) if t is not None]
+        return max(known) if known else None
 
     def accept(self, sender: int, state: StateSample, arrived: float) -> None:
         """File a decoded sample of ``sender`` that arrived at ``time.monotonic()`` = ``arrived`` (s)."""
@@ -198,12 +266,30 @@ class SampleStore:
                     c.out_of_order += 1
                 else:
                     entry.last_seq = state.seq
-            if state.t_us in entry.buffer:
-                c.duplicates += 1
+            held = entry.buffer.get(state.t_us)
+            if held is not None:
+                if held.status == state.status and held.fields.tobytes() == state.fields.tobytes():
+                    c.duplicates += 1
+                else:  # two different states for one instant: somebody forges
+                    c.conflicts += 1
+                    self._conflicts.append((sender, state.t_us))
+                    self.cond.notify_all()
                 return
             if self._floor_t is not None and state.t_us < self._floor_t:
                 c.stale += 1
                 return
+            now = self._now()
+            if self.max_ahead_us is not None and now is not None and state.t_us > now + self.max_ahead_us:
+                c.future += 1
+                return
+            if not self._plausible(entry, state):
+                c.implausible += 1
+                entry.refused[state.t_us] = None
+                while len(entry.refused) > self.buffer_len:
+                    del entry.refused[next(iter(entry.refused))]
+                return
+            entry.refused.pop(state.t_us, None)
+            entry.trusted = True
             entry.buffer[state.t_us] = state
             if len(entry.buffer) > self.buffer_len:
                 del entry.buffer[min(entry.buffer)]
@@ -213,6 +299,32 @@ class SampleStore:
                 entry.latest_at = arrived
             c.received += 1
             self.cond.notify_all()
+
+    def _plausible(self, entry: SenderBuffer, state: StateSample) -> bool:
+        """Whether ``state`` can follow the sender's accepted state just before it."""
+        if self.plausibility is None or not entry.trusted:
+            return True
+        earlier = [t for t in entry.buffer if t < state.t_us]
+        if earlier:
+            before = entry.buffer[max(earlier)]
+        elif entry.latest is not None and entry.latest.t_us < state.t_us:
+            before = entry.latest
+        else:
+            return True  # nothing earlier to judge by (an out-of-order sample)
+        return self.plausibility.allows(before, state)
+
+    def take_conflicts(self) -> list[tuple[int, int]]:
+        """The conflicts (sender, t_us) detected since the last call, oldest first."""
+        with self.cond:
+            taken, self._conflicts = self._conflicts, []
+            return taken
+
+    def implausible(self, sender: int, since_us: int, until_us: int) -> bool:
+        """Whether a sample of ``sender`` stamped in [since_us, until_us) was refused as implausible
+        and no accepted sample answered it for that time."""
+        with self.cond:
+            entry = self.senders.get(sender)
+            return entry is not None and any(since_us <= t < until_us for t in entry.refused)
 
     # ------------------------------------------------------------------ lockstep
 
@@ -238,9 +350,13 @@ class SampleStore:
             if self._floor_t is not None and t_us < self._floor_t:
                 raise ValueError(f"wait_for({t_us}) after wait_for({self._floor_t}): time runs forward")
             self._floor_t = t_us
+            horizon = None if self.max_ahead_us is None else max(t_us, self._own_t or t_us) + self.max_ahead_us
             for entry in self.senders.values():
                 for t in [t for t in entry.buffer if t < t_us]:
                     del entry.buffer[t]
+                for t in [t for t in entry.buffer if horizon is not None and t > horizon]:
+                    del entry.buffer[t]  # came before this process had a time to judge it by
+                    self._counters.future += 1
             while not self.closed:
                 missing = [s for s, entry in self.senders.items()
                            if t_us not in entry.buffer and (senders is None or s in senders)]
@@ -362,6 +478,9 @@ class SampleStore:
                 out_of_order=c.out_of_order,
                 stale=c.stale,
                 evicted=c.evicted,
+                future=c.future,
+                implausible=c.implausible,
+                conflicts=c.conflicts,
                 timeouts=c.timeouts,
                 rejected=dict(c.rejected),
             )

@@ -47,7 +47,7 @@ import zenoh
 
 from fcs.neighbour_keys import alive_key, leader_key, vehicle_key
 from fcs.neighbour_liveliness import Liveliness, LivelinessTracker
-from fcs.neighbour_store import DEFAULT_BUFFER_LEN, U32, Latest, LinkCounters, SampleStore
+from fcs.neighbour_store import DEFAULT_BUFFER_LEN, U32, Latest, LinkCounters, Plausibility, SampleStore
 from fcs.shared_session import SharedSession
 from fcs.state_codec import KIND_LEADER, KIND_VEHICLE, DecodeError, StateSample, decode, encode_leader, encode_vehicle
 from heliform.protocol import DEFAULT_LEADER_SYSTEM_ID
@@ -65,6 +65,7 @@ __all__ = [
     "LinkCounters",
     "Liveliness",
     "NeighbourLink",
+    "Plausibility",
     "alive_key",
     "leader_key",
     "vehicle_key",
@@ -103,6 +104,11 @@ class NeighbourLink:
         How long to retry when no router answers yet, s (0: fail at once).
     buffer_len : int
         Distinct sample times kept per sender.
+    max_ahead_us : int, optional
+        Refuse samples stamped more than this ahead of this process's own time, microseconds
+        (:class:`fcs.neighbour_store.SampleStore`; default: no limit).
+    plausibility : Plausibility, optional
+        Refuse samples the sender cannot have flown to from its previous state (default: no check).
     security : SessionSecurity, optional
         Credentials and CA this session presents (:mod:`heliform.zenoh_security`). Default:
         the fleet's ``[zenoh.security]`` for this process's user (``vehicle<id>`` or
@@ -138,10 +144,12 @@ class NeighbourLink:
         buffer_len: int = DEFAULT_BUFFER_LEN,
         security: SessionSecurity | None = None,
         session: SharedSession | None = None,
+        max_ahead_us: int | None = None,
+        plausibility: Plausibility | None = None,
     ):
         if mode not in ("client", "peer"):
             raise ValueError(f"mode {mode!r}: a NeighbourLink is a client or a peer")
-        store = SampleStore(buffer_len)  # checks buffer_len
+        store = SampleStore(buffer_len, max_ahead_us, plausibility)  # checks buffer_len
         if prefix is None:
             if fleet is None:
                 raise ValueError("give a fleet or a key prefix")
@@ -283,7 +291,7 @@ class NeighbourLink:
             sample = StateSample(kind=self._kind, sender=self.system_id, seq=seq, t_us=int(t_us), fields=values,
                                  status=status)
             self._shared.deliver(self._own_key, payload, sample)
-        self._store.count_published()
+        self._store.count_published(int(t_us))
 
     # ------------------------------------------------------------------ callbacks (Zenoh threads)
 
@@ -398,6 +406,15 @@ class NeighbourLink:
     def sample(self, sender: int, t_us: int | None = None) -> StateSample:
         """The buffered sample of ``sender`` for ``t_us`` (with its status and sequence number)."""
         return self._store.sample(sender, t_us)
+
+    def take_conflicts(self) -> list[tuple[int, int]]:
+        """Conflicts detected since the last call: (sender, t_us) that got two different samples."""
+        return self._store.take_conflicts()
+
+    def implausible(self, sender: int, since_us: int, until_us: int) -> bool:
+        """Whether ``sender``'s sample for a time in [since_us, until_us) was refused as implausible
+        (and no plausible one came for that time)."""
+        return self._store.implausible(sender, since_us, until_us)
 
     # ------------------------------------------------------------------ real time
 

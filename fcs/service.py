@@ -50,7 +50,7 @@ from fcs.formation_change import FormationRequests
 from fcs.formation_protocol import FORMATION_MSG_IDS, FormationProtocol
 from fcs.loop_timing import LoopTiming
 from fcs.modes import Mode, ModeMachine
-from fcs.neighbours import NeighbourLink
+from fcs.neighbours import NeighbourLink, Plausibility
 from fcs.node import MavlinkNode
 from fcs.param_protocol import ParamProtocol
 from fcs.params import ParamStore
@@ -109,7 +109,11 @@ class VehicleService(MavlinkNode):
         self.neighbour_ids = [int(j) + 1 for j in self.graph.in_neighbours(self.index)]
         self.uses_leader = bool(self.graph.leader[self.index] > 0)
         self.formations = FormationRequests(scenario.n, fleet.leader_system_id)
-        self.link = NeighbourLink(system_id, fleet, session=session)
+        outer_us = self.params.config.rates.periods_us()[1]
+        # lockstep: nobody is more than a tick or two ahead; real time: allow a second of lag
+        ahead_us = 2 * outer_us if fleet.clock == "lockstep" else 1_000_000
+        self.link = NeighbourLink(system_id, fleet, session=session, max_ahead_us=ahead_us,
+                                  plausibility=Plausibility())
         # every follower hears the leader (for its formation error), but waits only for the graph's senders
         self.link.subscribe(self.neighbour_ids, leader=True)
         self.x = np.zeros(12)
@@ -189,6 +193,8 @@ class VehicleService(MavlinkNode):
         wait_us = t_us - self.outer_us if self.previous_rule and t_us >= self.outer_us else t_us
         if outer_due:
             self._share(t_us, x, now=wait_us == t_us)
+            if self.modes.mode == Mode.FORMATION:
+                self._check_conflicts(t, x)
             if self.modes.mode == Mode.FORMATION or self.loss_hold:
                 self._follow_losses(t, x)
         self._prepared = (t_us, outer_due, wait_us)
@@ -253,11 +259,17 @@ class VehicleService(MavlinkNode):
         held only because of a loss returns to FORMATION once the graph is whole again.
         """
         version = self.link.liveliness_version
-        if version == self._live_seen and not self._lost_since and not self.missing_hold:
-            return False  # no token came or went, no return pending: nothing to decide
+        sick = self._unhealthy(round(t * 1e6))
+        if version == self._live_seen and not self._lost_since and not self.missing_hold and not sick \
+                and not any(self._lost):
+            return False  # no token came or went, nobody sick, no return pending: nothing to decide
         self._live_seen = version
-        lost = frozenset(i - 1 for i in self.fleet.system_ids if i != self.system_id and self._is_lost(i))
-        leader_lost = not self.link.alive(self.fleet.leader_system_id)
+        gone = {i - 1: "lost" for i in self.fleet.system_ids if i != self.system_id and self._is_lost(i)}
+        reasons = {**{j - 1: why for j, why in sick.items() if j != self.fleet.leader_system_id}, **gone}
+        lost = frozenset(reasons)
+        leader = self.fleet.leader_system_id
+        leader_why = "lost" if not self.link.alive(leader) else sick.get(leader)
+        leader_lost = leader_why is not None
         if (lost, leader_lost) == self._lost:
             if self.missing_hold and self.modes.mode == Mode.HOLD and self._states_flow(round(t * 1e6)):
                 self.missing_hold = self.loss_hold = False
@@ -266,19 +278,23 @@ class VehicleService(MavlinkNode):
                 return True
             return False
         self._lost = (lost, leader_lost)
-        names = ", ".join(str(j + 1) for j in sorted(lost))
+        by_reason: dict[str, list[str]] = {}
+        for j in sorted(lost):
+            by_reason.setdefault(reasons[j], []).append(str(j + 1))
+        names = "; ".join(f"{', '.join(ids)} {why}" for why, ids in by_reason.items())
         try:
             if leader_lost:
-                raise GraphError("the leader is lost")
+                raise GraphError(f"the leader is {leader_why}")
             graph = without_lost(self.graph, set(lost)) if lost else self.graph
         except GraphError as exc:
             if self.modes.mode == Mode.FORMATION:
                 self.loss_hold = True
-                self._hold_here(t, x, f"{exc}: holding")
+                because = f"follower(s) {names}: " if lost and not leader_lost else ""
+                self._hold_here(t, x, f"{because}{exc}: holding")
             return True
         self._fly_graph(graph)
         if lost:
-            self.statustext(f"follower(s) {names} lost: flying the remaining graph, neighbours {self.neighbour_ids}",
+            self.statustext(f"follower(s) {names}: flying the remaining graph, neighbours {self.neighbour_ids}",
                             MSG.MAV_SEVERITY_WARNING)
         else:
             self.statustext("every follower is back: flying the full graph")
@@ -287,6 +303,46 @@ class VehicleService(MavlinkNode):
             self.modes.formation()
             self.statustext("formation resumed")
         return True
+
+    def _unhealthy(self, t_us: int) -> dict[int, str]:
+        """The in-neighbours (system ids, the leader's included) the law must not follow now, with why.
+
+        A follower whose newest sample says it is not armed, holding, or not flying FORMATION
+        (landing, taking off, standing by), and any sender whose recent sample was refused as
+        implausible (:class:`fcs.neighbour_store.Plausibility`), leaves the graph of this vehicle
+        until its samples say it flies FORMATION again. The leader (virtual, always flying) leaves
+        only for implausible states.
+        """
+        wait_us = t_us - self.outer_us if self.previous_rule else t_us
+        since_us = wait_us - 3 * self.outer_us  # refusals of ticks already waited for
+        sick: dict[int, str] = {}
+        for sender in self.link.subscribed:
+            if self.link.implausible(sender, since_us, wait_us):
+                sick[sender] = "sends implausible states"
+                continue
+            if sender == self.fleet.leader_system_id:
+                continue
+            last = self.link.latest(sender)
+            if last is None:
+                continue  # never heard: the wait decides
+            if not last.sample.armed:
+                sick[sender] = "disarmed"
+            elif last.sample.holding:
+                sick[sender] = "holding"
+            elif not last.sample.in_formation:
+                sick[sender] = "not in FORMATION"
+        return sick
+
+    def _check_conflicts(self, t: float, x: np.ndarray) -> None:
+        """Two different samples for one sender and time: somebody forges; hold if the law uses that sender."""
+        waited = set(self.waited_ids())
+        for sender, t_us in self.link.take_conflicts():
+            who = "the leader" if sender == self.fleet.leader_system_id else f"follower {sender}"
+            self.log(f"conflicting states from {who} for t={t_us * 1e-6:.3f} s")
+            if sender in waited and self.modes.mode == Mode.FORMATION:
+                self.loss_hold = self.missing_hold = False  # no automatic return: the operator decides
+                self._hold_here(t, x, f"two different states from {who} for t={t_us * 1e-6:.3f} s: "
+                                      "forged, holding")
 
     def _states_flow(self, t_us: int) -> bool:
         """Whether every sender the graph waits for has sent its sample of the previous outer tick."""

@@ -83,7 +83,7 @@ def settle(link: NeighbourLink, arrivals: int, timeout_s: float = 2.0) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         c = link.counters()
-        if c.received + c.duplicates + c.stale + c.rejected_total >= arrivals:
+        if c.received + c.duplicates + c.conflicts + c.stale + c.rejected_total >= arrivals:
             return
         time.sleep(0.001)
     raise AssertionError(f"{link} handled fewer than {arrivals} samples: {link.counters()}")
@@ -234,7 +234,7 @@ def test_a_rogue_payload_with_another_sender_id_on_a_vehicle_key_is_rejected_and
     assert one.neighbour_array([2]).tobytes() == vehicle_state(2, 0).tobytes()
 
 
-def test_duplicates_out_of_order_and_stale_samples_are_counted_and_the_first_sample_for_a_time_wins(links):
+def test_duplicates_out_of_order_stale_and_conflicting_samples_are_counted_and_the_first_for_a_time_stays(links):
     one = links(1)
     one.subscribe([2])
     key = vehicle_key(links.prefix, 2)
@@ -243,7 +243,7 @@ def test_duplicates_out_of_order_and_stale_samples_are_counted_and_the_first_sam
         raw.put(key, encode_vehicle(2, 5, TICK, vehicle_state(2, TICK)))
         raw.put(key, encode_vehicle(2, 5, TICK, vehicle_state(2, TICK)))  # same seq: duplicate
         raw.put(key, encode_vehicle(2, 3, 0, vehicle_state(2, 0)))  # older seq, new time: kept, out of order
-        raw.put(key, encode_vehicle(2, 6, TICK, vehicle_state(2, 99)))  # second sample for TICK: duplicate
+        raw.put(key, encode_vehicle(2, 6, TICK, vehicle_state(2, 99)))  # a different one for TICK: conflict
         settle(one, 4)
         assert one.wait_for(0, 2.0)
         assert one.wait_for(TICK, 2.0)
@@ -255,7 +255,8 @@ def test_duplicates_out_of_order_and_stale_samples_are_counted_and_the_first_sam
     finally:
         raw.close()
     c = one.counters()
-    assert (c.received, c.duplicates, c.out_of_order, c.stale) == (3, 2, 1, 1)
+    assert (c.received, c.duplicates, c.conflicts, c.out_of_order, c.stale) == (3, 1, 1, 1, 1)
+    assert one.take_conflicts() == [(2, TICK)]
     with pytest.raises(ValueError):
         one.wait_for(TICK, 0.1)  # time runs forward
 
