@@ -82,7 +82,13 @@ class LinkCounters:
 
     @property
     def rejected_total(self) -> int:
+        """Payloads that failed to decode."""
         return sum(self.rejected.values())
+
+    @property
+    def refused_total(self) -> int:
+        """Everything refused for its content: undecodable, from the future, implausible, conflicting."""
+        return self.rejected_total + self.future + self.implausible + self.conflicts
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,6 +163,11 @@ class Plausibility:
         dv = float(np.linalg.norm(after.fields[3:6] - v0))
         a = self.max_accel_mps2
         return jump <= 0.5 * a * dt * dt + self.tolerance_m and dv <= a * dt + self.tolerance_mps
+
+
+def _same(a: StateSample, b: StateSample) -> bool:
+    """Whether two samples carry the same state (status and fields, bit for bit)."""
+    return a.status == b.status and a.fields.tobytes() == b.fields.tobytes()
 
 
 class SampleStore:
@@ -255,20 +266,14 @@ class SampleStore:
             if entry is None or self.closed:
                 return
             c = self._counters
-            if entry.last_seq is None:
-                entry.last_seq = state.seq
-            else:
-                ahead = (state.seq - entry.last_seq) % U32
-                if ahead == 0:
-                    c.duplicates += 1
-                    return
-                if ahead >= _HALF:
-                    c.out_of_order += 1
-                else:
-                    entry.last_seq = state.seq
+            ahead = None if entry.last_seq is None else (state.seq - entry.last_seq) % U32
+            last = entry.latest
+            if ahead == 0 and last is not None and last.t_us == state.t_us and _same(last, state):
+                c.duplicates += 1  # the same sample again (a sequence number reused for another
+                return  # time or state goes on to the checks below: it may be a forger's)
             held = entry.buffer.get(state.t_us)
             if held is not None:
-                if held.status == state.status and held.fields.tobytes() == state.fields.tobytes():
+                if _same(held, state):
                     c.duplicates += 1
                 else:  # two different states for one instant: somebody forges
                     c.conflicts += 1
@@ -290,6 +295,10 @@ class SampleStore:
                 return
             entry.refused.pop(state.t_us, None)
             entry.trusted = True
+            if ahead is not None and ahead >= _HALF:
+                c.out_of_order += 1
+            elif ahead != 0:
+                entry.last_seq = state.seq
             entry.buffer[state.t_us] = state
             if len(entry.buffer) > self.buffer_len:
                 del entry.buffer[min(entry.buffer)]

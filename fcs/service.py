@@ -268,7 +268,7 @@ class VehicleService(MavlinkNode):
         reasons = {**{j - 1: why for j, why in sick.items() if j != self.fleet.leader_system_id}, **gone}
         lost = frozenset(reasons)
         leader = self.fleet.leader_system_id
-        leader_why = "lost" if not self.link.alive(leader) else sick.get(leader)
+        leader_why = "is lost" if not self.link.alive(leader) else sick.get(leader)
         leader_lost = leader_why is not None
         if (lost, leader_lost) == self._lost:
             if self.missing_hold and self.modes.mode == Mode.HOLD and self._states_flow(round(t * 1e6)):
@@ -284,7 +284,7 @@ class VehicleService(MavlinkNode):
         names = "; ".join(f"{', '.join(ids)} {why}" for why, ids in by_reason.items())
         try:
             if leader_lost:
-                raise GraphError(f"the leader is {leader_why}")
+                raise GraphError(f"the leader {leader_why}")
             graph = without_lost(self.graph, set(lost)) if lost else self.graph
         except GraphError as exc:
             if self.modes.mode == Mode.FORMATION:
@@ -311,12 +311,14 @@ class VehicleService(MavlinkNode):
         (landing, taking off, standing by), and any sender whose recent sample was refused as
         implausible (:class:`fcs.neighbour_store.Plausibility`), leaves the graph of this vehicle
         until its samples say it flies FORMATION again. The leader (virtual, always flying) leaves
-        only for implausible states.
+        only for implausible states, and only for the vehicles that follow it directly.
         """
         wait_us = t_us - self.outer_us if self.previous_rule else t_us
         since_us = wait_us - 3 * self.outer_us  # refusals of ticks already waited for
         sick: dict[int, str] = {}
         for sender in self.link.subscribed:
+            if sender == self.fleet.leader_system_id and not self.uses_leader:
+                continue  # heard for the formation error only, not waited for (its samples may come late)
             if self.link.implausible(sender, since_us, wait_us):
                 sick[sender] = "sends implausible states"
                 continue

@@ -87,7 +87,7 @@ class VehicleTelemetry:
         return MSG.MAVLink_sys_status_message(
             sensors, sensors, health, v.load_permille, 0, -1, -1, 0, min(errors, 65535),
             min(v.overruns, 65535), min(v.neighbour_waits_failed, 65535),
-            min(v.link.counters().rejected_total, 65535), min(v.errors["commands_refused"], 65535))
+            min(v.link.counters().refused_total, 65535), min(v.errors["commands_refused"], 65535))
 
     def timing_values(self, time_boot_ms: int) -> list:
         """NAMED_VALUE_FLOAT: loop jitter p99 (us, wall) and overruns per loop, skipped states."""

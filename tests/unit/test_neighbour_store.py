@@ -121,3 +121,14 @@ def test_without_a_lookahead_and_a_plausibility_check_the_store_files_what_it_ge
     s.accept(2, state(0), 0.0)
     s.accept(2, state(10**9, p=(1e4, 0.0, 0.0)), 0.0)
     assert s.counters().received == 2
+
+
+def test_a_refused_forgery_that_takes_the_next_sequence_number_does_not_make_the_genuine_sample_a_duplicate():
+    s = store()
+    s.count_published(0)
+    s.accept(100, state(0, kind=KIND_LEADER, sender=100, seq=0), 0.0)
+    s.accept(100, state(TICK, p=(0.0, 10.0, -10.0), kind=KIND_LEADER, sender=100, seq=1), 0.0)  # forged
+    s.accept(100, state(TICK, kind=KIND_LEADER, sender=100, seq=1), 0.0)  # the leader's, same number
+    c = s.counters()
+    assert (c.implausible, c.duplicates, c.received) == (1, 0, 2)
+    assert s.has(100, TICK)
