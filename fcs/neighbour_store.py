@@ -191,7 +191,7 @@ class SampleStore:
     """
 
     def __init__(self, buffer_len: int = DEFAULT_BUFFER_LEN, max_ahead_us: int | None = None,
-                 plausibility: Plausibility | None = None):
+                 plausibility: Plausibility | None = None, clock: Callable[[], float] = time.monotonic):
         if buffer_len < 2:
             raise ValueError("buffer_len must be at least 2 (this tick and the next)")
         if max_ahead_us is not None and max_ahead_us < 0:
@@ -199,6 +199,7 @@ class SampleStore:
         self.buffer_len = int(buffer_len)
         self.max_ahead_us = max_ahead_us
         self.plausibility = plausibility
+        self._clock = clock  # wall seconds, monotonic: the waits' deadlines (injectable for tests)
         self._own_t: int | None = None  # the newest own sample's time
         self._conflicts: list[tuple[int, int]] = []  # (sender, t_us) not yet taken
         self.cond = threading.Condition(threading.Lock())
@@ -354,7 +355,7 @@ class SampleStore:
             Wait only for these senders (default: all).
         """
         t_us = int(t_us)
-        deadline = time.monotonic() + timeout_s
+        deadline = self._clock() + timeout_s
         with self.cond:
             if self._floor_t is not None and t_us < self._floor_t:
                 raise ValueError(f"wait_for({t_us}) after wait_for({self._floor_t}): time runs forward")
@@ -373,7 +374,7 @@ class SampleStore:
                     return True
                 if lost is not None and any(lost(s) for s in missing):
                     break
-                remaining = deadline - time.monotonic()
+                remaining = deadline - self._clock()
                 if remaining <= 0.0:
                     break
                 self.cond.wait(remaining)
@@ -382,12 +383,12 @@ class SampleStore:
 
     def wait_until(self, condition: Callable[[], bool], timeout_s: float) -> bool:
         """Block (on :attr:`cond`) until ``condition()`` holds; False on timeout (s) or close."""
-        deadline = time.monotonic() + timeout_s
+        deadline = self._clock() + timeout_s
         with self.cond:
             while not self.closed:
                 if condition():
                     return True
-                remaining = deadline - time.monotonic()
+                remaining = deadline - self._clock()
                 if remaining <= 0.0:
                     return False
                 self.cond.wait(remaining)
@@ -454,7 +455,7 @@ class SampleStore:
             entry = self.senders.get(sender)
             if entry is None or entry.latest is None:
                 return None
-            return Latest(entry.latest, time.monotonic() - entry.latest_at)
+            return Latest(entry.latest, self._clock() - entry.latest_at)
 
     def latest_neighbours(self, ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         """The newest ``(k, 9)`` states of followers ``ids`` (NaN if never heard) and their ``(k,)`` ages, s (inf)."""

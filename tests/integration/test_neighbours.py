@@ -153,9 +153,9 @@ def test_an_early_sample_for_the_next_tick_is_kept_for_later_and_not_used_for_th
     two.publish(0, vehicle_state(2, 0))
     assert one.wait_for(0, 2.0)
     assert one.neighbour_array([2]).tobytes() == vehicle_state(2, 0).tobytes()
-    start = time.perf_counter()
-    assert one.wait_for(TICK, 2.0)  # already buffered: no new publish needed
-    assert time.perf_counter() - start < 0.05
+    timeouts = one.counters().timeouts
+    assert one.wait_for(TICK, 2.0)  # already buffered: no new publish needed, no wait
+    assert one.counters().timeouts == timeouts
     assert one.neighbour_array([2]).tobytes() == vehicle_state(2, TICK).tobytes()
     assert one.counters().out_of_order == 0  # published in sequence order; only the times were reversed
 
@@ -170,8 +170,7 @@ def test_wait_for_times_out_after_300_ms_naming_the_missing_sender(links):
     leader.publish(0, leader_state(0))
     start = time.perf_counter()
     assert not one.wait_for(0, 0.3)
-    elapsed = time.perf_counter() - start
-    assert 0.3 <= elapsed < 0.45
+    assert time.perf_counter() - start >= 0.3  # it waited its timeout (exactly when it gives up: test_neighbour_store)
     assert one.missing() == [3]
     assert one.missing(TICK) == [2, 3, 100]
     assert one.counters().timeouts >= 1

@@ -132,3 +132,39 @@ def test_a_refused_forgery_that_takes_the_next_sequence_number_does_not_make_the
     c = s.counters()
     assert (c.implausible, c.duplicates, c.received) == (1, 0, 2)
     assert s.has(100, TICK)
+
+
+class SteppingClock:
+    """A wall clock that moves ``step_s`` forward at every reading, so a wait runs out after a known number of
+    readings whatever the machine's speed."""
+
+    def __init__(self, step_s: float) -> None:
+        self.now, self.step_s, self.readings = 0.0, step_s, 0
+
+    def __call__(self) -> float:
+        self.now += self.step_s
+        self.readings += 1
+        return self.now
+
+
+@pytest.mark.parametrize(("timeout_s", "step_s", "readings"), [
+    (0.3, 0.1, 4),    # deadline at 0.4: readings at 0.2 and 0.3 wait on, 0.4 gives up
+    (0.3, 0.31, 2),   # the first reading after the start is past the deadline
+    (0.0, 0.01, 2),   # no time to wait: one look, then give up
+])
+def test_wait_for_gives_up_exactly_when_its_clock_passes_the_deadline_and_counts_a_timeout(timeout_s, step_s,
+                                                                                          readings):
+    clock = SteppingClock(step_s)
+    s = store(clock=clock)
+    s.accept(100, state(0, kind=KIND_LEADER, sender=100), 0.0)  # the leader is there, vehicle 2 is not
+    assert not s.wait_for(0, timeout_s)
+    assert (s.missing(0), s.counters().timeouts, clock.readings) == ([2], 1, readings)
+
+
+def test_wait_for_returns_at_once_without_reading_the_clock_again_when_every_sample_is_there():
+    clock = SteppingClock(1.0)
+    s = store(clock=clock)
+    s.accept(2, state(0), 0.0)
+    s.accept(100, state(0, kind=KIND_LEADER, sender=100), 0.0)
+    assert s.wait_for(0, 0.3)
+    assert (s.counters().timeouts, clock.readings) == (0, 1)
