@@ -17,6 +17,7 @@ from pathlib import Path
 
 from gcs_tools.station.ground_station import Answer, FleetUnreachableError, GroundStation, parse_endpoint
 from heliform.config import ConfigError
+from heliform.fleet import Fleet, load_fleet
 from heliform.mavlink import heliform_dialect as mavlink
 from heliform.protocol import Mode
 from heliform.signing import SigningKeyError, load_signing_key
@@ -25,13 +26,56 @@ __all__ = ["main"]
 
 M = mavlink
 EXIT_REFUSED, EXIT_USAGE, EXIT_UNREACHABLE = 1, 2, 3
+GCS_PORT = 14550
+"""The fleet's GCS port on one machine (heli-fleet up: 14550 + --port-offset)."""
+PORT_OFFSET_MAX = 65535 - (14540 + 100)
+"""The largest --port-offset whose ports all fit in 65535 (the leader's API port, 14540 + 100, is the highest)."""
+SETTLE_S = 1.5
+"""Without a fleet file, discovery listens this long (wall s; a heartbeat period is 1 s) for every vehicle."""
+
+
+def _id_list(text: str) -> list[int]:
+    """``--ids 1,3``: system ids 1..254, comma-separated."""
+    try:
+        ids = [int(part) for part in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected system ids like 1,3, got {text!r}") from None
+    bad = [i for i in ids if not 1 <= i <= 254]
+    if bad:
+        raise argparse.ArgumentTypeError(f"system id {bad[0]} outside 1..254")
+    return ids
+
+
+def _system_id(text: str) -> int:
+    """``--id I``: one system id."""
+    ids = _id_list(text)
+    if len(ids) != 1:
+        raise argparse.ArgumentTypeError(f"one system id, got {text!r} (--ids I,J names several)")
+    return ids[0]
+
+
+def _bounded(low: float, high: float | None = None, kind: type = float):
+    """An argparse type: a number in low..high (inclusive; high None: no bound)."""
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not (value >= low and (high is None or value <= high)) or value != value:
+            span = f"{low:g}..{high:g}" if high is not None else f">= {low:g}"
+            raise argparse.ArgumentTypeError(f"{text}: must be {span}")
+        return value
+    return parse
 
 
 def _targets(p: argparse.ArgumentParser) -> None:
-    """``--all`` or ``--id I`` (repeatable): the followers a command goes to."""
+    """``--all``, ``--ids 1,3`` or ``--id I`` (repeatable): the followers a command goes to."""
     group = p.add_mutually_exclusive_group(required=True)
-    group.add_argument("--all", action="store_true", help="every follower heard")
-    group.add_argument("--id", type=int, action="append", dest="ids", metavar="I", help="follower I (repeatable)")
+    group.add_argument("--all", action="store_true",
+                       help="the whole fleet: every follower of --fleet/--run, else 1..the highest id heard")
+    group.add_argument("--ids", type=_id_list, metavar="I,J", help="these followers only (comma-separated)")
+    group.add_argument("--id", type=_system_id, action="append", dest="id_list", metavar="I",
+                       help="follower I (repeatable)")
 
 
 def _add_status(sub: argparse._SubParsersAction) -> None:
@@ -39,8 +83,8 @@ def _add_status(sub: argparse._SubParsersAction) -> None:
     status = sub.add_parser("status", help="live table of every vehicle (--once --json: one snapshot)")
     status.add_argument("--once", action="store_true", help="one snapshot, then exit")
     status.add_argument("--json", action="store_true", help="print JSON (a list of vehicles)")
-    status.add_argument("--duration", type=float, help="stop the live table after S wall seconds")
-    status.add_argument("--rate", type=float, default=2.0, help="refreshes per second (default 2)")
+    status.add_argument("--duration", type=_bounded(0.0), help="stop the live table after S wall seconds")
+    status.add_argument("--rate", type=_bounded(0.1, 100.0), default=2.0, help="refreshes per second (default 2)")
 
 
 def _add_follower_commands(sub: argparse._SubParsersAction) -> None:
@@ -127,11 +171,20 @@ def _add_viewers(sub: argparse._SubParsersAction) -> None:
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="heli-gcs", description="Ground station for a heliform fleet (MAVLink 2).")
-    parser.add_argument("--listen", default="127.0.0.1:14550", metavar="HOST:PORT",
-                        help="bind and listen here, like QGroundControl (default: the fleet's GCS port)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--fleet", type=Path, metavar="FLEET.toml",
+                       help="the fleet to command: its GCS port (the first [gcs] endpoint) and its followers")
+    where.add_argument("--run", type=Path, metavar="DIR",
+                       help="the fleet of this heli-fleet up run directory (its config/fleet.toml)")
+    where.add_argument("--port-offset", type=_bounded(0, PORT_OFFSET_MAX, int), metavar="K",
+                       help="the fleet heli-fleet up --port-offset K started: listen on 14550 + K")
+    parser.add_argument("--listen", metavar="HOST:PORT",
+                        help="bind and listen here, like QGroundControl (default: the GCS port of --fleet/--run, "
+                             "else 127.0.0.1:14550 + --port-offset)")
     parser.add_argument("--connect", metavar="udp:HOST:PORT",
                         help="instead, send heartbeats to this address and talk to whoever answers")
-    parser.add_argument("--wait", type=float, default=3.0, metavar="S", help="wall s to wait for the fleet (default 3)")
+    parser.add_argument("--wait", type=_bounded(0.1, 3600.0), default=5.0, metavar="S",
+                        help="wall s to wait for every vehicle of the fleet (default 5)")
     parser.add_argument("--key", type=Path, metavar="FILE",
                         help="sign every message with this key file (a fleet with [gcs] signing_key_file)")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -139,6 +192,38 @@ def _parser() -> argparse.ArgumentParser:
     for add in (_add_status, _add_follower_commands, _add_formation, _add_leader, _add_param, _add_viewers):
         add(sub)
     return parser
+
+
+def _load_fleet(args: argparse.Namespace) -> Fleet | None:
+    """The fleet of ``--fleet`` or ``--run`` (None without either).
+
+    Raises
+    ------
+    ConfigError
+        The file is missing or malformed (its field and line named).
+    ValueError
+        ``--run`` names no run directory.
+    """
+    if args.run is not None:
+        path = args.run / "config" / "fleet.toml"
+        if not path.is_file():
+            raise ValueError(f"--run {args.run}: no config/fleet.toml (a run directory of heli-fleet up)")
+    elif args.fleet is not None:
+        path = args.fleet
+    else:
+        return None
+    return load_fleet(path, check_security_files=False)
+
+
+def _listen_address(args: argparse.Namespace, fleet: Fleet | None) -> tuple[str, int]:
+    """``--listen``, else the fleet's GCS port, else 127.0.0.1:14550 + ``--port-offset``."""
+    if args.listen is not None:
+        return parse_endpoint(args.listen)
+    if fleet is not None:
+        if not fleet.gcs_addresses:
+            raise ValueError(f"{fleet.source}: [gcs] endpoints is empty: give --listen")
+        return fleet.gcs_addresses[0]
+    return "127.0.0.1", GCS_PORT + (args.port_offset or 0)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -151,10 +236,15 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     if args.command == "web" and args.replay is not None:
         return _web_replay(args)
+    if args.listen is not None and args.port_offset is not None:
+        print("heli-gcs: --listen and --port-offset both name the port: give one", file=sys.stderr)
+        return EXIT_USAGE
     try:
-        listen = parse_endpoint(args.listen)
+        fleet = _load_fleet(args)
+        listen = _listen_address(args, fleet)
         connect = parse_endpoint(args.connect) if args.connect else None
-    except ValueError as exc:
+        targets = _named_targets(args, fleet)
+    except (ConfigError, ValueError) as exc:
         print(f"heli-gcs: {exc}", file=sys.stderr)
         return EXIT_USAGE
     try:
@@ -172,8 +262,12 @@ def main(argv: list[str] | None = None) -> int:
             where = connect or listen
             return _web_live(gs, f"udp {where[0]}:{where[1]}" + (" (connect)" if connect else ""), args)
         try:
-            followers = gs.discover(args.wait)
-            return _dispatch(gs, followers, args)
+            leader = fleet.leader_system_id if fleet is not None else None
+            wanted = {leader} if args.command == "leader" and leader else targets
+            if args.command == "status" and targets is not None and leader:
+                wanted = [*targets, leader]
+            followers = gs.discover(args.wait, settle_s=SETTLE_S, expected=wanted)
+            return _dispatch(gs, followers, args, fleet)
         except FleetUnreachableError as exc:
             print(f"heli-gcs: fleet unreachable: {exc}", file=sys.stderr)
             return EXIT_UNREACHABLE
@@ -184,21 +278,72 @@ def main(argv: list[str] | None = None) -> int:
             return 0
 
 
-def _dispatch(gs: GroundStation, followers: list[int], args: argparse.Namespace) -> int:
+def _named_targets(args: argparse.Namespace, fleet: Fleet | None) -> list[int] | None:
+    """The followers the command names before anything is heard: ``--ids``/``--id``, or with a
+    fleet file every follower of it (``--all``, ``status``, ``formation``); None: found by discovery.
+
+    Raises
+    ------
+    ValueError
+        An id the fleet file does not have.
+    """
+    explicit = getattr(args, "ids", None) or getattr(args, "id_list", None)
+    if explicit:
+        explicit = sorted(set(explicit))
+        if fleet is not None and explicit[-1] > fleet.n:
+            outside = [i for i in explicit if i > fleet.n]
+            raise ValueError(f"follower(s) {_ids_text(outside)} not in the fleet ({fleet.source}: 1..{fleet.n})")
+        return explicit
+    return fleet.system_ids if fleet is not None else None
+
+
+def _ids_text(ids: list[int]) -> str:
+    return ", ".join(map(str, ids))
+
+
+def _dispatch(gs: GroundStation, followers: list[int], args: argparse.Namespace, fleet: Fleet | None = None) -> int:
     command = args.command
-    if command == "status":
-        return _status(gs, followers, args)
     if command == "leader":
         return _leader(gs, args)
-    ids = followers if getattr(args, "all", False) else getattr(args, "ids", None)
-    if ids is not None:
-        if not ids:
-            raise FleetUnreachableError("no follower heard")
-        gs.require(ids)
+    if command == "status" and not args.once:  # the live table shows who is there, and who comes later
+        return _status(gs, followers, args)
+    named = _named_targets(args, fleet)
+    everyone = named if named is not None else list(range(1, (followers or [0])[-1] + 1))
+    heard = [s for s in everyone if s in gs.vehicles and gs.vehicles[s].heartbeat is not None]
+    missing = [s for s in everyone if s not in heard]
+    if not heard:
+        raise FleetUnreachableError(f"no follower heard (wanted {_ids_text(everyone)})" if everyone else
+                                    "no follower heard")
+    if missing and not _acts_on_the_heard(args):
+        print(f"heli-gcs: follower(s) {_ids_text(missing)} not heard within {args.wait:g} s: nothing sent "
+              f"(--ids {','.join(map(str, heard))} commands the others)", file=sys.stderr)
+        return EXIT_UNREACHABLE
+    code = _act(gs, heard, args)
+    if missing:
+        print(f"heli-gcs: follower(s) {_ids_text(missing)} not heard within {args.wait:g} s: "
+              f"{command} went to {_ids_text(heard)} only", file=sys.stderr)
+        return code if code == EXIT_USAGE else EXIT_UNREACHABLE
+    return code
+
+
+def _acts_on_the_heard(args: argparse.Namespace) -> bool:
+    """Whether the command goes to the followers heard when some of the fleet are not: the ones that
+    make the fleet safer (land, hold, disarm) and the ones that only read (status, param get, list,
+    diff). The ones that start something (arm, takeoff, mode, formation, param set) go to none then."""
+    if args.command == "param":
+        return args.param_command != "set"
+    return args.command in ("status", "land", "hold", "disarm")
+
+
+def _act(gs: GroundStation, ids: list[int], args: argparse.Namespace) -> int:
+    """Run the command on the followers ``ids`` (all heard)."""
+    command = args.command
+    if command == "status":
+        return _status(gs, ids, args)
     if command == "param":
         return _param(gs, ids, args)
     if command == "formation":
-        return _formation(gs, followers, args)
+        return _formation(gs, ids, args)
     if command == "arm":
         answers = gs.action.arm(ids)
     elif command == "disarm":

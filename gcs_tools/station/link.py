@@ -231,9 +231,17 @@ class StationLink:
         return found[0] if found else None
 
     # -- discovery -------------------------------------------------------------------------
-    def discover(self, timeout_s: float = 3.0, settle_s: float = 0.5) -> list[int]:
-        """Listen until every node heard has sent a heartbeat (asked for with MAV_CMD_REQUEST_MESSAGE)
-        and ``settle_s`` passed; return the followers' system ids, sorted.
+    def discover(self, timeout_s: float = 3.0, settle_s: float = 0.5,
+                 expected: Iterable[int] | None = None) -> list[int]:
+        """Listen for the fleet; return the followers' system ids heard, sorted.
+
+        Every node heard without a heartbeat yet is asked for one (MAV_CMD_REQUEST_MESSAGE).
+        With ``expected`` (the fleet's followers, from its fleet file, or the ones a command
+        names) it listens until each of them has sent a heartbeat, or ``timeout_s``. Without, until
+        every node heard has sent one, the followers heard are 1..the highest heard (followers
+        are numbered 1..n: a gap is a vehicle still to come) and ``settle_s`` passed since the
+        start (more than a heartbeat period, 1 s, lets every live node be heard), or ``timeout_s``.
+        Who did not answer is the caller's to check: the list holds only the heard.
 
         Raises
         ------
@@ -242,13 +250,20 @@ class StationLink:
         """
         start = time.monotonic()
         asked: set[int] = set()
+        wanted = None if expected is None else set(expected)
         while time.monotonic() - start < timeout_s:
             self.pump(0.05)
             for sysid, v in self.vehicles.items():
                 if v.heartbeat is None and sysid not in asked and v.address is not None:
                     asked.add(sysid)
                     self.send_command(sysid, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HEARTBEAT)
-            known = all(v.heartbeat is not None for v in self.vehicles.values()) and self.followers()
+            beating = {s for s, v in self.vehicles.items() if v.heartbeat is not None}
+            if wanted is not None:
+                if wanted <= beating:
+                    break
+                continue
+            followers = self.followers()
+            known = beating == set(self.vehicles) and followers and followers == list(range(1, followers[-1] + 1))
             if known and time.monotonic() - start >= settle_s:
                 break
         if not self.vehicles:
