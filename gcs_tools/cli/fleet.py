@@ -26,10 +26,14 @@ deployment of an idle fleet (:mod:`gcs_tools.fleet.compose`, ``docs/deploy.md``)
 from __future__ import annotations
 
 import argparse
+import errno
+import os
 import sys
 from pathlib import Path
 
 from gcs_tools.cli import campaign as campaign_cli
+from gcs_tools.cli.gcs import PORT_OFFSET_MAX
+from gcs_tools.fleet.compose import MAX_VEHICLES
 from heliform.config import ConfigError
 from heliform.controller import VARIANTS
 from heliform.scenario import available_scenarios, load_scenario
@@ -45,6 +49,43 @@ def _positive(text: str) -> float:
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
     return value
+
+
+def _integer(low: int, high: int):
+    """An argparse type: an integer in low..high."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{value}: must be {low}..{high}")
+        return value
+    return parse
+
+
+def _speed(text: str) -> str:
+    """``--speed``: ``max`` or a number > 0 (kept as text; :func:`_positive` reads it)."""
+    if text != "max":
+        _positive(text)
+    return text
+
+
+VEHICLES = _integer(1, MAX_VEHICLES)  # the launcher's idle fleets and compose files carry 1..64 followers
+PORT_OFFSET = _integer(0, PORT_OFFSET_MAX)  # every standard port shifted stays within 65535
+PER_PROCESS = _integer(1, MAX_VEHICLES)
+
+
+def _writable(out: Path) -> str | None:
+    """Why ``out`` (a run directory) cannot be written, or None: made if missing, then a file tried in it."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".heli-fleet-probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -63,16 +104,18 @@ def _parser() -> argparse.ArgumentParser:
     up.add_argument("--scenario", help="fly this scenario (shipped name or TOML file)")
     up.add_argument("--fleet", type=Path, help="use this fleet file instead of generating one")
     up.add_argument("--out", type=Path, default=Path("runs/up"), help="run directory")
-    up.add_argument("--vehicles", type=int, help="number of followers (must match the scenario)")
+    up.add_argument("--vehicles", type=VEHICLES,
+                    help=f"number of followers, 1..{MAX_VEHICLES} (must match the scenario; idle fleet: default 4)")
     up.add_argument("--duration", type=_positive,
                     help="simulated s (default: the scenario's); idle fleet: wall s (default: until Ctrl-C)")
-    up.add_argument("--speed", default="max",
+    up.add_argument("--speed", default="max", type=_speed,
                     help="lockstep pacing: X times real time, or max (scenario default; an idle fleet runs at 1)")
     up.add_argument("--realtime", action="store_true", help="paced by the wall clock, never waiting")
     up.add_argument("--seed", type=int)
-    up.add_argument("--port-offset", type=int, default=0, help="shift every standard port by this much")
+    up.add_argument("--port-offset", type=PORT_OFFSET, default=0,
+                    help=f"shift every standard port by this much, 0..{PORT_OFFSET_MAX}")
     up.add_argument("--no-plots", action="store_true", help="skip the PNG figures of a scenario run")
-    up.add_argument("--vehicles-per-process", type=int, default=1, metavar="K",
+    up.add_argument("--vehicles-per-process", type=PER_PROCESS, default=1, metavar="K",
                     help="followers per heli-fcs process (default 1: one per vehicle; lockstep only)")
     up.add_argument("--secure", action="store_true",
                     help="Zenoh with authentication, access control and TLS (the generated fleet file; "
@@ -80,7 +123,7 @@ def _parser() -> argparse.ArgumentParser:
     up.add_argument("--mission", type=Path,
                     help="fly this mission script (TOML) from a ground station, the fleet starting on the ground")
     compose = sub.add_parser("compose", help="write a docker compose file for a fleet (docs/deploy.md)")
-    compose.add_argument("--vehicles", type=int, required=True, help="number of followers, 1..64")
+    compose.add_argument("--vehicles", type=VEHICLES, required=True, help="number of followers, 1..64")
     compose.add_argument("--realtime", action="store_true", help="paced by the wall clock instead of lockstep at 1x")
     compose.add_argument("--out", type=Path, default=Path("compose.yaml"),
                          help="compose file to write (default compose.yaml); its fleet/ folder goes beside it")
@@ -102,12 +145,15 @@ def _parser() -> argparse.ArgumentParser:
     secure.add_argument("--apply", action="store_true",
                         help="write the lines into the fleet file (its [zenoh] endpoints become tls/) instead of "
                              "printing them")
-    demo = sub.add_parser("demo", help="a 4-follower fleet flies the demo mission: take off, wedge, leader path "
-                                       "in gusty wind, line, land; then the report")
+    demo_text = ("a 4-follower fleet flies the demo mission: take off, wedge, leader path in gusty wind, line, land; "
+                 "then the report")
+    demo = sub.add_parser("demo", help=demo_text, description=f"The demo: {demo_text} (docs/missions.md).")
     demo.add_argument("--out", type=Path, default=Path("runs/demo"), help="run directory (default runs/demo)")
-    demo.add_argument("--speed", default="max", help="lockstep pacing: X times real time, or max (default)")
-    demo.add_argument("--port-offset", type=int, default=0, help="shift every standard port by this much")
-    demo.add_argument("--vehicles-per-process", type=int, default=1, metavar="K",
+    demo.add_argument("--speed", default="max", type=_speed,
+                      help="lockstep pacing: X times real time, or max (default)")
+    demo.add_argument("--port-offset", type=PORT_OFFSET, default=0,
+                      help=f"shift every standard port by this much, 0..{PORT_OFFSET_MAX}")
+    demo.add_argument("--vehicles-per-process", type=PER_PROCESS, default=1, metavar="K",
                       help="followers per heli-fcs process (default 1: one process per vehicle)")
     campaign_cli.add_parser(sub)
     return parser
@@ -130,8 +176,14 @@ def _sim(args: argparse.Namespace) -> int:
     metrics = compute_metrics(rec, observers=observers)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    write_timeseries(out / "timeseries.npz", rec, observers)
-    extra: dict = {"plots": []}
+    extra: dict = {"plots": [], "config": copy_scenario(scenario, out)}
+    report = build_report(scenario.name, args.controller, "inprocess", rec, metrics, extra)
+    write_json_atomic(out / "report.json", report)  # first: a disk that fills up later keeps the metrics
+    try:
+        write_timeseries(out / "timeseries.npz", rec, observers)
+    except OSError:  # a full disk: no half-written time series left to be taken for a whole one
+        (out / "timeseries.npz").unlink(missing_ok=True)
+        raise
     if not args.no_plots:
         try:
             from gcs_tools.sim.plots import plot_run
@@ -140,7 +192,6 @@ def _sim(args: argparse.Namespace) -> int:
             extra["plots"] = [p.name for p in figures]
         except ImportError as exc:
             extra["plots_skipped"] = f"matplotlib not installed ({exc}); pip install 'heliform[plots]'"
-    extra["config"] = copy_scenario(scenario, out)
     report = build_report(scenario.name, args.controller, "inprocess", rec, metrics, extra)
     write_json_atomic(out / "report.json", report)
     write_html(report, out)
@@ -315,6 +366,23 @@ def _compose(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``heli-fleet``."""
     args = _parser().parse_args(argv)
+    out = getattr(args, "out", None) if args.command in ("sim", "up", "demo") else None
+    if out is not None and (why := _writable(out)) is not None:
+        print(f"heli-fleet {args.command}: --out {out}: cannot write there ({why})", file=sys.stderr)
+        return 2
+    try:
+        return _run(args)
+    except OSError as exc:
+        if exc.errno != errno.ENOSPC:
+            raise
+        kept = sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) if out is not None else []
+        print(f"heli-fleet {args.command}: disk full writing {exc.filename or out}; kept in {out}: "
+              f"{', '.join(kept) or 'nothing'}", file=sys.stderr)
+        return 1
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The subcommand of ``args``."""
     try:
         if args.command == "sim":
             return _sim(args)

@@ -201,7 +201,8 @@ def run_idle(fleet_path: Path, out: Path, duration_s: float | None, telemetry: s
         try:
             world = run.launch(["--start", "ground", "--summary", str(run.summary_path)], [], up_timeout_s=120.0)
             print(f"fleet up: {fleet.n} followers on the ground, disarmed; GCS on "
-                  f"{', '.join(fleet.gcs_endpoints)}; Ctrl-C to stop", flush=True)
+                  f"{', '.join(fleet.gcs_endpoints)}; Ctrl-C to stop\n"
+                  f"  command it with: heli-gcs --fleet {fleet_path} status (or arm --all, ...)", flush=True)
         except RuntimeError as exc:  # a process died (or never came up) before the fleet was ready
             world, ended_by = None, f"start-up failed: {exc}"
         while world is not None and run.stop.name is None:
