@@ -125,7 +125,7 @@ SERVICE_DEFAULTS: dict[str, float] = {
     "gf_alt_min_m": 1.0,
     "gf_alt_max_m": 120.0,
     "gf_max_hor_dist_m": 1000.0,
-    "gf_min_sep_m": 1.0,
+    "gf_min_sep_m": 0.5,  # as the closest two formation slots may be (fcs.formation_change.MIN_SEPARATION_M)
     "gf_action": 1.0,
 }
 

@@ -46,7 +46,7 @@ def test_the_emitted_yaml_means_the_document_it_was_built_from() -> None:
 def test_heli_fleet_compose_refuses_a_fleet_size_out_of_range_with_a_clear_error(run_cli, tmp_path) -> None:
     result = run_cli("gcs_tools.cli.fleet", "compose", "--vehicles", "0", "--out", str(tmp_path / "c.yaml"))
     assert result.returncode == 2
-    assert "--vehicles 0: must be 1..64" in result.stderr
+    assert result.stderr.splitlines()[-1] == "heli-fleet compose: error: argument --vehicles: 0: must be 1..64"
     assert not (tmp_path / "c.yaml").exists()
 
 
