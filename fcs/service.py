@@ -121,8 +121,10 @@ class VehicleService(MavlinkNode):
         self.uses_leader = bool(self.graph.leader[self.index] > 0)
         self.formations = FormationRequests(scenario.n, fleet.leader_system_id)
         outer_us = self.params.config.rates.periods_us()[1]
-        # lockstep: nobody is more than a tick or two ahead; real time: allow a second of lag
-        ahead_us = 2 * outer_us if fleet.clock == "lockstep" else 1_000_000
+        # lockstep: nobody is more than a tick or two ahead of one world, and another world of the fleet at most its
+        # fleet-clock lookahead more (sitl.fleet_clock); real time: allow a second of lag
+        ticks = 2 + (fleet.world_lookahead_ticks if fleet.world_peers else 0)
+        ahead_us = ticks * outer_us if fleet.clock == "lockstep" else 1_000_000
         self.link = NeighbourLink(system_id, fleet, session=session, max_ahead_us=ahead_us,
                                   plausibility=Plausibility())
         # every follower hears the leader (for its formation error), but waits only for the graph's senders

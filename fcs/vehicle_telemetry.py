@@ -80,8 +80,9 @@ class VehicleTelemetry:
     def _sys_status(self, time_boot_ms: int):
         v = self.vehicle
         pc = v.plant.counters
+        # every datagram dropped: malformed, refused by signing, or over its source's rate (dropped unparsed)
         errors = (pc.malformed + pc.bad_crc + pc.rejected + pc.stale + v.gcs.counters.malformed
-                  + v.gcs.counters.refused_signing)
+                  + v.gcs.counters.refused_signing + v.gcs.peers.counters.rate_limited)
         sensors = MSG.MAV_SYS_STATUS_SENSOR_3D_GYRO | MSG.MAV_SYS_STATUS_SENSOR_GPS
         health = sensors if v.plant.up else 0
         return MSG.MAVLink_sys_status_message(
