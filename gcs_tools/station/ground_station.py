@@ -46,16 +46,8 @@ class GroundStation(StationLink):
 
     Parameters
     ----------
-    listen : (host, port), optional
-        Address to bind and listen on (default ``("127.0.0.1", 14550)``, the fleet's GCS port).
-    connect : (host, port), optional
-        Instead of listening on a known port: bind an ephemeral port and send a HEARTBEAT to this
-        address every second, so the node there answers us.
-    system_id, component_id : int
-        This ground station's ids (255/190, as QGroundControl).
-    signing_key : bytes, optional
-        Sign every frame sent with this 32-byte key (a fleet with ``[gcs] signing_key_file``
-        refuses anything else; :mod:`heliform.signing`).
+    listen, connect, system_id, component_id, signing_key
+        As :class:`~gcs_tools.station.link.StationLink`.
 
     Attributes
     ----------
