@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import random
 import subprocess
 from pathlib import Path
 
@@ -55,3 +56,11 @@ def sensor_run(name: str, sensors: str | None = None, duration_s: float | None =
 
     rec = run_inprocess(load_scenario(name), duration_s=duration_s, seed=seed, sensors=sensors)
     return rec, compute_metrics(rec)
+
+
+def fleet_ports(base: int = 30000) -> dict[str, int]:
+    """``write_fleet_file`` port arguments at a random offset in ``base`` .. ``base + 899``: the world's HIL
+    links, the Zenoh router, the GCS stream and the API ports, each 1000 apart."""
+    offset = random.randrange(0, 900)
+    return {"base_port": base + offset, "zenoh_port": base + 1000 + offset, "gcs_port": base + 2000 + offset,
+            "api_base_port": base + 3000 + offset}

@@ -27,16 +27,9 @@ from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
 from gcs_tools.fleet.up import sim_time, start_fleet
 from gcs_tools.sim.world_record import load_world_record, stream_path
 from heliform.fleet import load_fleet
-from tests.support import ROOT
+from tests.support import ROOT, fleet_ports
 from tests.support.fleet_logs import wait_log, wait_sim_time
 from tests.support.mavlink_recorder import MavlinkRecorder
-
-
-def _ports() -> dict[str, int]:
-    offset = random.randrange(0, 900)
-    return {"base_port": 30000 + offset, "zenoh_port": 31000 + offset, "gcs_port": 32000 + offset,
-            "api_base_port": 33000 + offset}
-
 
 _CASES = {  # victim -> (its process, the signal, its label, its out-neighbours' processes, what they log)
     # killed: its liveliness token goes at once, 2 and 3 hold (without 1 the leader cannot reach them)
@@ -52,7 +45,7 @@ _CASES = {  # victim -> (its process, the signal, its label, its out-neighbours'
 def test_a_killed_or_hung_participant_is_the_only_one_dropped_and_its_out_neighbours_keep_answering(
         tmp_path: Path, case: str) -> None:
     victim, signum, label, waiters, waiters_say = _CASES[case]
-    ports = _ports()
+    ports = fleet_ports()
     fleet_path = write_fleet_file(tmp_path / "fleet.toml", "paper", speed=2.0, on_timeout="drop", **ports)
     fleet = load_fleet(fleet_path)
     summary_path = tmp_path / "summary.json"

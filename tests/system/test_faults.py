@@ -36,21 +36,16 @@ from gcs_tools.sim.tlog import read_tlog
 from gcs_tools.sim.world_record import recording_from_world
 from heliform.fleet import load_fleet
 from heliform.protocol import Mode
-from tests.support import ROOT
+from tests.support import ROOT, fleet_ports
 from tests.support.fleet_logs import wait_log, wait_sim_time
 from tests.support.mavlink_recorder import MavlinkRecorder
 
 M = mavlink
 
 
-def _ports() -> dict[str, int]:
-    offset = random.randrange(0, 900)
-    return {"base_port": 30000 + offset, "zenoh_port": 31000 + offset, "gcs_port": 32000 + offset,
-            "api_base_port": 33000 + offset}
-
 
 def test_a_killed_and_restarted_flight_controller_rejoins_disarmed_and_the_fleet_reforms(tmp_path: Path) -> None:
-    ports = _ports()
+    ports = fleet_ports()
     fleet_path = write_fleet_file(tmp_path / "fleet.toml", "paper", speed=2.0, on_timeout="drop",
                                   step_timeout_s=1.0, **ports)
     fleet = load_fleet(fleet_path)
@@ -105,7 +100,7 @@ def test_a_killed_and_restarted_flight_controller_rejoins_disarmed_and_the_fleet
 
 
 def test_after_a_router_restart_every_vehicle_that_held_resumes_the_formation(tmp_path: Path) -> None:
-    ports = _ports()
+    ports = fleet_ports()
     fleet_path = write_fleet_file(tmp_path / "fleet.toml", "paper", speed=2.0, on_timeout="fail",
                                   step_timeout_s=5.0, **ports)
     fleet = load_fleet(fleet_path)
@@ -251,7 +246,7 @@ def test_a_flight_controller_fed_hostile_bytes_on_its_plant_link_answers_every_g
     from heliform.link.counters import LinkCounters
     from heliform.link.frames import FrameReader
 
-    ports = _ports()
+    ports = fleet_ports()
     scenario = idle_scenario(tmp_path / "idle1.toml", 1)
     fleet_path = write_fleet_file(tmp_path / "fleet.toml", str(scenario), name="hostile", **ports)
     fleet = load_fleet(fleet_path)
@@ -312,7 +307,7 @@ def test_floods_on_a_vehicles_gcs_port_and_on_a_neighbours_zenoh_key_leave_the_f
 
     from fcs.neighbours import vehicle_key, zenoh_config
 
-    ports = _ports()
+    ports = fleet_ports()
     fleet_path = write_fleet_file(tmp_path / "fleet.toml", "paper", speed=1.0, on_timeout="fail",
                                   step_timeout_s=2.0, **ports)
     fleet = load_fleet(fleet_path)

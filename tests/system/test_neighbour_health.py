@@ -9,7 +9,6 @@ tests/unit/test_neighbour_store.py.)
 
 from __future__ import annotations
 
-import random
 from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -19,6 +18,7 @@ from gcs_tools.fleet.up import start_fleet
 from gcs_tools.sim.metrics import formation_errors
 from gcs_tools.sim.world_record import recording_from_world
 from heliform.fleet import load_fleet
+from tests.support import fleet_ports
 from tests.support.fleet_logs import wait_log, wait_sim_time
 from tests.support.mavlink_recorder import MavlinkRecorder
 
@@ -26,14 +26,9 @@ M = mavlink
 FORCE_DISARM = 21196.0
 
 
-def _ports() -> dict[str, int]:
-    offset = random.randrange(0, 900)
-    return {"base_port": 34000 + offset, "zenoh_port": 35000 + offset, "gcs_port": 36000 + offset,
-            "api_base_port": 37000 + offset}
-
 
 def test_a_follower_force_disarmed_in_flight_is_not_followed_into_the_ground(tmp_path: Path) -> None:
-    ports = _ports()
+    ports = fleet_ports(34000)
     fleet_path = write_fleet_file(tmp_path / "fleet.toml", "paper", speed=0.0, on_timeout="fail",
                                   step_timeout_s=2.0, **ports)
     fleet = load_fleet(fleet_path)
