@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from heliform.config import ConfigError, Table
+from heliform.config import ConfigError, Table, shipped_names
 
 __all__ = [
     "Airframe",
@@ -261,8 +261,7 @@ def _check_physical(a: Airframe, source: str, root: Table | None = None) -> None
 
 def available_airframes() -> list[str]:
     """Names of the airframes shipped with the package."""
-    folder = resources.files("heliform") / "airframes"
-    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+    return shipped_names("airframes")
 
 
 def load_airframe(name_or_path: str | Path = "xcell60") -> Airframe:

@@ -20,10 +20,11 @@ import math
 import re
 import tomllib
 from collections.abc import Iterator, Mapping
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ConfigError", "Table", "key_lines"]
+__all__ = ["ConfigError", "Table", "key_lines", "shipped_names"]
 
 
 class ConfigError(ValueError):
@@ -281,3 +282,9 @@ class Table:
 
 
 _REQUIRED = object()
+
+
+def shipped_names(folder: str) -> list[str]:
+    """Names (without ``.toml``) of the data files shipped in the package folder ``heliform/<folder>``, sorted."""
+    files = (resources.files("heliform") / folder).iterdir()
+    return sorted(p.name[: -len(".toml")] for p in files if p.name.endswith(".toml"))

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from heliform.airframe import Airframe, load_airframe
-from heliform.config import ConfigError, Table
+from heliform.config import ConfigError, Table, shipped_names
 from heliform.sensor_profiles import available_sensor_profiles
 
 __all__ = ["Scenario", "available_scenarios", "load_scenario", "parse_scenario"]
@@ -210,8 +210,7 @@ def _sensor_profile(t: Table) -> str:
 
 def available_scenarios() -> list[str]:
     """Names of the scenarios shipped with the package."""
-    folder = resources.files("heliform") / "scenarios"
-    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+    return shipped_names("scenarios")
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:

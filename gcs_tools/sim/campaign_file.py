@@ -53,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from heliform.config import ConfigError, Table
+from heliform.config import ConfigError, Table, shipped_names
 from heliform.scenario import Scenario, load_scenario, parse_scenario
 
 __all__ = ["Campaign", "RunSpec", "apply_gains", "available_campaigns", "draw_sample", "load_campaign",
@@ -411,8 +411,7 @@ def parse_campaign(root: Table, base_dir: Path | None = None) -> Campaign:
 
 def available_campaigns() -> list[str]:
     """Names of the campaigns shipped with the package."""
-    folder = resources.files("heliform") / "campaigns"
-    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+    return shipped_names("campaigns")
 
 
 def load_campaign(name_or_path: str | Path) -> Campaign:
