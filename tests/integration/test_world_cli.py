@@ -64,7 +64,8 @@ def test_serve_until_sigterm_exits_0_with_a_json_summary_line_and_a_record_of_ev
     try:
         fake.start(timeout=30.0)
         end = time.monotonic() + 30.0
-        while len(fake[1].odometry_us) < 300 and time.monotonic() < end:
+        # Odometry k carries the state after k steps, so 301 received means 300 steps done.
+        while len(fake[1].odometry_us) < 301 and time.monotonic() < end:
             time.sleep(0.01)
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=30)
