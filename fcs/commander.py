@@ -79,6 +79,7 @@ class Commander:
                 return MSG.MAV_RESULT_ACCEPTED, ""  # already armed (maybe airborne): changes nothing
             v.modes.arm(v.plant.up)
             v.controller = v.new_controller()
+            v.home_ned = v.x[0:3].copy()
         elif params[0] == 0.0:
             force = params[1] == FORCE_DISARM
             altitude = -float(v.x[2])

@@ -130,6 +130,8 @@ class VehicleService(MavlinkNode):
         # every follower hears the leader (for its formation error), but waits only for the graph's senders
         self.link.subscribe(self.neighbour_ids, leader=True)
         self.x = np.zeros(12)
+        #: home, NED m: the first position the plant reports, then where the vehicle last armed (PX4's rule)
+        self.home_ned: np.ndarray | None = None
         self.u = np.zeros(4)
         self.ref = np.zeros(LEADER_FIELDS)
         self.heading_hold = 0.0
@@ -194,6 +196,8 @@ class VehicleService(MavlinkNode):
         started = time.perf_counter()
         t_us, x = sample.t_us, sample.x
         self.x = x
+        if self.home_ned is None:
+            self.home_ned = x[0:3].copy()
         if self.formations.pending is not None:
             self.activate_due_formation(t_us)
         t = t_us * 1e-6

@@ -14,8 +14,11 @@ __all__ = ["DEFAULT_LEADER_SYSTEM_ID", "WORLD_COMPONENT_ID", "WORLD_SYSTEM_ID", 
 
 
 class Mode(IntEnum):
-    """Flight modes of a vehicle; the values go into ``HEARTBEAT.custom_mode`` and
-    ``HELIFORM_FORMATION_STATUS.mode`` (the state machine is :mod:`fcs.modes`)."""
+    """Flight modes of a vehicle: the state machine's own numbering (:mod:`fcs.modes`), carried by
+    ``HELIFORM_FORMATION_STATUS.mode``.
+
+    RTL returns home and lands; MISSION flies the vehicle's own mission (a follower flying solo).
+    """
 
     STANDBY = 0
     ARMED = 1
@@ -23,6 +26,8 @@ class Mode(IntEnum):
     HOLD = 3
     FORMATION = 4
     LAND = 5
+    RTL = 6
+    MISSION = 7
 
 
 WORLD_SYSTEM_ID = 250
