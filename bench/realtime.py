@@ -36,6 +36,14 @@ ROOT = Path(__file__).resolve().parents[2]
 TIMING = re.compile(r"sys (\d+): loop timing: (\{.*\})")
 
 
+class RefusedError(RuntimeError):
+    """Vehicles refused a command (arming, when the machine cannot carry the fleet in real time)."""
+
+    def __init__(self, reasons: dict[int, str]) -> None:
+        super().__init__("; ".join(f"vehicle {s}: {r}" for s, r in sorted(reasons.items())))
+        self.reasons = reasons
+
+
 def _spin(cpu: int) -> None:
     os.sched_setaffinity(0, {cpu})
     while True:
@@ -79,6 +87,8 @@ def run_once(out: Path, offset: int, hover_s: float, serial_baud: int | None, rt
             start_fleet(procs, fleet, fleet_path, ["--start", "ground", *world_extra], fcs_extra)
             airborne: dict[int, float] = {}
             sent: dict[int, set] = {i: set() for i in fleet.system_ids}
+            texts: dict[int, str] = {}
+            refused: dict[int, str] = {}
             deadline = time.monotonic() + 120 + 10 * vehicles
             while time.monotonic() < deadline:
                 try:
@@ -87,6 +97,10 @@ def run_once(out: Path, offset: int, hover_s: float, serial_baud: int | None, rt
                     continue
                 for msg in parser.parse_buffer(data) or []:
                     sysid = msg.get_srcSystem()
+                    if msg.get_type() == "STATUSTEXT":
+                        texts[sysid] = msg.text
+                    elif msg.get_type() == "COMMAND_ACK" and msg.result != mavlink.MAV_RESULT_ACCEPTED:
+                        refused[sysid] = texts.get(sysid, f"result {msg.result}")  # the reason precedes the ACK
                     if msg.get_type() != "HEARTBEAT" or sysid not in sent:
                         continue
                     if msg.system_status == mavlink.MAV_STATE_STANDBY and "arm" not in sent[sysid]:
@@ -99,6 +113,10 @@ def run_once(out: Path, offset: int, hover_s: float, serial_baud: int | None, rt
                         airborne[sysid] = time.monotonic()
                 if len(airborne) == vehicles and time.monotonic() - max(airborne.values()) >= hover_s:
                     break
+                if len(refused) + len(airborne) == vehicles and refused:
+                    break
+            if refused:
+                raise RefusedError(refused)
             if len(airborne) < vehicles:
                 missing = sorted(set(fleet.system_ids) - set(airborne))
                 raise RuntimeError(f"vehicle(s) {missing} did not take off; see {out / 'logs'}")
@@ -153,6 +171,9 @@ def main(argv: list[str] | None = None) -> int:
             with tempfile.TemporaryDirectory() as tmp:
                 timing = run_once(Path(tmp), args.port_offset + 7 * k, args.hover, args.serial, args.rt_priority,
                                   args.vehicles)
+        except RefusedError as refusal:  # the fleet measured that this machine cannot carry it: a result, not a crash
+            result[condition] = {"refused": {str(s): r for s, r in sorted(refusal.reasons.items())}}
+            continue
         finally:
             if spinner is not None:
                 spinner.terminate()
@@ -162,6 +183,10 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result, indent=1))
     else:
         for condition in conditions:
+            if "refused" in result[condition]:
+                for sysid, reason in result[condition]["refused"].items():
+                    print(f"{condition:>18} refused: vehicle {sysid}: {reason}")
+                continue
             total = result[condition]["all"]
             for loop in ("inner", "outer"):
                 s = total[loop]

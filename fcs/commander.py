@@ -77,6 +77,9 @@ class Commander:
         if params[0] == 1.0:
             if v.modes.armed:
                 return MSG.MAV_RESULT_ACCEPTED, ""  # already armed (maybe airborne): changes nothing
+            behind = self._realtime_refusal()
+            if behind is not None:
+                return MSG.MAV_RESULT_DENIED, behind
             v.modes.arm(v.plant.up)
             v.controller = v.new_controller()
             v.home_ned = v.x[0:3].copy()
@@ -91,6 +94,20 @@ class Commander:
         else:
             return MSG.MAV_RESULT_DENIED, f"arm/disarm: param1 must be 0 or 1, got {params[0]}"
         return MSG.MAV_RESULT_ACCEPTED, ""
+
+    def _realtime_refusal(self) -> str | None:
+        """Why arming is refused in real time (the loop skips states: :mod:`fcs.realtime_check`), or None."""
+        window = self.vehicle.rt_skips
+        seen = None if window is None else window.fraction()
+        if seen is None:
+            return None
+        share, span_s = seen
+        limit = self.vehicle.params.service("rt_skip_max_pct")
+        if 100.0 * share <= limit:
+            return None
+        return (f"arming refused: the real-time loop skipped {100 * share:.0f}% of plant states in the last "
+                f"{span_s:.1f} s (COM_RT_SKIP_MAX {limit:g}%): this machine cannot carry the fleet in real time "
+                "(fewer vehicles per core, or lockstep)")
 
     def _takeoff(self, params: list[float], t: float) -> Result:
         v = self.vehicle

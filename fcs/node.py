@@ -38,6 +38,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from fcs.gcs_link import GcsLink
 from fcs.plant_link import PlantLink, PlantSample
+from fcs.realtime_check import SkipWindow
 from fcs.tick import Shutdown, StateSteps
 from heliform.airframe import Airframe
 from heliform.fleet import Fleet
@@ -125,6 +126,8 @@ class MavlinkNode(StateSteps):
         self.errors: dict[str, int] = {"commands_refused": 0, "commands_unsupported": 0, "not_for_us": 0}
         self.overruns = 0
         self.skipped_states = 0  # real time: states not flown because a newer one had arrived
+        #: real time: the share of states skipped lately (the arming check of fcs.realtime_check)
+        self.rt_skips = SkipWindow() if fleet.clock == "realtime" else None
         self.load_permille = 0
         self.samples = 0
         self.compute_s = 0.0  # wall time in the control step of every state (neighbour waits included)
@@ -312,6 +315,8 @@ class MavlinkNode(StateSteps):
         spent = self._begun_s + self.answered_at - start
         self.samples += 1
         self.compute_s += spent
+        if self.rt_skips is not None:
+            self.rt_skips.note(time.monotonic(), self.samples, self.skipped_states)
         permille = 1000 * spent / 1e-3
         self.load_permille = int(permille) if permille < 1000 else 1000
         if spent > 1e-3:

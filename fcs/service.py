@@ -132,6 +132,7 @@ class VehicleService(MavlinkNode):
         self.x = np.zeros(12)
         #: home, NED m: the first position the plant reports, then where the vehicle last armed (PX4's rule)
         self.home_ned: np.ndarray | None = None
+        self._ground_controller: FollowerController | None = None  # real time, on the ground (_ground_step)
         self.u = np.zeros(4)
         self.ref = np.zeros(LEADER_FIELDS)
         self.heading_hold = 0.0
@@ -261,8 +262,22 @@ class VehicleService(MavlinkNode):
             self.ref[0:3], self.ref[3:6], self.ref[6:9], self.ref[9] = p, v, a, self.heading_hold
             self.u = controller.step(t_us, x, None, self.ref)
             return self.u, True
+        if self.rt_skips is not None:
+            self._ground_step(t_us, x)
         self.u = np.zeros(4)
         return self.u, self.modes.armed
+
+    def _ground_step(self, t_us: int, x: np.ndarray) -> None:
+        """Real time on the ground: a scratch controller holds the vehicle where it stands and its
+        output is dropped, so the loop costs what it will in flight (PX4 runs its controllers
+        disarmed too) and the arming check (:mod:`fcs.realtime_check`) sees whether the machine
+        can carry it. Arming starts a fresh controller."""
+        if self._ground_controller is None:
+            self._ground_controller = self.new_controller()
+            self._ground_controller.set_solo(True)
+        self.ref[:] = 0.0
+        self.ref[0:3], self.ref[9] = x[0:3], x[8]
+        self._ground_controller.step(t_us, x, None, self.ref)
 
     # -- neighbour loss (docs/neighbours.md section 4) -------------------------------------------
     def waited_ids(self) -> list[int]:

@@ -103,6 +103,9 @@ PARAMS: tuple[ParamSpec, ...] = (
               "ground station link lost: 0 continue, 1 hold, 2 land", integer=True),
     ParamSpec("GCS_FS_TMO", ("service", "gcs_failsafe_timeout_s"), 1.0, 120.0,
               "ground station silence that counts as link lost, wall s"),
+    ParamSpec("COM_RT_SKIP_MAX", ("service", "rt_skip_max_pct"), 0.0, 100.0,
+              "real time: arming refused while the loop skipped more than this share of plant states "
+              "in the last 2 s, %"),
     # the safety envelope (fcs.envelope; PX4's GF_* in spirit): altitudes above the ground (NED z = 0)
     ParamSpec("GF_ALT_MIN", ("service", "gf_alt_min_m"), 0.0, 100.0,
               "floor outside takeoff and landing, m above ground"),
@@ -122,6 +125,7 @@ SERVICE_DEFAULTS: dict[str, float] = {
     "neighbour_timeout_s": 2.0,
     "gcs_failsafe_action": 0.0,
     "gcs_failsafe_timeout_s": 5.0,
+    "rt_skip_max_pct": 5.0,
     "gf_alt_min_m": 1.0,
     "gf_alt_max_m": 120.0,
     "gf_max_hor_dist_m": 1000.0,
