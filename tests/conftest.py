@@ -20,6 +20,8 @@ from tests.support import ROOT, reaped, scenario_run
 __all__ = ["ROOT", "reaped", "scenario_run"]
 
 TIERS = ("unit", "integration", "system")
+#: markers whose tests the default run leaves out
+OPT_IN = ("interop", "load")
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -27,10 +29,10 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         tier = Path(str(item.fspath)).parent.name
         if tier in TIERS:
             item.add_marker(getattr(pytest.mark, tier))
-    # The interoperability targets (docs/interop.md: most are strict xfails until the autopilot dialect is built)
-    # take minutes of fleets and clients: run with `-m interop` (CI does, as a step of its own).
+    # Opt-in tiers that take minutes of fleets and clients each: run with `-m interop` / `-m load` (CI runs
+    # each as a step of its own).
     if not config.option.markexpr:
-        kept = [item for item in items if item.get_closest_marker("interop") is None]
+        kept = [item for item in items if not any(item.get_closest_marker(m) for m in OPT_IN)]
         if len(kept) != len(items):
             config.hook.pytest_deselected(items=[item for item in items if item not in kept])
             items[:] = kept
