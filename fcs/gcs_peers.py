@@ -83,11 +83,17 @@ class PeerTable:
     new_parser : callable
         Makes the MAVLink parser of a new source (one per source: a datagram's torn frame must
         not join another source's bytes).
+    credit_per_byte, credit_cap : float
+        Bytes a source may be sent per byte it sent, and the credit it may hold (bytes); a relay
+        for a whole fleet (:mod:`gcs_tools.fleet.hub`) scales both with the systems it relays.
     """
 
-    def __init__(self, clock: Callable[[], float], new_parser: Callable[[], Any]) -> None:
+    def __init__(self, clock: Callable[[], float], new_parser: Callable[[], Any],
+                 credit_per_byte: float = CREDIT_PER_BYTE, credit_cap: float = CREDIT_CAP) -> None:
         self.clock = clock
         self._new_parser = new_parser
+        self.credit_per_byte = float(credit_per_byte)
+        self.credit_cap = float(credit_cap)
         self._peers: OrderedDict[tuple[str, int], Peer] = OrderedDict()  # least recently heard first
         self.counters = PeerCounters()
         self._next_prune = 0.0
@@ -126,7 +132,7 @@ class PeerTable:
     def credit(self, peer: Peer, nbytes: int, heartbeats: int) -> None:
         """A datagram of ``nbytes`` from ``peer`` held valid MAVLink, ``heartbeats`` of it HEARTBEATs."""
         peer.received_bytes += nbytes
-        peer.credit = min(CREDIT_CAP, peer.credit + CREDIT_PER_BYTE * nbytes)
+        peer.credit = min(self.credit_cap, peer.credit + self.credit_per_byte * nbytes)
         if heartbeats:
             peer.heartbeats += heartbeats
             peer.heartbeat_at = self.clock()

@@ -10,10 +10,14 @@ listens on one of them and
   time as an 8-byte big-endian count of microseconds since the Unix epoch, then the frame's
   bytes. Each datagram is one unbuffered ``write`` per file, so a log is complete up to the last
   datagram even when the hub (or anything else) is killed with SIGKILL;
-- **relays** (unless ``--no-relay``): the fleet's frames go to every client heard in the last
-  10 s, and a client's frames go to the node named by their ``target_system`` (to every node
-  when it is 0 or unknown). A client registers by sending anything, e.g. its HEARTBEAT. So a
-  ground station reaches the whole fleet through one published port, which is what the compose
+- **relays** (unless ``--no-relay``): a client's frames go to the node named by their
+  ``target_system`` (to every node when it is 0 or unknown), and the fleet's frames go to every
+  client that keeps sending HEARTBEATs, as a vehicle's own GCS socket does (the bounded peer
+  table of :mod:`fcs.gcs_peers`: subscribed after two HEARTBEATs, forgotten after 5 s of silence,
+  at most 64 clients, a rate per source, and what a client is sent paid from the credit its own
+  bytes earn, :data:`CREDIT_PER_BYTE_PER_SYSTEM` bytes per byte and relayed system). A datagram
+  from a forged source address therefore buys a bounded reply, never a stream. So a ground
+  station reaches the whole fleet through one published port, which is what the compose
   deployment's ``gcs`` service does (``docs/deploy.md``).
 
 A node answers whoever talked to it as well as its endpoints, so after a client has commanded
@@ -49,6 +53,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from fcs.gcs_peers import CREDIT_CAP, CREDIT_PER_BYTE, PeerTable
 from gcs_tools.sim.tlog import STAMP as _STAMP
 from gcs_tools.sim.tlog import split_frames
 from heliform.fleet import parse_udp_endpoint
@@ -56,8 +61,10 @@ from heliform.protocol import WORLD_SYSTEM_ID
 
 __all__ = ["Hub", "HubSystems", "main", "tlog_name"]
 
-CLIENT_TIMEOUT_S = 10.0
 DEDUP_DEPTH = 64
+#: Credit a client earns per byte it sends, per system the hub relays (a vehicle's own socket earns
+#: fcs.gcs_peers.CREDIT_PER_BYTE for its one system).
+CREDIT_PER_BYTE_PER_SYSTEM = CREDIT_PER_BYTE
 
 
 @dataclass(frozen=True)
@@ -88,6 +95,13 @@ class HubSystems:
 
     def label(self, system_id: int) -> str:
         return tlog_name(system_id, self)
+
+
+def _is_heartbeat(frame: bytes) -> bool:
+    """Whether a MAVLink 1 or 2 frame (as :func:`split_frames` cuts them) carries a HEARTBEAT (id 0)."""
+    if frame[0] == 0xFD:
+        return frame[7] == 0 and frame[8] == 0 and frame[9] == 0
+    return frame[5] == 0
 
 
 def tlog_name(system_id: int, systems: HubSystems) -> str:
@@ -152,7 +166,10 @@ class Hub:
         self.listen = self.sock.getsockname()
         self.logs: dict[str, _Log] = {}
         self.nodes: dict[int, tuple[str, int]] = {}  # fleet system id -> where it streams from
-        self.clients: dict[tuple[str, int], float] = {}  # client address -> last heard (monotonic)
+        relayed = max(1, len(systems.followers) + (systems.leader is not None) + 1)
+        #: the clients: bounded, subscribed by their HEARTBEATs, paid by their own bytes
+        self.peers = PeerTable(time.monotonic, lambda: None, credit_per_byte=CREDIT_PER_BYTE_PER_SYSTEM * relayed,
+                               credit_cap=CREDIT_CAP * relayed)
         self.forwarded = 0
         self.send_errors = 0
         self._parser = mavlink.MAVLink(None)
@@ -174,11 +191,21 @@ class Hub:
         return log
 
     def handle(self, data: bytes, address: tuple[str, int], now_us: int | None = None) -> None:
-        """Record one datagram and relay what is new in it."""
+        """Record one datagram and relay what is new in it (a client's datagram over its rate is
+        dropped unrecorded and counted)."""
+        frames = list(split_frames(data))
+        if not frames:
+            return
+        from_fleet = self.systems.is_fleet(frames[0][0])
+        if not from_fleet:
+            peer = self.peers.admit(address)
+            if peer is None:
+                return
+            self.peers.credit(peer, sum(len(f) for _, f in frames), sum(_is_heartbeat(f) for _, f in frames))
         stamp = _STAMP.pack(now_us if now_us is not None else time.time_ns() // 1000)
         chunks: dict[str, list[bytes]] = {}
         fresh: list[tuple[int, bytes]] = []
-        for system_id, frame in split_frames(data):
+        for system_id, frame in frames:
             log = self._log(system_id)
             if self.systems.is_fleet(system_id):
                 self.nodes[system_id] = address
@@ -192,14 +219,12 @@ class Hub:
             os.write(self.logs[name].fd, b"".join(parts))
         if not self.relay or not fresh:
             return
-        now = time.monotonic()
-        if self.systems.is_fleet(fresh[0][0]):
-            targets = [a for a, t in self.clients.items() if now - t < CLIENT_TIMEOUT_S]
+        if from_fleet:
             payload = b"".join(frame for _, frame in fresh)
-            for target in targets:
-                self._send(payload, target)
+            for target in self.peers.subscribers():
+                if self.peers.spend(target, len(payload)):
+                    self._send(payload, target)
             return
-        self.clients[address] = now
         for _, frame in fresh:
             for target in self._route(frame):
                 self._send(frame, target)
@@ -248,12 +273,15 @@ class Hub:
                 self.handle(data, address)
 
     def summary(self) -> dict:
-        """Frames, bytes and duplicates per log; clients; relay counters."""
+        """Frames, bytes and duplicates per log; clients subscribed now; relay and peer-table counters."""
         return {
             "listen": f"{self.listen[0]}:{self.listen[1]}",
             "logs": {name: {"file": f"{name}.tlog", "frames": log.frames, "bytes": log.bytes,
                             "duplicates": log.duplicates} for name, log in sorted(self.logs.items())},
-            "clients": sorted(f"{h}:{p}" for h, p in self.clients),
+            "clients": sorted(f"{h}:{p}" for h, p in self.peers.subscribers()),
+            "clients_rate_limited": self.peers.counters.rate_limited,
+            "clients_withheld": self.peers.counters.withheld,
+            "clients_evicted": self.peers.counters.evicted,
             "forwarded": self.forwarded,
             "send_errors": self.send_errors,
         }

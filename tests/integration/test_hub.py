@@ -16,7 +16,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_tools.fleet.health import heartbeat_seen, open_ports
-from gcs_tools.fleet.hub import Hub, HubSystems
+from gcs_tools.fleet.hub import CREDIT_PER_BYTE_PER_SYSTEM, Hub, HubSystems
 from gcs_tools.fleet.launcher import write_fleet_file
 from gcs_tools.sim.tlog import split_frames, tlog_frames
 from tests.support import ROOT
@@ -84,7 +84,8 @@ def test_a_torn_last_entry_is_not_counted_as_a_frame(tmp_path) -> None:
 def test_a_repeated_frame_of_a_fleet_system_is_recorded_and_relayed_once(tmp_path) -> None:
     client = udp()
     with Hub(("127.0.0.1", 0), tmp_path, SYSTEMS) as hub:
-        hub.handle(frame(255), client.getsockname())  # the client registers
+        for _ in range(2):  # two HEARTBEATs subscribe the client
+            hub.handle(frame(255), client.getsockname())
         beat = frame(1)
         for address in (("127.0.0.1", 5000), ("127.0.0.1", 5000), ("10.9.9.9", 5000)):
             hub.handle(beat, address)
@@ -104,12 +105,13 @@ def test_a_clients_command_goes_to_its_target_node_and_the_nodes_stream_to_the_c
         node1.sendto(frame(1), hub.listen)
         node2.sendto(frame(2), hub.listen)
         time.sleep(0.2)
-        client.sendto(frame(255), hub.listen)
+        for _ in range(2):  # two HEARTBEATs subscribe the client to the fleet's stream
+            client.sendto(frame(255), hub.listen)
         time.sleep(0.2)
         command = mavlink.MAVLink_command_long_message(2, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
         client.sendto(frame(255, command), hub.listen)
-        assert [m.get_type() for m in received(node2, 0.3)] == ["HEARTBEAT", "COMMAND_LONG"]
-        assert [m.get_type() for m in received(node1, 0.3)] == ["HEARTBEAT"]  # a GCS heartbeat goes to every node
+        assert [m.get_type() for m in received(node2, 0.3)] == ["HEARTBEAT", "HEARTBEAT", "COMMAND_LONG"]
+        assert [m.get_type() for m in received(node1, 0.3)] == ["HEARTBEAT"] * 2  # a GCS heartbeat goes to every node
         status = frame(1, mavlink.MAVLink_system_time_message(7, 8))
         node1.sendto(status, hub.listen)
         client.settimeout(2.0)
@@ -118,6 +120,57 @@ def test_a_clients_command_goes_to_its_target_node_and_the_nodes_stream_to_the_c
         thread.join(2.0)
     for sock in (node1, node2, client):
         sock.close()
+
+
+def fleet_status(seq: int) -> bytes:
+    return frame(1, mavlink.MAVLink_system_time_message(seq, seq))
+
+
+def test_a_one_shot_source_gets_none_of_the_fleets_stream(tmp_path) -> None:
+    client = udp()
+    with Hub(("127.0.0.1", 0), tmp_path, SYSTEMS) as hub:
+        hub.handle(frame(255), client.getsockname())  # one HEARTBEAT: heard, not subscribed
+        for seq in range(10):
+            hub.handle(fleet_status(seq), ("127.0.0.1", 5000))
+        assert received(client, 0.3) == []
+        assert hub.logs["vehicle_1"].frames == 10  # still recorded
+    client.close()
+
+
+def test_the_bytes_a_forged_subscriber_receives_are_bounded_by_what_was_sent_in_its_name(tmp_path) -> None:
+    victim = udp()  # the address an attacker forges: two HEARTBEATs "from" it, then the fleet streams
+    with Hub(("127.0.0.1", 0), tmp_path, SYSTEMS) as hub:
+        sent = 0
+        for _ in range(2):
+            beat = frame(255)
+            hub.handle(beat, victim.getsockname())
+            sent += len(beat)
+        streamed = 0
+        for seq in range(5000):
+            status = fleet_status(seq % 250)
+            streamed += len(status)
+            hub.handle(status, ("127.0.0.1", 5000 + seq % 2))  # two senders: no frame is a repeat of the last 64
+        got = sum(len(m.get_msgbuf()) for m in received(victim, 0.5))
+    victim.close()
+    # SYSTEMS relays four systems (followers 1 and 2, leader 100, world 250): 400 bytes per byte sent
+    bound = CREDIT_PER_BYTE_PER_SYSTEM * 4 * sent
+    assert 0 < got <= bound < streamed / 4, (got, bound, streamed)
+    assert hub.peers.counters.withheld > 4000
+
+
+def test_five_thousand_distinct_sources_leave_a_heartbeating_client_subscribed_and_the_table_bounded(tmp_path) -> None:
+    client = udp()
+    with Hub(("127.0.0.1", 0), tmp_path, SYSTEMS) as hub:
+        for _ in range(2):
+            hub.handle(frame(255), client.getsockname())
+        for k in range(5000):
+            hub.handle(frame(200), (f"127.{1 + k // 65536}.{(k // 256) % 256}.{k % 256}", 9999))
+        hub.handle(fleet_status(1), ("127.0.0.1", 5000))
+        assert len(hub.peers) <= 64
+        assert hub.peers.counters.evicted >= 5000 - 63
+        assert hub.peers.subscribers() == [client.getsockname()]
+        assert [m.get_type() for m in received(client, 0.5)] == ["SYSTEM_TIME"]
+    client.close()
 
 
 def test_the_hub_process_says_ready_and_writes_its_summary_on_sigterm(tmp_path) -> None:
