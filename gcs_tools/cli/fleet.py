@@ -124,8 +124,10 @@ def _parser() -> argparse.ArgumentParser:
     up.add_argument("--vehicles-per-process", type=PER_PROCESS, default=1, metavar="K",
                     help="followers per heli-fcs process (default 1: one per vehicle; lockstep only)")
     up.add_argument("--secure", action="store_true",
-                    help="Zenoh with authentication, access control and TLS (the generated fleet file; "
-                         "secrets in OUT/zenoh-secure, docs/security.md)")
+                    help="the default for a generated fleet file: Zenoh with authentication, access control and "
+                         "TLS, secrets in OUT/zenoh-secure (docs/security.md)")
+    up.add_argument("--insecure", action="store_true",
+                    help="Zenoh without authentication, access control or TLS (a warning says so)")
     up.add_argument("--mission", type=Path,
                     help="fly this mission script (TOML) from a ground station, the fleet starting on the ground")
     compose = sub.add_parser("compose", help="write a docker compose file for a fleet (docs/deploy.md)")
@@ -161,6 +163,9 @@ def _parser() -> argparse.ArgumentParser:
                       help=f"shift every standard port by this much, 0..{PORT_OFFSET_MAX}")
     demo.add_argument("--vehicles-per-process", type=PER_PROCESS, default=1, metavar="K",
                       help="followers per heli-fcs process (default 1: one process per vehicle)")
+    demo.add_argument("--insecure", action="store_true",
+                      help="Zenoh without authentication, access control or TLS (default: secured, secrets in "
+                           "OUT/zenoh-secure)")
     sub.add_parser("warmup", help="compile every numba kernel once (a first run; a fleet launch also does it)")
     campaign_cli.add_parser(sub)
     return parser
@@ -221,13 +226,17 @@ def _up(args: argparse.Namespace) -> int:
     from heliform.fleet import load_fleet
 
     out: Path = args.out
+    if args.secure and args.insecure:
+        print("heli-fleet up: --secure and --insecure contradict each other", file=sys.stderr)
+        return 2
     if args.secure and args.fleet is not None:
         print("heli-fleet up: --secure applies to the fleet file it generates; for yours run "
               "heli-fleet secure DIR --fleet FILE --apply", file=sys.stderr)
         return 2
+    secure = not args.insecure
     if args.mission is not None:
         return _mission(args.mission, args.scenario, args.vehicles, out, args.speed, args.realtime, args.seed,
-                        args.port_offset, args.secure, args.vehicles_per_process)
+                        args.port_offset, secure, args.vehicles_per_process)
     if args.fleet is None and args.scenario is None:  # an idle fleet, for a ground station to command
         from gcs_tools.fleet.up import idle_scenario, run_idle
 
@@ -235,7 +244,8 @@ def _up(args: argparse.Namespace) -> int:
         scenario_path = idle_scenario(out / f"idle{n}.toml", n)
         speed = 1.0 if args.speed == "max" else _positive(args.speed)
         fleet_path = prepare_fleet_file(out, str(scenario_path.resolve()), "realtime" if args.realtime else "lockstep",
-                                        speed, args.seed, args.port_offset, args.secure, args.vehicles_per_process)
+                                        speed, args.seed, args.port_offset, secure, args.vehicles_per_process)
+        _warn_unsecured(fleet_path)
         report = run_idle(fleet_path, out, args.duration, recorder_endpoint(args.port_offset))
         print(f"fleet stopped ({report['ended_by']}); report: {out / 'report.html'}")
         return 0 if not report["ended_by"].startswith(("process failed", "start-up failed")) else 1
@@ -247,8 +257,9 @@ def _up(args: argparse.Namespace) -> int:
             scenario = str(Path(scenario).resolve())
         speed = 0.0 if args.speed == "max" else _positive(args.speed)
         fleet_path = prepare_fleet_file(out, scenario, "realtime" if args.realtime else "lockstep", speed,
-                                        args.seed, args.port_offset, args.secure, args.vehicles_per_process)
+                                        args.seed, args.port_offset, secure, args.vehicles_per_process)
     fleet = load_fleet(fleet_path)
+    _warn_unsecured(fleet_path)
     if fleet.scenario.sensor_profile != "truth":  # the estimator is wired into the in-process runner only
         print(f"heli-fleet up: scenario {fleet.scenario.name!r} flies on sensors ([sensors] profile = "
               f"{fleet.scenario.sensor_profile!r}); heli-fcs flies on ODOMETRY (truth) so far: fly it in process "
@@ -277,8 +288,18 @@ def _up(args: argparse.Namespace) -> int:
     return 0 if report["ended_by"] == "duration" else 1
 
 
+def _warn_unsecured(fleet_path: Path) -> None:
+    """A warning at start for a fleet whose Zenoh traffic nobody authenticates (docs/security.md)."""
+    from heliform.fleet import load_fleet
+
+    if load_fleet(fleet_path).zenoh_security is None:
+        print(f"heli-fleet: warning: {fleet_path} has no [zenoh.security]: any local process may publish neighbour "
+              "and leader states (heli-fleet secure DIR --fleet FILE --apply secures it; docs/security.md)",
+              file=sys.stderr, flush=True)
+
+
 def _mission(mission_path: Path, scenario: str | None, vehicles: int | None, out: Path, speed: str,
-             realtime: bool, seed: int | None, port_offset: int, secure: bool = False,
+             realtime: bool, seed: int | None, port_offset: int, secure: bool = True,
              vehicles_per_process: int = 1) -> int:
     """Start a fleet on the ground and fly a mission script from a ground station; 0 when it completed."""
     from gcs_tools.fleet.run_record import recorder_endpoint
@@ -297,6 +318,7 @@ def _mission(mission_path: Path, scenario: str | None, vehicles: int | None, out
     fleet_path = prepare_fleet_file(out, scenario, "realtime" if realtime else "lockstep", pacing, seed, port_offset,
                                     secure, vehicles_per_process)
     fleet = load_fleet(fleet_path)
+    _warn_unsecured(fleet_path)
     for wanted, what in ((vehicles, "--vehicles"), (mission.followers, f"mission {mission.name!r}")):
         if wanted is not None and wanted != fleet.n:
             print(f"heli-fleet up: scenario {fleet.scenario.name!r} has {fleet.n} followers; {what} wants {wanted}",
@@ -358,7 +380,7 @@ def _demo(args: argparse.Namespace) -> int:
 
     fleet = shipped_mission("demo").with_name("demo_fleet.toml")
     return _mission(shipped_mission("demo"), str(fleet), None, args.out, args.speed, False, None, args.port_offset,
-                    vehicles_per_process=args.vehicles_per_process)
+                    secure=not args.insecure, vehicles_per_process=args.vehicles_per_process)
 
 
 def _compose(args: argparse.Namespace) -> int:
