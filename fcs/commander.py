@@ -58,6 +58,10 @@ class Commander:
             MSG.MAV_CMD_DO_SET_MODE: self._set_mode,
         }
 
+    def add_command(self, command: int, handler: Callable[[list[float], float], Result]) -> None:
+        """Route MAV_CMD ``command`` to ``handler(params, t)`` (a part of the vehicle that owns the command)."""
+        self._commands[command] = handler
+
     # -- commands --------------------------------------------------------------------------
     def command(self, command: int, params: list[float]) -> Result:
         """A COMMAND_LONG/INT of the follower: (MAV_RESULT, reason); any command ends an automatic hold."""

@@ -36,9 +36,11 @@ from typing import ClassVar, TextIO
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from fcs.autopilot_info import autopilot_version
 from fcs.gcs_link import GcsLink
 from fcs.plant_link import PlantLink, PlantSample
 from fcs.tick import Shutdown, StateSteps
+from heliform import __version__
 from heliform.airframe import Airframe
 from heliform.fleet import Fleet
 from heliform.geodesy import ned_to_geodetic
@@ -61,6 +63,24 @@ DEFAULT_STREAMS_US = {
     MSG.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 1_000_000,  # loop timing (followers; docs/protocol.md)
 }
 
+#: Commands a client sends by itself, to poll (MAVSDK asks for AUTOPILOT_VERSION and HOME_POSITION every 2 s
+#: until it has them, MAVProxy for the home every few seconds, QGroundControl for versions and cameras): a
+#: refusal is answered in the COMMAND_ACK and logged once per command and message id, never a STATUSTEXT
+#: (a refused command a pilot sends, arming, a mode, a takeoff, still gets its STATUSTEXT).
+POLLING_COMMANDS = frozenset({
+    MSG.MAV_CMD_REQUEST_MESSAGE, MSG.MAV_CMD_SET_MESSAGE_INTERVAL, MSG.MAV_CMD_GET_MESSAGE_INTERVAL,
+    MSG.MAV_CMD_GET_HOME_POSITION, MSG.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, MSG.MAV_CMD_REQUEST_PROTOCOL_VERSION,
+    MSG.MAV_CMD_REQUEST_FLIGHT_INFORMATION, MSG.MAV_CMD_REQUEST_CAMERA_INFORMATION,
+    MSG.MAV_CMD_REQUEST_CAMERA_SETTINGS, MSG.MAV_CMD_REQUEST_STORAGE_INFORMATION,
+    MSG.MAV_CMD_REQUEST_CAMERA_CAPTURE_STATUS, MSG.MAV_CMD_REQUEST_VIDEO_STREAM_INFORMATION,
+    MSG.MAV_CMD_REQUEST_VIDEO_STREAM_STATUS,
+})
+#: The older commands that ask for one message: the message each asks for (answered as MAV_CMD_REQUEST_MESSAGE).
+REQUEST_COMMANDS = {
+    MSG.MAV_CMD_GET_HOME_POSITION: MSG.MAVLINK_MSG_ID_HOME_POSITION,
+    MSG.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+    MSG.MAV_CMD_REQUEST_PROTOCOL_VERSION: MSG.MAVLINK_MSG_ID_PROTOCOL_VERSION,
+}
 
 #: Phase of a node's telemetry streams per system id, and of its streams one to the next, us of
 #: the link clock (modulo each stream's period).
@@ -140,6 +160,7 @@ class MavlinkNode(StateSteps):
         self.answered_at = 0.0  # time.perf_counter() when the current state's answer went out
         self._plant_lost = False  # the plant link dropped while reading: say so after the states
         self.command_origin: tuple = (None, None)  # (message, address) of the command being handled
+        self._polls_told: set[tuple[int, float]] = set()  # (command, param1) of the polling refusals logged
         #: GCS messages by MAVLink message id; subclasses add theirs (:meth:`handle`). Others are ignored.
         self.handlers: dict[int, Handler] = {
             MSG.MAVLINK_MSG_ID_COMMAND_LONG: self._command,
@@ -418,14 +439,33 @@ class MavlinkNode(StateSteps):
             result, reason = self._set_interval(params)
         elif command == MSG.MAV_CMD_REQUEST_MESSAGE:
             result, reason = self._request_message(params, address)
+        elif command in REQUEST_COMMANDS:
+            result, reason = self._request_message([float(REQUEST_COMMANDS[command]), *params[1:]], address)
+        elif command == MSG.MAV_CMD_GET_MESSAGE_INTERVAL:
+            result, reason = self._get_interval(params, address)
+        elif command in POLLING_COMMANDS:
+            result, reason = MSG.MAV_RESULT_UNSUPPORTED, f"command {command} is not supported"
         else:
             result, reason = self.on_command(command, params, msg)
-        if result != MSG.MAV_RESULT_ACCEPTED:  # the reason first: a GCS holding the ACK has its text too
-            key = "commands_unsupported" if result == MSG.MAV_RESULT_UNSUPPORTED else "commands_refused"
-            self.errors[key] += 1
-            self.statustext(reason or f"command {command} {RESULT_TEXT.get(result, result)}", MSG.MAV_SEVERITY_WARNING)
+        if result != MSG.MAV_RESULT_ACCEPTED:
+            self._refused(command, params, result, reason)
         ack = MSG.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
         self.gcs.send(ack, to=address)
+
+    def _refused(self, command: int, params: list[float], result: int, reason: str) -> None:
+        """Count a refusal and say why: a pilot's command in a WARNING STATUSTEXT (sent before the ACK, so a
+        GCS holding the ACK has its text too), a client's polling (:data:`POLLING_COMMANDS`) in the log only."""
+        reason = reason or f"command {command} {RESULT_TEXT.get(result, result)}"
+        if command in POLLING_COMMANDS:
+            self.errors["polls_refused"] = self.errors.get("polls_refused", 0) + 1
+            key = (command, params[0])
+            if key not in self._polls_told:  # once each: clients repeat them every few seconds
+                self._polls_told.add(key)
+                self.log(f"{reason} (polling: answered in the ACK only, not told again)")
+            return
+        key = "commands_unsupported" if result == MSG.MAV_RESULT_UNSUPPORTED else "commands_refused"
+        self.errors[key] += 1
+        self.statustext(reason, MSG.MAV_SEVERITY_WARNING)
 
     def _set_interval(self, params: list[float]) -> tuple[int, str]:
         msg_id, interval = params[0], params[1]
@@ -454,11 +494,25 @@ class MavlinkNode(StateSteps):
         msg_id = int(msg_id)
         if msg_id == MSG.MAVLINK_MSG_ID_HEARTBEAT:
             msg = self._heartbeat()
+        elif msg_id == MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            msg = autopilot_version(self.fleet.name, self.system_id, __version__)
+        elif msg_id == MSG.MAVLINK_MSG_ID_PROTOCOL_VERSION:  # MAVLink 2 only (min 2.0 = 200)
+            msg = MSG.MAVLink_protocol_version_message(200, 200, 200, [0] * 8, [0] * 8)
         else:
             msg = self.telemetry(msg_id, self.clock_us // 1000)
         if msg is None:
             return MSG.MAV_RESULT_DENIED, f"request message: {msg_id} not available"
         self._send_telemetry(msg, to=address)
+        return MSG.MAV_RESULT_ACCEPTED, ""
+
+    def _get_interval(self, params: list[float], address: tuple[str, int]) -> tuple[int, str]:
+        """MAV_CMD_GET_MESSAGE_INTERVAL: MESSAGE_INTERVAL to the requester (us; -1 off, 0 not a stream of this node)."""
+        msg_id = params[0]
+        if not math.isfinite(msg_id) or msg_id != int(msg_id) or not 0 <= msg_id < 1 << 16:
+            return MSG.MAV_RESULT_DENIED, "get message interval: invalid message id"
+        period = self.streams_us.get(int(msg_id))
+        interval = 0 if period is None else (period if period > 0 else -1)
+        self.gcs.send(MSG.MAVLink_message_interval_message(int(msg_id), interval), to=address)
         return MSG.MAV_RESULT_ACCEPTED, ""
 
     def close(self) -> None:

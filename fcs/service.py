@@ -50,6 +50,7 @@ from fcs.control.prediction import predict_previous_tick
 from fcs.control.vehicle import LEADER_FIELDS, FollowerController
 from fcs.formation_change import FormationRequests
 from fcs.formation_protocol import FORMATION_MSG_IDS, FormationProtocol
+from fcs.home import Home
 from fcs.loop_timing import LoopTiming
 from fcs.modes import Mode, ModeMachine
 from fcs.neighbours import NeighbourLink, Plausibility
@@ -167,6 +168,8 @@ class VehicleService(MavlinkNode):
     def _wire_ground(self) -> None:
         """The parts that serve the ground, and their messages in the dispatch table (by MAVLink id)."""
         self.commander = Commander(self)
+        self.home = Home(self)
+        self.commander.add_command(MSG.MAV_CMD_DO_SET_HOME, self.home.do_set_home)
         self.telemetry_streams = VehicleTelemetry(self)
         self.param_protocol = ParamProtocol(self)
         self.formation_protocol = FormationProtocol(self)
@@ -444,8 +447,10 @@ class VehicleService(MavlinkNode):
             self._unpublished = t_us
 
     def on_tick(self) -> None:
-        """Once per loop pass: the ground-station failsafe (:meth:`fcs.commander.Commander.check_failsafe`)."""
+        """Once per loop pass: the ground-station failsafe (:meth:`fcs.commander.Commander.check_failsafe`), and
+        a HOME_POSITION when the home changed (:meth:`fcs.home.Home.on_tick`)."""
         self.commander.check_failsafe()
+        self.home.on_tick()
 
     def after_answer(self) -> None:
         if self._due_loops is not None:

@@ -3,8 +3,10 @@
 :class:`fcs.node.MavlinkNode` schedules the streams (their periods, and phases per system id
 and per stream); this module forms the messages a follower sends when one comes due or is
 requested (MAV_CMD_REQUEST_MESSAGE), by MAVLink message id: ATTITUDE, LOCAL_POSITION_NED,
-GLOBAL_POSITION_INT, SYS_STATUS, NAMED_VALUE_FLOAT (loop timing) and
-HELIFORM_FORMATION_STATUS (definitions in docs/protocol.md), and the HEARTBEAT's modes.
+GLOBAL_POSITION_INT, SYS_STATUS, NAMED_VALUE_FLOAT (loop timing),
+HELIFORM_FORMATION_STATUS (definitions in docs/protocol.md), the standard state messages
+(EXTENDED_SYS_STATE, GPS_RAW_INT, VFR_HUD, ALTITUDE: :mod:`fcs.state_messages`), HOME_POSITION
+(:mod:`fcs.home`), and the HEARTBEAT's modes.
 """
 
 from __future__ import annotations
@@ -21,7 +23,18 @@ from fcs.formation_change import mask_of
 from fcs.formation_protocol import transition_end_us
 from fcs.modes import Mode
 from fcs.node import DEFAULT_STREAMS_US
+from fcs.state_messages import (
+    BATTERY_UNKNOWN,
+    altitude,
+    extended_sys_state,
+    gps_raw_int,
+    landed_state,
+    rtl_landing,
+    sensor_masks,
+    vfr_hud,
+)
 from heliform.mavlink import heliform_dialect as mavlink
+from heliform.sensor_profiles import load_sensor_profile
 
 if TYPE_CHECKING:
     from fcs.service import VehicleService
@@ -32,7 +45,14 @@ MSG = mavlink
 FORMATION_STATUS_US = 250_000
 """Default period of HELIFORM_FORMATION_STATUS (4 Hz of link time)."""
 #: A follower's streams and their default periods, us of the link clock (in this order: it sets their phases).
-VEHICLE_STREAMS_US = {**DEFAULT_STREAMS_US, MSG.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS: FORMATION_STATUS_US}
+#: HOME_POSITION is off by default (period 0): it goes out when the home changes and on request.
+VEHICLE_STREAMS_US = {**DEFAULT_STREAMS_US, MSG.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS: FORMATION_STATUS_US,
+                      MSG.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1_000_000, MSG.MAVLINK_MSG_ID_GPS_RAW_INT: 200_000,
+                      MSG.MAVLINK_MSG_ID_VFR_HUD: 250_000, MSG.MAVLINK_MSG_ID_ALTITUDE: 250_000,
+                      MSG.MAVLINK_MSG_ID_HOME_POSITION: 0}
+#: The receiver a follower's position comes from: the plant's true state (heli-fcs flies no sensor
+#: model; a scenario's [sensors] profile is the in-process runner's, gcs_tools.sim).
+POSITION_SOURCE = "truth"
 
 
 class VehicleTelemetry:
@@ -48,7 +68,13 @@ class VehicleTelemetry:
             MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position,
             MSG.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: self.timing_values,
             MSG.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
+            MSG.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
+            MSG.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw_int,
+            MSG.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
+            MSG.MAVLINK_MSG_ID_ALTITUDE: self._altitude,
+            MSG.MAVLINK_MSG_ID_HOME_POSITION: vehicle.home.message,
         }
+        self.gnss = load_sensor_profile(POSITION_SOURCE).gnss
 
     def message(self, msg_id: int, time_boot_ms: int):
         """The message (or list of messages) of stream ``msg_id`` now, or None if it has none."""
@@ -83,12 +109,32 @@ class VehicleTelemetry:
         # every datagram dropped: malformed, refused by signing, or over its source's rate (dropped unparsed)
         errors = (pc.malformed + pc.bad_crc + pc.rejected + pc.stale + v.gcs.counters.malformed
                   + v.gcs.counters.refused_signing + v.gcs.peers.counters.rate_limited)
-        sensors = MSG.MAV_SYS_STATUS_SENSOR_3D_GYRO | MSG.MAV_SYS_STATUS_SENSOR_GPS
-        health = sensors if v.plant.up else 0
+        present, enabled, health = sensor_masks(v.plant.up)
         return MSG.MAVLink_sys_status_message(
-            sensors, sensors, health, v.load_permille, 0, -1, -1, 0, min(errors, 65535),
+            present, enabled, health, v.load_permille, *BATTERY_UNKNOWN, 0, min(errors, 65535),
             min(v.overruns, 65535), min(v.neighbour_waits_failed, 65535),
             min(v.link.counters().refused_total, 65535), min(v.errors["commands_refused"], 65535))
+
+    def _extended_sys_state(self, time_boot_ms: int):
+        v = self.vehicle
+        x, mode = v.x, v.modes.mode
+        landing = mode == Mode.RTL and rtl_landing(x[0:3], x[3:6], v.home_ned)
+        return extended_sys_state(landed_state(mode, -float(x[2]), landing))
+
+    def _gps_raw_int(self, time_boot_ms: int):
+        v = self.vehicle
+        if v.last_state_us is None:
+            return None  # no fix before the first state
+        return gps_raw_int(v.clock_us, v.x[0:3], v.x[3:6], v.home.origin, self.gnss)
+
+    def _vfr_hud(self, time_boot_ms: int):
+        v = self.vehicle
+        throttle = float(v.u[0]) / v.nominal.T_M_max_N if v.modes.armed else 0.0
+        return vfr_hud(v.x[0:3], v.x[3:6], float(v.x[8]), throttle, v.fleet.home_alt_m)
+
+    def _altitude(self, time_boot_ms: int):
+        v = self.vehicle
+        return altitude(v.clock_us, v.x[0:3], v.home_ned, v.fleet.home_alt_m)
 
     def timing_values(self, time_boot_ms: int) -> list:
         """NAMED_VALUE_FLOAT: loop jitter p99 (us, wall) and overruns per loop, skipped states."""
