@@ -79,7 +79,6 @@ POLLING_COMMANDS = frozenset({
 REQUEST_COMMANDS = {
     MSG.MAV_CMD_GET_HOME_POSITION: MSG.MAVLINK_MSG_ID_HOME_POSITION,
     MSG.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
-    MSG.MAV_CMD_REQUEST_PROTOCOL_VERSION: MSG.MAVLINK_MSG_ID_PROTOCOL_VERSION,
 }
 
 #: Phase of a node's telemetry streams per system id, and of its streams one to the next, us of
@@ -496,8 +495,6 @@ class MavlinkNode(StateSteps):
             msg = self._heartbeat()
         elif msg_id == MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             msg = autopilot_version(self.fleet.name, self.system_id, __version__)
-        elif msg_id == MSG.MAVLINK_MSG_ID_PROTOCOL_VERSION:  # MAVLink 2 only (min 2.0 = 200)
-            msg = MSG.MAVLink_protocol_version_message(200, 200, 200, [0] * 8, [0] * 8)
         else:
             msg = self.telemetry(msg_id, self.clock_us // 1000)
         if msg is None:
