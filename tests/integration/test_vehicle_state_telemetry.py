@@ -143,16 +143,29 @@ def test_on_the_ground_the_streams_say_ready_healthy_on_the_ground_with_an_rtk_f
     assert _from(gs, "ALTITUDE", 4)[-1].altitude_relative == pytest.approx(0.0, abs=0.01)
 
 
+def _command_int(gs, sysid: int, command: int, frame: int, lat_e7: int, lon_e7: int, alt: float):
+    """COMMAND_INT (the route for exact coordinates: COMMAND_LONG's float32 degrees are 0.4 m apart); its ACK."""
+    gs.send(sysid, M.MAVLink_command_int_message(sysid, 1, frame, command, 0, 0, 0, 0, 0, math.nan,
+                                                 lat_e7, lon_e7, alt))
+    return gs.wait_for(lambda m: m.get_type() == "COMMAND_ACK" and m.get_srcSystem() == sysid
+                       and m.command == command, 2.0)
+
+
 def test_set_home_moves_it_tells_every_ground_station_and_refuses_a_home_beyond_the_fence(gs) -> None:
     _, home = _request(gs, 2, M.MAV_CMD_GET_HOME_POSITION, kind="HOME_POSITION")
-    lat = home.latitude * 1e-7 + math.degrees(10.0 / 6_378_137.0)
     since = len(gs.by_type["HOME_POSITION"])
-    ack = gs.command(2, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, math.nan, lat, home.longitude * 1e-7, home.altitude * 1e-3)
+    ack = _command_int(gs, 2, M.MAV_CMD_DO_SET_HOME, M.MAV_FRAME_GLOBAL_INT, home.latitude + 898, home.longitude,
+                       home.altitude * 1e-3)
     assert ack.result == M.MAV_RESULT_ACCEPTED
     gs.pump(0.3)
     moved = _from(gs, "HOME_POSITION", 2, since)[0]
-    assert abs(moved.latitude - home.latitude - 898) <= 1  # 10 m north in 1e-7 deg
-    assert (moved.x - home.x, moved.y - home.y) == pytest.approx((10.0, 0.0), abs=0.01)
+    assert (moved.latitude - home.latitude, moved.longitude, moved.altitude) == (898, home.longitude, home.altitude)
+    assert (moved.x - home.x, moved.y - home.y) == pytest.approx((10.0, 0.0), abs=0.01)  # 898e-7 deg is 10 m
+    lat = home.latitude * 1e-7 + math.degrees(20.0 / 6_378_137.0)
+    ack = gs.command(2, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, math.nan, lat, home.longitude * 1e-7, home.altitude * 1e-3)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    _, long_route = _request(gs, 2, M.MAV_CMD_GET_HOME_POSITION, kind="HOME_POSITION")
+    assert long_route.x - home.x == pytest.approx(20.0, abs=0.5)  # within float32's 3.8e-6 deg at 47 deg
     texts = len(gs.statustexts(2))
     far = home.latitude * 1e-7 + math.degrees(5000.0 / 6_378_137.0)
     ack = gs.command(2, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, math.nan, far, home.longitude * 1e-7, home.altitude * 1e-3)

@@ -156,8 +156,6 @@ def test_discovery_finds_exactly_the_four_followers_and_the_leader_and_never_the
     assert fleet.seen == {1, 2, 3, 4, 100}
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: AUTOPILOT_VERSION requests are DENIED/UNSUPPORTED, so MAVSDK "
-                                       "info fails (INFORMATION_NOT_RECEIVED_YET)")
 def test_info_returns_a_version_and_a_stable_unique_uid_for_every_vehicle(fleet) -> None:
     def read(sysid: int):
         info = fleet.client.plugin(sysid, Info)
@@ -180,8 +178,6 @@ def test_info_returns_a_version_and_a_stable_unique_uid_for_every_vehicle(fleet)
     assert len(set(uids.values())) == 5  # unique
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: no HOME_POSITION, no GPS_RAW_INT, SYS_STATUS sensor bits "
-                                       "incomplete: is_home_position_ok and is_armable stay False")
 def test_health_is_ok_on_every_follower_within_10_s(fleet) -> None:
     def ok(sysid: int) -> bool:
         h = fleet.client.telemetry(sysid).health()
@@ -191,7 +187,6 @@ def test_health_is_ok_on_every_follower_within_10_s(fleet) -> None:
     assert all(fleet.client.telemetry(s).health_all_ok() for s in FOLLOWERS)
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: no HOME_POSITION: MAVSDK's home is NaN")
 def test_home_is_finite_and_within_1_m_of_each_follower_on_the_ground(fleet) -> None:
     for sysid in FOLLOWERS:
         tel = fleet.client.telemetry(sysid)
@@ -204,7 +199,6 @@ def test_home_is_finite_and_within_1_m_of_each_follower_on_the_ground(fleet) -> 
         assert abs(home.absolute_altitude_m - here.absolute_altitude_m) < 1.0
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: no EXTENDED_SYS_STATE: landed state UNKNOWN")
 def test_landed_state_is_on_ground_for_every_follower_before_takeoff(fleet) -> None:
     assert wait(lambda: all(fleet.client.telemetry(s).landed_state() == LandedState.ON_GROUND for s in FOLLOWERS),
                 3.0)
@@ -216,14 +210,11 @@ def test_flight_mode_of_an_idle_follower_reads_ready(fleet) -> None:
     assert wait(lambda: all(fleet.client.telemetry(s).flight_mode() == FlightMode.READY for s in FOLLOWERS), 3.0)
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: SYS_STATUS reports 0 V instead of unknown, no BATTERY_STATUS")
 def test_battery_is_unknown_or_plausible_never_zero_volts(fleet) -> None:
     battery = fleet.client.telemetry(1).battery()
     assert math.isnan(battery.voltage_v) or battery.voltage_v > 5.0
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: refused polling requests (HOME_POSITION, ...) each make a "
-                                       "WARNING STATUSTEXT")
 def test_a_connected_mavsdk_causes_no_warning_statustext_over_6_s(fleet) -> None:
     warnings: list[tuple[int, str]] = []
 
@@ -259,8 +250,6 @@ def test_takeoff_through_mavsdk_climbs_the_follower_above_1_m_within_15_s(fleet)
     assert wait(lambda: height(fleet, 1) > 1.0, 15.0, fleet)
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: no EXTENDED_SYS_STATE: in_air False and landed state UNKNOWN "
-                                       "in the air")
 def test_in_the_air_above_1_m_mavsdk_reads_in_air_and_landed_state_in_air(fleet) -> None:
     tel = fleet.client.telemetry(1)
     assert height(fleet, 1) > 1.0
