@@ -159,7 +159,8 @@ def test_set_home_moves_it_tells_every_ground_station_and_refuses_a_home_beyond_
     assert ack.result == M.MAV_RESULT_ACCEPTED
     gs.pump(0.3)
     moved = _from(gs, "HOME_POSITION", 2, since)[0]
-    assert (moved.latitude - home.latitude, moved.longitude, moved.altitude) == (898, home.longitude, home.altitude)
+    assert abs(moved.latitude - home.latitude - 898) <= 1 and abs(moved.longitude - home.longitude) <= 1  # rounding
+    assert moved.altitude == home.altitude
     assert (moved.x - home.x, moved.y - home.y) == pytest.approx((10.0, 0.0), abs=0.01)  # 898e-7 deg is 10 m
     lat = home.latitude * 1e-7 + math.degrees(20.0 / 6_378_137.0)
     ack = gs.command(2, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, math.nan, lat, home.longitude * 1e-7, home.altitude * 1e-3)
