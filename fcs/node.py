@@ -75,6 +75,8 @@ POLLING_COMMANDS = frozenset({
     MSG.MAV_CMD_REQUEST_CAMERA_CAPTURE_STATUS, MSG.MAV_CMD_REQUEST_VIDEO_STREAM_INFORMATION,
     MSG.MAV_CMD_REQUEST_VIDEO_STREAM_STATUS,
 })
+#: At most this many distinct polling refusals are logged (then only counted: ``errors["polls_refused"]``).
+POLLS_TOLD_MAX = 256
 #: The older commands that ask for one message: the message each asks for (answered as MAV_CMD_REQUEST_MESSAGE).
 REQUEST_COMMANDS = {
     MSG.MAV_CMD_GET_HOME_POSITION: MSG.MAVLINK_MSG_ID_HOME_POSITION,
@@ -457,8 +459,9 @@ class MavlinkNode(StateSteps):
         reason = reason or f"command {command} {RESULT_TEXT.get(result, result)}"
         if command in POLLING_COMMANDS:
             self.errors["polls_refused"] = self.errors.get("polls_refused", 0) + 1
-            key = (command, params[0])
-            if key not in self._polls_told:  # once each: clients repeat them every few seconds
+            key = (command, params[0] if math.isfinite(params[0]) else -1.0)
+            # once each (clients repeat them every few seconds), and a bounded number of them (a fuzzer's)
+            if key not in self._polls_told and len(self._polls_told) < POLLS_TOLD_MAX:
                 self._polls_told.add(key)
                 self.log(f"{reason} (polling: answered in the ACK only, not told again)")
             return
