@@ -81,7 +81,7 @@ class Commander:
         if params[0] == 1.0:
             if v.modes.armed:
                 return MSG.MAV_RESULT_ACCEPTED, ""  # already armed (maybe airborne): changes nothing
-            behind = self._realtime_refusal()
+            behind = self.realtime_refusal()
             if behind is not None:
                 return MSG.MAV_RESULT_DENIED, behind
             v.modes.arm(v.plant.up)
@@ -99,7 +99,7 @@ class Commander:
             return MSG.MAV_RESULT_DENIED, f"arm/disarm: param1 must be 0 or 1, got {params[0]}"
         return MSG.MAV_RESULT_ACCEPTED, ""
 
-    def _realtime_refusal(self) -> str | None:
+    def realtime_refusal(self) -> str | None:
         """Why arming is refused in real time (the loop skips states: :mod:`fcs.realtime_check`), or None."""
         window = self.vehicle.rt_skips
         seen = None if window is None else window.fraction()

@@ -71,11 +71,14 @@ RTL_DESCENT_MPS = 0.1
 LAT_STEP_M = math.radians(1e-7) * EARTH_RADIUS_M
 
 
-def sensor_masks(plant_up: bool) -> tuple[int, int, int]:
+def sensor_masks(plant_up: bool, armable: bool = True) -> tuple[int, int, int]:
     """(present, enabled, health) of SYS_STATUS: :data:`SENSORS` and PREARM_CHECK, healthy while the plant
-    link is up."""
+    link is up; PREARM_CHECK only while arming would also pass its other checks (``armable``: the real-time
+    check of :mod:`fcs.realtime_check`)."""
     bits = SENSORS | MSG.MAV_SYS_STATUS_PREARM_CHECK
-    return bits, bits, bits if plant_up else 0
+    if not plant_up:
+        return bits, bits, 0
+    return bits, bits, bits if armable else bits & ~MSG.MAV_SYS_STATUS_PREARM_CHECK
 
 
 def landed_state(mode: Mode, altitude_m: float, rtl_landing: bool = False) -> int:

@@ -109,7 +109,7 @@ class VehicleTelemetry:
         # every datagram dropped: malformed, refused by signing, or over its source's rate (dropped unparsed)
         errors = (pc.malformed + pc.bad_crc + pc.rejected + pc.stale + v.gcs.counters.malformed
                   + v.gcs.counters.refused_signing + v.gcs.peers.counters.rate_limited)
-        present, enabled, health = sensor_masks(v.plant.up)
+        present, enabled, health = sensor_masks(v.plant.up, v.commander.realtime_refusal() is None)
         return MSG.MAVLink_sys_status_message(
             present, enabled, health, v.load_permille, *BATTERY_UNKNOWN, 0, min(errors, 65535),
             min(v.overruns, 65535), min(v.neighbour_waits_failed, 65535),

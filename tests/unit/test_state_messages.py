@@ -87,6 +87,7 @@ def test_sys_status_sensors_are_the_five_mavsdk_checks_and_prearm_healthy_only_w
     present, enabled, health = sensor_masks(True)
     assert present == enabled == health == 0x2F | 0x1000_0000
     assert sensor_masks(False) == (present, enabled, 0)
+    assert sensor_masks(True, armable=False) == (present, enabled, 0x2F)  # a real-time loop that cannot keep up
     assert BATTERY_UNKNOWN == (65535, -1, -1)
 
 
