@@ -31,6 +31,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
 from gcs_tools.fleet.up import idle_scenario
+from heliform.protocol import Mode
+from heliform.px4_mode import custom_mode
 
 ROOT = Path(__file__).resolve().parents[2]
 TIMING = re.compile(r"sys (\d+): loop timing: (\{.*\})")
@@ -95,7 +97,7 @@ def run_once(out: Path, offset: int, hover_s: float, serial_baud: int | None, rt
                     elif msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and "takeoff" not in sent[sysid]:
                         _command(gcs, mav, address, sysid, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0)
                         sent[sysid].add("takeoff")
-                    elif msg.custom_mode == 3 and sysid not in airborne:  # HOLD: takeoff complete
+                    elif msg.custom_mode == custom_mode(Mode.HOLD) and sysid not in airborne:  # takeoff done
                         airborne[sysid] = time.monotonic()
                 if len(airborne) == vehicles and time.monotonic() - max(airborne.values()) >= hover_s:
                     break

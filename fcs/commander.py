@@ -1,10 +1,13 @@
 """The commander of a follower: arming, mode requests, setpoints and the GCS link-loss failsafe.
 
 The pilot's side of :class:`fcs.service.VehicleService` (PX4's commander): it turns
-COMMAND_LONG/INT requests (one dispatch table keyed by MAV_CMD), SET_POSITION_TARGET_LOCAL_NED
-and the ground-station failsafe (:mod:`fcs.gcs_failsafe`) into requests to the pure
-:class:`fcs.modes.ModeMachine`. A refusal is a ``(MAV_RESULT, reason)`` pair; the node sends the
-COMMAND_ACK and the STATUSTEXT (conventions.md section 3).
+COMMAND_LONG/INT requests (one dispatch table keyed by MAV_CMD), the SET_MODE message,
+SET_POSITION_TARGET_LOCAL_NED and the ground-station failsafe (:mod:`fcs.gcs_failsafe`) into
+requests to the pure :class:`fcs.modes.ModeMachine`. Modes arrive in PX4's encoding and are
+decoded by :mod:`heliform.px4_mode` (MAV_CMD_DO_SET_MODE, SET_MODE, MAV_CMD_DO_SET_STANDARD_MODE);
+MAV_CMD_NAV_RETURN_TO_LAUNCH returns home, MAV_CMD_NAV_LAND and MAV_CMD_DO_LAND_START land here.
+A refusal is a ``(MAV_RESULT, reason)`` pair; the node sends the COMMAND_ACK and the STATUSTEXT
+(conventions.md section 3).
 """
 
 from __future__ import annotations
@@ -18,7 +21,8 @@ import numpy as np
 
 from fcs.envelope import Envelope, EnvelopeAction
 from fcs.gcs_failsafe import FailsafeAction, GcsFailsafe
-from fcs.modes import Mode, RefusedError
+from fcs.modes import Mode, RefusedError, ReturnPlan, return_altitude
+from heliform import px4_mode
 from heliform.mavlink import heliform_dialect as mavlink
 
 if TYPE_CHECKING:
@@ -55,7 +59,11 @@ class Commander:
             MSG.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
             MSG.MAV_CMD_NAV_TAKEOFF: self._takeoff,
             MSG.MAV_CMD_NAV_LAND: self._land,
+            # a helicopter's landing sequence is landing where it is (MAVProxy's ``land`` sends this)
+            MSG.MAV_CMD_DO_LAND_START: self._land,
+            MSG.MAV_CMD_NAV_RETURN_TO_LAUNCH: self._rtl,
             MSG.MAV_CMD_DO_SET_MODE: self._set_mode,
+            MSG.MAV_CMD_DO_SET_STANDARD_MODE: self._set_standard_mode,
         }
 
     # -- commands --------------------------------------------------------------------------
@@ -116,22 +124,77 @@ class Commander:
         v.heading_hold = float(v.x[8])
         return MSG.MAV_RESULT_ACCEPTED, ""
 
-    def _set_mode(self, params: list[float], t: float) -> Result:
+    def _rtl(self, params: list[float], t: float) -> Result:
+        """Return to launch (:meth:`fcs.modes.ModeMachine.rtl`): home is where the vehicle last armed."""
         v = self.vehicle
-        custom = params[1]
-        if not math.isfinite(custom) or custom != int(custom) or int(custom) not in Mode._value2member_map_:
-            return MSG.MAV_RESULT_DENIED, f"set mode: unknown custom mode {custom}"
-        mode = Mode(int(custom))
-        if mode == Mode.HOLD:
+        if v.home_ned is None:
+            return MSG.MAV_RESULT_DENIED, "return refused: no home position"
+        service = v.params.service
+        altitude = return_altitude(-float(v.x[2]), service("rtl_return_alt_m"), service("gf_alt_max_m"))
+        plan = ReturnPlan(v.home_ned.copy(), altitude, service("takeoff_speed_mps"), service("rtl_speed_mps"),
+                          service("land_speed_mps"))
+        v.modes.rtl(t, v.x[0:3], plan)
+        v.heading_hold = float(v.x[8])
+        return MSG.MAV_RESULT_ACCEPTED, ""
+
+    def _set_mode(self, params: list[float], t: float) -> Result:
+        """MAV_CMD_DO_SET_MODE: param1 mode flags (CUSTOM_MODE_ENABLED), param2 PX4 main mode, param3 sub mode."""
+        return self.enter(px4_mode.decode_set_mode(params[0], params[1], params[2]), t)
+
+    def _set_standard_mode(self, params: list[float], t: float) -> Result:
+        """MAV_CMD_DO_SET_STANDARD_MODE: param1 a MAV_STANDARD_MODE."""
+        return self.enter(px4_mode.decode_standard_mode(params[0]), t)
+
+    def enter(self, target: Mode | px4_mode.Refusal, t: float) -> Result:
+        """Enter the mode a request decoded to (:mod:`heliform.px4_mode`), or pass its refusal on."""
+        if isinstance(target, px4_mode.Refusal):
+            return target.result, target.reason
+        v = self.vehicle
+        nan = [math.nan] * 7
+        if target == Mode.HOLD:
             v.modes.hold(t, v.x[0:3])
             v.heading_hold = float(v.x[8])
-        elif mode == Mode.FORMATION:
+        elif target == Mode.FORMATION:
             v.modes.formation()
-        elif mode == Mode.LAND:
-            v.modes.land(t, v.x[0:3], v.params.service("land_speed_mps"))
+        elif target == Mode.LAND:
+            return self._land(nan, t)
+        elif target == Mode.RTL:
+            return self._rtl(nan, t)
+        elif target == Mode.TAKEOFF:
+            if v.modes.mode == Mode.TAKEOFF:
+                return MSG.MAV_RESULT_ACCEPTED, ""
+            if v.modes.mode != Mode.ARMED:
+                state = "not armed" if not v.modes.armed else "already flying"
+                return MSG.MAV_RESULT_DENIED, f"set mode TAKEOFF: only armed on the ground ({state})"
+            return self._takeoff(nan, t)  # to TKO_ALT_M, as PX4's AUTO.TAKEOFF climbs to MIS_TAKEOFF_ALT
+        elif target == Mode.MISSION:
+            start = self._commands.get(MSG.MAV_CMD_MISSION_START)
+            if start is None:
+                return MSG.MAV_RESULT_DENIED, "set mode MISSION refused: no mission loaded"
+            return start([0.0] * 7, t)
         else:
-            return MSG.MAV_RESULT_DENIED, f"set mode {mode.name}: use arm/disarm or takeoff"
+            return MSG.MAV_RESULT_DENIED, f"set mode {target.name}: use arm/disarm or takeoff"
         return MSG.MAV_RESULT_ACCEPTED, ""
+
+    def on_set_mode(self, msg, address) -> None:
+        """The SET_MODE message (QGroundControl's route for every mode change): decoded as
+        MAV_CMD_DO_SET_MODE is, from custom_mode's bytes 2 (main) and 3 (sub). It has no
+        acknowledgement: a refusal is a STATUSTEXT, success shows in the HEARTBEAT."""
+        v = self.vehicle
+        if msg.target_system != v.system_id:
+            return
+        v.loss_hold = v.missing_hold = False  # the pilot decides from here on
+        main, sub = px4_mode.main_sub(msg.custom_mode)
+        before = v.modes.mode
+        try:
+            result, reason = self.enter(px4_mode.decode_set_mode(msg.base_mode, main, sub), v.clock_us * 1e-6)
+        except RefusedError as refusal:
+            result, reason = MSG.MAV_RESULT_DENIED, str(refusal)
+        v.audit_event("set_mode", address, msg, main=main, sub=sub, result=int(result), reason=reason,
+                      mode_before=before.name, mode_after=v.modes.mode.name)
+        if result != MSG.MAV_RESULT_ACCEPTED:
+            v.errors["commands_refused"] += 1
+            v.statustext(reason, MSG.MAV_SEVERITY_WARNING)
 
     # -- setpoints -------------------------------------------------------------------------
     def on_setpoint(self, msg, address) -> None:
@@ -186,19 +249,31 @@ class Commander:
         self._breach = breach
         self.breaches += 1
         action = envelope.action
-        if action == EnvelopeAction.HOLD and mode != Mode.LAND:
+        returning = mode in (Mode.LAND, Mode.RTL)  # already on the way down or home: keep going
+        if action == EnvelopeAction.HOLD and not returning:
             v.loss_hold = v.missing_hold = False
             v.modes.hold(t, x[0:3], envelope.clamp(x[0:3], floor=True), v.params.service("takeoff_speed_mps"))
             v.controller.set_solo(True)
             v.heading_hold = float(x[8])
             what = "holding inside (GF_ACTION 1)"
-        elif action == EnvelopeAction.LAND and mode != Mode.LAND:
+        elif action == EnvelopeAction.LAND and not returning:
             v.modes.land(t, x[0:3], v.params.service("land_speed_mps"))
             v.controller.set_solo(True)
             v.heading_hold = float(x[8])
             what = "landing (GF_ACTION 2)"
+        elif action == EnvelopeAction.RTL and not returning:
+            v.loss_hold = v.missing_hold = False
+            result, reason = self._rtl([math.nan] * 7, t)
+            if result == MSG.MAV_RESULT_ACCEPTED:
+                v.controller.set_solo(True)
+                what = "returning to launch (GF_ACTION 3)"
+            else:  # no home: land where it is rather than stay outside
+                v.modes.land(t, x[0:3], v.params.service("land_speed_mps"))
+                v.controller.set_solo(True)
+                v.heading_hold = float(x[8])
+                what = f"landing ({reason})"
         else:
-            what = "warning only (GF_ACTION 0)" if action == EnvelopeAction.WARN else "already landing"
+            what = "warning only (GF_ACTION 0)" if action == EnvelopeAction.WARN else f"already in {mode.name}"
         v.statustext(f"envelope breach: {breach}: {what}", MSG.MAV_SEVERITY_CRITICAL)
         v.audit_event("envelope", None, None, breach=breach, action=int(action), mode=v.modes.mode.name)
         return breach

@@ -7,7 +7,7 @@ The envelope is the ``GF_*`` parameters (:mod:`heliform.param_table`, PX4's geof
 ``GF_ALT_MAX``  ceiling, m above the ground
 ``GF_MAX_HOR_DIST``  horizontal fence: distance from home (the NED origin), m
 ``GF_MIN_SEP``  minimum 3-D distance to a neighbour, m
-``GF_ACTION``   on a breach in flight: 0 warn, 1 hold at the nearest point inside, 2 land
+``GF_ACTION``   on a breach in flight: 0 warn, 1 hold at the nearest point inside, 2 land, 3 return to launch
 ============== ===============================================================================
 
 Everything a vehicle accepts (setpoints, takeoff altitudes, formation slots) is checked with
@@ -32,6 +32,7 @@ class EnvelopeAction(IntEnum):
     WARN = 0
     HOLD = 1
     LAND = 2
+    RTL = 3
 
 
 @dataclass(frozen=True)

@@ -24,16 +24,17 @@ from typing import TextIO
 
 import numpy as np
 
-from fcs.control.trajectory import trajectory_from_spec
+from fcs.control.trajectory import HoverTrajectory, trajectory_from_spec
 from fcs.control.vehicle import LEADER_FIELDS
 from fcs.envelope import Envelope
 from fcs.leader_paths import RampedCircle, RampedFigureEight, WaypointPath
 from fcs.mission import MissionReceiver
-from fcs.modes import SmoothMove
+from fcs.modes import Mode, SmoothMove
 from fcs.neighbours import NeighbourLink
 from fcs.node import MavlinkNode
 from fcs.plant_link import PlantSample
 from fcs.shared_session import SharedSession
+from heliform import px4_mode
 from heliform.controller_config import load_controller_config
 from heliform.fleet import Fleet
 from heliform.mavlink import heliform_dialect as mavlink
@@ -104,7 +105,11 @@ class LeaderService(MavlinkNode):
             self.link.publish(t_us, self.state)
 
     def heartbeat_modes(self) -> tuple[int, int, int]:
-        return MSG.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, MSG.MAV_STATE_ACTIVE
+        """HOLD (PX4 AUTO.LOITER) at a point or a setpoint, MISSION (AUTO.MISSION) flying a path
+        (:mod:`heliform.px4_mode`)."""
+        holding = self.move is not None or isinstance(self.trajectory, HoverTrajectory)
+        mode = Mode.HOLD if holding else Mode.MISSION
+        return px4_mode.base_mode(mode, armed=False), px4_mode.custom_mode(mode), MSG.MAV_STATE_ACTIVE
 
     def _report_waypoints(self, t: float) -> None:
         """MISSION_ITEM_REACHED for every waypoint of the path reached since the last report."""

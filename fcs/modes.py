@@ -9,11 +9,16 @@ TAKEOFF       climb from the ground to the takeoff altitude (smooth ramp)     ye
 HOLD          hold a position (where the vehicle was, or a setpoint)          yes
 FORMATION     the distributed formation law on the fleet's graph              yes
 LAND          descend at the landing rate; disarm once on the ground          yes
+RTL           climb to the return altitude, fly home, descend, land, disarm   yes
 ============  ==============================================================  ===========
 
 Transitions are requests that are accepted or refused with a reason (what a COMMAND_ACK and
-a STATUSTEXT carry). Solo modes (TAKEOFF, HOLD, LAND) fly the same controller with the
+a STATUSTEXT carry). Solo modes (TAKEOFF, HOLD, LAND, RTL) fly the same controller with the
 vehicle's own reference as its "leader" and no neighbours.
+
+RTL (PX4's return mode) is three smooth moves, one after the other: straight up to the return
+altitude (:func:`return_altitude`: never lower than the vehicle already is), level to above home,
+then down at the landing rate; on the ground it disarms as LAND does.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ import numpy as np
 
 from heliform.protocol import Mode
 
-__all__ = ["Mode", "ModeMachine", "RefusedError", "SmoothMove"]
+__all__ = ["Mode", "ModeMachine", "RefusedError", "ReturnPlan", "SmoothMove", "return_altitude"]
 
 
 class RefusedError(Exception):
@@ -66,6 +71,35 @@ class SmoothMove:
 
 GROUND_ALT_M = 0.05
 """Below this altitude a slow vehicle counts as landed."""
+#: Where a landing reference ends: 0.5 m below the ground (NED z > 0), so the descent presses on until contact.
+LAND_TARGET_Z_M = 0.5
+
+
+def return_altitude(altitude_m: float, return_alt_m: float, alt_max_m: float) -> float:
+    """The altitude RTL returns at, m above the ground: the higher of where the vehicle is and
+    ``RTL_RETURN_ALT``, never above the ceiling ``GF_ALT_MAX``."""
+    return min(max(altitude_m, return_alt_m), alt_max_m)
+
+
+@dataclass(frozen=True)
+class ReturnPlan:
+    """An RTL's home and speeds.
+
+    Attributes
+    ----------
+    home_ned : (3,) float
+        Home, m, NED (only north and east are used: the descent ends on the ground).
+    altitude_m : float
+        Return altitude, m above the ground (:func:`return_altitude`).
+    climb_mps, speed_mps, land_mps : float
+        Peak speeds of the climb, the level return and the descent, m/s.
+    """
+
+    home_ned: np.ndarray
+    altitude_m: float
+    climb_mps: float
+    speed_mps: float
+    land_mps: float
 
 
 class ModeMachine:
@@ -83,6 +117,9 @@ class ModeMachine:
         self.move: SmoothMove | None = None
         self.hold_point = np.zeros(3)
         self._landed_since: float | None = None
+        self.rtl_plan: ReturnPlan | None = None
+        #: RTL's phase: "climb", "return" or "descend" (None outside RTL)
+        self.rtl_phase: str | None = None
 
     @property
     def armed(self) -> bool:
@@ -91,7 +128,7 @@ class ModeMachine:
     @property
     def solo(self) -> bool:
         """True in the modes that fly the vehicle's own reference."""
-        return self.mode in (Mode.TAKEOFF, Mode.HOLD, Mode.LAND)
+        return self.mode in (Mode.TAKEOFF, Mode.HOLD, Mode.LAND, Mode.RTL)
 
     # -- requests ---------------------------------------------------------------------------
     def arm(self, plant_link_up: bool) -> None:
@@ -149,8 +186,27 @@ class ModeMachine:
         if self.mode == Mode.LAND:
             return
         start = np.asarray(p_ned, dtype=float).copy()
-        self.move = SmoothMove(start, np.array([start[0], start[1], 0.5]), t, speed)
+        self.move = SmoothMove(start, np.array([start[0], start[1], LAND_TARGET_Z_M]), t, speed)
         self.mode = Mode.LAND
+        self._landed_since = None
+
+    def rtl(self, t: float, p_ned: np.ndarray, plan: ReturnPlan) -> None:
+        """Return to launch: climb (or, above the ceiling, descend) straight to ``plan.altitude_m``
+        (:func:`return_altitude`), fly level to above home, descend and land there."""
+        if self.mode in (Mode.STANDBY, Mode.ARMED):
+            raise RefusedError("return refused: not flying (on the ground)")
+        home = np.asarray(plan.home_ned, dtype=float)
+        if not np.all(np.isfinite(home)):
+            raise RefusedError("return refused: no home position")
+        if not math.isfinite(plan.altitude_m) or plan.altitude_m <= 0.0:
+            raise RefusedError(f"return refused: return altitude {plan.altitude_m} m must be positive")
+        if self.mode == Mode.RTL:
+            return  # a repeated request changes nothing
+        start = np.asarray(p_ned, dtype=float).copy()
+        top = np.array([start[0], start[1], -plan.altitude_m])
+        self.move = SmoothMove(start, top, t, plan.climb_mps)
+        self.rtl_plan, self.rtl_phase = plan, "climb"
+        self.mode = Mode.RTL
         self._landed_since = None
 
     def force_formation(self) -> None:
@@ -172,14 +228,35 @@ class ModeMachine:
             self.move = SmoothMove(self.move.end, self.move.end, t, 1.0)
             self.mode = Mode.HOLD
             return f"takeoff complete at {-p_ned[2]:.2f} m: holding"
-        if self.mode == Mode.LAND:
+        if self.mode == Mode.RTL and self.rtl_phase != "descend":
+            return self._rtl_next(t)
+        if self.mode in (Mode.LAND, Mode.RTL):
             on_ground = -p_ned[2] < GROUND_ALT_M and float(np.linalg.norm(v_ned)) < 0.2
             if on_ground:
                 self._landed_since = t if self._landed_since is None else self._landed_since
                 if t - self._landed_since >= 1.0:
+                    home = " at home" if self.mode == Mode.RTL else ""
                     self.mode = Mode.STANDBY
                     self.move = None
-                    return "landed: disarmed"
+                    self.rtl_plan = self.rtl_phase = None
+                    return f"landed{home}: disarmed"
             else:
                 self._landed_since = None
         return None
+
+    def _rtl_next(self, t: float) -> str | None:
+        """RTL: the next move once the current one is done (climb -> return -> descend)."""
+        assert self.move is not None and self.rtl_plan is not None
+        if not self.move.done(t):
+            return None
+        plan, here = self.rtl_plan, self.move.end
+        if self.rtl_phase == "climb":
+            above_home = np.array([plan.home_ned[0], plan.home_ned[1], here[2]])
+            self.move = SmoothMove(here, above_home, t, plan.speed_mps)
+            self.rtl_phase = "return"
+            distance = float(np.linalg.norm(above_home - here))
+            return f"return: at {-here[2]:.1f} m, {distance:.1f} m to home"
+        self.move = SmoothMove(here, np.array([here[0], here[1], LAND_TARGET_Z_M]), t, plan.land_mps)
+        self.rtl_phase = "descend"
+        self._landed_since = None
+        return "return: above home, landing"

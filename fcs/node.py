@@ -14,7 +14,9 @@ may serve several nodes in one process):
 3. for every GCS message: answer it through the node's dispatch table keyed by MAVLink
    message id (:attr:`MavlinkNode.handlers`: COMMAND_ACK for every command, PARAM_VALUE for
    every parameter request, TIMESYNC, ...);
-4. send the telemetry streams that are due on the link's clock: simulated time while the
+4. send the HEARTBEAT when it is due on the wall clock (1 Hz of wall time at any lockstep
+   speed: a client drops a vehicle after a few wall seconds without one), and the other
+   telemetry streams that are due on the link's clock: simulated time while the
    world is stepping; the wall clock when no state has arrived for half a second, so a
    ground station still sees the heartbeat of a vehicle whose plant link is down. Each stream
    comes due at its period plus a phase of its own (:data:`STREAM_PHASE_NODE_US` per system id,
@@ -51,7 +53,8 @@ __all__ = ["MavlinkNode", "Shutdown"]
 MSG = mavlink
 RESULT_TEXT = {0: "accepted", 1: "temporarily rejected", 2: "denied", 3: "unsupported", 4: "failed"}
 
-#: Default stream periods (microseconds of the link clock); MAV_CMD_SET_MESSAGE_INTERVAL changes them.
+#: Default stream periods (microseconds of the link clock; the HEARTBEAT's of the wall clock);
+#: MAV_CMD_SET_MESSAGE_INTERVAL changes them.
 DEFAULT_STREAMS_US = {
     MSG.MAVLINK_MSG_ID_HEARTBEAT: 1_000_000,
     MSG.MAVLINK_MSG_ID_SYS_STATUS: 1_000_000,
@@ -118,6 +121,7 @@ class MavlinkNode(StateSteps):
         self.streams_us = dict(self.default_streams_us)
         self.next_due_us: dict[int, int] = {}
         self._telemetry_due_us = 0  # link time of the next stream due (0: look at every stream)
+        self._heartbeat_due = 0.0  # time.monotonic() of the next HEARTBEAT (0: at once)
         self.clock_us = 0  # the link clock
         self._clock_wall = time.monotonic()
         self._wall_base_us = 0
@@ -275,6 +279,7 @@ class MavlinkNode(StateSteps):
         self._advance_wall_clock()
         self.on_tick()
         self._send_due_telemetry()
+        self._send_due_heartbeat()
 
     def _report_signing_refusals(self) -> None:
         """A STATUSTEXT (and a log line) when frames were refused for their signature, at most every 10 s."""
@@ -337,16 +342,26 @@ class MavlinkNode(StateSteps):
         boot_ms = t // 1000
         earliest = None
         for k, (msg_id, period) in enumerate(self.streams_us.items()):
-            if period <= 0:
+            if period <= 0 or msg_id == MSG.MAVLINK_MSG_ID_HEARTBEAT:  # the heartbeat: on the wall clock
                 continue
             due = self.next_due_us.get(msg_id, 0)
             if t >= due:
                 phase = (self.system_id * STREAM_PHASE_NODE_US + k * STREAM_PHASE_STREAM_US) % period
                 due = self.next_due_us[msg_id] = ((t - phase) // period + 1) * period + phase
-                msg = self._heartbeat() if msg_id == MSG.MAVLINK_MSG_ID_HEARTBEAT else self.telemetry(msg_id, boot_ms)
-                self._send_telemetry(msg)
+                self._send_telemetry(self.telemetry(msg_id, boot_ms))
             earliest = due if earliest is None else min(earliest, due)
         self._telemetry_due_us = earliest if earliest is not None else 1 << 62
+
+    def _send_due_heartbeat(self) -> None:
+        """The HEARTBEAT at its period of wall time (1 s by default), however fast the link clock runs:
+        MAVSDK drops a system after 3 wall s without one, so at 0.3x a simulated 1 Hz would flap."""
+        period = self.streams_us.get(MSG.MAVLINK_MSG_ID_HEARTBEAT, 0)
+        now = time.monotonic()
+        if period <= 0 or now < self._heartbeat_due:
+            return
+        # the next one a period after this one was due (no drift), or after now when far behind
+        self._heartbeat_due = max(self._heartbeat_due + period * 1e-6, now + 0.5 * period * 1e-6)
+        self._send_telemetry(self._heartbeat())
 
     def _send_telemetry(self, msg, to: tuple[str, int] | None = None) -> None:
         """Send what :meth:`telemetry` gave (a message, a list of them, or None: nothing) to the
@@ -357,8 +372,9 @@ class MavlinkNode(StateSteps):
 
     def _heartbeat(self):
         base_mode, custom_mode, status = self.heartbeat_modes()
+        # PX4's autopilot id: how MAVSDK, QGroundControl and MAVProxy decode custom_mode (heliform.px4_mode)
         return MSG.MAVLink_heartbeat_message(
-            self.mav_type, MSG.MAV_AUTOPILOT_GENERIC, base_mode, custom_mode, status, 3
+            self.mav_type, MSG.MAV_AUTOPILOT_PX4, base_mode, custom_mode, status, 3
         )
 
     def global_position(self, time_boot_ms: int, p_ned, v_ned, heading_rad: float):
@@ -444,6 +460,7 @@ class MavlinkNode(StateSteps):
             self.streams_us[msg_id] = int(interval)
         self.next_due_us[msg_id] = self.clock_us
         self._telemetry_due_us = 0
+        self._heartbeat_due = 0.0 if msg_id == MSG.MAVLINK_MSG_ID_HEARTBEAT else self._heartbeat_due
         return MSG.MAV_RESULT_ACCEPTED, ""
 
     def _request_message(self, params: list[float], address: tuple[str, int]) -> tuple[int, str]:

@@ -21,6 +21,7 @@ from fcs.formation_change import mask_of
 from fcs.formation_protocol import transition_end_us
 from fcs.modes import Mode
 from fcs.node import DEFAULT_STREAMS_US
+from heliform import px4_mode
 from heliform.mavlink import heliform_dialect as mavlink
 
 if TYPE_CHECKING:
@@ -56,15 +57,14 @@ class VehicleTelemetry:
         return None if build is None else build(time_boot_ms)
 
     def heartbeat_modes(self) -> tuple[int, int, int]:
-        """(base_mode, custom_mode, system_status) of the HEARTBEAT."""
+        """(base_mode, custom_mode, system_status) of the HEARTBEAT, the mode in PX4's encoding
+        (:mod:`heliform.px4_mode`)."""
         v = self.vehicle
-        base = MSG.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if v.modes.armed:
-            base |= MSG.MAV_MODE_FLAG_SAFETY_ARMED
+        mode = v.modes.mode
         status = MSG.MAV_STATE_ACTIVE if v.modes.armed else MSG.MAV_STATE_STANDBY
         if not v.plant.up:
             status = MSG.MAV_STATE_CRITICAL if v.modes.armed else MSG.MAV_STATE_UNINIT
-        return base, int(v.modes.mode), status
+        return px4_mode.base_mode(mode, v.modes.armed), px4_mode.custom_mode(mode), status
 
     def _attitude(self, time_boot_ms: int):
         x = self.vehicle.x

@@ -97,6 +97,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("TKO_ALT_M", ("service", "takeoff_alt_m"), 0.5, 100.0, "default takeoff altitude, m"),
     ParamSpec("TKO_SPEED", ("service", "takeoff_speed_mps"), 0.1, 5.0, "takeoff climb rate, m/s"),
     ParamSpec("LND_SPEED", ("service", "land_speed_mps"), 0.1, 3.0, "landing descent rate, m/s"),
+    ParamSpec("RTL_RETURN_ALT", ("service", "rtl_return_alt_m"), 0.5, 500.0,
+              "RTL: lowest return altitude (higher if already higher; at most GF_ALT_MAX), m above ground"),
+    ParamSpec("RTL_SPEED", ("service", "rtl_speed_mps"), 0.1, 10.0, "RTL: peak horizontal speed home, m/s"),
     ParamSpec("NB_TIMEOUT_S", ("service", "neighbour_timeout_s"), 0.05, 30.0,
               "lockstep wait for neighbour states, wall s"),
     ParamSpec("GCS_FS_ACT", ("service", "gcs_failsafe_action"), 0, 2,
@@ -110,8 +113,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("GF_MAX_HOR_DIST", ("service", "gf_max_hor_dist_m"), 1.0, 10000.0,
               "horizontal fence around home (NED origin), m"),
     ParamSpec("GF_MIN_SEP", ("service", "gf_min_sep_m"), 0.0, 50.0, "minimum separation from a neighbour, m"),
-    ParamSpec("GF_ACTION", ("service", "gf_action"), 0, 2, "envelope breach: 0 warn, 1 hold inside, 2 land",
-              integer=True),
+    ParamSpec("GF_ACTION", ("service", "gf_action"), 0, 3,
+              "envelope breach: 0 warn, 1 hold inside, 2 land, 3 return to launch", integer=True),
 )
 
 SERVICE_DEFAULTS: dict[str, float] = {
@@ -119,6 +122,8 @@ SERVICE_DEFAULTS: dict[str, float] = {
     "takeoff_alt_m": 10.0,
     "takeoff_speed_mps": 1.0,
     "land_speed_mps": 0.7,
+    "rtl_return_alt_m": 5.0,
+    "rtl_speed_mps": 2.0,
     "neighbour_timeout_s": 2.0,
     "gcs_failsafe_action": 0.0,
     "gcs_failsafe_timeout_s": 5.0,

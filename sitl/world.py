@@ -45,7 +45,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
 from heliform.fleet import Fleet
 from heliform.link.endpoints import SerialEndpoint
@@ -261,7 +260,6 @@ class World:
         try:
             if self._await_participants():
                 hil.running = True
-                self.gcs.system_status = mavlink.MAV_STATE_ACTIVE
                 hil.wait_s = 0.0  # count only the waits of the stepping
                 times.step_start = time.perf_counter()
                 times.cpu_start = time.process_time()

@@ -1,9 +1,9 @@
 """The world's own MAVLink face to the ground stations: system 250 on the fleet's GCS endpoints.
 
-One unbound UDP socket sends a ``HEARTBEAT`` every wall second (``MAV_STATE_STANDBY`` while
-waiting for the participants, ``MAV_STATE_ACTIVE`` while stepping) and the world's
-announcements as ``STATUSTEXT`` (CRITICAL) to every endpoint; send errors are counted, never
-raised.
+One unbound UDP socket sends the world's announcements as ``STATUSTEXT`` (CRITICAL) to every
+endpoint; send errors are counted, never raised. It sends no ``HEARTBEAT``: a ground station
+(MAVSDK, QGroundControl) counts every system that heartbeats as a vehicle, and the world is
+none (heliform's own station knows system 250 by its id).
 """
 
 from __future__ import annotations
@@ -30,10 +30,6 @@ class GcsStream:
 
     Attributes
     ----------
-    next_heartbeat : float
-        ``time.perf_counter()`` at which the next HEARTBEAT is due, s.
-    system_status : int
-        The HEARTBEAT's ``MAV_STATE``.
     tx, errors : int
         Datagrams sent and send errors.
     """
@@ -41,8 +37,6 @@ class GcsStream:
     def __init__(self, endpoints: list) -> None:
         self.endpoints = endpoints
         self.mav = mavlink.MAVLink(None, WORLD_SYSTEM_ID, WORLD_COMPONENT_ID)
-        self.next_heartbeat = 0.0
-        self.system_status = mavlink.MAV_STATE_STANDBY
         self.tx = 0
         self.errors = 0
         self._sock: socket.socket | None = None
@@ -57,13 +51,6 @@ class GcsStream:
         if self._sock is not None:
             self._sock.close()
         self._sock = None
-
-    def heartbeat(self, now: float) -> None:
-        """Send a HEARTBEAT and schedule the next one second after ``now`` (perf_counter, s)."""
-        self.next_heartbeat = now + 1.0
-        mav = self.mav
-        self.send(pack_message(mav, mav.heartbeat_encode(mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID,
-                                                         0, 0, self.system_status)))
 
     def statustext(self, text: str) -> None:
         """A CRITICAL STATUSTEXT of ``text`` (the first 50 characters, ASCII)."""

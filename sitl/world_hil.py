@@ -2,8 +2,8 @@
 
 One :class:`sitl.hil_link.HilLink` per participant (followers, then the leader), all polled on
 one thread with a wake-up socket (:meth:`HilFace.stop` from a signal handler or another thread).
-Each poll serves the GCS heartbeat too (:class:`sitl.world_gcs.GcsStream`), so a world waiting
-for a slow controller still says it is alive.
+A poll waits at most :data:`POLL_MAX_S`, so a world waiting for a slow controller still serves
+its loop (progress, stop requests) every second.
 """
 
 from __future__ import annotations
@@ -27,6 +27,8 @@ from sitl.world_participants import Participant, label
 __all__ = ["HilFace"]
 
 _ZERO_ROW = [0.0] * 12
+#: Longest wait of one poll, s: the world's loop comes round at least this often.
+POLL_MAX_S = 1.0
 
 
 @dataclass
@@ -170,12 +172,9 @@ class HilFace:
 
     def poll(self, timeout: float, spin_s: float = 0.0) -> None:
         """Wait up to ``timeout`` s for input and handle it (polling without sleeping for the first
-        ``spin_s``: :mod:`heliform.busy_poll`); sends the GCS heartbeat when due."""
+        ``spin_s``: :mod:`heliform.busy_poll`), at most :data:`POLL_MAX_S`."""
         now = time.perf_counter()
-        gcs = self.gcs
-        if now >= gcs.next_heartbeat:
-            gcs.heartbeat(now)
-        timeout = min(timeout, gcs.next_heartbeat - now)
+        timeout = min(timeout, POLL_MAX_S)
         rlist = self._rlist if self._rlist is not None else self._rebuild()
         for p in self.lockstep:
             if p.link.has_backlog:

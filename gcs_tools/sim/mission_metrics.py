@@ -16,7 +16,7 @@ from heliform.protocol import Mode
 
 __all__ = ["FORMATION_MODE", "formation_series", "leader_track", "mission_metrics", "write_mission_timeseries"]
 
-FORMATION_MODE = int(Mode.FORMATION)  # HEARTBEAT.custom_mode / HELIFORM_FORMATION_STATUS.mode
+FORMATION_MODE = int(Mode.FORMATION)  # HELIFORM_FORMATION_STATUS.mode (heliform's own numbering)
 
 
 def formation_series(tlog_dir: Path, followers: list[int]) -> dict[int, np.ndarray]:

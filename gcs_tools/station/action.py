@@ -13,6 +13,7 @@ from gcs_tools.station.link import StationLink
 from gcs_tools.station.vehicle_state import Answer
 from heliform.mavlink import heliform_dialect as mavlink
 from heliform.protocol import Mode
+from heliform.px4_mode import ENCODING
 
 __all__ = ["Action"]
 
@@ -69,8 +70,10 @@ class Action:
         return self.command(ids, M.MAV_CMD_NAV_LAND)
 
     def set_mode(self, ids: Sequence[int], mode: Mode) -> list[Answer]:
-        """Switch to the custom flight mode ``mode`` (MAV_CMD_DO_SET_MODE)."""
-        return self.command(ids, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(mode))
+        """Switch to flight mode ``mode`` (MAV_CMD_DO_SET_MODE with its PX4 main and sub mode,
+        :mod:`heliform.px4_mode`)."""
+        main, sub = ENCODING[mode]
+        return self.command(ids, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
 
     def hold(self, ids: Sequence[int]) -> list[Answer]:
         """Switch to HOLD: each holds where it is."""

@@ -254,10 +254,11 @@ class StationLink:
         while time.monotonic() - start < timeout_s:
             self.pump(0.05)
             for sysid, v in self.vehicles.items():
-                if v.heartbeat is None and sysid not in asked and v.address is not None:
+                if v.heartbeat is None and sysid not in asked and v.address is not None and not v.is_world:
                     asked.add(sysid)
                     self.send_command(sysid, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HEARTBEAT)
-            beating = {s for s, v in self.vehicles.items() if v.heartbeat is not None}
+            # the world sends no heartbeat to ground stations (only its announcements): nothing to wait for
+            beating = {s for s, v in self.vehicles.items() if v.heartbeat is not None or v.is_world}
             if wanted is not None:
                 if wanted <= beating:
                     break

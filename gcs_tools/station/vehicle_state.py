@@ -13,7 +13,8 @@ import time
 from dataclasses import dataclass, field
 
 from heliform.mavlink import heliform_dialect as mavlink
-from heliform.protocol import DEFAULT_LEADER_SYSTEM_ID, Mode
+from heliform.protocol import DEFAULT_LEADER_SYSTEM_ID, WORLD_SYSTEM_ID
+from heliform.px4_mode import main_sub, mode_of_heartbeat
 
 __all__ = ["HEARTBEAT_LOST_S", "LEADER_SYSTEM_ID", "Answer", "FleetUnreachableError", "VehicleState"]
 
@@ -63,7 +64,10 @@ class VehicleState:
 
     @property
     def is_world(self) -> bool:
-        """The world process (autopilot INVALID), not a vehicle."""
+        """The world process (system 250, which sends no HEARTBEAT to ground stations; or any node whose
+        HEARTBEAT says autopilot INVALID), not a vehicle."""
+        if self.system_id == WORLD_SYSTEM_ID:
+            return True
         return self.heartbeat is not None and self.heartbeat.autopilot == M.MAV_AUTOPILOT_INVALID
 
     @property
@@ -81,13 +85,18 @@ class VehicleState:
 
     @property
     def mode(self) -> str:
-        """Flight mode name (custom_mode), ``LEADER`` for the virtual leader, ``?`` before a heartbeat."""
+        """Flight mode name (heliform's :class:`~heliform.protocol.Mode`, decoded from the PX4 custom_mode by
+        :func:`heliform.px4_mode.mode_of_heartbeat`), ``LEADER`` for the virtual leader, ``?`` before a
+        heartbeat, ``PX4_<main>_<sub>`` for an encoding no heliform mode has."""
         if self.heartbeat is None:
             return "?"
         if self.is_leader:
             return "LEADER"
-        value = self.heartbeat.custom_mode
-        return Mode(value).name if value in Mode._value2member_map_ else f"MODE_{value}"
+        mode = mode_of_heartbeat(self.heartbeat.custom_mode, self.heartbeat.base_mode)
+        if mode is None:
+            main, sub = main_sub(self.heartbeat.custom_mode)
+            return f"PX4_{main}_{sub}"
+        return mode.name
 
     def heartbeat_age_s(self, now: float | None = None) -> float:
         """Wall seconds since the last heartbeat (inf if none)."""

@@ -186,7 +186,7 @@ class LiveSource:
     def _ask_heartbeats(self) -> None:
         """A node heard before its heartbeat is asked for one (as discovery does), so it shows at once."""
         for sysid, v in list(self.gs.vehicles.items()):
-            if v.heartbeat is None and v.address is not None and sysid not in self._asked:
+            if v.heartbeat is None and v.address is not None and sysid not in self._asked and not v.is_world:
                 self._asked.add(sysid)
                 self.gs.send_command(sysid, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HEARTBEAT)
 

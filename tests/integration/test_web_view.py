@@ -25,6 +25,7 @@ from gcs_tools.web.replay import NpzReplay, ReplayError, TlogReplay, load_replay
 from gcs_tools.web.server import LiveSource, ReplaySource, WebView, to_json
 from heliform.mavlink import heliform_dialect as mavlink
 from heliform.protocol import Mode
+from heliform.px4_mode import custom_mode
 
 M = mavlink
 ROOT = Path(__file__).resolve().parents[2]
@@ -33,8 +34,8 @@ ARMED = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_SAFETY_ARMED
 
 def heartbeat(mode: Mode = Mode.HOLD, follower: bool = True, armed: bool = True):
     return M.MAVLink_heartbeat_message(M.MAV_TYPE_HELICOPTER if follower else M.MAV_TYPE_GENERIC,
-                                       M.MAV_AUTOPILOT_GENERIC, ARMED if armed else M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                       int(mode), M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY, 3)
+                                       M.MAV_AUTOPILOT_PX4, ARMED if armed else M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                       custom_mode(mode), M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY, 3)
 
 
 def formation_status(t_s: float, error_m: float, slot=(0.0, 4.0, 0.0), neighbours: int = 1, flags: int = 24):
@@ -282,7 +283,7 @@ class FakeVehicle:
         self.mav = M.MAVLink(None, srcSystem=sysid, srcComponent=1)
         self.parser = M.MAVLink(None)
         self.gcs = ("127.0.0.1", gcs_port)
-        self.commands: list[tuple[int, float]] = []
+        self.commands: list[tuple[int, float, float]] = []
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
@@ -302,7 +303,7 @@ class FakeVehicle:
                 continue
             for msg in self.parser.parse_buffer(data) or []:
                 if msg.get_type() == "COMMAND_LONG":
-                    self.commands.append((msg.command, msg.param2))
+                    self.commands.append((msg.command, msg.param2, msg.param3))
                     ack = M.MAVLink_command_ack_message(msg.command, M.MAV_RESULT_ACCEPTED, 0, 0, 255, 190)
                     self.sock.sendto(ack.pack(self.mav), address)
 
@@ -417,7 +418,7 @@ def test_a_confirmed_hold_reaches_every_follower_heard_and_answers_with_their_ac
                         "answers": [{"id": 7, "accepted": True, "result": "ACCEPTED", "text": "vehicle 7: ACCEPTED"}]}
         status, body, _ = served.request("POST", "/api/command/land", {"X-Heliform-Confirm": "land"})
         assert status == 200 and body["ok"] is True
-        assert vehicle.commands == [(M.MAV_CMD_DO_SET_MODE, float(Mode.HOLD)), (M.MAV_CMD_NAV_LAND, 0.0)]
+        assert vehicle.commands == [(M.MAV_CMD_DO_SET_MODE, 4.0, 3.0), (M.MAV_CMD_NAV_LAND, 0.0, 0.0)]  # AUTO.LOITER
     finally:
         vehicle.close()
 

@@ -201,8 +201,7 @@ def test_a_silent_vehicle_is_named_within_the_step_timeout_in_the_log_and_a_stat
     assert 0.3 - 0.02 <= flight.log_time(text) - last_tick <= 0.3 + 0.5
     status = [m for m in flight.gcs if m.get_type() == "STATUSTEXT"]
     assert [(m.text, m.severity, m.get_srcSystem()) for m in status] == [(text, 2, 250)]
-    beats = [m for m in flight.gcs if m.get_type() == "HEARTBEAT"]
-    assert beats and beats[0].get_srcSystem() == 250 and beats[0].type == mavlink.MAV_TYPE_GENERIC
+    assert [m for m in flight.gcs if m.get_type() == "HEARTBEAT"] == []  # the world is no vehicle to a GCS
     for sid in (1, 2, 4, 100):
         assert flight.fake[sid].statustexts == [text]
     assert flight.fake[3].statustexts == []

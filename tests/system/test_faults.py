@@ -36,6 +36,7 @@ from gcs_tools.sim.tlog import read_tlog
 from gcs_tools.sim.world_record import recording_from_world
 from heliform.fleet import load_fleet
 from heliform.protocol import Mode
+from heliform.px4_mode import ENCODING, custom_mode
 from tests.support import ROOT, fleet_ports
 from tests.support.fleet_logs import wait_log, wait_sim_time
 from tests.support.mavlink_recorder import MavlinkRecorder
@@ -76,10 +77,10 @@ def test_a_killed_and_restarted_flight_controller_rejoins_disarmed_and_the_fleet
         assert gs.command(3, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
         assert gs.command(3, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 13.0).result == M.MAV_RESULT_ACCEPTED
         hold = gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 3
-                           and m.custom_mode == Mode.HOLD, 60)
+                           and m.custom_mode == custom_mode(Mode.HOLD), 60)
         assert hold is not None, "the restarted vehicle did not reach HOLD after its takeoff"
         assert "every follower is back" not in fcs4.log_path.read_text(), "taken back while holding after takeoff"
-        ack = gs.command(3, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Mode.FORMATION)
+        ack = gs.command(3, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *ENCODING[Mode.FORMATION])
         assert ack.result == M.MAV_RESULT_ACCEPTED
         wait_log(fcs4, "every follower is back: flying the full graph", 20, pump=gs)
         back_at = sim_time(world.log_path)

@@ -14,6 +14,7 @@ from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
 from gcs_tools.fleet.up import idle_scenario, start_fleet
 from heliform.fleet import load_fleet
 from heliform.protocol import Mode
+from heliform.px4_mode import custom_mode, mode_of_heartbeat
 from tests.support.mavlink_recorder import MavlinkRecorder
 
 M = mavlink
@@ -49,9 +50,9 @@ def test_a_vehicle_that_loses_its_ground_station_in_flight_lands_as_configured_a
         gs.sock.sendto(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3).pack(me),
                        gs.addresses[1])
 
-    def mode_of(station: MavlinkRecorder) -> int | None:
+    def mode_of(station: MavlinkRecorder) -> Mode | None:
         beats = [m for m in station.by_type["HEARTBEAT"] if m.get_srcSystem() == 1]
-        return beats[-1].custom_mode if beats else None
+        return mode_of_heartbeat(beats[-1].custom_mode, beats[-1].base_mode) if beats else None
 
     with FleetProcesses(tmp_path) as procs:
         start_fleet(procs, load_fleet(fleet_path), fleet_path, ["--start", "ground"], [])
@@ -74,7 +75,7 @@ def test_a_vehicle_that_loses_its_ground_station_in_flight_lands_as_configured_a
         silent_since = time.monotonic()
         gs.pump(0.1)
         landing = watcher.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
-                                   and m.custom_mode == Mode.LAND, 10.0)
+                                   and m.custom_mode == custom_mode(Mode.LAND), 10.0)
         waited = time.monotonic() - silent_since
         assert landing is not None, "the vehicle did not land when its ground station went quiet"
         assert 2.0 <= waited < 3.5  # GCS_FS_TMO 2 s, checked every 0.1 s, heartbeats at 1 Hz

@@ -24,6 +24,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
 from gcs_tools.fleet.up import idle_scenario
+from heliform.protocol import Mode
+from heliform.px4_mode import custom_mode
 from tests.support.mavlink_recorder import MavlinkRecorder
 from tests.support.pty_relay import PtyRelay
 
@@ -32,7 +34,7 @@ M = mavlink
 PLANT = os.environ.get("HELIFORM_HIL_PLANT")
 BAUD = 3_000_000
 STANDBY, UNINIT = M.MAV_STATE_STANDBY, M.MAV_STATE_UNINIT
-HOLD = 3
+HOLD = custom_mode(Mode.HOLD)  # PX4 AUTO.LOITER
 # [fleet] rt_priority for the bench (0: normal scheduling). HELIFORM_HIL_RT_PRIORITY=P makes the
 # world and heli-fcs ask for SCHED_FIFO P (and the relay P + 1) on a machine shared with other load.
 RT_PRIORITY = int(os.environ.get("HELIFORM_HIL_RT_PRIORITY", "0"))
