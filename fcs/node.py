@@ -295,6 +295,9 @@ class MavlinkNode(StateSteps):
     def begin_state(self, sample: PlantSample) -> None:
         """Step 3a: the link clock moves to the state, then :meth:`begin` (the publish)."""
         started = time.perf_counter()
+        if sample.t_us < self.clock_us:  # the world starts (or restarts) behind the wall-clock fallback:
+            self.next_due_us.clear()  # the streams restart from this time, not from where that clock got
+            self._telemetry_due_us = 0
         self.clock_us = sample.t_us
         self._clock_wall = time.monotonic()
         self.last_state_us = sample.t_us

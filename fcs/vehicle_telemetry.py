@@ -33,7 +33,8 @@ MSG = mavlink
 FORMATION_STATUS_US = 250_000
 """Default period of HELIFORM_FORMATION_STATUS (4 Hz of link time)."""
 #: A follower's streams and their default periods, us of the link clock (in this order: it sets their phases).
-VEHICLE_STREAMS_US = {**DEFAULT_STREAMS_US, MSG.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS: FORMATION_STATUS_US}
+VEHICLE_STREAMS_US = {**DEFAULT_STREAMS_US, MSG.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS: FORMATION_STATUS_US,
+                      MSG.MAVLINK_MSG_ID_CURRENT_MODE: 1_000_000}
 
 
 class VehicleTelemetry:
@@ -49,6 +50,8 @@ class VehicleTelemetry:
             MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position,
             MSG.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: self.timing_values,
             MSG.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
+            MSG.MAVLINK_MSG_ID_CURRENT_MODE: self._current_mode,
+            MSG.MAVLINK_MSG_ID_AVAILABLE_MODES: lambda ms: self.available_modes(),
         }
 
     def message(self, msg_id: int, time_boot_ms: int):
@@ -65,6 +68,27 @@ class VehicleTelemetry:
         if not v.plant.up:
             status = MSG.MAV_STATE_CRITICAL if v.modes.armed else MSG.MAV_STATE_UNINIT
         return px4_mode.base_mode(mode, v.modes.armed), px4_mode.custom_mode(mode), status
+
+    def _current_mode(self, time_boot_ms: int):
+        """CURRENT_MODE: the standard mode (NON_STANDARD for READY and FORMATION) and the PX4 custom_mode;
+        intended_custom_mode 0 (not tracked: the spec's "unknown")."""
+        mode = self.vehicle.modes.mode
+        return MSG.MAVLink_current_mode_message(px4_mode.standard_mode(mode), px4_mode.custom_mode(mode), 0)
+
+    def available_modes(self) -> list | None:
+        """AVAILABLE_MODES on MAV_CMD_REQUEST_MESSAGE: param2 = mode index from 1, 0 (or NaN) every mode; None
+        for an index out of range."""
+        rows = px4_mode.available_modes()
+        request, _ = self.vehicle.command_origin
+        index = getattr(request, "param2", 0.0)
+        if math.isnan(index) or index == 0:
+            chosen = list(enumerate(rows, 1))
+        elif float(index).is_integer() and 1 <= index <= len(rows):
+            chosen = [(int(index), rows[int(index) - 1])]
+        else:
+            return None
+        return [MSG.MAVLink_available_modes_message(len(rows), k, r.standard_mode, r.custom_mode, r.properties,
+                                                    r.name.encode()) for k, r in chosen]
 
     def _attitude(self, time_boot_ms: int):
         x = self.vehicle.x

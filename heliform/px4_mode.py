@@ -32,9 +32,9 @@ from enum import IntEnum
 from heliform.mavlink import heliform_dialect as mavlink
 from heliform.protocol import Mode
 
-__all__ = ["ENCODING", "STANDARD_MODES", "Px4Main", "Px4Sub", "Refusal", "base_mode", "custom_mode",
-           "decode_request", "decode_set_mode", "decode_standard_mode", "main_sub", "mode_of_heartbeat",
-           "standard_mode"]
+__all__ = ["AVAILABLE", "ENCODING", "STANDARD_MODES", "AvailableMode", "Px4Main", "Px4Sub", "Refusal",
+           "available_modes", "base_mode", "custom_mode", "decode_request", "decode_set_mode",
+           "decode_standard_mode", "main_sub", "mode_of_heartbeat", "standard_mode"]
 
 M = mavlink
 
@@ -186,3 +186,32 @@ def decode_standard_mode(standard: float) -> Mode | Refusal:
     names = M.enums["MAV_STANDARD_MODE"]
     name = names[int(standard)].name if float(standard).is_integer() and int(standard) in names else standard
     return Refusal(M.MAV_RESULT_UNSUPPORTED, f"set standard mode {name}: not a mode this vehicle flies")
+
+
+@dataclass(frozen=True)
+class AvailableMode:
+    """One row of AVAILABLE_MODES: ``standard_mode`` (MAV_STANDARD_MODE), ``custom_mode`` (PX4 encoding),
+    ``properties`` (MAV_MODE_PROPERTY bits) and ``name`` (empty for a standard mode, as the spec asks)."""
+
+    mode: Mode
+    standard_mode: int
+    custom_mode: int
+    properties: int
+    name: str
+
+
+#: A follower's modes in AVAILABLE_MODES order (mode_index = position + 1): the settable ones, then READY,
+#: which is entered by landing or disarming only.
+AVAILABLE: tuple[Mode, ...] = (Mode.HOLD, Mode.TAKEOFF, Mode.LAND, Mode.RTL, Mode.MISSION, Mode.FORMATION,
+                               Mode.STANDBY)
+
+
+def available_modes() -> list[AvailableMode]:
+    """The rows of AVAILABLE_MODES for a follower (:data:`AVAILABLE`): FORMATION and READY by name."""
+    rows = []
+    for mode in AVAILABLE:
+        standard = standard_mode(mode)
+        name = "" if standard != M.MAV_STANDARD_MODE_NON_STANDARD else "READY" if mode == Mode.STANDBY else mode.name
+        properties = M.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE if mode == Mode.STANDBY else 0
+        rows.append(AvailableMode(mode, standard, custom_mode(mode), properties, name))
+    return rows

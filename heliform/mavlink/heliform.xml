@@ -6,12 +6,33 @@
   (checked against every XML shipped with pymavlink 2.4.50; 42000 belongs to icarous.xml).
   docs/protocol.md describes the protocol (who sends what, when, and every answer).
   Regenerate the Python module with: python -m heliform.mavlink.generate
+
+  MAV_MODE_PROPERTY, AVAILABLE_MODES (435), CURRENT_MODE (436) and AVAILABLE_MODES_MONITOR (437) are
+  copied unchanged from MAVLink's development.xml (pymavlink 2.4.50): the standard-modes messages a
+  client lists modes by name with (docs/protocol.md, flight modes). Including all of development.xml
+  would bring its other work-in-progress messages too.
 -->
 <mavlink>
   <include>common.xml</include>
   <version>1</version>
   <dialect>46</dialect>
   <enums>
+    <!-- from development.xml -->
+    <enum name="MAV_MODE_PROPERTY" bitmask="true">
+      <description>Mode properties.
+      </description>
+      <entry value="1" name="MAV_MODE_PROPERTY_ADVANCED">
+        <description>If set, this mode is an advanced mode.
+          For example a rate-controlled manual mode might be advanced, whereas a position-controlled manual mode is not.
+          A GCS can optionally use this flag to configure the UI for its intended users.
+        </description>
+      </entry>
+      <entry value="2" name="MAV_MODE_PROPERTY_NOT_USER_SELECTABLE">
+        <description>If set, this mode should not be added to the list of selectable modes.
+          The mode might still be selected by the FC directly (for example as part of a failsafe).
+        </description>
+      </entry>
+    </enum>
     <enum name="HELIFORM_FORMATION_REASON">
       <description>Why a vehicle refused a formation request (HELIFORM_FORMATION_ACK.reason).</description>
       <entry value="0" name="HELIFORM_FORMATION_REASON_NONE">
@@ -120,6 +141,37 @@
     </enum>
   </enums>
   <messages>
+    <!-- from development.xml -->
+    <message id="435" name="AVAILABLE_MODES">
+      <description>Get information about a particular flight modes.
+        The message can be enumerated or requested for a particular mode using MAV_CMD_REQUEST_MESSAGE.
+        Specify 0 in param2 to request that the message is emitted for all available modes or the specific index for just one mode.
+        The modes must be available/settable for the current vehicle/frame type.
+        Each modes should only be emitted once (even if it is both standard and custom).
+      </description>
+      <field type="uint8_t" name="number_modes">The total number of available modes for the current vehicle type.</field>
+      <field type="uint8_t" name="mode_index">The current mode index within number_modes, indexed from 1.</field>
+      <field type="uint8_t" name="standard_mode" enum="MAV_STANDARD_MODE">Standard mode.</field>
+      <field type="uint32_t" name="custom_mode">A bitfield for use for autopilot-specific flags</field>
+      <field type="uint32_t" name="properties" enum="MAV_MODE_PROPERTY">Mode properties.</field>
+      <field type="char[35]" name="mode_name">Name of custom mode, with null termination character. Should be omitted for standard modes.</field>
+    </message>
+    <message id="436" name="CURRENT_MODE">
+      <description>Get the current mode.
+        This should be emitted on any mode change, and broadcast at low rate (nominally 0.5 Hz).
+        It may be requested using MAV_CMD_REQUEST_MESSAGE.
+      </description>
+      <field type="uint8_t" name="standard_mode" enum="MAV_STANDARD_MODE">Standard mode.</field>
+      <field type="uint32_t" name="custom_mode">A bitfield for use for autopilot-specific flags</field>
+      <field type="uint32_t" name="intended_custom_mode" invalid="0">The custom_mode of the mode that was last commanded by the user (for example, with MAV_CMD_DO_SET_STANDARD_MODE, MAV_CMD_DO_SET_MODE or via RC). This should usually be the same as custom_mode. It will be different if the vehicle is unable to enter the intended mode, or has left that mode due to a failsafe condition. 0 indicates the intended custom mode is unknown/not supplied</field>
+    </message>
+    <message id="437" name="AVAILABLE_MODES_MONITOR">
+      <description>A change to the sequence number indicates that the set of AVAILABLE_MODES has changed.
+        A receiver must re-request all available modes whenever the sequence number changes.
+        This is only emitted after the first change and should then be broadcast at low rate (nominally 0.3 Hz) and on change.
+      </description>
+      <field type="uint8_t" name="seq">Sequence number. The value iterates sequentially whenever AVAILABLE_MODES changes (e.g. support for a new mode is added/removed dynamically).</field>
+    </message>
     <message id="46000" name="HELIFORM_FORMATION_SLOT">
       <description>One row of a formation: the slot and the in-neighbours of follower vehicle_id. A ground station sends every row (slot_count of them) to every follower, then HELIFORM_FORMATION_COMMIT. Rows of the same formation_id replace each other; a row of another formation_id starts a new collection.</description>
       <field type="uint8_t" name="target_system">System ID (0: every follower).</field>

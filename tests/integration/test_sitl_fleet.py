@@ -169,6 +169,49 @@ def test_a_takeoff_speed_parameter_changes_the_climb_and_the_vehicle_takes_off_a
     assert (fleet["out"] / "params" / "vehicle_1.json").read_text().count("TKO_SPEED") == 1
 
 
+def test_mode_requests_in_px4_encoding_are_refused_with_the_mode_named_on_the_ground(fleet) -> None:
+    gs = fleet["gs"]
+    custom = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert gs.command(3, M.MAV_CMD_DO_SET_MODE, custom, 5, 0).result == M.MAV_RESULT_UNSUPPORTED  # ACRO
+    assert gs.command(3, M.MAV_CMD_DO_SET_MODE, custom, 4, 8).result == M.MAV_RESULT_UNSUPPORTED  # FOLLOW_TARGET
+    assert gs.command(3, M.MAV_CMD_DO_SET_MODE, custom, 4, 3).result == M.MAV_RESULT_DENIED  # HOLD, not flying
+    assert gs.command(3, M.MAV_CMD_DO_SET_STANDARD_MODE, M.MAV_STANDARD_MODE_SAFE_RECOVERY).result == \
+        M.MAV_RESULT_DENIED  # RTL, not flying
+    assert gs.command(3, M.MAV_CMD_DO_SET_STANDARD_MODE, M.MAV_STANDARD_MODE_ORBIT).result == M.MAV_RESULT_UNSUPPORTED
+    gs.send(3, M.MAVLink_set_mode_message(3, custom, 4 << 16 | 3 << 24))  # SET_MODE HOLD: no ack, a text
+    gs.pump(1.0)
+    texts = gs.statustexts(3)
+    assert "set mode ACRO: not a mode this vehicle flies" in texts
+    assert "set mode AUTO.FOLLOW_TARGET: not a mode this vehicle flies" in texts
+    assert texts.count("hold refused: not flying (take off first)") >= 2  # DO_SET_MODE and SET_MODE
+    assert "return refused: not flying (on the ground)" in texts
+    assert "set standard mode MAV_STANDARD_MODE_ORBIT: not a mode this vehicle flies" in texts
+    beat = heartbeats(gs, 3)[-1]
+    assert (beat.autopilot, beat.custom_mode) == (M.MAV_AUTOPILOT_PX4, 4 << 16 | 1 << 24)  # AUTO.READY
+
+
+def test_return_to_launch_climbs_flies_home_lands_there_and_disarms(fleet) -> None:
+    gs = fleet["gs"]
+    home = [m for m in gs.by_type["LOCAL_POSITION_NED"] if m.get_srcSystem() == 4][-1]
+    assert gs.command(4, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    assert gs.command(4, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0).result == M.MAV_RESULT_ACCEPTED
+    gs.pump(6.0)
+    target = (home.x + 4.0, home.y, -2.0)
+    gs.send(4, M.MAVLink_set_position_target_local_ned_message(0, 4, 1, M.MAV_FRAME_LOCAL_NED, 0b110111111000,
+                                                               *target, 0, 0, 0, 0, 0, 0, 0, 0))
+    gs.pump(8.0)  # 4 m at TKO_SPEED 1 m/s peak: 7.5 s
+    start = len(gs.by_type["LOCAL_POSITION_NED"])
+    assert gs.command(4, M.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == M.MAV_RESULT_ACCEPTED
+    landed = gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 4
+                         and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 60.0)
+    assert landed is not None, "vehicle 4 came home, landed and disarmed itself"
+    assert 4 << 16 | 5 << 24 in {m.custom_mode for m in heartbeats(gs, 4)}  # AUTO.RTL on the way
+    track = [m for m in gs.by_type["LOCAL_POSITION_NED"][start:] if m.get_srcSystem() == 4]
+    assert max(-m.z for m in track) == pytest.approx(5.0, abs=0.3)  # RTL_RETURN_ALT 5 m (it was at 2 m)
+    assert math.hypot(track[-1].x - home.x, track[-1].y - home.y) < 0.5 and -track[-1].z < 0.1
+    assert "landed at home: disarmed" in gs.statustexts(4)
+
+
 def test_a_changed_parameter_survives_a_restart_of_the_fleet(fleet) -> None:
     """Runs after the takeoff test, which set TKO_SPEED = 2 on vehicle 1: stop every process,
     start the fleet again on the same folder, and read the parameter back over MAVLink."""

@@ -150,8 +150,6 @@ def fly(fleet, sysid: int, above_m: float = 1.5) -> None:
 
 # ---------------------------------------------------------------- discovery, identity, health, on the ground
 
-@pytest.mark.xfail(strict=True, reason="Part 13: the world (system 250) heartbeats like a vehicle, so MAVSDK "
-                                       "discovers 6 systems")
 def test_discovery_finds_exactly_the_four_followers_and_the_leader_and_never_the_world(fleet) -> None:
     assert fleet.seen == {1, 2, 3, 4, 100}
 
@@ -210,8 +208,6 @@ def test_landed_state_is_on_ground_for_every_follower_before_takeoff(fleet) -> N
                 3.0)
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: custom_mode is heliform's enum, not PX4's: MAVSDK reads "
-                                       "flight mode UNKNOWN")
 def test_flight_mode_of_an_idle_follower_reads_ready(fleet) -> None:
     assert wait(lambda: all(fleet.client.telemetry(s).flight_mode() == FlightMode.READY for s in FOLLOWERS), 3.0)
 
@@ -268,8 +264,6 @@ def test_in_the_air_above_1_m_mavsdk_reads_in_air_and_landed_state_in_air(fleet)
     assert LandedState.TAKING_OFF in fleet.client.landed[1] or LandedState.IN_AIR in fleet.client.landed[1]
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: custom_mode is heliform's enum: MAVSDK reads UNKNOWN, never "
-                                       "TAKEOFF then HOLD")
 def test_flight_mode_reads_takeoff_during_the_climb_then_hold(fleet) -> None:
     wait(lambda: abs(fleet.gs.vehicles[1].velocity_ned_mps[2]) < 0.05, 15.0, fleet)  # the climb is over
     seen = fleet.client.modes_since(1, fleet.modes_at_takeoff)
@@ -277,15 +271,11 @@ def test_flight_mode_reads_takeoff_during_the_climb_then_hold(fleet) -> None:
     assert wait(lambda: fleet.client.telemetry(1).flight_mode() == FlightMode.HOLD, 3.0, fleet)
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: MAV_CMD_DO_SET_MODE param2 is read as heliform's custom_mode: "
-                                       "PX4 main mode 5 (ACRO) is ACCEPTED as LAND")
 def test_a_px4_mode_heliform_does_not_fly_is_refused(fleet) -> None:
-    (answer,) = fleet.gs.command([1], M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 5, 0)
-    assert not answer.accepted
+    (answer,) = fleet.gs.action.command([1], M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 5, 0)
+    assert answer.result == M.MAV_RESULT_UNSUPPORTED and "ACRO" in answer.text
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: MAVSDK hold (DO_SET_MODE AUTO.LOITER, main 4) is read as "
-                                       "custom_mode 4 and puts the follower in FORMATION")
 def test_hold_puts_the_follower_in_hold_and_mavsdk_reads_hold(fleet) -> None:
     fly(fleet, 1)
     fleet.client.action(1).hold()
@@ -293,8 +283,6 @@ def test_hold_puts_the_follower_in_hold_and_mavsdk_reads_hold(fleet) -> None:
     assert wait(lambda: fleet.client.telemetry(1).flight_mode() == FlightMode.HOLD, 3.0, fleet)
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: SET_MODE (message 11), QGroundControl's route for every PX4 mode "
-                                       "change, is silently ignored")
 def test_qgc_route_set_mode_message_with_px4_hold_puts_the_follower_in_hold(fleet) -> None:
     fly(fleet, 1)
     fleet.client.action(1).land()  # leave HOLD first, so the change is observable
@@ -415,8 +403,6 @@ def test_the_formation_flies_the_leaders_mission_followers_tracking_within_3_m(f
 
 # ---------------------------------------------------------------- paced at 0.3x real time
 
-@pytest.mark.xfail(strict=True, reason="Part 13: the heartbeat runs on simulated time; at 0.3x it comes every "
-                                       "3.3 wall s and MAVSDK (3 s timeout) reports disconnected")
 def test_at_0_3x_real_time_mavsdk_never_reports_a_vehicle_disconnected_over_30_s(tmp_path) -> None:
     with idle_fleet(tmp_path, n_clients=1, speed=0.3) as slow:
         client = Client(slow.client_ports[0])

@@ -33,7 +33,7 @@ def test_regenerating_the_dialect_from_its_xml_gives_the_checked_in_module() -> 
 
 
 def test_no_dialect_shipped_with_pymavlink_uses_the_heliform_ids() -> None:
-    ours = {int(i) for i in re.findall(r'<message id="(\d+)"', DIALECT_XML.read_text())}
+    ours = {int(i) for i in re.findall(r'<message id="(\d+)" name="HELIFORM_', DIALECT_XML.read_text())}
     our_cmds = {int(v) for v in re.findall(r'<entry value="(\d+)" name="MAV_CMD_HELIFORM', DIALECT_XML.read_text())}
     assert len(ours) == 5 and len(our_cmds) == 2
     shipped = Path(pymavlink.__file__).parent / "dialects" / "v20"
@@ -65,3 +65,11 @@ def test_the_dialect_still_parses_common_messages_such_as_a_heartbeat() -> None:
     data = d.MAVLink_heartbeat_message(4, 0, 128, 3, 4, 3).pack(d.MAVLink(None, srcSystem=2, srcComponent=1))
     (msg,) = d.MAVLink(None).parse_buffer(data)
     assert msg.get_type() == "HEARTBEAT" and msg.custom_mode == 3 and msg.get_srcSystem() == 2
+
+
+def test_the_standard_modes_messages_are_development_xmls_own_definitions() -> None:
+    shipped = (Path(pymavlink.__file__).parent / "dialects" / "v20" / "development.xml").read_text()
+    ours = DIALECT_XML.read_text()
+    for name in ("AVAILABLE_MODES", "CURRENT_MODE", "AVAILABLE_MODES_MONITOR"):
+        pattern = rf'<message id="\d+" name="{name}">.*?</message>'
+        assert re.search(pattern, ours, re.S).group(0) == re.search(pattern, shipped, re.S).group(0), name

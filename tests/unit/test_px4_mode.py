@@ -102,3 +102,17 @@ def test_ready_and_formation_are_non_standard(mode) -> None:
 def test_main_and_sub_come_from_bytes_2_and_3_of_custom_mode() -> None:
     assert px4_mode.main_sub(4 << 16 | 3 << 24) == (4, 3)
     assert px4_mode.main_sub(0xFFFF | 6 << 16) == (6, 0)
+
+
+def test_available_modes_list_every_follower_mode_once_with_formation_and_ready_by_name() -> None:
+    rows = px4_mode.available_modes()
+    assert [(r.mode, r.standard_mode, r.custom_mode, r.name) for r in rows] == [
+        (Mode.HOLD, M.MAV_STANDARD_MODE_POSITION_HOLD, 0x03040000, ""),
+        (Mode.TAKEOFF, M.MAV_STANDARD_MODE_TAKEOFF, 0x02040000, ""),
+        (Mode.LAND, M.MAV_STANDARD_MODE_LAND, 0x06040000, ""),
+        (Mode.RTL, M.MAV_STANDARD_MODE_SAFE_RECOVERY, 0x05040000, ""),
+        (Mode.MISSION, M.MAV_STANDARD_MODE_MISSION, 0x04040000, ""),
+        (Mode.FORMATION, M.MAV_STANDARD_MODE_NON_STANDARD, 0x00060000, "FORMATION"),
+        (Mode.STANDBY, M.MAV_STANDARD_MODE_NON_STANDARD, 0x01040000, "READY"),
+    ]
+    assert [r.properties for r in rows] == [0] * 6 + [M.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE]
