@@ -17,6 +17,8 @@ and exposes the requests as parts, each in its own module:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 from gcs_tools.station.action import Action
 from gcs_tools.station.formation_protocol import FormationProtocol
 from gcs_tools.station.leader_path import LeaderPath
@@ -73,3 +75,9 @@ class GroundStation(StationLink):
         self.param = Params(self)
         self.formation = FormationProtocol(self)
         self.leader_path = LeaderPath(self, self.action)
+
+    def command(self, system_ids: Sequence[int], command: int, *params: float, retries: int = 3,
+                timeout_s: float = 1.0) -> list[Answer]:
+        """Any COMMAND_LONG to the vehicles ``system_ids``: :meth:`Action.command` (resent until each
+        COMMAND_ACK; one :class:`Answer` per vehicle, with the STATUSTEXT reason on refusal)."""
+        return self.action.command(system_ids, command, *params, retries=retries, timeout_s=timeout_s)

@@ -82,8 +82,6 @@ def modes_seen(fleet, sysid: int, seen: list) -> None:
         seen.append(mode)
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: HEARTBEAT.autopilot is GENERIC, so MAVProxy uses ArduCopter's "
-                                       "mode table for a helicopter (no MISSION, TAKEOFF, OFFBOARD)")
 def test_mavproxy_mode_lists_the_px4_mode_names_for_a_follower(fleet, tmp_path) -> None:
     out = mavproxy(fleet, tmp_path, 1, "mode", each_s=2.0)
     assert "Detected vehicle 1:1" in out

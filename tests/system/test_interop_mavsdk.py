@@ -321,8 +321,8 @@ def test_goto_location_5_m_north_brings_the_follower_within_1_m_of_the_target(fl
     assert wait(lambda: math.dist(ned(fleet, 1), target) < 1.0, 20.0, fleet)
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: MAVSDK return_to_launch (DO_SET_MODE AUTO.RTL) is read as "
-                                       "custom_mode 4 (FORMATION); there is no RTL")
+@pytest.mark.xfail(strict=True, reason="Part 13: no EXTENDED_SYS_STATE: after the RTL (which comes home, lands "
+                                       "and disarms) MAVSDK's landed state is UNKNOWN, not ON_GROUND")
 def test_return_to_launch_comes_home_lands_and_disarms(fleet) -> None:
     fly(fleet, 1)
     start = len(fleet.client.modes[1])
