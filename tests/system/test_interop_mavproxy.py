@@ -90,8 +90,9 @@ def test_mavproxy_mode_lists_the_px4_mode_names_for_a_follower(fleet, tmp_path) 
     assert {"LOITER", "MISSION", "RTL", "LAND", "TAKEOFF", "OFFBOARD"} <= names
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: MAVProxy sends ArduCopter's LOITER (custom_mode 5), which "
-                                       "heliform reads as LAND; no PX4 AUTO.LOITER")
+@pytest.mark.xfail(strict=True, reason="pymavlink 2.4.50's set_mode_px4 passes px4_map's (flags, main, sub) tuple "
+                                       "as param1: struct.error in MAVProxy, nothing is sent for a PX4 autopilot "
+                                       "(docs/interop.md section 5; `long DO_SET_MODE 1 4 3` works)")
 def test_mavproxy_mode_loiter_puts_a_flying_follower_in_hold(fleet, tmp_path) -> None:
     airborne(fleet, 2)
     seen: list = []
@@ -100,8 +101,9 @@ def test_mavproxy_mode_loiter_puts_a_flying_follower_in_hold(fleet, tmp_path) ->
     assert seen[-1] == PX4_HOLD
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: no RTL: MAVProxy's rtl (ArduCopter RTL, custom_mode 6) is "
-                                       "refused")
+@pytest.mark.xfail(strict=True, reason="pymavlink 2.4.50's set_mode_px4 passes px4_map's tuple as param1: "
+                                       "MAVProxy's rtl fails with struct.error before sending (docs/interop.md "
+                                       "section 5; `long NAV_RETURN_TO_LAUNCH` works)")
 def test_mavproxy_rtl_puts_a_flying_follower_in_return_to_launch(fleet, tmp_path) -> None:
     airborne(fleet, 3)
     seen: list = []
@@ -110,7 +112,15 @@ def test_mavproxy_rtl_puts_a_flying_follower_in_return_to_launch(fleet, tmp_path
     assert PX4_RTL in seen
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: MAVProxy's land sends MAV_CMD_DO_LAND_START, UNSUPPORTED")
+def test_mavproxy_long_commands_return_a_flying_follower_to_launch_and_put_it_in_hold(fleet, tmp_path) -> None:
+    airborne(fleet, 1)
+    seen: list = []
+    out = mavproxy(fleet, tmp_path, 1, "long NAV_RETURN_TO_LAUNCH", "long DO_SET_MODE 1 4 3",
+                   watch=lambda: modes_seen(fleet, 1, seen))
+    assert "NAV_RETURN_TO_LAUNCH: ACCEPTED" in out and "DO_SET_MODE: ACCEPTED" in out
+    assert PX4_RTL in seen and seen[-1] == PX4_HOLD
+
+
 def test_mavproxy_land_lands_a_flying_follower(fleet, tmp_path) -> None:
     airborne(fleet, 4)
     seen: list = []

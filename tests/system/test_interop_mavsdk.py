@@ -341,8 +341,8 @@ def test_land_through_mavsdk_brings_the_follower_down_within_40_s(fleet) -> None
     assert wait(lambda: height(fleet, 1) < 0.2, 40.0, fleet)
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: custom_mode is heliform's enum, no EXTENDED_SYS_STATE: MAVSDK "
-                                       "never reads LAND, LANDING or ON_GROUND")
+@pytest.mark.xfail(strict=True, reason="Part 13: no EXTENDED_SYS_STATE: MAVSDK reads LAND (the mode), but never "
+                                       "LANDING or ON_GROUND")
 def test_while_landing_mavsdk_reads_land_and_landing_then_on_ground(fleet) -> None:
     assert FlightMode.LAND in fleet.client.modes_since(1, fleet.modes_at_land)
     assert LandedState.LANDING in fleet.client.landed[1]
