@@ -212,6 +212,32 @@ def test_flight_mode_of_an_idle_follower_reads_ready(fleet) -> None:
     assert wait(lambda: all(fleet.client.telemetry(s).flight_mode() == FlightMode.READY for s in FOLLOWERS), 3.0)
 
 
+def test_available_modes_name_formation_and_the_current_mode_stream_reports_ready(fleet) -> None:
+    heard: list = []
+
+    def listen(msg) -> None:
+        if msg.get_srcSystem() == 2 and msg.get_type() in ("AVAILABLE_MODES", "CURRENT_MODE"):
+            heard.append(msg)
+
+    fleet.gs.listeners.append(listen)
+    try:
+        (answer,) = fleet.gs.command([2], M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AVAILABLE_MODES, 0)
+        (one,) = fleet.gs.command([2], M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AVAILABLE_MODES, 6)
+        fleet.gs.pump(3.0)
+    finally:
+        fleet.gs.listeners.remove(listen)
+    assert answer.accepted and one.accepted
+    modes = [m for m in heard if m.get_type() == "AVAILABLE_MODES"]
+    assert [m.mode_index for m in modes] == [1, 2, 3, 4, 5, 6, 7, 6]  # every mode, then index 6 alone
+    assert {m.number_modes for m in modes} == {7}
+    by_name = {m.mode_name: m for m in modes if m.mode_name}
+    assert set(by_name) == {"FORMATION", "READY"}
+    assert by_name["FORMATION"].custom_mode == 6 << 16 and by_name["FORMATION"].standard_mode == 0
+    assert {m.standard_mode for m in modes} >= {M.MAV_STANDARD_MODE_POSITION_HOLD, M.MAV_STANDARD_MODE_SAFE_RECOVERY}
+    current = [m for m in heard if m.get_type() == "CURRENT_MODE"]
+    assert 1 <= len(current) <= 6 and {m.custom_mode for m in current} == {4 << 16 | 1 << 24}  # AUTO.READY
+
+
 @pytest.mark.xfail(strict=True, reason="Part 13: SYS_STATUS reports 0 V instead of unknown, no BATTERY_STATUS")
 def test_battery_is_unknown_or_plausible_never_zero_volts(fleet) -> None:
     battery = fleet.client.telemetry(1).battery()
