@@ -18,7 +18,7 @@ may serve several nodes in one process):
    speed: a client drops a vehicle after a few wall seconds without one), and the other
    telemetry streams that are due on the link's clock: simulated time while the
    world is stepping; the wall clock when no state has arrived for half a second, so a
-   ground station still sees the heartbeat of a vehicle whose plant link is down. Each stream
+   ground station still sees the telemetry of a vehicle whose plant link is down. Each stream
    comes due at its period plus a phase of its own (:data:`STREAM_PHASE_NODE_US` per system id,
    :data:`STREAM_PHASE_STREAM_US` per stream), so the nodes of one process do not all send
    their telemetry after the same state: that work is done while the world steps, and is free
