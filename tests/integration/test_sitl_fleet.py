@@ -67,7 +67,8 @@ def test_every_vehicle_sends_a_helicopter_heartbeat_with_its_id(fleet) -> None:
     for sysid in (1, 2, 3, 4):
         beats = heartbeats(gs, sysid)
         assert len(beats) >= 2, f"vehicle {sysid}: {len(beats)} heartbeats"
-        assert beats[-1].type == M.MAV_TYPE_HELICOPTER and beats[-1].autopilot == M.MAV_AUTOPILOT_GENERIC
+        assert beats[-1].type == M.MAV_TYPE_HELICOPTER and beats[-1].autopilot == M.MAV_AUTOPILOT_PX4
+        assert beats[-1].custom_mode == 4 << 16 | 1 << 24  # PX4 AUTO.READY (heliform.px4_mode)
         assert beats[-1].system_status == M.MAV_STATE_STANDBY
         assert not beats[-1].base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
     assert heartbeats(gs, 100), "the virtual leader is addressable too"
@@ -79,9 +80,18 @@ def test_the_vehicles_telemetry_is_phased_so_they_do_not_all_send_after_the_same
     # 10 (the inner and outer ticks): 4.5 -> 5, 7.0 -> 8, 9.5 -> 10 ms past each 100 ms
     gs = fleet["gs"]
     start = len(gs.by_type["ATTITUDE"])
+
+    def stamps_of(sysid: int) -> list[int]:
+        return [m.time_boot_ms for m in gs.by_type["ATTITUDE"][start:] if m.get_srcSystem() == sysid][1:]
+
+    # at least 1.5 wall s, and 9 ATTITUDE each (the heartbeat, on the wall clock, says STANDBY as soon as the
+    # plant link is up: the world may have stepped only a little of simulated time yet)
     gs.pump(1.5)
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline and min(len(stamps_of(s)) for s in (1, 2, 3)) < 9:
+        gs.pump(0.2)
     for sysid, offset_ms in ((1, 5), (2, 8), (3, 10)):
-        stamps = [m.time_boot_ms for m in gs.by_type["ATTITUDE"][start:] if m.get_srcSystem() == sysid][1:]
+        stamps = stamps_of(sysid)
         assert len(stamps) >= 8, f"vehicle {sysid}: {len(stamps)} ATTITUDE"
         assert {t % 100 for t in stamps} == {offset_ms}, (sysid, stamps)
         assert set(np.diff(stamps)) == {100}, (sysid, stamps)
