@@ -33,6 +33,7 @@ from fcs.state_messages import (
     sensor_masks,
     vfr_hud,
 )
+from heliform import px4_mode
 from heliform.mavlink import heliform_dialect as mavlink
 from heliform.sensor_profiles import load_sensor_profile
 
@@ -49,7 +50,7 @@ FORMATION_STATUS_US = 250_000
 VEHICLE_STREAMS_US = {**DEFAULT_STREAMS_US, MSG.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS: FORMATION_STATUS_US,
                       MSG.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1_000_000, MSG.MAVLINK_MSG_ID_GPS_RAW_INT: 200_000,
                       MSG.MAVLINK_MSG_ID_VFR_HUD: 250_000, MSG.MAVLINK_MSG_ID_ALTITUDE: 250_000,
-                      MSG.MAVLINK_MSG_ID_HOME_POSITION: 0}
+                      MSG.MAVLINK_MSG_ID_CURRENT_MODE: 1_000_000, MSG.MAVLINK_MSG_ID_HOME_POSITION: 0}
 #: The receiver a follower's position comes from: the plant's true state (heli-fcs flies no sensor
 #: model; a scenario's [sensors] profile is the in-process runner's, gcs_tools.sim).
 POSITION_SOURCE = "truth"
@@ -73,6 +74,8 @@ class VehicleTelemetry:
             MSG.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
             MSG.MAVLINK_MSG_ID_ALTITUDE: self._altitude,
             MSG.MAVLINK_MSG_ID_HOME_POSITION: vehicle.home.message,
+            MSG.MAVLINK_MSG_ID_CURRENT_MODE: self._current_mode,
+            MSG.MAVLINK_MSG_ID_AVAILABLE_MODES: lambda ms: self.available_modes(),
         }
         self.gnss = load_sensor_profile(POSITION_SOURCE).gnss
 
@@ -82,15 +85,35 @@ class VehicleTelemetry:
         return None if build is None else build(time_boot_ms)
 
     def heartbeat_modes(self) -> tuple[int, int, int]:
-        """(base_mode, custom_mode, system_status) of the HEARTBEAT."""
+        """(base_mode, custom_mode, system_status) of the HEARTBEAT, the mode in PX4's encoding
+        (:mod:`heliform.px4_mode`)."""
         v = self.vehicle
-        base = MSG.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if v.modes.armed:
-            base |= MSG.MAV_MODE_FLAG_SAFETY_ARMED
+        mode = v.modes.mode
         status = MSG.MAV_STATE_ACTIVE if v.modes.armed else MSG.MAV_STATE_STANDBY
         if not v.plant.up:
             status = MSG.MAV_STATE_CRITICAL if v.modes.armed else MSG.MAV_STATE_UNINIT
-        return base, int(v.modes.mode), status
+        return px4_mode.base_mode(mode, v.modes.armed), px4_mode.custom_mode(mode), status
+
+    def _current_mode(self, time_boot_ms: int):
+        """CURRENT_MODE: the standard mode (NON_STANDARD for READY and FORMATION) and the PX4 custom_mode;
+        intended_custom_mode 0 (not tracked: the spec's "unknown")."""
+        mode = self.vehicle.modes.mode
+        return MSG.MAVLink_current_mode_message(px4_mode.standard_mode(mode), px4_mode.custom_mode(mode), 0)
+
+    def available_modes(self) -> list | None:
+        """AVAILABLE_MODES on MAV_CMD_REQUEST_MESSAGE: param2 = mode index from 1, 0 (or NaN) every mode; None
+        for an index out of range."""
+        rows = px4_mode.available_modes()
+        request, _ = self.vehicle.command_origin
+        index = getattr(request, "param2", 0.0)
+        if math.isnan(index) or index == 0:
+            chosen = list(enumerate(rows, 1))
+        elif float(index).is_integer() and 1 <= index <= len(rows):
+            chosen = [(int(index), rows[int(index) - 1])]
+        else:
+            return None
+        return [MSG.MAVLink_available_modes_message(len(rows), k, r.standard_mode, r.custom_mode, r.properties,
+                                                    r.name.encode()) for k, r in chosen]
 
     def _attitude(self, time_boot_ms: int):
         x = self.vehicle.x
