@@ -18,6 +18,7 @@ import numpy as np
 
 from fcs.envelope import Envelope, EnvelopeAction
 from fcs.gcs_failsafe import FailsafeAction, GcsFailsafe
+from fcs.guided import Guided, GuidedError
 from fcs.modes import Mode, RefusedError
 from heliform.mavlink import heliform_dialect as mavlink
 
@@ -51,11 +52,14 @@ class Commander:
         self._breach: str | None = None  # the envelope breach in progress
         #: envelope breaches in flight so far (each told once)
         self.breaches = 0
+        self.guided = Guided(vehicle)
         self._commands: dict[int, Callable[[list[float], float], Result]] = {
             MSG.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
             MSG.MAV_CMD_NAV_TAKEOFF: self._takeoff,
             MSG.MAV_CMD_NAV_LAND: self._land,
             MSG.MAV_CMD_DO_SET_MODE: self._set_mode,
+            MSG.MAV_CMD_DO_REPOSITION: self.guided.reposition,
+            MSG.MAV_CMD_DO_CHANGE_SPEED: self.guided.change_speed,
         }
 
     # -- commands --------------------------------------------------------------------------
@@ -94,11 +98,10 @@ class Commander:
 
     def _takeoff(self, params: list[float], t: float) -> Result:
         v = self.vehicle
-        p7 = params[6]
-        if math.isinf(p7):
-            return MSG.MAV_RESULT_DENIED, f"takeoff refused: altitude {p7} is not a number of metres"
-        # NaN (the MAVLink spec's "default") and 0 mean TKO_ALT_M
-        target = v.params.service("takeoff_alt_m") if math.isnan(p7) or p7 == 0.0 else float(p7)
+        try:  # NaN params (the spec's "unchanged / default"), the altitude's frame (fcs.guided)
+            target, heading = self.guided.check_takeoff(params)
+        except GuidedError as why:
+            return MSG.MAV_RESULT_DENIED, str(why)
         envelope = self.envelope()
         if math.isfinite(target) and target > envelope.alt_max_m:
             return MSG.MAV_RESULT_DENIED, f"takeoff refused: {target:g} m above GF_ALT_MAX {envelope.alt_max_m:g} m"
@@ -107,13 +110,17 @@ class Commander:
         if v.modes.mode == Mode.ARMED:
             v.controller = v.new_controller()
         v.modes.takeoff(t, v.x[0:3], float(target), v.params.service("takeoff_speed_mps"))
-        v.heading_hold = float(v.x[8])
+        v.heading_hold = heading
         return MSG.MAV_RESULT_ACCEPTED, ""
 
     def _land(self, params: list[float], t: float) -> Result:
         v = self.vehicle
+        try:
+            heading = self.guided.check_land(params)
+        except GuidedError as why:
+            return MSG.MAV_RESULT_DENIED, str(why)
         v.modes.land(t, v.x[0:3], v.params.service("land_speed_mps"))
-        v.heading_hold = float(v.x[8])
+        v.heading_hold = heading
         return MSG.MAV_RESULT_ACCEPTED, ""
 
     def _set_mode(self, params: list[float], t: float) -> Result:

@@ -174,6 +174,7 @@ class VehicleService(MavlinkNode):
             self.handle(handler, msg_id)
         self.handle(self.formation_protocol.on_message, *FORMATION_MSG_IDS)
         self.handle(self.commander.on_setpoint, MSG.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED)
+        self.handle(self.commander.guided.on_global_setpoint, MSG.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT)
 
     # -- controller ------------------------------------------------------------------------
     def new_controller(self) -> FollowerController:
