@@ -303,26 +303,23 @@ def test_qgc_route_set_mode_message_with_px4_hold_puts_the_follower_in_hold(flee
     assert wait(lambda: px4_mode(fleet.gs.vehicles[1].heartbeat) == PX4_HOLD, 3.0, fleet)
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: QGroundControl's pause, MAV_CMD_DO_REPOSITION with NaN (= unchanged) "
-                                       "position, is UNSUPPORTED")
+@pytest.mark.xfail(strict=True, reason="Part 13: QGroundControl's pause is ACCEPTED and holds (fcs/guided.py), but "
+                                       "HEARTBEAT.custom_mode is heliform's enum, not PX4 AUTO.LOITER")
 def test_qgc_route_pause_reposition_with_nan_position_is_accepted_and_holds(fleet) -> None:
     fly(fleet, 1)
     nan = float("nan")
-    (answer,) = fleet.gs.command([1], M.MAV_CMD_DO_REPOSITION, -1.0, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0.0,
-                                 nan, nan, nan, nan)
+    (answer,) = fleet.gs.action.command([1], M.MAV_CMD_DO_REPOSITION, -1.0, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE,
+                                        0.0, nan, nan, nan, nan)
     assert answer.accepted
     assert wait(lambda: px4_mode(fleet.gs.vehicles[1].heartbeat) == PX4_HOLD, 3.0, fleet)
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: MAV_CMD_DO_CHANGE_SPEED (QGroundControl's change speed, MAVSDK "
-                                       "set_current_speed) is UNSUPPORTED")
 def test_qgc_route_change_speed_to_2_m_s_is_accepted(fleet) -> None:
     nan = float("nan")
-    (answer,) = fleet.gs.command([1], M.MAV_CMD_DO_CHANGE_SPEED, 1.0, 2.0, -1.0, 0.0, nan, nan, nan)
+    (answer,) = fleet.gs.action.command([1], M.MAV_CMD_DO_CHANGE_SPEED, 1.0, 2.0, -1.0, 0.0, nan, nan, nan)
     assert answer.accepted
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: MAV_CMD_DO_REPOSITION is UNSUPPORTED (goto_location)")
 def test_goto_location_5_m_north_brings_the_follower_within_1_m_of_the_target(fleet) -> None:
     fly(fleet, 1)
     here = fleet.client.telemetry(1).position()
