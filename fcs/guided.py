@@ -33,16 +33,18 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from fcs.envelope import Envelope
-from fcs.modes import Mode, RefusedError
+from fcs.modes import Mode, RefusedError, SmoothMove
 from heliform.geodesy import geodetic_to_ned
 from heliform.mavlink import heliform_dialect as mavlink
 
 if TYPE_CHECKING:
+    from fcs.leader import LeaderService
     from fcs.service import VehicleService
 
 __all__ = [
     "AMSL", "RELATIVE", "GeoOrigin", "Guided", "GuidedError", "Reposition", "SpeedChange", "command_frame",
-    "decode_change_speed", "decode_global_setpoint", "decode_reposition", "position_here", "takeoff_altitude",
+    "decode_change_speed", "decode_global_setpoint", "decode_reposition", "leader_reposition", "position_here",
+    "takeoff_altitude",
 ]
 
 MSG = mavlink
@@ -62,6 +64,8 @@ HERE_RADIUS_M = 1.0
 #: Two readings of one takeoff altitude (above home, AMSL) closer than this are the same target, m.
 SAME_ALTITUDE_M = 0.5
 REPOSITION_FLAGS = MSG.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE | MSG.MAV_DO_REPOSITION_FLAGS_RELATIVE_YAW
+#: Highest speed of a leader move, m/s (the leader's own DO_CHANGE_SPEED limit).
+LEADER_SPEED_MAX_MPS = 20.0
 #: Modes a reposition with CHANGE_MODE leaves for HOLD (every airborne one); without it, only HOLD takes it.
 AIRBORNE = (Mode.TAKEOFF, Mode.HOLD, Mode.FORMATION, Mode.LAND, Mode.RTL, Mode.MISSION)
 
@@ -408,3 +412,27 @@ class Guided:
         v.gcs.send(MSG.MAVLink_position_target_global_int_message(
             v.clock_us // 1000, msg.coordinate_frame, msg.type_mask, msg.lat_int, msg.lon_int, msg.alt,
             0, 0, 0, 0, 0, 0, 0, 0))
+
+
+def leader_reposition(leader: LeaderService, params: list[float], t: float) -> Result:
+    """MAV_CMD_DO_REPOSITION on the virtual leader: its reference moves to the target as for a LOCAL_NED setpoint,
+    and the formation with it; all NaN: it stops where it is. Its home is the NED origin; its heading stays."""
+    try:
+        rep = decode_reposition(params, command_frame(leader.command_origin[0]))
+    except GuidedError as why:
+        return MSG.MAV_RESULT_DENIED, f"leader reposition refused: {why}"
+    if rep.yaw_rad is not None:
+        return MSG.MAV_RESULT_DENIED, "leader reposition refused: the leader's heading is its path's (send NaN yaw)"
+    f = leader.fleet
+    now = leader.reference(t)[0:3].copy()
+    target = now if rep.pause else reposition_target(rep, now, GeoOrigin(
+        f.home_lat_deg, f.home_lon_deg, f.home_alt_m, (0.0, 0.0, 0.0)))
+    outside = leader.envelope.refusal(target)
+    if outside is not None:
+        return MSG.MAV_RESULT_DENIED, f"leader reposition refused: {outside}"
+    speed = rep.speed_mps if rep.speed_mps is not None else leader.move_speed_mps
+    if speed > LEADER_SPEED_MAX_MPS:
+        return MSG.MAV_RESULT_DENIED, f"leader reposition refused: speed {speed:g} m/s not in (0, 20]"
+    leader.move = SmoothMove(now, target, t, speed)
+    leader.statustext(f"leader: moving to {target.round(2).tolist()}")
+    return MSG.MAV_RESULT_ACCEPTED, ""

@@ -27,6 +27,7 @@ import numpy as np
 from fcs.control.trajectory import trajectory_from_spec
 from fcs.control.vehicle import LEADER_FIELDS
 from fcs.envelope import Envelope
+from fcs.guided import leader_reposition
 from fcs.leader_paths import RampedCircle, RampedFigureEight, WaypointPath
 from fcs.mission import MissionReceiver
 from fcs.modes import SmoothMove
@@ -144,6 +145,8 @@ class LeaderService(MavlinkNode):
 
     def on_command(self, command: int, params: list[float], msg) -> tuple[int, str]:
         """Leader paths (heliform commands) and the speed of setpoint moves."""
+        if command == MSG.MAV_CMD_DO_REPOSITION:  # NaN params mean "unchanged" (fcs.guided)
+            return leader_reposition(self, params, self.clock_us * 1e-6)
         if not all(math.isfinite(p) for p in params[:4]):
             return MSG.MAV_RESULT_DENIED, f"leader command {command}: parameters must be finite"
         t = self.clock_us * 1e-6

@@ -51,13 +51,13 @@ def _ned(fleet) -> list[float]:
     return list(fleet["gs"].vehicles[1].position_ned_m)
 
 
-def _command_int(fleet, frame: int, command: int, *params) -> object:
-    """One COMMAND_INT (p1-p4, x, y, z) to vehicle 1, resent until its COMMAND_ACK; the ACK."""
+def _command_int(fleet, frame: int, command: int, *params, sysid: int = 1) -> object:
+    """One COMMAND_INT (p1-p4, x, y, z) to ``sysid``, resent until its COMMAND_ACK; the ACK."""
     gs = fleet["gs"]
-    acks = gs.exchange([1], lambda m: m.get_type() == "COMMAND_ACK" and m.command == command,
+    acks = gs.exchange([sysid], lambda m: m.get_type() == "COMMAND_ACK" and m.command == command,
                        lambda s: gs.send(s, M.MAVLink_command_int_message(s, 1, frame, command, 0, 0, *params)),
                        3, 1.0)
-    return acks[1]
+    return acks[sysid]
 
 
 def _settles_at(fleet, target, within_m: float, timeout_s: float) -> bool:
@@ -148,3 +148,26 @@ def test_a_landing_elsewhere_is_denied_and_landing_here_is_accepted(fleet) -> No
     assert answer.result == M.MAV_RESULT_DENIED
     assert "DO_REPOSITION there first" in answer.text
     assert gs.action.command([1], M.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, NAN)[0].accepted
+
+
+def _leader_ned(fleet) -> list[float]:
+    fleet["gs"].pump(0.1)
+    return list(fleet["gs"].vehicles[fleet["fleet"].leader_system_id].position_ned_m)
+
+
+def test_a_reposition_of_the_leader_moves_its_reference_6_m_east_and_a_yaw_is_denied(fleet) -> None:
+    gs, leader = fleet["gs"], fleet["fleet"].leader_system_id
+    start = _leader_ned(fleet)
+    lat, lon, alt = _geo(fleet, start[0], start[1] + 6.0, start[2])
+    [answer] = gs.action.command([leader], M.MAV_CMD_DO_REPOSITION, 3.0, CHANGE, 0, 1.0, lat, lon, alt)
+    assert answer.result == M.MAV_RESULT_DENIED
+    assert "heading" in answer.text
+    # COMMAND_LONG's float32 latitude resolves ~0.4 m here: the precise route is COMMAND_INT
+    ack = _command_int(fleet, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_DO_REPOSITION, 3.0, CHANGE, 0, NAN,
+                       round(lat * 1e7), round(lon * 1e7), alt, sysid=leader)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    target = [start[0], start[1] + 6.0, start[2]]
+    end = time.monotonic() + 15.0
+    while time.monotonic() < end and math.dist(_leader_ned(fleet), target) > 0.05:
+        pass
+    assert math.dist(_leader_ned(fleet), target) < 0.05
