@@ -169,7 +169,7 @@ def decode_reposition(params: list[float], frame: int | None) -> Reposition:
     if math.isinf(speed) or math.isinf(yaw) or math.isinf(alt):
         raise GuidedError("speed, yaw and altitude must be finite or NaN")
     flags = 0.0 if math.isnan(flags) else flags
-    if flags != int(flags) or int(flags) & ~REPOSITION_FLAGS or flags < 0:
+    if not math.isfinite(flags) or flags != int(flags) or int(flags) & ~REPOSITION_FLAGS or flags < 0:
         raise GuidedError(f"flags {flags:g} not in MAV_DO_REPOSITION_FLAGS")
     lat, lon = _lat_lon(p5, p6, frame)
     return Reposition(speed_mps=float(speed) if speed > 0.0 else None,

@@ -87,6 +87,7 @@ def test_reposition_speed_flags_and_yaw_decode_with_nan_as_default(speed, flags,
     ([-1.0, CHANGE, 0.0, NAN, NAN, NAN, -math.inf], None, "finite"),
     ([-1.0, 4.0, 0.0, NAN, NAN, NAN, NAN], None, "flags"),
     ([-1.0, 0.5, 0.0, NAN, NAN, NAN, NAN], None, "flags"),
+    ([-1.0, math.inf, 0.0, NAN, NAN, NAN, NAN], None, "flags"),
     ([-1.0, CHANGE, 0.0, NAN, 0, 0, 10.0], M.MAV_FRAME_LOCAL_NED, "frame 1 not supported"),
 ])
 def test_a_malformed_reposition_is_refused_with_its_reason(params, frame, reason) -> None:
