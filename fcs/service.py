@@ -49,6 +49,7 @@ from fcs.control.offsets import FormationSlots, Reshape
 from fcs.control.prediction import predict_previous_tick
 from fcs.control.vehicle import LEADER_FIELDS, FollowerController
 from fcs.formation_change import FormationRequests
+from fcs.formation_clamp import clamp_formation_inputs
 from fcs.formation_protocol import FORMATION_MSG_IDS, FormationProtocol
 from fcs.loop_timing import LoopTiming
 from fcs.modes import Mode, ModeMachine
@@ -119,6 +120,7 @@ class VehicleService(MavlinkNode):
         self.controller = self.new_controller()
         self.neighbour_ids = [int(j) + 1 for j in self.graph.in_neighbours(self.index)]
         self.uses_leader = bool(self.graph.leader[self.index] > 0)
+        self.formation_clamps = 0  # formation inputs moved into the envelope (fcs.formation_clamp)
         self.formations = FormationRequests(scenario.n, fleet.leader_system_id)
         outer_us = self.params.config.rates.periods_us()[1]
         # lockstep: nobody is more than a tick or two ahead of one world, and another world of the fleet at most its
@@ -244,6 +246,7 @@ class VehicleService(MavlinkNode):
                     leader = self.link.leader_array() if self.uses_leader else np.zeros(LEADER_FIELDS)
                     if wait_us != t_us:
                         self._predict(wait_us, neighbours, leader)
+                    neighbours, leader = self._clamp_formation(t, neighbours, leader)
                 else:
                     self.neighbour_waits_failed += 1
                     missing = ", ".join(str(m) for m in self.link.missing() if m in self.waited_ids())
@@ -264,6 +267,14 @@ class VehicleService(MavlinkNode):
             return self.u, True
         self.u = np.zeros(4)
         return self.u, self.modes.armed
+
+    def _clamp_formation(self, t: float, neighbours: np.ndarray, leader: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The law's inputs with the formation reference inside the envelope (:mod:`fcs.formation_clamp`)."""
+        nb, lead, clamped = clamp_formation_inputs(self.commander.envelope(), self.slots.sample(t)[0], self.index,
+                                                   [j - 1 for j in self.neighbour_ids], neighbours,
+                                                   leader if self.uses_leader else None)
+        self.formation_clamps += clamped
+        return nb, (lead if self.uses_leader else leader)
 
     # -- neighbour loss (docs/neighbours.md section 4) -------------------------------------------
     def waited_ids(self) -> list[int]:
