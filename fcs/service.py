@@ -49,6 +49,7 @@ from fcs.control.offsets import FormationSlots, Reshape
 from fcs.control.prediction import predict_previous_tick
 from fcs.control.vehicle import LEADER_FIELDS, FollowerController
 from fcs.formation_change import FormationRequests
+from fcs.formation_clamp import clamp_formation_inputs
 from fcs.formation_protocol import FORMATION_MSG_IDS, FormationProtocol
 from fcs.home import Home
 from fcs.loop_timing import LoopTiming
@@ -120,6 +121,7 @@ class VehicleService(MavlinkNode):
         self.controller = self.new_controller()
         self.neighbour_ids = [int(j) + 1 for j in self.graph.in_neighbours(self.index)]
         self.uses_leader = bool(self.graph.leader[self.index] > 0)
+        self.formation_clamps = 0  # formation inputs moved into the envelope (fcs.formation_clamp)
         self.formations = FormationRequests(scenario.n, fleet.leader_system_id)
         outer_us = self.params.config.rates.periods_us()[1]
         # lockstep: nobody is more than a tick or two ahead of one world, and another world of the fleet at most its
@@ -179,6 +181,7 @@ class VehicleService(MavlinkNode):
         self.handle(self.formation_protocol.on_message, *FORMATION_MSG_IDS)
         self.handle(self.commander.on_setpoint, MSG.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED)
         self.handle(self.commander.on_set_mode, MSG.MAVLINK_MSG_ID_SET_MODE)
+        self.handle(self.commander.guided.on_global_setpoint, MSG.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT)
 
     # -- controller ------------------------------------------------------------------------
     def new_controller(self) -> FollowerController:
@@ -248,6 +251,7 @@ class VehicleService(MavlinkNode):
                     leader = self.link.leader_array() if self.uses_leader else np.zeros(LEADER_FIELDS)
                     if wait_us != t_us:
                         self._predict(wait_us, neighbours, leader)
+                    neighbours, leader = self._clamp_formation(t, neighbours, leader)
                 else:
                     self.neighbour_waits_failed += 1
                     missing = ", ".join(str(m) for m in self.link.missing() if m in self.waited_ids())
@@ -272,16 +276,21 @@ class VehicleService(MavlinkNode):
         return self.u, self.modes.armed
 
     def _ground_step(self, t_us: int, x: np.ndarray) -> None:
-        """Real time on the ground: a scratch controller holds the vehicle where it stands and its
-        output is dropped, so the loop costs what it will in flight (PX4 runs its controllers
-        disarmed too) and the arming check (:mod:`fcs.realtime_check`) sees whether the machine
-        can carry it. Arming starts a fresh controller."""
+        """Real time on the ground: a scratch controller's output is dropped, so the loop costs what it
+        will in flight (as PX4's run disarmed) and the arming check (:mod:`fcs.realtime_check`) sees it."""
         if self._ground_controller is None:
             self._ground_controller = self.new_controller()
             self._ground_controller.set_solo(True)
         self.ref[:] = 0.0
         self.ref[0:3], self.ref[9] = x[0:3], x[8]
         self._ground_controller.step(t_us, x, None, self.ref)
+    def _clamp_formation(self, t: float, neighbours: np.ndarray, leader: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The law's inputs with the formation reference inside the envelope (:mod:`fcs.formation_clamp`)."""
+        nb, lead, clamped = clamp_formation_inputs(self.commander.envelope(), self.slots.sample(t)[0], self.index,
+                                                   [j - 1 for j in self.neighbour_ids], neighbours,
+                                                   leader if self.uses_leader else None)
+        self.formation_clamps += clamped
+        return nb, (lead if self.uses_leader else leader)
 
     # -- neighbour loss (docs/neighbours.md section 4) -------------------------------------------
     def waited_ids(self) -> list[int]:
