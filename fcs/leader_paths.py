@@ -1,5 +1,8 @@
 """Paths the virtual leader flies on command from the ground, starting where it is, from rest.
 
+A mission (:func:`mission_legs`) is a :class:`MissionPath` of rest-to-rest legs, one per move, hold,
+climb or descent its items ask for.
+
 Each path is a :class:`fcs.control.trajectory.Trajectory` (``sample(t) -> (9,)`` p, v, a in NED;
 ``heading(t)``) whose speed ramps up over ``ramp_s`` with a quintic smoothstep, so velocity and
 acceleration start at zero and stay continuous: the followers see no step.
@@ -11,13 +14,17 @@ after it (the ramp covers half the phase a full-rate start would).
 
 from __future__ import annotations
 
+import itertools
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from fcs.control.trajectory import Trajectory
+from fcs.mission_items import MissionStep, StepKind
 
-__all__ = ["RampedCircle", "RampedFigureEight", "WaypointPath", "ramped_phase"]
+__all__ = ["Leg", "MissionPath", "RampedCircle", "RampedFigureEight", "WaypointPath", "leg_to", "mission_legs",
+           "ramped_phase"]
 
 
 def ramped_phase(t: float, t0: float, rate: float, ramp_s: float) -> tuple[float, float, float]:
@@ -99,39 +106,62 @@ class RampedFigureEight(Trajectory):
         return self._heading
 
 
-class WaypointPath(Trajectory):
-    """Rest-to-rest quintic moves through waypoints (NED, m), one after the other, at a peak speed.
+@dataclass(frozen=True)
+class Leg:
+    """One rest-to-rest leg of a :class:`MissionPath`: to ``end_ned_m`` (m) in ``duration_s``; ``seq`` is the
+    mission item it flies, ``arrival`` says the item is reached at its end (a hold is a leg that stays put)."""
+
+    end_ned_m: tuple[float, float, float]
+    duration_s: float
+    seq: int
+    arrival: bool
+
+
+def leg_to(start, end, speed_mps: float, seq: int, arrival: bool = True) -> Leg:
+    """The quintic leg from ``start`` to ``end`` (m) at peak speed ``speed_mps`` (it takes 1.875 d / speed)."""
+    distance = float(np.linalg.norm(np.asarray(end, dtype=float) - np.asarray(start, dtype=float)))
+    return Leg(tuple(float(v) for v in end), max(1.875 * distance / speed_mps, 1e-3), seq, arrival)
+
+
+class MissionPath(Trajectory):
+    """Rest-to-rest quintic legs (NED, m), one after the other: the reference of a mission.
 
     Parameters
     ----------
     start_ned_m : (3,) float
-        Where the leader is at ``t0``, m.
-    waypoints_ned_m : (k, 3) float
-        The points to visit in order, m.
+        Where the reference is at ``t0``, m.
+    legs : list of Leg
+        In order.
     t0 : float
         Start time, s.
-    speed_mps : float
-        Peak speed of each move, m/s (a move of distance d takes 1.875 d / speed).
     heading_rad : float
         Constant heading handed to the followers, rad.
     """
 
-    def __init__(self, start_ned_m, waypoints_ned_m, t0: float, speed_mps: float, heading_rad: float = 0.0) -> None:
-        points = np.vstack([np.asarray(start_ned_m, dtype=float), np.asarray(waypoints_ned_m, dtype=float)])
-        self.points = points
-        lengths = np.linalg.norm(np.diff(points, axis=0), axis=1)
-        self.durations = np.maximum(1.875 * lengths / speed_mps, 1e-3)
+    def __init__(self, start_ned_m, legs: list[Leg], t0: float, heading_rad: float = 0.0) -> None:
+        self.legs = list(legs)
+        self.points = np.vstack([np.asarray(start_ned_m, dtype=float), *(np.array(g.end_ned_m) for g in legs)])
+        self.durations = np.array([g.duration_s for g in legs])
         self.starts = t0 + np.concatenate([[0.0], np.cumsum(self.durations)[:-1]])
         self.end_s = float(self.starts[-1] + self.durations[-1])
+        self._ends = self.starts + self.durations
         self._heading = heading_rad
 
+    def leg(self, t: float) -> int:
+        """Index of the leg flown at time t (the last one after the end)."""
+        return min(max(int(np.searchsorted(self.starts, float(t), side="right")) - 1, 0), len(self.durations) - 1)
+
+    def reached_items(self, t: float) -> list[int]:
+        """The items reached by time t (their ``seq``), in order."""
+        return [g.seq for g, end in zip(self.legs, self._ends, strict=True) if g.arrival and end <= t]
+
     def reached(self, t: float) -> int:
-        """How many waypoints have been reached by time t."""
-        return int(np.count_nonzero(self.starts + self.durations <= t))
+        """How many items have been reached by time t."""
+        return len(self.reached_items(t))
 
     def sample(self, t: float) -> np.ndarray:
         t = float(t)
-        k = min(max(int(np.searchsorted(self.starts, t, side="right")) - 1, 0), len(self.durations) - 1)
+        k = self.leg(t)
         duration = self.durations[k]
         tau = min(max((t - self.starts[k]) / duration, 0.0), 1.0)
         s = tau**3 * (10 - 15 * tau + 6 * tau * tau)
@@ -144,3 +174,73 @@ class WaypointPath(Trajectory):
 
     def heading(self, t: float) -> float:
         return self._heading
+
+
+class WaypointPath(MissionPath):
+    """Rest-to-rest quintic moves through waypoints (NED, m), one after the other, at a peak speed.
+
+    Parameters
+    ----------
+    start_ned_m : (3,) float
+        Where the leader is at ``t0``, m.
+    waypoints_ned_m : (k, 3) float
+        The points to visit in order, m (waypoint k is item k).
+    t0 : float
+        Start time, s.
+    speed_mps : float
+        Peak speed of each move, m/s (a move of distance d takes 1.875 d / speed).
+    heading_rad : float
+        Constant heading handed to the followers, rad.
+    """
+
+    def __init__(self, start_ned_m, waypoints_ned_m, t0: float, speed_mps: float, heading_rad: float = 0.0) -> None:
+        points = np.vstack([np.asarray(start_ned_m, dtype=float), np.asarray(waypoints_ned_m, dtype=float)])
+        legs = [leg_to(a, b, speed_mps, k) for k, (a, b) in enumerate(itertools.pairwise(points))]
+        super().__init__(points[0], legs, t0, heading_rad)
+
+
+def mission_legs(steps: list[MissionStep], start_ned_m, speed_mps: float, floor_m: float) -> list[Leg]:
+    """The legs the leader's reference flies for a mission's ``steps`` (:mod:`fcs.mission_items`), from rest at
+    ``start_ned_m`` (m), at ``speed_mps`` until a SPEED step changes it.
+
+    The leader has no helicopter, and the followers fly their slots around its reference, so nothing brings
+    that reference below ``floor_m`` (m above ground: the leader's GF_ALT_MIN):
+
+    - WAYPOINT: to the point, then stays ``hold_s``; TAKEOFF: straight up (or down) to the item's altitude;
+    - LAND: to the point at the altitude it has, then down to ``floor_m`` (the formation comes down with it;
+      landing the followers is their own LAND);
+    - RTL: back over where the mission started at the altitude it has, then to that point;
+    - SPEED changes the speed of the legs after it; HOME (the home row of a QGC WPL file) is reached at once.
+
+    North and east NaN in a step's point mean "where the reference is then".
+    """
+    start = np.asarray(start_ned_m, dtype=float)
+    here = start.copy()
+    legs: list[Leg] = []
+
+    def go(end, seq: int, arrival: bool = True) -> None:
+        nonlocal here
+        legs.append(leg_to(here, end, speed_mps, seq, arrival))
+        here = np.asarray(end, dtype=float)
+
+    for step in steps:
+        n, e, d = step.target_ned_m
+        if math.isnan(n) or math.isnan(e):
+            n, e = here[0], here[1]
+        if step.kind == StepKind.SPEED:
+            speed_mps = step.speed_mps if math.isfinite(step.speed_mps) else speed_mps
+        elif step.kind == StepKind.HOME:
+            legs.append(Leg(tuple(here), 1e-3, step.seq, True))
+        elif step.kind == StepKind.WAYPOINT:
+            go((n, e, d), step.seq)
+            if step.hold_s > 0.0:
+                legs.append(Leg(tuple(here), step.hold_s, step.seq, False))
+        elif step.kind == StepKind.TAKEOFF:
+            go((here[0], here[1], d), step.seq)
+        elif step.kind == StepKind.LAND:
+            go((n, e, here[2]), step.seq, arrival=False)
+            go((n, e, -floor_m), step.seq)
+        elif step.kind == StepKind.RTL:
+            go((start[0], start[1], here[2]), step.seq, arrival=False)
+            go(start, step.seq)
+    return legs

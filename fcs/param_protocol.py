@@ -3,11 +3,14 @@
 PARAM_REQUEST_LIST, PARAM_REQUEST_READ and PARAM_SET, each answered with PARAM_VALUE to the
 requester (REAL32, the index in :meth:`fcs.params.ParamStore.names`); an unknown name or index
 and a refused value get a STATUSTEXT. A parameter set while disarmed takes effect at once (a
-fresh controller); while armed the store refuses what must not change in flight.
+fresh controller); while armed the store refuses what must not change in flight. The virtual
+leader speaks the same protocol over its :class:`fcs.params.LeaderParamStore` (``armed`` and
+``applied`` given by :class:`fcs.leader.LeaderService`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from fcs.params import ParamError
@@ -27,10 +30,17 @@ def _param_name(msg) -> str:
 
 
 class ParamProtocol:
-    """The parameter messages of ``vehicle`` (its :attr:`~fcs.service.VehicleService.params`)."""
+    """The parameter messages of ``vehicle`` (its :attr:`~fcs.service.VehicleService.params`).
 
-    def __init__(self, vehicle: VehicleService) -> None:
+    ``armed()`` says whether the node is armed (default: the follower's modes); ``applied(name, msg, address)``
+    runs after a change was accepted (default: a follower's fresh controller while disarmed, the log, the audit).
+    """
+
+    def __init__(self, vehicle: VehicleService, armed: Callable[[], bool] | None = None,
+                 applied: Callable[[str, object, object], None] | None = None) -> None:
         self.vehicle = vehicle
+        self.armed = armed or (lambda: vehicle.modes.armed)
+        self.applied = applied or self._follower_applied
 
     def handlers(self) -> dict[int, object]:
         """Its GCS messages by MAVLink message id (for :meth:`fcs.node.MavlinkNode.handle`)."""
@@ -68,15 +78,19 @@ class ParamProtocol:
             return
         name = _param_name(msg).rstrip("\x00")
         try:
-            v.params.set(name, float(msg.param_value), v.modes.armed)
-            v.controller = v.new_controller() if not v.modes.armed else v.controller
-            v.log(f"param {name} = {v.params.value(name):g}")
-            v.audit_event("param", address, msg, name=name, value=v.params.value(name))
+            v.params.set(name, float(msg.param_value), self.armed())
+            self.applied(name, msg, address)
         except ParamError as exc:
             v.statustext(f"param refused: {exc}"[:50], MSG.MAV_SEVERITY_WARNING)
             v.log(f"param refused: {exc}")
         if name in v.params.names():
             self.send_value(name, address)
+
+    def _follower_applied(self, name: str, msg, address) -> None:
+        v = self.vehicle
+        v.controller = v.new_controller() if not v.modes.armed else v.controller
+        v.log(f"param {name} = {v.params.value(name):g}")
+        v.audit_event("param", address, msg, name=name, value=v.params.value(name))
 
     def send_value(self, name: str, address) -> None:
         """PARAM_VALUE of ``name`` to ``address``."""

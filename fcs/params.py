@@ -9,7 +9,9 @@ such as gamma1 > gamma2). Controller parameters change only while disarmed; serv
 parameters at any time.
 
 Changed values persist per vehicle in ``<params_dir>/vehicle_<id>.json``, written
-atomically (the old or the new file, never a broken one).
+atomically (the old or the new file, never a broken one). The virtual leader's few parameters
+(:data:`heliform.param_table.LEADER_PARAMS`: its speed and envelope) are a :class:`LeaderParamStore`,
+persisted the same way in ``<params_dir>/leader_<id>.json``.
 """
 
 from __future__ import annotations
@@ -17,14 +19,24 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import ClassVar
 
 from heliform.atomic import write_json_atomic
 from heliform.config import ConfigError, Table
 from heliform.controller import VARIANTS, ControllerConfig
 from heliform.controller_config import merge, parse_controller
-from heliform.param_table import BY_NAME, PARAMS, SERVICE_DEFAULTS, ParamSpec, get_path, set_path
+from heliform.param_table import (
+    BY_NAME,
+    LEADER_DEFAULTS,
+    LEADER_PARAMS,
+    PARAMS,
+    SERVICE_DEFAULTS,
+    ParamSpec,
+    get_path,
+    set_path,
+)
 
-__all__ = ["PARAMS", "ParamError", "ParamSpec", "ParamStore"]
+__all__ = ["PARAMS", "LeaderParamStore", "ParamError", "ParamSpec", "ParamStore"]
 
 
 class ParamError(ValueError):
@@ -149,4 +161,75 @@ class ParamStore:
         if self.path is not None:
             write_json_atomic(self.path, changed)
         self.changed, self._tree, self.config = changed, tree, config
+        return self.value(name)
+
+
+class LeaderParamStore:
+    """The parameters of the virtual leader (:data:`heliform.param_table.LEADER_PARAMS`), with the interface of
+    :class:`ParamStore` that :class:`fcs.param_protocol.ParamProtocol` uses.
+
+    Parameters
+    ----------
+    path : Path or None
+        Persistence file; None keeps changes in memory only.
+    """
+
+    _specs: ClassVar[dict[str, ParamSpec]] = {p.name: p for p in LEADER_PARAMS}
+
+    def __init__(self, path: Path | None) -> None:
+        self.path = path
+        self.changed: dict[str, float] = {}
+        self.warnings: list[str] = []
+        if path is not None and path.exists():
+            try:
+                data = json.loads(path.read_bytes().decode("utf-8"))
+                if not isinstance(data, dict):
+                    raise ValueError("not a table of names to numbers")
+            except (OSError, UnicodeDecodeError, ValueError) as exc:
+                self.warnings.append(f"parameter file {path}: unreadable ({exc}): all defaults")
+                data = {}
+            for name, value in data.items():
+                try:
+                    if isinstance(value, bool) or not isinstance(value, int | float):
+                        raise ParamError(f"{name}: {value!r} is not a number")
+                    self._check(name, float(value))
+                except ParamError as exc:
+                    self.warnings.append(f"parameter file {path}: {name} refused ({exc}): default kept")
+                    continue
+                self.changed[name] = float(value)
+
+    @classmethod
+    def names(cls) -> list[str]:
+        return list(cls._specs)
+
+    def value(self, name: str) -> float:
+        """Current value of ``name`` (KeyError if unknown)."""
+        spec = self._specs[name]
+        return self.changed.get(name, LEADER_DEFAULTS[spec.path[1]])
+
+    def service(self, key: str) -> float:
+        """A value by its key (``speed_mps``, ``gf_alt_min_m`` ...), as :meth:`ParamStore.service`."""
+        by_key = {p.path[1]: p.name for p in LEADER_PARAMS}
+        return self.value(by_key[key]) if key in by_key else SERVICE_DEFAULTS[key]
+
+    def _check(self, name: str, value: float) -> None:
+        spec = self._specs.get(name)
+        if spec is None:
+            raise ParamError(f"unknown parameter {name!r}")
+        if not math.isfinite(value):
+            raise ParamError(f"{name}: value must be finite")
+        if not spec.low <= value <= spec.high:
+            raise ParamError(f"{name} = {value:g} outside [{spec.low:g}, {spec.high:g}]")
+        floor = value if name == "GF_ALT_MIN" else self.value("GF_ALT_MIN")
+        ceiling = value if name == "GF_ALT_MAX" else self.value("GF_ALT_MAX")
+        if floor >= ceiling:
+            raise ParamError(f"{name} = {value:g} rejected: GF_ALT_MIN must stay below GF_ALT_MAX")
+
+    def set(self, name: str, value: float, armed: bool = False) -> float:
+        """Validate and apply a change (any time: the leader has no rotor); persist it. Returns the new value."""
+        self._check(name, value)
+        changed = {**self.changed, name: float(value)}
+        if self.path is not None:
+            write_json_atomic(self.path, changed)
+        self.changed = changed
         return self.value(name)

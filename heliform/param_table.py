@@ -16,7 +16,8 @@ from heliform.controller import VARIANTS
 from heliform.controller_config import controller_tree
 
 __all__ = [
-    "BY_NAME", "PARAMS", "SERVICE_DEFAULTS", "ParamSpec", "default_tree", "default_values", "get_path", "set_path",
+    "BY_NAME", "LEADER_DEFAULTS", "LEADER_PARAMS", "PARAMS", "SERVICE_DEFAULTS", "ParamSpec", "default_tree",
+    "default_values", "get_path", "set_path",
 ]
 
 
@@ -128,6 +129,27 @@ SERVICE_DEFAULTS: dict[str, float] = {
     "gf_min_sep_m": 0.5,  # as the closest two formation slots may be (fcs.formation_change.MIN_SEPARATION_M)
     "gf_action": 1.0,
 }
+
+#: The virtual leader's parameters (``("leader", key)`` paths), in the order PARAM_REQUEST_LIST reports them: what
+#: it flies (fcs.leader). The GF_* limits apply to its setpoints, paths and mission items.
+LEADER_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("LDR_SPEED", ("leader", "speed_mps"), 0.1, 20.0,
+              "peak speed of setpoint moves and mission legs until a DO_CHANGE_SPEED, m/s"),
+    ParamSpec("GF_ALT_MIN", ("leader", "gf_alt_min_m"), 0.0, 100.0,
+              "floor of the leader's reference (mission LAND comes down to it), m above ground"),
+    ParamSpec("GF_ALT_MAX", ("leader", "gf_alt_max_m"), 1.0, 500.0,
+              "ceiling of the leader's reference, m above ground"),
+    ParamSpec("GF_MAX_HOR_DIST", ("leader", "gf_max_hor_dist_m"), 1.0, 10000.0,
+              "horizontal fence around home (NED origin), m"),
+)
+
+LEADER_DEFAULTS: dict[str, float] = {
+    "speed_mps": 1.0,
+    "gf_alt_min_m": 1.0,
+    "gf_alt_max_m": 120.0,
+    "gf_max_hor_dist_m": 1000.0,
+}
+assert all(len(p.name) <= 16 for p in LEADER_PARAMS) and {p.path[1] for p in LEADER_PARAMS} == set(LEADER_DEFAULTS)
 
 #: The parameters by name.
 BY_NAME: dict[str, ParamSpec] = {p.name: p for p in PARAMS}

@@ -1,4 +1,4 @@
-"""The virtual leader's commanded paths (fcs.leader_paths) and its mission upload (fcs.mission)."""
+"""The virtual leader's commanded paths (fcs.leader_paths): circle, figure eight, waypoints, missions."""
 
 from __future__ import annotations
 
@@ -7,11 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from fcs.leader_paths import RampedCircle, RampedFigureEight, WaypointPath
-from fcs.mission import MissionReceiver
-from heliform.mavlink import heliform_dialect as mavlink
-
-M = mavlink
+from fcs.leader_paths import MissionPath, RampedCircle, RampedFigureEight, WaypointPath, mission_legs
+from fcs.mission_items import MissionStep, StepKind
 
 
 @pytest.mark.parametrize("path", [
@@ -40,32 +37,26 @@ def test_a_waypoint_path_visits_every_point_at_rest_with_consistent_derivatives(
     assert [path.reached(x) for x in (first - 1e-3, first, path.end_s)] == [0, 1, 2]
 
 
-def test_a_mission_upload_is_asked_item_by_item_and_acknowledged_and_bad_items_end_it() -> None:
-    me = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
-
-    def wire(msg):  # what the leader receives: parsed from bytes, with our ids
-        return mavlink.MAVLink(None).parse_buffer(msg.pack(me))[0]
-
-    def item(seq: int, frame=M.MAV_FRAME_LOCAL_NED, command=M.MAV_CMD_NAV_WAYPOINT, z=-10.0):
-        return wire(M.MAVLink_mission_item_int_message(100, 1, seq, frame, command, 0, 1, 0, 0, 0, 0,
-                                                        int(seq * 2e4), 15_000, z))
-
-    mission = MissionReceiver()
-    (ask,), _ = mission.on_count(wire(M.MAVLink_mission_count_message(100, 1, 2)))
-    assert (ask.get_type(), ask.seq, ask.target_system) == ("MISSION_REQUEST_INT", 0, 255)
-    (ask,), _ = mission.on_item(item(0))
-    assert ask.seq == 1
-    (again,), _ = mission.on_item(item(0))  # a retry of item 0: ask for 1 again
-    assert again.seq == 1
-    (ack,), reason = mission.on_item(item(1))
-    assert (ack.get_type(), ack.type, reason) == ("MISSION_ACK", M.MAV_MISSION_ACCEPTED, "")
-    np.testing.assert_allclose(mission.waypoints_ned_m, [[0.0, 1.5, -10.0], [2.0, 1.5, -10.0]])
-    for bad, error in ((item(0, frame=M.MAV_FRAME_GLOBAL), M.MAV_MISSION_UNSUPPORTED_FRAME),
-                       (item(0, command=M.MAV_CMD_NAV_LAND), M.MAV_MISSION_UNSUPPORTED),
-                       (item(0, z=math.nan), M.MAV_MISSION_INVALID), (item(1), M.MAV_MISSION_INVALID_SEQUENCE)):
-        mission.on_count(wire(M.MAVLink_mission_count_message(100, 1, 1)))
-        (ack,), reason = mission.on_item(bad)
-        assert ack.type == error and reason.startswith("mission refused")
-    (ack,), reason = mission.on_count(wire(M.MAVLink_mission_count_message(100, 1, 101)))
-    assert ack.type == M.MAV_MISSION_NO_SPACE
-    assert mission.waypoints_ned_m is not None  # a failed upload keeps the last complete mission
+def test_mission_legs_climb_hold_speed_up_land_at_the_floor_and_return_to_the_start() -> None:
+    nan = math.nan
+    steps = [MissionStep(0, StepKind.TAKEOFF, (nan, nan, -12.0)),
+             MissionStep(1, StepKind.WAYPOINT, (10.0, 0.0, -12.0), hold_s=3.0),
+             MissionStep(2, StepKind.SPEED, speed_mps=2.0),
+             MissionStep(3, StepKind.LAND, (10.0, 5.0, 0.0)),
+             MissionStep(4, StepKind.RTL)]
+    legs = mission_legs(steps, [0.0, 0.0, -10.0], 1.0, 1.5)
+    assert [(g.seq, g.arrival) for g in legs] == [(0, True), (1, True), (1, False), (3, False), (3, True),
+                                                  (4, False), (4, True)]
+    ends = [g.end_ned_m for g in legs]
+    assert ends == [(0, 0, -12), (10, 0, -12), (10, 0, -12), (10, 5, -12), (10, 5, -1.5), (0, 0, -1.5),
+                    (0, 0, -10)]
+    durations = [g.duration_s for g in legs]
+    assert durations == pytest.approx([1.875 * 2 / 1.0, 1.875 * 10 / 1.0, 3.0, 1.875 * 5 / 2.0,
+                                       1.875 * 10.5 / 2.0, 1.875 * math.hypot(10, 5) / 2.0, 1.875 * 8.5 / 2.0])
+    path = MissionPath([0.0, 0.0, -10.0], legs, 100.0)
+    assert min(-path.sample(t)[2] for t in np.arange(100.0, path.end_s, 0.05)) >= 1.5 - 1e-9
+    at_hold = 100.0 + durations[0] + durations[1] + 1.0
+    np.testing.assert_allclose(path.sample(at_hold), [10, 0, -12, 0, 0, 0, 0, 0, 0], atol=1e-12)
+    assert path.reached_items(at_hold) == [0, 1]
+    assert path.reached_items(path.end_s) == [0, 1, 3, 4]
+    np.testing.assert_allclose(path.sample(path.end_s + 5.0)[0:3], [0.0, 0.0, -10.0])
