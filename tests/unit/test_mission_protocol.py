@@ -138,7 +138,7 @@ def test_an_unanswered_request_is_sent_again_every_retry_alternating_its_form_un
         k += 1
         reply = mission.poll(10.0 + k * 0.1)
         kinds += [(m.get_type(), m.seq, k) for m in reply.messages]
-    assert k == 51  # the first poll more than TIMEOUT_S after the count
+    assert k == 51 and k * 0.1 == pytest.approx(TIMEOUT_S + 0.1)  # the first poll more than TIMEOUT_S after the count
     assert kinds[:3] == [("MISSION_REQUEST", 0, 3), ("MISSION_REQUEST_INT", 0, 6), ("MISSION_REQUEST", 0, 9)]
     assert len(kinds) == 16
     assert reply.text == "mission upload timed out: no item 0 of 2 for 5 s (mission unchanged)"
@@ -191,7 +191,7 @@ def test_the_home_row_of_a_qgc_wpl_file_is_kept_but_not_flown_and_other_ground_l
     home_row = MissionItem(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 1, 1, 0, 0, 0, 0,
                            round(HOME.lat_deg * 1e7), round(HOME.lon_deg * 1e7), 488.0)
     assert mission_step(home_row, HOME, envelope).kind == StepKind.HOME
-    with pytest.raises(ValueError, match="mission item 1: altitude -?0.0 m below GF_ALT_MIN 1 m"):
+    with pytest.raises(ValueError, match=r"mission item 1: altitude -?0\.0 m below GF_ALT_MIN 1 m"):
         mission_step(MissionItem(1, *list(home_row.__dict__.values())[1:]), HOME, envelope)
     amsl = MissionItem(1, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_NAV_LOITER_TIME, 0, 1, 6.0, 0, 0, 0,
                        round(HOME.lat_deg * 1e7), round(HOME.lon_deg * 1e7), 500.0)
