@@ -56,6 +56,7 @@ class Commander:
             MSG.MAV_CMD_NAV_TAKEOFF: self._takeoff,
             MSG.MAV_CMD_NAV_LAND: self._land,
             MSG.MAV_CMD_DO_SET_MODE: self._set_mode,
+            MSG.MAV_CMD_MISSION_START: self._mission_start,
         }
 
     # -- commands --------------------------------------------------------------------------
@@ -116,6 +117,10 @@ class Commander:
         v.heading_hold = float(v.x[8])
         return MSG.MAV_RESULT_ACCEPTED, ""
 
+    def _mission_start(self, params: list[float], t: float) -> Result:
+        """MAV_CMD_MISSION_START: fly the vehicle's own mission (:class:`fcs.vehicle_mission.VehicleMission`)."""
+        return self.vehicle.vehicle_mission.start(params, t)
+
     def _set_mode(self, params: list[float], t: float) -> Result:
         v = self.vehicle
         custom = params[1]
@@ -175,7 +180,7 @@ class Commander:
             self._breach = None
             return None
         envelope = self.envelope()
-        breach = envelope.refusal(x[0:3], floor=mode in (Mode.HOLD, Mode.FORMATION))
+        breach = envelope.refusal(x[0:3], floor=mode in (Mode.HOLD, Mode.FORMATION, Mode.MISSION))
         if breach is None and neighbours_ned is not None:
             close = envelope.too_close(x[0:3], neighbours_ned)
             if close is not None:
@@ -211,7 +216,7 @@ class Commander:
             return
         self._next_failsafe_check = now + FAILSAFE_CHECK_S
         v = self.vehicle
-        flying = v.modes.armed and v.modes.mode in (Mode.TAKEOFF, Mode.HOLD, Mode.FORMATION)
+        flying = v.modes.armed and v.modes.mode in (Mode.TAKEOFF, Mode.HOLD, Mode.FORMATION, Mode.MISSION)
         timeout = v.params.service("gcs_failsafe_timeout_s")
         event = self.gcs_failsafe.check(now, v.gcs.last_gcs_heartbeat, timeout, flying)
         if event == "regained":

@@ -212,7 +212,7 @@ def mission_legs(steps: list[MissionStep], start_ned_m, speed_mps: float, floor_
     - RTL: back over where the mission started at the altitude it has, then to that point;
     - SPEED changes the speed of the legs after it; HOME (the home row of a QGC WPL file) is reached at once.
 
-    North and east NaN in a step's point mean "where the reference is then".
+    North and east NaN in a step's point mean "where the reference is then", a NaN down its altitude then.
     """
     start = np.asarray(start_ned_m, dtype=float)
     here = start.copy()
@@ -227,6 +227,7 @@ def mission_legs(steps: list[MissionStep], start_ned_m, speed_mps: float, floor_
         n, e, d = step.target_ned_m
         if math.isnan(n) or math.isnan(e):
             n, e = here[0], here[1]
+        d = here[2] if math.isnan(d) else d
         if step.kind == StepKind.SPEED:
             speed_mps = step.speed_mps if math.isfinite(step.speed_mps) else speed_mps
         elif step.kind == StepKind.HOME:

@@ -9,10 +9,11 @@ TAKEOFF       climb from the ground to the takeoff altitude (smooth ramp)     ye
 HOLD          hold a position (where the vehicle was, or a setpoint)          yes
 FORMATION     the distributed formation law on the fleet's graph              yes
 LAND          descend at the landing rate; disarm once on the ground          yes
+MISSION       the vehicle's own mission, a path of legs (fcs.vehicle_mission)  yes
 ============  ==============================================================  ===========
 
 Transitions are requests that are accepted or refused with a reason (what a COMMAND_ACK and
-a STATUSTEXT carry). Solo modes (TAKEOFF, HOLD, LAND) fly the same controller with the
+a STATUSTEXT carry). Solo modes (TAKEOFF, HOLD, LAND, MISSION) fly the same controller with the
 vehicle's own reference as its "leader" and no neighbours.
 """
 
@@ -81,6 +82,7 @@ class ModeMachine:
         self.mode = Mode.STANDBY
         self.formation_ready = formation_ready
         self.move: SmoothMove | None = None
+        self.path = None  # MISSION: the mission's path (sample(t) -> (9,) p, v, a)
         self.hold_point = np.zeros(3)
         self._landed_since: float | None = None
 
@@ -91,7 +93,7 @@ class ModeMachine:
     @property
     def solo(self) -> bool:
         """True in the modes that fly the vehicle's own reference."""
-        return self.mode in (Mode.TAKEOFF, Mode.HOLD, Mode.LAND)
+        return self.mode in (Mode.TAKEOFF, Mode.HOLD, Mode.LAND, Mode.MISSION)
 
     # -- requests ---------------------------------------------------------------------------
     def arm(self, plant_link_up: bool) -> None:
@@ -153,6 +155,16 @@ class ModeMachine:
         self.mode = Mode.LAND
         self._landed_since = None
 
+    def mission(self, path) -> None:
+        """Fly ``path`` (``sample(t) -> (9,)`` p, v, a NED, from rest where the vehicle is) in MISSION; its
+        owner (:class:`fcs.vehicle_mission.VehicleMission`) ends it (hold or land)."""
+        if self.mode in (Mode.STANDBY, Mode.ARMED):
+            raise RefusedError("mission refused: not flying (take off first)")
+        if self.mode in (Mode.FORMATION, Mode.LAND):
+            raise RefusedError(f"mission refused: in {self.mode.name}")
+        self.path, self.move = path, None
+        self.mode = Mode.MISSION
+
     def force_formation(self) -> None:
         """Start airborne in formation (scenario runs, whose initial state is in the air)."""
         self.mode = Mode.FORMATION
@@ -160,6 +172,9 @@ class ModeMachine:
     # -- per sample -------------------------------------------------------------------------
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(p, v, a) of the solo reference at t."""
+        if self.mode == Mode.MISSION:
+            s = self.path.sample(t)
+            return s[0:3], s[3:6], s[6:9]
         assert self.move is not None
         return self.move.sample(t)
 

@@ -26,6 +26,7 @@ dispatch table keyed by MAVLink message id (:attr:`fcs.node.MavlinkNode.handlers
   conventions.md section 3 (one COMMAND_ACK each; refusals carry a STATUSTEXT saying why);
 - :mod:`fcs.param_protocol`: the parameter messages over :class:`fcs.params.ParamStore`
   (every gain and rate);
+- :mod:`fcs.vehicle_mission`: the mission protocol and the vehicle's own mission (mode MISSION);
 - :mod:`fcs.formation_protocol`: formation changes from the ground (the heliform dialect; the
   pure part is :mod:`fcs.formation_change`), which replace the graph and reshape the slots at
   a fleet-agreed link-clock time (:meth:`VehicleService.activate_due_formation`);
@@ -58,6 +59,7 @@ from fcs.param_protocol import ParamProtocol
 from fcs.params import ParamStore
 from fcs.plant_link import PlantLink, PlantSample
 from fcs.shared_session import SharedSession
+from fcs.vehicle_mission import VehicleMission
 from fcs.vehicle_telemetry import VEHICLE_STREAMS_US, VehicleTelemetry
 from heliform.controller_config import controller_tree
 from heliform.fleet import Fleet
@@ -170,7 +172,8 @@ class VehicleService(MavlinkNode):
         self.telemetry_streams = VehicleTelemetry(self)
         self.param_protocol = ParamProtocol(self)
         self.formation_protocol = FormationProtocol(self)
-        for msg_id, handler in self.param_protocol.handlers().items():
+        self.vehicle_mission = VehicleMission(self)
+        for msg_id, handler in [*self.param_protocol.handlers().items(), *self.vehicle_mission.handlers().items()]:
             self.handle(handler, msg_id)
         self.handle(self.formation_protocol.on_message, *FORMATION_MSG_IDS)
         self.handle(self.commander.on_setpoint, MSG.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED)
@@ -202,6 +205,7 @@ class VehicleService(MavlinkNode):
             self.activate_due_formation(t_us)
         t = t_us * 1e-6
         message = self.modes.update(t, x[0:3], x[3:6])
+        self.vehicle_mission.progress(t)
         if message:
             self.statustext(message)
             self.audit_event("mode", None, None, mode=self.modes.mode.name, reason=message)
@@ -254,8 +258,8 @@ class VehicleService(MavlinkNode):
         if self.modes.solo:
             self._start_solo()
             p, v, a = self.modes.reference(t)
-            if mode in (Mode.HOLD, Mode.TAKEOFF):  # never fly a reference outside the envelope
-                inside = self.commander.envelope().clamp(p, floor=mode == Mode.HOLD)
+            if mode in (Mode.HOLD, Mode.TAKEOFF, Mode.MISSION):  # never fly a reference outside the envelope
+                inside = self.commander.envelope().clamp(p, floor=mode != Mode.TAKEOFF)
                 if not np.array_equal(inside, p):
                     p, v, a = inside, np.zeros(3), np.zeros(3)
             self.ref[0:3], self.ref[3:6], self.ref[6:9], self.ref[9] = p, v, a, self.heading_hold
@@ -446,6 +450,7 @@ class VehicleService(MavlinkNode):
     def on_tick(self) -> None:
         """Once per loop pass: the ground-station failsafe (:meth:`fcs.commander.Commander.check_failsafe`)."""
         self.commander.check_failsafe()
+        self.vehicle_mission.poll()
 
     def after_answer(self) -> None:
         if self._due_loops is not None:

@@ -133,8 +133,6 @@ def _plan(fleet, path) -> int:
     return len(rows)
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: the leader takes only local-frame items (MAVProxy sends "
-                                       "global-relative ones) and the upload does not complete")
 def test_mavproxy_wp_load_uploads_a_global_mission_to_the_leader(fleet, tmp_path) -> None:
     count = _plan(fleet, tmp_path / "square.txt")
     out = mavproxy(fleet, tmp_path, LEADER, f"wp load {tmp_path / 'square.txt'}", each_s=5.0)
@@ -142,7 +140,6 @@ def test_mavproxy_wp_load_uploads_a_global_mission_to_the_leader(fleet, tmp_path
     assert f"Sent all {count} waypoints" in out
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: no mission download (MISSION_REQUEST_LIST unanswered)")
 def test_mavproxy_wp_list_downloads_the_leaders_mission(fleet, tmp_path) -> None:
     out = mavproxy(fleet, tmp_path, LEADER, "wp list", each_s=4.0)
     assert re.search(r"Requesting \d+ waypoints", out), out[-2000:]

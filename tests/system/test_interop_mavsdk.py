@@ -239,7 +239,6 @@ def test_a_connected_mavsdk_causes_no_warning_statustext_over_6_s(fleet) -> None
     assert warnings == []
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: the leader (system 100) has no parameters")
 def test_the_leader_lists_its_parameters(fleet) -> None:
     params = fleet.client.plugin(LEADER, Param).get_all_params()
     assert len(params.int_params) + len(params.float_params) >= 1
@@ -364,15 +363,16 @@ def test_while_landing_mavsdk_reads_land_and_landing_then_on_ground(fleet) -> No
 # ---------------------------------------------------------------- the leader's mission, flown by the formation
 
 def _mission(fleet) -> MissionPlan:
-    here = fleet.client.telemetry(LEADER).position()
+    telemetry = fleet.client.telemetry(LEADER)  # a new plugin: its position is NaN until a GLOBAL_POSITION_INT
+    assert wait(lambda: math.isfinite(telemetry.position().latitude_deg), 5.0, fleet)
+    here = telemetry.position()
     d = math.degrees(20.0 / EARTH_R_M)
-    corners = [(d, 0.0), (d, d), (0.0, d)]
+    e = d / math.cos(math.radians(here.latitude_deg))  # 20 m east (a degree of longitude is shorter)
+    corners = [(d, 0.0), (d, e), (0.0, e)]
     return MissionPlan([MissionItem(here.latitude_deg + dn, here.longitude_deg + de, 10.0, 2.0, True)
                         for dn, de in corners])
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: the leader takes only local-frame mission items and has no "
-                                       "mission download")
 def test_a_global_mission_uploaded_to_the_leader_downloads_equal(fleet) -> None:
     mission = fleet.client.plugin(LEADER, Mission)
     plan = _mission(fleet)
@@ -386,15 +386,15 @@ def test_a_global_mission_uploaded_to_the_leader_downloads_equal(fleet) -> None:
         assert got.relative_altitude_m == pytest.approx(sent.relative_altitude_m, abs=0.01)
 
 
-@pytest.mark.xfail(strict=True, reason="Part 13: no global mission on the leader, no MISSION_CURRENT; MAVSDK "
-                                       "start_mission puts followers, not the leader, in FORMATION")
+@pytest.mark.xfail(strict=True, reason="Part 13: followers refuse FORMATION as PX4 OFFBOARD (DO_SET_MODE 6/0); "
+                                       "the leader's mission itself flies (passes with heliform's custom mode 4)")
 def test_the_formation_flies_the_leaders_mission_followers_tracking_within_3_m(fleet) -> None:
     plan = getattr(fleet, "mission_uploaded", None)
     assert plan is not None, "the upload above succeeded"
     for sysid in FOLLOWERS:
         fly(fleet, sysid)
     for sysid in FOLLOWERS:  # FORMATION as PX4 OFFBOARD (main 6, sub 0)
-        (answer,) = fleet.gs.command([sysid], M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
+        (answer,) = fleet.gs.action.command([sysid], M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
         assert answer.accepted
     assert wait(lambda: all(fleet.client.telemetry(s).flight_mode() == FORMATION_AS for s in FOLLOWERS), 5.0, fleet)
     mission = fleet.client.plugin(LEADER, Mission)

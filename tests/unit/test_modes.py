@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from fcs.leader_paths import WaypointPath
 from fcs.modes import Mode, ModeMachine, RefusedError, SmoothMove
 
 GROUND = np.zeros(3)
@@ -100,3 +101,21 @@ def test_smooth_move_is_rest_to_rest() -> None:
     assert np.allclose(p1, [3, 4, 0]) and np.allclose(v1, 0) and np.allclose(a1, 0)
     speeds = [np.linalg.norm(move.sample(1.0 + f * move.duration)[1]) for f in np.linspace(0, 1, 101)]
     assert max(speeds) == pytest.approx(2.0, rel=1e-3)
+
+
+def test_a_mission_flies_its_path_only_from_a_solo_flight_and_never_from_formation() -> None:
+    machine = ModeMachine()
+    path = WaypointPath([0.0, 0.0, -10.0], [[6.0, 0.0, -10.0]], 5.0, 2.0)
+    with pytest.raises(RefusedError, match="not flying"):
+        machine.mission(path)
+    machine.arm(True)
+    machine.takeoff(0.0, np.zeros(3), 10.0, 1.0)
+    machine.formation()
+    with pytest.raises(RefusedError, match="in FORMATION"):
+        machine.mission(path)
+    machine.hold(5.0, np.array([0.0, 0.0, -10.0]))
+    machine.mission(path)
+    assert machine.mode == Mode.MISSION and machine.solo
+    p, v, _ = machine.reference(5.0 + path.durations[0] / 2)
+    np.testing.assert_allclose(p, [3.0, 0.0, -10.0], atol=1e-9)
+    assert v[0] == pytest.approx(2.0)  # the quintic's peak speed at the middle of the leg
