@@ -93,6 +93,7 @@ class LeaderService(MavlinkNode):
         for msg_id, handler in self.param_protocol.handlers().items():
             self.handle(handler, msg_id)
         self.handle(self._mission_message, *MISSION_MSG_IDS)
+        self.handle(self._set_mode_message, MSG.MAVLINK_MSG_ID_SET_MODE)
         self.handle(self._setpoint, MSG.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED)
 
     @property
@@ -191,6 +192,19 @@ class LeaderService(MavlinkNode):
         """The mission upload's retries and timeout (wall clock)."""
         if self.mission.uploading:
             self._mission_reply(self.mission.poll(time.monotonic()))
+
+    def _set_mode_message(self, msg, address) -> None:
+        """SET_MODE (QGroundControl's route for every mode): PX4 AUTO / MISSION (custom_mode main byte 2, sub byte
+        3) starts the mission as mode MISSION does; anything else is refused with a STATUSTEXT (no ACK exists)."""
+        if msg.target_system != self.system_id:
+            return
+        mode = ((msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF)
+        if not msg.base_mode & MSG.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or mode != PX4_AUTO_MISSION:
+            reason = f"leader set mode {mode[0]}/{mode[1]}: the leader flies missions only (PX4 AUTO/MISSION, 4/4)"
+        else:
+            _, reason = self._start_mission(self.mission.current, len(self.mission.items) - 1)
+        if reason:
+            self.statustext(reason, MSG.MAV_SEVERITY_WARNING)
 
     def _start_mission(self, first: int, last: int) -> tuple[int, str]:
         """Fly items ``first``..``last`` of the mission from where the reference is (it must be at rest)."""
