@@ -90,6 +90,7 @@ def test_a_follower_holding_flies_its_mission_reports_every_item_and_ends_holdin
     reached: list[int] = []
     gs.listeners.append(lambda m: reached.append(m.seq) if m.get_type() == "MISSION_ITEM_REACHED"
                         and m.get_srcSystem() == 1 else None)
+    since = gs.request_start()
     assert gs.action.command([1], M.MAV_CMD_MISSION_START, 0, 0)[0].accepted
     assert gs.wait_for(lambda m: m.get_type() == "HELIFORM_FORMATION_STATUS" and m.get_srcSystem() == 1
                        and m.mode == Mode.MISSION, 5.0) is not None
@@ -97,8 +98,8 @@ def test_a_follower_holding_flies_its_mission_reports_every_item_and_ends_holdin
                        and m.mission_state == M.MISSION_STATE_COMPLETE, 40.0)
     assert done is not None and (done.seq, done.total) == (1, 2)
     assert reached == [0, 1]
-    assert gs.wait_for(lambda m: m.get_type() == "STATUSTEXT" and "mission done: holding" in m.text, 5.0) is not None
     gs.pump(3.0)
+    assert "mission done: holding" in gs.texts_since(1, since)
     np.testing.assert_allclose(gs.vehicles[1].position_ned_m, [3.0, 3.0, -5.0], atol=0.3)
     saved = json.loads((fleet.params_dir / "mission_1.json").read_text())
     assert [row[0] for row in saved["items"]] == [0, 1]
