@@ -68,6 +68,7 @@ class Commander:
             MSG.MAV_CMD_DO_SET_STANDARD_MODE: self._set_standard_mode,
             MSG.MAV_CMD_DO_REPOSITION: self.guided.reposition,
             MSG.MAV_CMD_DO_CHANGE_SPEED: self.guided.change_speed,
+            MSG.MAV_CMD_MISSION_START: self._mission_start,
         }
 
     def add_command(self, command: int, handler: Callable[[list[float], float], Result]) -> None:
@@ -164,6 +165,10 @@ class Commander:
         v.modes.rtl(t, v.x[0:3], plan)
         v.heading_hold = float(v.x[8])
         return MSG.MAV_RESULT_ACCEPTED, ""
+
+    def _mission_start(self, params: list[float], t: float) -> Result:
+        """MAV_CMD_MISSION_START: fly the vehicle's own mission (:class:`fcs.vehicle_mission.VehicleMission`)."""
+        return self.vehicle.vehicle_mission.start(params, t)
 
     def _set_mode(self, params: list[float], t: float) -> Result:
         """MAV_CMD_DO_SET_MODE: param1 mode flags (CUSTOM_MODE_ENABLED), param2 PX4 main mode, param3 sub mode."""
@@ -266,7 +271,7 @@ class Commander:
             self._breach = None
             return None
         envelope = self.envelope()
-        breach = envelope.refusal(x[0:3], floor=mode in (Mode.HOLD, Mode.FORMATION))
+        breach = envelope.refusal(x[0:3], floor=mode in (Mode.HOLD, Mode.FORMATION, Mode.MISSION))
         if breach is None and neighbours_ned is not None:
             close = envelope.too_close(x[0:3], neighbours_ned)
             if close is not None:
@@ -314,7 +319,7 @@ class Commander:
             return
         self._next_failsafe_check = now + FAILSAFE_CHECK_S
         v = self.vehicle
-        flying = v.modes.armed and v.modes.mode in (Mode.TAKEOFF, Mode.HOLD, Mode.FORMATION)
+        flying = v.modes.armed and v.modes.mode in (Mode.TAKEOFF, Mode.HOLD, Mode.FORMATION, Mode.MISSION)
         timeout = v.params.service("gcs_failsafe_timeout_s")
         event = self.gcs_failsafe.check(now, v.gcs.last_gcs_heartbeat, timeout, flying)
         if event == "regained":

@@ -10,10 +10,11 @@ HOLD          hold a position (where the vehicle was, or a setpoint)          ye
 FORMATION     the distributed formation law on the fleet's graph              yes
 LAND          descend at the landing rate; disarm once on the ground          yes
 RTL           climb to the return altitude, fly home, descend, land, disarm   yes
+MISSION       its own mission, a path of legs (fcs.vehicle_mission)           yes
 ============  ==============================================================  ===========
 
 Transitions are requests that are accepted or refused with a reason (what a COMMAND_ACK and
-a STATUSTEXT carry). Solo modes (TAKEOFF, HOLD, LAND, RTL) fly the same controller with the
+a STATUSTEXT carry). Solo modes (TAKEOFF, HOLD, LAND, RTL, MISSION) fly the same controller with the
 vehicle's own reference as its "leader" and no neighbours.
 
 RTL (PX4's return mode) is three smooth moves, one after the other: straight up to the return
@@ -115,6 +116,7 @@ class ModeMachine:
         self.mode = Mode.STANDBY
         self.formation_ready = formation_ready
         self.move: SmoothMove | None = None
+        self.path = None  # MISSION: the mission's path (sample(t) -> (9,) p, v, a)
         self.hold_point = np.zeros(3)
         self._landed_since: float | None = None
         self.rtl_plan: ReturnPlan | None = None
@@ -128,7 +130,7 @@ class ModeMachine:
     @property
     def solo(self) -> bool:
         """True in the modes that fly the vehicle's own reference."""
-        return self.mode in (Mode.TAKEOFF, Mode.HOLD, Mode.LAND, Mode.RTL)
+        return self.mode in (Mode.TAKEOFF, Mode.HOLD, Mode.LAND, Mode.RTL, Mode.MISSION)
 
     # -- requests ---------------------------------------------------------------------------
     def arm(self, plant_link_up: bool) -> None:
@@ -208,6 +210,15 @@ class ModeMachine:
         self.rtl_plan, self.rtl_phase = plan, "climb"
         self.mode = Mode.RTL
         self._landed_since = None
+    def mission(self, path) -> None:
+        """Fly ``path`` (``sample(t) -> (9,)`` p, v, a NED, from rest where the vehicle is) in MISSION; its
+        owner (:class:`fcs.vehicle_mission.VehicleMission`) ends it (hold or land)."""
+        if self.mode in (Mode.STANDBY, Mode.ARMED):
+            raise RefusedError("mission refused: not flying (take off first)")
+        if self.mode in (Mode.FORMATION, Mode.LAND):
+            raise RefusedError(f"mission refused: in {self.mode.name}")
+        self.path, self.move = path, None
+        self.mode = Mode.MISSION
 
     def force_formation(self) -> None:
         """Start airborne in formation (scenario runs, whose initial state is in the air)."""
@@ -216,6 +227,9 @@ class ModeMachine:
     # -- per sample -------------------------------------------------------------------------
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(p, v, a) of the solo reference at t."""
+        if self.mode == Mode.MISSION:
+            s = self.path.sample(t)
+            return s[0:3], s[3:6], s[6:9]
         assert self.move is not None
         return self.move.sample(t)
 
