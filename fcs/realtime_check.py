@@ -13,8 +13,11 @@ Times are passed in (seconds of any monotonic clock): the class reads no clock i
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 
-__all__ = ["SkipWindow"]
+import numpy as np
+
+__all__ = ["GroundLoop", "SkipWindow"]
 
 
 class SkipWindow:
@@ -55,3 +58,28 @@ class SkipWindow:
         if t1 - t0 < min_span_s or states <= 0:
             return None
         return (skipped1 - skipped0) / states, t1 - t0
+
+
+class GroundLoop:
+    """Real time on the ground: a scratch controller holding the vehicle where it stands, whose output
+    is dropped, so the loop costs what it will in flight (PX4 runs its controllers disarmed too) and
+    :class:`SkipWindow` measures that. Arming starts a fresh controller, never this one.
+
+    Parameters
+    ----------
+    new_controller : callable
+        Makes a :class:`fcs.control.vehicle.FollowerController` (made on the first step).
+    """
+
+    def __init__(self, new_controller: Callable[[], object]) -> None:
+        self._new_controller = new_controller
+        self._controller = None
+        self._ref = np.zeros(10)  # the leader layout of a solo reference: p, v, a (NED), heading
+
+    def step(self, t_us: int, x: np.ndarray) -> None:
+        """One dropped control step at ``t_us`` on the state ``x`` ``(12,)`` (p_ned in x[0:3], heading x[8])."""
+        if self._controller is None:
+            self._controller = self._new_controller()
+            self._controller.set_solo(True)
+        self._ref[0:3], self._ref[9] = x[0:3], x[8]
+        self._controller.step(t_us, x, None, self._ref)

@@ -60,6 +60,7 @@ from fcs.node import MavlinkNode
 from fcs.param_protocol import ParamProtocol
 from fcs.params import ParamStore
 from fcs.plant_link import PlantLink, PlantSample
+from fcs.realtime_check import GroundLoop
 from fcs.shared_session import SharedSession
 from fcs.vehicle_mission import VehicleMission
 from fcs.vehicle_telemetry import VEHICLE_STREAMS_US, VehicleTelemetry
@@ -137,7 +138,7 @@ class VehicleService(MavlinkNode):
         self.x = np.zeros(12)
         #: home, NED m: the first position the plant reports, then where the vehicle last armed (PX4's rule)
         self.home_ned: np.ndarray | None = None
-        self._ground_controller: FollowerController | None = None  # real time, on the ground (_ground_step)
+        self.ground_loop = GroundLoop(self.new_controller)  # real time, on the ground (fcs.realtime_check)
         self.u = np.zeros(4)
         self.ref = np.zeros(LEADER_FIELDS)
         self.heading_hold = 0.0
@@ -275,19 +276,9 @@ class VehicleService(MavlinkNode):
             self.u = controller.step(t_us, x, None, self.ref)
             return self.u, True
         if self.rt_skips is not None:
-            self._ground_step(t_us, x)
+            self.ground_loop.step(t_us, x)
         self.u = np.zeros(4)
         return self.u, self.modes.armed
-
-    def _ground_step(self, t_us: int, x: np.ndarray) -> None:
-        """Real time on the ground: a scratch controller's output is dropped, so the loop costs what it
-        will in flight (as PX4's run disarmed) and the arming check (:mod:`fcs.realtime_check`) sees it."""
-        if self._ground_controller is None:
-            self._ground_controller = self.new_controller()
-            self._ground_controller.set_solo(True)
-        self.ref[:] = 0.0
-        self.ref[0:3], self.ref[9] = x[0:3], x[8]
-        self._ground_controller.step(t_us, x, None, self.ref)
     def _clamp_formation(self, t: float, neighbours: np.ndarray, leader: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The law's inputs with the formation reference inside the envelope (:mod:`fcs.formation_clamp`)."""
         nb, lead, clamped = clamp_formation_inputs(self.commander.envelope(), self.slots.sample(t)[0], self.index,

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
-from fcs.realtime_check import SkipWindow
+from fcs.realtime_check import GroundLoop, SkipWindow
 
 
 def feed(window: SkipWindow, seconds: float, flown_per_s: int, skipped_per_s: int, start_s: float = 0.0,
@@ -51,3 +52,27 @@ def test_snapshots_are_kept_every_tenth_of_a_second_at_most() -> None:
     window = SkipWindow(window_s=2.0, every_s=0.1)
     feed(window, 10.0, 1000, 0, step_s=0.001)
     assert len(window._snapshots) <= 22
+
+
+def test_the_ground_loop_makes_one_solo_controller_and_steps_it_at_the_vehicles_position() -> None:
+    made, steps = [], []
+
+    class Recorder:
+        def set_solo(self, solo: bool) -> None:
+            self.solo = solo
+
+        def step(self, t_us, x, neighbours, ref) -> None:
+            steps.append((t_us, neighbours, ref.copy()))
+
+    def new() -> Recorder:
+        made.append(Recorder())
+        return made[-1]
+
+    loop = GroundLoop(new)
+    x = np.zeros(12)
+    x[0:3], x[8] = [1.0, 2.0, -0.1], 0.5
+    for t_us in (0, 1000, 2000):
+        loop.step(t_us, x)
+    assert len(made) == 1 and made[0].solo
+    assert [s[0] for s in steps] == [0, 1000, 2000] and all(s[1] is None for s in steps)
+    np.testing.assert_array_equal(steps[-1][2], [1.0, 2.0, -0.1, 0, 0, 0, 0, 0, 0, 0.5])
