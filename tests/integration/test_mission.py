@@ -138,7 +138,9 @@ def test_the_demo_record_holds_tlogs_the_config_and_a_self_contained_page(demo) 
     out = demo["out"]
     assert {p.name for p in (out / "config").iterdir()} >= {"fleet.toml", "scenario.toml", "mission.toml"}
     for sysid in (1, 2, 3, 4):
-        assert len(heartbeats(out / "tlogs" / f"vehicle_{sysid}.tlog")) > 30
+        beats = heartbeats(out / "tlogs" / f"vehicle_{sysid}.tlog")
+        wall_s = beats[-1]._timestamp - beats[0]._timestamp  # the tlog's wall-clock stamps
+        assert len(beats) > 10 and abs(len(beats) - 1 - wall_s) <= 2  # 1 Hz of wall time, the whole run
     page = read_page(out / "report.html")
     assert page.ended_by == "mission complete"
     assert len(demo["report"]["plots"]) == 3
