@@ -95,7 +95,7 @@ def _add_follower_commands(sub: argparse._SubParsersAction) -> None:
     takeoff = sub.add_parser("takeoff", help="climb to an altitude, then HOLD")
     takeoff.add_argument("--alt", type=float, required=True, help="altitude above home, m")
     _targets(takeoff)
-    mode = sub.add_parser("mode", help="set a flight mode (HOLD, FORMATION, LAND)")
+    mode = sub.add_parser("mode", help="set a flight mode (HOLD, FORMATION, LAND, RTL, TAKEOFF, MISSION)")
     mode.add_argument("name", type=str.upper, choices=[m.name for m in Mode])
     _targets(mode)
 
