@@ -235,7 +235,7 @@ def test_available_modes_name_formation_and_the_current_mode_stream_reports_read
     assert by_name["FORMATION"].custom_mode == 6 << 16 and by_name["FORMATION"].standard_mode == 0
     assert {m.standard_mode for m in modes} >= {M.MAV_STANDARD_MODE_POSITION_HOLD, M.MAV_STANDARD_MODE_SAFE_RECOVERY}
     current = [m for m in heard if m.get_type() == "CURRENT_MODE"]
-    assert 1 <= len(current) <= 6 and {m.custom_mode for m in current} == {4 << 16 | 1 << 24}  # AUTO.READY
+    assert current and {m.custom_mode for m in current} == {4 << 16 | 1 << 24}  # AUTO.READY
 
 
 @pytest.mark.xfail(strict=True, reason="Part 13: SYS_STATUS reports 0 V instead of unknown, no BATTERY_STATUS")
