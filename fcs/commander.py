@@ -204,7 +204,7 @@ class Commander:
             start = self._commands.get(MSG.MAV_CMD_MISSION_START)
             if start is None:
                 return MSG.MAV_RESULT_DENIED, "set mode MISSION refused: no mission loaded"
-            return start([0.0] * 7, t)
+            return start([math.nan] * 7, t)  # from the current item to the end, as PX4's AUTO.MISSION resumes
         else:
             return MSG.MAV_RESULT_DENIED, f"set mode {target.name}: use arm/disarm or takeoff"
         return MSG.MAV_RESULT_ACCEPTED, ""

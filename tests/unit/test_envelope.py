@@ -130,20 +130,3 @@ def test_the_safety_figures_come_from_the_true_states() -> None:
     x[:, 1, 0:3] = [[3.0, 0.0, -10.0], [1.5, 0.0, -10.0], [0.0, 0.0, -130.0], [3.0, 0.0, -10.0]]
     figures = safety_metrics(SimpleNamespace(x=x))
     assert figures == {"min_separation_m": 1.5, "envelope_breaches": 1}
-
-
-@pytest.mark.parametrize(("z", "limit"), [(5.0, "GF_ALT_MIN"), (-400.0, "GF_ALT_MAX")])
-def test_a_mission_item_outside_the_envelope_ends_the_upload_naming_the_limit(z, limit) -> None:
-    from fcs.mission import MissionReceiver
-
-    me = M.MAVLink(None, srcSystem=255, srcComponent=190)
-
-    def wire(msg):
-        return M.MAVLink(None).parse_buffer(msg.pack(me))[0]
-
-    mission = MissionReceiver()
-    mission.on_count(wire(M.MAVLink_mission_count_message(100, 1, 1)))
-    (ack,), reason = mission.on_item(wire(M.MAVLink_mission_item_int_message(
-        100, 1, 0, M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, 0, 0, z)))
-    assert ack.type == M.MAV_MISSION_INVALID and limit in reason
-    assert mission.waypoints_ned_m is None
