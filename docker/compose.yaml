@@ -9,6 +9,7 @@ services:
       context: ".."
       dockerfile: "docker/Dockerfile"
     init: true
+    restart: "unless-stopped"
     command: ["python", "-m", "gcs_tools.fleet.hub", "--listen", "udp:0.0.0.0:14550", "--out", "/var/lib/heliform/runs/tlogs", "--fleet", "/etc/heliform/fleet.toml"]
     environment:
       HELIFORM_ROLE: "gcs"
@@ -23,6 +24,7 @@ services:
   router:
     image: "heliform:latest"
     init: true
+    restart: "unless-stopped"
     command: ["python", "-m", "gcs_tools.fleet.router", "--fleet", "/etc/heliform/fleet.toml"]
     environment:
       HELIFORM_ROLE: "router"
@@ -36,6 +38,7 @@ services:
   world:
     image: "heliform:latest"
     init: true
+    restart: "unless-stopped"
     command: ["heli-sitl", "serve", "--config", "/etc/heliform/fleet.toml", "--start", "ground", "--connect-timeout", "300", "--summary", "/var/lib/heliform/runs/world_summary.json"]
     environment:
       HELIFORM_ROLE: "world"
@@ -54,6 +57,7 @@ services:
   leader:
     image: "heliform:latest"
     init: true
+    restart: "unless-stopped"
     command: ["heli-fcs", "--config", "/etc/heliform/fleet.toml", "--leader"]
     environment:
       HELIFORM_ROLE: "leader"
@@ -72,6 +76,7 @@ services:
   fcs1:
     image: "heliform:latest"
     init: true
+    restart: "unless-stopped"
     command: ["heli-fcs", "--config", "/etc/heliform/fleet.toml", "--id", "1"]
     environment:
       HELIFORM_ROLE: "fcs"
@@ -91,6 +96,7 @@ services:
   fcs2:
     image: "heliform:latest"
     init: true
+    restart: "unless-stopped"
     command: ["heli-fcs", "--config", "/etc/heliform/fleet.toml", "--id", "2"]
     environment:
       HELIFORM_ROLE: "fcs"
@@ -110,6 +116,7 @@ services:
   fcs3:
     image: "heliform:latest"
     init: true
+    restart: "unless-stopped"
     command: ["heli-fcs", "--config", "/etc/heliform/fleet.toml", "--id", "3"]
     environment:
       HELIFORM_ROLE: "fcs"
@@ -129,6 +136,7 @@ services:
   fcs4:
     image: "heliform:latest"
     init: true
+    restart: "unless-stopped"
     command: ["heli-fcs", "--config", "/etc/heliform/fleet.toml", "--id", "4"]
     environment:
       HELIFORM_ROLE: "fcs"

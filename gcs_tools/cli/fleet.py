@@ -22,8 +22,9 @@ flies many in-process runs, resumably, and summarizes them (:mod:`gcs_tools.cli.
 ``heli-fleet warmup`` compiles every numba kernel once (:mod:`gcs_tools.fleet.warmup`), as a
 fleet launch also does first.
 
-``heli-fleet compose --vehicles N [--realtime] [--out FILE]`` writes a docker compose
-deployment of an idle fleet (:mod:`gcs_tools.fleet.compose`, ``docs/deploy.md``).
+``heli-fleet compose --vehicles N [--realtime] [--stack] [--out FILE]`` writes a docker compose
+deployment of an idle fleet (:mod:`gcs_tools.fleet.compose`, ``docs/deploy.md``); ``--stack``: for
+``docker stack deploy`` on a swarm.
 """
 
 from __future__ import annotations
@@ -136,6 +137,8 @@ def _parser() -> argparse.ArgumentParser:
     compose.add_argument("--secure", action="store_true",
                          help="Zenoh with authentication, access control and TLS (fleet/zenoh-secure; "
                               "docs/security.md)")
+    compose.add_argument("--stack", action="store_true",
+                         help="for docker stack deploy on a swarm: overlay network, configs, placement by node label")
     compose.add_argument("--build-context", default="auto",
                          help="the repository relative to the compose file, for build: (default: found when run "
                               "from a checkout; 'none': image only)")
@@ -368,8 +371,15 @@ def _compose(args: argparse.Namespace) -> int:
         print(f"heli-fleet compose: --vehicles {args.vehicles}: must be 1..{MAX_VEHICLES}", file=sys.stderr)
         return 2
     context = None if args.build_context == "none" else args.build_context
-    written = write_compose(args.out, args.vehicles, args.realtime, context, args.secure)
+    try:
+        written = write_compose(args.out, args.vehicles, args.realtime, context, args.secure, args.stack)
+    except ValueError as exc:  # --stack with --secure
+        print(f"heli-fleet compose: {exc}", file=sys.stderr)
+        return 2
     print(f"wrote {', '.join(str(p) for p in written)}")
+    if args.stack:
+        print(f"  on a swarm with the image on its nodes: docker stack deploy -c {args.out} heliform")
+        return 0
     if args.secure:
         print(f"  the image runs as uid 10001: chown -R 10001:10001 {written[-1]} (its files are mode 0600)")
     print(f"  docker build -f docker/Dockerfile -t heliform . && docker compose -f {args.out} up")

@@ -16,8 +16,17 @@ fleet file and its scenario are generated next to the compose file, in ``fleet/`
 read-only at ``/etc/heliform`` in every container (one file for all, so nothing is repeated per
 service). Service names are the hosts: the world binds ``0.0.0.0`` and the controllers reach it
 as ``world``, everybody connects to ``tcp/router:7447``, and every node streams to ``gcs:14550``.
-Start order: ``gcs`` and ``router`` first; ``world`` once both are healthy; the leader and the
+Every service restarts when its process dies (``restart: unless-stopped``). Start order:
+``gcs`` and ``router`` first; ``world`` once both are healthy; the leader and the
 followers once the world is healthy (:mod:`gcs_tools.fleet.health` is each container's probe).
+
+``--stack``: the same fleet for ``docker stack deploy`` on a swarm (:func:`stack_document`): an
+overlay network, the fleet folder as swarm configs (every node gets them, no bind mount), no
+``depends_on`` (swarm ignores it: every service tolerates any start order, and a process that
+ends early is started again by ``deploy.restart_policy``), names resolved to the tasks
+themselves (``endpoint_mode: dnsrr``, as on a compose network), the GCS port published on the
+node that runs the hub (``mode: host``), and placement by node label: ``heliform.vehicles``
+for the world, the router, the leader and the followers; ``heliform.ground`` for the hub.
 
 ``--secure``: the Zenoh traffic is authenticated, access-controlled and over TLS
 (``docs/security.md``): ``fleet/zenoh-secure`` holds the credentials, the CA and the router's
@@ -37,7 +46,7 @@ from pathlib import Path
 
 from gcs_tools.fleet.launcher import Wiring, write_fleet_file
 
-__all__ = ["CONFIG_DIR", "DATA_DIR", "compose_document", "render_yaml", "write_compose"]
+__all__ = ["CONFIG_DIR", "DATA_DIR", "compose_document", "render_yaml", "stack_document", "write_compose"]
 
 CONFIG_DIR = "/etc/heliform"  # the generated fleet/ folder, mounted read-only
 DATA_DIR = "/var/lib/heliform"  # named volumes: params (per-vehicle parameters) and runs (records)
@@ -49,6 +58,10 @@ WIRING = Wiring(world_host="world", world_listen_host="0.0.0.0", router_host="ro
                 gcs_host="gcs", gcs_bind_host="0.0.0.0")
 HEALTHCHECK = {"interval": "5s", "timeout": "10s", "retries": 3, "start_period": "120s"}
 MAX_VEHICLES = 64
+RESTART = "unless-stopped"
+"""A process that dies (a crash, an OOM kill) is started again and rejoins (docs/reliability.md);
+one that the operator stopped (``docker compose stop`` or ``kill``) stays stopped, as Docker
+treats a container stopped through its API."""
 
 
 def _service(role: str, command: list[str], volumes: list[str], depends_on: dict | None = None,
@@ -59,8 +72,8 @@ def _service(role: str, command: list[str], volumes: list[str], depends_on: dict
     service: dict = {"image": IMAGE}
     if build is not None:
         service["build"] = build
-    service.update({"init": True, "command": command, "environment": environment, "volumes": volumes,
-                    "healthcheck": dict(HEALTHCHECK)})
+    service.update({"init": True, "restart": RESTART, "command": command, "environment": environment,
+                    "volumes": volumes, "healthcheck": dict(HEALTHCHECK)})
     if depends_on:
         service["depends_on"] = {name: {"condition": "service_healthy"} for name in depends_on}
     return service
@@ -100,6 +113,46 @@ def compose_document(vehicles: int, build_context: str | None = "..") -> dict:
     return {"services": services, "volumes": {"params": {}, "runs": {}}}
 
 
+STACK_VERSION = "3.8"  # the compose file format `docker stack deploy` of engine 20.10 reads
+STACK_NETWORK = "fleet"
+STACK_RESTART = {"condition": "any", "delay": "2s"}
+PLACEMENT = {"gcs": "node.labels.heliform.ground == true"}
+"""Where a service runs (any other: ``node.labels.heliform.vehicles == true``): the world, the
+router and every controller together (lockstep: the world waits for each of them every step),
+the ground-station hub on the node that has the operator's network."""
+VEHICLES_NODE = "node.labels.heliform.vehicles == true"
+
+
+def stack_document(vehicles: int) -> dict:
+    """The fleet of :func:`compose_document` for ``docker stack deploy``, as data.
+
+    What changes: ``version`` (the stack reader wants one); no ``build``, ``restart`` or
+    ``depends_on`` (swarm ignores them); ``deploy`` with the restart policy, DNS round robin
+    (a service name is its task's address, as on a compose network) and the placement; the
+    ``fleet`` overlay network; the fleet file and scenario as swarm ``configs`` mounted where
+    the bind mount was; the GCS port published in host mode on the hub's node.
+    """
+    document = compose_document(vehicles, build_context=None)
+    scenario = f"idle{vehicles}.toml"
+    config_mount = f"./fleet:{CONFIG_DIR}:ro"
+    for name, service in document["services"].items():
+        service.pop("restart")
+        service.pop("depends_on", None)
+        service["volumes"] = [v for v in service["volumes"] if v != config_mount]
+        if not service["volumes"]:
+            service.pop("volumes")
+        service["configs"] = [{"source": "fleet", "target": FLEET_FILE},
+                              {"source": "scenario", "target": f"{CONFIG_DIR}/{scenario}"}]
+        service["networks"] = [STACK_NETWORK]
+        service["deploy"] = {"endpoint_mode": "dnsrr", "restart_policy": dict(STACK_RESTART),
+                             "placement": {"constraints": [PLACEMENT.get(name, VEHICLES_NODE)]}}
+    document["services"]["gcs"]["ports"] = [{"target": GCS_PORT, "published": GCS_PORT, "protocol": "udp",
+                                              "mode": "host"}]
+    return {"version": STACK_VERSION, "services": document["services"], "volumes": document["volumes"],
+            "networks": {STACK_NETWORK: {"driver": "overlay", "attachable": True}},
+            "configs": {"fleet": {"file": "./fleet/fleet.toml"}, "scenario": {"file": f"./fleet/{scenario}"}}}
+
+
 def _scalar(value: object) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -111,7 +164,8 @@ def _scalar(value: object) -> str:
 
 
 def render_yaml(document: dict, header: str = "") -> str:
-    """Block-style YAML of nested dicts; lists of scalars in flow style, empty dicts as ``{}``."""
+    """Block-style YAML of nested dicts; lists of scalars in flow style, lists of dicts in block
+    style, empty dicts as ``{}``."""
     lines = [f"# {line}" if line else "#" for line in header.splitlines()]
 
     def emit(mapping: dict, indent: int) -> None:
@@ -122,6 +176,12 @@ def render_yaml(document: dict, header: str = "") -> str:
                 emit(value, indent + 1)
             elif isinstance(value, dict):
                 lines.append(f"{pad}{key}: {{}}")
+            elif isinstance(value, list) and any(isinstance(v, dict) for v in value):
+                lines.append(f"{pad}{key}:")
+                for item in value:  # a block sequence of mappings: "- k: v" then the other keys under it
+                    start = len(lines)
+                    emit(item, indent + 2)
+                    lines[start] = f"{pad}  - {lines[start].lstrip()}"
             elif isinstance(value, list):
                 lines.append(f"{pad}{key}: [{', '.join(_scalar(v) for v in value)}]")
             else:
@@ -132,11 +192,14 @@ def render_yaml(document: dict, header: str = "") -> str:
 
 
 def write_compose(out: Path, vehicles: int, realtime: bool = False, build_context: str | None = "auto",
-                  secure: bool = False) -> list[Path]:
+                  secure: bool = False, stack: bool = False) -> list[Path]:
     """Write ``out`` (the compose file) and its ``fleet/`` folder; return the written paths.
 
     ``secure``: also ``fleet/zenoh-secure`` (reused when it exists) and ``[zenoh.security]``
     in the fleet file (:func:`gcs_tools.fleet.secure.secure_generated_fleet`).
+
+    ``stack``: the document for ``docker stack deploy`` (:func:`stack_document`); not with
+    ``secure`` (its credentials would have to be swarm secrets), which raises ValueError.
 
     ``build_context`` is the repository relative to ``out``'s folder; "auto" finds it when this
     package runs from a checkout, None leaves ``build:`` out.
@@ -149,12 +212,18 @@ def write_compose(out: Path, vehicles: int, realtime: bool = False, build_contex
     from gcs_tools.fleet.up import idle_scenario
     from heliform.fleet import load_fleet
 
+    if stack and secure:
+        raise ValueError("--stack and --secure together are not supported: the Zenoh credentials of --secure "
+                         "would have to be swarm secrets")
     out = Path(out)
-    document = compose_document(vehicles, _build_context(out) if build_context == "auto" else build_context)
+    if stack:
+        document = stack_document(vehicles)
+    else:
+        document = compose_document(vehicles, _build_context(out) if build_context == "auto" else build_context)
     fleet_dir = out.parent / "fleet"
     scenario = idle_scenario(fleet_dir / f"idle{vehicles}.toml", vehicles)
     clock = "realtime" if realtime else "lockstep"
-    options = f"{' --realtime' if realtime else ''}{' --secure' if secure else ''}"
+    options = f"{' --realtime' if realtime else ''}{' --secure' if secure else ''}{' --stack' if stack else ''}"
     command = f"heli-fleet compose --vehicles {vehicles}{options}"
     fleet = write_fleet_file(fleet_dir / "fleet.toml", scenario.name, name="compose", clock=clock, speed=1.0,
                              base_port=4560, zenoh_port=ZENOH_PORT, gcs_port=GCS_PORT, api_base_port=14540,
@@ -167,6 +236,12 @@ def write_compose(out: Path, vehicles: int, realtime: bool = False, build_contex
               "Build the image first (from the repository root): docker build -f docker/Dockerfile -t heliform .\n"
               f"Then: docker compose -f {out.name} up. A ground station reaches the fleet on UDP {GCS_PORT} of this "
               "host;\ntelemetry logs (.tlog per system) land in the runs volume.")
+    if stack:
+        header = (f"Generated by `{command}`; regenerate rather than edit (docs/deploy.md).\n"
+                  "On a swarm whose nodes have the image heliform:latest and the labels heliform.vehicles=true\n"
+                  "(world, router, controllers) and heliform.ground=true (the hub), from this folder:\n"
+                  f"docker stack deploy -c {out.name} heliform. A ground station reaches the fleet on UDP {GCS_PORT} "
+                  "of the\nhub's node; telemetry logs (.tlog per system) land in its runs volume.")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(render_yaml(document, header))
     return [out, fleet, scenario, *([fleet_dir / DEFAULT_DIR] if secure else [])]

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from gcs_tools.fleet.compose import compose_document, render_yaml
+from gcs_tools.fleet.compose import compose_document, render_yaml, stack_document
 from tests.support import ROOT
 from tests.support.netns_compose import HOST_ADDRESS, NetnsDeployment, dockerfile_healthcheck, start_order
 
@@ -30,6 +30,41 @@ def test_the_checked_in_compose_file_and_its_fleet_folder_are_what_heli_fleet_co
     for name in GENERATED:
         assert (tmp_path / name).read_bytes() == (DOCKER / name).read_bytes(), (
             f"docker/{name} is stale: heli-fleet compose --vehicles 4 --out docker/compose.yaml")
+
+
+def test_the_checked_in_stack_file_and_its_fleet_folder_are_what_heli_fleet_compose_stack_writes(run_cli,
+                                                                                                   tmp_path) -> None:
+    result = run_cli("gcs_tools.cli.fleet", "compose", "--vehicles", "4", "--stack", "--out",
+                     str(tmp_path / "stack.yaml"))
+    assert result.returncode == 0, result.stderr
+    for name in ("stack.yaml", "fleet/fleet.toml", "fleet/idle4.toml"):
+        assert (tmp_path / name).read_bytes() == (DOCKER / "stack" / name).read_bytes(), (
+            f"docker/stack/{name} is stale: heli-fleet compose --vehicles 4 --stack --out docker/stack/stack.yaml")
+
+
+def test_the_stack_file_has_what_a_swarm_reads_and_nothing_it_ignores() -> None:
+    document = stack_document(4)
+    assert yaml.safe_load(render_yaml(document)) == document
+    services = yaml.safe_load((DOCKER / "stack" / "stack.yaml").read_text())["services"]
+    assert set(services) == {"gcs", "router", "world", "leader", "fcs1", "fcs2", "fcs3", "fcs4"}
+    for name, service in services.items():
+        assert not {"build", "depends_on", "restart"} & set(service), name  # swarm ignores them
+        assert service["networks"] == ["fleet"] and service["deploy"]["endpoint_mode"] == "dnsrr"
+        assert service["deploy"]["restart_policy"]["condition"] == "any"
+        assert [c["target"] for c in service["configs"]] == ["/etc/heliform/fleet.toml", "/etc/heliform/idle4.toml"]
+        assert not any(v.startswith("./") for v in service.get("volumes", []))  # no bind mount: configs
+        label = "ground" if name == "gcs" else "vehicles"
+        assert service["deploy"]["placement"]["constraints"] == [f"node.labels.heliform.{label} == true"]
+    assert services["gcs"]["ports"] == [{"target": 14550, "published": 14550, "protocol": "udp", "mode": "host"}]
+    assert document["networks"] == {"fleet": {"driver": "overlay", "attachable": True}}
+
+
+def test_heli_fleet_compose_refuses_stack_with_secure_by_saying_why(run_cli, tmp_path) -> None:
+    result = run_cli("gcs_tools.cli.fleet", "compose", "--vehicles", "2", "--stack", "--secure", "--out",
+                     str(tmp_path / "s.yaml"))
+    assert result.returncode == 2
+    assert "--stack and --secure together are not supported" in result.stderr
+    assert not (tmp_path / "s.yaml").exists()
 
 
 def test_the_emitted_yaml_means_the_document_it_was_built_from() -> None:
@@ -76,6 +111,11 @@ def test_docker_compose_config_accepts_the_checked_in_compose_file() -> None:
     assert set(resolved["services"]) == {"gcs", "router", "world", "leader", "fcs1", "fcs2", "fcs3", "fcs4"}
     assert resolved["services"]["world"]["depends_on"]["router"]["condition"] == "service_healthy"
     assert str(DOCKER / "fleet") + ":/etc/heliform:ro" in resolved["services"]["fcs1"]["volumes"]
+    assert resolved["services"]["fcs1"]["restart"] == "unless-stopped"
+    stack = subprocess.run([binary, "-f", str(DOCKER / "stack" / "stack.yaml"), "config"], capture_output=True,
+                           text=True, timeout=60)
+    assert stack.returncode == 0, stack.stderr
+    assert yaml.safe_load(stack.stdout)["configs"]["fleet"]["file"] == str(DOCKER / "stack" / "fleet" / "fleet.toml")
 
 
 def test_the_dockerfile_runs_as_a_non_root_user_with_the_health_probe_and_copies_what_exists() -> None:
@@ -86,10 +126,12 @@ def test_the_dockerfile_runs_as_a_non_root_user_with_the_health_probe_and_copies
     assert dockerfile_healthcheck(DOCKER / "Dockerfile") == ["python", "-m", "gcs_tools.fleet.health"]
     ignored = {line.strip() for line in (ROOT / ".dockerignore").read_text().splitlines()}
     for words in lines:
-        if words[0] == "COPY":
+        if words[0] == "COPY" and not words[1].startswith("--from="):  # --from: a build stage, not the context
             for source in words[1:-1]:
-                assert (ROOT / source).exists(), source
+                # a glob may match nothing (docker/wheelhous[e]: the optional wheelhouse), a plain path must exist
+                assert "[" in source or (ROOT / source).exists(), source
                 assert source not in ignored, f"{source} is copied but .dockerignore excludes it"
+    assert "docker/wheelhouse" not in ignored and "docker/wheelhouse/" in (ROOT / ".gitignore").read_text()
 
 
 def _netns_available() -> str | None:
