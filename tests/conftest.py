@@ -30,7 +30,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     # The interoperability targets (docs/interop.md: most are strict xfails until the autopilot dialect is built)
     # take minutes of fleets and clients: run with `-m interop` (CI does, as a step of its own).
     if not config.option.markexpr:
-        kept = [item for item in items if item.get_closest_marker("interop") is None]
+        kept = [item for item in items if item.get_closest_marker("interop") is None
+                and item.get_closest_marker("docker") is None]  # docker: a built image and an engine, -m docker
         if len(kept) != len(items):
             config.hook.pytest_deselected(items=[item for item in items if item not in kept])
             items[:] = kept
