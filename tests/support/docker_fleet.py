@@ -217,7 +217,8 @@ class SwarmStack:
     def __exit__(self, *exc) -> None:
         try:
             _docker("stack", "rm", self.name, check=False)
-            wait_for(lambda: not self.containers(), 60.0)
+            wait_for(lambda: not _docker("ps", "-aq", "--filter", f"label=com.docker.stack.namespace={self.name}",
+                                         check=False).stdout.split(), 60.0)  # removed, not only stopped
             for volume in _docker("volume", "ls", "-q", "--filter", f"label=com.docker.stack.namespace={self.name}",
                                   check=False).stdout.split():
                 _docker("volume", "rm", volume, check=False)

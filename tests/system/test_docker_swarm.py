@@ -67,10 +67,8 @@ def test_the_stack_deploys_on_a_one_node_swarm_and_every_service_becomes_healthy
     assert "Traceback" not in world and "vehicle 4: controller connected" in world, world[-2000:]
 
 
-@pytest.mark.xfail(strict=True, reason="heli-gcs on the host hears no vehicle through the stack's hub "
-                                       "(status: fleet unreachable); not yet diagnosed (docs/deploy.md)")
 def test_a_ground_station_on_the_host_forms_the_wedge_through_the_stacks_hub(stack) -> None:
-    run = heli_gcs("status", "--once", "--json", "--wait", "10")
+    run = heli_gcs("--wait", "10", "status", "--once", "--json")
     assert run.returncode == 0, run.stderr
     rows = json.loads(run.stdout)
     assert [r["id"] for r in rows if r["kind"] == "follower"] == FOLLOWERS
