@@ -21,7 +21,7 @@ __all__ = ["ROOT", "reaped", "scenario_run"]
 
 TIERS = ("unit", "integration", "system")
 #: markers whose tests the default run leaves out
-OPT_IN = ("interop", "load")
+OPT_IN = ("interop", "load", "docker")
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -29,8 +29,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         tier = Path(str(item.fspath)).parent.name
         if tier in TIERS:
             item.add_marker(getattr(pytest.mark, tier))
-    # Opt-in tiers that take minutes of fleets and clients each: run with `-m interop` / `-m load` (CI runs
-    # each as a step of its own).
+    # Opt-in tiers that take minutes of fleets, clients or containers each: `-m interop`, `-m load`,
+    # `-m docker` (CI runs each as a step of its own).
     if not config.option.markexpr:
         kept = [item for item in items if not any(item.get_closest_marker(m) for m in OPT_IN)]
         if len(kept) != len(items):

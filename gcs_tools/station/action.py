@@ -62,12 +62,16 @@ class Action:
         return self.command(ids, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
 
     def takeoff(self, ids: Sequence[int], alt_m: float) -> list[Answer]:
-        """Take off to ``alt_m`` above home, m (MAV_CMD_NAV_TAKEOFF, param 7)."""
-        return self.command(ids, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m)
+        """Take off to ``alt_m`` above home, m (MAV_CMD_NAV_TAKEOFF, param 7; yaw, latitude and longitude
+        NaN: keep the heading, here)."""
+        nan = float("nan")
+        return self.command(ids, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, alt_m)
 
     def land(self, ids: Sequence[int]) -> list[Answer]:
-        """Land where they are (MAV_CMD_NAV_LAND; each disarms 1 s after touchdown)."""
-        return self.command(ids, M.MAV_CMD_NAV_LAND)
+        """Land where they are, heading kept (MAV_CMD_NAV_LAND, yaw and position NaN; each disarms 1 s after
+        touchdown)."""
+        nan = float("nan")
+        return self.command(ids, M.MAV_CMD_NAV_LAND, 0, 0, 0, nan, nan, nan, 0)
 
     def set_mode(self, ids: Sequence[int], mode: Mode) -> list[Answer]:
         """Switch to flight mode ``mode`` (MAV_CMD_DO_SET_MODE with its PX4 main and sub mode,

@@ -274,7 +274,9 @@ def test_takeoff_through_mavsdk_climbs_the_follower_above_1_m_within_15_s(fleet)
 def test_in_the_air_above_1_m_mavsdk_reads_in_air_and_landed_state_in_air(fleet) -> None:
     tel = fleet.client.telemetry(1)
     assert height(fleet, 1) > 1.0
-    assert wait(lambda: tel.in_air() and tel.landed_state() == LandedState.IN_AIR, 5.0, fleet)
+    assert wait(tel.in_air, 3.0, fleet)  # TAKING_OFF counts as in the air
+    # TAKING_OFF while AUTO.TAKEOFF climbs (as PX4 reports it), IN_AIR once the climb is over
+    assert wait(lambda: tel.landed_state() == LandedState.IN_AIR, 15.0, fleet)
     assert LandedState.TAKING_OFF in fleet.client.landed[1] or LandedState.IN_AIR in fleet.client.landed[1]
 
 
