@@ -173,12 +173,15 @@ def test_the_compose_services_as_hosts_in_network_namespaces_fly_for_a_ground_st
     assert {k: v for k, v in codes.items() if k != "world"} == dict.fromkeys(set(codes) - {"world"}, 0), (codes, logs)
     assert (codes["world"], world["status"]) == (0, "stopped") or (
         codes["world"] == 1 and world["reason"].startswith("no participant left")), (codes, world["reason"])
-    # the hub recorded every system's telemetry in the runs volume
+    # the hub recorded every system's telemetry in the runs volume; the world sends ground stations only its
+    # CRITICAL announcements, never a HEARTBEAT (it is no vehicle: sitl/world_gcs.py)
     tlogs = tmp_path / "volumes" / "runs" / "tlogs"
     from pymavlink import mavutil
 
-    for name in ("vehicle_1", "vehicle_4", "leader_100", "world_250", "gcs_255"):
+    for name in ("vehicle_1", "vehicle_4", "leader_100", "gcs_255"):
         log = mavutil.mavlink_connection(str(tlogs / f"{name}.tlog"))
         assert log.recv_match(type="HEARTBEAT") is not None, name
+    world_log = tlogs / "world_250.tlog"
+    assert not world_log.exists() or mavutil.mavlink_connection(str(world_log)).recv_match(type="HEARTBEAT") is None
     assert not list(Path("/etc/netns").glob(f"{tag}-*")) and tag not in subprocess.run(
         ["ip", "netns", "list"], capture_output=True, text=True).stdout
