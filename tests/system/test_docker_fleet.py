@@ -132,9 +132,11 @@ def test_stop_ends_every_container_cleanly_and_the_tlogs_are_in_the_runs_volume(
     assert world["status"] == "stopped", world
     from pymavlink import mavutil
 
-    for name in ("vehicle_1", "vehicle_2", "vehicle_3", "vehicle_4", "leader_100", "world_250"):
+    for name in ("vehicle_1", "vehicle_2", "vehicle_3", "vehicle_4", "leader_100"):
         log = mavutil.mavlink_connection(str(runs / "tlogs" / f"{name}.tlog"))
         assert log.recv_match(type="HEARTBEAT") is not None, name
+    world_log = runs / "tlogs" / "world_250.tlog"  # the world heartbeats to no ground station (sitl/world_gcs.py)
+    assert not world_log.exists() or mavutil.mavlink_connection(str(world_log)).recv_match(type="HEARTBEAT") is None
     assert any(path.name.startswith("gcs_") for path in (runs / "tlogs").iterdir())  # what heli-gcs sent
 
 
