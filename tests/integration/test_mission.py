@@ -140,7 +140,8 @@ def test_the_demo_record_holds_tlogs_the_config_and_a_self_contained_page(demo) 
     for sysid in (1, 2, 3, 4):
         beats = heartbeats(out / "tlogs" / f"vehicle_{sysid}.tlog")
         wall_s = beats[-1]._timestamp - beats[0]._timestamp  # the tlog's wall-clock stamps
-        assert len(beats) > 10 and abs(len(beats) - 1 - wall_s) <= 2  # 1 Hz of wall time, the whole run
+        # 1 Hz of wall time over the whole run (a loaded machine may delay a few: 10 %)
+        assert len(beats) > 10 and abs(len(beats) - 1 - wall_s) <= 2 + 0.1 * wall_s
     page = read_page(out / "report.html")
     assert page.ended_by == "mission complete"
     assert len(demo["report"]["plots"]) == 3

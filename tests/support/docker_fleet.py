@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+from heliform.mavlink import heliform_dialect as mavlink
 from tests.support import ROOT
 
 IMAGE = "heliform:latest"
@@ -102,9 +103,12 @@ def form_wedge(tolerance_m: float = 0.5) -> list[dict]:
     assert run.returncode == 0 and accepted, run.stdout + run.stderr
     fid = int(accepted.group(1))
 
-    def formed() -> list[dict] | None:
+    transition = mavlink.HELIFORM_FORMATION_FLAGS_TRANSITION
+
+    def formed() -> list[dict] | None:  # in force, its 4 s transition over, every follower within tolerance
         rows = in_formation(FOLLOWERS, tolerance_m)
-        return rows if rows and all(r["formation_id"] == fid for r in rows) else None
+        return rows if rows and all(r["formation_id"] == fid and not (r["formation_flags"] or 0) & transition
+                                    for r in rows) else None
 
     rows = wait_for(formed, 60.0)
     assert rows, json.dumps(fleet_status(), indent=None)
