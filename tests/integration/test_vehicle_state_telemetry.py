@@ -48,6 +48,13 @@ def _from(gs, kind: str, sysid: int, since: int = 0) -> list:
     return [m for m in gs.by_type[kind][since:] if m.get_srcSystem() == sysid]
 
 
+def _link_s(gs, sysid: int, since: int) -> float:
+    """Link-clock seconds ``sysid``'s ATTITUDE stream (10 Hz, time_boot_ms) covered since index ``since``:
+    the streams run on the link clock, which a busy machine slows against the wall clock."""
+    stamps = [m.time_boot_ms for m in _from(gs, "ATTITUDE", sysid, since)]
+    return (stamps[-1] - stamps[0]) / 1000.0 if len(stamps) > 1 else 0.0
+
+
 def _request(gs, sysid: int, command: int, *params: float, kind: str):
     """Send ``command``; return (its ACK, the first ``kind`` message from ``sysid`` after it, or None)."""
     since = len(gs.by_type[kind])
@@ -115,9 +122,11 @@ def test_message_interval_is_reported_and_the_new_streams_can_be_set(gs) -> None
     assert ack.result == M.MAV_RESULT_ACCEPTED and interval.interval_us == 200_000
     ack = gs.command(3, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HOME_POSITION, 500_000)
     assert ack.result == M.MAV_RESULT_ACCEPTED
-    since = len(gs.by_type["HOME_POSITION"])
+    since, clock = len(gs.by_type["HOME_POSITION"]), len(gs.by_type["ATTITUDE"])
     gs.pump(2.2)
-    assert 4 <= len(_from(gs, "HOME_POSITION", 3, since)) <= 6  # 2 Hz for 2.2 s
+    link_s = _link_s(gs, 3, clock)
+    assert link_s > 1.0
+    assert abs(len(_from(gs, "HOME_POSITION", 3, since)) - 2.0 * link_s) <= 1.5  # 2 Hz of link time
     assert gs.command(3, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HOME_POSITION, 0).result == 0
     _, off = _request(gs, 3, M.MAV_CMD_GET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HOME_POSITION,
                       kind="MESSAGE_INTERVAL")
@@ -126,11 +135,14 @@ def test_message_interval_is_reported_and_the_new_streams_can_be_set(gs) -> None
 
 def test_on_the_ground_the_streams_say_ready_healthy_on_the_ground_with_an_rtk_fix(gs) -> None:
     start = {kind: len(gs.by_type[kind]) for kind in ("EXTENDED_SYS_STATE", "GPS_RAW_INT", "VFR_HUD", "ALTITUDE")}
+    clock = len(gs.by_type["ATTITUDE"])
     gs.pump(2.0)
+    link_s = _link_s(gs, 4, clock)
+    assert link_s > 1.0
     counts = {kind: len(_from(gs, kind, 4, n)) for kind, n in start.items()}
-    # 1 Hz, 5 Hz, 4 Hz, 4 Hz of link time (1x real time here) over 2 s
-    assert 1 <= counts["EXTENDED_SYS_STATE"] <= 3 and 9 <= counts["GPS_RAW_INT"] <= 11
-    assert 7 <= counts["VFR_HUD"] <= 9 and 7 <= counts["ALTITUDE"] <= 9
+    # 1 Hz, 5 Hz, 4 Hz, 4 Hz of link time
+    for kind, hz in (("EXTENDED_SYS_STATE", 1.0), ("GPS_RAW_INT", 5.0), ("VFR_HUD", 4.0), ("ALTITUDE", 4.0)):
+        assert abs(counts[kind] - hz * link_s) <= 2.0, (kind, counts[kind], link_s)
     assert _from(gs, "EXTENDED_SYS_STATE", 4)[-1].landed_state == M.MAV_LANDED_STATE_ON_GROUND
     gps = _from(gs, "GPS_RAW_INT", 4)[-1]
     here = _from(gs, "GLOBAL_POSITION_INT", 4)[-1]
