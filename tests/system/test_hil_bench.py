@@ -90,7 +90,7 @@ def positions(gs: MavlinkRecorder, since: int) -> list:
 
 def test_the_link_comes_up_and_the_vehicle_sends_a_disarmed_helicopter_heartbeat(bench) -> None:
     beat = last_heartbeat(bench["gs"])
-    assert (beat.type, beat.autopilot, beat.system_status) == (M.MAV_TYPE_HELICOPTER, M.MAV_AUTOPILOT_GENERIC,
+    assert (beat.type, beat.autopilot, beat.system_status) == (M.MAV_TYPE_HELICOPTER, M.MAV_AUTOPILOT_PX4,
                                                                 STANDBY)
     assert not beat.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
     relay = bench["relay"]
