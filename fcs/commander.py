@@ -239,21 +239,28 @@ class Commander:
         if msg.coordinate_frame != MSG.MAV_FRAME_LOCAL_NED or (msg.type_mask & 0b111):
             v.statustext("setpoint refused: only LOCAL_NED positions", MSG.MAV_SEVERITY_WARNING)
             return
+        if self.fly_setpoint(target, msg, address):
+            v.gcs.send(MSG.MAVLink_position_target_local_ned_message(
+                v.clock_us // 1000, MSG.MAV_FRAME_LOCAL_NED, msg.type_mask, *target, 0, 0, 0, 0, 0, 0, 0, 0))
+
+    def fly_setpoint(self, target: np.ndarray, msg, address) -> bool:
+        """Hold at ``target`` (NED, m; reached smoothly) if the envelope and the mode allow it; every
+        outcome told (STATUSTEXT) and audited. True when the vehicle flies there (the caller echoes it)."""
+        v = self.vehicle
         outside = self.envelope().refusal(target)
         if outside is not None:
             v.statustext(f"setpoint refused: {outside}", MSG.MAV_SEVERITY_WARNING)
             v.audit_event("setpoint", address, msg, result="refused", target=target, reason=outside)
-            return
+            return False
         try:
             v.modes.hold(v.clock_us * 1e-6, v.x[0:3], target, v.params.service("takeoff_speed_mps"))
         except RefusedError as refusal:
             v.statustext(str(refusal), MSG.MAV_SEVERITY_WARNING)
-            return
+            return False
         v.setpoint = target
         v.heading_hold = float(v.x[8])
         v.audit_event("setpoint", address, msg, result="accepted", target=target)
-        v.gcs.send(MSG.MAVLink_position_target_local_ned_message(
-            v.clock_us // 1000, MSG.MAV_FRAME_LOCAL_NED, msg.type_mask, *target, 0, 0, 0, 0, 0, 0, 0, 0))
+        return True
 
     # -- envelope ---------------------------------------------------------------------------
     def envelope(self) -> Envelope:

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from fcs.envelope import Envelope
-from fcs.modes import Mode, RefusedError, SmoothMove
+from fcs.modes import Mode, SmoothMove
 from heliform.geodesy import geodetic_to_ned
 from heliform.mavlink import heliform_dialect as mavlink
 
@@ -396,22 +396,10 @@ class Guided:
         except GuidedError as why:
             v.statustext(f"setpoint refused: {why}", MSG.MAV_SEVERITY_WARNING)
             return
-        outside = self._envelope().refusal(target)
-        if outside is not None:
-            v.statustext(f"setpoint refused: {outside}", MSG.MAV_SEVERITY_WARNING)
-            v.audit_event("setpoint", address, msg, result="refused", target=target, reason=outside)
-            return
-        try:
-            v.modes.hold(v.clock_us * 1e-6, v.x[0:3], target, v.params.service("takeoff_speed_mps"))
-        except RefusedError as refusal:
-            v.statustext(str(refusal), MSG.MAV_SEVERITY_WARNING)
-            return
-        v.setpoint = target
-        v.heading_hold = float(v.x[8])
-        v.audit_event("setpoint", address, msg, result="accepted", target=target)
-        v.gcs.send(MSG.MAVLink_position_target_global_int_message(
-            v.clock_us // 1000, msg.coordinate_frame, msg.type_mask, msg.lat_int, msg.lon_int, msg.alt,
-            0, 0, 0, 0, 0, 0, 0, 0))
+        if v.commander.fly_setpoint(target, msg, address):  # the LOCAL_NED setpoint's checks and hold
+            v.gcs.send(MSG.MAVLink_position_target_global_int_message(
+                v.clock_us // 1000, msg.coordinate_frame, msg.type_mask, msg.lat_int, msg.lon_int, msg.alt,
+                0, 0, 0, 0, 0, 0, 0, 0))
 
 
 def leader_reposition(leader: LeaderService, params: list[float], t: float) -> Result:
