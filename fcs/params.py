@@ -39,6 +39,20 @@ from heliform.param_table import (
 __all__ = ["PARAMS", "LeaderParamStore", "ParamError", "ParamSpec", "ParamStore"]
 
 
+
+def check_value(specs: dict[str, ParamSpec], name: str, value: float) -> ParamSpec:
+    """The checks of one value against its table alone (known name, finite, range, integer); its spec."""
+    spec = specs.get(name)
+    if spec is None:
+        raise ParamError(f"unknown parameter {name!r}")
+    if not math.isfinite(value):
+        raise ParamError(f"{name}: value must be finite")
+    if not spec.low <= value <= spec.high:
+        raise ParamError(f"{name} = {value:g} outside [{spec.low:g}, {spec.high:g}]")
+    if spec.integer and value != round(value):
+        raise ParamError(f"{name} must be an integer")
+    return spec
+
 class ParamError(ValueError):
     """A PARAM_SET that is refused; the message says why (it goes into a STATUSTEXT)."""
 
@@ -126,15 +140,7 @@ class ParamStore:
     @staticmethod
     def _check(name: str, value: float, armed: bool) -> None:
         """The checks of one value on its own (name, finite, range, integer, when it may change)."""
-        spec = BY_NAME.get(name)
-        if spec is None:
-            raise ParamError(f"unknown parameter {name!r}")
-        if not math.isfinite(value):
-            raise ParamError(f"{name}: value must be finite")
-        if not spec.low <= value <= spec.high:
-            raise ParamError(f"{name} = {value:g} outside [{spec.low:g}, {spec.high:g}]")
-        if spec.integer and value != round(value):
-            raise ParamError(f"{name} must be an integer")
+        spec = check_value(BY_NAME, name, value)
         if name.startswith("RATE_"):
             raise ParamError(f"{name}: loop rates are fleet-wide: set [controller.rates] in the scenario file")
         if (spec.controller or name == "CTRL_VARIANT") and armed:
@@ -213,13 +219,7 @@ class LeaderParamStore:
         return self.value(by_key[key]) if key in by_key else SERVICE_DEFAULTS[key]
 
     def _check(self, name: str, value: float) -> None:
-        spec = self._specs.get(name)
-        if spec is None:
-            raise ParamError(f"unknown parameter {name!r}")
-        if not math.isfinite(value):
-            raise ParamError(f"{name}: value must be finite")
-        if not spec.low <= value <= spec.high:
-            raise ParamError(f"{name} = {value:g} outside [{spec.low:g}, {spec.high:g}]")
+        check_value(self._specs, name, value)
         floor = value if name == "GF_ALT_MIN" else self.value("GF_ALT_MIN")
         ceiling = value if name == "GF_ALT_MAX" else self.value("GF_ALT_MAX")
         if floor >= ceiling:
