@@ -4,17 +4,14 @@ what is refused at the door with a reason naming the limit, what changes nothing
 from __future__ import annotations
 
 import json
-import random
 import time
 
 import numpy as np
 import pytest
 
-from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
-from gcs_tools.fleet.up import idle_scenario, start_fleet
 from gcs_tools.station.ground_station import GroundStation
-from heliform.fleet import load_fleet
 from heliform.mavlink import heliform_dialect as mavlink
+from tests.support.one_vehicle import one_vehicle_fleet
 
 M = mavlink
 
@@ -22,25 +19,14 @@ M = mavlink
 @pytest.fixture(scope="module")
 def flying(tmp_path_factory):
     """Vehicle 1 armed and holding at 3 m."""
-    out = tmp_path_factory.mktemp("envelope")
-    offset = random.randrange(0, 900)
-    scenario = idle_scenario(out / "idle1.toml", 1)
-    fleet_path = write_fleet_file(out / "fleet.toml", str(scenario), name="envelope", clock="lockstep", speed=1.0,
-                                  base_port=18000 + offset, zenoh_port=19000 + offset, gcs_port=20000 + offset,
-                                  api_base_port=23000 + offset)
-    gs = GroundStation(listen=("127.0.0.1", 20000 + offset))
-    with FleetProcesses(out) as procs:
-        start_fleet(procs, load_fleet(fleet_path), fleet_path, ["--start", "ground"], [])
-        assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
-                           and m.system_status == M.MAV_STATE_STANDBY, 90.0) is not None
+    with one_vehicle_fleet(tmp_path_factory.mktemp("envelope"), "envelope") as one:
+        gs = one.gs
         [ack] = gs.action.command([1], M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         assert ack.result == M.MAV_RESULT_ACCEPTED
         [ack] = gs.action.command([1], M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0)
         assert ack.result == M.MAV_RESULT_ACCEPTED
         assert gs.wait_for(lambda m: m.get_type() == "STATUSTEXT" and "takeoff complete" in m.text, 60.0) is not None
-        fcs = next(r for r in procs.records if r.name == "fcs1")
-        yield {"gs": gs, "out": out, "fcs": fcs}
-    gs.close()
+        yield {"gs": gs, "out": one.out, "fcs": one.fcs}
 
 
 def _refused_text(gs: GroundStation, since: float, needle: str, timeout: float = 3.0) -> str:

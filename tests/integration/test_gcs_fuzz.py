@@ -4,18 +4,15 @@ command, counts what it drops, and keeps flying its loop (real processes, lockst
 
 from __future__ import annotations
 
-import random
 import time
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
-from gcs_tools.fleet.up import idle_scenario, start_fleet
 from gcs_tools.station.ground_station import GroundStation
-from heliform.fleet import load_fleet
 from heliform.mavlink import heliform_dialect as mavlink
+from tests.support.one_vehicle import one_vehicle_fleet
 
 M = mavlink
 COMMANDS = [M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND, M.MAV_CMD_DO_SET_MODE,
@@ -26,22 +23,10 @@ FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthChe
 
 @pytest.fixture(scope="module")
 def vehicle(tmp_path_factory):
-    out = tmp_path_factory.mktemp("fuzz")
-    offset = random.randrange(0, 900)
-    scenario = idle_scenario(out / "idle1.toml", 1)
-    fleet_path = write_fleet_file(out / "fleet.toml", str(scenario), name="fuzz", clock="lockstep", speed=1.0,
-                                  base_port=18000 + offset, zenoh_port=19000 + offset, gcs_port=20000 + offset,
-                                  api_base_port=23000 + offset)
-    gs = GroundStation(listen=("127.0.0.1", 20000 + offset))
     acks: list = []  # every COMMAND_ACK, in arrival order
-    gs.listeners.append(lambda m: acks.append(m) if m.get_type() == "COMMAND_ACK" else None)
-    with FleetProcesses(out) as procs:
-        start_fleet(procs, load_fleet(fleet_path), fleet_path, ["--start", "ground"], [])
-        assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
-                           and m.system_status == M.MAV_STATE_STANDBY, 90.0) is not None
-        fcs = next(r for r in procs.records if r.name == "fcs1")
-        yield {"gs": gs, "fcs": fcs, "acks": acks}
-    gs.close()
+    with one_vehicle_fleet(tmp_path_factory.mktemp("fuzz"), "fuzz",
+                           listeners=(lambda m: acks.append(m) if m.get_type() == "COMMAND_ACK" else None,)) as one:
+        yield {"gs": one.gs, "fcs": one.fcs, "acks": acks}
 
 
 def sys_status(gs: GroundStation):

@@ -4,7 +4,6 @@ MAVLink on loopback). Attacker traffic is bounded: 5,000 datagrams, paced."""
 
 from __future__ import annotations
 
-import random
 import select
 import socket
 import time
@@ -13,11 +12,8 @@ import pytest
 
 from fcs.gcs_link import RECEIVE_BUDGET, GcsLink
 from fcs.gcs_peers import CREDIT_PER_BYTE, MAX_PEERS
-from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
-from gcs_tools.fleet.up import idle_scenario, start_fleet
-from gcs_tools.station.ground_station import GroundStation
-from heliform.fleet import load_fleet
 from heliform.mavlink import heliform_dialect as mavlink
+from tests.support.one_vehicle import one_vehicle_fleet
 
 M = mavlink
 GCS = M.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -151,17 +147,8 @@ def test_a_flooding_source_over_its_rate_does_not_use_up_the_parse_budget_of_ano
 
 @pytest.fixture(scope="module")
 def vehicle(tmp_path_factory):
-    out = tmp_path_factory.mktemp("peers")
-    offset = random.randrange(0, 900)
-    scenario = idle_scenario(out / "idle1.toml", 1)
-    fleet_path = write_fleet_file(out / "fleet.toml", str(scenario), name="peers", clock="lockstep", speed=1.0,
-                                  base_port=18000 + offset, zenoh_port=19000 + offset, gcs_port=20000 + offset,
-                                  api_base_port=23000 + offset)
-    with FleetProcesses(out) as procs, GroundStation(listen=("127.0.0.1", 20000 + offset)) as gs:
-        start_fleet(procs, load_fleet(fleet_path), fleet_path, ["--start", "ground"], [])
-        assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
-                           and m.system_status == M.MAV_STATE_STANDBY, 90.0) is not None
-        yield gs, procs
+    with one_vehicle_fleet(tmp_path_factory.mktemp("peers"), "peers") as one:
+        yield one.gs, one.procs
 
 
 def test_a_vehicle_survives_5000_heartbeat_sources_and_a_one_shot_peer_gets_nothing(vehicle) -> None:

@@ -5,17 +5,13 @@ refusals (on the ground, underground, elsewhere) with their reasons."""
 from __future__ import annotations
 
 import math
-import random
 import time
 
 import pytest
 
-from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
-from gcs_tools.fleet.up import idle_scenario, start_fleet
-from gcs_tools.station.ground_station import GroundStation
-from heliform.fleet import load_fleet
 from heliform.geodesy import ned_to_geodetic
 from heliform.mavlink import heliform_dialect as mavlink
+from tests.support.one_vehicle import one_vehicle_fleet
 
 M = mavlink
 NAN = math.nan
@@ -25,20 +21,8 @@ CHANGE = M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
 @pytest.fixture(scope="module")
 def fleet(tmp_path_factory):
     """Vehicle 1 on the ground, disarmed, with its ground station and the fleet file's geodetic origin."""
-    out = tmp_path_factory.mktemp("guided")
-    offset = random.randrange(0, 900)
-    scenario = idle_scenario(out / "idle1.toml", 1)
-    fleet_path = write_fleet_file(out / "fleet.toml", str(scenario), name="guided", clock="lockstep", speed=1.0,
-                                  base_port=18000 + offset, zenoh_port=19000 + offset, gcs_port=20000 + offset,
-                                  api_base_port=23000 + offset)
-    loaded = load_fleet(fleet_path)
-    gs = GroundStation(listen=("127.0.0.1", 20000 + offset))
-    with FleetProcesses(out) as procs:
-        start_fleet(procs, loaded, fleet_path, ["--start", "ground"], [])
-        assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
-                           and m.system_status == M.MAV_STATE_STANDBY, 90.0) is not None
-        yield {"gs": gs, "fleet": loaded}
-    gs.close()
+    with one_vehicle_fleet(tmp_path_factory.mktemp("guided"), "guided") as one:
+        yield {"gs": one.gs, "fleet": one.fleet}
 
 
 def _geo(fleet, north: float, east: float, down: float) -> tuple[float, float, float]:

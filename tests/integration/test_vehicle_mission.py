@@ -6,18 +6,14 @@ from __future__ import annotations
 
 import json
 import math
-import random
 
 import numpy as np
 import pytest
 
-from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
-from gcs_tools.fleet.up import idle_scenario, start_fleet
-from gcs_tools.station.ground_station import GroundStation
-from heliform.fleet import load_fleet
 from heliform.geodesy import ned_to_geodetic
 from heliform.mavlink import heliform_dialect as mavlink
 from heliform.protocol import Mode
+from tests.support.one_vehicle import one_vehicle_fleet
 
 M = mavlink
 
@@ -25,20 +21,8 @@ M = mavlink
 @pytest.fixture(scope="module")
 def one(tmp_path_factory):
     """Vehicle 1 armed and holding at 4 m (and the leader)."""
-    out = tmp_path_factory.mktemp("vehicle_mission")
-    offset = random.randrange(0, 900)
-    scenario = idle_scenario(out / "idle1.toml", 1)
-    fleet_path = write_fleet_file(out / "fleet.toml", str(scenario), name="mission", clock="lockstep", speed=1.0,
-                                  base_port=18000 + offset, zenoh_port=19000 + offset, gcs_port=20000 + offset,
-                                  api_base_port=23000 + offset)
-    fleet = load_fleet(fleet_path)
-    gs = GroundStation(listen=("127.0.0.1", 20000 + offset))
-    with FleetProcesses(out) as procs:
-        start_fleet(procs, fleet, fleet_path, ["--start", "ground"], [])
-        assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
-                           and m.system_status == M.MAV_STATE_STANDBY, 90.0) is not None
-        yield {"gs": gs, "fleet": fleet}
-    gs.close()
+    with one_vehicle_fleet(tmp_path_factory.mktemp("vehicle_mission"), "mission") as one:
+        yield {"gs": one.gs, "fleet": one.fleet}
 
 
 def _answer(gs, msg, kind: str, timeout_s: float = 3.0):
