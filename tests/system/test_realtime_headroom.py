@@ -1,7 +1,8 @@
 """A real-time fleet the machine cannot carry refuses to arm and says why, instead of failing to take off.
 
 Eight followers, their world, leader and router all pinned to one core (``sched_setaffinity`` before
-the launch: every child inherits it) cannot keep a 1 kHz loop: each heli-fcs falls behind and flies only
+the launch: every child inherits it), with an unrelated process spinning on that core, cannot keep a
+1 kHz loop: each heli-fcs falls behind and flies only
 the newest of the states that queued up. Arming is then refused with the share of states skipped and
 the limit (``COM_RT_SKIP_MAX``, fcs/realtime_check.py). The same fleet on every core of the machine
 is the control case (docs/performance.md). Minutes long: `python -m pytest -m load`.
@@ -12,7 +13,10 @@ from __future__ import annotations
 import os
 import random
 import re
+import subprocess
+import sys
 import time
+from contextlib import contextmanager
 
 import pytest
 
@@ -28,6 +32,20 @@ M = mavlink
 FOLLOWERS = list(range(1, 9))
 SKIPPED = re.compile(r"arming refused: the real-time loop skipped (\d+)% of plant states in the last "
                      r"([\d.]+) s \(COM_RT_SKIP_MAX 5%\)")
+
+
+@contextmanager
+def busy(core: int):
+    """An unrelated process spinning on ``core`` (started once the fleet is up: it would slow the start-up
+    too). Eight followers alone load one core of this machine kind just past the limit (5-6 % of states
+    skipped); with a neighbour spinning on it they skip several times the limit, as on a busy machine."""
+    burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    os.sched_setaffinity(burner.pid, {core})
+    try:
+        yield
+    finally:
+        burner.kill()
+        burner.wait()
 
 
 def test_eight_real_time_followers_on_one_core_refuse_to_arm_naming_the_share_of_states_skipped(tmp_path) -> None:
@@ -51,8 +69,9 @@ def test_eight_real_time_followers_on_one_core_refuse_to_arm_naming_the_share_of
                     s in gs.vehicles and gs.vehicles[s].heartbeat is not None for s in FOLLOWERS):
                 gs.pump(0.2)
             assert all(s in gs.vehicles for s in FOLLOWERS), sorted(gs.vehicles)
-            gs.pump(3.0)  # more than the check's 2 s window of flying (or skipping) states
-            answers = gs.action.arm(FOLLOWERS)
+            with busy(min(cores)):
+                gs.pump(3.0)  # more than the check's 2 s window of flying (or skipping) states
+                answers = gs.action.arm(FOLLOWERS)
         finally:
             gs.close()
             procs.stop_all()
