@@ -190,6 +190,8 @@ class StationLink:
             elif kind == "HELIFORM_FORMATION_STATUS":
                 v.formation = msg
                 self._link_time(v, msg.time_usec, now)
+            elif kind == "PARAM_VALUE":
+                v.params[str(msg.param_id).rstrip("\x00")] = float(msg.param_value)
             elif kind == "STATUSTEXT":
                 v.texts.append((now, int(msg.id), int(msg.chunk_seq), msg.text))
                 del v.texts[:-200]

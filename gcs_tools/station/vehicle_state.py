@@ -44,6 +44,9 @@ class VehicleState:
         Roll, pitch, yaw from ATTITUDE, rad.
     sys_status, formation : message or None
         Latest SYS_STATUS and HELIFORM_FORMATION_STATUS.
+    params : dict of str to float
+        The latest value of every parameter heard in a PARAM_VALUE (an answer to any ground
+        station's read or write that reached this one), by name.
     link_time_us : int
         Newest link-clock time seen from this node, us.
     """
@@ -60,6 +63,7 @@ class VehicleState:
     formation: object | None = None
     link_time_us: int = 0
     link_time_wall: float = 0.0
+    params: dict[str, float] = field(default_factory=dict)
     texts: list[tuple[float, int, int, str]] = field(default_factory=list)  # wall, id, chunk_seq, text
 
     @property
