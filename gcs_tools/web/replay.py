@@ -12,8 +12,12 @@ Two kinds of record are read:
   follower in FORMATION, no link to lose.
 
 Time is the fleet's link clock, s (simulated time in lockstep), the clock of ``report.json``'s
-steps. Messages without a time of their own (HEARTBEAT, SYS_STATUS) take the link time of their
-node's last timed message received before them (the tlog's receive stamps order them).
+steps. Messages without a time of their own (HEARTBEAT, SYS_STATUS, PARAM_VALUE) take the link time
+of their node's last timed message received before them (the tlog's receive stamps order them).
+
+A node's fence is what the record heard of its ``GF_*`` parameters: each PARAM_VALUE in its tlog
+counts from its time on (a recorder that relayed a ground station's reads and writes holds them).
+A record without them, and a ``timeseries.npz``, shows the fence as unknown.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from gcs_tools.web.fleet_view import build_frame
 __all__ = ["NpzReplay", "ReplayError", "TlogReplay", "load_replay"]
 
 _TIMED = {"LOCAL_POSITION_NED", "ATTITUDE", "HELIFORM_FORMATION_STATUS"}
-_UNTIMED = {"HEARTBEAT", "SYS_STATUS"}
+_UNTIMED = {"HEARTBEAT", "SYS_STATUS", "PARAM_VALUE"}
 _TLOG_NAME = re.compile(r"^(vehicle|leader)_(\d+)\.tlog$")
 MAX_SERIES_POINTS = 4000
 """Points per follower in :meth:`error_series` (longer records are decimated evenly)."""
@@ -56,10 +60,11 @@ class _Timeline:
     formations: list[tuple[float, object]] = field(default_factory=list)
     heartbeats: list[tuple[float, object]] = field(default_factory=list)
     statuses: list[tuple[float, object]] = field(default_factory=list)
+    params: list[tuple[float, str, float]] = field(default_factory=list)  # link time s, name, value
 
     def freeze(self) -> None:
         """Sort every series by time and index it."""
-        for series in (self.positions, self.attitudes, self.formations, self.heartbeats, self.statuses):
+        for series in (self.positions, self.attitudes, self.formations, self.heartbeats, self.statuses, self.params):
             series.sort(key=lambda entry: entry[0])
         self._t = {name: np.array([e[0] for e in getattr(self, name)], dtype=float)
                    for name in ("positions", "attitudes", "formations", "heartbeats", "statuses")}
@@ -94,6 +99,10 @@ class _Timeline:
         i = _last_at(self._t["statuses"], t)
         if i >= 0:
             v.sys_status = self.statuses[i][1]
+        for stamp, name, value in self.params:  # a few dozen at most: the reads and writes heard
+            if stamp > t:
+                break
+            v.params[name] = value
         if v.heartbeat is None and newest == -math.inf:
             return None
         v.last_wall = max(newest, v.heartbeat_wall if v.heartbeat is not None else -math.inf)
@@ -131,7 +140,10 @@ def _read_timeline(path: Path, system_id: int) -> _Timeline:
         links = np.array([c[1] for c in clock], dtype=float)
         for stamp, kind, msg in untimed:
             k = max(int(np.searchsorted(stamps, stamp, side="right")) - 1, 0)
-            (line.heartbeats if kind == "HEARTBEAT" else line.statuses).append((float(links[k]), msg))
+            if kind == "PARAM_VALUE":
+                line.params.append((float(links[k]), str(msg.param_id).rstrip("\x00"), float(msg.param_value)))
+            else:
+                (line.heartbeats if kind == "HEARTBEAT" else line.statuses).append((float(links[k]), msg))
     line.freeze()
     return line
 
@@ -175,19 +187,21 @@ class TlogReplay:
         self.t_start_s = min(s[0] for s in spans)
         self.t_end_s = max(s[1] for s in spans)
 
+    def states_at(self, t: float) -> list[VehicleState]:
+        """The followers and the leader as a ground station knew them at link time ``t`` s, by system id."""
+        states = (line.state_at(t) for _, line in sorted(self.timelines.items()))
+        return [v for v in states if v is not None and (v.is_follower or v.is_leader)]
+
     def rows_at(self, t: float) -> list[dict]:
         """The :meth:`GroundStation.snapshot` rows at link time ``t`` s."""
-        rows = []
-        for _, line in sorted(self.timelines.items()):
-            state = line.state_at(t)
-            if state is not None and (state.is_follower or state.is_leader):
-                rows.append(state.snapshot(now=t))
-        return rows
+        return [v.snapshot(now=t) for v in self.states_at(t)]
 
     def frame_at(self, t: float, seq: int = 0) -> dict:
-        """The frame at link time ``t`` s (clamped to the record)."""
+        """The frame at link time ``t`` s (clamped to the record), with the fence each node's tlog heard."""
         t = min(max(float(t), self.t_start_s), self.t_end_s)
-        return build_frame(self.rows_at(t), t, self.source, link_time_s=t, seq=seq)
+        states = self.states_at(t)
+        return build_frame([v.snapshot(now=t) for v in states], t, self.source, link_time_s=t, seq=seq,
+                           params={v.system_id: v.params for v in states})
 
     def error_series(self, max_points: int = MAX_SERIES_POINTS) -> dict[str, list[list[float]]]:
         """Each follower's formation error over the whole run: ``{"<id>": [[t s, error m], ...]}``

@@ -15,7 +15,9 @@ external library) and a small JSON API (``docs/web.md``):
                                    no takeoff, no mode, no parameter (404), no other method (405)
 
 The live source is a :class:`gcs_tools.station.ground_station.GroundStation` that one thread owns: it
-pumps the socket, runs the commands the page asks for, and publishes a frame
+pumps the socket, asks every node heard for its ``GF_*`` parameters (its fence; PARAM_REQUEST_READ,
+sent without waiting: the answers, and any PARAM_VALUE heard later, land in ``VehicleState.params``),
+runs the commands the page asks for, and publishes a frame
 (:func:`gcs_tools.web.fleet_view.build_frame`) every ``1 / rate`` s, also while a command waits for
 its acknowledgements. Browser connections only read the published frames.
 """
@@ -37,7 +39,15 @@ import numpy as np
 
 from gcs_tools.station.action import Action
 from gcs_tools.station.ground_station import Answer, GroundStation
-from gcs_tools.web.fleet_view import ERROR_WINDOW_S, LOST_AFTER_S, SILENT_AFTER_S, ErrorHistory, build_frame
+from gcs_tools.web.fleet_view import (
+    ERROR_WINDOW_S,
+    FENCE_PARAMS,
+    LEADER_FENCE_PARAMS,
+    LOST_AFTER_S,
+    SILENT_AFTER_S,
+    ErrorHistory,
+    build_frame,
+)
 from heliform.mavlink import heliform_dialect as mavlink
 
 __all__ = ["COMMANDS", "FrameFeed", "LiveSource", "ReplaySource", "WebView", "to_json"]
@@ -51,6 +61,8 @@ CONFIRM_HEADER = "X-Heliform-Confirm"
 confirmation dialog. A form or link on another site cannot set it (the browser would need a CORS
 preflight, which this server never grants), so it cannot command the fleet."""
 COMMAND_TIMEOUT_S = 15.0
+FENCE_ASK_S = 2.0
+"""A fence parameter not heard yet is asked for again after this many wall seconds."""
 _STATIC = {"/": ("index.html", "text/html; charset=utf-8"),
            "/index.html": ("index.html", "text/html; charset=utf-8"),
            "/static/app.js": ("app.js", "text/javascript; charset=utf-8"),
@@ -152,6 +164,7 @@ class LiveSource:
         self._started = time.monotonic()
         self._next_frame = 0.0
         self._asked: set[int] = set()
+        self._fence_asked: dict[int, float] = {}  # system id -> wall time of the last ask
         self.latest: dict | None = None
         self.frames_published = 0
 
@@ -176,6 +189,7 @@ class LiveSource:
             except queue.Empty:
                 self.gs.pump(0.02)
                 self._ask_heartbeats()
+                self._ask_fences()
             else:
                 self._execute(name, future)
             self._publish_if_due()
@@ -190,6 +204,19 @@ class LiveSource:
                 self._asked.add(sysid)
                 self.gs.send_command(sysid, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HEARTBEAT)
 
+    def _ask_fences(self) -> None:
+        """Every follower and the leader heard is asked for the ``GF_*`` parameters not heard from it yet
+        (PARAM_REQUEST_READ by name, at most every :data:`FENCE_ASK_S`; the answers are not waited for)."""
+        now = time.monotonic()
+        for sysid, v in list(self.gs.vehicles.items()):
+            if v.address is None or not (v.is_follower or v.is_leader):
+                continue
+            missing = [n for n in (LEADER_FENCE_PARAMS if v.is_leader else FENCE_PARAMS) if n not in v.params]
+            if missing and now - self._fence_asked.get(sysid, -math.inf) >= FENCE_ASK_S:
+                self._fence_asked[sysid] = now
+                for name in missing:
+                    self.gs.send(sysid, M.MAVLink_param_request_read_message(sysid, 1, name.encode(), -1))
+
     def _publish_if_due(self) -> None:
         if time.monotonic() >= self._next_frame:
             self._publish()
@@ -200,7 +227,8 @@ class LiveSource:
         rows = self.gs.snapshot(now)
         link_us = self.gs.link_time_us()
         frame = build_frame(rows, now - self._started, self.source, link_time_s=link_us * 1e-6 if link_us else None,
-                            quiet_s=now - self._started, seq=self.feed.seq + 1)
+                            quiet_s=now - self._started, seq=self.feed.seq + 1,
+                            params={sysid: v.params for sysid, v in self.gs.vehicles.items()})
         with self._history_lock:
             self.history.add(frame)
         self.latest = frame

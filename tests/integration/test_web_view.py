@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from gcs_tools.station.ground_station import GroundStation, VehicleState
-from gcs_tools.web.fleet_view import ErrorHistory, build_frame, heading_deg, vehicle_view
+from gcs_tools.web.fleet_view import FENCE_PARAMS, ErrorHistory, build_frame, heading_deg, vehicle_view
 from gcs_tools.web.replay import NpzReplay, ReplayError, TlogReplay, load_replay
 from gcs_tools.web.server import LiveSource, ReplaySource, WebView, to_json
 from heliform.mavlink import heliform_dialect as mavlink
@@ -215,6 +215,39 @@ def test_an_in_process_run_s_timeseries_replays_with_its_true_states(tmp_path) -
     assert len(replay.error_series()["3"]) == 20
 
 
+def param_value(name: str, value: float, index: int = 0):
+    return M.MAVLink_param_value_message(name.encode(), value, M.MAV_PARAM_TYPE_REAL32, 5, index)
+
+
+def test_a_tlog_replay_shows_the_fence_the_record_heard_from_its_time_on_and_unknown_before(tmp_path) -> None:
+    run = make_run(tmp_path / "run")
+    path = run / "tlogs" / "vehicle_1.tlog"
+    entries = [(2.05, 1, param_value("GF_MAX_HOR_DIST", 30.0)), (2.05, 1, param_value("GF_ALT_MIN", 1.0)),
+               (2.05, 1, param_value("GF_ALT_MAX", 120.0)), (6.05, 1, param_value("GF_MAX_HOR_DIST", 3.0))]
+    with open(path, "ab") as f:  # answers to a ground station's reads, and a write at 6 s, as a relaying hub records
+        mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+        for wall_s, _, msg in entries:
+            f.write(struct.pack(">Q", round((1.7e9 + wall_s) * 1e6)) + msg.pack(mav))
+    replay = load_replay(run)
+    before, heard, changed = replay.frame_at(101.0), replay.frame_at(104.0), replay.frame_at(107.0)
+    assert before["vehicles"][0]["fence"] is None and before["vehicles"][0]["fence_status"] == "unknown"
+    assert heard["vehicles"][0]["fence"] == {"alt_min_m": 1.0, "alt_max_m": 120.0, "max_hor_dist_m": 30.0,
+                                             "min_sep_m": None, "action": None}
+    assert heard["vehicles"][0]["fence_status"] == "inside"  # 4 m north, 4 m east
+    assert changed["vehicles"][0]["fence"]["max_hor_dist_m"] == 3.0  # the write at wall 6.05 s = link 106.0 s
+    assert changed["vehicles"][0]["fence_status"] == "breach"
+    assert changed["vehicles"][0]["fence_reason"] == "8.1 m from home beyond GF_MAX_HOR_DIST 3 m"  # (7, 4)
+    assert changed["vehicles"][1]["fence"] is None  # vehicle 2's record holds no GF_*: unknown, not assumed
+    assert changed["leader"]["fence"] is None
+
+
+def test_an_in_process_run_s_fence_is_unknown(tmp_path) -> None:
+    t = np.arange(0.0, 2.0, 0.5)
+    np.savez(tmp_path / "timeseries.npz", t=t, p_ned=np.zeros((len(t), 2, 3)))
+    frame = load_replay(tmp_path).frame_at(1.0)
+    assert [v["fence_status"] for v in frame["vehicles"]] == ["unknown", "unknown"]
+
+
 def test_a_path_that_is_not_a_run_cannot_be_replayed_and_the_error_names_it(tmp_path) -> None:
     with pytest.raises(ReplayError, match=re.escape(f"{tmp_path / 'nowhere'}: no such run directory")):
         load_replay(tmp_path / "nowhere")
@@ -274,9 +307,10 @@ def free_udp_port() -> int:
 
 class FakeVehicle:
     """A follower on loopback: heartbeat and position at 5 Hz to the ground station's port, a
-    COMMAND_ACK (ACCEPTED) for every COMMAND_LONG; it records the commands it got."""
+    COMMAND_ACK (ACCEPTED) for every COMMAND_LONG, a PARAM_VALUE for every PARAM_REQUEST_READ of a
+    name in ``params``; it records the commands and the parameter reads it got."""
 
-    def __init__(self, gcs_port: int, sysid: int = 7) -> None:
+    def __init__(self, gcs_port: int, sysid: int = 7, params: dict[str, float] | None = None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
@@ -284,6 +318,8 @@ class FakeVehicle:
         self.parser = M.MAVLink(None)
         self.gcs = ("127.0.0.1", gcs_port)
         self.commands: list[tuple[int, float, float]] = []
+        self.params = dict(params or {})
+        self.reads: list[str] = []
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
@@ -306,6 +342,13 @@ class FakeVehicle:
                     self.commands.append((msg.command, msg.param2, msg.param3))
                     ack = M.MAVLink_command_ack_message(msg.command, M.MAV_RESULT_ACCEPTED, 0, 0, 255, 190)
                     self.sock.sendto(ack.pack(self.mav), address)
+                elif msg.get_type() == "PARAM_REQUEST_READ":
+                    self.reads.append(msg.param_id)
+                    if msg.param_id in self.params:
+                        self.send(param_value(msg.param_id, self.params[msg.param_id]), address)
+
+    def send(self, msg, address=None) -> None:
+        self.sock.sendto(msg.pack(self.mav), address or self.gcs)
 
     def close(self) -> None:
         self.stop.set()
@@ -436,3 +479,45 @@ def test_heli_gcs_web_refuses_a_rate_outside_1_to_20_and_a_port_that_is_taken(tm
         port = taken.getsockname()[1]
         run = web("--replay", str(make_run(tmp_path / "run")), "--port", str(port))
     assert run.returncode == 2 and f"cannot serve on 127.0.0.1:{port}" in run.stderr
+
+
+def test_the_live_view_reads_each_vehicle_s_fence_and_follows_a_gf_value_heard_later(live_server) -> None:
+    served, port = live_server
+    vehicle = FakeVehicle(port, sysid=7, params={"GF_ALT_MIN": 1.0, "GF_ALT_MAX": 120.0, "GF_MAX_HOR_DIST": 30.0,
+                                                 "GF_MIN_SEP": 0.5, "GF_ACTION": 1.0})
+
+    def fence() -> dict | None:
+        vehicles = served.request("GET", "/api/frame")[1]["vehicles"]
+        return vehicles[0]["fence"] if vehicles else None
+
+    try:
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and not (fence() or {}).get("action"):
+            time.sleep(0.1)
+        assert fence() == {"alt_min_m": 1.0, "alt_max_m": 120.0, "max_hor_dist_m": 30.0, "min_sep_m": 0.5,
+                           "action": "HOLD"}
+        assert sorted(set(vehicle.reads)) == sorted(FENCE_PARAMS)  # by name, nothing else asked
+        asked = len(vehicle.reads)
+        vehicle.send(param_value("GF_MAX_HOR_DIST", 12.5))  # the answer to someone else's PARAM_SET, relayed
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and fence()["max_hor_dist_m"] != 12.5:
+            time.sleep(0.1)
+        assert fence()["max_hor_dist_m"] == 12.5
+        time.sleep(2.5)  # longer than FENCE_ASK_S: a fence heard whole is not asked for again
+        assert len(vehicle.reads) == asked
+    finally:
+        vehicle.close()
+
+
+def test_a_vehicle_that_never_answers_for_its_fence_shows_it_unknown_and_is_asked_again(live_server) -> None:
+    served, port = live_server
+    vehicle = FakeVehicle(port, sysid=7)
+    try:
+        deadline = time.monotonic() + 8
+        while time.monotonic() < deadline and vehicle.reads.count("GF_MAX_HOR_DIST") < 2:
+            time.sleep(0.1)
+        assert vehicle.reads.count("GF_MAX_HOR_DIST") >= 2  # every FENCE_ASK_S, 2 s
+        frame = served.request("GET", "/api/frame")[1]
+        assert frame["vehicles"][0]["fence"] is None and frame["vehicles"][0]["fence_status"] == "unknown"
+    finally:
+        vehicle.close()
