@@ -9,7 +9,9 @@ Screenshots go to pytest's temporary directory (their paths are printed) and, wh
 
 One process owns the fleet's GCS port (14550 + K): the ``heli-gcs`` commands run before
 ``heli-gcs web`` takes the port (``docs/web.md``). Take-off is slowed to 0.5 m/s
-(``param set TKO_SPEED``) so the climb outlasts the start of the page.
+(``param set TKO_SPEED``) so the climb outlasts the start of the page. The fence is set to 12 m
+around home, 10 m for vehicle 1 (``param set GF_MAX_HOR_DIST``; the four take off 6 m or less from
+home), so the page has two to draw inside the map's window.
 """
 
 from __future__ import annotations
@@ -195,10 +197,12 @@ def fleet(tmp_path_factory):
 def live_page(fleet, browser):
     """Take-off through heli-gcs, then heli-gcs web on the fleet's GCS port, open in the browser."""
     port = fleet["gcs_port"]
-    for args in (("param", "set", "TKO_SPEED", "0.5", "--all"), ("arm", "--all"), ("takeoff", "--all", "--alt", "5")):
+    for args in (("param", "set", "TKO_SPEED", "0.5", "--all"), ("param", "set", "GF_MAX_HOR_DIST", "12", "--all"),
+                 ("param", "set", "GF_MAX_HOR_DIST", "10", "--id", "1"), ("arm", "--all"),
+                 ("takeoff", "--all", "--alt", "5")):
         run = heli_gcs(port, *args)
         assert run.returncode == 0, run.stdout + run.stderr
-        assert run.stdout.count("ACCEPTED") == 4, run.stdout
+        assert run.stdout.count("ACCEPTED") == (1 if "--id" in args else 4), run.stdout
     took_off = time.monotonic()
     with web_server("--listen", f"127.0.0.1:{port}", "web") as (process, url):
         page = browser.new_page()
@@ -253,6 +257,38 @@ def test_after_arming_and_taking_off_through_heli_gcs_the_page_shows_4_vehicles_
     assert page.locator("#vehicles tbody tr").count() == 5  # four followers and the leader
     assert live_page["errors"] == []
     screenshot(page, "web-live-takeoff", shots)
+
+
+def fence_circles(page) -> dict[str, dict]:
+    """The fence circles on the map: ids (comma-separated) -> radius (m, and px) and centre (px)."""
+    rows = page.eval_on_selector_all(
+        "#map circle.fence", "els => els.map(e => [e.dataset.ids, +e.dataset.radiusM, +e.getAttribute('r'),"
+                             " +e.getAttribute('cx'), +e.getAttribute('cy')])")
+    return {r[0]: {"radius_m": r[1], "r_px": r[2], "cx": r[3], "cy": r[4]} for r in rows}
+
+
+def test_the_page_draws_each_vehicle_s_fence_around_home_at_the_map_s_scale_with_its_limits_in_text(
+        live_page, shots) -> None:
+    page = live_page["page"]
+    circles = wait_until(lambda: (c := fence_circles(page)) and len(c) == 3 and c, 10.0,
+                         "the fences of vehicle 1, of 2-4 and of the leader on the map")
+    assert {ids: c["radius_m"] for ids, c in circles.items()} == {"1": 10.0, "2,3,4": 12.0, "100": 1000.0}
+    ext = page.evaluate("window.heliformView.extent")
+    k = 600 / ext["span"]  # px per metre: the map is 600 px wide
+    home = ((0 - ext["ce"]) * k + 300, (ext["cn"] - 0) * k + 300)
+    for c in circles.values():
+        assert c["r_px"] == pytest.approx(c["radius_m"] * k, abs=0.01)
+        assert (c["cx"], c["cy"]) == (pytest.approx(home[0], abs=0.1), pytest.approx(home[1], abs=0.1))
+    print(f"map span {ext['span']} m: the 10 m fence is a circle of {circles['1']['r_px']:.1f} px")
+    text = page.locator("#fence").inner_text()
+    assert "vehicle 1: 10 m from home · floor 1 m · ceiling 120 m · separation 0.5 m · on breach HOLD" in text
+    assert "vehicles 2, 3, 4: 12 m from home · floor 1 m · ceiling 120 m · separation 0.5 m · on breach HOLD" in text
+    assert "vehicle L100: 1000 m from home · floor 1 m · ceiling 120 m" in text
+    assert {m["lost"] for m in markers(page).values()} == {False}
+    fence_cells = page.eval_on_selector_all("#vehicles tbody tr td:last-child", "els => els.map(e => e.textContent)")
+    assert fence_cells == ["in"] * 5  # four followers, in TAKEOFF or HOLD near home, and the leader
+    assert page.locator("#altitude line.fence-floor").get_attribute("data-alt-m") == "1"
+    screenshot(page, "web-live-fence", shots)
 
 
 def test_the_page_updates_between_5_and_10_times_a_second_without_reloading(live_page) -> None:
@@ -359,6 +395,9 @@ def test_the_replay_of_the_recorded_run_moves_the_vehicles_with_its_slider(fleet
             return markers(page)
 
         ground, high = show(on_ground), show(highest)
+        # the recorder heard no PARAM_VALUE (heli-gcs's reads and writes were answered to heli-gcs): no fence assumed
+        assert fence_circles(page) == {}
+        assert "vehicles 1, 2, 3, 4, L100: unknown (no GF_* parameter heard)" in page.locator("#fence").inner_text()
         assert sorted(ground) == sorted(high) == FOLLOWERS
         for sysid in FOLLOWERS:
             assert ground[sysid]["alt"] < 0.05 and high[sysid]["alt"] > 2.0

@@ -84,6 +84,7 @@ function render(frame) {
   drawMap(frame);
   drawAltitude(frame);
   drawTable(frame);
+  drawFenceText(frame);
   drawChart(frame);
 }
 
@@ -152,6 +153,12 @@ function drawMap(frame) {
   }
   parts.push(grid);
   const [hx, hy] = px(0, 0);
+  // the horizontal fence: GF_MAX_HOR_DIST around home, one circle per radius heard (vehicles may differ)
+  for (const [radius, group] of fenceRadii(frame)) {
+    const breach = group.some((v) => v.fence_status === "breach");
+    parts.push(svg("circle", {class: "fence" + (breach ? " breach" : ""), cx: hx.toFixed(1), cy: hy.toFixed(1),
+      r: (radius * k).toFixed(2), "data-radius-m": radius, "data-ids": group.map((v) => v.id).join(",")}));
+  }
   const home = svg("g", {class: "home"});
   home.append(svg("line", {x1: hx - 6, y1: hy, x2: hx + 6, y2: hy}), svg("line", {x1: hx, y1: hy - 6, x2: hx, y2: hy + 6}));
   parts.push(home);
@@ -189,6 +196,10 @@ function drawMap(frame) {
     const g = svg("g", {class: "vehicle" + (v.lost ? " lost" : ""), transform: `translate(${x.toFixed(1)},${y.toFixed(1)})`,
       "data-id": v.id, "data-north": p[0], "data-east": p[1], "data-alt": -p[2], "data-mode": v.mode,
       "data-lost": v.lost, "data-heading": v.heading_deg === null ? "" : v.heading_deg});
+    g.setAttribute("data-fence", v.fence_status);
+    if (v.fence_status === "breach" || v.fence_status === "near") {
+      g.append(svg("circle", {class: `fence-ring ${v.fence_status}`, r: 15}));
+    }
     if (v.heading_deg === null) {
       g.append(svg("circle", {class: "body", r: 7, fill: colour(v.id)}));
     } else {
@@ -198,6 +209,44 @@ function drawMap(frame) {
     parts.push(g);
   }
   map.replaceChildren(...parts);
+}
+
+// -- the fence ------------------------------------------------------------------------------------
+// radius (m) -> the vehicles (followers and leader) whose GF_MAX_HOR_DIST it is
+function fenceRadii(frame) {
+  const radii = new Map();
+  for (const v of [...frame.vehicles, ...(frame.leader ? [frame.leader] : [])]) {
+    const r = v.fence && v.fence.max_hor_dist_m;
+    if (r === null || r === undefined) continue;
+    if (!radii.has(r)) radii.set(r, []);
+    radii.get(r).push(v);
+  }
+  return radii;
+}
+
+const nodeLabel = (v) => (v.kind === "leader" ? `L${v.id}` : `${v.id}`);
+const metres = (x) => (x === null ? "?" : `${+x.toFixed(1)} m`);
+
+function fenceWords(f) {
+  if (!f) return "unknown (no GF_* parameter heard)";
+  const words = [`${metres(f.max_hor_dist_m)} from home`, `floor ${metres(f.alt_min_m)}`, `ceiling ${metres(f.alt_max_m)}`];
+  if (f.min_sep_m !== undefined && f.min_sep_m !== null) words.push(`separation ${metres(f.min_sep_m)}`);
+  if (f.action) words.push(`on breach ${f.action}`);
+  return words.join(" · ");
+}
+
+// one line per fence: "vehicles 1, 2: 30 m from home · floor 1 m · ceiling 120 m · ..."
+function drawFenceText(frame) {
+  const lines = new Map();
+  for (const v of [...frame.vehicles, ...(frame.leader ? [frame.leader] : [])]) {
+    const text = fenceWords(v.fence);
+    if (!lines.has(text)) lines.set(text, []);
+    lines.get(text).push(nodeLabel(v));
+  }
+  const rows = [...lines].map(([text, ids]) => `<div>${ids.length > 1 ? "vehicles" : "vehicle"} ${esc(ids.join(", "))}: ${esc(text)}</div>`);
+  const out = frame.vehicles.filter((v) => v.fence_status === "breach" || v.fence_status === "near")
+    .map((v) => `<div class="fence-${v.fence_status}">${v.id} ${v.fence_status === "breach" ? "OUTSIDE" : "near"}: ${esc(v.fence_reason)}</div>`);
+  $("fence").innerHTML = rows.length ? rows.concat(out).join("") : "no vehicle heard";
 }
 
 // -- the altitude strip ---------------------------------------------------------------------------
@@ -219,6 +268,24 @@ function drawAltitude(frame) {
     axis.append(svg("text", {x: 2, y: y(a) + 4}, `${+a.toFixed(1)}`));
   }
   parts.push(axis);
+  // the followers' floors and ceilings heard (GF_ALT_MIN, GF_ALT_MAX): a line where the strip reaches, else a note
+  const limits = new Map();
+  for (const v of frame.vehicles) {
+    if (!v.fence) continue;
+    for (const [kind, alt] of [["floor", v.fence.alt_min_m], ["ceiling", v.fence.alt_max_m]]) {
+      if (alt !== null) limits.set(`${kind} ${alt}`, [kind, alt]);
+    }
+  }
+  let above = 0;
+  for (const [kind, alt] of limits.values()) {
+    if (alt <= max) {
+      parts.push(svg("line", {class: `fence-${kind}`, x1: 34, y1: y(alt).toFixed(1), x2: 140, y2: y(alt).toFixed(1), "data-alt-m": alt}));
+      parts.push(svg("text", {class: "fence-label", x: 138, y: y(alt) - 3, "text-anchor": "end"}, `${kind} ${+alt.toFixed(1)}`));
+    } else {
+      parts.push(svg("text", {class: "fence-label", x: 138, y: top + 10 + 12 * above++, "text-anchor": "end",
+        "data-alt-m": alt}, `${kind} ${+alt.toFixed(1)} ↑`));
+    }
+  }
   if (frame.leader && frame.leader.position_ned_m) {
     const ly = y(-frame.leader.position_ned_m[2]);
     parts.push(svg("line", {class: "leader-line", x1: 34, y1: ly, x2: 140, y2: ly}));
@@ -252,6 +319,8 @@ function linkText(v) {
   return v.heartbeat_age_s === null ? "ok" : `ok ${fmt(v.heartbeat_age_s, 1)} s`;
 }
 
+const FENCE_TEXT = {inside: "in", near: "near", breach: "OUT", unknown: "?"};
+
 function drawTable(frame) {
   const rows = frame.vehicles.map((v) => {
     // neighbour_age_max_ms: the oldest newest state of any sender in force (65535: never heard)
@@ -263,15 +332,17 @@ function drawTable(frame) {
       `<td><span class="swatch" style="background:${v.lost ? "#a3a9b1" : colour(v.id)}"></span>${v.id}</td>` +
       `<td class="mode">${esc(v.mode)}</td><td>${v.armed ? "yes" : "no"}</td>` +
       `<td class="link">${linkText(v)}</td><td class="num ${stale ? "stale" : ""}">${nb}</td>` +
-      `<td class="num">${fmt(v.formation_error_m, 3)}</td><td class="num">${fmt(alt, 2)}</td></tr>`;
+      `<td class="num">${fmt(v.formation_error_m, 3)}</td><td class="num">${fmt(alt, 2)}</td>` +
+      `<td class="fence-${v.fence_status}" title="${esc(v.fence_reason || "")}">${FENCE_TEXT[v.fence_status]}</td></tr>`;
   });
   if (frame.leader) {
     const l = frame.leader;
     const alt = l.position_ned_m ? -l.position_ned_m[2] : null;
     rows.push(`<tr class="${l.lost ? "lost" : ""}" data-id="${l.id}"><td>L${l.id}</td><td>${esc(l.mode)}</td><td></td>` +
-      `<td class="link">${linkText(l)}</td><td></td><td></td><td class="num">${fmt(alt, 2)}</td></tr>`);
+      `<td class="link">${linkText(l)}</td><td></td><td></td><td class="num">${fmt(alt, 2)}</td>` +
+      `<td class="fence-${l.fence_status}" title="${esc(l.fence_reason || "")}">${FENCE_TEXT[l.fence_status]}</td></tr>`);
   }
-  if (!rows.length) rows.push(`<tr><td colspan="7" class="muted">no vehicle heard</td></tr>`);
+  if (!rows.length) rows.push(`<tr><td colspan="8" class="muted">no vehicle heard</td></tr>`);
   document.querySelector("#vehicles tbody").innerHTML = rows.join("");
 }
 
