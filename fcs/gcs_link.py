@@ -24,6 +24,7 @@ from pathlib import Path
 
 from fcs.gcs_peers import PeerTable
 from heliform.link.endpoints import Udp
+from heliform.link.frames import pack_message
 from heliform.mavlink import heliform_dialect as mavlink
 from heliform.signing import (
     VerifyingParser,
@@ -117,7 +118,7 @@ class GcsLink:
         What goes to an address that is not an endpoint is paid from its credit; without enough
         of it the message is withheld (counted in ``peers.counters.withheld``).
         """
-        data = msg.pack(self.mav)
+        data = pack_message(self.mav, msg)  # one sequence number per frame, whatever its targets
         if to is not None:
             targets = [to]
         else:

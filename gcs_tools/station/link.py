@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Self
 
 from gcs_tools.station.vehicle_state import LEADER_SYSTEM_ID, FleetUnreachableError, VehicleState
+from heliform.link.frames import pack_message
 from heliform.mavlink import heliform_dialect as mavlink
 
 __all__ = ["DRAIN_LIMIT", "RECEIVE_BUFFER_BYTES", "StationLink", "parse_endpoint"]
@@ -341,7 +342,7 @@ class StationLink:
 
             self.mav.signing.timestamp = max(self.mav.signing.timestamp, signing_timestamp())
         with contextlib.suppress(OSError):  # an unreachable node shows as "no answer"
-            self.sock.sendto(msg.pack(self.mav), address)
+            self.sock.sendto(pack_message(self.mav, msg), address)
 
     def send(self, system_id: int, msg) -> None:
         """Send ``msg`` to the address ``system_id`` streams from."""
