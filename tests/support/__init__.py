@@ -64,3 +64,19 @@ def fleet_ports(base: int = 30000) -> dict[str, int]:
     offset = random.randrange(0, 900)
     return {"base_port": base + offset, "zenoh_port": base + 1000 + offset, "gcs_port": base + 2000 + offset,
             "api_base_port": base + 3000 + offset}
+
+
+def fleet_up(out: Path, offset: int, duration: float, scenario: str = "paper", per_process: int = 1) -> dict:
+    """``heli-fleet up --scenario SCENARIO`` (lockstep, ``--speed max``) for ``duration`` simulated
+    seconds at port offset ``offset``, ``per_process`` vehicles per heli-fcs; return its report."""
+    import json
+    import sys
+
+    result = subprocess.run(
+        [sys.executable, "-m", "gcs_tools.cli.fleet", "up", "--scenario", scenario, "--out", str(out),
+         "--duration", str(duration), "--port-offset", str(offset), "--no-plots",
+         "--vehicles-per-process", str(per_process)],
+        capture_output=True, text=True, timeout=900, cwd=ROOT,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    return json.loads((out / "report.json").read_text())

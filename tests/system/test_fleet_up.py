@@ -24,38 +24,12 @@ import pytest
 from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
 from gcs_tools.fleet.up import start_fleet
 from heliform.fleet import load_fleet
-from tests.support import ROOT, scenario_run
-
-
-def fleet_up(out: Path, offset: int, duration: float, scenario: str = "paper", per_process: int = 1) -> dict:
-    result = subprocess.run(
-        [sys.executable, "-m", "gcs_tools.cli.fleet", "up", "--scenario", scenario, "--out", str(out),
-         "--duration", str(duration), "--port-offset", str(offset), "--no-plots",
-         "--vehicles-per-process", str(per_process)],
-        capture_output=True, text=True, timeout=900, cwd=ROOT,
-    )
-    assert result.returncode == 0, result.stdout + result.stderr
-    return json.loads((out / "report.json").read_text())
+from tests.support import ROOT, fleet_up, scenario_run
 
 
 @pytest.fixture(scope="module")
-def layouts(tmp_path_factory):
-    """The paper scenario three times: one heli-fcs per vehicle; two vehicles per process (the
-    first with the leader; fcs.host); all four and the leader in one process (one shared plant
-    connection; busy polling, which heli-fleet up chooses when the two busy processes have a
-    core each). Same flight expected, bit for bit."""
-    offset = random.randrange(500, 880, 30)
-    dirs = []
-    for k, per_process in enumerate((1, 2, 4)):
-        out = tmp_path_factory.mktemp(f"up_{per_process}")
-        fleet_up(out, offset + 10 * k, 30.0, per_process=per_process)
-        dirs.append(out)
-    return dirs
-
-
-@pytest.fixture(scope="module")
-def two_dirs(layouts):
-    return layouts[0], layouts[1]
+def two_dirs(paper_fleet_runs):
+    return paper_fleet_runs[0], paper_fleet_runs[1]
 
 
 @pytest.fixture(scope="module")
@@ -90,18 +64,18 @@ def test_the_second_run_had_two_vehicles_per_process_and_the_leader_in_the_first
 
 
 @pytest.mark.parametrize("other", [1, 2], ids=["two_per_process", "all_in_one_process"])
-def test_the_same_lockstep_run_in_another_layout_gives_bit_identical_time_series(layouts, other: int) -> None:
+def test_the_same_lockstep_run_in_another_layout_gives_bit_identical_time_series(paper_fleet_runs, other: int) -> None:
     import numpy as np
 
-    first, second = (np.load(layouts[k] / "timeseries.npz") for k in (0, other))
+    first, second = (np.load(paper_fleet_runs[k] / "timeseries.npz") for k in (0, other))
     assert sorted(first.files) == sorted(second.files) and {"p_ned", "u", "formation_error"} <= set(first.files)
     for name in first.files:
         a, b = first[name], second[name]
         assert a.shape == b.shape and a.tobytes() == b.tobytes(), name
 
 
-def test_the_all_in_one_run_shared_one_plant_connection_and_polled_for_answers(layouts) -> None:
-    out = layouts[2]
+def test_the_all_in_one_run_shared_one_plant_connection_and_polled_for_answers(paper_fleet_runs) -> None:
+    out = paper_fleet_runs[2]
     report = json.loads((out / "report.json").read_text())
     assert {p["name"] for p in report["processes"]} == {"tlog", "router", "world", "leader+fcs1-4"}
     world_log = (out / "logs" / "world.log").read_text()

@@ -21,7 +21,7 @@ import pytest
 
 from tests.support import ROOT, reaped
 
-pytestmark = pytest.mark.system
+pytestmark = [pytest.mark.system, pytest.mark.load]
 
 MISSION = """\
 [mission]

@@ -9,7 +9,6 @@ say so and record new figures here.
 from __future__ import annotations
 
 import json
-import random
 
 import pytest
 
@@ -21,14 +20,15 @@ pytestmark = pytest.mark.skipif(not jit.ENABLED, reason="recorded with the numba
 PINNED = json.loads((ROOT / "tests" / "data" / "paper_metrics.json").read_text())
 
 
-@pytest.mark.parametrize(("runner", "args"), [
-    ("sim", ["sim", "--scenario", "paper", "--no-plots", "--quiet"]),
-    ("up", ["up", "--scenario", "paper", "--no-plots", "--speed", "max"]),
-])
-def test_the_paper_runs_give_the_recorded_metrics_bit_for_bit(runner, args, run_cli, tmp_path):
-    out = tmp_path / runner
-    offset = ["--port-offset", str(random.randrange(100, 2000))] if runner == "up" else []
-    done = run_cli("gcs_tools.cli.fleet", *args, *offset, "--out", str(out), timeout=600)
+def test_the_in_process_paper_run_gives_the_recorded_metrics_bit_for_bit(run_cli, tmp_path):
+    done = run_cli("gcs_tools.cli.fleet", "sim", "--scenario", "paper", "--no-plots", "--quiet",
+                   "--out", str(tmp_path), timeout=600)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
-    metrics = json.loads((out / "report.json").read_text())["metrics"]
-    assert metrics == PINNED[runner]
+    assert json.loads((tmp_path / "report.json").read_text())["metrics"] == PINNED["sim"]
+
+
+def test_the_lockstep_paper_fleet_gives_the_recorded_metrics_bit_for_bit(paper_fleet_runs):
+    """``heli-fleet up --scenario paper`` (lockstep, ``--speed max``, 30 s): the runs of
+    ``tests/system/conftest.py``'s ``paper_fleet_runs``, in each of its three process layouts."""
+    for out in paper_fleet_runs:
+        assert json.loads((out / "report.json").read_text())["metrics"] == PINNED["up"], out
