@@ -18,6 +18,8 @@ from pathlib import Path
 from heliform.config import ConfigError, Table
 
 __all__ = [
+    "PREROLL_S",
+    "SENSOR_STREAM",
     "BaroProfile",
     "GnssProfile",
     "ImuProfile",
@@ -27,6 +29,13 @@ __all__ = [
     "load_sensor_profile",
     "parse_sensor_profiles",
 ]
+
+#: The sensors' clock starts this long before the scenario's t = 0, s: the world holds every vehicle at
+#: its start state meanwhile and the onboard estimators align on it (fcs.control.sensing).
+PREROLL_S = 1.0
+#: Second word of every sensor seed ``SeedSequence([seed, SENSOR_STREAM, follower index])``, so the
+#: sensors' streams differ from the disturbances'.
+SENSOR_STREAM = 17
 
 #: Earth field near the default home (sitl.hil_link.MAG_NED_GAUSS), gauss NED.
 DEFAULT_EARTH_FIELD = (0.21523, 0.00771, 0.42741)

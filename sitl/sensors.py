@@ -13,6 +13,7 @@ Conventions: NED world, FRD body, SI units, magnetic field in gauss; the specifi
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -21,9 +22,9 @@ import numpy as np
 
 from heliform.geodesy import ned_to_geodetic
 from heliform.kinematics import rotation
-from heliform.sensor_profiles import SensorProfile
+from heliform.sensor_profiles import PREROLL_S, SENSOR_STREAM, SensorProfile
 
-__all__ = ["GnssFix", "SensorSuite"]
+__all__ = ["FleetSensors", "GnssFix", "SensorReading", "SensorSuite", "sensor_seed"]
 
 
 @dataclass(frozen=True)
@@ -253,3 +254,89 @@ class SensorSuite:
         if self.profile.exact:
             return m
         return m + self.hard_iron + self.profile.mag.noise_sigma * self._rng_mag.standard_normal(3)
+
+
+def sensor_seed(seed: int, index: int) -> int:
+    """The sensor seed of follower ``index`` (0-based) in a run of seed ``seed``."""
+    return int(np.random.SeedSequence([int(seed), SENSOR_STREAM, int(index)]).generate_state(1)[0])
+
+
+@dataclass(frozen=True)
+class SensorReading:
+    """What one vehicle's sensors deliver at one IMU sample.
+
+    Attributes
+    ----------
+    accel, gyro : (3,) ndarray
+        Specific force m/s^2 and rate rad/s, body FRD.
+    fix : GnssFix or None
+        The GNSS fix delivered at this sample.
+    baro_m : float or None
+        Barometric altitude above home, m, on the baro's own period.
+    mag : (3,) ndarray or None
+        Magnetic field, gauss, FRD, on the magnetometer's own period.
+    """
+
+    accel: np.ndarray
+    gyro: np.ndarray
+    fix: GnssFix | None
+    baro_m: float | None
+    mag: np.ndarray | None
+
+
+def _period_us(rate_hz: float, inner_us: int, what: str) -> int:
+    """A sensor period rounded to whole IMU periods (at least one), us."""
+    if rate_hz <= 0.0:
+        raise ValueError(f"{what} rate {rate_hz} Hz: must be > 0")
+    return max(1, round(1e6 / rate_hz / inner_us)) * inner_us
+
+
+class FleetSensors:
+    """The sensors of a fleet's followers on the sensors' clock (it starts ``PREROLL_S`` before t = 0).
+
+    The in-process runner and the world (``sitl.world_hil``) read them the same way: one
+    :meth:`read` per vehicle and IMU sample, in the pre-roll with the vehicle held at its start
+    state and zero acceleration. Scheduled GNSS outages are given in scenario time and shifted by
+    the pre-roll.
+
+    Parameters
+    ----------
+    profile : SensorProfile
+        Not ``exact``.
+    indices : sequence of int
+        The followers' indices (0-based; system id - 1), in row order: a world that simulates
+        some of a fleet's vehicles gives each the seed it has in any other split.
+    seed : int
+        The run's seed.
+    inner_us : int
+        IMU period (the followers' inner loop), us.
+    g : float
+        Gravity, m/s^2.
+
+    Attributes
+    ----------
+    suites : list of SensorSuite
+    preroll_us, baro_us, mag_us : int
+        Pre-roll, baro and magnetometer periods, us (whole IMU periods).
+    """
+
+    def __init__(self, profile: SensorProfile, indices, seed: int, inner_us: int, g: float = 9.81) -> None:
+        self.inner_us = int(inner_us)
+        self.preroll_us = round(PREROLL_S * 1e6 / inner_us) * inner_us
+        shift = self.preroll_us * 1e-6
+        gnss = dataclasses.replace(profile.gnss, outages=tuple((a + shift, b + shift) for a, b in profile.gnss.outages))
+        self.profile = dataclasses.replace(profile, gnss=gnss)
+        self.baro_us = _period_us(profile.baro.rate_hz, inner_us, "baro")
+        self.mag_us = _period_us(profile.mag.rate_hz, inner_us, "mag")
+        self.suites = [SensorSuite(self.profile, sensor_seed(seed, i), inner_us * 1e-6, g=g) for i in indices]
+
+    def read(self, row: int, tau_us: int, x: np.ndarray, a_ned: np.ndarray) -> SensorReading:
+        """The sensors of vehicle ``row`` at the IMU sample ``tau_us`` (sensors' clock) of true state ``x (12,)``
+        and true acceleration ``a_ned (3,)``."""
+        suite = self.suites[row]
+        tau = tau_us * 1e-6
+        accel, gyro = suite.imu(tau, x, a_ned)
+        fix = suite.gnss(tau, x)
+        baro = suite.baro(tau, x) if tau_us % self.baro_us == 0 else None
+        mag = suite.mag(tau, x) if tau_us % self.mag_us == 0 else None
+        return SensorReading(accel, gyro, fix, baro, mag)

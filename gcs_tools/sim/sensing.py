@@ -2,63 +2,40 @@
 
 :func:`gcs_tools.sim.inprocess.run_inprocess` flies a scenario on its true states when the sensor
 profile is ``truth`` (no estimator: bit for bit today's run) and otherwise through
-:class:`FleetSensing`: per follower i, a world-side :class:`sitl.sensors.SensorSuite` seeded from
-``SeedSequence([scenario seed, SENSOR_STREAM, i])`` and a controller-side
-:class:`fcs.control.estimator.Estimator`. The plant still integrates the truth; the controllers
-(their own state and the neighbour states they share) read the estimates.
+:class:`FleetSensing`: the world-side :class:`sitl.sensors.FleetSensors` (follower i seeded from
+``SeedSequence([scenario seed, SENSOR_STREAM, i])``) and per follower the controller-side
+:class:`fcs.control.sensing.VehicleEstimate`, the same pair heli-sitl and heli-fcs run in
+lockstep (``HIL_SENSOR`` and ``HIL_GPS`` between them). The plant still integrates the truth; the
+controllers (their own state and the neighbour states they share) read the estimates.
 
-Timing (``t`` the scenario's time; all loops on the plant's integer microseconds):
-
-* every inner-loop sample (the IMU rate; the estimator is consistent best at 500 Hz): the IMU is
-  read from the true state and the true acceleration (``FleetPlant.derivative_now``) and
-  :meth:`Estimator.predict` integrates it; then any GNSS fix the suite delivers (at its rate, its
-  latency later) is fused at its time of validity; the baro and the magnetometer are read and
-  fused on the inner samples that fall on their own periods (50 Hz); the estimate is then held
-  until the next inner sample;
-* **alignment, airborne start.** Every shipped scenario starts airborne, at rest and level. The
-  estimators initialise in a pre-roll of ``PREROLL_S`` before t = 0 in which the world holds every
-  vehicle at its start state (zero acceleration: the hover it starts from): the accelerometer and
-  magnetometer are averaged over the first ``ALIGN_S``, then :meth:`Estimator.align` takes the
-  attitude from them (roll/pitch from the levelled specific force, yaw from the tilt-compensated
-  field) and position and velocity from the latest GNSS fix delivered; the filter runs on its
-  sensors for the rest of the pre-roll. The sensors' clock counts from the start of the pre-roll
-  (scheduled GNSS outages are given in scenario time and shifted by it).
-
-The estimator's config is :func:`fcs.control.estimator.estimator_config` of the profile with the
-gyro-bias random walk raised to EKF2's default (``GYRO_BIAS_WALK``) so the turn-on bias is tracked
-within the first seconds; rotor vibration stays out of its noise model (that function's docstring).
+Timing (``t`` the scenario's time; all loops on the plant's integer microseconds): every
+inner-loop sample (the IMU rate) the sensors are read from the true state and the true
+acceleration (``FleetPlant.derivative_now``) and fed to the estimator
+(:meth:`VehicleEstimate.feed`: predict, then the GNSS fix, baro and magnetometer samples
+delivered with it); the estimate is held until the next inner sample. Before t = 0 a pre-roll of
+``PREROLL_S`` holds every vehicle at its start state while the estimators align
+(:mod:`fcs.control.sensing`).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from fcs.control.estimator import Estimator, estimator_config
-from heliform.sensor_profiles import SensorProfile, load_sensor_profile
+from fcs.control.sensing import ALIGN_S, RATIO_GROUPS, GnssSample, VehicleEstimate, profile_estimator_config
+from heliform.sensor_profiles import PREROLL_S, SensorProfile, load_sensor_profile
 from sitl.fleet import FleetPlant
-from sitl.sensors import SensorSuite
+from sitl.sensors import FleetSensors, GnssFix
 
-__all__ = ["ALIGN_S", "GYRO_BIAS_WALK", "PREROLL_S", "SENSOR_STREAM", "FleetSensing", "fleet_sensing"]
-
-#: Pre-roll before t = 0 in which the vehicles are held at their start states, s.
-PREROLL_S = 1.0
-#: Span of the pre-roll over which accelerometer and magnetometer are averaged for the alignment, s.
-ALIGN_S = 0.5
-#: Gyro-bias random walk of the estimator's model, rad/s/sqrt(s) (PX4 EKF2_GYR_B_NOISE default).
-GYRO_BIAS_WALK = 1.0e-3
-#: Second word of every sensor seed, so the sensors' streams differ from the disturbances'.
-SENSOR_STREAM = 17
-#: Test-ratio keys of :meth:`Estimator.test_ratios` and the innovation groups they come from.
-RATIO_GROUPS = {"pos_horiz": "gnss_pos", "pos_vert": "gnss_pos", "vel": "gnss_vel", "hgt": "baro", "mag": "mag"}
+__all__ = ["FleetSensing", "fleet_sensing", "gnss_sample"]
 
 
-def sensor_seed(seed: int, index: int) -> int:
-    """The sensor seed of follower ``index`` in a run of seed ``seed``."""
-    return int(np.random.SeedSequence([int(seed), SENSOR_STREAM, int(index)]).generate_state(1)[0])
+def gnss_sample(fix: GnssFix | None) -> GnssSample | None:
+    """The estimator's view of a world fix (None passes through)."""
+    if fix is None:
+        return None
+    return GnssSample(fix.t_valid_s, fix.p_ned, fix.v_ned, fix.eph_m, fix.epv_m, fix.sacc_mps)
 
 
 def fleet_sensing(profile: SensorProfile | str, plant: FleetPlant, seed: int, inner_us: int,
@@ -73,144 +50,84 @@ def fleet_sensing(profile: SensorProfile | str, plant: FleetPlant, seed: int, in
     return sensing
 
 
-def _period_us(rate_hz: float, inner_us: int, what: str) -> int:
-    """A sensor period rounded to whole inner periods (at least one), us."""
-    if rate_hz <= 0.0:
-        raise ValueError(f"{what} rate {rate_hz} Hz: must be > 0")
-    return max(1, round(1e6 / rate_hz / inner_us)) * inner_us
-
-
 @dataclass
 class FleetSensing:
     """Sensors and estimators of every follower, and what they recorded.
 
     Attributes
     ----------
-    profile : SensorProfile
-        The world's sensor figures (GNSS outages shifted by the pre-roll).
-    suites : list of SensorSuite
-        World side, one per follower.
-    estimators : list of Estimator
+    sensors : FleetSensors
+        World side.
+    estimates : list of VehicleEstimate
         Controller side, one per follower.
     x_hat : (N, 12) ndarray
         The estimates the controllers read, ``[p, v, euler, omega_b]``; held between inner samples.
-    inner_us, baro_us, mag_us, preroll_us : int
-        IMU (inner-loop) period, baro and magnetometer periods, and the pre-roll, us.
-    ratio_max : dict of str to (N,) ndarray
-        Largest innovation test ratio seen per :meth:`Estimator.test_ratios` key (from t = 0).
-    rejected : dict of str to (N,) ndarray
-        Innovation groups rejected by their gate per group (from t = 0).
+    inner_us : int
+        IMU (inner-loop) period, us.
     """
 
-    profile: SensorProfile
-    suites: list[SensorSuite]
-    estimators: list[Estimator]
+    sensors: FleetSensors
+    estimates: list[VehicleEstimate]
     x_hat: np.ndarray
     inner_us: int
-    baro_us: int
-    mag_us: int
-    preroll_us: int
-    ratio_max: dict[str, np.ndarray] = field(default_factory=dict)
-    rejected: dict[str, np.ndarray] = field(default_factory=dict)
-    _seen: list[dict[str, float]] = field(default_factory=list)
 
     @classmethod
     def build(cls, profile: SensorProfile | str, n: int, seed: int, inner_us: int, g: float = 9.81) -> FleetSensing:
         """Sensors and estimators for ``n`` followers, IMU at the inner period ``inner_us``."""
         if isinstance(profile, str):
             profile = load_sensor_profile(profile)
-        preroll_us = round(PREROLL_S * 1e6 / inner_us) * inner_us
-        shift = preroll_us * 1e-6
-        gnss = dataclasses.replace(profile.gnss, outages=tuple((a + shift, b + shift) for a, b in profile.gnss.outages))
-        profile = dataclasses.replace(profile, gnss=gnss)
-        dt = inner_us * 1e-6
-        suites = [SensorSuite(profile, sensor_seed(seed, i), dt, g=g) for i in range(n)]
-        config = estimator_config(profile, gyro_bias_walk=max(GYRO_BIAS_WALK, profile.imu.gyro_bias_walk), gravity=g)
-        estimators = [Estimator(config) for _ in range(n)]
-        groups = sorted(set(RATIO_GROUPS.values()))
-        return cls(profile, suites, estimators, np.zeros((n, 12)), inner_us,
-                   _period_us(profile.baro.rate_hz, inner_us, "baro"), _period_us(profile.mag.rate_hz, inner_us, "mag"),
-                   preroll_us, {k: np.zeros(n) for k in RATIO_GROUPS}, {k: np.zeros(n, dtype=int) for k in groups},
-                   [{k: math.nan for k in groups} for _ in range(n)])
+        sensors = FleetSensors(profile, range(n), seed, inner_us, g=g)
+        config = profile_estimator_config(profile, g=g)
+        return cls(sensors, [VehicleEstimate(config, inner_us) for _ in range(n)], np.zeros((n, 12)), inner_us)
+
+    @property
+    def profile(self) -> SensorProfile:
+        """The world's sensor figures (GNSS outages shifted by the pre-roll)."""
+        return self.sensors.profile
+
+    @property
+    def preroll_us(self) -> int:
+        return self.sensors.preroll_us
+
+    @property
+    def ratio_max(self) -> dict[str, np.ndarray]:
+        """Largest innovation test ratio seen per :meth:`Estimator.test_ratios` key (from t = 0), per follower."""
+        return {k: np.array([e.ratio_max[k] for e in self.estimates]) for k in RATIO_GROUPS}
+
+    @property
+    def rejected(self) -> dict[str, np.ndarray]:
+        """Innovation groups rejected by their gate per group (from t = 0), per follower."""
+        return {g: np.array([e.rejected[g] for e in self.estimates], dtype=int) for g in self.estimates[0].rejected}
 
     # -- the pre-roll ----------------------------------------------------------------------------
     def preroll(self, x0: np.ndarray) -> None:
         """Align every estimator on its vehicle held at ``x0 (N, 12)`` (module docstring) and run it to t = 0."""
-        n = len(self.suites)
-        align_us = round(ALIGN_S * 1e6 / self.inner_us) * self.inner_us
-        accel_sum, mag_sum = np.zeros((n, 3)), np.zeros((n, 3))
-        imu_count, mag_count = 0, 0
-        last_fix: list = [None] * n
         still = np.zeros(3)
         for tau_us in range(0, self.preroll_us, self.inner_us):
-            tau = tau_us * 1e-6
-            for i, (suite, est) in enumerate(zip(self.suites, self.estimators, strict=True)):
-                if est.aligned:
-                    self._sense(i, tau_us, x0[i], still, record=False)
-                    continue
-                accel, _ = suite.imu(tau, x0[i], still)
-                fix = suite.gnss(tau, x0[i])
-                last_fix[i] = fix if fix is not None else last_fix[i]
-                mag = suite.mag(tau, x0[i]) if tau_us % self.mag_us == 0 else None
-                if tau_us % self.baro_us == 0:
-                    suite.baro(tau, x0[i])  # the baro's lag starts from the held altitude
-                if tau_us < align_us:
-                    accel_sum[i] += accel
-                    if mag is not None:
-                        mag_sum[i] += mag
-                elif last_fix[i] is not None:
-                    est.align(tau, accel_sum[i] / imu_count, mag_sum[i] / max(mag_count, 1), last_fix[i].p_ned,
-                              last_fix[i].v_ned)
-            if tau_us < align_us:
-                imu_count += 1
-                mag_count += tau_us % self.mag_us == 0
-        missing = [i for i, est in enumerate(self.estimators) if not est.aligned]
+            for i in range(len(self.estimates)):
+                self._sense(i, tau_us, x0[i], still, record=False)
+        missing = [i for i, est in enumerate(self.estimates) if not est.aligned]
         if missing:
             raise RuntimeError(f"followers {missing}: no GNSS fix in the {PREROLL_S} s pre-roll to align on")
-        for i, est in enumerate(self.estimators):
-            self.x_hat[i] = est.state()
 
     # -- the run ---------------------------------------------------------------------------------
     def step(self, t_us: int, plant: FleetPlant) -> None:
         """At an inner sample ``t_us`` (scenario time): read the sensors of every vehicle, update ``x_hat``."""
         a_ned = plant.derivative_now()[:, 3:6]
         x = plant.x
-        for i in range(len(self.suites)):
+        for i in range(len(self.estimates)):
             self._sense(i, t_us + self.preroll_us, x[i], a_ned[i], record=True)
 
     def _sense(self, i: int, tau_us: int, x: np.ndarray, a_ned: np.ndarray, record: bool) -> None:
-        """One inner sample of follower ``i`` at sensor time ``tau_us``: predict, fuse what is due."""
-        suite, est = self.suites[i], self.estimators[i]
-        tau = tau_us * 1e-6
-        est.predict(tau, *suite.imu(tau, x, a_ned))
-        fix = suite.gnss(tau, x)
-        if fix is not None:
-            est.fuse_gnss(fix.t_valid_s, fix.p_ned, fix.v_ned, fix.eph_m, fix.epv_m, fix.sacc_mps)
-        if tau_us % self.baro_us == 0:
-            est.fuse_baro(tau, suite.baro(tau, x))
-        if tau_us % self.mag_us == 0:
-            est.fuse_mag(tau, suite.mag(tau, x))
-        self.x_hat[i] = est.state()
-        if record:
-            self._note_innovations(i, est)
-
-    def _note_innovations(self, i: int, est: Estimator) -> None:
-        """Fold the innovations fused since the last sample into ``ratio_max`` and ``rejected``."""
-        seen = self._seen[i]
-        fresh = {g for g, inn in est.innovations.items() if inn.t_s != seen[g] and not math.isnan(inn.t_s)}
-        if not fresh:
-            return
-        ratios = est.test_ratios()
-        for key, group in RATIO_GROUPS.items():
-            if group in fresh:
-                self.ratio_max[key][i] = max(self.ratio_max[key][i], ratios[key])
-        for group in fresh:
-            seen[group] = est.innovations[group].t_s
-            self.rejected[group][i] += not est.innovations[group].accepted
+        """One inner sample of follower ``i`` at sensor time ``tau_us``: read, feed."""
+        r = self.sensors.read(i, tau_us, x, a_ned)
+        est = self.estimates[i]
+        est.feed(tau_us, r.accel, r.gyro, gnss_sample(r.fix), r.baro_m, r.mag, record=record)
+        self.x_hat[i] = est.x_hat
 
     def summary(self) -> dict:
         """What ``report.json`` carries of the sensing: the profile, test-ratio maxima, rejections."""
         return {"profile": self.profile.name, "preroll_s": self.preroll_us * 1e-6, "align_s": ALIGN_S,
-                "gyro_bias_walk": self.estimators[0].config.gyro_bias_walk,
+                "gyro_bias_walk": self.estimates[0].estimator.config.gyro_bias_walk,
                 "test_ratio_max": {k: v.tolist() for k, v in self.ratio_max.items()},
                 "rejected": {k: v.tolist() for k, v in self.rejected.items()}}

@@ -1,0 +1,181 @@
+"""From sensor samples to the controller's state: one vehicle's estimator, its alignment and its record.
+
+The same code runs in process (:mod:`gcs_tools.sim.sensing`, samples straight from the world's
+models) and in heli-fcs (:mod:`fcs.plant_link`, samples decoded from ``HIL_SENSOR`` and
+``HIL_GPS``). Time is the sensors' clock in integer microseconds; it starts ``PREROLL_S`` before
+the scenario's t = 0, a span in which the world holds every vehicle at its start state (at rest,
+level: the hover it starts from) so the estimators align before the controllers fly on them.
+
+Per IMU sample (:meth:`VehicleEstimate.feed`, the inner rate):
+
+* **alignment.** Until aligned, the accelerometer and magnetometer samples of the first
+  ``ALIGN_S`` are averaged; at the first sample after it with a GNSS fix delivered so far,
+  :meth:`fcs.control.estimator.Estimator.align` takes the attitude from the averages (roll/pitch
+  from the levelled specific force, yaw from the tilt-compensated field) and position and
+  velocity from the latest fix;
+* **flying.** :meth:`~fcs.control.estimator.Estimator.predict` integrates the IMU sample, then
+  the GNSS fix delivered with it (if any) is fused at its time of validity, then the baro and the
+  magnetometer samples taken with it (if any).
+
+The estimator's config is :func:`fcs.control.estimator.estimator_config` of the profile with the
+gyro-bias random walk raised to EKF2's default (``GYRO_BIAS_WALK``) so the turn-on bias is
+tracked within the first seconds; rotor vibration stays out of its noise model (that function's
+docstring). Pure math: no clocks, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fcs.control.estimator import Estimator, EstimatorConfig, estimator_config
+from heliform.sensor_profiles import PREROLL_S, SensorProfile
+
+__all__ = ["ALIGN_S", "GYRO_BIAS_WALK", "PREROLL_S", "RATIO_GROUPS", "GnssSample", "VehicleEstimate",
+           "profile_estimator_config"]
+
+#: Span of the pre-roll over which accelerometer and magnetometer are averaged for the alignment, s.
+ALIGN_S = 0.5
+#: Gyro-bias random walk of the estimator's model, rad/s/sqrt(s) (PX4 EKF2_GYR_B_NOISE default).
+GYRO_BIAS_WALK = 1.0e-3
+#: Test-ratio keys of :meth:`Estimator.test_ratios` and the innovation groups they come from.
+RATIO_GROUPS = {"pos_horiz": "gnss_pos", "pos_vert": "gnss_pos", "vel": "gnss_vel", "hgt": "baro", "mag": "mag"}
+
+
+def profile_estimator_config(profile: SensorProfile, g: float = 9.81) -> EstimatorConfig:
+    """The estimator config every vehicle flying on ``profile`` uses (module docstring)."""
+    return estimator_config(profile, gyro_bias_walk=max(GYRO_BIAS_WALK, profile.imu.gyro_bias_walk), gravity=g)
+
+
+def preroll_us(inner_us: int) -> int:
+    """The pre-roll in whole IMU periods ``inner_us``, us."""
+    return round(PREROLL_S * 1e6 / inner_us) * inner_us
+
+
+@dataclass(frozen=True)
+class GnssSample:
+    """One GNSS fix as the estimator takes it.
+
+    Attributes
+    ----------
+    t_valid_s : float
+        Time of validity on the sensors' clock, s.
+    p_ned : (3,) ndarray
+        Position, m, NED from home.
+    v_ned : (3,) ndarray
+        Velocity, m/s, NED.
+    eph_m, epv_m, sacc_mps : float
+        Reported 1-sigma accuracies: horizontal and vertical position (m), speed (m/s).
+    """
+
+    t_valid_s: float
+    p_ned: np.ndarray
+    v_ned: np.ndarray
+    eph_m: float
+    epv_m: float
+    sacc_mps: float
+
+
+class VehicleEstimate:
+    """One vehicle's estimator fed sample by sample (module docstring).
+
+    Parameters
+    ----------
+    config : EstimatorConfig
+        :func:`profile_estimator_config` of the vehicle's sensor profile.
+    inner_us : int
+        IMU period, us (the alignment span is a whole number of them).
+
+    Attributes
+    ----------
+    estimator : Estimator
+    x_hat : (12,) ndarray
+        The latest estimate ``[p, v, euler, omega_b]`` (zeros until aligned).
+    samples : int
+        IMU samples fed.
+    ratio_max : dict of str to float
+        Largest innovation test ratio seen per :data:`RATIO_GROUPS` key (recorded samples only).
+    rejected : dict of str to int
+        Innovations rejected by their gate per group (recorded samples only).
+    """
+
+    def __init__(self, config: EstimatorConfig, inner_us: int) -> None:
+        self.estimator = Estimator(config)
+        self.align_us = round(ALIGN_S * 1e6 / inner_us) * inner_us
+        self.x_hat = np.zeros(12)
+        self.samples = 0
+        self._accel_sum = np.zeros(3)
+        self._mag_sum = np.zeros(3)
+        self._imu_count = 0
+        self._mag_count = 0
+        self._last_fix: GnssSample | None = None
+        groups = sorted(set(RATIO_GROUPS.values()))
+        self.ratio_max = dict.fromkeys(RATIO_GROUPS, 0.0)
+        self.rejected = dict.fromkeys(groups, 0)
+        self._seen = dict.fromkeys(groups, math.nan)
+
+    @property
+    def aligned(self) -> bool:
+        return self.estimator.aligned
+
+    def feed(self, tau_us: int, accel_frd: np.ndarray, gyro_frd: np.ndarray, fix: GnssSample | None = None,
+             baro_m: float | None = None, mag_frd: np.ndarray | None = None, record: bool = True) -> bool:
+        """One IMU sample at ``tau_us`` (sensors' clock, us) with what was delivered with it; True once aligned.
+
+        Parameters
+        ----------
+        accel_frd, gyro_frd : (3,) float
+            Specific force m/s^2 and rate rad/s, body FRD.
+        fix : GnssSample, optional
+            A fix delivered at this sample.
+        baro_m : float, optional
+            Barometric altitude above home taken at this sample, m.
+        mag_frd : (3,) float, optional
+            Magnetic field taken at this sample, gauss, FRD.
+        record : bool
+            Fold the innovations into :attr:`ratio_max` and :attr:`rejected`.
+        """
+        est = self.estimator
+        self.samples += 1
+        tau = tau_us * 1e-6
+        if not est.aligned:
+            self._last_fix = fix if fix is not None else self._last_fix
+            if tau_us < self.align_us:
+                self._accel_sum += accel_frd
+                self._imu_count += 1
+                if mag_frd is not None:
+                    self._mag_sum += mag_frd
+                    self._mag_count += 1
+            elif self._last_fix is not None and self._imu_count:
+                f = self._last_fix
+                est.align(tau, self._accel_sum / self._imu_count, self._mag_sum / max(self._mag_count, 1),
+                          f.p_ned, f.v_ned)
+                self.x_hat[:] = est.state()
+            return est.aligned
+        est.predict(tau, accel_frd, gyro_frd)
+        if fix is not None:
+            est.fuse_gnss(fix.t_valid_s, fix.p_ned, fix.v_ned, fix.eph_m, fix.epv_m, fix.sacc_mps)
+        if baro_m is not None:
+            est.fuse_baro(tau, baro_m)
+        if mag_frd is not None:
+            est.fuse_mag(tau, mag_frd)
+        self.x_hat[:] = est.state()
+        if record:
+            self._note_innovations()
+        return True
+
+    def _note_innovations(self) -> None:
+        """Fold the innovations fused since the last sample into ``ratio_max`` and ``rejected``."""
+        est, seen = self.estimator, self._seen
+        fresh = {g for g, inn in est.innovations.items() if inn.t_s != seen[g] and not math.isnan(inn.t_s)}
+        if not fresh:
+            return
+        ratios = est.test_ratios()
+        for key, group in RATIO_GROUPS.items():
+            if group in fresh:
+                self.ratio_max[key] = max(self.ratio_max[key], ratios[key])
+        for group in fresh:
+            seen[group] = est.innovations[group].t_s
+            self.rejected[group] += not est.innovations[group].accepted
