@@ -5,6 +5,9 @@
 ``heli-fcs --config FLEET.toml --id 1,2,3 | --id 1-4 [--leader]``: several nodes in one process
 (:mod:`fcs.host`; each is still a whole vehicle with its own links and system id)
 
+``--state-source truth|ekf`` chooses what the followers fly on: ``ODOMETRY`` or the onboard estimator
+fed by ``HIL_SENSOR``/``HIL_GPS`` (:mod:`fcs.plant_sensing`; default ``ekf`` for a scenario with sensors).
+
 ``--audit-dir DIR`` keeps each follower's audit log (:mod:`fcs.audit`) in ``DIR/vehicle_<id>.jsonl``
 (the fleet launcher gives ``<out>/audit``).
 
@@ -39,6 +42,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--connect-timeout", type=float, default=60.0, help="wall seconds to wait for the world")
     parser.add_argument("--plant", metavar="ENDPOINT",
                         help="plant link instead of the fleet's port: tcp:HOST:PORT, udp:HOST:PORT, serial:DEVICE:BAUD")
+    parser.add_argument("--state-source", choices=("truth", "ekf"),
+                        help="what the controllers fly on: ODOMETRY (truth) or the onboard estimator on HIL_SENSOR/"
+                             "HIL_GPS (ekf); default: ekf when the scenario's [sensors] profile is not truth")
     parser.add_argument("--audit-dir", metavar="DIR", help="keep the audit logs in DIR/vehicle_<id>.jsonl")
     args = parser.parse_args(argv)
     if args.id is None and not args.leader:
@@ -106,7 +112,8 @@ def _nodes(args: argparse.Namespace, fleet, ids: list[int]) -> tuple:
                 print(f"heli-fcs: {plant.serial}: HIL traffic {100 * load:.0f} % of the line", file=sys.stderr)
         audit = Path(args.audit_dir) if args.audit_dir else None
         nodes.extend(VehicleService(fleet, i, autostart=args.autostart, plant=plant, session=session,
-                                    audit_path=audit / f"vehicle_{i}.jsonl" if audit else None) for i in ids)
+                                    audit_path=audit / f"vehicle_{i}.jsonl" if audit else None,
+                                    state_source=args.state_source) for i in ids)
     if len(nodes) > 1 and fleet.share_plant_connection:
         from fcs.plant_link import share_connection
 

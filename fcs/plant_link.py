@@ -9,8 +9,11 @@ Malformed or unexpected bytes are counted and dropped; nothing raised here stops
 Frames are split by :class:`heliform.link.frames.FrameReader` and the two messages of the
 contract are decoded and encoded by :mod:`heliform.hil` (about 5 us per exchange instead of
 pymavlink's 70 us). Other messages of the world are counted by id and not decoded: the
-controller flies on ``ODOMETRY`` only. When ``HIL_SENSOR``, ``HIL_GPS`` or ``HIL_STATE_QUATERNION``
-arrive, the link asks the world to stop sending them (``MAV_CMD_SET_MESSAGE_INTERVAL``, interval
+controller flies on ``ODOMETRY`` unless an onboard estimator rides on the link (:attr:`PlantLink.sensing`,
+:mod:`fcs.plant_sensing`: the ``ekf`` state source), which takes ``HIL_SENSOR`` and ``HIL_GPS`` and
+whose estimate then replaces the ``ODOMETRY`` state of each sample (kept as its ``truth``). When
+``HIL_SENSOR``, ``HIL_GPS`` (without an estimator) or ``HIL_STATE_QUATERNION`` arrive, the link asks
+the world to stop sending them (``MAV_CMD_SET_MESSAGE_INTERVAL``, interval
 -1; :data:`heliform.hil.OPTIONAL_MESSAGES`), again at most once a wall second while they keep
 coming (a lost request on UDP, a new connection), and not again once the world refuses.
 
@@ -31,10 +34,13 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from fcs.plant_sensing import PlantEstimator
 from heliform.airframe import Airframe
 from heliform.hil import (
     MAV_MODE_FLAG_SAFETY_ARMED,
     MSG_COMMAND_ACK,
+    MSG_HIL_GPS,
+    MSG_HIL_SENSOR,
     MSG_ODOMETRY,
     OPTIONAL_MESSAGES,
     decode_command_ack,
@@ -54,10 +60,14 @@ __all__ = ["PlantConnection", "PlantCounters", "PlantLink", "PlantSample", "plan
 
 @dataclass
 class PlantSample:
-    """One state from the world: ``t_us`` simulated microseconds, ``x (12,)`` [p, v, euler, omega_b]."""
+    """One state from the world: ``t_us`` simulated microseconds, ``x (12,)`` [p, v, euler, omega_b].
+
+    With an onboard estimator on the link (:attr:`PlantLink.sensing`) ``x`` is its estimate and
+    ``truth`` the ``ODOMETRY`` state beside it; else ``truth`` is None (``x`` is the truth)."""
 
     t_us: int
     x: np.ndarray
+    truth: np.ndarray | None = None
 
 
 @dataclass
@@ -72,6 +82,7 @@ class PlantCounters(LinkCounters):
     off_refused: bool = False  # the world refused: not asked again
     reconnects: int = 0
     tx_dropped: int = 0
+    unestimated: int = 0  # states flown on ODOMETRY although an estimator rides on the link: it was not aligned
     by_type: dict = field(default_factory=dict)  # msgid -> count of the other kinds
 
 
@@ -250,6 +261,8 @@ class PlantLink:
         self.last_rx_wall = 0.0
         self._heartbeat_wall = 0.0
         self._off_request_wall = -math.inf
+        #: the onboard estimator fed from HIL_SENSOR / HIL_GPS (fcs.plant_sensing), or None: fly on ODOMETRY
+        self.sensing: PlantEstimator | None = None
 
     @property
     def serial(self) -> SerialEndpoint | None:
@@ -348,10 +361,13 @@ class PlantLink:
         frames = self.connection.frames(self.system_id)
         out = []
         c = self.counters
+        sensing = self.sensing
         for msgid, _sysid, _compid, payload in frames:
             if msgid != MSG_ODOMETRY:
                 c.other += 1
                 c.by_type[msgid] = c.by_type.get(msgid, 0) + 1
+                if sensing is not None and sensing.on_frame(msgid, payload):
+                    continue
                 if msgid in OPTIONAL_MESSAGES:
                     self._ask_optional_off()
                 elif msgid == MSG_COMMAND_ACK:
@@ -366,6 +382,12 @@ class PlantLink:
                 continue
             c.samples += 1
             self.last_t_us = sample.t_us
+            if sensing is not None:
+                if sensing.aligned:
+                    sensing.note_truth(sample.t_us, sample.x)
+                    sample = PlantSample(sample.t_us, sensing.x_hat.copy(), sample.x)
+                else:
+                    c.unestimated += 1
             out.append(sample)
         if out:
             self.last_rx_wall = time.monotonic()
@@ -379,6 +401,8 @@ class PlantLink:
         self._off_request_wall = now
         self.counters.off_requests += 1
         for msg_id in OPTIONAL_MESSAGES:
+            if self.sensing is not None and msg_id in (MSG_HIL_SENSOR, MSG_HIL_GPS):
+                continue  # the estimator flies on them
             msg = self.mav.command_long_encode(0, 0, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, -1, 0, 0, 0, 0, 0)
             self._send(pack_message(self.mav, msg))
 

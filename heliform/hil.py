@@ -60,6 +60,8 @@ __all__ = [
     "MSG_COMMAND_ACK",
     "MSG_COMMAND_LONG",
     "MSG_HIL_ACTUATOR_CONTROLS",
+    "MSG_HIL_GPS",
+    "MSG_HIL_SENSOR",
     "MSG_ODOMETRY",
     "MSG_STATUSTEXT",
     "OPTIONAL_MESSAGES",
@@ -67,6 +69,8 @@ __all__ = [
     "decode_actuator_controls",
     "decode_command_ack",
     "decode_command_long",
+    "decode_hil_gps",
+    "decode_hil_sensor",
     "decode_odometry",
     "encode_actuator_controls",
     "encode_odometry",
@@ -89,6 +93,10 @@ _ACK = mavlink.MAVLink_command_ack_message
 MSG_COMMAND_LONG = _CMD.id
 MSG_COMMAND_ACK = _ACK.id
 MSG_STATUSTEXT = mavlink.MAVLINK_MSG_ID_STATUSTEXT
+MSG_HIL_SENSOR = mavlink.MAVLINK_MSG_ID_HIL_SENSOR
+MSG_HIL_GPS = mavlink.MAVLINK_MSG_ID_HIL_GPS
+_SENSOR_UNPACK = mavlink.MAVLink_hil_sensor_message.unpacker
+_GPS_UNPACK = mavlink.MAVLink_hil_gps_message.unpacker
 #: What a controller may turn off on its link (``MAV_CMD_SET_MESSAGE_INTERVAL``): HIL_SENSOR,
 #: HIL_GPS, HIL_STATE_QUATERNION, by message id and name.
 OPTIONAL_MESSAGES = {
@@ -218,6 +226,20 @@ def decode_command_long(payload: bytes) -> tuple[int, tuple[float, ...], int, in
     # param1..7, command, target_system, target_component, confirmation
     fields = _CMD.unpacker.unpack_from(_padded(payload, _CMD.unpacker.size))
     return fields[7], fields[0:7], fields[8], fields[9]
+
+
+def decode_hil_sensor(payload: bytes) -> tuple:
+    """``HIL_SENSOR`` payload -> ``(time_usec, xacc, yacc, zacc, xgyro, ygyro, zgyro, xmag, ymag, zmag,
+    abs_pressure, diff_pressure, pressure_alt, temperature, fields_updated, id)`` (m/s^2, rad/s,
+    gauss, hPa, m, degC; MAVLink 2's truncated zeros restored)."""
+    return _SENSOR_UNPACK.unpack_from(_padded(payload, _SENSOR_UNPACK.size))
+
+
+def decode_hil_gps(payload: bytes) -> tuple:
+    """``HIL_GPS`` payload -> ``(time_usec, lat degE7, lon degE7, alt mm, eph cm, epv cm, vel cm/s, vn, ve,
+    vd cm/s, cog cdeg, fix_type, satellites_visible, id, yaw)`` in wire order (MAVLink 2's truncated
+    zeros restored)."""
+    return _GPS_UNPACK.unpack_from(_padded(payload, _GPS_UNPACK.size))
 
 
 def decode_command_ack(payload: bytes) -> tuple[int, int]:

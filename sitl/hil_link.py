@@ -556,7 +556,7 @@ class HilLink:
             owner.counters.tx_dropped += 1
 
     def tick(self, t_us: int, x: Sequence[float], a_ned: Sequence[float] | None = None, *,
-             sensor: bool = False, gps: bool = False, state: bool = False) -> bytes:
+             sensor: bool = False, gps: bool = False, state: bool = False, before: Sequence[bytes] = ()) -> bytes:
         """Send one exchange's messages for simulated time ``t_us``; return the bytes sent.
 
         Parameters
@@ -570,6 +570,8 @@ class HilLink:
         sensor, gps, state : bool
             Also send ``HIL_SENSOR``, ``HIL_GPS``, ``HIL_STATE_QUATERNION`` (before ``ODOMETRY``),
             unless the controller turned them off (:attr:`off`).
+        before : sequence of bytes
+            Frames sent first (the modelled sensors' ``HIL_GPS``/``HIL_SENSOR``, ``sitl.world_hil``).
         """
         mav = self.mav
         off = self.off
@@ -577,11 +579,11 @@ class HilLink:
             sensor = sensor and MSG_HIL_SENSOR not in off
             gps = gps and MSG_HIL_GPS not in off
             state = state and MSG_HIL_STATE_QUATERNION not in off
-        if not (sensor or gps or state):
+        if not (sensor or gps or state or before):
             data = encode_odometry(mav, t_us, x)
             self.send(data)
             return data
-        parts = []
+        parts = list(before)
         if sensor:
             parts.append(encode_hil_sensor(mav, t_us, x, a_ned, self.home, self.g, self._scratch))
         if gps:

@@ -26,7 +26,9 @@ __all__ = [
     "MSG_HIL_STATE_QUATERNION",
     "Home",
     "encode_hil_gps",
+    "encode_hil_gps_fix",
     "encode_hil_sensor",
+    "encode_hil_sensor_reading",
     "encode_hil_state_quaternion",
     "isa_pressure_hpa",
     "ned_to_geodetic",
@@ -171,3 +173,67 @@ def encode_hil_state_quaternion(mav: mavlink.MAVLink, t_us: int, x: Sequence[flo
     )
     return encode_frame(mav, _STATE.id, _STATE.crc_extra, payload)
 
+
+
+#: HIL_SENSOR fields_updated of the modelled sensors: accel and gyro every sample, mag and baro on their periods.
+HIL_SENSOR_IMU_FIELDS = 0x7 | 0x38
+HIL_SENSOR_MAG_FIELDS = 0x1C0
+HIL_SENSOR_BARO_FIELDS = 0x200 | 0x800 | 0x1000
+#: HIL_GPS eph/epv "unknown" (UINT16_MAX).
+_UNKNOWN_DOP = 65535
+
+
+def encode_hil_sensor_reading(mav: mavlink.MAVLink, t_us: int, accel: Sequence[float], gyro: Sequence[float],
+                              mag: Sequence[float] | None, baro_m: float | None, home: Home) -> bytes:
+    """``HIL_SENSOR`` of modelled sensors (:class:`sitl.sensors.SensorReading`), as PX4's HIL takes it.
+
+    Parameters
+    ----------
+    t_us : int
+        ``time_usec``: the sample time on the sensors' clock, us.
+    accel, gyro : (3,) float
+        Specific force m/s^2 and rate rad/s, body FRD (fields_updated bits 0-5).
+    mag : (3,) float or None
+        Field, gauss, FRD (bits 6-8), or None when the magnetometer took no sample.
+    baro_m : float or None
+        Barometric altitude above home, m: sent as ``pressure_alt = home.alt_m + baro_m`` (m MSL),
+        ``abs_pressure`` its ISA pressure (hPa) and a standard-atmosphere temperature (bits 9, 11,
+        12); None when the baro took no sample.
+    """
+    fields = HIL_SENSOR_IMU_FIELDS
+    mx = my = mz = 0.0
+    if mag is not None:
+        mx, my, mz = float(mag[0]), float(mag[1]), float(mag[2])
+        fields |= HIL_SENSOR_MAG_FIELDS
+    pressure = alt = temperature = 0.0
+    if baro_m is not None:
+        alt = home.alt_m + float(baro_m)
+        pressure, temperature = isa_pressure_hpa(alt), 15.0 - 0.0065 * alt
+        fields |= HIL_SENSOR_BARO_FIELDS
+    payload = _SENSOR.unpacker.pack(
+        t_us, float(accel[0]), float(accel[1]), float(accel[2]), float(gyro[0]), float(gyro[1]), float(gyro[2]),
+        mx, my, mz, pressure, 0.0, alt, temperature, fields, 0,
+    )
+    return encode_frame(mav, _SENSOR.id, _SENSOR.crc_extra, payload)
+
+
+def encode_hil_gps_fix(mav: mavlink.MAVLink, t_us: int, p_ned: Sequence[float], v_ned: Sequence[float],
+                       eph_m: float, epv_m: float, fix_type: int, satellites: int, home: Home) -> bytes:
+    """``HIL_GPS`` of a modelled fix (:class:`sitl.sensors.GnssFix`), as PX4's HIL takes it.
+
+    ``time_usec`` is the delivery time ``t_us`` on the sensors' clock (PX4 stamps a fix when it
+    arrives and subtracts its ``EKF2_GPS_DELAY``); lat/lon 1e-7 deg, alt mm MSL (flat earth around
+    ``home``), eph/epv cm (at least 1), vel/vn/ve/vd cm/s, cog cdeg.
+    """
+    lat, lon, alt = ned_to_geodetic(float(p_ned[0]), float(p_ned[1]), float(p_ned[2]), home)
+    vn, ve, vd = 100.0 * float(v_ned[0]), 100.0 * float(v_ned[1]), 100.0 * float(v_ned[2])
+    cog = math.degrees(math.atan2(ve, vn)) % 360.0 if math.isfinite(vn + ve) else 0.0
+    eph = _int(100.0 * eph_m, 1, _UNKNOWN_DOP - 1) if math.isfinite(eph_m) else _UNKNOWN_DOP
+    epv = _int(100.0 * epv_m, 1, _UNKNOWN_DOP - 1) if math.isfinite(epv_m) else _UNKNOWN_DOP
+    payload = _GPS.unpacker.pack(
+        t_us, _int(lat * 1e7, -(2**31), 2**31 - 1), _int(lon * 1e7, -(2**31), 2**31 - 1),
+        _int(alt * 1000.0, -(2**31), 2**31 - 1), eph, epv, _int(math.hypot(vn, ve), 0, 65534),
+        _int(vn, -32768, 32767), _int(ve, -32768, 32767), _int(vd, -32768, 32767),
+        _int(100.0 * cog, 0, 35999), int(fix_type), min(int(satellites), 255), 0, 0,
+    )
+    return encode_frame(mav, _GPS.id, _GPS.crc_extra, payload)

@@ -10,7 +10,12 @@ Lockstep (``clock = "lockstep"``), one fleet clock; per step k, ``t_k = k dt``:
 
 1. every participant in the lockstep set gets its messages for ``t_k`` (followers: the due
    ``HIL_SENSOR``/``HIL_GPS``/``HIL_STATE_QUATERNION``, then ``ODOMETRY``; the leader: an
-   ``ODOMETRY`` of zeros with an identity quaternion);
+   ``ODOMETRY`` of zeros with an identity quaternion). With a scenario ``[sensors] profile``
+   other than ``truth``, ``HIL_SENSOR`` (every inner-loop sample: the IMU rate) and ``HIL_GPS``
+   (when a fix is delivered) carry the followers' seeded sensor models (:class:`sitl.sensors.FleetSensors`),
+   stamped on the sensors' clock, which starts ``PREROLL_S`` earlier: before the first step the
+   world sends that pre-roll's readings of every follower held at its start state, so the
+   onboard estimators align (:meth:`sitl.world_hil.HilFace.preroll`);
 2. the world waits until every one of them has answered ``HIL_ACTUATOR_CONTROLS`` with
    ``time_usec == t_k`` (other times are counted as stale and ignored);
 3. the followers' inputs are set from their controls (``heliform.hil.controls_to_inputs``;
@@ -49,9 +54,11 @@ import numpy as np
 from heliform.fleet import Fleet
 from heliform.link.endpoints import SerialEndpoint
 from heliform.schedule import LoopSchedule
+from heliform.sensor_profiles import load_sensor_profile
 from sitl.disturbances import FleetRows, disturbance_from_table
 from sitl.fleet import FleetPlant
 from sitl.hil_messages import Home, specific_force_body
+from sitl.sensors import FleetSensors
 from sitl.start_state import START_MODES, initial_states, leader_start_ned  # re-exported
 from sitl.world_connect import CONNECT_STALL_S, ConnectWait
 from sitl.world_gcs import GcsStream
@@ -151,8 +158,12 @@ class World:
         self.gcs_endpoints = list(fleet.gcs_addresses)
         self.home = Home(fleet.home_lat_deg, fleet.home_lon_deg, fleet.home_alt_m)
         self.gcs = GcsStream(self.gcs_endpoints)
+        profile = load_sensor_profile(fleet.scenario.sensor_profile)
+        #: the followers' sensor models (None for the ``truth`` profile: HIL_SENSOR/HIL_GPS carry exact values)
+        self.sensors = None if profile.exact else FleetSensors(
+            profile, [i - 1 for i in self.vehicles], fleet.seed, self.schedule.inner_us, g=self.airframe.g_mps2)
         self.hil = HilFace(fleet, self.vehicles, self.plant, self.home, self.airframe.g_mps2, self.gcs, self.log,
-                           dict(serial_links or {}))
+                           dict(serial_links or {}), sensors=self.sensors)
         self.participants: list[Participant] = self.hil.participants
         self.record_every = int(record_every)
         self.recorder = Recorder(len(self.vehicles)) if record_every else None
@@ -259,6 +270,7 @@ class World:
         outcome.status = "running"
         try:
             if self._await_participants():
+                hil.preroll()
                 hil.running = True
                 hil.wait_s = 0.0  # count only the waits of the stepping
                 times.step_start = time.perf_counter()

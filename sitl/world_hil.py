@@ -14,13 +14,23 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from heliform.busy_poll import wait_readable
 from heliform.fleet import Fleet
 from heliform.link.endpoints import SerialEndpoint, listen_endpoint
 from heliform.link_budget import check_budget, fleet_link_budget
 from sitl.fleet import FleetPlant
 from sitl.hil_link import HilLink
-from sitl.hil_messages import MSG_HIL_SENSOR, MSG_HIL_STATE_QUATERNION, Home
+from sitl.hil_messages import (
+    MSG_HIL_GPS,
+    MSG_HIL_SENSOR,
+    MSG_HIL_STATE_QUATERNION,
+    Home,
+    encode_hil_gps_fix,
+    encode_hil_sensor_reading,
+)
+from sitl.sensors import FleetSensors
 from sitl.world_gcs import CRITICAL, GcsStream
 from sitl.world_participants import Participant, label
 
@@ -66,6 +76,10 @@ class HilFace:
         ``log(text)``.
     serial_links : dict of int -> SerialEndpoint
         Participants on a serial line (checked against the link budget, ``LinkBudgetError``).
+    sensors : FleetSensors, optional
+        The followers' sensor models (a scenario whose ``[sensors] profile`` is not ``truth``):
+        ``HIL_SENSOR`` and ``HIL_GPS`` then carry their readings (:meth:`send_ticks`,
+        :meth:`preroll`) instead of the exact values at the fleet's ``hil_sensor_hz``/``hil_gps_hz``.
 
     Attributes
     ----------
@@ -84,8 +98,11 @@ class HilFace:
     """
 
     def __init__(self, fleet: Fleet, vehicles: list[int], plant: FleetPlant, home: Home, g: float,
-                 gcs: GcsStream, log: Callable[[str], None], serial_links: dict[int, SerialEndpoint]) -> None:
+                 gcs: GcsStream, log: Callable[[str], None], serial_links: dict[int, SerialEndpoint],
+                 sensors: FleetSensors | None = None) -> None:
         self.fleet = fleet
+        self.sensors = sensors
+        self._sensed_us = -1  # the last lockstep time the sensors were read at
         self.plant = plant
         self.home = home
         self.gcs = gcs
@@ -243,21 +260,69 @@ class HilFace:
         else:
             self.log(f"{p.label}: up (HEARTBEAT seen)")
 
+    # -- modelled sensors -----------------------------------------------------------------------
+    def _sensor_frames(self, p: Participant, tau_us: int, x, a_ned) -> list[bytes]:
+        """Read ``p``'s sensors at ``tau_us`` (sensors' clock): its ``HIL_GPS`` (when a fix is
+        delivered) and ``HIL_SENSOR`` frames (none of those it turned off)."""
+        r = self.sensors.read(p.row, tau_us, x, a_ned)
+        link = p.link
+        parts = []
+        if r.fix is not None and link.sends(MSG_HIL_GPS):
+            f = r.fix
+            parts.append(encode_hil_gps_fix(link.mav, tau_us, f.p_ned, f.v_ned, f.eph_m, f.epv_m, f.fix_type,
+                                            f.satellites, self.home))
+        if link.sends(MSG_HIL_SENSOR):
+            parts.append(encode_hil_sensor_reading(link.mav, tau_us, r.accel, r.gyro, r.mag, r.baro_m, self.home))
+        return parts
+
+    def preroll(self) -> None:
+        """Before the first step: the sensors' pre-roll (``sitl.sensors.FleetSensors``), every
+        follower held at its start state at rest, sent as ``HIL_GPS``/``HIL_SENSOR`` only (no
+        ``ODOMETRY``, no answers awaited) so the controllers' estimators align before t = 0."""
+        sensors = self.sensors
+        if sensors is None:
+            return
+        still = np.zeros(3)
+        followers = [p for p in self.participants if p.row is not None]
+        out: dict[int, list[bytes]] = {p.system_id: [] for p in followers}
+        for tau_us in range(0, sensors.preroll_us, sensors.inner_us):
+            for p in followers:
+                out[p.system_id] += self._sensor_frames(p, tau_us, self.plant.x[p.row], still)
+        for p in followers:
+            if out[p.system_id]:
+                p.link.send(b"".join(out[p.system_id]), len(out[p.system_id]))
+        self.log(f"sensors ({sensors.profile.name}): {sensors.preroll_us / 1e6:g} s pre-roll sent, "
+                 f"IMU every {sensors.inner_us} us")
+
     def send_ticks(self, t_us: int, expect: int | None, due: list[Participant]) -> None:
         """Send every one of ``due`` its messages for ``t_us`` (those of its rates that are due),
         expecting the answer stamped ``expect`` (None: any)."""
         plant = self.plant
-        sensor = self._sensor.due(t_us)
-        gps = self._gps.due(t_us)
+        sensors = self.sensors
+        sensed = sensors is not None and t_us % sensors.inner_us == 0 and t_us != self._sensed_us
+        if sensors is None:
+            sensor = self._sensor.due(t_us)
+            gps = self._gps.due(t_us)
+        else:
+            sensor = gps = False
         state = self._state.due(t_us)
         a_rows = None
-        if (sensor or state) and any(p.link.sends(MSG_HIL_SENSOR) or p.link.sends(MSG_HIL_STATE_QUATERNION)
-                                     for p in due if p.row is not None):
+        exact = (sensor or state) and any(p.link.sends(MSG_HIL_SENSOR) or p.link.sends(MSG_HIL_STATE_QUATERNION)
+                                          for p in due if p.row is not None)
+        if sensed or exact:
             d = plant.derivative_now()
             a = d[:, 3:6]
             a[plant.on_ground] = 0.0  # the ground holds it: no acceleration
             a_rows = a.tolist()
         rows = plant.x.tolist()
+        frames: dict[int, list[bytes]] = {}
+        if sensed:  # every follower's sensors are read at every IMU sample, due or not (their streams)
+            self._sensed_us = t_us
+            tau_us = t_us + sensors.preroll_us
+            x = plant.x
+            for p in self.participants:
+                if p.row is not None:
+                    frames[p.system_id] = self._sensor_frames(p, tau_us, x[p.row], a_rows[p.row])
         for p in due:  # a shared connection takes its links' messages of this tick in one write
             p.link.cork()
         for p in due:
@@ -267,6 +332,6 @@ class HilFace:
                 p.last_tick = link.tick(t_us, _ZERO_ROW)
             else:
                 p.last_tick = link.tick(t_us, rows[p.row], a_rows[p.row] if a_rows else None,
-                                        sensor=sensor, gps=gps, state=state)
+                                        sensor=sensor, gps=gps, state=state, before=frames.get(p.system_id, ()))
         for p in due:
             p.link.uncork()

@@ -31,10 +31,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from fcs.control.estimator import Estimator, EstimatorConfig, estimator_config
+from heliform.kinematics import euler_to_quaternion
 from heliform.sensor_profiles import PREROLL_S, SensorProfile
 
-__all__ = ["ALIGN_S", "GYRO_BIAS_WALK", "PREROLL_S", "RATIO_GROUPS", "GnssSample", "VehicleEstimate",
-           "profile_estimator_config"]
+__all__ = ["ALIGN_S", "GYRO_BIAS_WALK", "PREROLL_S", "RATIO_GROUPS", "EstimationError", "GnssSample",
+           "VehicleEstimate", "preroll_us", "profile_estimator_config"]
 
 #: Span of the pre-roll over which accelerometer and magnetometer are averaged for the alignment, s.
 ALIGN_S = 0.5
@@ -179,3 +180,49 @@ class VehicleEstimate:
         for group in fresh:
             seen[group] = est.innovations[group].t_s
             self.rejected[group] += not est.innovations[group].accepted
+
+
+class EstimationError:
+    """Running RMS and max of an estimate against the truth, over the samples after each of ``after_s``.
+
+    Errors as :func:`gcs_tools.sim.metrics.estimation_metrics` takes them: ``|p_hat - p|`` (m),
+    ``|v_hat - v|`` (m/s) and the attitude error angle (rad, the angle of ``R_hat^T R``).
+
+    Parameters
+    ----------
+    after_s : tuple of float
+        Window starts, s of the lockstep clock (a sample counts in a window when ``t > after``).
+    """
+
+    KEYS = ("position_m", "velocity_mps", "attitude_rad")
+
+    def __init__(self, after_s: tuple[float, ...] = (0.0, 15.0)) -> None:
+        self.after_s = tuple(float(a) for a in after_s)
+        self._n = [0] * len(self.after_s)
+        self._sq = [[0.0] * 3 for _ in self.after_s]
+        self._max = [[0.0] * 3 for _ in self.after_s]
+
+    def add(self, t_s: float, x_hat: np.ndarray, truth: np.ndarray) -> None:
+        """One sample at ``t_s``: estimate and truth ``(12,)`` ``[p, v, euler, omega_b]``."""
+        qa = np.array(euler_to_quaternion(float(x_hat[6]), float(x_hat[7]), float(x_hat[8])))
+        qb = np.array(euler_to_quaternion(float(truth[6]), float(truth[7]), float(truth[8])))
+        e = (float(np.linalg.norm(x_hat[0:3] - truth[0:3])), float(np.linalg.norm(x_hat[3:6] - truth[3:6])),
+             2.0 * math.acos(min(1.0, abs(float(qa @ qb)))))
+        for w, after in enumerate(self.after_s):
+            if t_s > after:
+                self._n[w] += 1
+                for k in range(3):
+                    self._sq[w][k] += e[k] * e[k]
+                    self._max[w][k] = max(self._max[w][k], e[k])
+
+    def summary(self) -> dict:
+        """``{"after_<a>s": {"samples", "<key>_rms", "<key>_max", ...}}`` per window (None values before any sample)."""
+        out = {}
+        for w, after in enumerate(self.after_s):
+            n = self._n[w]
+            row: dict = {"samples": n}
+            for k, key in enumerate(self.KEYS):
+                row[f"{key}_rms"] = math.sqrt(self._sq[w][k] / n) if n else None
+                row[f"{key}_max"] = self._max[w][k] if n else None
+            out[f"after_{after:g}s"] = row
+        return out

@@ -263,11 +263,6 @@ def _up(args: argparse.Namespace) -> int:
                                         args.seed, args.port_offset, secure, args.vehicles_per_process)
     fleet = load_fleet(fleet_path)
     _warn_unsecured(fleet_path)
-    if fleet.scenario.sensor_profile != "truth":  # the estimator is wired into the in-process runner only
-        print(f"heli-fleet up: scenario {fleet.scenario.name!r} flies on sensors ([sensors] profile = "
-              f"{fleet.scenario.sensor_profile!r}); heli-fcs flies on ODOMETRY (truth) so far: fly it in process "
-              "with heli-fleet sim", file=sys.stderr)
-        return 2
     if args.vehicles is not None and args.vehicles != fleet.n:
         print(f"heli-fleet up: scenario {fleet.scenario.name!r} has {fleet.n} followers, not {args.vehicles}",
               file=sys.stderr)
