@@ -35,7 +35,7 @@ from heliform.geodesy import geodetic_to_ned
 from heliform.hil import MSG_HIL_GPS, MSG_HIL_SENSOR, decode_hil_gps, decode_hil_sensor
 from heliform.sensor_profiles import SensorProfile
 
-__all__ = ["STATE_SOURCES", "PlantEstimator"]
+__all__ = ["STATE_SOURCES", "PlantEstimator", "gnss_frame", "sensor_frame"]
 
 #: What a follower's controller flies on: ODOMETRY (the plant's exact state) or the onboard estimate.
 STATE_SOURCES = ("truth", "ekf")
@@ -113,26 +113,57 @@ class PlantEstimator:
         return True
 
     def _sensor(self, payload: bytes) -> None:
-        (t_us, ax, ay, az, gx, gy, gz, mx, my, mz, _p, _dp, alt, _temp, fields, _id) = decode_hil_sensor(payload)
-        if t_us <= self._last_us or not math.isfinite(ax + ay + az + gx + gy + gz + mx + my + mz + alt):
+        t_us, accel, gyro, mag, baro = sensor_frame(payload, self.home[2])
+        if t_us <= self._last_us or not (np.isfinite(accel).all() and np.isfinite(gyro).all()
+                                         and (mag is None or np.isfinite(mag).all())
+                                         and (baro is None or math.isfinite(baro))):
             self.rejected += 1
             return
         self._last_us = t_us
-        mag = np.array([mx, my, mz]) if fields & _MAG_BITS == _MAG_BITS else None
-        baro = alt - self.home[2] if fields & _ALT_BIT else None
         fix, self._fix = self._fix, None
-        self.vehicle.feed(t_us, np.array([ax, ay, az]), np.array([gx, gy, gz]), fix, baro, mag,
-                          record=t_us >= self.preroll_us)
+        self.vehicle.feed(t_us, accel, gyro, fix, baro, mag, record=t_us >= self.preroll_us)
         self.sensors += 1
 
     def _gps(self, payload: bytes) -> None:
-        (t_us, lat, lon, alt, eph, epv, _vel, vn, ve, vd, _cog, fix_type, _sats, _id, _yaw) = decode_hil_gps(payload)
-        if fix_type < 3:
+        t_us, fix = gnss_frame(payload, self.home, self.latency_s, self.sacc_mps)
+        if fix is None:
             return
         if t_us < self._last_us:
             self.rejected += 1
             return
-        n, e, d = geodetic_to_ned(lat * 1e-7, lon * 1e-7, alt * 1e-3, *self.home)
-        self._fix = GnssSample(t_us * 1e-6 - self.latency_s, np.array([n, e, d]),
-                               np.array([vn, ve, vd]) * 0.01, eph * 0.01, epv * 0.01, self.sacc_mps)
+        self._fix = fix
         self.fixes += 1
+
+
+def sensor_frame(payload: bytes, home_alt_m: float) -> tuple[int, np.ndarray, np.ndarray, np.ndarray | None,
+                                                               float | None]:
+    """A ``HIL_SENSOR`` payload as the estimator takes it (module docstring).
+
+    Returns
+    -------
+    t_us : int
+        ``time_usec``, the sensors' clock, us.
+    accel, gyro : (3,) ndarray
+        Specific force m/s^2 and rate rad/s, body FRD.
+    mag : (3,) ndarray or None
+        Field, gauss, FRD; None unless ``fields_updated`` has bits 6-8.
+    baro_m : float or None
+        ``pressure_alt - home_alt_m``, m above home; None unless bit 11.
+    """
+    (t_us, ax, ay, az, gx, gy, gz, mx, my, mz, _p, _dp, alt, _temp, fields, _id) = decode_hil_sensor(payload)
+    mag = np.array([mx, my, mz]) if fields & _MAG_BITS == _MAG_BITS else None
+    baro = alt - home_alt_m if fields & _ALT_BIT else None
+    return t_us, np.array([ax, ay, az]), np.array([gx, gy, gz]), mag, baro
+
+
+def gnss_frame(payload: bytes, home: tuple[float, float, float], latency_s: float,
+               sacc_mps: float) -> tuple[int, GnssSample | None]:
+    """A ``HIL_GPS`` payload as the estimator takes it (module docstring): ``(time_usec, fix)``, the fix
+    None when ``fix_type`` < 3; NED m around ``home`` ``(lat deg, lon deg, alt m MSL)``, valid
+    ``latency_s`` before its stamp, speed accuracy ``sacc_mps``."""
+    (t_us, lat, lon, alt, eph, epv, _vel, vn, ve, vd, _cog, fix_type, _sats, _id, _yaw) = decode_hil_gps(payload)
+    if fix_type < 3:
+        return t_us, None
+    n, e, d = geodetic_to_ned(lat * 1e-7, lon * 1e-7, alt * 1e-3, *home)
+    return t_us, GnssSample(t_us * 1e-6 - latency_s, np.array([n, e, d]), np.array([vn, ve, vd]) * 0.01,
+                            eph * 0.01, epv * 0.01, sacc_mps)

@@ -193,6 +193,8 @@ class VehicleService(MavlinkNode):
             self.plant.sensing = PlantEstimator(profile, self.params.config.rates.periods_us()[0],
                                                 (f.home_lat_deg, f.home_lon_deg, f.home_alt_m), self.nominal.g_mps2)
             self.log(f"state source ekf: flying on the onboard estimator ({profile.name} sensors)")
+        elif not profile.exact:
+            self.log(f"state source truth: flying on ODOMETRY, not on the {profile.name} sensors")
         return source
 
     def _wire_ground(self) -> None:
