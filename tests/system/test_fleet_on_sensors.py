@@ -1,0 +1,117 @@
+"""heli-fcs flying on its sensors (Part 17): real processes on loopback, lockstep, ``paper-rtk``.
+
+The world sends each follower its seeded sensor models as ``HIL_SENSOR`` (every IMU sample) and
+``HIL_GPS`` (each fix delivered), with a pre-roll before t = 0; every heli-fcs decodes them into its
+onboard estimator (:mod:`fcs.plant_sensing`) and flies on the estimate (the ``ekf`` state source,
+the default for a scenario with sensors). The numbers are held against the same scenario, seed and
+duration flown in process (:func:`gcs_tools.sim.inprocess.run_inprocess`), the issue's "within 2x
+of in-process":
+
+- on ``ekf``: every follower fed every sensor frame (pre-roll + run) and flew every state on the
+  estimate; its estimation error against ``ODOMETRY`` (SITL's truth) has an RMS of a few cm;
+  the formation error of the world's true states after ``SETTLED_S`` is within 2x of in process;
+- on ``--state-source truth``: every follower turns ``HIL_SENSOR`` and ``HIL_GPS`` off, keeps no
+  estimator and flies on ``ODOMETRY``, with the formation error of the in-process truth run.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fcs.control.sensing import preroll_us
+from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
+from gcs_tools.fleet.up import start_fleet
+from gcs_tools.sim.inprocess import controller_config, run_inprocess
+from gcs_tools.sim.metrics import formation_errors
+from gcs_tools.sim.world_record import recording_from_world
+from heliform.fleet import load_fleet
+from heliform.scenario import load_scenario
+from tests.support import fleet_ports
+
+SCENARIO = "paper-rtk"
+DURATION_S = 12.0
+#: the formation has converged (time to 0.1 m is about 4.8 s): errors are compared after this, s
+SETTLED_S = 8.0
+
+
+def _late_errors(rec) -> tuple[float, float]:
+    """RMS over followers and samples, and max, of the true formation error after SETTLED_S, m."""
+    e = formation_errors(rec)[rec.t > SETTLED_S]
+    return float(np.sqrt(np.mean(e ** 2))), float(e.max())
+
+
+@pytest.fixture(scope="module")
+def inprocess() -> dict[str, tuple[float, float]]:
+    """The same scenario, seed and duration in process, on the sensors and on the truth."""
+    scenario = load_scenario(SCENARIO)
+    return {source: _late_errors(run_inprocess(scenario, duration_s=DURATION_S, sensors=profile))
+            for source, profile in (("ekf", None), ("truth", "truth"))}
+
+
+def _fly(tmp_path: Path, fcs_args: list[str]) -> tuple[dict[str, str], str, tuple[float, float]]:
+    """Fly the scenario as a lockstep fleet; the followers' logs, the world's log, late formation errors."""
+    fleet_path = write_fleet_file(tmp_path / "fleet.toml", SCENARIO, speed=0.0, **fleet_ports())
+    fleet = load_fleet(fleet_path)
+    record = tmp_path / "world_record.npz"
+    with FleetProcesses(tmp_path) as procs:
+        world = start_fleet(procs, fleet, fleet_path, ["--duration", str(DURATION_S), "--start", "scenario",
+                                                       "--record", str(record)],
+                            ["--autostart", "formation", *fcs_args])
+        world.process.wait(900)
+        assert world.process.returncode == 0, world.log_path.read_text()[-3000:]
+    logs = {r.name: r.log_path.read_text(errors="replace") for r in procs.records if r.name.startswith("fcs")}
+    assert sorted(logs) == [f"fcs{i}" for i in fleet.system_ids]
+    return logs, world.log_path.read_text(errors="replace"), _late_errors(recording_from_world(fleet, record))
+
+
+def _estimation(log: str) -> dict:
+    found = re.findall(r"estimation: (\{.*\})", log)
+    assert len(found) == 1, log[-3000:]
+    return json.loads(found[0])
+
+
+def test_a_lockstep_fleet_on_rtk_sensors_flies_on_its_estimators_with_cm_errors_within_2x_of_in_process(
+        tmp_path: Path, inprocess) -> None:
+    logs, _world_log, (rms, peak) = _fly(tmp_path, [])
+    inner_us = controller_config(load_scenario(SCENARIO), "fmnndo").rates.periods_us()[0]
+    frames = (preroll_us(inner_us) + round(DURATION_S * 1e6)) // inner_us  # HIL_SENSOR of pre-roll and run
+    for name, log in logs.items():
+        assert "state source ekf: flying on the onboard estimator (rtk sensors)" in log, log[-2000:]
+        est = _estimation(log)
+        assert est["aligned"] is True
+        assert est["sensors"] == frames, (name, est["sensors"], frames)
+        assert est["fixes"] >= 0.9 * DURATION_S * 10  # rtk: 10 Hz
+        assert est["rejected"] == 0
+        error = est["error"]["after_0s"]
+        print(f"{name}: estimation error rms position {error['position_m_rms']:.4f} m, velocity "
+              f"{error['velocity_mps_rms']:.4f} m/s, attitude {np.degrees(error['attitude_rad_rms']):.3f} deg")
+        assert error["samples"] >= DURATION_S * 1e6 / inner_us  # every state flown on the estimate
+        assert error["position_m_rms"] < 0.03, (name, error)
+        assert error["position_m_max"] < 0.08, (name, error)
+        assert error["attitude_rad_rms"] < np.radians(2.0), (name, error)
+    ref_rms, ref_peak = inprocess["ekf"]
+    print(f"formation error after {SETTLED_S} s: lockstep rms {rms:.4f} max {peak:.4f} m; "
+          f"in process rms {ref_rms:.4f} max {ref_peak:.4f} m")
+    assert rms < 2.0 * ref_rms, (rms, ref_rms)
+    assert peak < 2.0 * ref_peak, (peak, ref_peak)
+
+
+def test_a_lockstep_fleet_on_rtk_with_the_truth_source_flies_on_odometry_as_in_process_truth(
+        tmp_path: Path, inprocess) -> None:
+    logs, world_log, (rms, peak) = _fly(tmp_path, ["--state-source", "truth"])
+    for name, log in logs.items():
+        assert "state source truth: flying on ODOMETRY" in log, log[-2000:]
+        assert "estimation:" not in log
+        i = int(name[3:])
+        for msg in ("HIL_SENSOR", "HIL_GPS"):  # the controller asked the world to stop them
+            assert re.search(rf"vehicle {i}\b[^\n]*{msg} off at the controller's request", world_log), world_log[-3000:]
+    ref_rms, ref_peak = inprocess["truth"]
+    print(f"formation error after {SETTLED_S} s: lockstep truth rms {rms:.4f} max {peak:.4f} m; "
+          f"in process truth rms {ref_rms:.4f} max {ref_peak:.4f} m")
+    assert rms < 2.0 * ref_rms, (rms, ref_rms)
+    assert peak < 2.0 * ref_peak, (peak, ref_peak)
