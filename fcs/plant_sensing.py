@@ -33,14 +33,53 @@ import numpy as np
 from fcs.control.sensing import EstimationError, GnssSample, VehicleEstimate, preroll_us, profile_estimator_config
 from heliform.geodesy import geodetic_to_ned
 from heliform.hil import MSG_HIL_GPS, MSG_HIL_SENSOR, decode_hil_gps, decode_hil_sensor
-from heliform.sensor_profiles import SensorProfile
+from heliform.sensor_profiles import SensorProfile, load_sensor_profile
 
-__all__ = ["STATE_SOURCES", "PlantEstimator", "gnss_frame", "sensor_frame"]
+__all__ = ["STATE_SOURCES", "PlantEstimator", "attach_estimator", "gnss_frame", "sensor_frame"]
 
 #: What a follower's controller flies on: ODOMETRY (the plant's exact state) or the onboard estimate.
 STATE_SOURCES = ("truth", "ekf")
 _MAG_BITS = 0x1C0
 _ALT_BIT = 0x800
+
+
+def attach_estimator(plant, fleet, source: str | None, inner_us: int, g: float, log) -> str:
+    """Choose a vehicle's state source and, for ``ekf``, put a :class:`PlantEstimator` on its plant link.
+
+    Parameters
+    ----------
+    plant : fcs.plant_link.PlantLink
+        The vehicle's plant link (:attr:`~fcs.plant_link.PlantLink.sensing` is set for ``ekf``).
+    fleet : heliform.fleet.Fleet
+        The fleet (its scenario's ``[sensors] profile``, its home).
+    source : {"truth", "ekf"} or None
+        Asked for; None: ``ekf`` when the profile is not ``truth``, else ``truth``.
+    inner_us : int
+        IMU (inner-loop) period, us.
+    g : float
+        Gravity, m/s^2.
+    log : callable
+        ``log(text)``: the vehicle's log, told which source it flies on.
+
+    Returns
+    -------
+    str
+        The state source. ``ValueError`` for an unknown one, or ``ekf`` on a scenario without sensors
+        (the world sends exact ``HIL_SENSOR`` values then, not a sensor model).
+    """
+    profile = load_sensor_profile(fleet.scenario.sensor_profile)
+    source = source or ("truth" if profile.exact else "ekf")
+    if source not in STATE_SOURCES:
+        raise ValueError(f"state source {source!r}: expected one of {', '.join(STATE_SOURCES)}")
+    if source == "ekf":
+        if profile.exact:
+            raise ValueError(f"state source ekf: scenario {fleet.scenario.name!r} has no sensors "
+                             "([sensors] profile = 'truth'); the world sends exact HIL_SENSOR values only")
+        plant.sensing = PlantEstimator(profile, inner_us, (fleet.home_lat_deg, fleet.home_lon_deg, fleet.home_alt_m), g)
+        log(f"state source ekf: flying on the onboard estimator ({profile.name} sensors)")
+    elif not profile.exact:
+        log(f"state source truth: flying on ODOMETRY, not on the {profile.name} sensors")
+    return source
 
 
 class PlantEstimator:

@@ -60,7 +60,7 @@ from fcs.node import MavlinkNode
 from fcs.param_protocol import ParamProtocol
 from fcs.params import ParamStore
 from fcs.plant_link import PlantLink, PlantSample
-from fcs.plant_sensing import STATE_SOURCES, PlantEstimator
+from fcs.plant_sensing import attach_estimator
 from fcs.realtime_check import GroundLoop
 from fcs.shared_session import SharedSession
 from fcs.vehicle_mission import VehicleMission
@@ -69,7 +69,6 @@ from heliform.controller_config import controller_tree
 from heliform.fleet import Fleet
 from heliform.hil import waiting_text
 from heliform.mavlink import heliform_dialect as mavlink
-from heliform.sensor_profiles import load_sensor_profile
 
 __all__ = ["VehicleService"]
 
@@ -101,10 +100,7 @@ class VehicleService(MavlinkNode):
     audit_path : Path, optional
         The audit log (:mod:`fcs.audit`; default: none kept).
     state_source : {"truth", "ekf"}, optional
-        What the controller, the observers, the neighbour samples and the telemetry fly on:
-        ``ODOMETRY`` (the plant's exact state) or the onboard estimator fed by ``HIL_SENSOR`` and
-        ``HIL_GPS`` (:mod:`fcs.plant_sensing`); default ``ekf`` when the scenario's ``[sensors]
-        profile`` is not ``truth``.
+        What the vehicle flies on: ``ODOMETRY`` or the onboard estimator (:func:`fcs.plant_sensing.attach_estimator`).
     """
 
     default_streams_us: ClassVar[dict[int, int]] = VEHICLE_STREAMS_US
@@ -170,7 +166,7 @@ class VehicleService(MavlinkNode):
                             "outer": LoopTiming("outer", outer_us * 1e-6, outer_us * 1e-6)}
         self._due_loops: tuple[float, bool, bool] | None = None  # (started, inner, outer) of this state
         self._prepared: tuple[int, bool, int] = (0, False, 0)  # (t_us, outer due, tick waited for) of begin
-        self.state_source = self._attach_estimator(state_source)
+        self.state_source = attach_estimator(self.plant, fleet, state_source, inner_us, self.nominal.g_mps2, self.log)
         self._wire_ground()
         if autostart == "formation":
             self.modes.force_formation()
@@ -178,24 +174,6 @@ class VehicleService(MavlinkNode):
             self.audit_event("mode", None, None, mode="FORMATION", reason="autostart (--autostart formation)")
         elif autostart is not None:
             raise ValueError(f"autostart {autostart!r}: only 'formation'")
-
-    def _attach_estimator(self, source: str | None) -> str:
-        """The state source (``truth``/``ekf``); with ``ekf`` the estimator rides on the plant link."""
-        profile = load_sensor_profile(self.fleet.scenario.sensor_profile)
-        source = source or ("truth" if profile.exact else "ekf")
-        if source not in STATE_SOURCES:
-            raise ValueError(f"state source {source!r}: expected one of {', '.join(STATE_SOURCES)}")
-        if source == "ekf":
-            if profile.exact:
-                raise ValueError(f"state source ekf: scenario {self.fleet.scenario.name!r} has no sensors "
-                                 "([sensors] profile = 'truth'); the world sends exact HIL_SENSOR values only")
-            f = self.fleet
-            self.plant.sensing = PlantEstimator(profile, self.params.config.rates.periods_us()[0],
-                                                (f.home_lat_deg, f.home_lon_deg, f.home_alt_m), self.nominal.g_mps2)
-            self.log(f"state source ekf: flying on the onboard estimator ({profile.name} sensors)")
-        elif not profile.exact:
-            self.log(f"state source truth: flying on ODOMETRY, not on the {profile.name} sensors")
-        return source
 
     def _wire_ground(self) -> None:
         """The parts that serve the ground, and their messages in the dispatch table (by MAVLink id)."""
@@ -620,5 +598,3 @@ class VehicleService(MavlinkNode):
             self.link.close()
         finally:
             super().close()
-
-

@@ -542,7 +542,6 @@ class HilLink:
 
     def cork(self) -> None:
         """Hold what is sent on this link's connection until :meth:`uncork` (one write for a tick).
-
         Only a shared connection is held: on a link's own, a tick is one write already."""
         owner = self.carrier or self
         if owner.riders:
@@ -576,8 +575,7 @@ class HilLink:
         mav = self.mav
         off = self.off
         if off:
-            sensor = sensor and MSG_HIL_SENSOR not in off
-            gps = gps and MSG_HIL_GPS not in off
+            sensor, gps = sensor and MSG_HIL_SENSOR not in off, gps and MSG_HIL_GPS not in off
             state = state and MSG_HIL_STATE_QUATERNION not in off
         if not (sensor or gps or state or before):
             data = encode_odometry(mav, t_us, x)

@@ -7,9 +7,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from fcs.plant_sensing import PlantEstimator, gnss_frame, sensor_frame
+from fcs.plant_sensing import PlantEstimator, attach_estimator, gnss_frame, sensor_frame
 from heliform.hil import MSG_HIL_GPS, MSG_HIL_SENSOR
 from heliform.sensor_profiles import load_sensor_profile
 from sitl.hil_messages import Home, encode_hil_gps_fix, encode_hil_sensor_reading
@@ -121,3 +122,36 @@ def test_the_estimator_aligns_on_a_half_second_at_rest_and_then_flies_within_mm_
     assert est.aligned and est.rejected == 0
     assert np.all(np.abs(est.x_hat[0:3] - p) < 0.02), est.x_hat
     assert np.all(np.abs(est.x_hat[6:8]) < 1e-3), est.x_hat  # level
+
+
+def _link_and_fleet(tmp_path, scenario: str):
+    from fcs.plant_link import plant_link_from_endpoint
+    from gcs_tools.fleet.launcher import write_fleet_file
+    from heliform.fleet import load_fleet
+
+    fleet = load_fleet(write_fleet_file(tmp_path / "fleet.toml", scenario))
+    return plant_link_from_endpoint("tcp:127.0.0.1:4561", 1, fleet.scenario.nominal), fleet  # never connected
+
+
+@pytest.mark.parametrize(("scenario", "asked", "source"), [
+    ("paper-rtk", None, "ekf"), ("paper-rtk", "ekf", "ekf"), ("paper-rtk", "truth", "truth"),
+    ("paper", None, "truth"), ("paper", "truth", "truth")])
+def test_the_state_source_defaults_to_ekf_on_a_sensor_scenario_and_only_ekf_puts_an_estimator_on_the_link(
+        tmp_path, scenario: str, asked: str | None, source: str) -> None:
+    link, fleet = _link_and_fleet(tmp_path, scenario)
+    said: list[str] = []
+    assert attach_estimator(link, fleet, asked, INNER_US, 9.81, said.append) == source
+    assert (link.sensing is not None) == (source == "ekf")
+    if source == "ekf":
+        assert link.sensing.profile.name == "rtk" and link.sensing.home == (fleet.home_lat_deg, fleet.home_lon_deg,
+                                                                             fleet.home_alt_m)
+    assert len(said) == (scenario != "paper")  # a sensor scenario says what it flies on
+
+
+@pytest.mark.parametrize(("scenario", "asked", "why"), [("paper", "ekf", "has no sensors"),
+                                                         ("paper-rtk", "odometry", "expected one of truth, ekf")])
+def test_ekf_on_a_scenario_without_sensors_and_an_unknown_source_are_refused(tmp_path, scenario, asked, why) -> None:
+    link, fleet = _link_and_fleet(tmp_path, scenario)
+    with pytest.raises(ValueError, match=why):
+        attach_estimator(link, fleet, asked, INNER_US, 9.81, print)
+    assert link.sensing is None

@@ -44,11 +44,3 @@ def test_a_bad_sensors_table_names_the_field_and_its_line(table: str, message: s
 
 def test_an_empty_sensors_table_is_the_truth() -> None:
     assert parse_scenario(Table.from_text(with_sensors("[sensors]"), source="s.toml")).sensor_profile == "truth"
-
-
-def test_heli_fleet_up_refuses_a_sensor_scenario_it_would_fly_on_the_truth(tmp_path, capsys) -> None:
-    from gcs_tools.cli.fleet import main
-
-    assert main(["up", "--scenario", "paper-rtk", "--out", str(tmp_path / "run")]) == 2
-    err = capsys.readouterr().err
-    assert "profile = 'rtk'" in err and "heli-fleet sim" in err and "Traceback" not in err
