@@ -8,7 +8,8 @@ duration flown in process (:func:`gcs_tools.sim.inprocess.run_inprocess`), the i
 of in-process":
 
 - on ``ekf``: every follower fed every sensor frame (pre-roll + run) and flew every state on the
-  estimate; its estimation error against ``ODOMETRY`` (SITL's truth) has an RMS of a few cm;
+  estimate; its estimation error against ``ODOMETRY`` (SITL's truth) has an RMS of a few cm, within
+  2x of the same follower's in process (position, velocity, attitude);
   the formation error of the world's true states after ``SETTLED_S`` is within 2x of in process;
 - on ``--state-source truth``: every follower turns ``HIL_SENSOR`` and ``HIL_GPS`` off, keeps no
   estimator and flies on ``ODOMETRY``, with the formation error of the in-process truth run.
@@ -27,7 +28,7 @@ from fcs.control.sensing import preroll_us
 from gcs_tools.fleet.launcher import FleetProcesses, write_fleet_file
 from gcs_tools.fleet.up import start_fleet
 from gcs_tools.sim.inprocess import controller_config, run_inprocess
-from gcs_tools.sim.metrics import formation_errors
+from gcs_tools.sim.metrics import estimation_metrics, formation_errors
 from gcs_tools.sim.world_record import recording_from_world
 from heliform.fleet import load_fleet
 from heliform.scenario import load_scenario
@@ -46,11 +47,15 @@ def _late_errors(rec) -> tuple[float, float]:
 
 
 @pytest.fixture(scope="module")
-def inprocess() -> dict[str, tuple[float, float]]:
-    """The same scenario, seed and duration in process, on the sensors and on the truth."""
+def inprocess() -> dict:
+    """The same scenario, seed and duration in process: late formation errors on the sensors and on the
+    truth, and the estimation errors over t > 0 on the sensors (``estimation``)."""
     scenario = load_scenario(SCENARIO)
-    return {source: _late_errors(run_inprocess(scenario, duration_s=DURATION_S, sensors=profile))
+    runs = {source: run_inprocess(scenario, duration_s=DURATION_S, sensors=profile)
             for source, profile in (("ekf", None), ("truth", "truth"))}
+    out: dict = {source: _late_errors(rec) for source, rec in runs.items()}
+    out["estimation"] = estimation_metrics(runs["ekf"], after_s=0.0)
+    return out
 
 
 def _fly(tmp_path: Path, fcs_args: list[str]) -> tuple[dict[str, str], str, tuple[float, float]]:
@@ -80,7 +85,8 @@ def test_a_lockstep_fleet_on_rtk_sensors_flies_on_its_estimators_with_cm_errors_
     logs, _world_log, (rms, peak) = _fly(tmp_path, [])
     inner_us = controller_config(load_scenario(SCENARIO), "fmnndo").rates.periods_us()[0]
     frames = (preroll_us(inner_us) + round(DURATION_S * 1e6)) // inner_us  # HIL_SENSOR of pre-roll and run
-    for name, log in logs.items():
+    ref = inprocess["estimation"]
+    for row, (name, log) in enumerate(sorted(logs.items())):
         assert "state source ekf: flying on the onboard estimator (rtk sensors)" in log, log[-2000:]
         est = _estimation(log)
         assert est["aligned"] is True
@@ -89,7 +95,12 @@ def test_a_lockstep_fleet_on_rtk_sensors_flies_on_its_estimators_with_cm_errors_
         assert est["rejected"] == 0
         error = est["error"]["after_0s"]
         print(f"{name}: estimation error rms position {error['position_m_rms']:.4f} m, velocity "
-              f"{error['velocity_mps_rms']:.4f} m/s, attitude {np.degrees(error['attitude_rad_rms']):.3f} deg")
+              f"{error['velocity_mps_rms']:.4f} m/s, attitude {np.degrees(error['attitude_rad_rms']):.3f} deg; "
+              f"in process {ref['position_m_rms_per_vehicle'][row]:.4f} m, "
+              f"{ref['velocity_mps_rms_per_vehicle'][row]:.4f} m/s, "
+              f"{np.degrees(ref['attitude_rad_rms_per_vehicle'][row]):.3f} deg")
+        for key in ("position_m", "velocity_mps", "attitude_rad"):
+            assert error[f"{key}_rms"] < 2.0 * ref[f"{key}_rms_per_vehicle"][row], (name, key, error, ref)
         assert error["samples"] >= DURATION_S * 1e6 / inner_us  # every state flown on the estimate
         assert error["position_m_rms"] < 0.03, (name, error)
         assert error["position_m_max"] < 0.08, (name, error)
