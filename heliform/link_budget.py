@@ -24,6 +24,7 @@ from heliform.fleet import Fleet
 from heliform.hil import encode_actuator_controls, encode_odometry
 from heliform.link.endpoints import SerialEndpoint
 from heliform.schedule import LoopSchedule
+from heliform.sensor_profiles import load_sensor_profile
 
 __all__ = ["LinkBudget", "LinkBudgetError", "check_budget", "fleet_link_budget", "hil_link_budget"]
 
@@ -118,9 +119,15 @@ def hil_link_budget(schedule: LoopSchedule, sensor_hz: float, gps_hz: float, sta
 
 
 def fleet_link_budget(fleet: Fleet) -> LinkBudget:
-    """The traffic of one follower's HIL link at the fleet's rates (its scenario's loops, ``[world] hil_*_hz``)."""
-    return hil_link_budget(LoopSchedule.from_scenario(fleet.scenario), fleet.hil_sensor_hz, fleet.hil_gps_hz,
-                           fleet.hil_state_hz)
+    """The traffic of one follower's HIL link at the fleet's rates (its scenario's loops, ``[world] hil_*_hz``).
+
+    On sensors (a ``[sensors] profile`` other than ``truth``) the world sends ``HIL_SENSOR`` at the
+    inner rate and ``HIL_GPS`` at the profile's GNSS rate instead (``sitl.world_hil``)."""
+    schedule = LoopSchedule.from_scenario(fleet.scenario)
+    profile = load_sensor_profile(fleet.scenario.sensor_profile)
+    sensor_hz, gps_hz = ((fleet.hil_sensor_hz, fleet.hil_gps_hz) if profile.exact else
+                         (1e6 / schedule.inner_us, profile.gnss.rate_hz))
+    return hil_link_budget(schedule, sensor_hz, gps_hz, fleet.hil_state_hz)
 
 
 def check_budget(budget: LinkBudget, endpoint: SerialEndpoint, max_load: float = MAX_LOAD) -> float:

@@ -9,7 +9,13 @@ from fcs.loop_timing import LoopTiming
 from fcs.plant_link import plant_link_from_endpoint
 from heliform.airframe import load_airframe
 from heliform.link.endpoints import parse_serial_endpoint
-from heliform.link_budget import LinkBudgetError, check_budget, exchanges_per_second, hil_link_budget
+from heliform.link_budget import (
+    LinkBudgetError,
+    check_budget,
+    exchanges_per_second,
+    fleet_link_budget,
+    hil_link_budget,
+)
 from heliform.scenario import load_scenario
 from heliform.schedule import LoopSchedule
 
@@ -41,6 +47,19 @@ def test_a_line_too_slow_for_the_reference_rates_is_refused_with_the_numbers(bau
             check_budget(budget, endpoint)
         text = str(info.value)
         assert "170,560 B/s" in text and f"{baud / 10:,.0f} B/s" in text and "1,895,112 baud" in text
+
+
+def test_a_fleet_on_sensors_budgets_hil_sensor_at_the_imu_rate_and_hil_gps_at_the_gnss_rate(tmp_path):
+    from gcs_tools.fleet.launcher import write_fleet_file
+    from heliform.fleet import load_fleet
+
+    truth = fleet_link_budget(load_fleet(write_fleet_file(tmp_path / "a" / "fleet.toml", "paper")))
+    rtk = fleet_link_budget(load_fleet(write_fleet_file(tmp_path / "b" / "fleet.toml", "paper-rtk")))
+    gps = fleet_link_budget(load_fleet(write_fleet_file(tmp_path / "c" / "fleet.toml", "paper-gps")))
+    assert (truth.down["HIL_SENSOR"][0], truth.down["HIL_GPS"][0]) == (250.0, 10.0)  # [world] hil_*_hz
+    assert (rtk.down["HIL_SENSOR"][0], rtk.down["HIL_GPS"][0]) == (500.0, 10.0)  # 500 Hz inner loop, 10 Hz RTK
+    assert (gps.down["HIL_SENSOR"][0], gps.down["HIL_GPS"][0]) == (500.0, 5.0)
+    assert rtk.down_bytes_per_s - truth.down_bytes_per_s == pytest.approx(250 * 77)
 
 
 def test_lower_rates_fit_a_921600_baud_line():
