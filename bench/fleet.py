@@ -3,6 +3,7 @@
 Usage::
 
     python bench/fleet.py --json [--duration 10] [--port-offset 600] [--neighbour-tick same|previous]
+                         [--scenario paper-rtk --state-source truth|ekf]
 
 It runs ``heli-fleet up --scenario paper`` (router, world, leader and 4 heli-fcs as separate
 processes, lockstep as fast as possible) and reports:
@@ -43,14 +44,19 @@ def main(argv: list[str] | None = None) -> int:
                         help="[fleet] spin_wait_us (heliform.busy_poll); default: what heli-fleet up chooses")
     parser.add_argument("--followers", type=int, default=4,
                         help="4: the paper scenario; other sizes: the scale scenario (gcs_tools.sim.scale_scenario)")
+    parser.add_argument("--scenario", default="paper",
+                        help="the shipped 4-follower scenario flown with --followers 4 (e.g. paper-rtk: on sensors)")
+    parser.add_argument("--state-source", choices=("truth", "ekf"),
+                        help="heli-fcs --state-source (default: heli-fcs's, ekf on a scenario with sensors)")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         if args.followers == 4:
-            scenario, text = "paper", (resources.files("heliform") / "scenarios" / "paper.toml").read_text("utf-8")
+            scenario = args.scenario
+            text = (resources.files("heliform") / "scenarios" / f"{scenario}.toml").read_text("utf-8")
         else:
             scenario, text = f"scale{args.followers}", scale_scenario_text(args.followers)
-        if args.neighbour_tick != "same" or scenario != "paper":
+        if args.neighbour_tick != "same" or args.followers != 4:
             if args.neighbour_tick != "same":
                 text += f'\n[controller.neighbours]\ntick = "{args.neighbour_tick}"\n'
             (out / "scenario.toml").write_text(text)
@@ -60,7 +66,8 @@ def main(argv: list[str] | None = None) -> int:
         fleet = prepare_fleet_file(out, scenario_ref, "lockstep", 0.0, port_offset=args.port_offset,
                                    vehicles_per_process=args.vehicles_per_process, spin_wait_us=args.spin_wait_us)
         spin_wait_us = load_fleet(fleet).spin_wait_us
-        report = run_fleet(fleet, out, args.duration)
+        source = ("--state-source", args.state_source) if args.state_source else ()
+        report = run_fleet(fleet, out, args.duration, fcs_args=source)
         controllers = []
         for log in sorted((out / "logs").glob("*fcs*.log")):
             for match in TIMING.finditer(log.read_text()):
@@ -72,7 +79,8 @@ def main(argv: list[str] | None = None) -> int:
                                     "neighbour_waits": int(waits), "neighbour_wait_us": int(wait_us)})
     world = report.get("world", {})
     result = {
-        "scenario": scenario, "neighbour_tick": args.neighbour_tick, "followers": report["vehicles"],
+        "scenario": scenario, "state_source": args.state_source, "neighbour_tick": args.neighbour_tick,
+        "followers": report["vehicles"],
         "vehicles_per_process": args.vehicles_per_process, "spin_wait_us": spin_wait_us,
         "clock": report["mode"],
         "simulated_s": report["duration_s"], "real_time_factor": report["real_time_factor"],

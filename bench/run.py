@@ -2,7 +2,7 @@
 
 Usage::
 
-    python bench/run.py --json [--quick] [--only inprocess,fullstack,blocks,realtime] [--out FILE]
+    python bench/run.py --json [--quick] [--only inprocess,fullstack,blocks,realtime,sensors] [--out FILE]
 
 Runs each benchmark of ``bench/`` as its own process (``--json``) and gathers:
 
@@ -18,7 +18,10 @@ Runs each benchmark of ``bench/`` as its own process (``--json``) and gathers:
   lockstep exchange, a bare two-process TCP ping-pong (``bench/pingpong.py``);
 - ``realtime``: loop jitter and overruns of 1, 4 and 8 vehicles hovering in real time
   (``bench/realtime.py``), one process per vehicle; 8 also with ``SCHED_FIFO``;
-- ``targets``: issue 10's (and issue 4's) acceptance figures against what was measured.
+- ``sensors``: the estimator's cost in lockstep: ``paper-rtk`` with its 4 followers and the leader in
+  one heli-fcs, on ``--state-source truth`` and ``ekf`` side by side, alternating, twice each;
+- ``targets``: issue 10's (and issue 4's) acceptance figures, and issue 24's estimator cost (ekf RTF at
+  least 75 % of truth's, medians), against what was measured.
 
 It takes 6-12 minutes (``--quick``: about 4, with shorter runs). Run it on an otherwise
 idle machine; this 2-core VM's figures move by about +-30 % between runs.
@@ -37,7 +40,7 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-PARTS = ("inprocess", "fullstack", "blocks", "realtime")
+PARTS = ("inprocess", "fullstack", "blocks", "realtime", "sensors")
 
 
 def bench(script: str, *args: str, timeout_s: float = 1200.0) -> dict:
@@ -48,7 +51,9 @@ def bench(script: str, *args: str, timeout_s: float = 1200.0) -> dict:
     print(f"  {script} {' '.join(args)}: {time.monotonic() - started:.0f} s", file=sys.stderr)
     if run.returncode != 0:
         return {"error": f"exit {run.returncode}", "stderr": run.stderr[-2000:]}
-    return json.loads(run.stdout)
+    # a first run after a code change prints the kernel warm-up lines first (gcs_tools.fleet.up)
+    start = run.stdout.find("\n{")
+    return json.loads(run.stdout if run.stdout.startswith("{") or start < 0 else run.stdout[start + 1:])
 
 
 def inprocess(quick: bool) -> dict:
@@ -74,6 +79,18 @@ def fullstack(quick: bool, offset: int) -> list[dict]:
                 r.setdefault("vehicles_per_process", per_process)
                 r["repeat"] = repeat
                 runs.append(r)
+    return runs
+
+
+def sensors(quick: bool, offset: int) -> list[dict]:
+    """Lockstep RTF of paper-rtk on the truth and the ekf state source, 4 followers in one heli-fcs."""
+    runs = []
+    for repeat in range(2):
+        for j, source in enumerate(("truth", "ekf")):  # alternating: the machine's speed drifts within minutes
+            r = bench("fleet.py", "--scenario", "paper-rtk", "--state-source", source, "--vehicles-per-process", "4",
+                      "--duration", "5" if quick else "10", "--port-offset", str(offset + 20 * repeat + 10 * j))
+            r.update(state_source=source, repeat=repeat)
+            runs.append(r)
     return runs
 
 
@@ -124,6 +141,14 @@ def targets(result: dict) -> list[dict]:
             fraction = r["all"]["inner"]["overrun_fraction"]
             best = fraction if best is None else min(best, fraction)
     row("real time, 8 vehicles: inner-loop overruns (fraction of ticks)", 0.01, best, above=False)
+    by_source: dict[str, list[float]] = {}
+    for r in result.get("sensors", []):
+        if r.get("real_time_factor") is not None:
+            by_source.setdefault(r["state_source"], []).append(r["real_time_factor"])
+    ratio = None
+    if by_source.get("truth") and by_source.get("ekf"):
+        ratio = statistics.median(by_source["ekf"]) / statistics.median(by_source["truth"])
+    row("lockstep paper-rtk, 4 followers in one heli-fcs: RTF ekf / truth (issue 24)", 0.75, ratio)
     return rows
 
 
@@ -150,6 +175,8 @@ def main(argv: list[str] | None = None) -> int:
         result["fullstack"] = fullstack(args.quick, args.port_offset)
     if "realtime" in parts:
         result["realtime"] = realtime(args.quick, args.port_offset + 300)
+    if "sensors" in parts:
+        result["sensors"] = sensors(args.quick, args.port_offset + 400)
     result["targets"] = targets(result)
     text = json.dumps(result, indent=1)
     if args.out is not None:

@@ -24,7 +24,8 @@ __all__ = ["idle_scenario", "leader_apart", "process_groups", "run_fleet", "run_
 
 
 def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, timeout_s: float | None = None,
-              telemetry: str | None = None, telemetry_skipped: str | None = None, plots: bool = True) -> dict:
+              telemetry: str | None = None, telemetry_skipped: str | None = None, plots: bool = True,
+              fcs_args: tuple[str, ...] = ()) -> dict:
     """Fly the fleet file's scenario with real processes; write the run record (``report.json``,
     ``report.html``, time series, figures, config copies, telemetry logs) and return the report.
 
@@ -33,6 +34,8 @@ def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, tim
     telemetry : str, optional
         ``udp:HOST:PORT`` of the telemetry recorder (one of the fleet file's ``[gcs] endpoints``);
         None records no ``.tlog`` (``telemetry_skipped`` says why in the report).
+    fcs_args : tuple of str
+        Appended to every heli-fcs command line (e.g. ``--state-source truth``).
 
     SIGINT or SIGTERM stop the run: the world first (it writes its record and summary), then
     everything else; the report says ``ended_by = "interrupted by SIGINT"``. A process that
@@ -47,7 +50,7 @@ def run_fleet(fleet_path: Path, out: Path, duration_s: float, progress=None, tim
                       "--summary", str(run.summary_path)]
         ended_by = "duration"
         try:
-            world = run.launch(world_args, ["--autostart", "formation"])
+            world = run.launch(world_args, ["--autostart", "formation", *fcs_args])
         except RuntimeError as exc:  # a process died before it was ready (a port taken, ...)
             world, ended_by = None, f"start-up failed: {exc}"
         while world is not None and world.process.poll() is None:
