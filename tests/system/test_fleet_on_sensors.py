@@ -12,7 +12,9 @@ of in-process":
   2x of the same follower's in process (position, velocity, attitude);
   the formation error of the world's true states after ``SETTLED_S`` is within 2x of in process;
 - on ``--state-source truth``: every follower turns ``HIL_SENSOR`` and ``HIL_GPS`` off, keeps no
-  estimator and flies on ``ODOMETRY``, with the formation error of the in-process truth run.
+  estimator and flies on ``ODOMETRY``, with the formation error of the in-process truth run;
+- four followers in one heli-fcs on one shared plant connection: each gets and flies on every
+  sensor frame of its own.
 """
 
 from __future__ import annotations
@@ -126,3 +128,26 @@ def test_a_lockstep_fleet_on_rtk_with_the_truth_source_flies_on_odometry_as_in_p
           f"in process truth rms {ref_rms:.4f} max {ref_peak:.4f} m")
     assert rms < 2.0 * ref_rms, (rms, ref_rms)
     assert peak < 2.0 * ref_peak, (peak, ref_peak)
+
+
+def test_four_followers_on_one_shared_plant_connection_each_get_and_fly_on_every_sensor_frame_of_their_own(
+        tmp_path: Path) -> None:
+    duration_s = 4.0
+    fleet_path = write_fleet_file(tmp_path / "fleet.toml", SCENARIO, speed=0.0, vehicles_per_process=4,
+                                  **fleet_ports())
+    fleet = load_fleet(fleet_path)
+    with FleetProcesses(tmp_path) as procs:
+        world = start_fleet(procs, fleet, fleet_path, ["--duration", str(duration_s), "--start", "scenario"],
+                            ["--autostart", "formation"])
+        world.process.wait(900)
+        assert world.process.returncode == 0, world.log_path.read_text()[-3000:]
+    world_log = world.log_path.read_text(errors="replace")
+    assert "vehicle 4: controller connected on vehicle 1's connection (shared)" in world_log, world_log[-3000:]
+    (log,) = [r.log_path.read_text(errors="replace") for r in procs.records if r.name == "leader+fcs1-4"]
+    inner_us = controller_config(load_scenario(SCENARIO), "fmnndo").rates.periods_us()[0]
+    frames = (preroll_us(inner_us) + round(duration_s * 1e6)) // inner_us
+    found = {int(i): json.loads(text) for i, text in re.findall(r"sys (\d+): estimation: (\{.*\})", log)}
+    assert sorted(found) == [1, 2, 3, 4], log[-3000:]
+    for i, est in found.items():
+        assert (est["sensors"], est["rejected"]) == (frames, 0), (i, est)
+        assert est["error"]["after_0s"]["position_m_rms"] < 0.03, (i, est["error"])
