@@ -60,6 +60,7 @@ from fcs.node import MavlinkNode
 from fcs.param_protocol import ParamProtocol
 from fcs.params import ParamStore
 from fcs.plant_link import PlantLink, PlantSample
+from fcs.plant_sensing import attach_estimator
 from fcs.realtime_check import GroundLoop
 from fcs.shared_session import SharedSession
 from fcs.vehicle_mission import VehicleMission
@@ -98,13 +99,15 @@ class VehicleService(MavlinkNode):
         default: a session of its own).
     audit_path : Path, optional
         The audit log (:mod:`fcs.audit`; default: none kept).
+    state_source : {"truth", "ekf"}, optional
+        What the vehicle flies on: ``ODOMETRY`` or the onboard estimator (:func:`fcs.plant_sensing.attach_estimator`).
     """
 
     default_streams_us: ClassVar[dict[int, int]] = VEHICLE_STREAMS_US
 
     def __init__(self, fleet: Fleet, system_id: int, autostart: str | None = None, log: TextIO | None = None,
                  plant: PlantLink | None = None, session: SharedSession | None = None,
-                 audit_path: Path | None = None) -> None:
+                 audit_path: Path | None = None, state_source: str | None = None) -> None:
         scenario = fleet.scenario
         if not 1 <= system_id <= scenario.n:
             raise ValueError(f"--id {system_id}: the fleet has followers 1..{scenario.n}")
@@ -163,6 +166,7 @@ class VehicleService(MavlinkNode):
                             "outer": LoopTiming("outer", outer_us * 1e-6, outer_us * 1e-6)}
         self._due_loops: tuple[float, bool, bool] | None = None  # (started, inner, outer) of this state
         self._prepared: tuple[int, bool, int] = (0, False, 0)  # (t_us, outer due, tick waited for) of begin
+        self.state_source = attach_estimator(self.plant, fleet, state_source, inner_us, self.nominal.g_mps2, self.log)
         self._wire_ground()
         if autostart == "formation":
             self.modes.force_formation()
@@ -587,10 +591,10 @@ class VehicleService(MavlinkNode):
         loops = {key: timing.summary() for key, timing in self.loop_timing.items()}
         self.log("loop timing: " + json.dumps({"clock": self.fleet.clock, "skipped_states": self.skipped_states,
                                               "loops": loops}))
+        if self.plant.sensing is not None:
+            self.log("estimation: " + json.dumps(self.plant.sensing.summary()))
         self.audit.close()
         try:
             self.link.close()
         finally:
             super().close()
-
-
