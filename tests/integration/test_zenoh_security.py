@@ -320,27 +320,6 @@ def test_the_audit_counts_denied_messages_but_not_the_permissions_zenoh_caches_f
     assert audit.summary() == f"router: access control denied 101 messages: 101 put on {key} by vehicle5"
 
 
-@pytest.mark.slow
-def test_a_secure_fleet_flies_the_paper_scenario_with_every_process_authenticated_and_nothing_denied(
-        tmp_path: Path) -> None:
-    run = subprocess.run([sys.executable, "-m", "gcs_tools.cli.fleet", "up", "--scenario", "paper", "--secure",
-                          "--duration", "5", "--port-offset", "3870", "--out", str(tmp_path)],
-                         capture_output=True, text=True, timeout=600, cwd=ROOT)
-    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
-    report = json.loads((tmp_path / "report.json").read_text())
-    assert report["ended_by"] == "duration" and report["vehicles"] == 4
-    metrics = report["metrics"]
-    assert metrics["inputs_within_limits"] is True
-    assert metrics["time_to_0p1m_s"] is not None and metrics["time_to_0p1m_s"] < 5.0
-    assert metrics["formation_error_final_m"] < 0.1
-    log = (tmp_path / "logs" / "router.log").read_text()
-    assert "listening on tls/127.0.0.1:11317 (authentication, tls, access control, audit)" in log
-    users = sorted(line.split(" is ")[1].split(" (")[0] for line in log.splitlines()
-                   if line.startswith("router: session"))
-    assert users == ["leader", "vehicle1", "vehicle2", "vehicle3", "vehicle4"]
-    assert "router: access control denied 0 messages" in log
-
-
 def test_compose_secure_writes_a_tls_fleet_for_the_router_service_and_reuses_its_secrets(tmp_path: Path) -> None:
     from cryptography import x509
 

@@ -51,6 +51,20 @@ def test_lockstep_fleet_flies_the_paper_scenario_within_2x_of_the_in_process_run
     assert statuses["world"]["exit_code"] == 0
 
 
+def test_the_default_fleet_is_secured_every_process_authenticated_over_tls_and_nothing_denied(
+        paper_fleet_runs) -> None:
+    """``heli-fleet up`` without ``--insecure``: Zenoh with authentication, TLS and access control
+    (docs/security.md), and the paper flown through it (the metrics above)."""
+    for out in paper_fleet_runs:
+        log = (out / "logs" / "router.log").read_text()
+        assert re.search(r"listening on tls/127\.0\.0\.1:\d+ \(authentication, tls, access control, audit\)", log), log
+        assert "router: access control denied 0 messages" in log, log[-2000:]
+    log = (paper_fleet_runs[0] / "logs" / "router.log").read_text()  # one heli-fcs per vehicle
+    users = sorted(line.split(" is ")[1].split(" (")[0] for line in log.splitlines()
+                   if line.startswith("router: session"))
+    assert users == ["leader", "vehicle1", "vehicle2", "vehicle3", "vehicle4"]
+
+
 def test_the_same_lockstep_run_twice_gives_identical_metrics(two_runs) -> None:
     first, second = two_runs
     assert first["metrics"] == second["metrics"]
