@@ -17,8 +17,9 @@ may serve several nodes in one process):
 4. send the HEARTBEAT when it is due on the wall clock (1 Hz of wall time at any lockstep
    speed: a client drops a vehicle after a few wall seconds without one), and the other
    telemetry streams that are due on the link's clock: simulated time while the
-   world is stepping; the wall clock when no state has arrived for half a second, so a
-   ground station still sees the telemetry of a vehicle whose plant link is down. Each stream
+   world is stepping; the wall clock when no state has arrived for half a second and the
+   plant link is down (in real time: whenever no state came), so a ground station still sees
+   the telemetry of a vehicle whose plant link is down. Each stream
    comes due at its period plus a phase of its own (:data:`STREAM_PHASE_NODE_US` per system id,
    :data:`STREAM_PHASE_STREAM_US` per stream), so the nodes of one process do not all send
    their telemetry after the same state: that work is done while the world steps, and is free
@@ -359,8 +360,13 @@ class MavlinkNode(StateSteps):
         self._send_due_telemetry()
 
     def _advance_wall_clock(self) -> None:
-        """With no state for 0.5 s, let the link clock follow the wall clock (heartbeats go on)."""
+        """With no state for 0.5 s, let the link clock follow the wall clock (heartbeats go on);
+        in lockstep only while the plant link is down: with it up the link clock is the world's,
+        and a world that holds (waiting for a participant, or at a mission gate) holds it."""
         now = time.monotonic()
+        if self.fleet.clock == "lockstep" and self.plant.sock is not None:
+            self._clock_wall = now
+            return
         if now - self._clock_wall > 0.5:
             self.clock_us += int((now - self._clock_wall) * 1e6)
             self._clock_wall = now

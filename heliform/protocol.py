@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from enum import IntEnum
 
-__all__ = ["DEFAULT_LEADER_SYSTEM_ID", "WORLD_COMPONENT_ID", "WORLD_SYSTEM_ID", "Mode"]
+__all__ = ["DEFAULT_LEADER_SYSTEM_ID", "WORLD_CMD_RUN_UNTIL", "WORLD_COMPONENT_ID", "WORLD_SYSTEM_ID", "Mode"]
 
 
 class Mode(IntEnum):
@@ -33,5 +33,10 @@ class Mode(IntEnum):
 WORLD_SYSTEM_ID = 250
 """The world's MAVLink system id (its HIL links and its GCS face)."""
 WORLD_COMPONENT_ID = 1
+WORLD_CMD_RUN_UNTIL = 31010
+"""COMMAND_LONG command (MAVLink's MAV_CMD_USER_1) to a world started with ``heli-sitl serve --gate``:
+run the lockstep up to the simulated time ``param1`` whole seconds + ``param2`` microseconds, then
+hold there (:mod:`sitl.world_gate`). The world's COMMAND_ACK of it (result ACCEPTED) carries the
+time it holds at in ``result_param2``, ms."""
 DEFAULT_LEADER_SYSTEM_ID = 100
 """The virtual leader's system id unless the fleet file's ``[leader] system_id`` says otherwise."""

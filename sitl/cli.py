@@ -61,6 +61,9 @@ def _parser() -> argparse.ArgumentParser:
     serve.add_argument("--connect-timeout", type=_positive, default=CONNECT_STALL_S, metavar="S",
                        help="give up waiting for the participants to connect after S wall seconds in which "
                             f"none connected (default {CONNECT_STALL_S:g}; each one that connects restarts it)")
+    serve.add_argument("--gate", action="store_true",
+                       help="lockstep: hold before t = 0, then run only as far as a ground station lets it "
+                            "(the mission gate, docs/missions.md); ignored in real time")
     return parser
 
 
@@ -143,7 +146,8 @@ def _serve(args: argparse.Namespace) -> int:
         fleet = load_fleet(args.config)
         priority = fleet.request_scheduling()
         world = World(fleet, args.start, connect_timeout_s=args.connect_timeout,
-                      record_every=args.record_every if args.record else 0, serial_links=serial_links)
+                      record_every=args.record_every if args.record else 0, serial_links=serial_links,
+                      gate=args.gate)
         if args.record:
             world.stream_record(args.record)  # a killed world keeps all but its last simulated second
     except (ConfigError, ValueError) as exc:

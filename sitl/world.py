@@ -127,7 +127,7 @@ class World:
     def __init__(self, fleet: Fleet, start: str = "scenario", *, connect_timeout_s: float = CONNECT_STALL_S,
                  record_every: int = 0, log: Callable[[str], None] | None = None,
                  serial_links: dict[int, SerialEndpoint] | None = None,
-                 clock: Callable[[], float] = time.perf_counter) -> None:
+                 clock: Callable[[], float] = time.perf_counter, gate: bool = False) -> None:
         if start not in START_MODES:
             raise ValueError(f"start = {start!r}: expected one of {START_MODES}")
         if not connect_timeout_s > 0.0:
@@ -159,6 +159,10 @@ class World:
         self.outcome = Outcome()
         self.stepper = Stepper(fleet, self.plant, self.dt_us, self.airframe, self.schedule, self.hil, self.outcome,
                                self.log, self.recorder, self.record_every, self.connect_timeout_s)
+        if gate and fleet.clock == "lockstep":  # (real time is the wall clock's: nothing to gate)
+            from sitl.world_gate import WorldGate
+
+            self.stepper.gate = WorldGate(self.gcs)
         self._times = _Times()
         self._opened = False
         #: the other worlds' clocks when the fleet is split across worlds (sitl.fleet_clock)
@@ -358,7 +362,8 @@ class World:
         ``system_id``, ``role``, ``status``, ``answered``, ``event_t_s``, ``reason``,
         ``on_ground``, ``z_m``, ``counters``), ``counters`` (every link counter summed) and
         ``fleet_clock`` (several worlds: this world's name, its peers, how often and how long
-        it waited for them, malformed clock samples; None for a world of its own).
+        it waited for them, malformed clock samples; None for a world of its own), ``gate``
+        (``--gate``: how often and how many wall s it held at the mission gate, bad commands; else None).
         Per-step figures are None before the first step.
         """
         steps = self.plant.steps
@@ -388,6 +393,8 @@ class World:
                 "world": self.fleet.world_name, "peers": list(self.fleet.world_peers),
                 **({"waits": self.fleet_clock.waits, "wait_s": self.fleet_clock.wait_s,
                     "malformed": self.fleet_clock.malformed} if self.fleet_clock is not None else {})},
+            "gate": None if (g := self.stepper.gate) is None else {
+                "holds": g.holds, "hold_wall_s": g.hold_s, "malformed": g.malformed, "ignored": g.ignored},
         }
 
     def _final_line(self) -> str:

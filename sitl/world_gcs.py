@@ -1,7 +1,9 @@
 """The world's own MAVLink face to the ground stations: system 250 on the fleet's GCS endpoints.
 
-One unbound UDP socket sends the world's announcements as ``STATUSTEXT`` (CRITICAL) to every
-endpoint; send errors are counted, never raised. It sends no ``HEARTBEAT``: a ground station
+One UDP socket (its port chosen at the first send) sends the world's announcements as
+``STATUSTEXT`` (CRITICAL) to every endpoint; send errors are counted, never raised. A ground
+station may answer on it: :meth:`GcsStream.receive` reads what came (the mission gate,
+:mod:`sitl.world_gate`). It sends no ``HEARTBEAT``: a ground station
 (MAVSDK, QGroundControl) counts every system that heartbeats as a vehicle, and the world is
 none (heliform's own station knows system 250 by its id).
 """
@@ -56,6 +58,20 @@ class GcsStream:
         """A CRITICAL STATUSTEXT of ``text`` (the first 50 characters, ASCII)."""
         mav = self.mav
         self.send(pack_message(mav, mav.statustext_encode(CRITICAL, text[:50].encode("ascii", "replace"))))
+
+    def receive(self) -> list[tuple[bytes, tuple]]:
+        """Every datagram waiting on the socket, with its sender (never blocks; none before the first send)."""
+        out: list[tuple[bytes, tuple]] = []
+        if self._sock is None:
+            return out
+        for _ in range(256):  # a flood must not hold the world's loop
+            try:
+                out.append(self._sock.recvfrom(65536))
+            except BlockingIOError:  # nothing left
+                break
+            except OSError:  # an ICMP error of an earlier send (an endpoint nobody listens on)
+                self.errors += 1
+        return out
 
     def send(self, data: bytes) -> None:
         """Send one frame to every endpoint (nothing before :meth:`open`)."""

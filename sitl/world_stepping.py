@@ -33,6 +33,7 @@ from sitl.world_record import Recorder
 
 if TYPE_CHECKING:
     from sitl.fleet_clock import FleetClock
+    from sitl.world_gate import WorldGate
 
 __all__ = ["PROGRESS_S", "Outcome", "Stepper"]
 
@@ -84,6 +85,9 @@ class Stepper:
         The inputs for the next step (N and rad, plant rows).
     late_steps, max_late_s
         Realtime: steps that ended more than one step late, the largest lateness (s).
+    gate : WorldGate or None
+        Lockstep: the mission gate (:mod:`sitl.world_gate`): no states of a time at or past it
+        are sent until a ground station opens it further (None: no gate).
     """
 
     def __init__(self, fleet: Fleet, plant: FleetPlant, dt_us: int, airframe: Airframe, schedule: LoopSchedule,
@@ -107,6 +111,7 @@ class Stepper:
         self._t0 = 0.0
         self._next_progress = 0.0
         self._peers_heard = False
+        self.gate: WorldGate | None = None
 
     def run(self, steps: int | None, t0: float, fleet_clock: FleetClock | None) -> None:
         """Step until ``steps`` plant steps (None: until stopped) or a failure; ``t0`` is the
@@ -252,12 +257,14 @@ class Stepper:
         dt_us = self.dt_us
         speed = self.fleet.speed
         timeout = self.fleet.step_timeout_s
-        t0 = self._t0
         k = plant.steps
         outer_us = self.schedule.outer_us
         spin_s = self.fleet.spin_wait_us * 1e-6  # poll for the answers before sleeping (heliform.busy_poll)
+        gate = self.gate
         while k != steps and not hil.stopping:
             t_us = k * dt_us
+            if gate is not None and gate.blocks(t_us) and not self._hold(gate, t_us):
+                return
             if fleet_clock is not None and t_us % outer_us == 0 and not self._keep_fleet_clock(fleet_clock, t_us):
                 return
             if hil.rejoining:
@@ -274,10 +281,23 @@ class Stepper:
             if late is None or (late and not self._silent(late, t_us)):
                 return
             if speed > 0.0:  # the clock reaches t_{k+1} no earlier than wall t_{k+1} / speed
-                hil.sleep_until(t0 + (t_us + dt_us) * 1e-6 / speed)
+                hil.sleep_until(self._t0 + (t_us + dt_us) * 1e-6 / speed)
                 if hil.stopping:
                     break
             k = self._integrate(k)
+
+    def _hold(self, gate: WorldGate, t_us: int) -> bool:
+        """Hold before the states of ``t_us`` until the mission gate opens past it; False ends the
+        run (stopped, or a stall: nobody opened it for ``gate.stall_s`` wall s). The pacing of
+        ``speed`` starts again after the hold (a held world does not sprint to catch up)."""
+        started = time.perf_counter()
+        why = gate.hold(t_us, lambda timeout_s: self.hil.poll(timeout_s), lambda: self.hil.stopping)
+        self._t0 += time.perf_counter() - started
+        if why is not None:
+            self.hil.announce(f"world: {why}")
+            self.outcome.fail(why)
+            return False
+        return not self.hil.stopping
 
     def _keep_fleet_clock(self, clock: FleetClock, t_us: int) -> bool:
         """Several worlds: say this one is at ``t_us``, and wait while a peer is too far behind.
