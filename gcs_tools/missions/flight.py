@@ -27,7 +27,8 @@ from gcs_tools.fleet.fleet_run import FleetRun
 from gcs_tools.fleet.launcher import failed_processes
 from gcs_tools.missions.deadline import LinkDeadline, raw_link_time_us
 from gcs_tools.missions.script import Mission, MissionRunner
-from gcs_tools.station.ground_station import FleetUnreachableError, GroundStation, parse_endpoint
+from gcs_tools.missions.world_gate import QUANTUM_S, MissionGate
+from gcs_tools.station.ground_station import LEADER_SYSTEM_ID, FleetUnreachableError, GroundStation, parse_endpoint
 from heliform.signing import load_signing_key
 
 __all__ = ["RECORD_EVERY", "run_mission_fleet"]
@@ -67,8 +68,9 @@ def run_mission_fleet(fleet_path: Path, out: Path, mission: Mission, telemetry: 
     ended_by = "mission complete"
     with FleetRun(fleet_path, out, telemetry, extra_config={"mission": mission.source}) as run:
         fleet, procs, stop = run.fleet, run.procs, run.stop
+        lockstep = fleet.clock == "lockstep"
         world_args = ["--start", "ground", "--record", str(run.record_path), "--record-every", str(RECORD_EVERY),
-                      "--summary", str(run.summary_path)]
+                      "--summary", str(run.summary_path), *(["--gate"] if lockstep else [])]
         gs = None
         try:
             run.launch(world_args, [], up_timeout_s=120.0, say=say)
@@ -76,15 +78,18 @@ def run_mission_fleet(fleet_path: Path, out: Path, mission: Mission, telemetry: 
             key = load_signing_key(fleet.signing_key_path) if fleet.signing_key_path is not None else None
             gs = GroundStation(listen=(host, port), signing_key=key)
             say(f"fleet up: {fleet.n} followers on the ground; ground station on {host}:{port}")
-            _wait_for_followers(gs, fleet.n, 30.0, fleet.clock == "lockstep", say)
-            printer = _StatusPrinter(live)
 
             def should_stop() -> bool:
                 run.watch()
                 return stop.name is not None or bool(procs.failed())
 
+            # a held world waits for this station; Ctrl-C or a dead process ends the wait at once
+            gate = MissionGate(gs, should_stop=should_stop) if lockstep else None
+            _wait_for_followers(gs, fleet.n, 30.0, lockstep, say, gate)
+            printer = _StatusPrinter(live)
+
             runner = MissionRunner(gs, mission, lambda line: (printer.clear(), say(line)), printer,
-                                   should_stop, lockstep=fleet.clock == "lockstep")
+                                   should_stop, lockstep=lockstep, gate=gate)
             ok = runner.run()
             printer.clear()
             if stop.name is not None:
@@ -136,9 +141,14 @@ def _mission_report(run: FleetRun, mission: Mission, runner: MissionRunner | Non
 
 
 def _wait_for_followers(gs: GroundStation, n: int, timeout_s: float, lockstep: bool,
-                        say: Callable[[str], None] = print) -> None:
+                        say: Callable[[str], None] = print, gate: MissionGate | None = None) -> None:
     """Listen until the followers 1..n have all sent a heartbeat saying STANDBY (plant link up:
     before it, arming is refused).
+
+    With a gated world (``gate``) the world holds at t = 0 until the followers and the leader
+    have all been heard (wall time: their heartbeats), then runs :data:`QUANTUM_S` simulated
+    seconds at a time until they are ready: the mission starts at a simulated time of its own,
+    the same on every run.
 
     ``timeout_s`` counts on the fleet's link clock in lockstep (simulated seconds: a slow machine
     takes longer, never fails), with a stall guard of :data:`gcs_tools.missions.deadline.STALL_S`
@@ -157,10 +167,19 @@ def _wait_for_followers(gs: GroundStation, n: int, timeout_s: float, lockstep: b
         return [s for s in range(1, n + 1) if s not in gs.vehicles or gs.vehicles[s].heartbeat is None
                 or gs.vehicles[s].heartbeat.system_status != dialect.MAV_STATE_STANDBY]
 
+    def heard_all() -> bool:
+        ids = [*range(1, n + 1), LEADER_SYSTEM_ID]
+        return all(s in gs.vehicles and gs.vehicles[s].heartbeat is not None for s in ids)
+
     next_note = time.monotonic() + 5.0
+    if gate is not None:
+        gate.attach()
     while True:
-        with contextlib.suppress(FleetUnreachableError):  # nothing heard in this second: the deadline decides
-            gs.discover(1.0, settle_s=0.0)
+        if gate is not None and heard_all():
+            gate.advance(QUANTUM_S)
+        else:
+            with contextlib.suppress(FleetUnreachableError):  # nothing heard in this second: the deadline decides
+                gs.discover(1.0, settle_s=0.0, expected=range(1, n + 1) if gate is not None else None)
         missing = not_ready()
         if not missing:
             return

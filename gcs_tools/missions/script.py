@@ -43,8 +43,12 @@ action                    fields (defaults)
 ========================  ===========================================================================
 
 Times (``seconds``, ``timeout_s``, ``at``) are on the fleet's link clock: simulated seconds in
-lockstep, whatever the pacing. Files named in steps are relative to the mission file. Every
-field is validated on load; an error names the file, the line and the field.
+lockstep, whatever the pacing. With a gated lockstep world (:mod:`gcs_tools.missions.world_gate`,
+what ``heli-fleet up --mission`` and ``heli-fleet demo`` run) every step acts while the world holds
+at a simulated time, and waits look at the fleet every :data:`~gcs_tools.missions.world_gate.QUANTUM_S`
+simulated seconds: the same mission file and seed fly the same run. Files named in steps are
+relative to the mission file. Every field is validated on load; an error names the file, the line
+and the field.
 """
 
 from __future__ import annotations
@@ -59,6 +63,7 @@ from pathlib import Path
 import numpy as np
 
 from gcs_tools.missions.deadline import STALL_S, raw_link_time_us
+from gcs_tools.missions.world_gate import QUANTUM_S, MissionGate
 from gcs_tools.station.formation_shapes import GRAPHS, SHAPES, load_path
 from gcs_tools.station.ground_station import Answer, FleetUnreachableError, GroundStation
 from heliform.config import Table
@@ -283,13 +288,19 @@ class MissionRunner:
         Lockstep: wall seconds without the link clock advancing that fail a wait.
     clock : callable, optional
         Wall clock, s (default ``time.monotonic``).
+    gate : MissionGate, optional
+        A gated lockstep world: every step acts while it holds, and waits advance it by
+        :data:`~gcs_tools.missions.world_gate.QUANTUM_S` simulated seconds at a time (None: the
+        world runs on its own and the waits pump wall time).
     """
 
     def __init__(self, gs: GroundStation, mission: Mission, say: Callable[[str], None],
                  status: Callable[[str], None] | None = None,
                  should_stop: Callable[[], bool] | None = None, lockstep: bool = False,
-                 stall_s: float = STALL_S, clock: Callable[[], float] = time.monotonic) -> None:
+                 stall_s: float = STALL_S, clock: Callable[[], float] = time.monotonic,
+                 gate: MissionGate | None = None) -> None:
         self.gs = gs
+        self.gate = gate
         self.lockstep, self.stall_s, self.clock = lockstep, stall_s, clock
         self._heard: dict[int, tuple[float, int]] = {}  # follower -> (heartbeat_wall, link us then)
         self._progress = (0, clock())  # (newest link stamp, wall time it was first seen)
@@ -453,7 +464,7 @@ class MissionRunner:
             silence = self.silence()
             if silence:
                 return False, silence
-            self._pump_with_status(0.1)
+            self._pump_with_status(min(QUANTUM_S, (end_us - now) * 1e-6))
 
     def silence(self) -> str:
         """Why the fleet counts as gone ("" while it does not): no follower heard for
@@ -506,7 +517,11 @@ class MissionRunner:
 
     # -- live view --------------------------------------------------------------------------------
     def _pump_with_status(self, seconds: float) -> None:
-        self.gs.pump(seconds)
+        """Receive for ``seconds``: wall seconds, or with a gate simulated seconds of the world."""
+        if self.gate is not None:
+            self.gate.advance(seconds)
+        else:
+            self.gs.pump(seconds)
         now = time.monotonic()
         if self.status is not None and now - self._last_status >= 0.5:
             self._last_status = now

@@ -101,6 +101,9 @@ class StationLink:
         self.malformed = 0
         self._next_heartbeat = 0.0
         self._link_time_floor_us = 0  # link_time_us never goes back
+        #: the simulated time a gated lockstep world holds at, us (gcs_tools.missions.world_gate), or
+        #: None: :meth:`link_time_us` is then estimated from the stamps heard
+        self.held_time_us: int | None = None
 
     # -- lifecycle -------------------------------------------------------------------------
     def close(self) -> None:
@@ -322,7 +325,10 @@ class StationLink:
         other speeds drifts by the speed ratio over that short interval). The estimate never goes
         back: slower than real time, a new stamp can be earlier than the last estimate, which then
         holds until the link clock passes it (a clock more than 5 s behind it is a new run: taken).
+        A world held at a mission gate (:attr:`held_time_us` set) is exactly at that time.
         """
+        if self.held_time_us is not None:
+            return self.held_time_us
         best = 0
         for v in self.vehicles.values():
             if v.link_time_us and not v.is_world:
@@ -363,9 +369,10 @@ class StationLink:
         return "; ".join(texts[-2:])
 
     def exchange(self, ids: Sequence[int], is_answer: Callable[[object], bool], send: Callable[[int], None],
-                 retries: int, timeout_s: float) -> dict[int, object]:
+                 retries: int, timeout_s: float, poll_s: float = 0.02) -> dict[int, object]:
         """Send to each vehicle, again to those that have not answered (``retries`` rounds of
-        ``timeout_s``); return the first answer (``is_answer``) of each vehicle that gave one."""
+        ``timeout_s``); return the first answer (``is_answer``) of each vehicle that gave one.
+        ``poll_s``: the wall seconds of each :meth:`pump` (0: return as soon as the last answer came)."""
         acks: dict[int, object] = {}
 
         def listener(msg) -> None:
@@ -380,7 +387,7 @@ class StationLink:
                         send(sysid)
                 end = time.monotonic() + timeout_s
                 while len(acks) < len(ids) and time.monotonic() < end:
-                    self.pump(0.02)
+                    self.pump(poll_s)
                 if len(acks) == len(ids):
                     break
         finally:
