@@ -24,6 +24,7 @@ from pathlib import Path
 
 from fcs.gcs_peers import PeerTable
 from heliform.link.endpoints import Udp
+from heliform.link.frames import pack_message
 from heliform.mavlink import heliform_dialect as mavlink
 from heliform.signing import (
     VerifyingParser,
@@ -115,9 +116,12 @@ class GcsLink:
         """Send to one address, or to every endpoint and every subscribed peer (:mod:`fcs.gcs_peers`).
 
         What goes to an address that is not an endpoint is paid from its credit; without enough
-        of it the message is withheld (counted in ``peers.counters.withheld``).
+        of it the message is withheld (counted in ``peers.counters.withheld``). Every message
+        takes the next MAVLink sequence number (one frame, the same bytes to every address): two
+        HEARTBEATs of the same state are two frames, which a recorder that drops repeats
+        (:mod:`gcs_tools.fleet.hub`) keeps, and a client can count lost frames.
         """
-        data = msg.pack(self.mav)
+        data = pack_message(self.mav, msg)
         if to is not None:
             targets = [to]
         else:

@@ -160,3 +160,27 @@ def test_a_flood_is_read_a_budget_at_a_time_and_then_left_alone_for_a_pause() ->
     finally:
         sender.close()
         link.close()
+
+
+def test_two_heartbeats_of_one_state_leave_as_two_frames_with_sequence_numbers_0_and_1() -> None:
+    """A node's every frame takes the next MAVLink sequence number: the hub's recorder, which drops
+    a byte-for-byte repeat, keeps each HEARTBEAT of an unchanged state (the demo's 1 Hz count)."""
+    import socket
+
+    from fcs.gcs_link import GcsLink
+
+    receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    receiver.bind(("127.0.0.1", 0))
+    receiver.settimeout(2.0)
+    link = GcsLink(1, "127.0.0.1", [receiver.getsockname()])
+    try:
+        beat = M.MAVLink_heartbeat_message(M.MAV_TYPE_HELICOPTER, M.MAV_AUTOPILOT_PX4, 0, 0, M.MAV_STATE_STANDBY, 3)
+        link.send(beat)
+        link.send(beat)
+        frames = [receiver.recv(1024) for _ in range(2)]
+        parser = M.MAVLink(None)
+        assert [parser.parse_char(f).get_seq() for f in frames] == [0, 1]
+        assert frames[0] != frames[1]
+    finally:
+        receiver.close()
+        link.close()
