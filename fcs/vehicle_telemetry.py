@@ -6,7 +6,8 @@ requested (MAV_CMD_REQUEST_MESSAGE), by MAVLink message id: ATTITUDE, LOCAL_POSI
 GLOBAL_POSITION_INT, SYS_STATUS, NAMED_VALUE_FLOAT (loop timing),
 HELIFORM_FORMATION_STATUS (definitions in docs/protocol.md), the standard state messages
 (EXTENDED_SYS_STATE, GPS_RAW_INT, VFR_HUD, ALTITUDE: :mod:`fcs.state_messages`), HOME_POSITION
-(:mod:`fcs.home`), and the HEARTBEAT's modes.
+(:mod:`fcs.home`), ESTIMATOR_STATUS (on the ``ekf`` state source only, :mod:`fcs.plant_sensing`), and
+the HEARTBEAT's modes.
 """
 
 from __future__ import annotations
@@ -50,10 +51,12 @@ FORMATION_STATUS_US = 250_000
 VEHICLE_STREAMS_US = {**DEFAULT_STREAMS_US, MSG.MAVLINK_MSG_ID_HELIFORM_FORMATION_STATUS: FORMATION_STATUS_US,
                       MSG.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1_000_000, MSG.MAVLINK_MSG_ID_GPS_RAW_INT: 200_000,
                       MSG.MAVLINK_MSG_ID_VFR_HUD: 250_000, MSG.MAVLINK_MSG_ID_ALTITUDE: 250_000,
-                      MSG.MAVLINK_MSG_ID_CURRENT_MODE: 1_000_000, MSG.MAVLINK_MSG_ID_HOME_POSITION: 0}
-#: The receiver a follower's position comes from: the plant's true state (heli-fcs flies no sensor
-#: model; a scenario's [sensors] profile is the in-process runner's, gcs_tools.sim).
-POSITION_SOURCE = "truth"
+                      MSG.MAVLINK_MSG_ID_CURRENT_MODE: 1_000_000, MSG.MAVLINK_MSG_ID_HOME_POSITION: 0,
+                      MSG.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 500_000}
+#: ESTIMATOR_STATUS flags of an aligned estimator (EKF2's when it fuses GNSS, baro and magnetometer).
+ESTIMATOR_OK = (MSG.ESTIMATOR_ATTITUDE | MSG.ESTIMATOR_VELOCITY_HORIZ | MSG.ESTIMATOR_VELOCITY_VERT
+                | MSG.ESTIMATOR_POS_HORIZ_REL | MSG.ESTIMATOR_POS_HORIZ_ABS | MSG.ESTIMATOR_POS_VERT_ABS
+                | MSG.ESTIMATOR_PRED_POS_HORIZ_REL | MSG.ESTIMATOR_PRED_POS_HORIZ_ABS)
 
 
 class VehicleTelemetry:
@@ -76,8 +79,15 @@ class VehicleTelemetry:
             MSG.MAVLINK_MSG_ID_HOME_POSITION: vehicle.home.message,
             MSG.MAVLINK_MSG_ID_CURRENT_MODE: self._current_mode,
             MSG.MAVLINK_MSG_ID_AVAILABLE_MODES: lambda ms: self.available_modes(),
+            MSG.MAVLINK_MSG_ID_ESTIMATOR_STATUS: self._estimator_status,
         }
-        self.gnss = load_sensor_profile(POSITION_SOURCE).gnss
+        self._truth_gnss = load_sensor_profile("truth").gnss
+
+    @property
+    def gnss(self):
+        """The receiver GPS_RAW_INT describes: the sensor profile's on the ``ekf`` source, else exact."""
+        sensing = self.vehicle.plant.sensing
+        return self._truth_gnss if sensing is None else sensing.profile.gnss
 
     def message(self, msg_id: int, time_boot_ms: int):
         """The message (or list of messages) of stream ``msg_id`` now, or None if it has none."""
@@ -149,6 +159,20 @@ class VehicleTelemetry:
         if v.last_state_us is None:
             return None  # no fix before the first state
         return gps_raw_int(v.clock_us, v.x[0:3], v.x[3:6], v.home.origin, self.gnss)
+
+    def _estimator_status(self, time_boot_ms: int):
+        """ESTIMATOR_STATUS of the onboard estimator (None on the ``truth`` source: not sent): EKF2's flags
+        once aligned (0 before), its last test ratios (``pos_vert_ratio`` the baro height's; no height
+        above ground or airspeed sensor: 0) and the 1-sigma position accuracy from its covariance (m)."""
+        sensing = self.vehicle.plant.sensing
+        if sensing is None:
+            return None
+        est = sensing.vehicle.estimator
+        ratios = est.test_ratios()
+        sigma = np.sqrt(np.maximum(np.diag(est.P)[0:3], 0.0))
+        return MSG.MAVLink_estimator_status_message(
+            self.vehicle.clock_us, ESTIMATOR_OK if sensing.aligned else 0, ratios["vel"], ratios["pos_horiz"],
+            ratios["hgt"], ratios["mag"], 0.0, 0.0, float(math.hypot(sigma[0], sigma[1])), float(sigma[2]))
 
     def _vfr_hud(self, time_boot_ms: int):
         v = self.vehicle

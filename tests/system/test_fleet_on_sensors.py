@@ -13,6 +13,8 @@ of in-process":
   the formation error of the world's true states after ``SETTLED_S`` is within 2x of in process;
 - on ``--state-source truth``: every follower turns ``HIL_SENSOR`` and ``HIL_GPS`` off, keeps no
   estimator and flies on ``ODOMETRY``, with the formation error of the in-process truth run;
+- a ground station hears ``ESTIMATOR_STATUS`` of each follower on ``ekf`` (aligned flags, position
+  accuracy, test ratios under the gate) and the rtk receiver in ``GPS_RAW_INT``, none on ``truth``;
 - four followers in one heli-fcs on one shared plant connection: each gets and flies on every
   sensor frame of its own.
 """
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import json
 import re
+import time
 from pathlib import Path
 
 import numpy as np
@@ -33,9 +36,12 @@ from gcs_tools.sim.inprocess import controller_config, run_inprocess
 from gcs_tools.sim.metrics import estimation_metrics, formation_errors
 from gcs_tools.sim.world_record import recording_from_world
 from heliform.fleet import load_fleet
+from heliform.mavlink import heliform_dialect as mavlink
 from heliform.scenario import load_scenario
 from tests.support import fleet_ports
+from tests.support.mavlink_recorder import MavlinkRecorder
 
+M = mavlink
 SCENARIO = "paper-rtk"
 DURATION_S = 12.0
 #: the formation has converged (time to 0.1 m is about 4.8 s): errors are compared after this, s
@@ -60,20 +66,33 @@ def inprocess() -> dict:
     return out
 
 
-def _fly(tmp_path: Path, fcs_args: list[str]) -> tuple[dict[str, str], str, tuple[float, float]]:
-    """Fly the scenario as a lockstep fleet; the followers' logs, the world's log, late formation errors."""
-    fleet_path = write_fleet_file(tmp_path / "fleet.toml", SCENARIO, speed=0.0, **fleet_ports())
+def _fly(tmp_path: Path, fcs_args: list[str]) -> tuple[dict[str, str], str, tuple[float, float], MavlinkRecorder]:
+    """Fly the scenario as a lockstep fleet; the followers' logs, the world's log, late formation errors
+    and what a ground station on the fleet's GCS port heard."""
+    ports = fleet_ports()
+    fleet_path = write_fleet_file(tmp_path / "fleet.toml", SCENARIO, speed=0.0, **ports)
     fleet = load_fleet(fleet_path)
     record = tmp_path / "world_record.npz"
-    with FleetProcesses(tmp_path) as procs:
-        world = start_fleet(procs, fleet, fleet_path, ["--duration", str(DURATION_S), "--start", "scenario",
-                                                       "--record", str(record)],
-                            ["--autostart", "formation", *fcs_args])
-        world.process.wait(900)
-        assert world.process.returncode == 0, world.log_path.read_text()[-3000:]
+    gs = MavlinkRecorder(ports["gcs_port"])
+    try:
+        with FleetProcesses(tmp_path) as procs:
+            world = start_fleet(procs, fleet, fleet_path, ["--duration", str(DURATION_S), "--start", "scenario",
+                                                           "--record", str(record)],
+                                ["--autostart", "formation", *fcs_args])
+            end = time.monotonic() + 900
+            while world.process.poll() is None and time.monotonic() < end:
+                gs.pump(0.1)
+            assert world.process.wait(10) == 0, world.log_path.read_text()[-3000:]
+        gs.pump(0.2)
+    finally:
+        gs.close()
     logs = {r.name: r.log_path.read_text(errors="replace") for r in procs.records if r.name.startswith("fcs")}
     assert sorted(logs) == [f"fcs{i}" for i in fleet.system_ids]
-    return logs, world.log_path.read_text(errors="replace"), _late_errors(recording_from_world(fleet, record))
+    return logs, world.log_path.read_text(errors="replace"), _late_errors(recording_from_world(fleet, record)), gs
+
+
+def _from(gs: MavlinkRecorder, kind: str, system_id: int) -> list:
+    return [m for m in gs.by_type.get(kind, []) if m.get_srcSystem() == system_id]
 
 
 def _estimation(log: str) -> dict:
@@ -84,7 +103,7 @@ def _estimation(log: str) -> dict:
 
 def test_a_lockstep_fleet_on_rtk_sensors_flies_on_its_estimators_with_cm_errors_within_2x_of_in_process(
         tmp_path: Path, inprocess) -> None:
-    logs, _world_log, (rms, peak) = _fly(tmp_path, [])
+    logs, _world_log, (rms, peak), gs = _fly(tmp_path, [])
     inner_us = controller_config(load_scenario(SCENARIO), "fmnndo").rates.periods_us()[0]
     frames = (preroll_us(inner_us) + round(DURATION_S * 1e6)) // inner_us  # HIL_SENSOR of pre-roll and run
     ref = inprocess["estimation"]
@@ -107,6 +126,15 @@ def test_a_lockstep_fleet_on_rtk_sensors_flies_on_its_estimators_with_cm_errors_
         assert error["position_m_rms"] < 0.03, (name, error)
         assert error["position_m_max"] < 0.08, (name, error)
         assert error["attitude_rad_rms"] < np.radians(2.0), (name, error)
+        # the ground station sees the estimator (ESTIMATOR_STATUS) and the rtk receiver (GPS_RAW_INT)
+        status = _from(gs, "ESTIMATOR_STATUS", int(name[3:]))
+        assert len(status) >= DURATION_S * 2 * 0.9, (name, len(status))
+        assert all(m.flags & M.ESTIMATOR_POS_HORIZ_ABS and m.flags & M.ESTIMATOR_ATTITUDE for m in status)
+        assert max(m.pos_horiz_accuracy for m in status[2:]) < 0.05, [m.pos_horiz_accuracy for m in status]
+        assert max(max(m.vel_ratio, m.pos_horiz_ratio, m.pos_vert_ratio, m.mag_ratio) for m in status) < 1.0
+        fixes = _from(gs, "GPS_RAW_INT", int(name[3:]))
+        assert fixes and {m.fix_type for m in fixes} == {M.GPS_FIX_TYPE_RTK_FIXED}, {m.fix_type for m in fixes}
+        assert fixes[-1].h_acc > 11, fixes[-1].h_acc  # the rtk receiver's 1-sigma (mm), not the truth's resolution
     ref_rms, ref_peak = inprocess["ekf"]
     print(f"formation error after {SETTLED_S} s: lockstep rms {rms:.4f} max {peak:.4f} m; "
           f"in process rms {ref_rms:.4f} max {ref_peak:.4f} m")
@@ -116,11 +144,12 @@ def test_a_lockstep_fleet_on_rtk_sensors_flies_on_its_estimators_with_cm_errors_
 
 def test_a_lockstep_fleet_on_rtk_with_the_truth_source_flies_on_odometry_as_in_process_truth(
         tmp_path: Path, inprocess) -> None:
-    logs, world_log, (rms, peak) = _fly(tmp_path, ["--state-source", "truth"])
+    logs, world_log, (rms, peak), gs = _fly(tmp_path, ["--state-source", "truth"])
     for name, log in logs.items():
         assert "state source truth: flying on ODOMETRY" in log, log[-2000:]
         assert "estimation:" not in log
         i = int(name[3:])
+        assert _from(gs, "ESTIMATOR_STATUS", i) == [] and _from(gs, "ATTITUDE", i)  # no estimator to report
         for msg in ("HIL_SENSOR", "HIL_GPS"):  # the controller asked the world to stop them
             assert re.search(rf"vehicle {i}\b[^\n]*{msg} off at the controller's request", world_log), world_log[-3000:]
     ref_rms, ref_peak = inprocess["truth"]
