@@ -11,9 +11,14 @@ import math
 
 import numpy as np
 
+from heliform.jit import kernel
+
 __all__ = [
     "N_ERR",
     "align_attitude",
+    "eskf_correct",
+    "eskf_innovation",
+    "eskf_propagate",
     "heading",
     "process_noise",
     "quat_exp",
@@ -158,3 +163,262 @@ def heading(phi: float, theta: float, mag_frd: np.ndarray, earth_field: tuple[fl
     level_y = cf * my - sf * mz
     psi = math.atan2(earth_field[1], earth_field[0]) - math.atan2(level_y, level_x)
     return math.atan2(math.sin(psi), math.cos(psi))
+
+
+# -- compiled kernels ------------------------------------------------------------------------------
+# The predict step runs at the inner rate for every follower (and again for every step of the IMU
+# history a delayed fix rewinds), so its numpy form (a dozen small-array allocations and two dense
+# 15x15 products) dominated the cost of a sensor feed. These kernels do the same arithmetic with
+# scalar loops; ``fcs.control.estimator`` calls them when ``heliform.jit`` compiles, and keeps the
+# numpy code above as the reference path otherwise (the loops would be slow as plain Python).
+# Products skip the structural zeros of F, I - K H and G: adding an exact zero changes no sum.
+
+
+@kernel
+def eskf_propagate(x, P, dt, accel, gyro, gravity, q_diag):
+    """Nominal kinematics and covariance over ``dt`` in place (Sola eqs. 260 and 269-270).
+
+    Parameters
+    ----------
+    x : (16,) float
+        Nominal state ``[p, v, q, b_g, b_a]``, updated in place.
+    P : (15, 15) float
+        Error-state covariance, updated in place (symmetrised).
+    dt : float
+        s.
+    accel, gyro : (3,) float
+        Specific force m/s^2 and rate rad/s, FRD (biases not removed).
+    gravity : float
+        m/s^2, along +z NED.
+    q_diag : (15,) float
+        Diagonal process noise over ``dt`` (:func:`process_noise`).
+    """
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    R = np.empty((3, 3))
+    R[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
+    R[0, 1] = 2.0 * (qx * qy - qw * qz)
+    R[0, 2] = 2.0 * (qx * qz + qw * qy)
+    R[1, 0] = 2.0 * (qx * qy + qw * qz)
+    R[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
+    R[1, 2] = 2.0 * (qy * qz - qw * qx)
+    R[2, 0] = 2.0 * (qx * qz - qw * qy)
+    R[2, 1] = 2.0 * (qy * qz + qw * qx)
+    R[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
+    a0, a1, a2 = accel[0] - x[13], accel[1] - x[14], accel[2] - x[15]
+    w0, w1, w2 = gyro[0] - x[10], gyro[1] - x[11], gyro[2] - x[12]
+    for i in range(3):
+        a_n = R[i, 0] * a0 + R[i, 1] * a1 + R[i, 2] * a2
+        if i == 2:
+            a_n += gravity
+        x[i] += x[3 + i] * dt + 0.5 * a_n * dt * dt
+        x[3 + i] += a_n * dt
+    # q (x) Exp(w dt), normalised
+    t0, t1, t2 = w0 * dt, w1 * dt, w2 * dt
+    angle = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    if angle < 1e-12:
+        ew, ex, ey, ez = 1.0, 0.5 * t0, 0.5 * t1, 0.5 * t2
+    else:
+        s = math.sin(0.5 * angle) / angle
+        ew, ex, ey, ez = math.cos(0.5 * angle), s * t0, s * t1, s * t2
+    nw = qw * ew - qx * ex - qy * ey - qz * ez
+    nx = qw * ex + qx * ew + qy * ez - qz * ey
+    ny = qw * ey - qx * ez + qy * ew + qz * ex
+    nz = qw * ez + qx * ey - qy * ex + qz * ew
+    norm = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    x[6], x[7], x[8], x[9] = nw / norm, nx / norm, ny / norm, nz / norm
+    # F (Sola eq. 269): identity plus the blocks of transition_matrix
+    F = np.zeros((15, 15))
+    for i in range(15):
+        F[i, i] = 1.0
+    K = np.empty((3, 3))  # skew(a_b)
+    K[0, 0], K[0, 1], K[0, 2] = 0.0, -a2, a1
+    K[1, 0], K[1, 1], K[1, 2] = a2, 0.0, -a0
+    K[2, 0], K[2, 1], K[2, 2] = -a1, a0, 0.0
+    for i in range(3):
+        F[i, 3 + i] = dt
+        F[6 + i, 9 + i] = -dt
+        for j in range(3):
+            F[3 + i, 6 + j] = -(R[i, 0] * K[0, j] + R[i, 1] * K[1, j] + R[i, 2] * K[2, j]) * dt
+            F[3 + i, 12 + j] = -R[i, j] * dt
+    # Exp([w dt]x)^T (Rodrigues)
+    K[0, 0], K[0, 1], K[0, 2] = 0.0, -t2, t1
+    K[1, 0], K[1, 1], K[1, 2] = t2, 0.0, -t0
+    K[2, 0], K[2, 1], K[2, 2] = -t1, t0, 0.0
+    if angle < 1e-12:
+        c1, c2 = 1.0, 0.0
+    else:
+        c1, c2 = math.sin(angle) / angle, (1.0 - math.cos(angle)) / (angle * angle)
+    for i in range(3):
+        for j in range(3):
+            kk = K[i, 0] * K[0, j] + K[i, 1] * K[1, j] + K[i, 2] * K[2, j]
+            e = (1.0 if i == j else 0.0) + c1 * K[i, j] + c2 * kk
+            F[6 + j, 6 + i] = e
+    _sandwich(F, P)
+    for i in range(15):
+        P[i, i] += q_diag[i]
+    _symmetrise(P)
+
+
+@kernel
+def _sandwich(A, P):
+    """``P <- A P A^T`` in place, skipping the zeros of ``A`` (15x15)."""
+    n = P.shape[0]
+    AP = np.zeros((n, n))
+    for i in range(n):
+        for k in range(n):
+            a = A[i, k]
+            if a != 0.0:
+                for j in range(n):
+                    AP[i, j] += a * P[k, j]
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                a = A[j, k]
+                if a != 0.0:
+                    acc += AP[i, k] * a
+            P[i, j] = acc
+
+
+@kernel
+def _symmetrise(P):
+    """``P <- (P + P^T) / 2`` in place."""
+    n = P.shape[0]
+    for i in range(n):
+        for j in range(i + 1, n):
+            m = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = m
+            P[j, i] = m
+
+
+@kernel
+def eskf_innovation(P, H, noise_var, PHt, S):
+    """``P H^T`` and the innovation covariance ``S = H P H^T + diag(noise_var)``.
+
+    Parameters
+    ----------
+    P : (15, 15) float
+    H : (m, 15) float
+    noise_var : (m,) float
+    PHt : (15, m) float
+        Receives ``P H^T``.
+    S : (m, m) float
+        Receives ``S``.
+    """
+    n, m = P.shape[0], H.shape[0]
+    for i in range(n):
+        for r in range(m):
+            acc = 0.0
+            for k in range(n):
+                h = H[r, k]
+                if h != 0.0:
+                    acc += P[i, k] * h
+            PHt[i, r] = acc
+    for r in range(m):
+        for c in range(m):
+            acc = 0.0
+            for k in range(n):
+                h = H[r, k]
+                if h != 0.0:
+                    acc += h * PHt[k, c]
+            S[r, c] = acc + (noise_var[r] if r == c else 0.0)
+
+
+@kernel
+def eskf_correct(x, P, H, residual, noise_var, PHt, S):
+    """Fuse an accepted measurement in place: gain, injection, reset (Sola 6.1-6.3), Joseph form.
+
+    Parameters
+    ----------
+    x : (16,) float
+        Nominal state, updated in place.
+    P : (15, 15) float
+        Covariance, updated in place.
+    H : (m, 15) float
+    residual, noise_var : (m,) float
+    PHt, S : (15, m), (m, m) float
+        As given by :func:`eskf_innovation`.
+    """
+    n, m = P.shape[0], H.shape[0]
+    # K = P H^T S^-1: solve S K^T = (P H^T)^T by Gaussian elimination with partial pivoting
+    A = S.copy()
+    B = np.empty((m, n))
+    for r in range(m):
+        for i in range(n):
+            B[r, i] = PHt[i, r]
+    for col in range(m):
+        piv = col
+        for r in range(col + 1, m):
+            if abs(A[r, col]) > abs(A[piv, col]):
+                piv = r
+        if piv != col:
+            for c in range(m):
+                A[col, c], A[piv, c] = A[piv, c], A[col, c]
+            for i in range(n):
+                B[col, i], B[piv, i] = B[piv, i], B[col, i]
+        for r in range(col + 1, m):
+            f = A[r, col] / A[col, col]
+            for c in range(col, m):
+                A[r, c] -= f * A[col, c]
+            for i in range(n):
+                B[r, i] -= f * B[col, i]
+    for col in range(m - 1, -1, -1):
+        for i in range(n):
+            acc = B[col, i]
+            for c in range(col + 1, m):
+                acc -= A[col, c] * B[c, i]
+            B[col, i] = acc / A[col, col]
+    # B is K^T (m, n)
+    dx = np.zeros(n)
+    for i in range(n):
+        acc = 0.0
+        for r in range(m):
+            acc += B[r, i] * residual[r]
+        dx[i] = acc
+    IKH = np.zeros((n, n))
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for r in range(m):
+                acc += B[r, i] * H[r, j]
+            IKH[i, j] = (1.0 if i == j else 0.0) - acc
+    KRKt = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for r in range(m):
+                acc += B[r, i] * noise_var[r] * B[r, j]
+            KRKt[i, j] = acc
+    _sandwich(IKH, P)
+    for i in range(n):
+        for j in range(n):
+            P[i, j] += KRKt[i, j]
+    # injection
+    for i in range(6):
+        x[i] += dx[i]
+    t0, t1, t2 = dx[6], dx[7], dx[8]
+    angle = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    if angle < 1e-12:
+        ew, ex, ey, ez = 1.0, 0.5 * t0, 0.5 * t1, 0.5 * t2
+    else:
+        s = math.sin(0.5 * angle) / angle
+        ew, ex, ey, ez = math.cos(0.5 * angle), s * t0, s * t1, s * t2
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    nw = qw * ew - qx * ex - qy * ey - qz * ez
+    nx = qw * ex + qx * ew + qy * ez - qz * ey
+    ny = qw * ey - qx * ez + qy * ew + qz * ex
+    nz = qw * ez + qx * ey - qy * ex + qz * ew
+    norm = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    x[6], x[7], x[8], x[9] = nw / norm, nx / norm, ny / norm, nz / norm
+    for i in range(6):
+        x[10 + i] += dx[9 + i]
+    # reset Jacobian G = I with I - [dtheta/2]x in the attitude block
+    G = np.zeros((n, n))
+    for i in range(n):
+        G[i, i] = 1.0
+    h0, h1, h2 = 0.5 * t0, 0.5 * t1, 0.5 * t2
+    G[6, 7], G[6, 8] = h2, -h1
+    G[7, 6], G[7, 8] = -h2, h0
+    G[8, 6], G[8, 7] = h1, -h0
+    _sandwich(G, P)
+    _symmetrise(P)

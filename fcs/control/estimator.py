@@ -37,6 +37,9 @@ import numpy as np
 from fcs.control.eskf_math import (
     N_ERR,
     align_attitude,
+    eskf_correct,
+    eskf_innovation,
+    eskf_propagate,
     process_noise,
     quat_exp,
     quat_matrix,
@@ -44,12 +47,13 @@ from fcs.control.eskf_math import (
     skew,
     transition_matrix,
 )
+from heliform import jit
 from heliform.kinematics import euler_to_quaternion, quaternion_to_euler
 
 if TYPE_CHECKING:  # a profile is passed in as data; fcs.control reads no files (import-linter contract)
     from heliform.sensor_profiles import SensorProfile
 
-__all__ = ["Estimator", "EstimatorConfig", "Innovation", "align_attitude", "estimator_config"]
+__all__ = ["Estimator", "EstimatorConfig", "Innovation", "align_attitude", "estimator_config", "warm_up_estimator"]
 
 _V, _TH = slice(3, 6), slice(6, 9)
 _I3 = np.eye(3)
@@ -211,6 +215,10 @@ class Estimator:
         Error-state covariance.
     innovations : dict of str to Innovation
         Last innovations of ``"gnss_pos"``, ``"gnss_vel"``, ``"baro"`` and ``"mag"``.
+    compiled : bool
+        Whether predict and update run the numba kernels of :mod:`fcs.control.eskf_math`
+        (``heliform.jit.ENABLED``); False runs the numpy reference code. Both give the same
+        estimates to round-off (``tests/unit/test_estimator.py``).
     """
 
     def __init__(self, config: EstimatorConfig | None = None) -> None:
@@ -221,6 +229,7 @@ class Estimator:
         self.nominal[6] = 1.0
         self.P = np.eye(N_ERR)
         self.innovations = {key: Innovation() for key in ("gnss_pos", "gnss_vel", "baro", "mag")}
+        self.compiled = jit.ENABLED
         self._gyro = np.zeros(3)
         self._accel_prev: np.ndarray | None = None
         self._gyro_prev: np.ndarray | None = None
@@ -283,6 +292,10 @@ class Estimator:
     def _propagate(self, dt: float, accel: np.ndarray, gyro: np.ndarray) -> None:
         """Nominal kinematics and covariance over ``dt`` (Sola eqs. 260 and 269-270)."""
         c, x = self.config, self.nominal
+        q_diag = process_noise(dt, c.accel_noise_density, c.gyro_noise_density, c.gyro_bias_walk, c.accel_bias_walk)
+        if self.compiled:
+            eskf_propagate(x, self.P, dt, accel, gyro, c.gravity, q_diag)
+            return
         R = quat_matrix(x[6:10])
         a_b = accel - x[13:16]
         w_b = gyro - x[10:13]
@@ -293,7 +306,6 @@ class Estimator:
         q = quat_mul(x[6:10], quat_exp(w_b * dt))
         x[6:10] = q / math.sqrt(float(q @ q))
         F = transition_matrix(dt, R, a_b, w_b)
-        q_diag = process_noise(dt, c.accel_noise_density, c.gyro_noise_density, c.gyro_bias_walk, c.accel_bias_walk)
         P = F @ self.P @ F.T
         P[np.diag_indices(N_ERR)] += q_diag
         self.P = 0.5 * (P + P.T)
@@ -310,8 +322,9 @@ class Estimator:
         gyro_frd : (3,) float
             Angular rate, rad/s, FRD.
         """
-        accel = np.asarray(accel_frd, dtype=float)
-        gyro = np.asarray(gyro_frd, dtype=float)
+        # contiguous float64: one signature of the compiled kernel, whatever the caller passes
+        accel = np.ascontiguousarray(accel_frd, dtype=float)
+        gyro = np.ascontiguousarray(gyro_frd, dtype=float)
         self._gyro = gyro
         dt = float(t_s) - self.t_s
         if not self.aligned or dt <= 0.0:
@@ -334,14 +347,22 @@ class Estimator:
                 gate: float) -> bool:
         """Gate, fuse, inject and reset (Sola 6.1-6.3); Joseph form for the covariance."""
         P = self.P
-        PHt = P @ H.T
-        S = H @ PHt + np.diag(noise_var)
+        if self.compiled:
+            PHt = np.empty((N_ERR, H.shape[0]))
+            S = np.empty((H.shape[0], H.shape[0]))
+            eskf_innovation(P, H, noise_var, PHt, S)
+        else:
+            PHt = P @ H.T
+            S = H @ PHt + np.diag(noise_var)
         ratio = residual * residual / (gate * gate * np.diag(S))
         accepted = bool(np.all(ratio <= 1.0))
         if not self._replaying:
             self.innovations[key] = Innovation(t_s, residual.copy(), np.diag(S).copy(), ratio, accepted)
         if not accepted:
             return False
+        if self.compiled:
+            eskf_correct(self.nominal, P, H, residual, noise_var, PHt, S)
+            return True
         K = np.linalg.solve(S, PHt.T).T
         dx = K @ residual
         IKH = np.eye(N_ERR) - K @ H
@@ -523,3 +544,18 @@ class Estimator:
         return {"pos_horiz": worst("gnss_pos", slice(0, 2)), "pos_vert": worst("gnss_pos", slice(2, 3)),
                 "vel": worst("gnss_vel", slice(0, 3)), "hgt": worst("baro", slice(0, 1)),
                 "mag": worst("mag", slice(0, 1))}
+
+
+def warm_up_estimator() -> None:
+    """One predict and one GNSS, baro and mag update: compiles (or loads) the filter's kernels.
+
+    Each kernel has one signature (contiguous float64 arrays, every update size alike), so these
+    calls leave nothing to compile in flight. Without numba they cost a few hundred microseconds.
+    """
+    est = Estimator(EstimatorConfig(height_source="baro"))
+    est.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3))
+    for t_s in (0.004, 0.008):
+        est.predict(t_s, np.array([0.0, 0.0, -9.81]), np.zeros(3))
+    est.fuse_gnss(0.008, np.zeros(3), np.zeros(3), 0.1, 0.1, 0.1)
+    est.fuse_baro(0.008, 0.0)
+    est.fuse_mag(0.008, np.array(est.config.earth_field))

@@ -7,7 +7,8 @@ ground station wait. :func:`warm_up_kernels` makes those first calls here, in on
 that every later process loads the kernels from the cache: a short in-process flight of each
 controller variant (plant, disturbances, laws, observers, formation: what ``heli-fleet sim`` and
 ``heli-fcs`` run), one step of a controller on its own (solo, as ``heli-fcs``'s warm-up does) and
-the world's plant warm-up (:func:`sitl.world.warm_up_plant`). A fleet launch
+the onboard estimator's predict and update (:func:`fcs.control.estimator.warm_up_estimator`) and the world's plant
+warm-up (:func:`sitl.world.warm_up_plant`). A fleet launch
 (:func:`gcs_tools.missions.flight.run_mission_fleet`, ``heli-fleet up``) calls it first; with the
 cache warm it costs the time to load the kernels.
 """
@@ -64,6 +65,10 @@ def warm_up_kernels(say: Callable[[str], None] = print, variants: tuple[str, ...
         x = np.zeros(12)
         x[2] = -10.0
         solo.step(0, x, None, np.zeros(LEADER_FIELDS))
+    say("warmup: the onboard estimator's kernels (predict, update)")
+    from fcs.control.estimator import warm_up_estimator
+
+    warm_up_estimator()
     say("warmup: the world's plant kernels")
     warm_up_plant(FleetPlant([scenario.true_airframe], initial_states(scenario)[:1], dt=1e-3, ground=True))
     seconds = time.perf_counter() - started

@@ -16,6 +16,7 @@ import pytest
 
 from fcs.control.eskf_math import process_noise, transition_matrix
 from fcs.control.estimator import Estimator, align_attitude, estimator_config
+from heliform import jit
 from heliform.kinematics import rotation
 from heliform.sensor_profiles import SensorProfile, load_sensor_profile
 from sitl.sensors import SensorSuite
@@ -299,3 +300,33 @@ def test_outlier_fix_is_rejected_by_the_gate():
     assert np.max(np.abs(est.nominal[0:3] - before[0:3])) < 1e-3
     est.fuse_gnss(t, x[0:3] + np.array([0.01, 0.0, 0.0]), x[3:6], 0.01, 0.015, 0.05)
     assert est.innovations["gnss_pos"].accepted
+
+
+# -- the compiled kernels against the numpy reference ----------------------------------------------
+@pytest.mark.skipif(not jit.ENABLED, reason="numba not installed or HELIFORM_JIT=0")
+@pytest.mark.parametrize(("name", "latency_s"), [("rtk", 0.11), ("standard", 0.0)])
+def test_compiled_and_numpy_paths_give_the_same_estimates_to_1e9(name, latency_s):
+    """10 s at 250 Hz, seed 3: every logged error, the final state and covariance agree to 1e-9 relative.
+
+    RTK with a 0.11 s GNSS latency exercises the rewind (re-propagation with re-fused baro/mag) and
+    the GNSS height; the standard profile the baro height and two-row position updates.
+    """
+    profile = load_sensor_profile(name)
+    profile = dataclasses.replace(profile, gnss=dataclasses.replace(profile.gnss, latency_s=latency_s))
+
+    def numpy_path(t, sensors, est):
+        est.compiled = False
+
+    compiled_log, compiled, _ = run(profile, 3, 10.0)
+    plain_log, plain, _ = run(profile, 3, 10.0, on_step=numpy_path)
+    assert compiled.compiled and not plain.compiled
+    errors_c = np.array([e for _, e, _ in compiled_log])
+    errors_p = np.array([e for _, e, _ in plain_log])
+    assert errors_c.shape == errors_p.shape == (100, 15)
+    # errors are differences of states: compare against the state's scale, not the error's
+    np.testing.assert_allclose(compiled.nominal, plain.nominal, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(compiled.P, plain.P, rtol=1e-9, atol=1e-18)
+    np.testing.assert_allclose(errors_c, errors_p, rtol=0, atol=1e-9)
+    for key, innovation in plain.innovations.items():
+        assert compiled.innovations[key].accepted == innovation.accepted
+        np.testing.assert_allclose(compiled.innovations[key].value, innovation.value, rtol=1e-9, atol=1e-15)
