@@ -30,6 +30,7 @@ import math
 
 import numpy as np
 
+from fcs.control.estimator import warm_up_estimator
 from fcs.control.sensing import EstimationError, GnssSample, VehicleEstimate, preroll_us, profile_estimator_config
 from heliform.geodesy import geodetic_to_ned
 from heliform.hil import MSG_HIL_GPS, MSG_HIL_SENSOR, decode_hil_gps, decode_hil_sensor
@@ -76,6 +77,7 @@ def attach_estimator(plant, fleet, source: str | None, inner_us: int, g: float, 
             raise ValueError(f"state source ekf: scenario {fleet.scenario.name!r} has no sensors "
                              "([sensors] profile = 'truth'); the world sends exact HIL_SENSOR values only")
         plant.sensing = PlantEstimator(profile, inner_us, (fleet.home_lat_deg, fleet.home_lon_deg, fleet.home_alt_m), g)
+        warm_up_estimator()  # compile (or load) the filter's kernels now, not at the first HIL_SENSOR
         log(f"state source ekf: flying on the onboard estimator ({profile.name} sensors)")
     elif not profile.exact:
         log(f"state source truth: flying on ODOMETRY, not on the {profile.name} sensors")

@@ -45,7 +45,6 @@ import numpy as np
 
 from fcs.audit import AuditLog, source_of
 from fcs.commander import Commander
-from fcs.control.estimator import warm_up_estimator
 from fcs.control.graph import CommGraph, GraphError, without_lost
 from fcs.control.offsets import FormationSlots, Reshape
 from fcs.control.prediction import predict_previous_tick
@@ -581,8 +580,6 @@ class VehicleService(MavlinkNode):
         scratch.step(0, x, neighbours, leader)
         scratch.set_solo(True)
         scratch.step(scratch.outer_us * scratch.inner_us, x, None, leader)
-        if self.plant.sensing is not None:
-            warm_up_estimator()
         self.log("kernels ready")
 
     def close(self) -> None:

@@ -212,20 +212,8 @@ def eskf_propagate(x, P, dt, accel, gyro, gravity, q_diag):
             a_n += gravity
         x[i] += x[3 + i] * dt + 0.5 * a_n * dt * dt
         x[3 + i] += a_n * dt
-    # q (x) Exp(w dt), normalised
     t0, t1, t2 = w0 * dt, w1 * dt, w2 * dt
-    angle = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-    if angle < 1e-12:
-        ew, ex, ey, ez = 1.0, 0.5 * t0, 0.5 * t1, 0.5 * t2
-    else:
-        s = math.sin(0.5 * angle) / angle
-        ew, ex, ey, ez = math.cos(0.5 * angle), s * t0, s * t1, s * t2
-    nw = qw * ew - qx * ex - qy * ey - qz * ez
-    nx = qw * ex + qx * ew + qy * ez - qz * ey
-    ny = qw * ey - qx * ez + qy * ew + qz * ex
-    nz = qw * ez + qx * ey - qy * ex + qz * ew
-    norm = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-    x[6], x[7], x[8], x[9] = nw / norm, nx / norm, ny / norm, nz / norm
+    angle = _turn_quaternion(x, t0, t1, t2)
     # F (Sola eq. 269): identity plus the blocks of transition_matrix
     F = np.zeros((15, 15))
     for i in range(15):
@@ -340,35 +328,7 @@ def eskf_correct(x, P, H, residual, noise_var, PHt, S):
         As given by :func:`eskf_innovation`.
     """
     n, m = P.shape[0], H.shape[0]
-    # K = P H^T S^-1: solve S K^T = (P H^T)^T by Gaussian elimination with partial pivoting
-    A = S.copy()
-    B = np.empty((m, n))
-    for r in range(m):
-        for i in range(n):
-            B[r, i] = PHt[i, r]
-    for col in range(m):
-        piv = col
-        for r in range(col + 1, m):
-            if abs(A[r, col]) > abs(A[piv, col]):
-                piv = r
-        if piv != col:
-            for c in range(m):
-                A[col, c], A[piv, c] = A[piv, c], A[col, c]
-            for i in range(n):
-                B[col, i], B[piv, i] = B[piv, i], B[col, i]
-        for r in range(col + 1, m):
-            f = A[r, col] / A[col, col]
-            for c in range(col, m):
-                A[r, c] -= f * A[col, c]
-            for i in range(n):
-                B[r, i] -= f * B[col, i]
-    for col in range(m - 1, -1, -1):
-        for i in range(n):
-            acc = B[col, i]
-            for c in range(col + 1, m):
-                acc -= A[col, c] * B[c, i]
-            B[col, i] = acc / A[col, col]
-    # B is K^T (m, n)
+    B = _gain_transposed(PHt, S)  # K^T (m, n)
     dx = np.zeros(n)
     for i in range(n):
         acc = 0.0
@@ -397,6 +357,58 @@ def eskf_correct(x, P, H, residual, noise_var, PHt, S):
     for i in range(6):
         x[i] += dx[i]
     t0, t1, t2 = dx[6], dx[7], dx[8]
+    _turn_quaternion(x, t0, t1, t2)
+    for i in range(6):
+        x[10 + i] += dx[9 + i]
+    # reset Jacobian G = I with I - [dtheta/2]x in the attitude block
+    G = np.zeros((n, n))
+    for i in range(n):
+        G[i, i] = 1.0
+    h0, h1, h2 = 0.5 * t0, 0.5 * t1, 0.5 * t2
+    G[6, 7], G[6, 8] = h2, -h1
+    G[7, 6], G[7, 8] = -h2, h0
+    G[8, 6], G[8, 7] = h1, -h0
+    _sandwich(G, P)
+    _symmetrise(P)
+
+
+@kernel
+def _gain_transposed(PHt, S):
+    """``K^T = S^-1 (P H^T)^T``, ``(m, 15)``: Gaussian elimination with partial pivoting."""
+    n, m = PHt.shape[0], PHt.shape[1]
+    A = S.copy()
+    B = np.empty((m, n))
+    for r in range(m):
+        for i in range(n):
+            B[r, i] = PHt[i, r]
+    for col in range(m):
+        piv = col
+        for r in range(col + 1, m):
+            if abs(A[r, col]) > abs(A[piv, col]):
+                piv = r
+        if piv != col:
+            for c in range(m):
+                A[col, c], A[piv, c] = A[piv, c], A[col, c]
+            for i in range(n):
+                B[col, i], B[piv, i] = B[piv, i], B[col, i]
+        for r in range(col + 1, m):
+            f = A[r, col] / A[col, col]
+            for c in range(col, m):
+                A[r, c] -= f * A[col, c]
+            for i in range(n):
+                B[r, i] -= f * B[col, i]
+    for col in range(m - 1, -1, -1):
+        for i in range(n):
+            acc = B[col, i]
+            for c in range(col + 1, m):
+                acc -= A[col, c] * B[c, i]
+            B[col, i] = acc / A[col, col]
+    return B
+
+
+@kernel
+def _turn_quaternion(x, t0, t1, t2):
+    """``q <- q (x) Exp(theta)`` normalised, ``q = x[6:10]`` (quat_mul of quat_exp); returns ``|theta|``."""
     angle = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
     if angle < 1e-12:
         ew, ex, ey, ez = 1.0, 0.5 * t0, 0.5 * t1, 0.5 * t2
@@ -410,15 +422,4 @@ def eskf_correct(x, P, H, residual, noise_var, PHt, S):
     nz = qw * ez + qx * ey - qy * ex + qz * ew
     norm = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
     x[6], x[7], x[8], x[9] = nw / norm, nx / norm, ny / norm, nz / norm
-    for i in range(6):
-        x[10 + i] += dx[9 + i]
-    # reset Jacobian G = I with I - [dtheta/2]x in the attitude block
-    G = np.zeros((n, n))
-    for i in range(n):
-        G[i, i] = 1.0
-    h0, h1, h2 = 0.5 * t0, 0.5 * t1, 0.5 * t2
-    G[6, 7], G[6, 8] = h2, -h1
-    G[7, 6], G[7, 8] = -h2, h0
-    G[8, 6], G[8, 7] = h1, -h0
-    _sandwich(G, P)
-    _symmetrise(P)
+    return angle
