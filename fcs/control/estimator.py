@@ -231,6 +231,7 @@ class Estimator:
         self.innovations = {key: Innovation() for key in ("gnss_pos", "gnss_vel", "baro", "mag")}
         self.compiled = jit.ENABLED
         self._gyro = np.zeros(3)
+        self._q_dt, self._q_diag = math.nan, np.zeros(N_ERR)
         self._accel_prev: np.ndarray | None = None
         self._gyro_prev: np.ndarray | None = None
         self._history: deque[_Step] = deque()
@@ -292,7 +293,11 @@ class Estimator:
     def _propagate(self, dt: float, accel: np.ndarray, gyro: np.ndarray) -> None:
         """Nominal kinematics and covariance over ``dt`` (Sola eqs. 260 and 269-270)."""
         c, x = self.config, self.nominal
-        q_diag = process_noise(dt, c.accel_noise_density, c.gyro_noise_density, c.gyro_bias_walk, c.accel_bias_walk)
+        if dt != self._q_dt:  # the span is the inner period but at the first sample: compute once
+            self._q_dt = dt
+            self._q_diag = process_noise(dt, c.accel_noise_density, c.gyro_noise_density, c.gyro_bias_walk,
+                                         c.accel_bias_walk)
+        q_diag = self._q_diag
         if self.compiled:
             eskf_propagate(x, self.P, dt, accel, gyro, c.gravity, q_diag)
             return
@@ -520,7 +525,7 @@ class Estimator:
         x = self.nominal
         out = np.empty(12)
         out[0:6] = x[0:6]
-        out[6:9] = quaternion_to_euler(*x[6:10])
+        out[6:9] = quaternion_to_euler(*x[6:10].tolist())  # Python floats: faster scalar math, same values
         out[9:12] = self._gyro - x[10:13]
         return out
 
