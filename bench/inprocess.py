@@ -16,7 +16,10 @@ gusts, N followers on a depth-2 tree), fmnndo, with the formation error at the e
 
 ``blocks``: microseconds per call of each block on its own, for one vehicle (the plant for
 the whole fleet of 4), best of several repeats: the plant step, the follower controller on
-a sample where only the filter and inner loop run, and on an outer sample (all loops).
+a sample where only the filter and inner loop run, and on an outer sample (all loops); and the
+onboard estimator (ESKF, ``fcs.control.estimator``) on its compiled and its numpy path: one predict
+(an IMU sample at 500 Hz) and one GNSS fix fused 50 ms late (rewinding and re-propagating 25 steps).
+``--blocks-only`` times the blocks alone.
 """
 
 from __future__ import annotations
@@ -86,7 +89,37 @@ def blocks() -> list[dict]:
             best_us_per_call(lambda: controller.step(t_inner, x, nb, leader), 2000)},
         {"block": "FollowerController.step, outer + filter + inner", "us_per_call":
             best_us_per_call(lambda: controller.step(t_outer, x, nb, leader), 2000)},
+        *estimator_blocks(),
     ]
+
+
+def estimator_blocks() -> list[dict]:
+    """Microseconds of an ESKF predict, and per IMU sample with 10 Hz fixes 50 ms late; compiled and numpy."""
+    from fcs.control.estimator import Estimator, warm_up_estimator
+
+    warm_up_estimator()
+    accel, gyro = np.array([0.1, -0.2, -9.8]), np.array([0.01, 0.02, -0.01])
+    out = []
+    for compiled in (True, False):
+        est = Estimator()
+        est.compiled = compiled
+        est.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3))
+        clock = [0.0]
+
+        def predict(est=est, clock=clock):
+            clock[0] += 0.002
+            est.predict(clock[0], accel, gyro)
+
+        def tenth_of_a_second(est=est):  # 50 IMU samples and one fix, fused 50 ms back
+            for _ in range(50):
+                predict()
+            est.fuse_gnss(est.t_s - 0.05, est.nominal[0:3].copy(), est.nominal[3:6].copy(), 0.01, 0.01, 0.02)
+
+        path = "compiled" if compiled else "numpy"
+        out.append({"block": f"ESKF predict ({path})", "us_per_call": best_us_per_call(predict, 2000)})
+        out.append({"block": f"ESKF per IMU sample, 10 Hz fixes 50 ms late ({path})",
+                    "us_per_call": best_us_per_call(tenth_of_a_second, 20) / 50})
+    return out
 
 
 def runs(duration: float, repeats: int) -> list[dict]:
@@ -132,9 +165,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="also the scale scenarios of these sizes, e.g. 1,4,16,64 (fmnndo, --scale-duration s)")
     parser.add_argument("--scale-duration", type=float, default=10.0)
     parser.add_argument("--scale-only", action="store_true", help="only the scale runs")
+    parser.add_argument("--blocks-only", action="store_true", help="only the blocks")
     args = parser.parse_args(argv)
     result: dict = {}
-    if not args.scale_only:
+    if args.blocks_only:
+        result = {"blocks": blocks()}
+    elif not args.scale_only:
         result = {"runs": runs(args.duration, args.repeats), "blocks": blocks()}
     if args.scale:
         with tempfile.TemporaryDirectory() as tmp:
