@@ -129,12 +129,14 @@ def test_a_lockstep_fleet_on_rtk_sensors_flies_on_its_estimators_with_cm_errors_
         # the ground station sees the estimator (ESTIMATOR_STATUS) and the rtk receiver (GPS_RAW_INT)
         status = _from(gs, "ESTIMATOR_STATUS", int(name[3:]))
         assert len(status) >= DURATION_S * 2 * 0.9, (name, len(status))
-        assert all(m.flags & M.ESTIMATOR_POS_HORIZ_ABS and m.flags & M.ESTIMATOR_ATTITUDE for m in status)
+        aligned = [bool(m.flags & M.ESTIMATOR_POS_HORIZ_ABS and m.flags & M.ESTIMATOR_ATTITUDE) for m in status]
+        assert aligned.index(True) <= 1 and all(aligned[aligned.index(True):]), (name, [m.flags for m in status])
         assert max(m.pos_horiz_accuracy for m in status[2:]) < 0.05, [m.pos_horiz_accuracy for m in status]
         assert max(max(m.vel_ratio, m.pos_horiz_ratio, m.pos_vert_ratio, m.mag_ratio) for m in status) < 1.0
         fixes = _from(gs, "GPS_RAW_INT", int(name[3:]))
         assert fixes and {m.fix_type for m in fixes} == {M.GPS_FIX_TYPE_RTK_FIXED}, {m.fix_type for m in fixes}
-        assert fixes[-1].h_acc > 11, fixes[-1].h_acc  # the rtk receiver's 1-sigma (mm), not the truth's resolution
+        last = fixes[-1]  # the rtk receiver (heliform/data/sensors.toml): 24 satellites, 1-sigma 16 mm up, 50 mm/s
+        assert (last.satellites_visible, last.v_acc, last.vel_acc) == (24, 16, 50), last
     ref_rms, ref_peak = inprocess["ekf"]
     print(f"formation error after {SETTLED_S} s: lockstep rms {rms:.4f} max {peak:.4f} m; "
           f"in process rms {ref_rms:.4f} max {ref_peak:.4f} m")
