@@ -258,14 +258,20 @@ def _sandwich(A, P):
             if a != 0.0:
                 for j in range(n):
                     AP[i, j] += a * P[k, j]
-    for i in range(n):
-        for j in range(n):
+    _times_transpose(AP, A, P)
+
+
+@kernel
+def _times_transpose(X, Y, out):
+    """``out <- X Y^T`` ((r, n) by (c, n) into (r, c)), skipping the zeros of ``Y``."""
+    for i in range(X.shape[0]):
+        for j in range(Y.shape[0]):
             acc = 0.0
-            for k in range(n):
-                a = A[j, k]
-                if a != 0.0:
-                    acc += AP[i, k] * a
-            P[i, j] = acc
+            for k in range(X.shape[1]):
+                y = Y[j, k]
+                if y != 0.0:
+                    acc += X[i, k] * y
+            out[i, j] = acc
 
 
 @kernel
@@ -294,14 +300,7 @@ def eskf_innovation(P, H, noise_var, PHt, S):
         Receives ``S``.
     """
     n, m = P.shape[0], H.shape[0]
-    for i in range(n):
-        for r in range(m):
-            acc = 0.0
-            for k in range(n):
-                h = H[r, k]
-                if h != 0.0:
-                    acc += P[i, k] * h
-            PHt[i, r] = acc
+    _times_transpose(P, H, PHt)
     for r in range(m):
         for c in range(m):
             acc = 0.0
