@@ -95,6 +95,15 @@ def _from(gs: MavlinkRecorder, kind: str, system_id: int) -> list:
     return [m for m in gs.by_type.get(kind, []) if m.get_srcSystem() == system_id]
 
 
+def _assert_within_2x(rms: float, peak: float, inprocess: dict, source: str) -> None:
+    """The lockstep run's late formation error (RMS and max, m) below twice the in-process run's on ``source``."""
+    ref_rms, ref_peak = inprocess[source]
+    print(f"formation error after {SETTLED_S} s on {source}: lockstep rms {rms:.4f} max {peak:.4f} m; "
+          f"in process rms {ref_rms:.4f} max {ref_peak:.4f} m")
+    assert rms < 2.0 * ref_rms, (rms, ref_rms)
+    assert peak < 2.0 * ref_peak, (peak, ref_peak)
+
+
 def _estimation(log: str) -> dict:
     found = re.findall(r"estimation: (\{.*\})", log)
     assert len(found) == 1, log[-3000:]
@@ -137,11 +146,7 @@ def test_a_lockstep_fleet_on_rtk_sensors_flies_on_its_estimators_with_cm_errors_
         assert fixes and {m.fix_type for m in fixes} == {M.GPS_FIX_TYPE_RTK_FIXED}, {m.fix_type for m in fixes}
         last = fixes[-1]  # the rtk receiver (heliform/data/sensors.toml): 24 satellites, 1-sigma 16 mm up, 50 mm/s
         assert (last.satellites_visible, last.v_acc, last.vel_acc) == (24, 16, 50), last
-    ref_rms, ref_peak = inprocess["ekf"]
-    print(f"formation error after {SETTLED_S} s: lockstep rms {rms:.4f} max {peak:.4f} m; "
-          f"in process rms {ref_rms:.4f} max {ref_peak:.4f} m")
-    assert rms < 2.0 * ref_rms, (rms, ref_rms)
-    assert peak < 2.0 * ref_peak, (peak, ref_peak)
+    _assert_within_2x(rms, peak, inprocess, "ekf")
 
 
 def test_a_lockstep_fleet_on_rtk_with_the_truth_source_flies_on_odometry_as_in_process_truth(
@@ -154,11 +159,7 @@ def test_a_lockstep_fleet_on_rtk_with_the_truth_source_flies_on_odometry_as_in_p
         assert _from(gs, "ESTIMATOR_STATUS", i) == [] and _from(gs, "ATTITUDE", i)  # no estimator to report
         for msg in ("HIL_SENSOR", "HIL_GPS"):  # the controller asked the world to stop them
             assert re.search(rf"vehicle {i}\b[^\n]*{msg} off at the controller's request", world_log), world_log[-3000:]
-    ref_rms, ref_peak = inprocess["truth"]
-    print(f"formation error after {SETTLED_S} s: lockstep truth rms {rms:.4f} max {peak:.4f} m; "
-          f"in process truth rms {ref_rms:.4f} max {ref_peak:.4f} m")
-    assert rms < 2.0 * ref_rms, (rms, ref_rms)
-    assert peak < 2.0 * ref_peak, (peak, ref_peak)
+    _assert_within_2x(rms, peak, inprocess, "truth")
 
 
 def test_four_followers_on_one_shared_plant_connection_each_get_and_fly_on_every_sensor_frame_of_their_own(
