@@ -148,7 +148,7 @@ class FleetRun:
         if warm_up:
             from gcs_tools.fleet.warmup import warm_up_kernels
 
-            warm_up_kernels(say)
+            warm_up_kernels(say, force=False)
         start_recorder(self.procs, self.fleet_path, self.out, self.telemetry)
         fleet = self.fleet
         say(f"starting the fleet: world, leader {fleet.leader_system_id}, {fleet.n} followers "

@@ -9,21 +9,58 @@ controller variant (plant, disturbances, laws, observers, formation: what ``heli
 ``heli-fcs`` run), one step of a controller on its own (solo, as ``heli-fcs``'s warm-up does) and
 the onboard estimator's predict and update (:func:`fcs.control.estimator.warm_up_estimator`) and the world's plant
 warm-up (:func:`sitl.world.warm_up_plant`). A fleet launch
-(:func:`gcs_tools.missions.flight.run_mission_fleet`, ``heli-fleet up``) calls it first; with the
-cache warm it costs the time to load the kernels.
+(:func:`gcs_tools.missions.flight.run_mission_fleet`, ``heli-fleet up``) calls it first.
+
+A warm-up that completes writes a stamp into numba's cache folder (:data:`STAMP`: the kernel
+sources' digest, the numba and Python versions and the variants flown). The folder is named by
+the same digest (:mod:`heliform.jit`), so any edit of a kernel source starts a new folder
+without a stamp. A later launch that finds a matching stamp skips the calls: every kernel it
+needs is in that cache already, and each process loads its own at its first call.
+``heli-fleet warmup`` always makes the calls.
 """
 
 from __future__ import annotations
 
+import contextlib
+import json
+import os
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["warm_up_kernels"]
+__all__ = ["STAMP", "warm_up_kernels"]
+
+#: File name of the stamp a completed warm-up leaves in numba's cache folder.
+STAMP = "heliform-warm.json"
 
 
-def warm_up_kernels(say: Callable[[str], None] = print, variants: tuple[str, ...] | None = None) -> dict:
+def _stamp(variants: tuple[str, ...]) -> dict:
+    """What a cache folder must have been warmed with to serve this installation."""
+    import numba
+
+    from heliform import jit
+
+    return {"sources": jit._source_digest(), "numba": numba.__version__, "python": sys.version,
+            "variants": sorted(variants)}
+
+
+def _stamped(cache: str | None, want: dict) -> bool:
+    """True when ``cache`` holds the stamp of a completed warm-up that covers ``want``."""
+    if not cache:
+        return False
+    try:
+        have = json.loads((Path(cache) / STAMP).read_text())
+    except (OSError, ValueError):
+        return False
+    return (isinstance(have, dict) and all(have.get(k) == want[k] for k in ("sources", "numba", "python"))
+            and set(want["variants"]) <= set(have.get("variants") or ()))
+
+
+def warm_up_kernels(say: Callable[[str], None] = print, variants: tuple[str, ...] | None = None,
+                    force: bool = True) -> dict:
     """Call every kernel once (compiling it, or loading it from numba's cache).
 
     Parameters
@@ -32,23 +69,31 @@ def warm_up_kernels(say: Callable[[str], None] = print, variants: tuple[str, ...
         Receives a progress line before each part and one at the end.
     variants : tuple of str, optional
         Controller variants to fly (default: all of :data:`heliform.controller.VARIANTS`).
+    force : bool
+        Make the calls even when the cache folder holds a matching :data:`STAMP` (False: a
+        stamped cache is used as it is).
 
     Returns
     -------
     dict
         ``backend`` ("numba" or "python"), ``seconds`` (wall s taken), ``cache`` (numba's cache
-        folder, or None).
+        folder, or None), ``stamped`` (True when the calls were skipped for the stamp).
     """
-    import os
-
     from heliform import jit
 
     if not jit.ENABLED:
         say("warmup: numba is not in use (not installed, or HELIFORM_JIT=0): nothing to compile")
-        return {"backend": jit.backend(), "seconds": 0.0, "cache": None}
+        return {"backend": jit.backend(), "seconds": 0.0, "cache": None, "stamped": False}
+    from heliform.controller import VARIANTS
+
+    variants = tuple(variants or VARIANTS)
+    cache = os.environ.get("NUMBA_CACHE_DIR")
+    want = _stamp(variants)
+    if not force and _stamped(cache, want):
+        say(f"warmup: kernels already compiled in {cache}")
+        return {"backend": "numba", "seconds": 0.0, "cache": cache, "stamped": True}
     from fcs.control.vehicle import LEADER_FIELDS, FollowerController
     from gcs_tools.sim.inprocess import build_graph, build_slots, controller_config, run_inprocess
-    from heliform.controller import VARIANTS
     from heliform.scenario import load_scenario
     from sitl.fleet import FleetPlant
     from sitl.start_state import initial_states
@@ -56,7 +101,7 @@ def warm_up_kernels(say: Callable[[str], None] = print, variants: tuple[str, ...
 
     started = time.perf_counter()
     scenario = load_scenario("paper")
-    for variant in variants or VARIANTS:
+    for variant in variants:
         say(f"warmup: kernels of controller {variant} (a first run compiles them: up to minutes; then cached)")
         run_inprocess(scenario, variant, duration_s=0.1)
         solo = FollowerController(controller_config(scenario, variant), scenario.nominal, 0, build_graph(scenario),
@@ -72,6 +117,8 @@ def warm_up_kernels(say: Callable[[str], None] = print, variants: tuple[str, ...
     say("warmup: the world's plant kernels")
     warm_up_plant(FleetPlant([scenario.true_airframe], initial_states(scenario)[:1], dt=1e-3, ground=True))
     seconds = time.perf_counter() - started
-    cache = os.environ.get("NUMBA_CACHE_DIR")
+    if cache:
+        with contextlib.suppress(OSError):  # a read-only cache (a baked image) works, unstamped
+            (Path(cache) / STAMP).write_text(json.dumps(want))
     say(f"warmup: kernels ready in {seconds:.1f} s (cache {cache})")
-    return {"backend": "numba", "seconds": round(seconds, 3), "cache": cache}
+    return {"backend": "numba", "seconds": round(seconds, 3), "cache": cache, "stamped": False}
