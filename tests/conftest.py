@@ -24,6 +24,20 @@ TIERS = ("unit", "integration", "system")
 OPT_IN = ("interop", "load", "docker")
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Write the project's bytecode once, when this Python does not write it itself.
+
+    With ``PYTHONDONTWRITEBYTECODE`` set (some CI images set it), every process the suite starts
+    (each fleet has seven) would compile the project's hundred-odd modules from source again, about
+    0.6 s of CPU each; Python still reads ``__pycache__`` files that exist, so they are written here.
+    """
+    if sys.dont_write_bytecode:
+        import compileall
+
+        for package in ("heliform", "fcs", "sitl", "gcs_tools", "tests"):
+            compileall.compile_dir(ROOT / package, quiet=1)
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         tier = Path(str(item.fspath)).parent.name

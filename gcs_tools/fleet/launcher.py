@@ -3,8 +3,11 @@
 :class:`FleetProcesses` owns every process it starts. If one fails to start, all of them are
 stopped and the error is raised again. On any exit they are stopped (SIGTERM, then SIGKILL
 after a grace period): those started with ``stop_first`` (the world: it ends the lockstep, so
-no controller leaving afterwards counts as a vehicle that stopped answering), then the others
-in reverse order. Each process's output goes to
+no controller leaving afterwards counts as a vehicle that stopped answering), one at a time;
+then every process not marked ``stop_last`` at once (the leader and the heli-fcs processes: each
+closes its own links, and waiting for one before signalling the next only adds their exit
+times); then the ``stop_last`` ones (the router and the telemetry recorder, which the others
+talk through while they close) in reverse order. Each process's output goes to
 ``<out>/logs/<name>.log``, and its exit status goes into the report. :func:`start_fleet` starts
 a fleet's processes in order (the router first, once it listens; the heli-fcs processes as
 :func:`process_groups` packs the followers).
@@ -41,6 +44,7 @@ class ProcessRecord:
     log: IO[bytes]
     stopped_by_launcher: bool = False
     stop_first: bool = False
+    stop_last: bool = False
     cpu_s: float | None = None  # user + system CPU of all its threads when the launcher stopped it
 
     def status(self) -> dict:
@@ -69,10 +73,12 @@ class FleetProcesses:
     def __exit__(self, *exc) -> None:
         self.stop_all()
 
-    def start(self, name: str, args: list[str], env: dict | None = None, stop_first: bool = False) -> ProcessRecord:
+    def start(self, name: str, args: list[str], env: dict | None = None, stop_first: bool = False,
+              stop_last: bool = False) -> ProcessRecord:
         """Start ``args`` (a module run with this interpreter when it begins with ``-m``).
 
-        ``stop_first``: :meth:`stop_all` stops this process before the others.
+        ``stop_first``: :meth:`stop_all` stops this process before the others; ``stop_last``:
+        after them.
         """
         log_path = self.out_dir / "logs" / f"{name}.log"
         log = open(log_path, "wb")  # noqa: SIM115 - closed in stop_all
@@ -82,7 +88,7 @@ class FleetProcesses:
         command = [sys.executable, *args] if args[0] == "-m" else args
         process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=full_env,
                                    start_new_session=True, preexec_fn=_die_with_parent)
-        record = ProcessRecord(name, command, process, log_path, log, stop_first=stop_first)
+        record = ProcessRecord(name, command, process, log_path, log, stop_first=stop_first, stop_last=stop_last)
         self.records.append(record)
         return record
 
@@ -121,24 +127,41 @@ class FleetProcesses:
         return [r for r in self.records if r.process.poll() not in (None, 0) and not r.stopped_by_launcher]
 
     def stop(self, record: ProcessRecord, grace_s: float = 5.0) -> None:
+        """SIGTERM the process's group, SIGKILL it after ``grace_s`` wall s, close its log."""
+        self._signal(record)
+        self._reap(record, time.monotonic() + grace_s)
+
+    def _signal(self, record: ProcessRecord) -> None:
         if record.process.poll() is None:
             record.cpu_s = process_cpu_s(record.process.pid)
             record.stopped_by_launcher = True
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(record.process.pid, signal.SIGTERM)
+
+    def _reap(self, record: ProcessRecord, deadline: float) -> None:
+        if record.process.poll() is None:
             try:
-                record.process.wait(grace_s)
+                record.process.wait(max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                os.killpg(record.process.pid, signal.SIGKILL)
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(record.process.pid, signal.SIGKILL)
                 record.process.wait(5.0)
         record.log.flush()
         record.log.close()
 
-    def stop_all(self) -> None:
-        order = [r for r in self.records if r.stop_first] + [r for r in reversed(self.records) if not r.stop_first]
-        for record in order:
-            if not record.log.closed:
-                self.stop(record)
+    def stop_all(self, grace_s: float = 5.0) -> None:
+        """Stop every process still running, in the order of the module's docstring."""
+        live = [r for r in self.records if not r.log.closed]
+        for record in (r for r in live if r.stop_first):
+            self.stop(record, grace_s)
+        middle = [r for r in reversed(live) if not r.stop_first and not r.stop_last]
+        for record in middle:
+            self._signal(record)
+        deadline = time.monotonic() + grace_s  # one grace period for all of them, as each had its own
+        for record in middle:
+            self._reap(record, deadline)
+        for record in (r for r in reversed(live) if r.stop_last and not r.stop_first):
+            self.stop(record, grace_s)
 
 
 _ERROR_WORDS = ("error", "fail", "did not", "not connect", "stalled", "exception", "refused", "cannot", "no progress")
@@ -179,7 +202,7 @@ def start_fleet(procs: FleetProcesses, fleet: Fleet, fleet_path: Path, world_arg
     where = ["--fleet", str(fleet_path)] if fleet.zenoh_security is not None else \
         [arg for endpoint in fleet.zenoh_router_listen for arg in ("--listen", endpoint)] + \
         [arg for endpoint in fleet.zenoh_router_connect for arg in ("--connect", endpoint)]
-    router = procs.start("router", ["-m", "gcs_tools.fleet.router", *where])
+    router = procs.start("router", ["-m", "gcs_tools.fleet.router", *where], stop_last=True)
     procs.wait_for_line(router, "ready: zenoh router", 30.0)  # not "ready" ("already in use")
     world = procs.start("world", ["-m", "sitl.cli", "serve", "--config", str(fleet_path), *world_args],
                         stop_first=True)

@@ -63,7 +63,7 @@ def start_recorder(procs: FleetProcesses, fleet_path: Path, out: Path, endpoint:
     if endpoint is None:
         return None
     record = procs.start("tlog", ["-m", "gcs_tools.fleet.hub", "--listen", endpoint, "--out", str(out / "tlogs"),
-                                  "--fleet", str(fleet_path), "--no-relay"])
+                                  "--fleet", str(fleet_path), "--no-relay"], stop_last=True)
     procs.wait_for_line(record, "ready: hub", 30.0)
     return record
 
