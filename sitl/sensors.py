@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from heliform.geodesy import ned_to_geodetic
+from heliform.jit import kernel
 from heliform.kinematics import rotation
 from heliform.sensor_profiles import PREROLL_S, SENSOR_STREAM, SensorProfile
 
@@ -75,6 +76,73 @@ def _markov_step(e: np.ndarray, sigma: np.ndarray, tau_s: float, dt_s: float, rn
     e += sigma * math.sqrt(max(0.0, 1.0 - a * a)) * rng.standard_normal(3)
 
 
+#: Standard normals one IMU sample draws from its stream, in this order: gyro bias walk (3),
+#: accel bias walk (3), white noise of the accelerometer (3) and of the gyro (3).
+IMU_DRAWS = 12
+#: IMU samples whose draws are taken from the stream at once (the same numbers, in the same
+#: order, as one draw per sample: numpy's Generator fills an array element by element).
+IMU_BLOCK = 256
+
+# Packed IMU figures of :func:`imu_sample` (from :class:`heliform.sensor_profiles.ImuProfile`).
+(I_GYRO_NOISE, I_GYRO_WALK, I_GYRO_RANGE, I_ACCEL_NOISE, I_ACCEL_WALK, I_ACCEL_RANGE, I_VIB_ACCEL, I_VIB_GYRO,
+ I_ROTOR_HZ, I_G, I_DT, N_IMU) = range(12)
+
+
+@kernel
+def imu_sample(t_s, x, a_ned, prm, normals, gyro_bias, accel_bias, gyro_scale, accel_scale, phase, R, out) -> None:
+    """One IMU sample, body FRD: accelerometer and gyro with noise, bias walk, scale, tone, range.
+
+    Parameters
+    ----------
+    t_s : float
+        Sample time, s.
+    x : (12,) float
+        True state.
+    a_ned : (3,) float
+        True acceleration, m/s^2, NED.
+    prm : (N_IMU,) float
+        Packed figures (``I_*``); ``I_DT`` the sample period, s.
+    normals : (IMU_DRAWS,) float
+        This sample's standard normals, in the order of :data:`IMU_DRAWS`.
+    gyro_bias, accel_bias : (3,) float
+        True biases, rad/s and m/s^2; advanced by one walk step in place (before the sample,
+        so sample k carries the bias of step k).
+    gyro_scale, accel_scale : (3,) float
+        Scale-factor errors, 1.
+    phase : (6,) float
+        Tone phases of accel x, y, z and gyro x, y, z, rad.
+    R : (3, 3) float
+        Scratch for the body -> NED rotation.
+    out : (6,) float
+        Receives ``accel_frd`` (m/s^2) then ``gyro_frd`` (rad/s).
+    """
+    rotation(x[6], x[7], x[8], R)
+    f0 = a_ned[0]
+    f1 = a_ned[1]
+    f2 = a_ned[2] - prm[I_G]
+    sqrt_dt = math.sqrt(prm[I_DT])
+    arg = 2.0 * math.pi * prm[I_ROTOR_HZ] * t_s
+    tone = prm[I_ROTOR_HZ] > 0.0
+    for i in range(3):
+        gyro_bias[i] += prm[I_GYRO_WALK] * sqrt_dt * normals[i]
+        accel_bias[i] += prm[I_ACCEL_WALK] * sqrt_dt * normals[3 + i]
+    for i in range(3):
+        f = R[0, i] * f0 + R[1, i] * f1 + R[2, i] * f2  # R^T (a - g e3)
+        accel = (1.0 + accel_scale[i]) * f + accel_bias[i] + prm[I_ACCEL_NOISE] * (normals[6 + i] / sqrt_dt)
+        gyro = (1.0 + gyro_scale[i]) * x[9 + i] + gyro_bias[i] + prm[I_GYRO_NOISE] * (normals[9 + i] / sqrt_dt)
+        if tone:
+            accel += prm[I_VIB_ACCEL] * math.sin(arg + phase[i])
+            gyro += prm[I_VIB_GYRO] * math.sin(arg + phase[3 + i])
+        r = prm[I_ACCEL_RANGE]
+        if r > 0.0:
+            accel = -r if accel < -r else (r if accel > r else accel)
+        r = prm[I_GYRO_RANGE]
+        if r > 0.0:
+            gyro = -r if gyro < -r else (r if gyro > r else gyro)
+        out[i] = accel
+        out[3 + i] = gyro
+
+
 class SensorSuite:
     """The sensors of one vehicle.
 
@@ -122,6 +190,14 @@ class SensorSuite:
         self.hard_iron = mag.hard_iron_sigma * turn_on[12:15]
         self.rotor_hz = imu.rotor_hz if rotor_hz is None else float(rotor_hz)
         self._phase = self._rng_turn_on.uniform(0.0, 2.0 * math.pi, 6)
+        self._imu_prm = np.zeros(N_IMU)
+        self._imu_prm[[I_GYRO_NOISE, I_GYRO_WALK, I_GYRO_RANGE, I_ACCEL_NOISE, I_ACCEL_WALK, I_ACCEL_RANGE,
+                       I_VIB_ACCEL, I_VIB_GYRO, I_ROTOR_HZ, I_G, I_DT]] = (
+            imu.gyro_noise_density, imu.gyro_bias_walk, imu.gyro_range, imu.accel_noise_density,
+            imu.accel_bias_walk, imu.accel_range, imu.vibration_accel, imu.vibration_gyro, self.rotor_hz,
+            self.g, self.dt_s)
+        self._imu_normals = np.zeros((0, IMU_DRAWS))
+        self._imu_next = 0
         self.earth_field = np.array(mag.earth_field, dtype=float)
         self._R = np.zeros((3, 3))
         gnss = profile.gnss
@@ -155,28 +231,18 @@ class SensorSuite:
         gyro_frd : (3,) ndarray
             Angular rate, rad/s.
         """
-        R = self._R
-        rotation(float(x[6]), float(x[7]), float(x[8]), R)
-        f = R.T @ np.array([a_ned[0], a_ned[1], a_ned[2] - self.g])
-        w = np.array(x[9:12], dtype=float)
         if self.profile.exact:
-            return f, w
-        imu, rng, dt = self.profile.imu, self._rng_imu, self.dt_s
-        # biases walk first, so the sample of step k carries the bias of step k
-        self.gyro_bias += imu.gyro_bias_walk * math.sqrt(dt) * rng.standard_normal(3)
-        self.accel_bias += imu.accel_bias_walk * math.sqrt(dt) * rng.standard_normal(3)
-        arg = 2.0 * math.pi * self.rotor_hz * t_s
-        tone = np.sin(arg + self._phase) if self.rotor_hz > 0.0 else np.zeros(6)
-        noise = rng.standard_normal(6) / math.sqrt(dt)
-        accel = (1.0 + self.accel_scale) * f + self.accel_bias + imu.accel_noise_density * noise[0:3]
-        accel += imu.vibration_accel * tone[0:3]
-        gyro = (1.0 + self.gyro_scale) * w + self.gyro_bias + imu.gyro_noise_density * noise[3:6]
-        gyro += imu.vibration_gyro * tone[3:6]
-        if imu.accel_range > 0.0:
-            np.clip(accel, -imu.accel_range, imu.accel_range, out=accel)
-        if imu.gyro_range > 0.0:
-            np.clip(gyro, -imu.gyro_range, imu.gyro_range, out=gyro)
-        return accel, gyro
+            R = self._R
+            rotation(float(x[6]), float(x[7]), float(x[8]), R)
+            return R.T @ np.array([a_ned[0], a_ned[1], a_ned[2] - self.g]), np.array(x[9:12], dtype=float)
+        if self._imu_next == len(self._imu_normals):
+            self._imu_normals = self._rng_imu.standard_normal((IMU_BLOCK, IMU_DRAWS))
+            self._imu_next = 0
+        out = np.empty(6)
+        imu_sample(float(t_s), x, a_ned, self._imu_prm, self._imu_normals[self._imu_next], self.gyro_bias,
+                   self.accel_bias, self.gyro_scale, self.accel_scale, self._phase, self._R, out)
+        self._imu_next += 1
+        return out[0:3], out[3:6]
 
     # -- GNSS ------------------------------------------------------------------------------------
     def _in_outage(self, t_s: float) -> bool:

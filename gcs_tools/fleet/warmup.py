@@ -7,8 +7,8 @@ ground station wait. :func:`warm_up_kernels` makes those first calls here, in on
 that every later process loads the kernels from the cache: a short in-process flight of each
 controller variant (plant, disturbances, laws, observers, formation: what ``heli-fleet sim`` and
 ``heli-fcs`` run), one step of a controller on its own (solo, as ``heli-fcs``'s warm-up does) and
-the onboard estimator's predict and update (:func:`fcs.control.estimator.warm_up_estimator`) and the world's plant
-warm-up (:func:`sitl.world.warm_up_plant`). A fleet launch
+the onboard estimator's predict and update (:func:`fcs.control.estimator.warm_up_estimator`), the world's plant
+warm-up (:func:`sitl.world.warm_up_plant`) and one IMU sample of its sensor models (:func:`sitl.sensors.imu_sample`). A fleet launch
 (:func:`gcs_tools.missions.flight.run_mission_fleet`, ``heli-fleet up``) calls it first.
 
 A warm-up that completes writes a stamp into numba's cache folder (:data:`STAMP`: the kernel
@@ -114,8 +114,13 @@ def warm_up_kernels(say: Callable[[str], None] = print, variants: tuple[str, ...
     from fcs.control.estimator import warm_up_estimator
 
     warm_up_estimator()
-    say("warmup: the world's plant kernels")
+    say("warmup: the world's plant and sensor kernels")
     warm_up_plant(FleetPlant([scenario.true_airframe], initial_states(scenario)[:1], dt=1e-3, ground=True))
+    from heliform.sensor_profiles import load_sensor_profile
+    from sitl.sensors import SensorSuite
+
+    x = np.zeros(12)
+    SensorSuite(load_sensor_profile("rtk"), 0, 2e-3).imu(0.0, x, np.zeros(3))
     seconds = time.perf_counter() - started
     if cache:
         with contextlib.suppress(OSError):  # a read-only cache (a baked image) works, unstamped

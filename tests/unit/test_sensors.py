@@ -8,9 +8,11 @@ import math
 import numpy as np
 import pytest
 
+from heliform import jit
 from heliform.config import ConfigError, Table
 from heliform.kinematics import rotation
 from heliform.sensor_profiles import available_sensor_profiles, load_sensor_profile, parse_sensor_profiles
+from sitl import sensors
 from sitl.sensors import SensorSuite
 
 DT = 0.002
@@ -214,3 +216,55 @@ def test_baro_lag_noise_and_mag_offset():
     np.testing.assert_allclose(mags.mean(axis=0), R.T @ s.earth_field + s.hard_iron, atol=1e-5)
     np.testing.assert_allclose(mags.std(axis=0), profile.mag.noise_sigma, rtol=0.05)
     assert np.linalg.norm(s.hard_iron) > 0.0
+
+
+def test_the_imu_kernel_reads_what_the_imu_model_written_in_numpy_reads_from_the_same_stream() -> None:
+    """600 samples (past two of the kernel's blocks of draws): the model of ``docs/plant.md`` section 8
+    written out in NumPy, one draw per sample from the vehicle's IMU stream, against the suite."""
+    prof, dt, seed = load_sensor_profile("rtk"), 0.002, 7
+    imu = prof.imu
+    suite = SensorSuite(prof, seed, dt)
+    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(5)[0])  # the IMU's stream
+    gb, ab = suite.gyro_bias.copy(), suite.accel_bias.copy()
+    rng_x = np.random.default_rng(3)
+    worst = 0.0
+    for k in range(2 * 256 + 88):
+        t = k * dt
+        x = np.concatenate([rng_x.normal(0.0, 5.0, 6), rng_x.normal(0.0, 0.3, 3), rng_x.normal(0.0, 0.5, 3)])
+        a = rng_x.normal(0.0, 2.0, 3)
+        R = np.zeros((3, 3))
+        rotation(x[6], x[7], x[8], R)
+        f = R.T @ (a - [0.0, 0.0, 9.81])
+        gb += imu.gyro_bias_walk * math.sqrt(dt) * rng.standard_normal(3)
+        ab += imu.accel_bias_walk * math.sqrt(dt) * rng.standard_normal(3)
+        noise = rng.standard_normal(6) / math.sqrt(dt)
+        tone = np.sin(2.0 * math.pi * suite.rotor_hz * t + suite._phase)
+        want_a = ((1.0 + suite.accel_scale) * f + ab + imu.accel_noise_density * noise[0:3]
+                  + imu.vibration_accel * tone[0:3])
+        want_g = ((1.0 + suite.gyro_scale) * x[9:12] + gb + imu.gyro_noise_density * noise[3:6]
+                  + imu.vibration_gyro * tone[3:6])
+        accel, gyro = suite.imu(t, x, a)
+        worst = max(worst, float(np.max(np.abs(accel - want_a))), float(np.max(np.abs(gyro - want_g))))
+    assert worst < 1e-12, worst
+    assert np.array_equal(suite.gyro_bias, gb) and np.array_equal(suite.accel_bias, ab)
+
+
+@pytest.mark.skipif(not jit.ENABLED, reason="numba is not in use: one path only")
+def test_the_compiled_imu_kernel_matches_its_python_source_to_1e_12() -> None:
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    for _ in range(200):
+        args = [rng.uniform(0.0, 30.0), rng.normal(0.0, 1.0, 12), rng.normal(0.0, 3.0, 3),
+                np.abs(rng.normal(0.0, 0.1, 12)),
+                rng.standard_normal(12), rng.normal(0.0, 0.01, 3), rng.normal(0.0, 0.05, 3), rng.normal(0.0, 1e-3, 3),
+                rng.normal(0.0, 1e-3, 3), rng.uniform(0.0, 6.3, 6)]
+        args[3][sensors.I_DT] = 0.002
+        args[3][sensors.I_ACCEL_RANGE] = 1.0  # some samples saturate
+        outs = []
+        for fn in (sensors.imu_sample, sensors.imu_sample.py_func):
+            copies = [a.copy() if isinstance(a, np.ndarray) else a for a in args]
+            out = np.empty(6)
+            fn(*copies, np.zeros((3, 3)), out)
+            outs.append(np.concatenate([out, copies[5], copies[6]]))
+        worst = max(worst, float(np.max(np.abs(outs[0] - outs[1]))))
+    assert worst < 1e-12, worst
