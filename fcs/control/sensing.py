@@ -204,16 +204,23 @@ class EstimationError:
 
     def add(self, t_s: float, x_hat: np.ndarray, truth: np.ndarray) -> None:
         """One sample at ``t_s``: estimate and truth ``(12,)`` ``[p, v, euler, omega_b]``."""
-        qa = np.array(euler_to_quaternion(float(x_hat[6]), float(x_hat[7]), float(x_hat[8])))
-        qb = np.array(euler_to_quaternion(float(truth[6]), float(truth[7]), float(truth[8])))
-        e = (float(np.linalg.norm(x_hat[0:3] - truth[0:3])), float(np.linalg.norm(x_hat[3:6] - truth[3:6])),
-             2.0 * math.acos(min(1.0, abs(float(qa @ qb)))))
+        # scalar math: heli-fcs adds one sample per state, and NumPy on 3-vectors costs ~20 us here
+        a, b = x_hat.tolist(), truth.tolist()
+        qa = euler_to_quaternion(a[6], a[7], a[8])
+        qb = euler_to_quaternion(b[6], b[7], b[8])
+        dot = qa[0] * qb[0] + qa[1] * qb[1] + qa[2] * qb[2] + qa[3] * qb[3]
+        e = (math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2),
+             math.sqrt((a[3] - b[3]) ** 2 + (a[4] - b[4]) ** 2 + (a[5] - b[5]) ** 2),
+             2.0 * math.acos(min(1.0, abs(dot))))
         for w, after in enumerate(self.after_s):
             if t_s > after:
                 self._n[w] += 1
+                sq, top = self._sq[w], self._max[w]
                 for k in range(3):
-                    self._sq[w][k] += e[k] * e[k]
-                    self._max[w][k] = max(self._max[w][k], e[k])
+                    ek = e[k]
+                    sq[k] += ek * ek
+                    if ek > top[k]:
+                        top[k] = ek
 
     def summary(self) -> dict:
         """``{"after_<a>s": {"samples", "<key>_rms", "<key>_max", ...}}`` per window (None values before any sample)."""
