@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fcs.gcs_peers import PeerTable
+from heliform.link.datagrams import parse_datagram
 from heliform.link.endpoints import Udp
 from heliform.link.frames import pack_message
 from heliform.mavlink import heliform_dialect as mavlink
@@ -43,13 +44,6 @@ READ_BUDGET = 8 * RECEIVE_BUDGET
 #: After a call that used the whole budget, wall seconds the socket is left alone (:attr:`GcsLink.resume_at`):
 #: a flood gets at most RECEIVE_BUDGET / FLOOD_PAUSE_S = 8,000 datagrams/s of the node's time.
 FLOOD_PAUSE_S = 0.004
-
-
-def _forget_partial(parser: mavlink.MAVLink) -> None:
-    """Drop the bytes of an incomplete frame left in a pymavlink parser (its public buffer state)."""
-    parser.buf = bytearray()
-    parser.buf_index = 0
-    parser.expected_length = mavlink.HEADER_LEN_V1 + 2
 
 
 @dataclass
@@ -171,14 +165,8 @@ class GcsLink:
         parser = peer.parser
         if self._signing is not None:  # the clock a new stream's timestamp is judged against
             self._signing.timestamp = max(self._signing.timestamp, signing_timestamp())
-        try:
-            messages = parser.parse_buffer(data) or []
-        except Exception:
-            self.counters.malformed += 1
-            messages = []
-        if parser.buf_len():  # a datagram holds whole frames: a torn one must not eat the next datagram
-            self.counters.malformed += 1
-            _forget_partial(parser)
+        messages, broken = parse_datagram(parser, data)  # a torn frame must not eat the next datagram
+        self.counters.malformed += broken
         valid = heartbeats = 0
         for msg in messages:
             if msg.get_type() == "BAD_DATA":

@@ -30,6 +30,7 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from heliform.link.datagrams import DatagramParsers
 from heliform.protocol import WORLD_CMD_RUN_UNTIL, WORLD_SYSTEM_ID
 from sitl.world_gcs import GcsStream
 
@@ -75,9 +76,13 @@ class WorldGate:
         self.until_us = 0
         self.holds = 0
         self.hold_s = 0.0
-        self.malformed = 0
         self.ignored = 0
-        self._parsers: dict = {}
+        self._parsers = DatagramParsers()
+
+    @property
+    def malformed(self) -> int:
+        """Datagrams and frames that did not parse (``heliform.link.datagrams``)."""
+        return self._parsers.malformed
 
     def blocks(self, t_us: int) -> bool:
         """True while the world may not send the states of ``t_us``."""
@@ -97,20 +102,8 @@ class WorldGate:
     def serve(self) -> None:
         """Handle every datagram waiting on the GCS face's socket (never blocks)."""
         for data, address in self.gcs.receive():
-            parser = self._parsers.get(address)
-            if parser is None:
-                parser = self._parsers[address] = mavlink.MAVLink(None)
-                parser.robust_parsing = True
-            try:
-                messages = parser.parse_buffer(data) or []
-            except Exception:  # a bad frame is counted and dropped, never raised
-                self.malformed += 1
-                continue
-            for msg in messages:
-                if msg.get_type() == "BAD_DATA":
-                    self.malformed += 1
-                else:
-                    self.handle(msg)
+            for msg in self._parsers.parse(data, address):
+                self.handle(msg)
 
     def announce(self, t_us: int) -> None:
         """Tell every GCS endpoint the world holds at ``t_us`` (COMMAND_ACK, result_param2 in ms)."""

@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Self
 
 from gcs_tools.station.vehicle_state import LEADER_SYSTEM_ID, FleetUnreachableError, VehicleState
+from heliform.link.datagrams import DatagramParsers
 from heliform.link.frames import pack_message
 from heliform.mavlink import heliform_dialect as mavlink
 
@@ -96,10 +97,9 @@ class StationLink:
             # a link id of its own, so two stations with the same ids are two streams, not one replaying
             sender_signing(self.mav, signing_key, link_id=random.randrange(1, 256))
         self.system_id = system_id
-        self._parsers: dict[tuple[str, int], M.MAVLink] = {}
+        self._parsers = DatagramParsers()
         self.vehicles: dict[int, VehicleState] = {}
         self.listeners: list[Callable[[object], None]] = []
-        self.malformed = 0
         self._next_heartbeat = 0.0
         self._link_time_floor_us = 0  # link_time_us never goes back
         #: the simulated time a gated lockstep world holds at, us (gcs_tools.missions.world_gate), or
@@ -117,6 +117,11 @@ class StationLink:
         self.close()
 
     # -- receiving -------------------------------------------------------------------------
+    @property
+    def malformed(self) -> int:
+        """Datagrams and frames heard that did not parse (``heliform.link.datagrams``)."""
+        return self._parsers.malformed
+
     def pump(self, seconds: float = 0.0) -> None:
         """Receive and handle everything that arrives within ``seconds`` of wall time (at least one poll)."""
         end = time.monotonic() + seconds
@@ -161,21 +166,9 @@ class StationLink:
         return time.monotonic()
 
     def _handle(self, data: bytes, address: tuple[str, int]) -> None:
-        parser = self._parsers.get(address)
-        if parser is None:
-            parser = self._parsers[address] = M.MAVLink(None)
-            parser.robust_parsing = True
-        try:
-            messages = parser.parse_buffer(data) or []
-        except Exception:
-            self.malformed += 1
-            return
         now = time.monotonic()
-        for msg in messages:
+        for msg in self._parsers.parse(data, address):
             kind = msg.get_type()
-            if kind == "BAD_DATA":
-                self.malformed += 1
-                continue
             sysid = msg.get_srcSystem()
             v = self.vehicles.get(sysid)
             if v is None:

@@ -46,3 +46,17 @@ def test_what_waited_in_the_socket_is_handled_before_a_command_and_never_taken_f
         responder.join(2.0)
     got = [(a.system_id, a.accepted, a.result, a.text) for a in answers]
     assert got == [(VEHICLE, True, M.MAV_RESULT_ACCEPTED, "")]
+
+
+def test_a_torn_datagram_from_a_vehicle_costs_only_itself_and_its_next_heartbeat_is_heard() -> None:
+    """A datagram holds whole frames: the bytes of a frame cut short must not swallow the
+    vehicle's next datagram (its HEARTBEAT)."""
+    with GroundStation(("127.0.0.1", 0)) as gs, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as vehicle:
+        mav = M.MAVLink(None, srcSystem=VEHICLE, srcComponent=1)
+        station = gs.sock.getsockname()
+        beat = M.MAVLink_heartbeat_message(M.MAV_TYPE_HELICOPTER, M.MAV_AUTOPILOT_GENERIC, 0, 0, 3, 3)
+        vehicle.sendto(M.MAVLink_statustext_message(M.MAV_SEVERITY_INFO, b"cut short").pack(mav)[:14], station)
+        vehicle.sendto(beat.pack(mav), station)
+        gs.pump(0.3)
+        assert VEHICLE in gs.vehicles and gs.vehicles[VEHICLE].heartbeat is not None
+        assert gs.malformed == 1

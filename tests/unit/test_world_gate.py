@@ -141,3 +141,13 @@ def test_a_world_stopped_while_held_ends_the_hold_without_a_stall() -> None:
 
     assert gate.hold(0, poll, lambda: stop["now"], clock=clock) is None
     assert gate.blocks(0)  # still shut: the caller sees the world stopping
+
+
+def test_a_torn_frame_costs_only_its_own_datagram_and_the_next_run_until_is_taken() -> None:
+    gcs = Datagrams()
+    gate = WorldGate(gcs)
+    whole = run_until(2.0, 250_000.0).pack(station)
+    gcs.waiting = [(whole[:20], ("127.0.0.1", 14550)),  # a datagram cut short on its way
+                   (run_until(3.0, 0.0).pack(station), ("127.0.0.1", 14550))]
+    gate.serve()
+    assert gate.until_us == 3_000_000 and gate.malformed == 1
