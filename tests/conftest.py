@@ -21,7 +21,7 @@ __all__ = ["ROOT", "reaped", "scenario_run"]
 
 TIERS = ("unit", "integration", "system")
 #: markers whose tests the default run leaves out
-OPT_IN = ("interop", "load", "docker")
+OPT_IN = ("interop", "load", "docker", "faults")
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
@@ -44,7 +44,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         if tier in TIERS:
             item.add_marker(getattr(pytest.mark, tier))
     # Opt-in tiers that take minutes of fleets, clients or containers each: `-m interop`, `-m load`,
-    # `-m docker` (CI runs each as a step of its own).
+    # `-m docker`, `-m faults` (CI runs each as a step of its own).
     if not config.option.markexpr:
         kept = [item for item in items if not any(item.get_closest_marker(m) for m in OPT_IN)]
         if len(kept) != len(items):

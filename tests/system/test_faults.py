@@ -43,6 +43,9 @@ from tests.support.mavlink_recorder import MavlinkRecorder
 
 M = mavlink
 
+# fault injection takes minutes of fleets: a tier of its own (`-m faults`), a CI step of its own
+pytestmark = pytest.mark.faults
+
 
 
 def test_a_killed_and_restarted_flight_controller_rejoins_disarmed_and_the_fleet_reforms(tmp_path: Path) -> None:
