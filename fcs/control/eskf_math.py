@@ -1,7 +1,8 @@
 """The math kernels of the error-state Kalman filter (``fcs.control.estimator``): plain float/ndarray code.
 
 Quaternions are ``(w, x, y, z)``, Hamilton, rotating body FRD to NED (``heliform.kinematics``); the
-error state is ``[dp, dv, dtheta, db_g, db_a]`` (15) with the attitude error local (body). Equation
+error state is ``[dp, dv, dtheta, db_g, db_a, db_m]`` (18: the standard 15 and the magnetometer's
+hard-iron offset) with the attitude error local (body). Equation
 numbers refer to J. Sola, "Quaternion kinematics for the error-state Kalman filter" (2017).
 """
 
@@ -28,8 +29,8 @@ __all__ = [
     "transition_matrix",
 ]
 
-N_ERR = 15
-_P, _V, _TH, _BG, _BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
+N_ERR = 18
+_P, _V, _TH, _BG, _BA, _BM = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15), slice(15, 18)
 _I3 = np.eye(3)
 
 
@@ -79,7 +80,8 @@ def _rot_exp(theta: np.ndarray) -> np.ndarray:
 
 
 def transition_matrix(dt: float, R: np.ndarray, accel_b: np.ndarray, gyro_b: np.ndarray) -> np.ndarray:
-    """Error-state transition ``F_x`` over ``dt`` (Sola eq. 269, our order ``dp, dv, dtheta, db_g, db_a``).
+    """Error-state transition ``F_x`` over ``dt`` (Sola eq. 269, our order ``dp, dv, dtheta, db_g, db_a, db_m``;
+    the hard-iron offset ``db_m`` is constant).
 
     Parameters
     ----------
@@ -92,7 +94,7 @@ def transition_matrix(dt: float, R: np.ndarray, accel_b: np.ndarray, gyro_b: np.
 
     Returns
     -------
-    (15, 15) ndarray
+    (18, 18) ndarray
     """
     F = np.eye(N_ERR)
     F[_P, _V] = _I3 * dt
@@ -104,8 +106,8 @@ def transition_matrix(dt: float, R: np.ndarray, accel_b: np.ndarray, gyro_b: np.
 
 
 def process_noise(dt: float, accel_noise: float, gyro_noise: float, gyro_bias_walk: float,
-                  accel_bias_walk: float) -> np.ndarray:
-    """Diagonal of ``F_i Q_i F_i^T`` over ``dt`` (Sola eq. 262 with noise densities), ``(15,)``.
+                  accel_bias_walk: float, mag_bias_walk: float = 0.0) -> np.ndarray:
+    """Diagonal of ``F_i Q_i F_i^T`` over ``dt`` (Sola eq. 262 with noise densities), ``(18,)``.
 
     Parameters
     ----------
@@ -113,8 +115,8 @@ def process_noise(dt: float, accel_noise: float, gyro_noise: float, gyro_bias_wa
         s.
     accel_noise, gyro_noise : float
         White-noise densities, m/s^2/sqrt(Hz) and rad/s/sqrt(Hz).
-    gyro_bias_walk, accel_bias_walk : float
-        Bias random walks, rad/s/sqrt(s) and m/s^2/sqrt(s).
+    gyro_bias_walk, accel_bias_walk, mag_bias_walk : float
+        Bias random walks, rad/s/sqrt(s), m/s^2/sqrt(s) and gauss/sqrt(s).
     """
     q = np.empty(N_ERR)
     q[_P] = 0.0
@@ -122,6 +124,7 @@ def process_noise(dt: float, accel_noise: float, gyro_noise: float, gyro_bias_wa
     q[_TH] = gyro_noise * gyro_noise * dt
     q[_BG] = gyro_bias_walk * gyro_bias_walk * dt
     q[_BA] = accel_bias_walk * accel_bias_walk * dt
+    q[_BM] = mag_bias_walk * mag_bias_walk * dt
     return q
 
 
@@ -168,7 +171,7 @@ def heading(phi: float, theta: float, mag_frd: np.ndarray, earth_field: tuple[fl
 # -- compiled kernels ------------------------------------------------------------------------------
 # The predict step runs at the inner rate for every follower (and again for every step of the IMU
 # history a delayed fix rewinds), so its numpy form (a dozen small-array allocations and two dense
-# 15x15 products) dominated the cost of a sensor feed. These kernels do the same arithmetic with
+# 18x18 products) dominated the cost of a sensor feed. These kernels do the same arithmetic with
 # scalar loops; ``fcs.control.estimator`` calls them when ``heliform.jit`` compiles, and keeps the
 # numpy code above as the reference path otherwise (the loops would be slow as plain Python).
 # Products skip the structural zeros of F, I - K H and G: adding an exact zero changes no sum.
@@ -180,9 +183,9 @@ def eskf_propagate(x, P, dt, accel, gyro, gravity, q_diag):
 
     Parameters
     ----------
-    x : (16,) float
-        Nominal state ``[p, v, q, b_g, b_a]``, updated in place.
-    P : (15, 15) float
+    x : (19,) float
+        Nominal state ``[p, v, q, b_g, b_a, b_m]``, updated in place.
+    P : (18, 18) float
         Error-state covariance, updated in place (symmetrised).
     dt : float
         s.
@@ -190,9 +193,10 @@ def eskf_propagate(x, P, dt, accel, gyro, gravity, q_diag):
         Specific force m/s^2 and rate rad/s, FRD (biases not removed).
     gravity : float
         m/s^2, along +z NED.
-    q_diag : (15,) float
+    q_diag : (18,) float
         Diagonal process noise over ``dt`` (:func:`process_noise`).
     """
+    n = P.shape[0]
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
     R = np.empty((3, 3))
     R[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
@@ -215,8 +219,8 @@ def eskf_propagate(x, P, dt, accel, gyro, gravity, q_diag):
     t0, t1, t2 = w0 * dt, w1 * dt, w2 * dt
     angle = _turn_quaternion(x, t0, t1, t2)
     # F (Sola eq. 269): identity plus the blocks of transition_matrix
-    F = np.zeros((15, 15))
-    for i in range(15):
+    F = np.zeros((n, n))
+    for i in range(n):
         F[i, i] = 1.0
     K = np.empty((3, 3))  # skew(a_b)
     K[0, 0], K[0, 1], K[0, 2] = 0.0, -a2, a1
@@ -242,14 +246,14 @@ def eskf_propagate(x, P, dt, accel, gyro, gravity, q_diag):
             e = (1.0 if i == j else 0.0) + c1 * K[i, j] + c2 * kk
             F[6 + j, 6 + i] = e
     _sandwich(F, P)
-    for i in range(15):
+    for i in range(n):
         P[i, i] += q_diag[i]
     _symmetrise(P)
 
 
 @kernel
 def _sandwich(A, P):
-    """``P <- A P A^T`` in place, skipping the zeros of ``A`` (15x15)."""
+    """``P <- A P A^T`` in place, skipping the zeros of ``A`` (n x n)."""
     n = P.shape[0]
     AP = np.zeros((n, n))
     for i in range(n):
@@ -291,10 +295,10 @@ def eskf_innovation(P, H, noise_var, PHt, S):
 
     Parameters
     ----------
-    P : (15, 15) float
-    H : (m, 15) float
+    P : (18, 18) float
+    H : (m, 18) float
     noise_var : (m,) float
-    PHt : (15, m) float
+    PHt : (18, m) float
         Receives ``P H^T``.
     S : (m, m) float
         Receives ``S``.
@@ -317,13 +321,13 @@ def eskf_correct(x, P, H, residual, noise_var, PHt, S):
 
     Parameters
     ----------
-    x : (16,) float
+    x : (19,) float
         Nominal state, updated in place.
-    P : (15, 15) float
+    P : (18, 18) float
         Covariance, updated in place.
-    H : (m, 15) float
+    H : (m, 18) float
     residual, noise_var : (m,) float
-    PHt, S : (15, m), (m, m) float
+    PHt, S : (18, m), (m, m) float
         As given by :func:`eskf_innovation`.
     """
     n, m = P.shape[0], H.shape[0]
@@ -357,7 +361,7 @@ def eskf_correct(x, P, H, residual, noise_var, PHt, S):
         x[i] += dx[i]
     t0, t1, t2 = dx[6], dx[7], dx[8]
     _turn_quaternion(x, t0, t1, t2)
-    for i in range(6):
+    for i in range(n - 9):  # the biases: gyro, accel, hard iron
         x[10 + i] += dx[9 + i]
     # reset Jacobian G = I with I - [dtheta/2]x in the attitude block
     G = np.zeros((n, n))
@@ -373,7 +377,7 @@ def eskf_correct(x, P, H, residual, noise_var, PHt, S):
 
 @kernel
 def _gain_transposed(PHt, S):
-    """``K^T = S^-1 (P H^T)^T``, ``(m, 15)``: Gaussian elimination with partial pivoting."""
+    """``K^T = S^-1 (P H^T)^T``, ``(m, 18)``: Gaussian elimination with partial pivoting."""
     n, m = PHt.shape[0], PHt.shape[1]
     A = S.copy()
     B = np.empty((m, n))

@@ -1,10 +1,11 @@
-"""Onboard state estimator: a 15-state error-state Kalman filter (ESKF) on IMU, GNSS, baro and mag.
+"""Onboard state estimator: an 18-state error-state Kalman filter (ESKF) on IMU, GNSS, baro and mag.
 
 Reference: J. Sola, "Quaternion kinematics for the error-state Kalman filter", arXiv:1711.02508
 (2017), sections 5 (ESKF with an IMU), 6 (fusing observations, injection, reset) and 7.2 (discrete
-transition matrices). The nominal state is ``[p_ned(3), v_ned(3), q(4), b_g(3), b_a(3)]`` with the
-unit quaternion ``q = (w, x, y, z)`` rotating body FRD to NED (``heliform.kinematics``); the error
-state is ``[dp, dv, dtheta, db_g, db_a]`` (15) with the attitude error local (body):
+transition matrices). The nominal state is ``[p_ned(3), v_ned(3), q(4), b_g(3), b_a(3), b_m(3)]``
+with the unit quaternion ``q = (w, x, y, z)`` rotating body FRD to NED (``heliform.kinematics``) and
+``b_m`` the magnetometer's hard-iron offset (gauss, FRD; EKF2's body field states); the error state is
+``[dp, dv, dtheta, db_g, db_a, db_m]`` (18) with the attitude error local (body):
 ``q_true = q (x) Exp(dtheta)``. Gravity acts along +z NED.
 
 * :meth:`Estimator.predict` integrates one IMU sample (inner rate; the mean of the samples at both
@@ -14,12 +15,18 @@ state is ``[dp, dv, dtheta, db_g, db_a]`` (15) with the attitude error local (bo
   to the fix's time, fuses, and re-propagates (re-fusing the baro/mag samples of that span);
 * :meth:`Estimator.fuse_baro` (altitude; with the GNSS as height reference only after
   ``baro_fallback_s`` without a fix, less the baro offset learnt meanwhile) and
-  :meth:`Estimator.fuse_mag` (heading of the levelled field) fuse at once;
+  :meth:`Estimator.fuse_mag` (the field vector ``R^T m_ned + b_m``, EKF2's 3-D fusion) fuse at once;
 * every update is gated per axis by PX4 EKF2's innovation test ratio
   ``innovation^2 / (gate^2 * innovation variance)``: a measurement group with a ratio > 1 is
   rejected whole;
 * :meth:`Estimator.align` initialises on the ground: roll/pitch from the averaged accelerometer,
   yaw from the tilt-compensated magnetometer, biases zero, the covariance from the config.
+
+Why 18 states: a hard-iron offset read as white heading noise (the 15-state form with a heading
+update) is a constant heading error the filter cannot remove and, through the tilt terms of the
+heading, pushes into roll and pitch too; as states, fused with the 3-D field, it is learnt from the
+attitude changes of flight and the attitude error on ``paper-rtk`` falls from 0.51 to 0.19 deg RMS
+(docs/theory.md section 19).
 
 :meth:`Estimator.state` gives the controller's 12-float vector ``[p, v, euler, omega_b]`` with
 the bias-corrected rate. Pure math: numpy and heliform only, no clocks; time is an argument.
@@ -53,10 +60,13 @@ from heliform.kinematics import euler_to_quaternion, quaternion_to_euler
 if TYPE_CHECKING:  # a profile is passed in as data; fcs.control reads no files (import-linter contract)
     from heliform.sensor_profiles import SensorProfile
 
-__all__ = ["Estimator", "EstimatorConfig", "Innovation", "align_attitude", "estimator_config", "warm_up_estimator"]
+__all__ = ["MAG_SIGMA_MIN", "Estimator", "EstimatorConfig", "Innovation", "align_attitude", "estimator_config",
+           "warm_up_estimator"]
 
-_V, _TH = slice(3, 6), slice(6, 9)
+_V, _TH, _BM = slice(3, 6), slice(6, 9), slice(15, 18)
 _I3 = np.eye(3)
+#: Floor on the filter's magnetometer noise per axis, gauss (:func:`estimator_config`).
+MAG_SIGMA_MIN = 1.0e-3
 
 
 @dataclass(frozen=True)
@@ -67,8 +77,8 @@ class EstimatorConfig:
     ----------
     gyro_noise_density, accel_noise_density : float
         IMU white noise, rad/s/sqrt(Hz) and m/s^2/sqrt(Hz).
-    gyro_bias_walk, accel_bias_walk : float
-        Bias random walks, rad/s/sqrt(s) and m/s^2/sqrt(s).
+    gyro_bias_walk, accel_bias_walk, mag_bias_walk : float
+        Bias random walks, rad/s/sqrt(s), m/s^2/sqrt(s) and gauss/sqrt(s).
     gnss_pos_sigma_min, gnss_vel_sigma_min : float
         Floors on the fix's reported accuracies (EKF2_GPS_P_NOISE, EKF2_GPS_V_NOISE), m and m/s.
     gnss_pos_gate, gnss_vel_gate, baro_gate, mag_gate : float
@@ -83,8 +93,8 @@ class EstimatorConfig:
         See ``height_source``, s.
     baro_offset_tau_s : float
         Time constant of the baro offset learnt from the GNSS height (``height_source = "gnss"``), s.
-    mag_heading_sigma : float
-        Heading noise of the magnetometer, rad.
+    mag_sigma : float
+        Noise of each magnetometer axis, gauss (the unit of ``earth_field``).
     earth_field : (3,) float
         Earth magnetic field, NED, any unit (its declination is used).
     gravity : float
@@ -92,14 +102,15 @@ class EstimatorConfig:
     buffer_s : float
         Span of the IMU history kept for delayed fixes, s (> the GNSS latency).
     init_pos_sigma, init_vel_sigma, init_tilt_sigma, init_yaw_sigma, init_gyro_bias_sigma,
-    init_accel_bias_sigma : float
-        Initial 1-sigma uncertainties: m, m/s, rad, rad, rad/s, m/s^2.
+    init_accel_bias_sigma, init_mag_bias_sigma : float
+        Initial 1-sigma uncertainties: m, m/s, rad, rad, rad/s, m/s^2, gauss.
     """
 
     gyro_noise_density: float = 3.0e-4
     accel_noise_density: float = 3.0e-3
     gyro_bias_walk: float = 4.0e-5
     accel_bias_walk: float = 3.0e-4
+    mag_bias_walk: float = 0.0
     gnss_pos_sigma_min: float = 0.005
     gnss_vel_sigma_min: float = 0.02
     gnss_pos_gate: float = 5.0
@@ -109,7 +120,7 @@ class EstimatorConfig:
     height_source: str = "gnss"
     baro_fallback_s: float = 1.0
     baro_offset_tau_s: float = 5.0
-    mag_heading_sigma: float = 0.05
+    mag_sigma: float = 0.003
     mag_gate: float = 3.0
     earth_field: tuple[float, float, float] = (0.21523, 0.00771, 0.42741)  # as sitl.hil_link.MAG_NED_GAUSS
     gravity: float = 9.81
@@ -120,6 +131,7 @@ class EstimatorConfig:
     init_yaw_sigma: float = 0.1
     init_gyro_bias_sigma: float = 0.01
     init_accel_bias_sigma: float = 0.1
+    init_mag_bias_sigma: float = 0.005
 
 
 def estimator_config(profile: SensorProfile, **overrides: object) -> EstimatorConfig:
@@ -130,6 +142,11 @@ def estimator_config(profile: SensorProfile, **overrides: object) -> EstimatorCo
     whereas folding its power into the white noise (``A sqrt(dt / 2)`` per sqrt(Hz)) would spread it
     over the low frequencies that observe tilt and degrade the attitude (measured: 0.1 -> 0.6 deg).
     The RTK profile (fix type >= 5) takes the GNSS as height reference, the others the baro.
+    The magnetometer's noise is the sensor's raised to ``MAG_SIGMA_MIN``: the field the filter predicts
+    from its attitude also carries what the filter does not model (the gyro's 0.5 % scale error on the
+    body rates, the rotor tone), and at the sensor's 0.15 mG alone the 3-sigma gate rejected the
+    magnetometer in manoeuvres (measured on ``paper-rtk``: 143 rejections, attitude 0.36 deg RMS;
+    at 1 mG none and 0.19 deg). The hard-iron states start at the profile's residual.
 
     Parameters
     ----------
@@ -139,8 +156,6 @@ def estimator_config(profile: SensorProfile, **overrides: object) -> EstimatorCo
         Any :class:`EstimatorConfig` field.
     """
     imu, gnss, baro, mag = profile.imu, profile.gnss, profile.baro, profile.mag
-    horizontal = math.hypot(mag.earth_field[0], mag.earth_field[1])
-    heading = math.hypot(mag.noise_sigma, mag.hard_iron_sigma) / horizontal if horizontal > 0 else 0.1
     values: dict[str, object] = {
         "gyro_noise_density": max(imu.gyro_noise_density, 1e-6),
         "accel_noise_density": max(imu.accel_noise_density, 1e-5),
@@ -151,7 +166,8 @@ def estimator_config(profile: SensorProfile, **overrides: object) -> EstimatorCo
         # inflated: the baro's drift and lag are no states (EKF2_BARO_NOISE's default is 3.5 m)
         "baro_sigma": max(3.0 * baro.noise_sigma, 0.3),
         "height_source": "gnss" if gnss.fix_type >= 5 else "baro",
-        "mag_heading_sigma": max(heading, 0.02),
+        "mag_sigma": max(mag.noise_sigma, MAG_SIGMA_MIN),
+        "init_mag_bias_sigma": max(mag.hard_iron_sigma, 1e-4),
         "earth_field": tuple(mag.earth_field),
         "init_gyro_bias_sigma": max(imu.gyro_bias_sigma, 1e-3),
         "init_accel_bias_sigma": max(imu.accel_bias_sigma, 1e-2),
@@ -209,9 +225,9 @@ class Estimator:
         Whether :meth:`align` or :meth:`reset` has initialised the filter.
     t_s : float
         Time of the estimate, s.
-    nominal : (16,) ndarray
-        ``[p(3), v(3), q(4), b_g(3), b_a(3)]``.
-    P : (15, 15) ndarray
+    nominal : (19,) ndarray
+        ``[p(3), v(3), q(4), b_g(3), b_a(3), b_m(3)]``.
+    P : (18, 18) ndarray
         Error-state covariance.
     innovations : dict of str to Innovation
         Last innovations of ``"gnss_pos"``, ``"gnss_vel"``, ``"baro"`` and ``"mag"``.
@@ -225,7 +241,7 @@ class Estimator:
         self.config = config if config is not None else EstimatorConfig()
         self.aligned = False
         self.t_s = 0.0
-        self.nominal = np.zeros(16)
+        self.nominal = np.zeros(N_ERR + 1)
         self.nominal[6] = 1.0
         self.P = np.eye(N_ERR)
         self.innovations = {key: Innovation() for key in ("gnss_pos", "gnss_vel", "baro", "mag")}
@@ -243,7 +259,7 @@ class Estimator:
     # -- initialisation --------------------------------------------------------------------------
     def reset(self, t_s: float, p_ned: np.ndarray, v_ned: np.ndarray, euler_rad: np.ndarray,
               sigmas: np.ndarray | None = None) -> None:
-        """Initialise the nominal state (biases zero) and a diagonal covariance.
+        """Initialise the nominal state (biases and hard iron zero) and a diagonal covariance.
 
         Parameters
         ----------
@@ -251,15 +267,16 @@ class Estimator:
             Time, s.
         p_ned, v_ned, euler_rad : (3,) float
             Position m, velocity m/s, Z-Y-X Euler angles rad.
-        sigmas : (15,) float, optional
+        sigmas : (18,) float, optional
             1-sigma of the error state; the config's initial uncertainties when None.
         """
         c = self.config
         if sigmas is None:
             sigmas = np.array([c.init_pos_sigma] * 3 + [c.init_vel_sigma] * 3 + [c.init_tilt_sigma] * 2
-                              + [c.init_yaw_sigma] + [c.init_gyro_bias_sigma] * 3 + [c.init_accel_bias_sigma] * 3)
+                              + [c.init_yaw_sigma] + [c.init_gyro_bias_sigma] * 3 + [c.init_accel_bias_sigma] * 3
+                              + [c.init_mag_bias_sigma] * 3)
         self.t_s = float(t_s)
-        self.nominal = np.zeros(16)
+        self.nominal = np.zeros(N_ERR + 1)
         self.nominal[0:3] = p_ned
         self.nominal[3:6] = v_ned
         self.nominal[6:10] = euler_to_quaternion(float(euler_rad[0]), float(euler_rad[1]), float(euler_rad[2]))
@@ -296,7 +313,7 @@ class Estimator:
         if dt != self._q_dt:  # the span is the inner period but at the first sample: compute once
             self._q_dt = dt
             self._q_diag = process_noise(dt, c.accel_noise_density, c.gyro_noise_density, c.gyro_bias_walk,
-                                         c.accel_bias_walk)
+                                         c.accel_bias_walk, c.mag_bias_walk)
         q_diag = self._q_diag
         if self.compiled:
             eskf_propagate(x, self.P, dt, accel, gyro, c.gravity, q_diag)
@@ -376,7 +393,7 @@ class Estimator:
         x[0:6] += dx[0:6]
         q = quat_mul(x[6:10], quat_exp(dx[_TH]))
         x[6:10] = q / math.sqrt(float(q @ q))
-        x[10:16] += dx[9:15]
+        x[10:19] += dx[9:18]
         G = np.eye(N_ERR)
         G[_TH, _TH] = _I3 - skew(0.5 * dx[_TH])
         P = G @ P @ G.T
@@ -420,22 +437,20 @@ class Estimator:
         self._update("baro", t_s, H, residual, np.array([c.baro_sigma ** 2]), c.baro_gate)
 
     def _fuse_mag_now(self, t_s: float, mag: np.ndarray) -> None:
-        """Heading of the field levelled by the estimated attitude against the earth field's declination.
+        """The field vector: ``y = m - (R^T m_n + b_m)``, ``H = [0, 0, [R^T m_n]x, 0, 0, I]`` (EKF2's 3-D fusion).
 
-        ``y = angle(m_n,h) - angle((R m_b)_h)`` is zero for a perfect estimate; to first order
-        ``y = [-m_x m_z, -m_y m_z, m_h^2] R dtheta / m_h^2`` (``m = m_n``, ``m_h^2 = m_x^2 + m_y^2``): the
-        tilt terms carry the coupling of a tilt error into the levelled heading.
+        To first order ``R_true^T = (I - [dtheta]x) R^T``, so the predicted field moves by
+        ``[R^T m_n]x dtheta + db_m``: the tilt and heading errors and the hard iron are told apart as the
+        attitude changes (a heading-only update cannot, and leaves the hard iron in the heading).
         """
         c = self.config
-        mx, my, mz = c.earth_field
-        mh2 = mx * mx + my * my
         R = quat_matrix(self.nominal[6:10])
-        levelled = R @ mag
-        y = math.atan2(my, mx) - math.atan2(levelled[1], levelled[0])
-        H = np.zeros((1, N_ERR))
-        H[0, _TH] = (np.array([-mx * mz, -my * mz, mh2]) / mh2) @ R
-        residual = np.array([math.atan2(math.sin(y), math.cos(y))])
-        self._update("mag", t_s, H, residual, np.array([c.mag_heading_sigma ** 2]), c.mag_gate)
+        m0 = R.T @ np.asarray(c.earth_field, dtype=float)
+        H = np.zeros((3, N_ERR))
+        H[:, _TH] = skew(m0)
+        H[:, _BM] = _I3
+        residual = mag - (m0 + self.nominal[16:19])
+        self._update("mag", t_s, H, residual, np.full(3, c.mag_sigma ** 2), c.mag_gate)
 
     def _fuse(self, event: tuple) -> None:
         kind, t_s, args = event
@@ -513,7 +528,7 @@ class Estimator:
             self._record(event)
 
     def fuse_mag(self, t_s: float, mag_frd: np.ndarray) -> None:
-        """Fuse the heading of a magnetometer sample (FRD, the unit of ``config.earth_field``)."""
+        """Fuse a magnetometer sample (FRD, the unit of ``config.earth_field``): field vector and hard iron."""
         if self.aligned:
             event = ("mag", float(t_s), (np.asarray(mag_frd, dtype=float),))
             self._fuse(event)
@@ -537,8 +552,12 @@ class Estimator:
         """Estimated ``(gyro bias rad/s, accel bias m/s^2)``, FRD."""
         return self.nominal[10:13].copy(), self.nominal[13:16].copy()
 
+    def hard_iron(self) -> np.ndarray:
+        """Estimated magnetometer offset, gauss, FRD."""
+        return self.nominal[16:19].copy()
+
     def covariance_diagonal(self) -> np.ndarray:
-        """``(15,)`` variances of ``[dp, dv, dtheta, db_g, db_a]`` (m^2, (m/s)^2, rad^2, ...)."""
+        """``(18,)`` variances of ``[dp, dv, dtheta, db_g, db_a, db_m]`` (m^2, (m/s)^2, rad^2, ..., gauss^2)."""
         return np.diag(self.P).copy()
 
     def test_ratios(self) -> dict[str, float]:
@@ -548,7 +567,7 @@ class Estimator:
             return float(np.max(ratio)) if ratio.size else 0.0
         return {"pos_horiz": worst("gnss_pos", slice(0, 2)), "pos_vert": worst("gnss_pos", slice(2, 3)),
                 "vel": worst("gnss_vel", slice(0, 3)), "hgt": worst("baro", slice(0, 1)),
-                "mag": worst("mag", slice(0, 1))}
+                "mag": worst("mag", slice(0, 3))}
 
 
 def warm_up_estimator() -> None:

@@ -39,19 +39,14 @@ def test_rtk_estimates_are_within_two_centimetres_after_fifteen_seconds(rtk) -> 
     assert len(e["position_m_rms_per_vehicle"]) == 4
 
 
-def test_rtk_attitude_estimate_is_within_a_degree_and_its_error_is_the_unobservable_turn_on_bias(rtk) -> None:
-    rec, m = rtk
-    e = m["estimation"]
-    assert e["attitude_rad_max"] < math.radians(1.0)
-    # nearly all of it is a constant offset (accel bias / g in tilt, hard iron in heading), not noise
-    late = rec.t > 15.0
-    err = rec.x_hat[late, :, 6:9] - rec.x[late, :, 6:9]
-    assert np.sqrt(np.mean(err.std(axis=0) ** 2)) < 0.25 * np.sqrt(np.mean(err ** 2))
+def test_rtk_attitude_estimate_stays_within_half_a_degree_after_fifteen_seconds(rtk) -> None:
+    _, m = rtk
+    assert m["estimation"]["attitude_rad_max"] < math.radians(0.5)  # measured 0.44 deg
 
 
-@pytest.mark.xfail(strict=True, reason="measured 0.515 deg: turn-on accel bias and hard iron (docs/theory.md 19)")
 def test_rtk_attitude_estimation_error_rms_is_below_half_a_degree(rtk) -> None:
     _, m = rtk
+    # measured 0.19 deg: the hard iron is a state of the filter (docs/theory.md section 19)
     assert m["estimation"]["attitude_rad_rms"] < math.radians(0.5)
 
 

@@ -14,7 +14,7 @@ from functools import cache
 import numpy as np
 import pytest
 
-from fcs.control.eskf_math import process_noise, transition_matrix
+from fcs.control.eskf_math import N_ERR, process_noise, transition_matrix
 from fcs.control.estimator import Estimator, align_attitude, estimator_config
 from heliform import jit
 from heliform.kinematics import rotation
@@ -39,12 +39,11 @@ def truth(t: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def clean(profile: SensorProfile) -> SensorProfile:
-    """The profile without the errors the filter does not model (scale, vibration, Markov, hard iron)."""
+    """The profile without the errors the filter does not model (scale, vibration, Markov); hard iron is a state."""
     imu = dataclasses.replace(profile.imu, gyro_scale_sigma=0.0, accel_scale_sigma=0.0, vibration_accel=0.0,
                               vibration_gyro=0.0)
     gnss = dataclasses.replace(profile.gnss, horizontal_markov_sigma=0.0, vertical_markov_sigma=0.0)
-    mag = dataclasses.replace(profile.mag, hard_iron_sigma=0.0)
-    return dataclasses.replace(profile, imu=imu, gnss=gnss, mag=mag)
+    return dataclasses.replace(profile, imu=imu, gnss=gnss)
 
 
 def attitude_error(x: np.ndarray, est: Estimator) -> np.ndarray:
@@ -59,7 +58,7 @@ def attitude_error(x: np.ndarray, est: Estimator) -> np.ndarray:
 
 def run(profile: SensorProfile, seed: int, duration_s: float, dt: float = 0.004, outages=(),
         on_step=None, use_t_valid: bool = True, log_every: int = 25, **config):
-    """Fly the trajectory; return the log ``[(t, error(15), P)]``, the estimator and the sensors.
+    """Fly the trajectory; return the log ``[(t, error(18), P)]``, the estimator and the sensors.
 
     ``config`` overrides fields of the estimator's configuration.
     """
@@ -90,7 +89,7 @@ def run(profile: SensorProfile, seed: int, duration_s: float, dt: float = 0.004,
         if k % log_every == 0:
             bg, ba = est.biases()
             err = np.concatenate([x[0:6] - est.nominal[0:6], attitude_error(x, est),
-                                  sensors.gyro_bias - bg, sensors.accel_bias - ba])
+                                  sensors.gyro_bias - bg, sensors.accel_bias - ba, sensors.hard_iron - est.hard_iron()])
             log.append((t, err, est.P.copy()))
     return log, est, sensors
 
@@ -121,12 +120,12 @@ def test_one_predict_and_update_match_filterpy():
     est = Estimator(estimator_config(load_sensor_profile("rtk")))
     est.reset(0.0, np.array([1.0, 2.0, -3.0]), np.array([0.5, -0.2, 0.1]), np.array([0.1, -0.05, 0.7]))
     rng = np.random.default_rng(0)
-    A = rng.standard_normal((15, 15)) * 0.05
-    est.P = A @ A.T + np.diag(np.full(15, 1e-3))
+    A = rng.standard_normal((N_ERR, N_ERR)) * 0.05
+    est.P = A @ A.T + np.diag(np.full(N_ERR, 1e-3))
     accel, gyro = np.array([0.3, -0.2, -9.7]), np.array([0.02, -0.01, 0.3])
     est.predict(0.0, accel, gyro)  # first sample: the time base (the trapezoid then integrates accel, gyro)
-    kf = filterpy.KalmanFilter(dim_x=15, dim_z=6)
-    kf.x, kf.P = np.zeros(15), est.P.copy()
+    kf = filterpy.KalmanFilter(dim_x=N_ERR, dim_z=6)
+    kf.x, kf.P = np.zeros(N_ERR), est.P.copy()
     R_before = np.zeros((3, 3))
     s = est.state()
     rotation(s[6], s[7], s[8], R_before)
@@ -138,24 +137,24 @@ def test_one_predict_and_update_match_filterpy():
     kf.predict()
     np.testing.assert_allclose(est.P, kf.P, rtol=0, atol=1e-12)
     # GNSS: the position group, then the velocity group, each followed by its injection and the
-    # ESKF reset G = blockdiag(I, I, I - [dtheta / 2]x, I, I) (Sola eq. 287)
+    # ESKF reset G = blockdiag(I, I, I - [dtheta / 2]x, I, I, I) (Sola eq. 287)
     z = est.nominal[0:6] + np.array([0.03, -0.02, 0.01, 0.02, 0.01, -0.03])
     predicted = est.nominal.copy()
     est.fuse_gnss(0.002, z[0:3], z[3:6], 0.1, 0.1, 0.2)
-    injected = np.zeros(15)
+    injected = np.zeros(N_ERR)
     for rows, variance in ((slice(0, 3), 0.01), (slice(3, 6), 0.04)):
-        H = np.zeros((3, 15))
+        H = np.zeros((3, N_ERR))
         H[:, rows] = np.eye(3)
-        kf.x = np.zeros(15)
+        kf.x = np.zeros(N_ERR)
         kf.update(z[rows] - (predicted[rows] + injected[rows]), R=np.eye(3) * variance, H=H)
         injected[0:6] += kf.x[0:6]
-        injected[9:15] += kf.x[9:15]
+        injected[9:18] += kf.x[9:18]
         half = 0.5 * kf.x[6:9]
-        G = np.eye(15)
+        G = np.eye(N_ERR)
         G[6:9, 6:9] -= np.array([[0.0, -half[2], half[1]], [half[2], 0.0, -half[0]], [-half[1], half[0], 0.0]])
         kf.P = G @ kf.P @ G.T
     np.testing.assert_allclose(est.nominal[0:6], predicted[0:6] + injected[0:6], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(est.nominal[10:16], predicted[10:16] + injected[9:15], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(est.nominal[10:19], predicted[10:19] + injected[9:18], rtol=0, atol=1e-12)
     np.testing.assert_allclose(est.P, kf.P, rtol=0, atol=1e-12)
     assert not np.array_equal(prior, est.nominal)
 
@@ -195,8 +194,8 @@ def test_nees_inside_chi_square_bounds():
     """Clean RTK profile at the inner rate (500 Hz), 3 seeds x 14 s, NEES sampled every 0.1 s after 5 s.
 
     The runs are independent, the samples within one run are not: the bound on the mean uses the
-    runs only, ``chi2(15 M) / M`` at 95 %; and 95 % of the single samples must lie below the 99.5 %
-    quantile of chi2(15).
+    runs only, ``chi2(18 M) / M`` at 95 %; and 95 % of the single samples must lie below the 99.5 %
+    quantile of chi2(18).
     """
     seeds = (1, 2, 3)
     nees = []
@@ -205,10 +204,10 @@ def test_nees_inside_chi_square_bounds():
         nees += [float(e @ np.linalg.solve(P, e)) for t, e, P in log if t >= 5.0]
     m = len(seeds)
     mean = float(np.mean(nees))
-    print(f"NEES mean {mean:.2f} (15 states, bounds {chi2_quantile(0.025, 15 * m) / m:.2f}"
-          f"-{chi2_quantile(0.975, 15 * m) / m:.2f})")
-    assert chi2_quantile(0.025, 15 * m) / m < mean < chi2_quantile(0.975, 15 * m) / m, mean
-    assert np.mean(np.array(nees) < chi2_quantile(0.995, 15)) > 0.95
+    print(f"NEES mean {mean:.2f} (18 states, bounds {chi2_quantile(0.025, 18 * m) / m:.2f}"
+          f"-{chi2_quantile(0.975, 18 * m) / m:.2f})")
+    assert chi2_quantile(0.025, 18 * m) / m < mean < chi2_quantile(0.975, 18 * m) / m, mean
+    assert np.mean(np.array(nees) < chi2_quantile(0.995, 18)) > 0.95
 
 
 def test_rtk_accuracy_targets():
@@ -232,7 +231,7 @@ def test_state_vector_is_the_controllers():
     np.testing.assert_allclose(s[3:6], x[3:6], atol=0.05)
     np.testing.assert_allclose(np.angle(np.exp(1j * (s[6:9] - x[6:9]))), 0.0, atol=math.radians(1.0))
     np.testing.assert_allclose(s[9:12], x[9:12], atol=0.02)  # bias-corrected rate (raw: noise, vibration)
-    assert est.covariance_diagonal().shape == (15,) and np.all(est.covariance_diagonal() > 0.0)
+    assert est.covariance_diagonal().shape == (18,) and np.all(est.covariance_diagonal() > 0.0)
 
 
 def test_delay_compensation():
@@ -322,7 +321,7 @@ def test_compiled_and_numpy_paths_give_the_same_estimates_to_1e9(name, latency_s
     assert compiled.compiled and not plain.compiled
     errors_c = np.array([e for _, e, _ in compiled_log])
     errors_p = np.array([e for _, e, _ in plain_log])
-    assert errors_c.shape == errors_p.shape == (100, 15)
+    assert errors_c.shape == errors_p.shape == (100, 18)
     # errors are differences of states: compare against the state's scale, not the error's
     np.testing.assert_allclose(compiled.nominal, plain.nominal, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(compiled.P, plain.P, rtol=1e-9, atol=1e-18)

@@ -117,7 +117,9 @@ def test_the_estimator_aligns_on_a_half_second_at_rest_and_then_flies_within_mm_
     for k in range(300):  # 0.6 s at rest, level: the specific force is -g along z
         if k % 50 == 0:
             est.on_frame(MSG_HIL_GPS, _payload(_gps(k * INNER_US, p=p, v=(0.0, 0.0, 0.0))))
+        # the field of a level vehicle heading north (the filter fuses the whole vector, so it must fit the tilt)
         est.on_frame(MSG_HIL_SENSOR, _payload(_sensor(k * INNER_US, accel=[0.0, 0.0, -9.81], gyro=[0.0, 0.0, 0.0],
+                                                      mag=np.array(load_sensor_profile("rtk").mag.earth_field),
                                                       baro_m=10.0)))
     assert est.aligned and est.rejected == 0
     assert np.all(np.abs(est.x_hat[0:3] - p) < 0.02), est.x_hat
