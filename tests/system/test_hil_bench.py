@@ -8,6 +8,10 @@ router and the virtual leader. With ``HELIFORM_HIL_PLANT=ENDPOINT`` (e.g.
 whatever speaks the world's side of the HIL link there (docs/hil.md), and skips the one check
 that needs to cut the line itself.
 
+Every check runs twice, once per state source of heli-fcs (``--state-source``): ``truth`` flies on
+the world's ``ODOMETRY``; ``ekf`` on its onboard estimator, fed ``HIL_SENSOR`` at the IMU rate and
+``HIL_GPS`` from the scenario's ``rtk`` sensors the way PX4's HIL is fed (docs/hil.md).
+
     python -m pytest -m hil -q
 """
 
@@ -40,11 +44,14 @@ HOLD = custom_mode(Mode.HOLD)  # PX4 AUTO.LOITER
 RT_PRIORITY = int(os.environ.get("HELIFORM_HIL_RT_PRIORITY", "0"))
 
 
-@pytest.fixture(scope="module")
-def bench(tmp_path_factory):
-    out = tmp_path_factory.mktemp("hil")
+@pytest.fixture(scope="module", params=["truth", "ekf"])
+def bench(request, tmp_path_factory):
+    source = request.param
+    out = tmp_path_factory.mktemp(f"hil-{source}")
     offset = random.randrange(0, 900)
     scenario = idle_scenario(out / "bench.toml", 1)
+    if source == "ekf":  # the world sends the rtk sensors; heli-fcs flies on its estimator
+        scenario.write_text(scenario.read_text() + '\n[sensors]\nprofile = "rtk"\n')
     fleet = write_fleet_file(out / "fleet.toml", str(scenario), name="bench", clock="realtime",
                              base_port=24000 + offset, zenoh_port=25000 + offset, gcs_port=26000 + offset,
                              api_base_port=27000 + offset, step_timeout_s=5.0, rt_priority=RT_PRIORITY)
@@ -58,10 +65,11 @@ def bench(tmp_path_factory):
                                   "--vehicle-link", f"1=serial:{relay.a}:{BAUD}"], stop_first=True)
         plant = PLANT or f"serial:{relay.b}:{BAUD}"
         procs.start("leader", ["-m", "fcs.cli", "--config", str(fleet), "--leader"])
-        fcs = procs.start("fcs1", ["-m", "fcs.cli", "--config", str(fleet), "--id", "1", "--plant", plant])
+        fcs = procs.start("fcs1", ["-m", "fcs.cli", "--config", str(fleet), "--id", "1", "--plant", plant,
+                                   "--state-source", source])
         try:
             assert wait_status(gs, STANDBY, 90.0), f"no healthy heartbeat; see {fcs.log_path}"
-            yield {"gs": gs, "relay": relay, "procs": procs, "fcs": fcs}
+            yield {"gs": gs, "relay": relay, "procs": procs, "fcs": fcs, "source": source}
         finally:
             gs.close()
             procs.stop_all()
@@ -145,4 +153,20 @@ def test_the_vehicle_takes_off_holds_a_hover_within_0p2_m_for_10_s_lands_and_dis
         gs.pump(0.2)
     assert not last_heartbeat(gs).base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, "did not disarm after landing"
     assert abs(positions(gs, 0)[-1].z) < 0.1
-    print(f"hover: worst {worst:.3f} m over {len(hover)} samples", file=sys.stderr)
+    print(f"hover ({bench['source']}): worst {worst:.3f} m over {len(hover)} samples", file=sys.stderr)
+
+
+def test_on_the_ekf_source_the_estimator_reports_aligned_with_test_ratios_below_one(bench) -> None:
+    if bench["source"] != "ekf":
+        pytest.skip("the truth source runs no estimator (no ESTIMATOR_STATUS)")
+    gs = bench["gs"]
+    gs.pump(2.0)
+    status = [m for m in gs.by_type["ESTIMATOR_STATUS"] if m.get_srcSystem() == 1]
+    assert len(status) >= 2, "no ESTIMATOR_STATUS"
+    late = status[len(status) // 2:]
+    assert all(m.flags != 0 for m in late), [m.flags for m in late]
+    worst = max(max(m.vel_ratio, m.pos_horiz_ratio, m.pos_vert_ratio, m.mag_ratio) for m in late)
+    assert worst < 1.0, worst
+    fixes = [m for m in gs.by_type["GPS_RAW_INT"] if m.get_srcSystem() == 1]
+    assert fixes and fixes[-1].fix_type == M.GPS_FIX_TYPE_RTK_FIXED
+    print(f"ekf bench: {len(status)} ESTIMATOR_STATUS, worst test ratio {worst:.3f}", file=sys.stderr)
