@@ -31,7 +31,7 @@ import math
 import numpy as np
 
 from fcs.control.estimator import warm_up_estimator
-from fcs.control.sensing import EstimationError, GnssSample, VehicleEstimate, preroll_us, profile_estimator_config
+from fcs.control.sensing import EstimationError, GnssSample, preroll_us, vehicle_estimate
 from heliform.geodesy import geodetic_to_ned
 from heliform.hil import MSG_HIL_GPS, MSG_HIL_SENSOR, decode_hil_gps, decode_hil_sensor
 from heliform.sensor_profiles import SensorProfile, load_sensor_profile
@@ -110,7 +110,7 @@ class PlantEstimator:
     def __init__(self, profile: SensorProfile, inner_us: int, home: tuple[float, float, float],
                  g: float = 9.81) -> None:
         self.profile = profile
-        self.vehicle = VehicleEstimate(profile_estimator_config(profile, g=g), inner_us)
+        self.vehicle = vehicle_estimate(profile, inner_us, g=g)
         #: the sensors' clock at the lockstep's t = 0: innovations are recorded from there on, as in process
         self.preroll_us = preroll_us(inner_us)
         self.home = tuple(float(h) for h in home)

@@ -16,20 +16,15 @@ with the unit quaternion ``q = (w, x, y, z)`` rotating body FRD to NED (``helifo
 * :meth:`Estimator.fuse_baro` (altitude; with the GNSS as height reference only after
   ``baro_fallback_s`` without a fix, less the baro offset learnt meanwhile) and
   :meth:`Estimator.fuse_mag` (the field vector ``R^T m_ned + b_m``, EKF2's 3-D fusion) fuse at once;
-* every update is gated per axis by PX4 EKF2's innovation test ratio
-  ``innovation^2 / (gate^2 * innovation variance)``: a measurement group with a ratio > 1 is
-  rejected whole;
-* :meth:`Estimator.align` initialises on the ground: roll/pitch from the averaged accelerometer,
-  yaw from the tilt-compensated magnetometer, biases zero, the covariance from the config.
+* every update is gated per axis by EKF2's test ratio ``innovation^2 / (gate^2 * variance)``: a
+  group with a ratio > 1 is rejected whole; a GNSS group rejected for ``gnss_reset_s`` is reset;
+* :meth:`Estimator.align` initialises at rest: roll/pitch from the averaged accelerometer, yaw from
+  the tilt-compensated magnetometer, biases zero, the covariance from the config.
 
-Why 18 states: a hard-iron offset read as white heading noise (the 15-state form with a heading
-update) is a constant heading error the filter cannot remove and, through the tilt terms of the
-heading, pushes into roll and pitch too; as states, fused with the 3-D field, it is learnt from the
-attitude changes of flight and the attitude error on ``paper-rtk`` falls from 0.51 to 0.19 deg RMS
-(docs/theory.md section 19).
-
-:meth:`Estimator.state` gives the controller's 12-float vector ``[p, v, euler, omega_b]`` with
-the bias-corrected rate. Pure math: numpy and heliform only, no clocks; time is an argument.
+Why 18 states: hard iron read as white heading noise is a heading error the filter cannot remove
+and hands to roll and pitch; as states with the 3-D field it is learnt (docs/theory.md section 19).
+:meth:`Estimator.state` gives the controller's ``[p, v, euler, omega_b]`` (12), the rate bias-corrected.
+Pure math: numpy and heliform only, no clocks; time is an argument.
 """
 
 from __future__ import annotations
@@ -101,6 +96,8 @@ class EstimatorConfig:
         m/s^2.
     buffer_s : float
         Span of the IMU history kept for delayed fixes, s (> the GNSS latency).
+    gnss_reset_s : float
+        A GNSS group (position, velocity) fusing nothing this long resets its states to the fix, s.
     init_pos_sigma, init_vel_sigma, init_tilt_sigma, init_yaw_sigma, init_gyro_bias_sigma,
     init_accel_bias_sigma, init_mag_bias_sigma : float
         Initial 1-sigma uncertainties: m, m/s, rad, rad, rad/s, m/s^2, gauss.
@@ -125,6 +122,7 @@ class EstimatorConfig:
     earth_field: tuple[float, float, float] = (0.21523, 0.00771, 0.42741)  # as sitl.hil_link.MAG_NED_GAUSS
     gravity: float = 9.81
     buffer_s: float = 0.3
+    gnss_reset_s: float = 1.0
     init_pos_sigma: float = 0.5
     init_vel_sigma: float = 0.3
     init_tilt_sigma: float = 0.02
@@ -142,11 +140,9 @@ def estimator_config(profile: SensorProfile, **overrides: object) -> EstimatorCo
     whereas folding its power into the white noise (``A sqrt(dt / 2)`` per sqrt(Hz)) would spread it
     over the low frequencies that observe tilt and degrade the attitude (measured: 0.1 -> 0.6 deg).
     The RTK profile (fix type >= 5) takes the GNSS as height reference, the others the baro.
-    The magnetometer's noise is the sensor's raised to ``MAG_SIGMA_MIN``: the field the filter predicts
-    from its attitude also carries what the filter does not model (the gyro's 0.5 % scale error on the
-    body rates, the rotor tone), and at the sensor's 0.15 mG alone the 3-sigma gate rejected the
-    magnetometer in manoeuvres (measured on ``paper-rtk``: 143 rejections, attitude 0.36 deg RMS;
-    at 1 mG none and 0.19 deg). The hard-iron states start at the profile's residual.
+    The magnetometer's noise is the sensor's raised to ``MAG_SIGMA_MIN``: the predicted field also
+    carries the gyro's unmodelled scale error, and at 0.15 mG the gate rejected 143 samples of
+    ``paper-rtk`` (docs/theory.md section 19). The hard iron starts at the profile's residual.
 
     Parameters
     ----------
@@ -163,8 +159,7 @@ def estimator_config(profile: SensorProfile, **overrides: object) -> EstimatorCo
         "accel_bias_walk": max(imu.accel_bias_walk, 1e-6),
         "gnss_pos_sigma_min": max(0.5 * min(gnss.horizontal_sigma, gnss.vertical_sigma), 1e-3),
         "gnss_vel_sigma_min": max(0.5 * gnss.velocity_sigma, 1e-3),
-        # inflated: the baro's drift and lag are no states (EKF2_BARO_NOISE's default is 3.5 m)
-        "baro_sigma": max(3.0 * baro.noise_sigma, 0.3),
+        "baro_sigma": max(3.0 * baro.noise_sigma, 0.3),  # drift and lag are no states (EKF2_BARO_NOISE 3.5 m)
         "height_source": "gnss" if gnss.fix_type >= 5 else "baro",
         "mag_sigma": max(mag.noise_sigma, MAG_SIGMA_MIN),
         "init_mag_bias_sigma": max(mag.hard_iron_sigma, 1e-4),
@@ -231,6 +226,8 @@ class Estimator:
         Error-state covariance.
     innovations : dict of str to Innovation
         Last innovations of ``"gnss_pos"``, ``"gnss_vel"``, ``"baro"`` and ``"mag"``.
+    resets : dict of str to int
+        GNSS groups reset to a fix after ``gnss_reset_s`` without fusing (``_reset_if_timed_out``).
     compiled : bool
         Whether predict and update run the numba kernels of :mod:`fcs.control.eskf_math`
         (``heliform.jit.ENABLED``); False runs the numpy reference code. Both give the same
@@ -239,8 +236,7 @@ class Estimator:
 
     def __init__(self, config: EstimatorConfig | None = None) -> None:
         self.config = config if config is not None else EstimatorConfig()
-        self.aligned = False
-        self.t_s = 0.0
+        self.aligned, self.t_s = False, 0.0
         self.nominal = np.zeros(N_ERR + 1)
         self.nominal[6] = 1.0
         self.P = np.eye(N_ERR)
@@ -251,10 +247,10 @@ class Estimator:
         self._accel_prev: np.ndarray | None = None
         self._gyro_prev: np.ndarray | None = None
         self._history: deque[_Step] = deque()
-        self._last_gnss_s = -math.inf
-        self._replaying = False
-        self._baro_offset = 0.0
-        self._baro_offset_s: float | None = None
+        self._last_gnss_s, self._replaying = -math.inf, False
+        self._accepted_s: dict[str, float] = {}  # per GNSS group, when it last fused
+        self.resets: dict[str, int] = {}
+        self._baro_offset, self._baro_offset_s = 0.0, None
 
     # -- initialisation --------------------------------------------------------------------------
     def reset(self, t_s: float, p_ned: np.ndarray, v_ned: np.ndarray, euler_rad: np.ndarray,
@@ -284,6 +280,7 @@ class Estimator:
         self._history.clear()
         self._last_gnss_s = -math.inf
         self._baro_offset, self._baro_offset_s = 0.0, None
+        self._accepted_s.clear()
         self.aligned = True
 
     def align(self, t_s: float, accel_mean_frd: np.ndarray, mag_mean_frd: np.ndarray | None,
@@ -410,11 +407,32 @@ class Estimator:
         H[:, 0:rows] = np.eye(rows)
         noise = np.array([ph * ph, ph * ph, pv * pv][:rows])
         fused = self._update("gnss_pos", t_s, H, p[:rows] - self.nominal[0:rows], noise, c.gnss_pos_gate)
+        fused = self._reset_if_timed_out("gnss_pos", fused, t_s, slice(0, rows), p[:rows], noise) or fused
         H = np.zeros((3, N_ERR))
         H[:, _V] = _I3
-        fused |= self._update("gnss_vel", t_s, H, v - self.nominal[3:6], np.full(3, sv * sv), c.gnss_vel_gate)
-        if fused:
+        noise = np.full(3, sv * sv)
+        fused_v = self._update("gnss_vel", t_s, H, v - self.nominal[3:6], noise, c.gnss_vel_gate)
+        fused_v = self._reset_if_timed_out("gnss_vel", fused_v, t_s, _V, v, noise) or fused_v
+        if fused or fused_v:
             self._last_gnss_s = max(self._last_gnss_s, t_s)
+
+    def _reset_if_timed_out(self, key: str, accepted: bool, t_s: float, rows: slice, value: np.ndarray,
+                            variance: np.ndarray) -> bool:
+        """When group ``key`` has fused nothing for ``gnss_reset_s``: its states and covariance to the
+        measurement's, uncorrelated (EKF2's reset of a timed-out aiding source); True if it did."""
+        last = self._accepted_s.get(key)
+        if accepted or last is None:
+            self._accepted_s[key] = t_s if last is None else max(last, t_s)
+            return False
+        if t_s - last < self.config.gnss_reset_s:
+            return False
+        self.nominal[rows] = value
+        self.P[rows, :], self.P[:, rows] = 0.0, 0.0
+        self.P[rows, rows] = np.diag(variance)
+        self._accepted_s[key] = t_s
+        if not self._replaying:
+            self.resets[key] = self.resets.get(key, 0) + 1
+        return True
 
     def _fuse_baro_now(self, t_s: float, altitude_m: float) -> None:
         c = self.config
@@ -522,15 +540,14 @@ class Estimator:
 
     def fuse_baro(self, t_s: float, altitude_m: float) -> None:
         """Fuse a barometric altitude above home, m (taken as valid now; see ``height_source``)."""
-        if self.aligned:
-            event = ("baro", float(t_s), (float(altitude_m),))
-            self._fuse(event)
-            self._record(event)
+        self._now(("baro", float(t_s), (float(altitude_m),)))
 
     def fuse_mag(self, t_s: float, mag_frd: np.ndarray) -> None:
         """Fuse a magnetometer sample (FRD, the unit of ``config.earth_field``): field vector and hard iron."""
+        self._now(("mag", float(t_s), (np.asarray(mag_frd, dtype=float),)))
+
+    def _now(self, event: tuple) -> None:
         if self.aligned:
-            event = ("mag", float(t_s), (np.asarray(mag_frd, dtype=float),))
             self._fuse(event)
             self._record(event)
 
@@ -571,11 +588,8 @@ class Estimator:
 
 
 def warm_up_estimator() -> None:
-    """One predict and one GNSS, baro and mag update: compiles (or loads) the filter's kernels.
-
-    Each kernel has one signature (contiguous float64 arrays, every update size alike), so these
-    calls leave nothing to compile in flight. Without numba they cost a few hundred microseconds.
-    """
+    """One predict and one GNSS, baro and mag update: compiles (or loads) the filter's kernels, each of one
+    signature (contiguous float64 arrays), so nothing is left to compile in flight."""
     est = Estimator(EstimatorConfig(height_source="baro"))
     est.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3))
     for t_s in (0.004, 0.008):

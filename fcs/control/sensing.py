@@ -20,7 +20,10 @@ Per IMU sample (:meth:`VehicleEstimate.feed`, the inner rate):
 The estimator's config is :func:`fcs.control.estimator.estimator_config` of the profile with the
 gyro-bias random walk raised to EKF2's default (``GYRO_BIAS_WALK``) so the turn-on bias is
 tracked within the first seconds; rotor vibration stays out of its noise model (that function's
-docstring). Pure math: no clocks, no I/O.
+docstring). The body rate the controller reads passes a notch at the rotor frequency
+(:class:`RateNotch`, PX4's ``IMU_GYRO_NF0_FRQ``/``IMU_GYRO_NF0_BW``): the rotor tone of the gyro
+is what the inner loop's observer and sliding law pass on to the rotor inputs (docs/theory.md
+section 19, the study). Pure math: no clocks, no I/O.
 """
 
 from __future__ import annotations
@@ -34,13 +37,15 @@ from fcs.control.estimator import Estimator, EstimatorConfig, estimator_config
 from heliform.kinematics import euler_to_quaternion
 from heliform.sensor_profiles import PREROLL_S, SensorProfile
 
-__all__ = ["ALIGN_S", "GYRO_BIAS_WALK", "PREROLL_S", "RATIO_GROUPS", "EstimationError", "GnssSample",
-           "VehicleEstimate", "preroll_us", "profile_estimator_config"]
+__all__ = ["ALIGN_S", "GYRO_BIAS_WALK", "NOTCH_BANDWIDTH_HZ", "PREROLL_S", "RATIO_GROUPS", "EstimationError",
+           "GnssSample", "RateNotch", "VehicleEstimate", "preroll_us", "profile_estimator_config", "vehicle_estimate"]
 
 #: Span of the pre-roll over which accelerometer and magnetometer are averaged for the alignment, s.
 ALIGN_S = 0.5
 #: Gyro-bias random walk of the estimator's model, rad/s/sqrt(s) (PX4 EKF2_GYR_B_NOISE default).
 GYRO_BIAS_WALK = 1.0e-3
+#: -3 dB width of the rate notch at the rotor frequency, Hz (PX4 IMU_GYRO_NF0_BW; 0 turns the notch off).
+NOTCH_BANDWIDTH_HZ = 10.0
 #: Test-ratio keys of :meth:`Estimator.test_ratios` and the innovation groups they come from.
 RATIO_GROUPS = {"pos_horiz": "gnss_pos", "pos_vert": "gnss_pos", "vel": "gnss_vel", "hgt": "baro", "mag": "mag"}
 
@@ -48,6 +53,46 @@ RATIO_GROUPS = {"pos_horiz": "gnss_pos", "pos_vert": "gnss_pos", "vel": "gnss_ve
 def profile_estimator_config(profile: SensorProfile, g: float = 9.81) -> EstimatorConfig:
     """The estimator config every vehicle flying on ``profile`` uses (module docstring)."""
     return estimator_config(profile, gyro_bias_walk=max(GYRO_BIAS_WALK, profile.imu.gyro_bias_walk), gravity=g)
+
+
+def vehicle_estimate(profile: SensorProfile, inner_us: int, g: float = 9.81) -> VehicleEstimate:
+    """The :class:`VehicleEstimate` of a vehicle on ``profile``: its estimator and the rate notch at its rotor."""
+    notch = profile.imu.rotor_hz if NOTCH_BANDWIDTH_HZ > 0.0 else 0.0
+    return VehicleEstimate(profile_estimator_config(profile, g=g), inner_us, notch, NOTCH_BANDWIDTH_HZ)
+
+
+class RateNotch:
+    """A second-order notch on the three body rates (RBJ biquad, transposed direct form II).
+
+    ``H(z)`` has unit gain at 0 Hz and a zero at ``f0``; at 500 Hz, ``f0 = 25`` Hz and a 10 Hz width it
+    delays a 2 Hz rate by 2 deg of phase.
+
+    Parameters
+    ----------
+    f0_hz, bandwidth_hz : float
+        Notch frequency and -3 dB width, Hz.
+    rate_hz : float
+        Sample rate, Hz (> 2 ``f0_hz``).
+    """
+
+    def __init__(self, f0_hz: float, bandwidth_hz: float, rate_hz: float) -> None:
+        w0 = 2.0 * math.pi * f0_hz / rate_hz
+        alpha = math.sin(w0) * bandwidth_hz / (2.0 * f0_hz)
+        a0 = 1.0 + alpha
+        self.b0, self.b1, self.b2 = 1.0 / a0, -2.0 * math.cos(w0) / a0, 1.0 / a0
+        self.a1, self.a2 = -2.0 * math.cos(w0) / a0, (1.0 - alpha) / a0
+        self._z1: np.ndarray | None = None
+        self._z2 = np.zeros(3)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Filter one sample ``(3,)`` (rad/s); the first sample starts the filter in its steady state."""
+        if self._z1 is None:
+            self._z2 = (self.b2 - self.a2) * x
+            self._z1 = (self.b1 - self.a1) * x + self._z2
+        y = self.b0 * x + self._z1
+        self._z1 = self.b1 * x - self.a1 * y + self._z2
+        self._z2 = self.b2 * x - self.a2 * y
+        return y
 
 
 def preroll_us(inner_us: int) -> int:
@@ -88,6 +133,8 @@ class VehicleEstimate:
         :func:`profile_estimator_config` of the vehicle's sensor profile.
     inner_us : int
         IMU period, us (the alignment span is a whole number of them).
+    notch_hz, notch_bandwidth_hz : float
+        :class:`RateNotch` on the rates of :attr:`x_hat` (0: none; :func:`vehicle_estimate` takes the rotor's).
 
     Attributes
     ----------
@@ -102,8 +149,10 @@ class VehicleEstimate:
         Innovations rejected by their gate per group (recorded samples only).
     """
 
-    def __init__(self, config: EstimatorConfig, inner_us: int) -> None:
+    def __init__(self, config: EstimatorConfig, inner_us: int, notch_hz: float = 0.0,
+                 notch_bandwidth_hz: float = NOTCH_BANDWIDTH_HZ) -> None:
         self.estimator = Estimator(config)
+        self.notch = RateNotch(notch_hz, notch_bandwidth_hz, 1e6 / inner_us) if notch_hz > 0.0 else None
         self.align_us = round(ALIGN_S * 1e6 / inner_us) * inner_us
         self.x_hat = np.zeros(12)
         self.samples = 0
@@ -163,6 +212,8 @@ class VehicleEstimate:
         if mag_frd is not None:
             est.fuse_mag(tau, mag_frd)
         self.x_hat[:] = est.state()
+        if self.notch is not None:
+            self.x_hat[9:12] = self.notch(self.x_hat[9:12])
         if record:
             self._note_innovations()
         return True

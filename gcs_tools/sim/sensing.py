@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fcs.control.sensing import ALIGN_S, RATIO_GROUPS, GnssSample, VehicleEstimate, profile_estimator_config
+from fcs.control.sensing import ALIGN_S, RATIO_GROUPS, GnssSample, VehicleEstimate, vehicle_estimate
 from heliform.sensor_profiles import PREROLL_S, SensorProfile, load_sensor_profile
 from sitl.fleet import FleetPlant
 from sitl.sensors import FleetSensors, GnssFix
@@ -77,8 +77,7 @@ class FleetSensing:
         if isinstance(profile, str):
             profile = load_sensor_profile(profile)
         sensors = FleetSensors(profile, range(n), seed, inner_us, g=g)
-        config = profile_estimator_config(profile, g=g)
-        return cls(sensors, [VehicleEstimate(config, inner_us) for _ in range(n)], np.zeros((n, 12)), inner_us)
+        return cls(sensors, [vehicle_estimate(profile, inner_us, g=g) for _ in range(n)], np.zeros((n, 12)), inner_us)
 
     @property
     def profile(self) -> SensorProfile:

@@ -329,3 +329,20 @@ def test_compiled_and_numpy_paths_give_the_same_estimates_to_1e9(name, latency_s
     for key, innovation in plain.innovations.items():
         assert compiled.innovations[key].accepted == innovation.accepted
         np.testing.assert_allclose(compiled.innovations[key].value, innovation.value, rtol=1e-9, atol=1e-15)
+
+
+def test_a_position_off_by_five_metres_is_reset_to_the_fix_after_one_second_of_rejections():
+    """EKF2's reset of a timed-out aiding source: every fix rejected by the 5-sigma gate, then after
+    ``gnss_reset_s`` = 1 s the position is set to the fix, and the run is back within 3 cm."""
+    jump = {"done": False}
+
+    def shift(t, sensors, est):
+        if t >= 6.0 and not jump["done"]:
+            est.nominal[0] += 5.0
+            jump["done"] = True
+
+    log, est, _ = run(load_sensor_profile("rtk"), 6, 10.0, on_step=shift)
+    assert est.resets.get("gnss_pos", 0) == 1
+    error = {round(t, 2): float(np.linalg.norm(e[0:3])) for t, e, _ in log}
+    assert error[6.9] > 4.0  # still rejected within the second
+    assert max(error[t] for t in error if t >= 7.5) < 0.03

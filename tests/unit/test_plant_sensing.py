@@ -157,3 +157,14 @@ def test_ekf_on_a_scenario_without_sensors_and_an_unknown_source_are_refused(tmp
     with pytest.raises(ValueError, match=why):
         attach_estimator(link, fleet, asked, INNER_US, 9.81, print)
     assert link.sensing is None
+
+
+def test_the_rate_notch_removes_the_rotor_tone_and_passes_a_two_hertz_rate_within_one_percent() -> None:
+    from fcs.control.sensing import RateNotch
+
+    t = np.arange(0.0, 4.0, 0.002)
+    for f_hz, low, high in ((25.0, 0.0, 1e-6), (2.0, 0.99, 1.0), (0.0, 1.0 - 1e-12, 1.0 + 1e-12)):
+        notch = RateNotch(25.0, 10.0, 500.0)
+        y = np.array([notch(np.full(3, 1.0 + math.sin(2.0 * math.pi * f_hz * s)))[0] for s in t])
+        amplitude = np.ptp(y[1000:]) / 2.0 if f_hz > 0.0 else float(np.mean(y))
+        assert low <= amplitude <= high, (f_hz, amplitude)
