@@ -20,9 +20,10 @@ Per IMU sample (:meth:`VehicleEstimate.feed`, the inner rate):
 The estimator's config is :func:`fcs.control.estimator.estimator_config` of the profile with the
 gyro-bias random walk raised to EKF2's default (``GYRO_BIAS_WALK``) so the turn-on bias is
 tracked within the first seconds; rotor vibration stays out of its noise model (that function's
-docstring). The body rate the controller reads passes a notch at the rotor frequency
-(:class:`RateNotch`, PX4's ``IMU_GYRO_NF0_FRQ``/``IMU_GYRO_NF0_BW``): the rotor tone of the gyro
-is what the inner loop's observer and sliding law pass on to the rotor inputs (docs/theory.md
+docstring). The velocity and the body rate the controller reads pass a notch at the rotor
+frequency (:class:`RateNotch`, PX4's ``IMU_GYRO_NF0_FRQ``/``IMU_GYRO_NF0_BW``): the
+accelerometer's rotor tone, integrated into the velocity estimate, is what the outer observer's
+square-root and switching terms pass on to the formation under turbulence (docs/theory.md
 section 19, the study). Pure math: no clocks, no I/O.
 """
 
@@ -62,7 +63,7 @@ def vehicle_estimate(profile: SensorProfile, inner_us: int, g: float = 9.81) -> 
 
 
 class RateNotch:
-    """A second-order notch on the three body rates (RBJ biquad, transposed direct form II).
+    """A second-order notch on a 3-vector, e.g. velocity or body rates (RBJ biquad, transposed direct form II).
 
     ``H(z)`` has unit gain at 0 Hz and a zero at ``f0``; at 500 Hz, ``f0 = 25`` Hz and a 10 Hz width it
     delays a 2 Hz rate by 2 deg of phase.
@@ -134,7 +135,8 @@ class VehicleEstimate:
     inner_us : int
         IMU period, us (the alignment span is a whole number of them).
     notch_hz, notch_bandwidth_hz : float
-        :class:`RateNotch` on the rates of :attr:`x_hat` (0: none; :func:`vehicle_estimate` takes the rotor's).
+        :class:`RateNotch` on the velocity and rates of :attr:`x_hat` (0: none; :func:`vehicle_estimate`: the
+        rotor's).
 
     Attributes
     ----------
@@ -152,7 +154,9 @@ class VehicleEstimate:
     def __init__(self, config: EstimatorConfig, inner_us: int, notch_hz: float = 0.0,
                  notch_bandwidth_hz: float = NOTCH_BANDWIDTH_HZ) -> None:
         self.estimator = Estimator(config)
-        self.notch = RateNotch(notch_hz, notch_bandwidth_hz, 1e6 / inner_us) if notch_hz > 0.0 else None
+        on = notch_hz > 0.0
+        self.notches = (RateNotch(notch_hz, notch_bandwidth_hz, 1e6 / inner_us),
+                        RateNotch(notch_hz, notch_bandwidth_hz, 1e6 / inner_us)) if on else None
         self.align_us = round(ALIGN_S * 1e6 / inner_us) * inner_us
         self.x_hat = np.zeros(12)
         self.samples = 0
@@ -212,8 +216,9 @@ class VehicleEstimate:
         if mag_frd is not None:
             est.fuse_mag(tau, mag_frd)
         self.x_hat[:] = est.state()
-        if self.notch is not None:
-            self.x_hat[9:12] = self.notch(self.x_hat[9:12])
+        if self.notches is not None:
+            self.x_hat[3:6] = self.notches[0](self.x_hat[3:6])
+            self.x_hat[9:12] = self.notches[1](self.x_hat[9:12])
         if record:
             self._note_innovations()
         return True
