@@ -32,7 +32,6 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -52,16 +51,10 @@ from fcs.control.eskf_math import (
 from heliform import jit
 from heliform.kinematics import euler_to_quaternion, quaternion_to_euler
 
-if TYPE_CHECKING:  # a profile is passed in as data; fcs.control reads no files (import-linter contract)
-    from heliform.sensor_profiles import SensorProfile
-
-__all__ = ["MAG_SIGMA_MIN", "Estimator", "EstimatorConfig", "Innovation", "align_attitude", "estimator_config",
-           "warm_up_estimator"]
+__all__ = ["Estimator", "EstimatorConfig", "Innovation", "align_attitude", "warm_up_estimator"]
 
 _V, _TH, _BM = slice(3, 6), slice(6, 9), slice(15, 18)
 _I3 = np.eye(3)
-#: Floor on the filter's magnetometer noise per axis, gauss (:func:`estimator_config`).
-MAG_SIGMA_MIN = 1.0e-3
 
 
 @dataclass(frozen=True)
@@ -98,6 +91,9 @@ class EstimatorConfig:
         Span of the IMU history kept for delayed fixes, s (> the GNSS latency).
     gnss_reset_s : float
         A GNSS group (position, velocity) fusing nothing this long resets its states to the fix, s.
+    imu_gap_s, gap_accel_sigma, gap_rate_sigma : float
+        IMU samples further apart than ``imu_gap_s`` (s) are not integrated across: the filter coasts
+        (:meth:`Estimator._coast`) with the unknown motion as 1-sigma acceleration (m/s^2) and rate (rad/s).
     init_pos_sigma, init_vel_sigma, init_tilt_sigma, init_yaw_sigma, init_gyro_bias_sigma,
     init_accel_bias_sigma, init_mag_bias_sigma : float
         Initial 1-sigma uncertainties: m, m/s, rad, rad, rad/s, m/s^2, gauss.
@@ -123,6 +119,9 @@ class EstimatorConfig:
     gravity: float = 9.81
     buffer_s: float = 0.3
     gnss_reset_s: float = 1.0
+    imu_gap_s: float = 0.02
+    gap_accel_sigma: float = 2.0
+    gap_rate_sigma: float = 0.1
     init_pos_sigma: float = 0.5
     init_vel_sigma: float = 0.3
     init_tilt_sigma: float = 0.02
@@ -130,46 +129,6 @@ class EstimatorConfig:
     init_gyro_bias_sigma: float = 0.01
     init_accel_bias_sigma: float = 0.1
     init_mag_bias_sigma: float = 0.005
-
-
-def estimator_config(profile: SensorProfile, **overrides: object) -> EstimatorConfig:
-    """An :class:`EstimatorConfig` tuned to a sensor profile (the same data as the world's sensors).
-
-    The rotor-vibration tone is left out of the noise model: it is far above the filter's bandwidth
-    and integrates to a velocity ripple of only ``A / (2 pi f)`` (6 mm/s for 1 m/s^2 at 25 Hz),
-    whereas folding its power into the white noise (``A sqrt(dt / 2)`` per sqrt(Hz)) would spread it
-    over the low frequencies that observe tilt and degrade the attitude (measured: 0.1 -> 0.6 deg).
-    The RTK profile (fix type >= 5) takes the GNSS as height reference, the others the baro.
-    The magnetometer's noise is the sensor's raised to ``MAG_SIGMA_MIN``: the predicted field also
-    carries the gyro's unmodelled scale error, and at 0.15 mG the gate rejected 143 samples of
-    ``paper-rtk`` (docs/theory.md section 19). The hard iron starts at the profile's residual.
-
-    Parameters
-    ----------
-    profile : SensorProfile
-        Sensor figures (``heliform.sensor_profiles``).
-    **overrides
-        Any :class:`EstimatorConfig` field.
-    """
-    imu, gnss, baro, mag = profile.imu, profile.gnss, profile.baro, profile.mag
-    values: dict[str, object] = {
-        "gyro_noise_density": max(imu.gyro_noise_density, 1e-6),
-        "accel_noise_density": max(imu.accel_noise_density, 1e-5),
-        "gyro_bias_walk": max(imu.gyro_bias_walk, 1e-7),
-        "accel_bias_walk": max(imu.accel_bias_walk, 1e-6),
-        "gnss_pos_sigma_min": max(0.5 * min(gnss.horizontal_sigma, gnss.vertical_sigma), 1e-3),
-        "gnss_vel_sigma_min": max(0.5 * gnss.velocity_sigma, 1e-3),
-        "baro_sigma": max(3.0 * baro.noise_sigma, 0.3),  # drift and lag are no states (EKF2_BARO_NOISE 3.5 m)
-        "height_source": "gnss" if gnss.fix_type >= 5 else "baro",
-        "mag_sigma": max(mag.noise_sigma, MAG_SIGMA_MIN),
-        "init_mag_bias_sigma": max(mag.hard_iron_sigma, 1e-4),
-        "earth_field": tuple(mag.earth_field),
-        "init_gyro_bias_sigma": max(imu.gyro_bias_sigma, 1e-3),
-        "init_accel_bias_sigma": max(imu.accel_bias_sigma, 1e-2),
-        "buffer_s": max(0.3, 2.0 * gnss.latency_s + 0.1),
-    }
-    values.update(overrides)
-    return EstimatorConfig(**values)  # type: ignore[arg-type]
 
 
 @dataclass
@@ -212,7 +171,7 @@ class Estimator:
     Parameters
     ----------
     config : EstimatorConfig
-        Noise model and gates (:func:`estimator_config` derives one from a sensor profile).
+        Noise model and gates (:func:`fcs.control.sensing.estimator_config` derives one from a sensor profile).
 
     Attributes
     ----------
@@ -329,6 +288,20 @@ class Estimator:
         P[np.diag_indices(N_ERR)] += q_diag
         self.P = 0.5 * (P + P.T)
 
+    def _coast(self, dt: float) -> None:
+        """Across lost IMU samples (a cut line): position on the velocity, velocity and attitude held, their
+        variances grown by the unknown motion, so that the next fixes and fields pass their gates. Measured:
+        one trapezoid over a 3 s gap at rest, on samples carrying the rotor tone, put the estimate 4 m and
+        1.3 deg off and locked the magnetometer out for 10 s."""
+        c = self.config
+        self.nominal[0:3] += self.nominal[3:6] * dt
+        F = np.eye(N_ERR)
+        F[0:3, _V] = _I3 * dt
+        P = F @ self.P @ F.T
+        P[_V, _V] += _I3 * (c.gap_accel_sigma * dt) ** 2
+        P[_TH, _TH] += _I3 * (c.gap_rate_sigma * dt) ** 2
+        self.P = 0.5 * (P + P.T)
+
     def predict(self, t_s: float, accel_frd: np.ndarray, gyro_frd: np.ndarray) -> None:
         """Integrate one IMU sample taken at ``t_s`` over the span since the last one.
 
@@ -354,9 +327,13 @@ class Estimator:
         accel_mid = accel if self._accel_prev is None else 0.5 * (accel + self._accel_prev)
         gyro_mid = gyro if self._gyro_prev is None else 0.5 * (gyro + self._gyro_prev)
         self._accel_prev, self._gyro_prev = accel, gyro
-        self._propagate(dt, accel_mid, gyro_mid)
-        self.t_s = float(t_s)
         history = self._history
+        if dt > self.config.imu_gap_s:
+            self._coast(dt)
+            history.clear()  # no fix is rewound across the gap
+        else:
+            self._propagate(dt, accel_mid, gyro_mid)
+        self.t_s = float(t_s)
         history.append(_Step(self.t_s, dt, accel_mid, gyro_mid, self.nominal.copy(), self.P.copy()))
         while history and history[0].t_s < self.t_s - self.config.buffer_s:
             history.popleft()

@@ -17,7 +17,7 @@ Per IMU sample (:meth:`VehicleEstimate.feed`, the inner rate):
   the GNSS fix delivered with it (if any) is fused at its time of validity, then the baro and the
   magnetometer samples taken with it (if any).
 
-The estimator's config is :func:`fcs.control.estimator.estimator_config` of the profile with the
+The estimator's config is :func:`estimator_config` of the profile with the
 gyro-bias random walk raised to EKF2's default (``GYRO_BIAS_WALK``) so the turn-on bias is
 tracked within the first seconds; rotor vibration stays out of its noise model (that function's
 docstring). The velocity and the body rate the controller reads pass a notch at the rotor
@@ -34,12 +34,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fcs.control.estimator import Estimator, EstimatorConfig, estimator_config
+from fcs.control.estimator import Estimator, EstimatorConfig
 from heliform.kinematics import euler_to_quaternion
 from heliform.sensor_profiles import PREROLL_S, SensorProfile
 
-__all__ = ["ALIGN_S", "GYRO_BIAS_WALK", "NOTCH_BANDWIDTH_HZ", "PREROLL_S", "RATIO_GROUPS", "EstimationError",
-           "GnssSample", "RateNotch", "VehicleEstimate", "preroll_us", "profile_estimator_config", "vehicle_estimate"]
+__all__ = ["ALIGN_S", "GYRO_BIAS_WALK", "MAG_SIGMA_MIN", "NOTCH_BANDWIDTH_HZ", "PREROLL_S", "RATIO_GROUPS",
+           "EstimationError", "GnssSample", "RateNotch", "VehicleEstimate", "estimator_config", "preroll_us",
+           "profile_estimator_config", "vehicle_estimate"]
 
 #: Span of the pre-roll over which accelerometer and magnetometer are averaged for the alignment, s.
 ALIGN_S = 0.5
@@ -49,6 +50,50 @@ GYRO_BIAS_WALK = 1.0e-3
 NOTCH_BANDWIDTH_HZ = 10.0
 #: Test-ratio keys of :meth:`Estimator.test_ratios` and the innovation groups they come from.
 RATIO_GROUPS = {"pos_horiz": "gnss_pos", "pos_vert": "gnss_pos", "vel": "gnss_vel", "hgt": "baro", "mag": "mag"}
+
+
+#: Floor on the filter's magnetometer noise per axis, gauss (:func:`estimator_config`).
+MAG_SIGMA_MIN = 1.0e-3
+
+
+def estimator_config(profile: SensorProfile, **overrides: object) -> EstimatorConfig:
+    """An :class:`EstimatorConfig` tuned to a sensor profile (the same data as the world's sensors).
+
+    The rotor-vibration tone is left out of the noise model: it is far above the filter's bandwidth
+    and integrates to a velocity ripple of only ``A / (2 pi f)`` (6 mm/s for 1 m/s^2 at 25 Hz),
+    whereas folding its power into the white noise (``A sqrt(dt / 2)`` per sqrt(Hz)) would spread it
+    over the low frequencies that observe tilt and degrade the attitude (measured: 0.1 -> 0.6 deg).
+    The RTK profile (fix type >= 5) takes the GNSS as height reference, the others the baro.
+    The magnetometer's noise is the sensor's raised to ``MAG_SIGMA_MIN``: the predicted field also
+    carries the gyro's unmodelled scale error, and at 0.15 mG the gate rejected 143 samples of
+    ``paper-rtk`` (docs/theory.md section 19). The hard iron starts at the profile's residual.
+
+    Parameters
+    ----------
+    profile : SensorProfile
+        Sensor figures (``heliform.sensor_profiles``).
+    **overrides
+        Any :class:`EstimatorConfig` field.
+    """
+    imu, gnss, baro, mag = profile.imu, profile.gnss, profile.baro, profile.mag
+    values: dict[str, object] = {
+        "gyro_noise_density": max(imu.gyro_noise_density, 1e-6),
+        "accel_noise_density": max(imu.accel_noise_density, 1e-5),
+        "gyro_bias_walk": max(imu.gyro_bias_walk, 1e-7),
+        "accel_bias_walk": max(imu.accel_bias_walk, 1e-6),
+        "gnss_pos_sigma_min": max(0.5 * min(gnss.horizontal_sigma, gnss.vertical_sigma), 1e-3),
+        "gnss_vel_sigma_min": max(0.5 * gnss.velocity_sigma, 1e-3),
+        "baro_sigma": max(3.0 * baro.noise_sigma, 0.3),  # drift and lag are no states (EKF2_BARO_NOISE 3.5 m)
+        "height_source": "gnss" if gnss.fix_type >= 5 else "baro",
+        "mag_sigma": max(mag.noise_sigma, MAG_SIGMA_MIN),
+        "init_mag_bias_sigma": max(mag.hard_iron_sigma, 1e-4),
+        "earth_field": tuple(mag.earth_field),
+        "init_gyro_bias_sigma": max(imu.gyro_bias_sigma, 1e-3),
+        "init_accel_bias_sigma": max(imu.accel_bias_sigma, 1e-2),
+        "buffer_s": max(0.3, 2.0 * gnss.latency_s + 0.1),
+    }
+    values.update(overrides)
+    return EstimatorConfig(**values)  # type: ignore[arg-type]
 
 
 def profile_estimator_config(profile: SensorProfile, g: float = 9.81) -> EstimatorConfig:

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from fcs.control.eskf_math import N_ERR, process_noise, transition_matrix
-from fcs.control.estimator import Estimator, align_attitude, estimator_config
+from fcs.control.estimator import Estimator, align_attitude
+from fcs.control.sensing import estimator_config
 from heliform import jit
 from heliform.kinematics import rotation
 from heliform.sensor_profiles import SensorProfile, load_sensor_profile

@@ -168,3 +168,25 @@ def test_the_rate_notch_removes_the_rotor_tone_and_passes_a_two_hertz_rate_withi
         y = np.array([notch(np.full(3, 1.0 + math.sin(2.0 * math.pi * f_hz * s)))[0] for s in t])
         amplitude = np.ptp(y[1000:]) / 2.0 if f_hz > 0.0 else float(np.mean(y))
         assert low <= amplitude <= high, (f_hz, amplitude)
+
+
+def test_three_seconds_of_lost_imu_samples_at_rest_leave_the_estimate_within_5_cm_and_no_update_rejected() -> None:
+    """A cut line: the filter coasts across the gap (``Estimator._coast``) instead of integrating one span of 3 s."""
+    from fcs.control.sensing import vehicle_estimate
+    from gcs_tools.sim.sensing import gnss_sample
+    from sitl.sensors import FleetSensors
+
+    profile = load_sensor_profile("rtk")
+    sensors, estimate = FleetSensors(profile, [0], 1, INNER_US), vehicle_estimate(profile, INNER_US)
+    x = np.zeros(12)
+    x[8] = 0.3
+    worst = 0.0
+    for tau_us in range(0, 14_000_000, INNER_US):
+        r = sensors.read(0, tau_us, x, np.zeros(3))
+        if 6_000_000 <= tau_us < 9_000_000:
+            continue
+        estimate.feed(tau_us, r.accel, r.gyro, gnss_sample(r.fix), r.baro_m, r.mag)
+        if tau_us >= 10_000_000:
+            worst = max(worst, float(np.linalg.norm(estimate.x_hat[0:3])))
+    assert estimate.rejected == {"baro": 0, "gnss_pos": 0, "gnss_vel": 0, "mag": 0}
+    assert worst < 0.05, worst
