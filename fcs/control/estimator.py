@@ -1,10 +1,11 @@
-"""Onboard state estimator: a 15-state error-state Kalman filter (ESKF) on IMU, GNSS, baro and mag.
+"""Onboard state estimator: an 18-state error-state Kalman filter (ESKF) on IMU, GNSS, baro and mag.
 
 Reference: J. Sola, "Quaternion kinematics for the error-state Kalman filter", arXiv:1711.02508
 (2017), sections 5 (ESKF with an IMU), 6 (fusing observations, injection, reset) and 7.2 (discrete
-transition matrices). The nominal state is ``[p_ned(3), v_ned(3), q(4), b_g(3), b_a(3)]`` with the
-unit quaternion ``q = (w, x, y, z)`` rotating body FRD to NED (``heliform.kinematics``); the error
-state is ``[dp, dv, dtheta, db_g, db_a]`` (15) with the attitude error local (body):
+transition matrices). The nominal state is ``[p_ned(3), v_ned(3), q(4), b_g(3), b_a(3), b_m(3)]``
+with the unit quaternion ``q = (w, x, y, z)`` rotating body FRD to NED (``heliform.kinematics``) and
+``b_m`` the magnetometer's hard-iron offset (gauss, FRD; EKF2's body field states); the error state is
+``[dp, dv, dtheta, db_g, db_a, db_m]`` (18) with the attitude error local (body):
 ``q_true = q (x) Exp(dtheta)``. Gravity acts along +z NED.
 
 * :meth:`Estimator.predict` integrates one IMU sample (inner rate; the mean of the samples at both
@@ -14,15 +15,16 @@ state is ``[dp, dv, dtheta, db_g, db_a]`` (15) with the attitude error local (bo
   to the fix's time, fuses, and re-propagates (re-fusing the baro/mag samples of that span);
 * :meth:`Estimator.fuse_baro` (altitude; with the GNSS as height reference only after
   ``baro_fallback_s`` without a fix, less the baro offset learnt meanwhile) and
-  :meth:`Estimator.fuse_mag` (heading of the levelled field) fuse at once;
-* every update is gated per axis by PX4 EKF2's innovation test ratio
-  ``innovation^2 / (gate^2 * innovation variance)``: a measurement group with a ratio > 1 is
-  rejected whole;
-* :meth:`Estimator.align` initialises on the ground: roll/pitch from the averaged accelerometer,
-  yaw from the tilt-compensated magnetometer, biases zero, the covariance from the config.
+  :meth:`Estimator.fuse_mag` (the field vector ``R^T m_ned + b_m``, EKF2's 3-D fusion) fuse at once;
+* every update is gated per axis by EKF2's test ratio ``innovation^2 / (gate^2 * variance)``: a
+  group with a ratio > 1 is rejected whole; a GNSS group rejected for ``gnss_reset_s`` is reset;
+* :meth:`Estimator.align` initialises at rest: roll/pitch from the averaged accelerometer, yaw from
+  the tilt-compensated magnetometer, biases zero, the covariance from the config.
 
-:meth:`Estimator.state` gives the controller's 12-float vector ``[p, v, euler, omega_b]`` with
-the bias-corrected rate. Pure math: numpy and heliform only, no clocks; time is an argument.
+Why 18 states: hard iron read as white heading noise is a heading error the filter cannot remove
+and hands to roll and pitch; as states with the 3-D field it is learnt (docs/theory.md section 19).
+:meth:`Estimator.state` gives the controller's ``[p, v, euler, omega_b]`` (12), the rate bias-corrected.
+Pure math: numpy and heliform only, no clocks; time is an argument.
 """
 
 from __future__ import annotations
@@ -30,7 +32,6 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -50,12 +51,9 @@ from fcs.control.eskf_math import (
 from heliform import jit
 from heliform.kinematics import euler_to_quaternion, quaternion_to_euler
 
-if TYPE_CHECKING:  # a profile is passed in as data; fcs.control reads no files (import-linter contract)
-    from heliform.sensor_profiles import SensorProfile
+__all__ = ["Estimator", "EstimatorConfig", "Innovation", "align_attitude", "warm_up_estimator"]
 
-__all__ = ["Estimator", "EstimatorConfig", "Innovation", "align_attitude", "estimator_config", "warm_up_estimator"]
-
-_V, _TH = slice(3, 6), slice(6, 9)
+_V, _TH, _BM = slice(3, 6), slice(6, 9), slice(15, 18)
 _I3 = np.eye(3)
 
 
@@ -67,8 +65,8 @@ class EstimatorConfig:
     ----------
     gyro_noise_density, accel_noise_density : float
         IMU white noise, rad/s/sqrt(Hz) and m/s^2/sqrt(Hz).
-    gyro_bias_walk, accel_bias_walk : float
-        Bias random walks, rad/s/sqrt(s) and m/s^2/sqrt(s).
+    gyro_bias_walk, accel_bias_walk, mag_bias_walk : float
+        Bias random walks, rad/s/sqrt(s), m/s^2/sqrt(s) and gauss/sqrt(s).
     gnss_pos_sigma_min, gnss_vel_sigma_min : float
         Floors on the fix's reported accuracies (EKF2_GPS_P_NOISE, EKF2_GPS_V_NOISE), m and m/s.
     gnss_pos_gate, gnss_vel_gate, baro_gate, mag_gate : float
@@ -83,23 +81,29 @@ class EstimatorConfig:
         See ``height_source``, s.
     baro_offset_tau_s : float
         Time constant of the baro offset learnt from the GNSS height (``height_source = "gnss"``), s.
-    mag_heading_sigma : float
-        Heading noise of the magnetometer, rad.
+    mag_sigma : float
+        Noise of each magnetometer axis, gauss (the unit of ``earth_field``).
     earth_field : (3,) float
         Earth magnetic field, NED, any unit (its declination is used).
     gravity : float
         m/s^2.
     buffer_s : float
         Span of the IMU history kept for delayed fixes, s (> the GNSS latency).
+    gnss_reset_s : float
+        A GNSS group (position, velocity) fusing nothing this long resets its states to the fix, s.
+    imu_gap_s, gap_accel_sigma, gap_rate_sigma : float
+        IMU samples further apart than ``imu_gap_s`` (s) are not integrated across: the filter coasts
+        (:meth:`Estimator._coast`) with the unknown motion as 1-sigma acceleration (m/s^2) and rate (rad/s).
     init_pos_sigma, init_vel_sigma, init_tilt_sigma, init_yaw_sigma, init_gyro_bias_sigma,
-    init_accel_bias_sigma : float
-        Initial 1-sigma uncertainties: m, m/s, rad, rad, rad/s, m/s^2.
+    init_accel_bias_sigma, init_mag_bias_sigma : float
+        Initial 1-sigma uncertainties: m, m/s, rad, rad, rad/s, m/s^2, gauss.
     """
 
     gyro_noise_density: float = 3.0e-4
     accel_noise_density: float = 3.0e-3
     gyro_bias_walk: float = 4.0e-5
     accel_bias_walk: float = 3.0e-4
+    mag_bias_walk: float = 0.0
     gnss_pos_sigma_min: float = 0.005
     gnss_vel_sigma_min: float = 0.02
     gnss_pos_gate: float = 5.0
@@ -109,56 +113,22 @@ class EstimatorConfig:
     height_source: str = "gnss"
     baro_fallback_s: float = 1.0
     baro_offset_tau_s: float = 5.0
-    mag_heading_sigma: float = 0.05
+    mag_sigma: float = 0.003
     mag_gate: float = 3.0
     earth_field: tuple[float, float, float] = (0.21523, 0.00771, 0.42741)  # as sitl.hil_link.MAG_NED_GAUSS
     gravity: float = 9.81
     buffer_s: float = 0.3
+    gnss_reset_s: float = 1.0
+    imu_gap_s: float = 0.02
+    gap_accel_sigma: float = 2.0
+    gap_rate_sigma: float = 0.1
     init_pos_sigma: float = 0.5
     init_vel_sigma: float = 0.3
     init_tilt_sigma: float = 0.02
     init_yaw_sigma: float = 0.1
     init_gyro_bias_sigma: float = 0.01
     init_accel_bias_sigma: float = 0.1
-
-
-def estimator_config(profile: SensorProfile, **overrides: object) -> EstimatorConfig:
-    """An :class:`EstimatorConfig` tuned to a sensor profile (the same data as the world's sensors).
-
-    The rotor-vibration tone is left out of the noise model: it is far above the filter's bandwidth
-    and integrates to a velocity ripple of only ``A / (2 pi f)`` (6 mm/s for 1 m/s^2 at 25 Hz),
-    whereas folding its power into the white noise (``A sqrt(dt / 2)`` per sqrt(Hz)) would spread it
-    over the low frequencies that observe tilt and degrade the attitude (measured: 0.1 -> 0.6 deg).
-    The RTK profile (fix type >= 5) takes the GNSS as height reference, the others the baro.
-
-    Parameters
-    ----------
-    profile : SensorProfile
-        Sensor figures (``heliform.sensor_profiles``).
-    **overrides
-        Any :class:`EstimatorConfig` field.
-    """
-    imu, gnss, baro, mag = profile.imu, profile.gnss, profile.baro, profile.mag
-    horizontal = math.hypot(mag.earth_field[0], mag.earth_field[1])
-    heading = math.hypot(mag.noise_sigma, mag.hard_iron_sigma) / horizontal if horizontal > 0 else 0.1
-    values: dict[str, object] = {
-        "gyro_noise_density": max(imu.gyro_noise_density, 1e-6),
-        "accel_noise_density": max(imu.accel_noise_density, 1e-5),
-        "gyro_bias_walk": max(imu.gyro_bias_walk, 1e-7),
-        "accel_bias_walk": max(imu.accel_bias_walk, 1e-6),
-        "gnss_pos_sigma_min": max(0.5 * min(gnss.horizontal_sigma, gnss.vertical_sigma), 1e-3),
-        "gnss_vel_sigma_min": max(0.5 * gnss.velocity_sigma, 1e-3),
-        # inflated: the baro's drift and lag are no states (EKF2_BARO_NOISE's default is 3.5 m)
-        "baro_sigma": max(3.0 * baro.noise_sigma, 0.3),
-        "height_source": "gnss" if gnss.fix_type >= 5 else "baro",
-        "mag_heading_sigma": max(heading, 0.02),
-        "earth_field": tuple(mag.earth_field),
-        "init_gyro_bias_sigma": max(imu.gyro_bias_sigma, 1e-3),
-        "init_accel_bias_sigma": max(imu.accel_bias_sigma, 1e-2),
-        "buffer_s": max(0.3, 2.0 * gnss.latency_s + 0.1),
-    }
-    values.update(overrides)
-    return EstimatorConfig(**values)  # type: ignore[arg-type]
+    init_mag_bias_sigma: float = 0.005
 
 
 @dataclass
@@ -201,7 +171,7 @@ class Estimator:
     Parameters
     ----------
     config : EstimatorConfig
-        Noise model and gates (:func:`estimator_config` derives one from a sensor profile).
+        Noise model and gates (:func:`fcs.control.sensing.estimator_config` derives one from a sensor profile).
 
     Attributes
     ----------
@@ -209,12 +179,14 @@ class Estimator:
         Whether :meth:`align` or :meth:`reset` has initialised the filter.
     t_s : float
         Time of the estimate, s.
-    nominal : (16,) ndarray
-        ``[p(3), v(3), q(4), b_g(3), b_a(3)]``.
-    P : (15, 15) ndarray
+    nominal : (19,) ndarray
+        ``[p(3), v(3), q(4), b_g(3), b_a(3), b_m(3)]``.
+    P : (18, 18) ndarray
         Error-state covariance.
     innovations : dict of str to Innovation
         Last innovations of ``"gnss_pos"``, ``"gnss_vel"``, ``"baro"`` and ``"mag"``.
+    resets : dict of str to int
+        GNSS groups reset to a fix after ``gnss_reset_s`` without fusing (``_reset_if_timed_out``).
     compiled : bool
         Whether predict and update run the numba kernels of :mod:`fcs.control.eskf_math`
         (``heliform.jit.ENABLED``); False runs the numpy reference code. Both give the same
@@ -223,9 +195,8 @@ class Estimator:
 
     def __init__(self, config: EstimatorConfig | None = None) -> None:
         self.config = config if config is not None else EstimatorConfig()
-        self.aligned = False
-        self.t_s = 0.0
-        self.nominal = np.zeros(16)
+        self.aligned, self.t_s = False, 0.0
+        self.nominal = np.zeros(N_ERR + 1)
         self.nominal[6] = 1.0
         self.P = np.eye(N_ERR)
         self.innovations = {key: Innovation() for key in ("gnss_pos", "gnss_vel", "baro", "mag")}
@@ -235,15 +206,15 @@ class Estimator:
         self._accel_prev: np.ndarray | None = None
         self._gyro_prev: np.ndarray | None = None
         self._history: deque[_Step] = deque()
-        self._last_gnss_s = -math.inf
-        self._replaying = False
-        self._baro_offset = 0.0
-        self._baro_offset_s: float | None = None
+        self._last_gnss_s, self._replaying = -math.inf, False
+        self._accepted_s: dict[str, float] = {}  # per GNSS group, when it last fused
+        self.resets: dict[str, int] = {}
+        self._baro_offset, self._baro_offset_s = 0.0, None
 
     # -- initialisation --------------------------------------------------------------------------
     def reset(self, t_s: float, p_ned: np.ndarray, v_ned: np.ndarray, euler_rad: np.ndarray,
               sigmas: np.ndarray | None = None) -> None:
-        """Initialise the nominal state (biases zero) and a diagonal covariance.
+        """Initialise the nominal state (biases and hard iron zero) and a diagonal covariance.
 
         Parameters
         ----------
@@ -251,15 +222,16 @@ class Estimator:
             Time, s.
         p_ned, v_ned, euler_rad : (3,) float
             Position m, velocity m/s, Z-Y-X Euler angles rad.
-        sigmas : (15,) float, optional
+        sigmas : (18,) float, optional
             1-sigma of the error state; the config's initial uncertainties when None.
         """
         c = self.config
         if sigmas is None:
             sigmas = np.array([c.init_pos_sigma] * 3 + [c.init_vel_sigma] * 3 + [c.init_tilt_sigma] * 2
-                              + [c.init_yaw_sigma] + [c.init_gyro_bias_sigma] * 3 + [c.init_accel_bias_sigma] * 3)
+                              + [c.init_yaw_sigma] + [c.init_gyro_bias_sigma] * 3 + [c.init_accel_bias_sigma] * 3
+                              + [c.init_mag_bias_sigma] * 3)
         self.t_s = float(t_s)
-        self.nominal = np.zeros(16)
+        self.nominal = np.zeros(N_ERR + 1)
         self.nominal[0:3] = p_ned
         self.nominal[3:6] = v_ned
         self.nominal[6:10] = euler_to_quaternion(float(euler_rad[0]), float(euler_rad[1]), float(euler_rad[2]))
@@ -267,6 +239,7 @@ class Estimator:
         self._history.clear()
         self._last_gnss_s = -math.inf
         self._baro_offset, self._baro_offset_s = 0.0, None
+        self._accepted_s.clear()
         self.aligned = True
 
     def align(self, t_s: float, accel_mean_frd: np.ndarray, mag_mean_frd: np.ndarray | None,
@@ -296,7 +269,7 @@ class Estimator:
         if dt != self._q_dt:  # the span is the inner period but at the first sample: compute once
             self._q_dt = dt
             self._q_diag = process_noise(dt, c.accel_noise_density, c.gyro_noise_density, c.gyro_bias_walk,
-                                         c.accel_bias_walk)
+                                         c.accel_bias_walk, c.mag_bias_walk)
         q_diag = self._q_diag
         if self.compiled:
             eskf_propagate(x, self.P, dt, accel, gyro, c.gravity, q_diag)
@@ -313,6 +286,20 @@ class Estimator:
         F = transition_matrix(dt, R, a_b, w_b)
         P = F @ self.P @ F.T
         P[np.diag_indices(N_ERR)] += q_diag
+        self.P = 0.5 * (P + P.T)
+
+    def _coast(self, dt: float) -> None:
+        """Across lost IMU samples (a cut line): position on the velocity, velocity and attitude held, their
+        variances grown by the unknown motion, so that the next fixes and fields pass their gates. Measured:
+        one trapezoid over a 3 s gap at rest, on samples carrying the rotor tone, put the estimate 4 m and
+        1.3 deg off and locked the magnetometer out for 10 s."""
+        c = self.config
+        self.nominal[0:3] += self.nominal[3:6] * dt
+        F = np.eye(N_ERR)
+        F[0:3, _V] = _I3 * dt
+        P = F @ self.P @ F.T
+        P[_V, _V] += _I3 * (c.gap_accel_sigma * dt) ** 2
+        P[_TH, _TH] += _I3 * (c.gap_rate_sigma * dt) ** 2
         self.P = 0.5 * (P + P.T)
 
     def predict(self, t_s: float, accel_frd: np.ndarray, gyro_frd: np.ndarray) -> None:
@@ -340,9 +327,13 @@ class Estimator:
         accel_mid = accel if self._accel_prev is None else 0.5 * (accel + self._accel_prev)
         gyro_mid = gyro if self._gyro_prev is None else 0.5 * (gyro + self._gyro_prev)
         self._accel_prev, self._gyro_prev = accel, gyro
-        self._propagate(dt, accel_mid, gyro_mid)
-        self.t_s = float(t_s)
         history = self._history
+        if dt > self.config.imu_gap_s:
+            self._coast(dt)
+            history.clear()  # no fix is rewound across the gap
+        else:
+            self._propagate(dt, accel_mid, gyro_mid)
+        self.t_s = float(t_s)
         history.append(_Step(self.t_s, dt, accel_mid, gyro_mid, self.nominal.copy(), self.P.copy()))
         while history and history[0].t_s < self.t_s - self.config.buffer_s:
             history.popleft()
@@ -376,7 +367,7 @@ class Estimator:
         x[0:6] += dx[0:6]
         q = quat_mul(x[6:10], quat_exp(dx[_TH]))
         x[6:10] = q / math.sqrt(float(q @ q))
-        x[10:16] += dx[9:15]
+        x[10:19] += dx[9:18]
         G = np.eye(N_ERR)
         G[_TH, _TH] = _I3 - skew(0.5 * dx[_TH])
         P = G @ P @ G.T
@@ -393,11 +384,32 @@ class Estimator:
         H[:, 0:rows] = np.eye(rows)
         noise = np.array([ph * ph, ph * ph, pv * pv][:rows])
         fused = self._update("gnss_pos", t_s, H, p[:rows] - self.nominal[0:rows], noise, c.gnss_pos_gate)
+        fused = self._reset_if_timed_out("gnss_pos", fused, t_s, slice(0, rows), p[:rows], noise) or fused
         H = np.zeros((3, N_ERR))
         H[:, _V] = _I3
-        fused |= self._update("gnss_vel", t_s, H, v - self.nominal[3:6], np.full(3, sv * sv), c.gnss_vel_gate)
-        if fused:
+        noise = np.full(3, sv * sv)
+        fused_v = self._update("gnss_vel", t_s, H, v - self.nominal[3:6], noise, c.gnss_vel_gate)
+        fused_v = self._reset_if_timed_out("gnss_vel", fused_v, t_s, _V, v, noise) or fused_v
+        if fused or fused_v:
             self._last_gnss_s = max(self._last_gnss_s, t_s)
+
+    def _reset_if_timed_out(self, key: str, accepted: bool, t_s: float, rows: slice, value: np.ndarray,
+                            variance: np.ndarray) -> bool:
+        """When group ``key`` has fused nothing for ``gnss_reset_s``: its states and covariance to the
+        measurement's, uncorrelated (EKF2's reset of a timed-out aiding source); True if it did."""
+        last = self._accepted_s.get(key)
+        if accepted or last is None:
+            self._accepted_s[key] = t_s if last is None else max(last, t_s)
+            return False
+        if t_s - last < self.config.gnss_reset_s:
+            return False
+        self.nominal[rows] = value
+        self.P[rows, :], self.P[:, rows] = 0.0, 0.0
+        self.P[rows, rows] = np.diag(variance)
+        self._accepted_s[key] = t_s
+        if not self._replaying:
+            self.resets[key] = self.resets.get(key, 0) + 1
+        return True
 
     def _fuse_baro_now(self, t_s: float, altitude_m: float) -> None:
         c = self.config
@@ -420,22 +432,20 @@ class Estimator:
         self._update("baro", t_s, H, residual, np.array([c.baro_sigma ** 2]), c.baro_gate)
 
     def _fuse_mag_now(self, t_s: float, mag: np.ndarray) -> None:
-        """Heading of the field levelled by the estimated attitude against the earth field's declination.
+        """The field vector: ``y = m - (R^T m_n + b_m)``, ``H = [0, 0, [R^T m_n]x, 0, 0, I]`` (EKF2's 3-D fusion).
 
-        ``y = angle(m_n,h) - angle((R m_b)_h)`` is zero for a perfect estimate; to first order
-        ``y = [-m_x m_z, -m_y m_z, m_h^2] R dtheta / m_h^2`` (``m = m_n``, ``m_h^2 = m_x^2 + m_y^2``): the
-        tilt terms carry the coupling of a tilt error into the levelled heading.
+        To first order ``R_true^T = (I - [dtheta]x) R^T``, so the predicted field moves by
+        ``[R^T m_n]x dtheta + db_m``: the tilt and heading errors and the hard iron are told apart as the
+        attitude changes (a heading-only update cannot, and leaves the hard iron in the heading).
         """
         c = self.config
-        mx, my, mz = c.earth_field
-        mh2 = mx * mx + my * my
         R = quat_matrix(self.nominal[6:10])
-        levelled = R @ mag
-        y = math.atan2(my, mx) - math.atan2(levelled[1], levelled[0])
-        H = np.zeros((1, N_ERR))
-        H[0, _TH] = (np.array([-mx * mz, -my * mz, mh2]) / mh2) @ R
-        residual = np.array([math.atan2(math.sin(y), math.cos(y))])
-        self._update("mag", t_s, H, residual, np.array([c.mag_heading_sigma ** 2]), c.mag_gate)
+        m0 = R.T @ np.asarray(c.earth_field, dtype=float)
+        H = np.zeros((3, N_ERR))
+        H[:, _TH] = skew(m0)
+        H[:, _BM] = _I3
+        residual = mag - (m0 + self.nominal[16:19])
+        self._update("mag", t_s, H, residual, np.full(3, c.mag_sigma ** 2), c.mag_gate)
 
     def _fuse(self, event: tuple) -> None:
         kind, t_s, args = event
@@ -507,15 +517,14 @@ class Estimator:
 
     def fuse_baro(self, t_s: float, altitude_m: float) -> None:
         """Fuse a barometric altitude above home, m (taken as valid now; see ``height_source``)."""
-        if self.aligned:
-            event = ("baro", float(t_s), (float(altitude_m),))
-            self._fuse(event)
-            self._record(event)
+        self._now(("baro", float(t_s), (float(altitude_m),)))
 
     def fuse_mag(self, t_s: float, mag_frd: np.ndarray) -> None:
-        """Fuse the heading of a magnetometer sample (FRD, the unit of ``config.earth_field``)."""
+        """Fuse a magnetometer sample (FRD, the unit of ``config.earth_field``): field vector and hard iron."""
+        self._now(("mag", float(t_s), (np.asarray(mag_frd, dtype=float),)))
+
+    def _now(self, event: tuple) -> None:
         if self.aligned:
-            event = ("mag", float(t_s), (np.asarray(mag_frd, dtype=float),))
             self._fuse(event)
             self._record(event)
 
@@ -537,8 +546,12 @@ class Estimator:
         """Estimated ``(gyro bias rad/s, accel bias m/s^2)``, FRD."""
         return self.nominal[10:13].copy(), self.nominal[13:16].copy()
 
+    def hard_iron(self) -> np.ndarray:
+        """Estimated magnetometer offset, gauss, FRD."""
+        return self.nominal[16:19].copy()
+
     def covariance_diagonal(self) -> np.ndarray:
-        """``(15,)`` variances of ``[dp, dv, dtheta, db_g, db_a]`` (m^2, (m/s)^2, rad^2, ...)."""
+        """``(18,)`` variances of ``[dp, dv, dtheta, db_g, db_a, db_m]`` (m^2, (m/s)^2, rad^2, ..., gauss^2)."""
         return np.diag(self.P).copy()
 
     def test_ratios(self) -> dict[str, float]:
@@ -548,15 +561,12 @@ class Estimator:
             return float(np.max(ratio)) if ratio.size else 0.0
         return {"pos_horiz": worst("gnss_pos", slice(0, 2)), "pos_vert": worst("gnss_pos", slice(2, 3)),
                 "vel": worst("gnss_vel", slice(0, 3)), "hgt": worst("baro", slice(0, 1)),
-                "mag": worst("mag", slice(0, 1))}
+                "mag": worst("mag", slice(0, 3))}
 
 
 def warm_up_estimator() -> None:
-    """One predict and one GNSS, baro and mag update: compiles (or loads) the filter's kernels.
-
-    Each kernel has one signature (contiguous float64 arrays, every update size alike), so these
-    calls leave nothing to compile in flight. Without numba they cost a few hundred microseconds.
-    """
+    """One predict and one GNSS, baro and mag update: compiles (or loads) the filter's kernels, each of one
+    signature (contiguous float64 arrays), so nothing is left to compile in flight."""
     est = Estimator(EstimatorConfig(height_source="baro"))
     est.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3))
     for t_s in (0.004, 0.008):

@@ -17,10 +17,14 @@ Per IMU sample (:meth:`VehicleEstimate.feed`, the inner rate):
   the GNSS fix delivered with it (if any) is fused at its time of validity, then the baro and the
   magnetometer samples taken with it (if any).
 
-The estimator's config is :func:`fcs.control.estimator.estimator_config` of the profile with the
+The estimator's config is :func:`estimator_config` of the profile with the
 gyro-bias random walk raised to EKF2's default (``GYRO_BIAS_WALK``) so the turn-on bias is
 tracked within the first seconds; rotor vibration stays out of its noise model (that function's
-docstring). Pure math: no clocks, no I/O.
+docstring). The velocity and the body rate the controller reads pass a notch at the rotor
+frequency (:class:`RateNotch`, PX4's ``IMU_GYRO_NF0_FRQ``/``IMU_GYRO_NF0_BW``): the
+accelerometer's rotor tone, integrated into the velocity estimate, is what the outer observer's
+square-root and switching terms pass on to the formation under turbulence (docs/theory.md
+section 19, the study). Pure math: no clocks, no I/O.
 """
 
 from __future__ import annotations
@@ -30,24 +34,111 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fcs.control.estimator import Estimator, EstimatorConfig, estimator_config
+from fcs.control.estimator import Estimator, EstimatorConfig
 from heliform.kinematics import euler_to_quaternion
 from heliform.sensor_profiles import PREROLL_S, SensorProfile
 
-__all__ = ["ALIGN_S", "GYRO_BIAS_WALK", "PREROLL_S", "RATIO_GROUPS", "EstimationError", "GnssSample",
-           "VehicleEstimate", "preroll_us", "profile_estimator_config"]
+__all__ = ["ALIGN_S", "GYRO_BIAS_WALK", "MAG_SIGMA_MIN", "NOTCH_BANDWIDTH_HZ", "PREROLL_S", "RATIO_GROUPS",
+           "EstimationError", "GnssSample", "RateNotch", "VehicleEstimate", "estimator_config", "preroll_us",
+           "profile_estimator_config", "vehicle_estimate"]
 
 #: Span of the pre-roll over which accelerometer and magnetometer are averaged for the alignment, s.
 ALIGN_S = 0.5
 #: Gyro-bias random walk of the estimator's model, rad/s/sqrt(s) (PX4 EKF2_GYR_B_NOISE default).
 GYRO_BIAS_WALK = 1.0e-3
+#: -3 dB width of the rate notch at the rotor frequency, Hz (PX4 IMU_GYRO_NF0_BW; 0 turns the notch off).
+NOTCH_BANDWIDTH_HZ = 10.0
 #: Test-ratio keys of :meth:`Estimator.test_ratios` and the innovation groups they come from.
 RATIO_GROUPS = {"pos_horiz": "gnss_pos", "pos_vert": "gnss_pos", "vel": "gnss_vel", "hgt": "baro", "mag": "mag"}
+
+
+#: Floor on the filter's magnetometer noise per axis, gauss (:func:`estimator_config`).
+MAG_SIGMA_MIN = 1.0e-3
+
+
+def estimator_config(profile: SensorProfile, **overrides: object) -> EstimatorConfig:
+    """An :class:`EstimatorConfig` tuned to a sensor profile (the same data as the world's sensors).
+
+    The rotor-vibration tone is left out of the noise model: it is far above the filter's bandwidth
+    and integrates to a velocity ripple of only ``A / (2 pi f)`` (6 mm/s for 1 m/s^2 at 25 Hz),
+    whereas folding its power into the white noise (``A sqrt(dt / 2)`` per sqrt(Hz)) would spread it
+    over the low frequencies that observe tilt and degrade the attitude (measured: 0.1 -> 0.6 deg).
+    The RTK profile (fix type >= 5) takes the GNSS as height reference, the others the baro.
+    The magnetometer's noise is the sensor's raised to ``MAG_SIGMA_MIN``: the predicted field also
+    carries the gyro's unmodelled scale error, and at 0.15 mG the gate rejected 143 samples of
+    ``paper-rtk`` (docs/theory.md section 19). The hard iron starts at the profile's residual.
+
+    Parameters
+    ----------
+    profile : SensorProfile
+        Sensor figures (``heliform.sensor_profiles``).
+    **overrides
+        Any :class:`EstimatorConfig` field.
+    """
+    imu, gnss, baro, mag = profile.imu, profile.gnss, profile.baro, profile.mag
+    values: dict[str, object] = {
+        "gyro_noise_density": max(imu.gyro_noise_density, 1e-6),
+        "accel_noise_density": max(imu.accel_noise_density, 1e-5),
+        "gyro_bias_walk": max(imu.gyro_bias_walk, 1e-7),
+        "accel_bias_walk": max(imu.accel_bias_walk, 1e-6),
+        "gnss_pos_sigma_min": max(0.5 * min(gnss.horizontal_sigma, gnss.vertical_sigma), 1e-3),
+        "gnss_vel_sigma_min": max(0.5 * gnss.velocity_sigma, 1e-3),
+        "baro_sigma": max(3.0 * baro.noise_sigma, 0.3),  # drift and lag are no states (EKF2_BARO_NOISE 3.5 m)
+        "height_source": "gnss" if gnss.fix_type >= 5 else "baro",
+        "mag_sigma": max(mag.noise_sigma, MAG_SIGMA_MIN),
+        "init_mag_bias_sigma": max(mag.hard_iron_sigma, 1e-4),
+        "earth_field": tuple(mag.earth_field),
+        "init_gyro_bias_sigma": max(imu.gyro_bias_sigma, 1e-3),
+        "init_accel_bias_sigma": max(imu.accel_bias_sigma, 1e-2),
+        "buffer_s": max(0.3, 2.0 * gnss.latency_s + 0.1),
+    }
+    values.update(overrides)
+    return EstimatorConfig(**values)  # type: ignore[arg-type]
 
 
 def profile_estimator_config(profile: SensorProfile, g: float = 9.81) -> EstimatorConfig:
     """The estimator config every vehicle flying on ``profile`` uses (module docstring)."""
     return estimator_config(profile, gyro_bias_walk=max(GYRO_BIAS_WALK, profile.imu.gyro_bias_walk), gravity=g)
+
+
+def vehicle_estimate(profile: SensorProfile, inner_us: int, g: float = 9.81) -> VehicleEstimate:
+    """The :class:`VehicleEstimate` of a vehicle on ``profile``: its estimator and the rate notch at its rotor."""
+    notch = profile.imu.rotor_hz if NOTCH_BANDWIDTH_HZ > 0.0 else 0.0
+    return VehicleEstimate(profile_estimator_config(profile, g=g), inner_us, notch, NOTCH_BANDWIDTH_HZ)
+
+
+class RateNotch:
+    """A second-order notch on a 3-vector, e.g. velocity or body rates (RBJ biquad, transposed direct form II).
+
+    ``H(z)`` has unit gain at 0 Hz and a zero at ``f0``; at 500 Hz, ``f0 = 25`` Hz and a 10 Hz width it
+    delays a 2 Hz rate by 2 deg of phase.
+
+    Parameters
+    ----------
+    f0_hz, bandwidth_hz : float
+        Notch frequency and -3 dB width, Hz.
+    rate_hz : float
+        Sample rate, Hz (> 2 ``f0_hz``).
+    """
+
+    def __init__(self, f0_hz: float, bandwidth_hz: float, rate_hz: float) -> None:
+        w0 = 2.0 * math.pi * f0_hz / rate_hz
+        alpha = math.sin(w0) * bandwidth_hz / (2.0 * f0_hz)
+        a0 = 1.0 + alpha
+        self.b0, self.b1, self.b2 = 1.0 / a0, -2.0 * math.cos(w0) / a0, 1.0 / a0
+        self.a1, self.a2 = -2.0 * math.cos(w0) / a0, (1.0 - alpha) / a0
+        self._z1: np.ndarray | None = None
+        self._z2 = np.zeros(3)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Filter one sample ``(3,)`` (rad/s); the first sample starts the filter in its steady state."""
+        if self._z1 is None:
+            self._z2 = (self.b2 - self.a2) * x
+            self._z1 = (self.b1 - self.a1) * x + self._z2
+        y = self.b0 * x + self._z1
+        self._z1 = self.b1 * x - self.a1 * y + self._z2
+        self._z2 = self.b2 * x - self.a2 * y
+        return y
 
 
 def preroll_us(inner_us: int) -> int:
@@ -88,6 +179,9 @@ class VehicleEstimate:
         :func:`profile_estimator_config` of the vehicle's sensor profile.
     inner_us : int
         IMU period, us (the alignment span is a whole number of them).
+    notch_hz, notch_bandwidth_hz : float
+        :class:`RateNotch` on the velocity and rates of :attr:`x_hat` (0: none; :func:`vehicle_estimate`: the
+        rotor's).
 
     Attributes
     ----------
@@ -102,8 +196,12 @@ class VehicleEstimate:
         Innovations rejected by their gate per group (recorded samples only).
     """
 
-    def __init__(self, config: EstimatorConfig, inner_us: int) -> None:
+    def __init__(self, config: EstimatorConfig, inner_us: int, notch_hz: float = 0.0,
+                 notch_bandwidth_hz: float = NOTCH_BANDWIDTH_HZ) -> None:
         self.estimator = Estimator(config)
+        on = notch_hz > 0.0
+        self.notches = (RateNotch(notch_hz, notch_bandwidth_hz, 1e6 / inner_us),
+                        RateNotch(notch_hz, notch_bandwidth_hz, 1e6 / inner_us)) if on else None
         self.align_us = round(ALIGN_S * 1e6 / inner_us) * inner_us
         self.x_hat = np.zeros(12)
         self.samples = 0
@@ -163,6 +261,9 @@ class VehicleEstimate:
         if mag_frd is not None:
             est.fuse_mag(tau, mag_frd)
         self.x_hat[:] = est.state()
+        if self.notches is not None:
+            self.x_hat[3:6] = self.notches[0](self.x_hat[3:6])
+            self.x_hat[9:12] = self.notches[1](self.x_hat[9:12])
         if record:
             self._note_innovations()
         return True

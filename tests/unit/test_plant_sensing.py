@@ -117,7 +117,9 @@ def test_the_estimator_aligns_on_a_half_second_at_rest_and_then_flies_within_mm_
     for k in range(300):  # 0.6 s at rest, level: the specific force is -g along z
         if k % 50 == 0:
             est.on_frame(MSG_HIL_GPS, _payload(_gps(k * INNER_US, p=p, v=(0.0, 0.0, 0.0))))
+        # the field of a level vehicle heading north (the filter fuses the whole vector, so it must fit the tilt)
         est.on_frame(MSG_HIL_SENSOR, _payload(_sensor(k * INNER_US, accel=[0.0, 0.0, -9.81], gyro=[0.0, 0.0, 0.0],
+                                                      mag=np.array(load_sensor_profile("rtk").mag.earth_field),
                                                       baro_m=10.0)))
     assert est.aligned and est.rejected == 0
     assert np.all(np.abs(est.x_hat[0:3] - p) < 0.02), est.x_hat
@@ -155,3 +157,36 @@ def test_ekf_on_a_scenario_without_sensors_and_an_unknown_source_are_refused(tmp
     with pytest.raises(ValueError, match=why):
         attach_estimator(link, fleet, asked, INNER_US, 9.81, print)
     assert link.sensing is None
+
+
+def test_the_rate_notch_removes_the_rotor_tone_and_passes_a_two_hertz_rate_within_one_percent() -> None:
+    from fcs.control.sensing import RateNotch
+
+    t = np.arange(0.0, 4.0, 0.002)
+    for f_hz, low, high in ((25.0, 0.0, 1e-6), (2.0, 0.99, 1.0), (0.0, 1.0 - 1e-12, 1.0 + 1e-12)):
+        notch = RateNotch(25.0, 10.0, 500.0)
+        y = np.array([notch(np.full(3, 1.0 + math.sin(2.0 * math.pi * f_hz * s)))[0] for s in t])
+        amplitude = np.ptp(y[1000:]) / 2.0 if f_hz > 0.0 else float(np.mean(y))
+        assert low <= amplitude <= high, (f_hz, amplitude)
+
+
+def test_three_seconds_of_lost_imu_samples_at_rest_leave_the_estimate_within_5_cm_and_no_update_rejected() -> None:
+    """A cut line: the filter coasts across the gap (``Estimator._coast``) instead of integrating one span of 3 s."""
+    from fcs.control.sensing import vehicle_estimate
+    from gcs_tools.sim.sensing import gnss_sample
+    from sitl.sensors import FleetSensors
+
+    profile = load_sensor_profile("rtk")
+    sensors, estimate = FleetSensors(profile, [0], 1, INNER_US), vehicle_estimate(profile, INNER_US)
+    x = np.zeros(12)
+    x[8] = 0.3
+    worst = 0.0
+    for tau_us in range(0, 14_000_000, INNER_US):
+        r = sensors.read(0, tau_us, x, np.zeros(3))
+        if 6_000_000 <= tau_us < 9_000_000:
+            continue
+        estimate.feed(tau_us, r.accel, r.gyro, gnss_sample(r.fix), r.baro_m, r.mag)
+        if tau_us >= 10_000_000:
+            worst = max(worst, float(np.linalg.norm(estimate.x_hat[0:3])))
+    assert estimate.rejected == {"baro": 0, "gnss_pos": 0, "gnss_vel": 0, "mag": 0}
+    assert worst < 0.05, worst
