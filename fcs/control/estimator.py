@@ -266,7 +266,10 @@ class Estimator:
     def _propagate(self, dt: float, accel: np.ndarray, gyro: np.ndarray) -> None:
         """Nominal kinematics and covariance over ``dt`` (Sola eqs. 260 and 269-270)."""
         c, x = self.config, self.nominal
-        if dt != self._q_dt:  # the span is the inner period but at the first sample: compute once
+        # the span is the inner period but at the first sample and a coast; differences of sample times
+        # differ from it in their last bits, which must not cost a recomputation each (1e-9 s: far below
+        # any change of the noise)
+        if not abs(dt - self._q_dt) <= 1e-9:
             self._q_dt = dt
             self._q_diag = process_noise(dt, c.accel_noise_density, c.gyro_noise_density, c.gyro_bias_walk,
                                          c.accel_bias_walk, c.mag_bias_walk)
