@@ -36,7 +36,8 @@ NEIGHBOUR_TICKS = ("same", "previous")
 # Packed NFTSM gains (NftsmGains.vector).
 N_C1, N_C2, N_G1, N_G2, N_K1, N_K2, N_RHO, N_GAINS = range(8)
 # Packed observer gains (ObserverGains.vector).
-G_K1, G_K2, G_K3, G_K4, G_GAMMA, G_SIGMA_W, G_GAMMA_RHO, G_SIGMA_RHO, G_MULTIVARIABLE, G_GAINS = range(10)
+(G_K1, G_K2, G_K3, G_K4, G_GAMMA, G_SIGMA_W, G_GAMMA_RHO, G_SIGMA_RHO, G_MULTIVARIABLE,
+ G_ADAPT_RATE, G_ADAPT_LEAK, G_ADAPT_BAND, G_ADAPT_MAX, G_GAINS) = range(14)
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,16 @@ class ObserverGains:
         Adaptation rate and leakage of rho_hat, >= 0.
     multivariable : bool
         Norm-based (True) or componentwise (False) finite-time terms.
+    adapt_rate : float
+        Growth rate of the adaptive gain scale ``ell`` while ``||e|| > adapt_band``, 1/s, >= 0;
+        0 (the default) switches the adaptation off, ``ell = 1`` (theory 5.7).
+    adapt_leak : float
+        Rate at which ``ell`` leaks back towards 1 while ``||e|| <= adapt_band``, 1/s, >= 0.
+    adapt_band : float
+        Half-width mu of the sliding band on ``||e||``, in the units of x2 (m/s outer, rad/s
+        inner), > 0 when the adaptation is on.
+    adapt_max : float
+        Upper bound of ``ell``, >= 1: the switching gain never exceeds ``adapt_max k2``.
     """
 
     k1: float
@@ -105,16 +116,31 @@ class ObserverGains:
     gamma_rho: float = 1.0
     sigma_rho: float = 0.1
     multivariable: bool = True
+    adapt_rate: float = 0.0
+    adapt_leak: float = 0.0
+    adapt_band: float = 0.0
+    adapt_max: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("k1", "k2"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"observer {name} = {value}: must be > 0 (theory 10 item 9)")
-        for name in ("k3", "k4", "Gamma", "sigma_W", "gamma_rho", "sigma_rho"):
+        for name in ("k3", "k4", "Gamma", "sigma_W", "gamma_rho", "sigma_rho", "adapt_rate", "adapt_leak",
+                     "adapt_band"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"observer {name} = {value}: must be >= 0")
+        if not (math.isfinite(self.adapt_max) and self.adapt_max >= 1.0):
+            raise ValueError(f"observer adapt_max = {self.adapt_max}: must be >= 1 (theory 5.7)")
+        if self.adapt_rate > 0 and not self.adapt_band > 0:
+            raise ValueError(f"observer adapt_band = {self.adapt_band}: must be > 0 when adapt_rate > 0 "
+                             "(a zero band never lets the gain leak back, theory 5.7)")
+
+    @property
+    def adaptive(self) -> bool:
+        """True when the switching gain adapts (theory 5.7)."""
+        return self.adapt_rate > 0 and self.adapt_max > 1.0
 
     def vector(self) -> np.ndarray:
         """Packed ``(G_GAINS,)`` form for the kernels."""
@@ -123,6 +149,8 @@ class ObserverGains:
         g[G_GAMMA], g[G_SIGMA_W] = self.Gamma, self.sigma_W
         g[G_GAMMA_RHO], g[G_SIGMA_RHO] = self.gamma_rho, self.sigma_rho
         g[G_MULTIVARIABLE] = 1.0 if self.multivariable else 0.0
+        g[G_ADAPT_RATE], g[G_ADAPT_LEAK] = self.adapt_rate, self.adapt_leak
+        g[G_ADAPT_BAND], g[G_ADAPT_MAX] = self.adapt_band, self.adapt_max
         return g
 
 
@@ -212,6 +240,11 @@ class ControllerConfig:
 
     Attributes
     ----------
+    filter_scale_max : float
+        With an adaptive outer observer: the factor (>= 1) on the filter bound at full gain
+        scale. The bound then follows the outer scale ``ell`` linearly, from ``filter_L`` at
+        ``ell = 1`` to ``filter_scale_max filter_L`` at ``ell = adapt_max`` (theory 5.7); 1 keeps
+        it static.
     variant : str
         ``fmnndo`` (the method), ``no-observer`` (estimates forced to 0), ``no-nn``
         (Gamma = 0 in both observers) or ``pid`` (the cascaded baseline).
@@ -232,10 +265,20 @@ class ControllerConfig:
     pid: PidGains
     variant: str = "fmnndo"
     neighbour_tick: str = "same"
+    filter_scale_max: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.filter_scale_max) and self.filter_scale_max >= 1.0):
+            raise ValueError(f"filter scale_max = {self.filter_scale_max}: must be >= 1 (theory 5.7)")
 
     @property
     def use_observer(self) -> bool:
         return self.variant in ("fmnndo", "no-nn")
+
+    @property
+    def filter_follows_gain(self) -> bool:
+        """True when the filter bound follows the outer observer's adaptive gain scale (theory 5.7)."""
+        return self.filter_scale_max > 1.0 and self.use_observer and self.outer_observer.adaptive
 
     def filter_L_array(self) -> np.ndarray:
         return np.array(self.filter_L, dtype=float)

@@ -57,8 +57,10 @@ def _nftsm(t: Table) -> NftsmGains:
 
 def _observer(t: Table) -> ObserverGains:
     keys = ("k1", "k2", "k3", "k4", "Gamma", "sigma_W", "gamma_rho", "sigma_rho")
-    t.reject_unknown({*keys, "multivariable"})
+    adaptive = {"adapt_rate": 0.0, "adapt_leak": 0.0, "adapt_band": 0.0, "adapt_max": 1.0}  # theory 5.7: off
+    t.reject_unknown({*keys, *adaptive, "multivariable"})
     values: dict[str, Any] = {k: t.number(k) for k in keys}
+    values.update({k: t.number(k, default) for k, default in adaptive.items()})
     values["multivariable"] = t.boolean("multivariable", default=True)
     try:
         return ObserverGains(**values)
@@ -103,10 +105,11 @@ def parse_controller(root: Table, variant: str = "fmnndo") -> ControllerConfig:
         s.number("tilt_max_rad", gt=0.0, lt=1.5),
     )
     f = root.table("filter")
-    f.reject_unknown({"L"})
+    f.reject_unknown({"L", "scale_max"})
     L = f.vector("L", length=3)
     if min(L) <= 0:
         raise f.error("L", f"= {L}: bounds must be > 0")
+    scale_max = f.number("scale_max", 1.0, ge=1.0)  # theory 5.7: 1 = a static bound
     p = root.table("pid")
     p.reject_unknown({"kp", "ki", "kd", "integrator_limit_mps2", "attitude_p", "rate_p", "rate_i_over_p"})
     pid = PidGains(
@@ -133,6 +136,7 @@ def parse_controller(root: Table, variant: str = "fmnndo") -> ControllerConfig:
         inner_observer=inner_observer,
         inner_rbf=inner_rbf,
         filter_L=(L[0], L[1], L[2]),
+        filter_scale_max=scale_max,
         pid=pid,
         variant=variant,
         neighbour_tick=neighbour_tick,

@@ -11,6 +11,15 @@ For a second-order plant ``x1' = x2, x2' = f + G u + D`` with x2 measured and D 
     rho'   = gamma_rho (|e| - sigma_rho rho_hat)
     D_hat  = W_hat^T h(xi) + zeta
 
+Optional adaptive switching gain (theory 5.7; Shtessel, Taleb and Plestan, Automatica 48 (2012)
+759-769): k2 and k1 above are ``ell k2`` and ``sqrt(ell) k1``, with a scale ``ell`` in
+``[1, adapt_max]`` that grows at ``adapt_rate`` while ``|e| > adapt_band`` (the observer is out
+of its sliding band) and leaks back at ``adapt_leak`` inside it:
+
+.. code-block:: text
+
+    ell'   = adapt_rate   if |e| > adapt_band,   else -adapt_leak,   ell clamped to [1, adapt_max]
+
 The componentwise variant replaces ``e/|e|^(1/2)`` with ``sig^(1/2)(e)`` and ``e/|e|`` with
 ``sign(e)``.
 
@@ -33,6 +42,10 @@ from fcs.control.buffers import buffer
 from fcs.control.rbf import rbf_features
 from fcs.control.sig import sig
 from heliform.controller import (
+    G_ADAPT_BAND,
+    G_ADAPT_LEAK,
+    G_ADAPT_MAX,
+    G_ADAPT_RATE,
     G_GAMMA,
     G_GAMMA_RHO,
     G_K1,
@@ -47,12 +60,49 @@ from heliform.controller import (
 )
 from heliform.jit import kernel
 
-__all__ = ["Fmnndo", "ObserverGains", "fmnndo_correct", "fmnndo_predict"]
+__all__ = ["Fmnndo", "ObserverGains", "adapt_scale", "fmnndo_correct", "fmnndo_predict"]
 
-# Packed observer state: z (3), zeta (3), rho_hat, e (3), initialised flag.
-S_Z, S_ZETA, S_RHO, S_E, S_INIT, N_STATE = 0, 3, 6, 7, 10, 11
+# Packed observer state: z (3), zeta (3), rho_hat, e (3), initialised flag, ell - 1 (the adaptive
+# gain scale minus one, so that a zeroed state is the unadapted observer).
+S_Z, S_ZETA, S_RHO, S_E, S_INIT, S_ADAPT, N_STATE = 0, 3, 6, 7, 10, 11, 12
 
 _EPS = 1e-12
+
+
+@kernel
+def adapt_scale(excess, norm, gains, dt) -> float:
+    """One Euler step of the adaptive gain scale (theory 5.7): the new ``ell - 1``.
+
+    Parameters
+    ----------
+    excess : float
+        ``ell - 1`` before the step, >= 0 (dimensionless).
+    norm : float
+        ``||e||`` of this sample, in the units of x2 (m/s outer, rad/s inner).
+    gains : (G_GAINS,) float
+        Packed gains (``G_ADAPT_*``).
+    dt : float
+        Sample period, s.
+
+    Returns
+    -------
+    float
+        ``ell - 1`` after the step, in ``[0, adapt_max - 1]``: it grows at ``adapt_rate`` while
+        ``norm > adapt_band`` and leaks back at ``adapt_leak`` otherwise (0 when the adaptation is off).
+    """
+    rate = gains[G_ADAPT_RATE]
+    if rate == 0.0:
+        return 0.0
+    if norm > gains[G_ADAPT_BAND]:
+        excess += dt * rate
+    else:
+        excess -= dt * gains[G_ADAPT_LEAK]
+    top = gains[G_ADAPT_MAX] - 1.0
+    if excess > top:
+        excess = top
+    if excess < 0.0:
+        excess = 0.0
+    return excess
 
 
 @kernel
@@ -94,7 +144,8 @@ def fmnndo_correct(state, W, h, x2, xi, centres, inv_two_b2, gains, dt, d_hat) -
     norm = math.sqrt(norm)
     ne = norm + _EPS
     rbf_features(xi, centres, inv_two_b2, h)
-    k2 = gains[G_K2] + state[S_RHO]
+    # The switching gain of this sample uses the scale reached at the previous one (explicit Euler).
+    k2 = gains[G_K2] * (1.0 + state[S_ADAPT]) + state[S_RHO]
     k4 = gains[G_K4]
     multivariable = gains[G_MULTIVARIABLE] != 0.0
     for k in range(3):
@@ -108,6 +159,7 @@ def fmnndo_correct(state, W, h, x2, xi, centres, inv_two_b2, gains, dt, d_hat) -
             for k in range(3):
                 W[j, k] += dt * rate * (h[j] * state[S_E + k] - leak * W[j, k])
     state[S_RHO] += dt * gains[G_GAMMA_RHO] * (norm - gains[G_SIGMA_RHO] * state[S_RHO])
+    state[S_ADAPT] = adapt_scale(state[S_ADAPT], norm, gains, dt)
     for k in range(3):
         acc = state[S_ZETA + k]
         for j in range(W.shape[0]):
@@ -137,10 +189,12 @@ def fmnndo_predict(state, f_plus_Gu, d_hat, gains, dt) -> None:
         norm += state[S_E + k] * state[S_E + k]
     root = math.sqrt(math.sqrt(norm) + _EPS)
     multivariable = gains[G_MULTIVARIABLE] != 0.0
+    # k1 follows sqrt(ell): the ratio k1 / sqrt(k2) of the super-twisting tuning is kept (theory 5.7).
+    k1 = gains[G_K1] * math.sqrt(1.0 + state[S_ADAPT])
     for k in range(3):
         e = state[S_E + k]
         sqrt_term = e / root if multivariable else sig(e, 0.5)
-        state[S_Z + k] += dt * (f_plus_Gu[k] + d_hat[k] + gains[G_K1] * sqrt_term + gains[G_K3] * e)
+        state[S_Z + k] += dt * (f_plus_Gu[k] + d_hat[k] + k1 * sqrt_term + gains[G_K3] * e)
 
 
 class Fmnndo:
@@ -214,3 +268,8 @@ class Fmnndo:
     def rho_hat(self) -> float:
         """Adaptive bound estimate."""
         return float(self.state[S_RHO])
+
+    @property
+    def gain_scale(self) -> float:
+        """Adaptive gain scale ``ell`` (1 without adaptation; theory 5.7)."""
+        return 1.0 + float(self.state[S_ADAPT])

@@ -26,7 +26,7 @@ from fcs.control.buffers import buffer
 from fcs.control.sig import sig
 from heliform.jit import kernel
 
-__all__ = ["LevantFilter", "levant_step"]
+__all__ = ["LevantFilter", "follow_bound", "levant_step"]
 
 LAMBDA0, LAMBDA1, LAMBDA2 = 1.1, 1.5, 2.0
 
@@ -73,6 +73,27 @@ def levant_step(z, f, L, angle_axes, dt: float, out) -> None:
         z[k, 0] = z0 + dt * v0
         z[k, 1] = z1 + dt * v1
         z[k, 2] = z2 - dt * LAMBDA0 * Lk * sig(z2 - v1, 0.0)
+
+
+@kernel
+def follow_bound(L, L_low, L_high, fraction: float) -> None:
+    """Bounds that follow an adaptive gain: ``L = L_low + fraction (L_high - L_low)`` (theory 5.7).
+
+    Parameters
+    ----------
+    L : (m,) float
+        Receives the bounds, rad/s^3.
+    L_low, L_high : (m,) float
+        Bounds at fraction 0 (calm) and 1 (full gain), rad/s^3.
+    fraction : float
+        Where the gain scale is in its range, clamped to [0, 1].
+    """
+    if fraction < 0.0:
+        fraction = 0.0
+    if fraction > 1.0:
+        fraction = 1.0
+    for k in range(L.shape[0]):
+        L[k] = L_low[k] + fraction * (L_high[k] - L_low[k])
 
 
 class LevantFilter:

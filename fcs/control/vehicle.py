@@ -20,11 +20,11 @@ import numpy as np
 from fcs.control.attitude import N_WORK as N_INNER_WORK
 from fcs.control.attitude import AttitudeController
 from fcs.control.buffers import buffer
-from fcs.control.fmnndo import N_STATE
+from fcs.control.fmnndo import N_STATE, S_ADAPT
 from fcs.control.formation import N_WORK as N_OUTER_WORK
 from fcs.control.formation import FormationLaw
 from fcs.control.graph import CommGraph
-from fcs.control.levant import LevantFilter
+from fcs.control.levant import LevantFilter, follow_bound
 from fcs.control.offsets import FormationSlots
 from fcs.control.pid import N_QWORK, N_RWORK, PidAttitude, PidFormation
 from heliform.airframe import Airframe
@@ -147,6 +147,13 @@ class FollowerController:
         self.filter = LevantFilter(
             config.filter_L_array(), self.filter_us * 1e-6, angle_axes=[1.0, 1.0, 1.0], out=row("ref")
         )
+        # With an adaptive outer observer the filter bound follows its gain scale (theory 5.7):
+        # a larger switching gain makes a faster attitude command, which a static L cannot follow.
+        self._follow = config.filter_follows_gain and config.variant != "pid"
+        if self._follow:
+            self._L_low = config.filter_L_array()
+            self._L_high = config.filter_scale_max * self._L_low
+            self._scale_span = config.outer_observer.adapt_max - 1.0
         self.set_graph(graph)
         self.solo = False
         self._no_nb = np.zeros((0, NEIGHBOUR_FIELDS))
@@ -211,6 +218,9 @@ class FollowerController:
                 raise ValueError("the outer loop is due: neighbour and leader states are required")
             self._outer(t_us * 1e-6, x, neighbours, leader)
         if run_filter:
+            if self._follow:
+                excess = self.outer.observer.state[S_ADAPT]
+                follow_bound(self.filter.L, self._L_low, self._L_high, excess / self._scale_span)
             self.filter.step(self.theta_d)
         if run_inner:
             ua = self.inner.step(x[6:9], x[9:12], self.ref, self.u[0], self.u[1])
