@@ -102,7 +102,7 @@ class ObserverGains:
         Rate at which ``ell`` leaks back towards 1 while ``||e|| <= adapt_band``, 1/s, >= 0.
     adapt_band : float
         Half-width mu of the sliding band on ``||e||``, in the units of x2 (m/s outer, rad/s
-        inner), > 0 when the adaptation is on.
+        inner), > 0.
     adapt_max : float
         Upper bound of ``ell``, >= 1: the switching gain never exceeds ``adapt_max k2``.
     """
@@ -118,7 +118,7 @@ class ObserverGains:
     multivariable: bool = True
     adapt_rate: float = 0.0
     adapt_leak: float = 0.0
-    adapt_band: float = 0.0
+    adapt_band: float = 0.01
     adapt_max: float = 1.0
 
     def __post_init__(self) -> None:
@@ -126,15 +126,14 @@ class ObserverGains:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"observer {name} = {value}: must be > 0 (theory 10 item 9)")
-        for name in ("k3", "k4", "Gamma", "sigma_W", "gamma_rho", "sigma_rho", "adapt_rate", "adapt_leak",
-                     "adapt_band"):
+        for name in ("k3", "k4", "Gamma", "sigma_W", "gamma_rho", "sigma_rho", "adapt_rate", "adapt_leak"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"observer {name} = {value}: must be >= 0")
         if not (math.isfinite(self.adapt_max) and self.adapt_max >= 1.0):
             raise ValueError(f"observer adapt_max = {self.adapt_max}: must be >= 1 (theory 5.7)")
-        if self.adapt_rate > 0 and not self.adapt_band > 0:
-            raise ValueError(f"observer adapt_band = {self.adapt_band}: must be > 0 when adapt_rate > 0 "
+        if not (math.isfinite(self.adapt_band) and self.adapt_band > 0):
+            raise ValueError(f"observer adapt_band = {self.adapt_band}: must be > 0 "
                              "(a zero band never lets the gain leak back, theory 5.7)")
 
     @property

@@ -57,7 +57,7 @@ def _nftsm(t: Table) -> NftsmGains:
 
 def _observer(t: Table) -> ObserverGains:
     keys = ("k1", "k2", "k3", "k4", "Gamma", "sigma_W", "gamma_rho", "sigma_rho")
-    adaptive = {"adapt_rate": 0.0, "adapt_leak": 0.0, "adapt_band": 0.0, "adapt_max": 1.0}  # theory 5.7: off
+    adaptive = {"adapt_rate": 0.0, "adapt_leak": 0.0, "adapt_band": 0.01, "adapt_max": 1.0}  # theory 5.7: off
     t.reject_unknown({*keys, *adaptive, "multivariable"})
     values: dict[str, Any] = {k: t.number(k) for k in keys}
     values.update({k: t.number(k, default) for k, default in adaptive.items()})
