@@ -13,13 +13,21 @@ import pytest
 
 from heliform import jit
 
-SCRIPT = """
+SCRIPT = r"""
 import json, sys
 import numpy as np
 from heliform import jit
 from heliform.scenario import load_scenario
 from gcs_tools.sim.inprocess import run_inprocess
-rec = run_inprocess(load_scenario("paper"), sys.argv[1], duration_s=0.5)
+from heliform.config import Table
+from heliform.controller_config import load_controller_config
+variant, adaptive = sys.argv[1].split("+")[0], sys.argv[1].endswith("+adaptive")
+config = None
+if adaptive:  # theory 5.7: the adaptive outer observer and the filter bound that follows it
+    text = ("[outer.observer]\nadapt_rate = 60.0\nadapt_leak = 10.0\nadapt_band = 0.01\nadapt_max = 12.0\n"
+            "[filter]\nscale_max = 3.0\n")
+    config = load_controller_config(Table.from_text(text, source="adaptive"), variant)
+rec = run_inprocess(load_scenario("paper"), variant, duration_s=0.5, config=config)
 np.save(sys.argv[2], rec.x)
 print(json.dumps({"backend": jit.backend()}))
 """
@@ -36,7 +44,7 @@ def fly(tmp_path: Path, variant: str, jit_on: bool) -> np.ndarray:
 
 
 @pytest.mark.skipif(not jit.ENABLED, reason="numba not installed")
-@pytest.mark.parametrize("variant", ["fmnndo", "pid"])
+@pytest.mark.parametrize("variant", ["fmnndo", "pid", "fmnndo+adaptive"])
 def test_python_and_numba_controllers_fly_the_same_first_half_second(tmp_path: Path, variant: str) -> None:
     compiled = fly(tmp_path, variant, True)
     plain = fly(tmp_path, variant, False)
