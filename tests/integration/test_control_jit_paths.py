@@ -25,7 +25,7 @@ variant, adaptive = sys.argv[1].split("+")[0], sys.argv[1].endswith("+adaptive")
 config = None
 if adaptive:  # theory 5.7: the adaptive outer observer and the filter bound that follows it
     text = ("[outer.observer]\nadapt_rate = 60.0\nadapt_leak = 10.0\nadapt_band = 0.01\nadapt_max = 12.0\n"
-            "[filter]\nscale_max = 3.0\n")
+            "[filter]\nscale_max = 4.0\n")
     config = load_controller_config(Table.from_text(text, source="adaptive"), variant)
 rec = run_inprocess(load_scenario("paper"), variant, duration_s=0.5, config=config)
 np.save(sys.argv[2], rec.x)

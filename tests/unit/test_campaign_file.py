@@ -91,3 +91,23 @@ def test_campaign_table_errors(line_text, field):
     with pytest.raises(ConfigError) as info:
         parse("\n".join(lines) + "\n")
     assert info.value.field == field and info.value.line == 3
+
+
+def test_the_evidence_campaign_flies_one_adaptive_configuration_on_all_three_scenarios():
+    from gcs_tools.sim.inprocess import controller_config
+
+    c = load_campaign("evidence")
+    assert len(c.runs) == 3 * 4 * 100
+    assert {r.scenario for r in c.runs} == {"paper", "turbulence", "gusty"}
+    configs = {}
+    for r in c.runs:
+        if r.seed == 1:  # the configuration does not depend on the seed
+            configs[(r.scenario, r.controller)] = apply_gains(controller_config(scenario_for(r), r.controller),
+                                                              r.gains)
+    for controller in ("fmnndo", "pid", "no-nn", "no-observer"):
+        paper = configs[("paper", controller)]
+        assert configs[("turbulence", controller)] == paper == configs[("gusty", controller)]
+    method = configs[("paper", "fmnndo")]
+    assert method.outer_observer.adaptive and method.filter_follows_gain
+    assert (method.outer_observer.k1, method.outer_observer.k2, method.outer_observer.adapt_max) == (1.34, 1.0, 12.0)
+    assert method.filter_L == (50.0, 50.0, 50.0) and method.filter_scale_max == 4.0
