@@ -8,7 +8,7 @@ Per scenario and controller: runs, median RMS and max formation error after 15 s
 percentile-bootstrap 95 % intervals (:func:`gcs_tools.sim.campaign_report.bootstrap_ci`, the campaign's
 own intervals); the PID / FMNNDO RMS ratio, paired by seed (the same plant and disturbance: common random
 numbers), its median and interval; the share of FMNNDO paper runs under 1e-3 m after 15 s with its
-interval; the worst chattering per step (theory 10.12) and whether every run kept its inputs within limits.
+interval; the median and worst chattering per step (theory 10.12) and whether every run kept its inputs within limits.
 Only seeds flown by every controller of a scenario count, so a partial campaign gives a paired table.
 """
 
@@ -38,7 +38,8 @@ def table(folder: Path) -> str:
     for r in ok:
         by.setdefault(r["scenario"], {}).setdefault(r["controller"], {})[r["seed"]] = r["metrics"]
     out = ["| scenario | controller | runs | RMS after 15 s, m: median [95 % CI] | max after 15 s, m: median [95 % CI] "
-           "| worst chattering a / b / T_T per step | inputs within limits |", "|---|---|---|---|---|---|---|"]
+           "| chattering a / b / T_T per step: median (worst) | inputs within limits |",
+           "|---|---|---|---|---|---|---|"]
     notes = []
     for scenario in ("paper", "turbulence", "gusty"):
         if scenario not in by:
@@ -51,10 +52,11 @@ def table(folder: Path) -> str:
             m = [flown[c][s] for s in seeds]
             rms = np.array([x["formation_error_rms_after_15s_m"] for x in m])
             mx = np.array([x["formation_error_max_after_15s_m"] for x in m])
-            ch = [max(x[k] for x in m) for k in ("chattering_a_rad", "chattering_b_rad", "chattering_T_T_N")]
+            ch = [(float(np.median([x[k] for x in m])), max(x[k] for x in m))
+                  for k in ("chattering_a_rad", "chattering_b_rad", "chattering_T_T_N")]
             inside = sum(bool(x["inputs_within_limits"]) for x in m)
             out.append(f"| {scenario} | {c} | {len(m)} | {_ci(rms)} | {_ci(mx)} | "
-                       f"{ch[0]:.4f} / {ch[1]:.4f} / {ch[2]:.3f} | {inside} of {len(m)} |")
+                       + " / ".join(f"{med:.4f} ({worst:.4f})" for med, worst in ch) + f" | {inside} of {len(m)} |")
         ratio = np.array([flown["pid"][s]["formation_error_rms_after_15s_m"]
                           / flown["fmnndo"][s]["formation_error_rms_after_15s_m"] for s in seeds])
         notes.append(f"- {scenario}: PID / FMNNDO RMS after 15 s, paired by seed, {len(seeds)} seeds: median "
