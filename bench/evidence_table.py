@@ -65,6 +65,10 @@ def table(folder: Path) -> str:
             under = np.array([flown["fmnndo"][s]["formation_error_max_after_15s_m"] < 1e-3 for s in seeds], float)
             notes.append(f"- paper: FMNNDO max after 15 s < 1e-3 m in {int(under.sum())} of {len(seeds)} runs "
                          f"(share {_ci(under, np.mean)})")
+            budget = {"chattering_a_rad": 0.01, "chattering_b_rad": 0.005, "chattering_T_T_N": 0.05}  # theory 10.12
+            over = sum(any(flown["fmnndo"][s][k] >= b for k, b in budget.items()) for s in seeds)
+            notes.append(f"- paper: FMNNDO chattering at or over the budget of theory 10.12 (a 0.01 rad, b 0.005 rad, "
+                         f"T_T 0.05 N per step) in {over} of {len(seeds)} runs")
     return "\n".join([*out, "", *notes])
 
 
