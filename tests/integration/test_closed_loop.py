@@ -168,3 +168,29 @@ def test_controller_config_rejects_rates_that_do_not_divide_the_plant_step() -> 
     config = dataclasses.replace(controller_config(scenario, "fmnndo"), rates=Rates(400.0, 200.0, 400.0))
     with pytest.raises(ConfigError, match="inner_hz"):
         run_inprocess(scenario, config=config, duration_s=0.1)  # 2500 us is not a multiple of 1000 us
+
+
+def _one_adaptive_configuration() -> tuple:
+    """Theory 5.7 / 17.1: the reference gains plus the adaptive outer observer, the same for every scenario
+    (the scenarios' own [controller] overrides are replaced by the reference values)."""
+    from heliform.controller_config import load_controller_config
+
+    reference = load_controller_config()
+    observer = dataclasses.replace(reference.outer_observer, adapt_rate=60.0, adapt_leak=10.0, adapt_band=0.01,
+                                   adapt_max=12.0)
+    return (("outer_nftsm", reference.outer_nftsm), ("outer_observer", observer),
+            ("inner_nftsm", reference.inner_nftsm), ("filter_L", reference.filter_L), ("filter_scale_max", 4.0))
+
+
+def test_one_adaptive_configuration_flies_paper_below_a_millimetre_within_the_chattering_budget() -> None:
+    _, m = scenario_run("paper", overrides=_one_adaptive_configuration())
+    assert m["formation_error_max_after_15s_m"] < 1e-3
+    assert m["chattering_a_rad"] < 0.01 and m["chattering_b_rad"] < 0.005 and m["chattering_T_T_N"] < 0.05
+    assert m["inputs_within_limits"]
+
+
+def test_the_same_adaptive_configuration_beats_pid_by_two_times_on_gusty() -> None:
+    _, adaptive = scenario_run("gusty", overrides=_one_adaptive_configuration())
+    _, pid = scenario_run("gusty", "pid")
+    assert pid["formation_error_rms_after_15s_m"] >= 2.0 * adaptive["formation_error_rms_after_15s_m"]
+    assert adaptive["inputs_within_limits"]
