@@ -91,6 +91,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--runs", type=int, default=8, help="runs of the scaling campaign (default 8)")
     parser.add_argument("--no-dask", action="store_true", help="skip the LocalCluster figures")
+    parser.add_argument("--json", action="store_true", help="JSON on stdout (the only output; for bench/run.py)")
     args = parser.parse_args()
     result = {"overhead": overhead(args.duration, args.repeats),
               "scaling": scaling(args.runs, args.duration, not args.no_dask)}

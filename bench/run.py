@@ -2,7 +2,7 @@
 
 Usage::
 
-    python bench/run.py --json [--quick] [--only inprocess,fullstack,blocks,realtime,sensors] [--out FILE]
+    python bench/run.py --json [--quick] [--only inprocess,fullstack,blocks,realtime,sensors,campaign] [--out FILE]
 
 Runs each benchmark of ``bench/`` as its own process (``--json``) and gathers:
 
@@ -20,10 +20,15 @@ Runs each benchmark of ``bench/`` as its own process (``--json``) and gathers:
   (``bench/realtime.py``), one process per vehicle; 8 also with ``SCHED_FIFO``;
 - ``sensors``: the estimator's cost in lockstep: ``paper-rtk`` with its 4 followers and the leader in
   one heli-fcs, on ``--state-source truth`` and ``ekf`` side by side, alternating, twice each;
-- ``targets``: issue 10's (and issue 4's) acceptance figures, and issue 24's estimator cost (ekf RTF at
-  least 75 % of truth's, medians), against what was measured.
+- ``campaign``: what ``heli-fleet campaign`` adds to a run and what a second worker buys
+  (``bench/campaign.py``: a campaign run against a lone warm in-process run of the paper scenario
+  with its metrics, as ``heli-fleet sim`` computes them; the wall time of the 100-seed paper
+  campaign (30 s runs) on 2 local workers and on a 2-process Dask LocalCluster against 1: about
+  11 minutes of the suite's time);
+- ``targets``: issue 10's (and issue 4's) acceptance figures, issue 24's estimator cost (ekf RTF at
+  least 75 % of truth's, medians) and issue 25's campaign ratios, against what was measured.
 
-It takes 6-12 minutes (``--quick``: about 4, with shorter runs). Run it on an otherwise
+It takes 17-23 minutes (``--quick``: about 6, with shorter runs). Run it on an otherwise
 idle machine; this 2-core VM's figures move by about +-30 % between runs.
 """
 
@@ -40,7 +45,7 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-PARTS = ("inprocess", "fullstack", "blocks", "realtime", "sensors")
+PARTS = ("inprocess", "fullstack", "blocks", "realtime", "sensors", "campaign")
 
 
 def bench(script: str, *args: str, timeout_s: float = 1200.0) -> dict:
@@ -149,6 +154,14 @@ def targets(result: dict) -> list[dict]:
     if by_source.get("truth") and by_source.get("ekf"):
         ratio = statistics.median(by_source["ekf"]) / statistics.median(by_source["truth"])
     row("lockstep paper-rtk, 4 followers in one heli-fcs: RTF ekf / truth (issue 24)", 0.75, ratio)
+    campaign = result.get("campaign") or {}
+    # a lone heli-fleet sim flies the run and computes its metrics before it writes its report
+    row("campaign run / lone warm heli-fleet sim run (run + metrics; issue 25)", 1.1,
+        (campaign.get("overhead") or {}).get("ratio_with_metrics"), above=False)
+    scaling = campaign.get("scaling") or {}
+    for engine, what in (("local", "local workers"), ("local_cluster", "a Dask LocalCluster")):
+        row(f"campaign wall time, 2 / 1 workers on {what} (issue 25)", 0.6,
+            (scaling.get(engine) or {}).get("ratio"), above=False)
     return rows
 
 
@@ -177,6 +190,10 @@ def main(argv: list[str] | None = None) -> int:
         result["realtime"] = realtime(args.quick, args.port_offset + 300)
     if "sensors" in parts:
         result["sensors"] = sensors(args.quick, args.port_offset + 400)
+    if "campaign" in parts:
+        # the issue's figure is the 100-seed paper campaign (30 s runs); --quick: 24 seeds of 10 s
+        result["campaign"] = bench("campaign.py", "--duration", "10" if args.quick else "30",
+                                   "--runs", "24" if args.quick else "100", timeout_s=3000.0)
     result["targets"] = targets(result)
     text = json.dumps(result, indent=1)
     if args.out is not None:
