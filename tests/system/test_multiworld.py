@@ -68,8 +68,8 @@ def one_world(tmp_path_factory) -> dict[str, np.ndarray]:
     """The paper scenario in one world on loopback: the reference."""
     out = tmp_path_factory.mktemp("one_world")
     offset = random.randrange(0, 400, 4)
-    fleet_path = write_fleet_file(out / "fleet.toml", "paper", name="mw1", base_port=34000 + offset,
-                                  zenoh_port=35000 + offset, gcs_port=36000 + offset, api_base_port=36500 + offset,
+    fleet_path = write_fleet_file(out / "fleet.toml", "paper", name="mw1", base_port=28000 + offset,
+                                  zenoh_port=29000 + offset, gcs_port=29400 + offset, api_base_port=29800 + offset,
                                   step_timeout_s=5.0)
     with FleetProcesses(out) as procs:
         world = start_fleet(procs, load_fleet(fleet_path), fleet_path,
@@ -116,10 +116,12 @@ def test_a_fleet_split_across_two_worlds_on_two_hosts_flies_bit_for_bit_what_one
 
 
 def test_a_world_that_dies_is_named_by_the_other_within_its_step_timeout_never_a_silent_freeze(tmp_path) -> None:
+    # below Linux's ephemeral ports (32768-60999): an outgoing connection of the suite once held one of
+    # these as its local port, and world b could not listen ("Address already in use")
     offset = random.randrange(0, 400, 4)
     fleets = {w: write_fleet_file(tmp_path / w / "fleet.toml", "paper", name=f"mwk{offset}", step_timeout_s=2.0,
-                                  base_port=37000 + offset + (0 if w == "a" else 200), zenoh_port=38000 + offset,
-                                  gcs_port=39000 + offset, api_base_port=39500 + offset, world_split=split)
+                                  base_port=28000 + offset + (0 if w == "a" else 200), zenoh_port=29000 + offset,
+                                  gcs_port=29400 + offset, api_base_port=29800 + offset, world_split=split)
               for w, split in (("a", A), ("b", B))}
     run = _split_run(tmp_path, fleets, duration_s=30.0, routers=("a",), kill_world_b_at=1.5)
     assert run["codes"]["a"] == 1
