@@ -273,7 +273,7 @@ def load_airframe(name_or_path: str | Path = "xcell60") -> Airframe:
         Unknown name, unreadable file, or invalid content (field and line named).
     """
     candidate = Path(name_or_path)
-    if candidate.suffix == ".toml" or candidate.exists():
+    if candidate.suffix == ".toml" or candidate.is_file():  # a folder of that name is not the file
         return parse_airframe(Table.from_file(candidate))
     folder = resources.files("heliform") / "airframes"
     resource = folder / f"{name_or_path}.toml"

@@ -216,7 +216,7 @@ def available_scenarios() -> list[str]:
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load a shipped scenario by name (``"paper"``) or a scenario file by path."""
     candidate = Path(name_or_path)
-    if candidate.suffix == ".toml" or candidate.exists():
+    if candidate.suffix == ".toml" or candidate.is_file():  # a folder of that name is not the file
         return parse_scenario(Table.from_file(candidate))
     resource = resources.files("heliform") / "scenarios" / f"{name_or_path}.toml"
     if not resource.is_file():

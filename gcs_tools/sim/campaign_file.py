@@ -417,7 +417,7 @@ def available_campaigns() -> list[str]:
 def load_campaign(name_or_path: str | Path) -> Campaign:
     """Load a campaign file by path, or a shipped one by name (``"paper-seeds"``)."""
     candidate = Path(name_or_path)
-    if candidate.suffix == ".toml" or candidate.exists():
+    if candidate.suffix == ".toml" or candidate.is_file():  # a folder of that name is not the file
         return parse_campaign(Table.from_file(candidate), candidate.parent)
     resource = resources.files("heliform") / "campaigns" / f"{name_or_path}.toml"
     if not resource.is_file():
