@@ -231,7 +231,7 @@ def test_the_heartbeat_probe_is_healthy_only_when_the_right_system_sends_a_heart
 
 
 def test_the_probe_command_exits_1_with_the_reason_for_a_world_that_does_not_listen(tmp_path, run_cli) -> None:
-    fleet = write_fleet_file(tmp_path / "fleet.toml", "paper", base_port=random.randrange(40000, 41000))
+    fleet = write_fleet_file(tmp_path / "fleet.toml", "paper", base_port=random.randrange(20000, 21000))
     result = run_cli("gcs_tools.fleet.health", "--role", "world", "--config", str(fleet))
     assert result.returncode == 1 and "unhealthy: world: world tcp ports not open" in result.stdout
     result = run_cli("gcs_tools.fleet.health", "--role", "fcs", "--config", str(fleet))

@@ -58,7 +58,7 @@ def sensor_run(name: str, sensors: str | None = None, duration_s: float | None =
     return rec, compute_metrics(rec)
 
 
-def fleet_ports(base: int = 30000) -> dict[str, int]:
+def fleet_ports(base: int = 20000) -> dict[str, int]:
     """``write_fleet_file`` port arguments at a random offset in ``base`` .. ``base + 899``: the world's HIL
     links, the Zenoh router, the GCS stream and the API ports, each 1000 apart."""
     offset = random.randrange(0, 900)

@@ -316,7 +316,7 @@ def free_base_port(leader_id: int = 100, n: int = 4, seed: int | None = None) ->
     """A base port with ``base .. base + n - 1`` and ``base + leader_id - 1`` free for TCP and UDP."""
     rng = random.Random(seed)
     for _ in range(200):
-        base = rng.randrange(20000, 60000 - leader_id)
+        base = rng.randrange(20000, 32000 - leader_id)
         ports = [base + i for i in range(n)] + [base + leader_id - 1]
         try:
             for port in ports:

@@ -60,12 +60,12 @@ def idle_fleet(out: Path, n_clients: int = 1, speed: float = 1.0) -> Iterator[In
     """Start ``heli-fleet up --vehicles 4`` (lockstep at ``speed`` x real time, on the ground) on random
     shifted ports, with ``n_clients`` extra GCS ports; yield once every follower is in STANDBY."""
     offset = random.randrange(0, 900)
-    watch = 36000 + offset
-    clients = [37000 + offset + 1000 * k for k in range(n_clients)]
+    watch = 16000 + offset
+    clients = [17000 + offset + 1000 * k for k in range(n_clients)]
     scenario = idle_scenario(out / "idle4.toml", len(FOLLOWERS))
     path = write_fleet_file(out / "fleet.toml", str(scenario), clock="lockstep", speed=speed,
-                            base_port=31000 + offset, zenoh_port=32000 + offset, gcs_port=watch,
-                            api_base_port=33000 + offset, on_timeout="fail", step_timeout_s=5.0,
+                            base_port=11000 + offset, zenoh_port=12000 + offset, gcs_port=watch,
+                            api_base_port=13000 + offset, on_timeout="fail", step_timeout_s=5.0,
                             extra_gcs_endpoints=tuple(f"udp:127.0.0.1:{p}" for p in clients))
     procs = FleetProcesses(out).__enter__()
     gs = GroundStation(listen=("127.0.0.1", watch))

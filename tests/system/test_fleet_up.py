@@ -120,8 +120,8 @@ def test_with_the_previous_tick_neighbour_rule_the_fleet_flies_like_the_in_proce
 @pytest.mark.parametrize("on_timeout", ["fail", "drop"])
 def test_a_killed_flight_controller_is_named_within_two_seconds(tmp_path: Path, on_timeout: str) -> None:
     offset = random.randrange(0, 900)
-    fleet = write_fleet_file(tmp_path / "fleet.toml", "paper", base_port=30000 + offset, zenoh_port=31000 + offset,
-                             gcs_port=32000 + offset, api_base_port=33000 + offset, speed=1.0,
+    fleet = write_fleet_file(tmp_path / "fleet.toml", "paper", base_port=10000 + offset, zenoh_port=11000 + offset,
+                             gcs_port=12000 + offset, api_base_port=13000 + offset, speed=1.0,
                              on_timeout=on_timeout, step_timeout_s=1.0)
     with FleetProcesses(tmp_path) as procs:
         world_args = ["--duration", "30", "--summary", str(tmp_path / "summary.json")]
@@ -157,8 +157,8 @@ def test_when_a_follower_dies_its_out_neighbours_fly_the_remaining_graph_and_kee
     from gcs_tools.sim.world_record import recording_from_world
 
     offset = random.randrange(0, 900)
-    fleet_path = write_fleet_file(tmp_path / "fleet.toml", "paper", base_port=30000 + offset,
-                                  zenoh_port=31000 + offset, gcs_port=32000 + offset, api_base_port=33000 + offset,
+    fleet_path = write_fleet_file(tmp_path / "fleet.toml", "paper", base_port=10000 + offset,
+                                  zenoh_port=11000 + offset, gcs_port=12000 + offset, api_base_port=13000 + offset,
                                   speed=2.0, on_timeout="drop", step_timeout_s=1.0)
     fleet = load_fleet(fleet_path)
     record = tmp_path / "record.npz"

@@ -188,7 +188,7 @@ def fly(tmp_path: Path, secured: bool, rogue_args: dict, before_rogue=None) -> F
     from the start (``before_rogue(fleet)`` first); return the flight, checked to be in formation at
     :data:`ATTACK_S`."""
     (tmp_path / "forged3.toml").write_text(SCENARIO)
-    ports = fleet_ports(38000)
+    ports = fleet_ports(18000)
     fleet_path = write_fleet_file(tmp_path / "fleet.toml", "forged3.toml", speed=0.0, on_timeout="fail",
                                   step_timeout_s=2.0, **ports)
     if secured:

@@ -33,10 +33,10 @@ FOLLOWERS = [1, 2, 3, 4]
 def fleet(tmp_path_factory):
     out = tmp_path_factory.mktemp("whole")
     offset = random.randrange(0, 900)
-    watch_port, port_offset = 43000 + offset, 30000 + offset
+    watch_port, port_offset = 23000 + offset, 10000 + offset
     cli_port = 14550 + port_offset
-    ports = dict(clock="realtime", step_timeout_s=60.0, base_port=41000 + offset, zenoh_port=42000 + offset,
-                 gcs_port=cli_port, api_base_port=46000 + offset, extra_gcs_endpoints=(f"udp:127.0.0.1:{watch_port}",))
+    ports = dict(clock="realtime", step_timeout_s=60.0, base_port=21000 + offset, zenoh_port=22000 + offset,
+                 gcs_port=cli_port, api_base_port=26000 + offset, extra_gcs_endpoints=(f"udp:127.0.0.1:{watch_port}",))
     path = write_fleet_file(out / "fleet4.toml", str(idle_scenario(out / "idle4.toml", 4)), **ports)
     write_fleet_file(out / "fleet5.toml", str(idle_scenario(out / "idle5.toml", 5)), **ports)
     procs = FleetProcesses(out).__enter__()

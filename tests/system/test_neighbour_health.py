@@ -28,7 +28,7 @@ FORCE_DISARM = 21196.0
 
 
 def test_a_follower_force_disarmed_in_flight_is_not_followed_into_the_ground(tmp_path: Path) -> None:
-    ports = fleet_ports(34000)
+    ports = fleet_ports(24000)
     fleet_path = write_fleet_file(tmp_path / "fleet.toml", "paper", speed=0.0, on_timeout="fail",
                                   step_timeout_s=2.0, **ports)
     fleet = load_fleet(fleet_path)

@@ -50,10 +50,10 @@ def busy(core: int):
 
 def test_eight_real_time_followers_on_one_core_refuse_to_arm_naming_the_share_of_states_skipped(tmp_path) -> None:
     offset = random.randrange(0, 900)
-    watch_port = 33000 + offset
+    watch_port = 13000 + offset
     path = write_fleet_file(tmp_path / "fleet.toml", str(idle_scenario(tmp_path / "idle.toml", len(FOLLOWERS))),
-                            clock="realtime", step_timeout_s=60.0, base_port=31000 + offset,
-                            zenoh_port=32000 + offset, gcs_port=34000 + offset, api_base_port=36000 + offset,
+                            clock="realtime", step_timeout_s=60.0, base_port=11000 + offset,
+                            zenoh_port=12000 + offset, gcs_port=14000 + offset, api_base_port=16000 + offset,
                             extra_gcs_endpoints=(f"udp:127.0.0.1:{watch_port}",))
     cores = os.sched_getaffinity(0)
     gs = GroundStation(listen=("127.0.0.1", watch_port))
