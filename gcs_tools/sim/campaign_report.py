@@ -16,6 +16,7 @@ import base64
 import csv
 import html
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -147,10 +148,23 @@ def _write_summary_csv(path: Path, summary: list[dict]) -> None:
     tmp.replace(path)
 
 
-def group_label(g: dict) -> str:
-    """``paper/fmnndo`` or ``paper/fmnndo [outer_nftsm.k2=0.8]``."""
+def group_label(g: dict, common: frozenset[str] = frozenset()) -> str:
+    """``paper/fmnndo`` or ``paper/fmnndo [outer_nftsm.k2=0.8]``, leaving out the ``common`` gain items."""
     label = f"{g['scenario']}/{g['controller']}"
-    return f"{label} [{g['gains']}]" if g["gains"] else label
+    items = [item for item in gain_items(g["gains"]) if item not in common]
+    return f"{label} [{', '.join(items)}]" if items else label
+
+
+def gain_items(gains: str) -> list[str]:
+    """``"a=1, b=[2.0, 3.0]"`` -> ``["a=1", "b=[2.0, 3.0]"]`` (a list value keeps its commas)."""
+    return re.split(r", (?=[\w.]+=)", gains) if gains else []
+
+
+def common_gains(summary: list[dict]) -> frozenset[str]:
+    """The gain items every group of ``summary`` shares: a plot's labels name only the ones that differ
+    (the evidence campaign pins 13 fields, the same in every group)."""
+    sets = [set(gain_items(g["gains"])) for g in summary]
+    return frozenset(set.intersection(*sets)) if len(sets) > 1 else frozenset()
 
 
 def box_plots(table: list[dict], summary: list[dict], folder: Path) -> list[Path]:
@@ -162,6 +176,7 @@ def box_plots(table: list[dict], summary: list[dict], folder: Path) -> list[Path
 
     folder.mkdir(parents=True, exist_ok=True)
     written = []
+    common = common_gains(summary)
     for metric in BOX_METRICS:
         data, labels = [], []
         for g in summary:
@@ -169,7 +184,7 @@ def box_plots(table: list[dict], summary: list[dict], folder: Path) -> list[Path
             values = [v for v in values if v is not None]
             if values:
                 data.append(values)
-                labels.append(group_label(g))
+                labels.append(group_label(g, common))
         if not data:
             continue
         fig, ax = plt.subplots(figsize=(max(5.0, 1.4 * len(data) + 2.0), 4.0))
