@@ -17,6 +17,8 @@ from heliform.jit import kernel
 __all__ = [
     "N_ERR",
     "align_attitude",
+    "coast_covariance",
+    "correct_reference",
     "eskf_correct",
     "eskf_innovation",
     "eskf_propagate",
@@ -27,6 +29,7 @@ __all__ = [
     "quat_mul",
     "skew",
     "transition_matrix",
+    "turn_at",
 ]
 
 N_ERR = 18
@@ -126,6 +129,17 @@ def process_noise(dt: float, accel_noise: float, gyro_noise: float, gyro_bias_wa
     q[_BA] = accel_bias_walk * accel_bias_walk * dt
     q[_BM] = mag_bias_walk * mag_bias_walk * dt
     return q
+
+
+def coast_covariance(P: np.ndarray, dt: float, accel_sigma: float, rate_sigma: float) -> np.ndarray:
+    """The covariance after ``dt`` without IMU samples: position on the velocity, velocity and attitude
+    variances grown by a 1-sigma unknown acceleration ``accel_sigma`` (m/s^2) and rate ``rate_sigma`` (rad/s)."""
+    F = np.eye(N_ERR)
+    F[_P, _V] = _I3 * dt
+    P = F @ P @ F.T
+    P[_V, _V] += _I3 * (accel_sigma * dt) ** 2
+    P[_TH, _TH] += _I3 * (rate_sigma * dt) ** 2
+    return 0.5 * (P + P.T)
 
 
 def align_attitude(accel_frd: np.ndarray, mag_frd: np.ndarray | None,
@@ -375,6 +389,23 @@ def eskf_correct(x, P, H, residual, noise_var, PHt, S):
     _symmetrise(P)
 
 
+def correct_reference(x: np.ndarray, P: np.ndarray, H: np.ndarray, residual: np.ndarray, noise_var: np.ndarray,
+                      PHt: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """Numpy reference of :func:`eskf_correct`: ``x`` updated in place, the new covariance returned."""
+    K = np.linalg.solve(S, PHt.T).T
+    dx = K @ residual
+    IKH = np.eye(N_ERR) - K @ H
+    P = IKH @ P @ IKH.T + (K * noise_var) @ K.T
+    x[0:6] += dx[0:6]
+    q = quat_mul(x[6:10], quat_exp(dx[_TH]))
+    x[6:10] = q / math.sqrt(float(q @ q))
+    x[10:19] += dx[9:18]
+    G = np.eye(N_ERR)
+    G[_TH, _TH] = _I3 - skew(0.5 * dx[_TH])
+    P = G @ P @ G.T
+    return 0.5 * (P + P.T)
+
+
 @kernel
 def _gain_transposed(PHt, S):
     """``K^T = S^-1 (P H^T)^T``, ``(m, 18)``: Gaussian elimination with partial pivoting."""
@@ -412,17 +443,24 @@ def _gain_transposed(PHt, S):
 @kernel
 def _turn_quaternion(x, t0, t1, t2):
     """``q <- q (x) Exp(theta)`` normalised, ``q = x[6:10]`` (quat_mul of quat_exp); returns ``|theta|``."""
+    return turn_at(x, 6, t0, t1, t2)
+
+
+@kernel
+def turn_at(x, k, t0, t1, t2):
+    """``q <- q (x) Exp(theta)`` normalised, ``q = x[k:k + 4]``; returns ``|theta|``."""
     angle = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
     if angle < 1e-12:
         ew, ex, ey, ez = 1.0, 0.5 * t0, 0.5 * t1, 0.5 * t2
     else:
         s = math.sin(0.5 * angle) / angle
         ew, ex, ey, ez = math.cos(0.5 * angle), s * t0, s * t1, s * t2
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    qw, qx, qy, qz = x[k], x[k + 1], x[k + 2], x[k + 3]
     nw = qw * ew - qx * ex - qy * ey - qz * ez
     nx = qw * ex + qx * ew + qy * ez - qz * ey
     ny = qw * ey - qx * ez + qy * ew + qz * ex
     nz = qw * ez + qx * ey - qy * ex + qz * ew
     norm = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-    x[6], x[7], x[8], x[9] = nw / norm, nx / norm, ny / norm, nz / norm
+    x[k], x[k + 1], x[k + 2], x[k + 3] = nw / norm, nx / norm, ny / norm, nz / norm
     return angle
+

@@ -8,11 +8,15 @@ with the unit quaternion ``q = (w, x, y, z)`` rotating body FRD to NED (``helifo
 ``[dp, dv, dtheta, db_g, db_a, db_m]`` (18) with the attitude error local (body):
 ``q_true = q (x) Exp(dtheta)``. Gravity acts along +z NED.
 
-* :meth:`Estimator.predict` integrates one IMU sample (inner rate; the mean of the samples at both
-  ends of the span, a trapezoid) and propagates the covariance;
+* :meth:`Estimator.predict` takes one IMU sample (inner rate; the mean of the samples at both ends
+  of its span, a trapezoid) as PX4's EKF2 does: the output predictor integrates the nominal state
+  over it (:meth:`Estimator.state` is current at every sample) and the sample is accumulated into a
+  delta velocity and delta angle (EKF2's IMU down-sampler); every ``filter_period_s``
+  (EKF2_PREDICT_US), and before any update, the filter predicts its nominal state and covariance over
+  the accumulated span at once, keeps them in its history, and the output predictor restarts from it;
 * :meth:`Estimator.fuse_gnss` fuses a position/velocity fix at its time of validity: the filter
-  keeps the last ``buffer_s`` of IMU samples with the state and covariance after each, rewinds
-  to the fix's time, fuses, and re-propagates (re-fusing the baro/mag samples of that span);
+  keeps the last ``buffer_s`` of filter steps with the state and covariance after each, rewinds to
+  the step nearest the fix's time, fuses, and re-propagates (re-fusing the baro/mag samples of that span);
 * :meth:`Estimator.fuse_baro` (altitude; with the GNSS as height reference only after
   ``baro_fallback_s`` without a fix, less the baro offset learnt meanwhile) and
   :meth:`Estimator.fuse_mag` (the field vector ``R^T m_ned + b_m``, EKF2's 3-D fusion) fuse at once;
@@ -35,26 +39,28 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fcs.control import eskf_imu
 from fcs.control.eskf_math import (
     N_ERR,
     align_attitude,
+    coast_covariance,
+    correct_reference,
     eskf_correct,
     eskf_innovation,
     eskf_propagate,
     process_noise,
-    quat_exp,
     quat_matrix,
-    quat_mul,
     skew,
     transition_matrix,
 )
 from heliform import jit
-from heliform.kinematics import euler_to_quaternion, quaternion_to_euler
+from heliform.kinematics import euler_to_quaternion
 
 __all__ = ["Estimator", "EstimatorConfig", "Innovation", "align_attitude", "warm_up_estimator"]
 
 _V, _TH, _BM = slice(3, 6), slice(6, 9), slice(15, 18)
 _I3 = np.eye(3)
+_ACC0 = np.array([0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])  # accumulators at a filter step: nothing, no rotation
 
 
 @dataclass(frozen=True)
@@ -88,7 +94,11 @@ class EstimatorConfig:
     gravity : float
         m/s^2.
     buffer_s : float
-        Span of the IMU history kept for delayed fixes, s (> the GNSS latency).
+        Span of the filter's history kept for delayed fixes, s (> the GNSS latency).
+    filter_period_s : float
+        Span of the filter's prediction, s (PX4 EKF2_PREDICT_US, 10 ms by default): the IMU samples are
+        accumulated over it and the covariance is propagated once per span, and before every update; the
+        output predictor integrates every sample. 0 predicts at every sample. In ``[0, buffer_s)``.
     gnss_reset_s : float
         A GNSS group (position, velocity) fusing nothing this long resets its states to the fix, s.
     imu_gap_s, gap_accel_sigma, gap_rate_sigma : float
@@ -118,6 +128,7 @@ class EstimatorConfig:
     earth_field: tuple[float, float, float] = (0.21523, 0.00771, 0.42741)  # as sitl.hil_link.MAG_NED_GAUSS
     gravity: float = 9.81
     buffer_s: float = 0.3
+    filter_period_s: float = 0.01
     gnss_reset_s: float = 1.0
     imu_gap_s: float = 0.02
     gap_accel_sigma: float = 2.0
@@ -129,6 +140,12 @@ class EstimatorConfig:
     init_gyro_bias_sigma: float = 0.01
     init_accel_bias_sigma: float = 0.1
     init_mag_bias_sigma: float = 0.005
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.filter_period_s < self.buffer_s:
+            raise ValueError(f"filter_period_s = {self.filter_period_s} s: must be in [0, buffer_s = {self.buffer_s})")
+        if self.height_source not in ("gnss", "baro"):
+            raise ValueError(f"height_source = {self.height_source!r}: 'gnss' or 'baro'")
 
 
 @dataclass
@@ -203,8 +220,11 @@ class Estimator:
         self.compiled = jit.ENABLED
         self._gyro = np.zeros(3)
         self._q_dt, self._q_diag = math.nan, np.zeros(N_ERR)
-        self._accel_prev: np.ndarray | None = None
-        self._gyro_prev: np.ndarray | None = None
+        self._x_out = self.nominal.copy()  # the output predictor's nominal state (module docstring)
+        self._acc = np.zeros(8)  # the filter's next span: [s, delta velocity (3), dq (4)] (eskf_imu_sample)
+        self._acc[4] = 1.0
+        self._prev = np.zeros(7)  # the last IMU sample [accel, gyro, 1.0] (0.0: none)
+        self.updates = 0  # updates gated (not replays): a change tells a reader of innovations there are new ones
         self._history: deque[_Step] = deque()
         self._last_gnss_s, self._replaying = -math.inf, False
         self._accepted_s: dict[str, float] = {}  # per GNSS group, when it last fused
@@ -236,6 +256,8 @@ class Estimator:
         self.nominal[3:6] = v_ned
         self.nominal[6:10] = euler_to_quaternion(float(euler_rad[0]), float(euler_rad[1]), float(euler_rad[2]))
         self.P = np.diag(np.asarray(sigmas, dtype=float) ** 2)
+        self._x_out[:] = self.nominal
+        self._acc[:] = _ACC0
         self._history.clear()
         self._last_gnss_s = -math.inf
         self._baro_offset, self._baro_offset_s = 0.0, None
@@ -266,9 +288,8 @@ class Estimator:
     def _propagate(self, dt: float, accel: np.ndarray, gyro: np.ndarray) -> None:
         """Nominal kinematics and covariance over ``dt`` (Sola eqs. 260 and 269-270)."""
         c, x = self.config, self.nominal
-        # the span is the inner period but at the first sample and a coast; differences of sample times
-        # differ from it in their last bits, which must not cost a recomputation each (1e-9 s: far below
-        # any change of the noise)
+        # the span is the filter period but at a step an update forces early and a coast; differences of
+        # sample times differ from it in their last bits, which must not cost a recomputation each (1e-9 s)
         if not abs(dt - self._q_dt) <= 1e-9:
             self._q_dt = dt
             self._q_diag = process_noise(dt, c.accel_noise_density, c.gyro_noise_density, c.gyro_bias_walk,
@@ -277,16 +298,8 @@ class Estimator:
         if self.compiled:
             eskf_propagate(x, self.P, dt, accel, gyro, c.gravity, q_diag)
             return
-        R = quat_matrix(x[6:10])
-        a_b = accel - x[13:16]
-        w_b = gyro - x[10:13]
-        a_n = R @ a_b
-        a_n[2] += c.gravity
-        x[0:3] += x[3:6] * dt + 0.5 * a_n * dt * dt
-        x[3:6] += a_n * dt
-        q = quat_mul(x[6:10], quat_exp(w_b * dt))
-        x[6:10] = q / math.sqrt(float(q @ q))
-        F = transition_matrix(dt, R, a_b, w_b)
+        F = transition_matrix(dt, quat_matrix(x[6:10]), accel - x[13:16], gyro - x[10:13])
+        eskf_imu.integrate_nominal(x, dt, accel, gyro, c.gravity)
         P = F @ self.P @ F.T
         P[np.diag_indices(N_ERR)] += q_diag
         self.P = 0.5 * (P + P.T)
@@ -296,17 +309,12 @@ class Estimator:
         variances grown by the unknown motion, so that the next fixes and fields pass their gates. Measured:
         one trapezoid over a 3 s gap at rest, on samples carrying the rotor tone, put the estimate 4 m and
         1.3 deg off and locked the magnetometer out for 10 s."""
-        c = self.config
         self.nominal[0:3] += self.nominal[3:6] * dt
-        F = np.eye(N_ERR)
-        F[0:3, _V] = _I3 * dt
-        P = F @ self.P @ F.T
-        P[_V, _V] += _I3 * (c.gap_accel_sigma * dt) ** 2
-        P[_TH, _TH] += _I3 * (c.gap_rate_sigma * dt) ** 2
-        self.P = 0.5 * (P + P.T)
+        self.P = coast_covariance(self.P, dt, self.config.gap_accel_sigma, self.config.gap_rate_sigma)
 
     def predict(self, t_s: float, accel_frd: np.ndarray, gyro_frd: np.ndarray) -> None:
-        """Integrate one IMU sample taken at ``t_s`` over the span since the last one.
+        """Take one IMU sample taken at ``t_s``: the output predictor integrates it, the filter accumulates it
+        and predicts when its span reaches ``filter_period_s`` (less half a sample; module docstring).
 
         Parameters
         ----------
@@ -321,24 +329,42 @@ class Estimator:
         accel = np.ascontiguousarray(accel_frd, dtype=float)
         gyro = np.ascontiguousarray(gyro_frd, dtype=float)
         self._gyro = gyro
-        dt = float(t_s) - self.t_s
+        t_s = float(t_s)
+        dt = t_s - self.t_s
         if not self.aligned or dt <= 0.0:
-            self.t_s = max(self.t_s, float(t_s))
-            self._accel_prev, self._gyro_prev = accel, gyro
+            self.t_s = max(self.t_s, t_s)
+            self._prev[0:3], self._prev[3:6], self._prev[6] = accel, gyro, 1.0
             return
-        # trapezoid: the mean of the samples at both ends of the span (second order in dt)
-        accel_mid = accel if self._accel_prev is None else 0.5 * (accel + self._accel_prev)
-        gyro_mid = gyro if self._gyro_prev is None else 0.5 * (gyro + self._gyro_prev)
-        self._accel_prev, self._gyro_prev = accel, gyro
-        history = self._history
         if dt > self.config.imu_gap_s:
+            self._filter_step()  # what was accumulated before the gap
             self._coast(dt)
-            history.clear()  # no fix is rewound across the gap
-        else:
-            self._propagate(dt, accel_mid, gyro_mid)
-        self.t_s = float(t_s)
-        history.append(_Step(self.t_s, dt, accel_mid, gyro_mid, self.nominal.copy(), self.P.copy()))
-        while history and history[0].t_s < self.t_s - self.config.buffer_s:
+            self._history.clear()  # no fix is rewound across the gap
+            self._prev[0:3], self._prev[3:6], self._prev[6] = accel, gyro, 1.0
+            self.t_s = t_s
+            self._remember(dt, accel, gyro)
+            self._x_out[:] = self.nominal
+            return
+        sample = eskf_imu.eskf_imu_sample if self.compiled else eskf_imu.imu_sample_reference
+        span = sample(self._x_out, self._acc, self._prev, accel, gyro, dt, self.config.gravity)
+        self.t_s = t_s
+        if span > self.config.filter_period_s - 0.5 * dt:
+            self._filter_step()
+
+    def _filter_step(self) -> None:
+        """Predict the filter over the span accumulated since its last step (to :attr:`t_s`; none: nothing)."""
+        if self._acc[0] <= 0.0:
+            return
+        span, accel, gyro = eskf_imu.span_means(self._acc, self.nominal)
+        self._acc[:] = _ACC0
+        self._propagate(span, accel, gyro)
+        self._remember(span, accel, gyro)
+        self._x_out[:] = self.nominal
+
+    def _remember(self, span: float, accel: np.ndarray, gyro: np.ndarray) -> None:
+        """The filter step just taken into the history, and the steps older than ``buffer_s`` out of it."""
+        history = self._history
+        history.append(_Step(self.t_s, span, accel, gyro, self.nominal.copy(), self.P.copy()))
+        while history[0].t_s < self.t_s - self.config.buffer_s:
             history.popleft()
 
     # -- updates ---------------------------------------------------------------------------------
@@ -357,24 +383,13 @@ class Estimator:
         accepted = bool(np.all(ratio <= 1.0))
         if not self._replaying:
             self.innovations[key] = Innovation(t_s, residual.copy(), np.diag(S).copy(), ratio, accepted)
+            self.updates += 1
         if not accepted:
             return False
         if self.compiled:
             eskf_correct(self.nominal, P, H, residual, noise_var, PHt, S)
-            return True
-        K = np.linalg.solve(S, PHt.T).T
-        dx = K @ residual
-        IKH = np.eye(N_ERR) - K @ H
-        P = IKH @ P @ IKH.T + (K * noise_var) @ K.T
-        x = self.nominal
-        x[0:6] += dx[0:6]
-        q = quat_mul(x[6:10], quat_exp(dx[_TH]))
-        x[6:10] = q / math.sqrt(float(q @ q))
-        x[10:19] += dx[9:18]
-        G = np.eye(N_ERR)
-        G[_TH, _TH] = _I3 - skew(0.5 * dx[_TH])
-        P = G @ P @ G.T
-        self.P = 0.5 * (P + P.T)
+        else:
+            self.P = correct_reference(self.nominal, P, H, residual, noise_var, PHt, S)
         return True
 
     def _fuse_gnss_now(self, t_s: float, p: np.ndarray, v: np.ndarray, eph: float, epv: float, sacc: float) -> None:
@@ -478,6 +493,7 @@ class Estimator:
         """
         if not self.aligned:
             return
+        self._filter_step()  # the filter to now: the fix fuses on a current state and history
         event = ("gnss", float(t_valid_s), (np.asarray(p_ned, float), np.asarray(v_ned, float),
                                             float(eph_m), float(epv_m), float(sacc_mps)))
         history = self._history
@@ -485,14 +501,15 @@ class Estimator:
         if not history or t_valid_s >= self.t_s - half:
             self._fuse(event)
             self._record(event)
-            return
-        # the step nearest the time of validity (the oldest kept when the fix is older still)
-        index = 0
-        for k in range(len(history) - 1, -1, -1):
-            if history[k].t_s <= t_valid_s + half:
-                index = k
-                break
-        self._rewind_and_fuse(index, event)
+        else:
+            # the step nearest the time of validity (the oldest kept when the fix is older still)
+            index = 0
+            for k in range(len(history) - 1, -1, -1):
+                if history[k].t_s <= t_valid_s + half:
+                    index = k
+                    break
+            self._rewind_and_fuse(index, event)
+        self._x_out[:] = self.nominal
 
     def _rewind_and_fuse(self, index: int, event: tuple) -> None:
         """Restore the state after step ``index``, fuse ``event`` there, re-propagate to now."""
@@ -528,22 +545,22 @@ class Estimator:
 
     def _now(self, event: tuple) -> None:
         if self.aligned:
+            self._filter_step()  # the filter to now, so the sample fuses on a current state and covariance
             self._fuse(event)
             self._record(event)
+            self._x_out[:] = self.nominal
 
     # -- outputs ---------------------------------------------------------------------------------
-    def state(self) -> np.ndarray:
-        """The controller's state ``[p_ned(3), v_ned(3), euler_rad(3), omega_b(3)]``, omega bias-corrected."""
-        x = self.nominal
-        out = np.empty(12)
-        out[0:6] = x[0:6]
-        out[6:9] = quaternion_to_euler(*x[6:10].tolist())  # Python floats: faster scalar math, same values
-        out[9:12] = self._gyro - x[10:13]
+    def state(self, out: np.ndarray | None = None) -> np.ndarray:
+        """The controller's state ``[p_ned(3), v_ned(3), euler_rad(3), omega_b(3)]`` at the last IMU sample (the
+        output predictor's), omega bias-corrected; written into ``out`` (12,) when given."""
+        out = np.empty(12) if out is None else out
+        (eskf_imu.eskf_output if self.compiled else eskf_imu.output_reference)(self._x_out, self._gyro, out)
         return out
 
     def quaternion(self) -> np.ndarray:
-        """Attitude ``(w, x, y, z)``, body FRD -> NED."""
-        return self.nominal[6:10].copy()
+        """Attitude ``(w, x, y, z)``, body FRD -> NED, at the last IMU sample (the output predictor's)."""
+        return self._x_out[6:10].copy()
 
     def biases(self) -> tuple[np.ndarray, np.ndarray]:
         """Estimated ``(gyro bias rad/s, accel bias m/s^2)``, FRD."""
@@ -572,8 +589,10 @@ def warm_up_estimator() -> None:
     signature (contiguous float64 arrays), so nothing is left to compile in flight."""
     est = Estimator(EstimatorConfig(height_source="baro"))
     est.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3))
-    for t_s in (0.004, 0.008):
+    for t_s in (0.004, 0.008, 0.012):  # a filter step and an output-predictor sample
         est.predict(t_s, np.array([0.0, 0.0, -9.81]), np.zeros(3))
+    est.state()
+    eskf_imu.notch_step(np.ones(5), np.zeros(7), np.zeros(12), 3)
     est.fuse_gnss(0.008, np.zeros(3), np.zeros(3), 0.1, 0.1, 0.1)
     est.fuse_baro(0.008, 0.0)
     est.fuse_mag(0.008, np.array(est.config.earth_field))

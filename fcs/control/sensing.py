@@ -13,9 +13,10 @@ Per IMU sample (:meth:`VehicleEstimate.feed`, the inner rate):
   :meth:`fcs.control.estimator.Estimator.align` takes the attitude from the averages (roll/pitch
   from the levelled specific force, yaw from the tilt-compensated field) and position and
   velocity from the latest fix;
-* **flying.** :meth:`~fcs.control.estimator.Estimator.predict` integrates the IMU sample, then
-  the GNSS fix delivered with it (if any) is fused at its time of validity, then the baro and the
-  magnetometer samples taken with it (if any).
+* **flying.** :meth:`~fcs.control.estimator.Estimator.predict` takes the IMU sample (its output
+  predictor integrates it; the filter predicts every ``filter_period_s``, 10 ms), then the GNSS fix
+  delivered with it (if any) is fused at its time of validity, then the baro and the magnetometer
+  samples taken with it (if any), each on the filter brought to the sample's time first.
 
 The estimator's config is :func:`estimator_config` of the profile with the
 gyro-bias random walk raised to EKF2's default (``GYRO_BIAS_WALK``) so the turn-on bias is
@@ -34,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fcs.control.eskf_imu import notch_step
 from fcs.control.estimator import Estimator, EstimatorConfig
 from heliform.kinematics import euler_to_quaternion
 from heliform.sensor_profiles import PREROLL_S, SensorProfile
@@ -127,18 +129,18 @@ class RateNotch:
         a0 = 1.0 + alpha
         self.b0, self.b1, self.b2 = 1.0 / a0, -2.0 * math.cos(w0) / a0, 1.0 / a0
         self.a1, self.a2 = -2.0 * math.cos(w0) / a0, (1.0 - alpha) / a0
-        self._z1: np.ndarray | None = None
-        self._z2 = np.zeros(3)
+        self.coef = np.array([self.b0, self.b1, self.b2, self.a1, self.a2])
+        self._z = np.zeros(7)  # the kernel's state: z1 (3), z2 (3), started
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Filter one sample ``(3,)`` (rad/s); the first sample starts the filter in its steady state."""
-        if self._z1 is None:
-            self._z2 = (self.b2 - self.a2) * x
-            self._z1 = (self.b1 - self.a1) * x + self._z2
-        y = self.b0 * x + self._z1
-        self._z1 = self.b1 * x - self.a1 * y + self._z2
-        self._z2 = self.b2 * x - self.a2 * y
+        y = np.array(x, dtype=float)
+        notch_step(self.coef, self._z, y, 0)
         return y
+
+    def filter_in_place(self, v: np.ndarray, start: int) -> None:
+        """Filter the sample ``v[start:start + 3]`` of a float64 vector in place (one compiled call)."""
+        notch_step(self.coef, self._z, v, start)
 
 
 def preroll_us(inner_us: int) -> int:
@@ -214,6 +216,7 @@ class VehicleEstimate:
         self.ratio_max = dict.fromkeys(RATIO_GROUPS, 0.0)
         self.rejected = dict.fromkeys(groups, 0)
         self._seen = dict.fromkeys(groups, math.nan)
+        self._updates_seen = 0
 
     @property
     def aligned(self) -> bool:
@@ -260,11 +263,12 @@ class VehicleEstimate:
             est.fuse_baro(tau, baro_m)
         if mag_frd is not None:
             est.fuse_mag(tau, mag_frd)
-        self.x_hat[:] = est.state()
+        est.state(self.x_hat)
         if self.notches is not None:
-            self.x_hat[3:6] = self.notches[0](self.x_hat[3:6])
-            self.x_hat[9:12] = self.notches[1](self.x_hat[9:12])
-        if record:
+            self.notches[0].filter_in_place(self.x_hat, 3)
+            self.notches[1].filter_in_place(self.x_hat, 9)
+        if record and est.updates != self._updates_seen:  # new innovations to fold in
+            self._updates_seen = est.updates
             self._note_innovations()
         return True
 

@@ -131,9 +131,12 @@ def test_one_predict_and_update_match_filterpy():
     s = est.state()
     rotation(s[6], s[7], s[8], R_before)
     prior = est.nominal.copy()
-    est.predict(0.002, accel, gyro)
-    kf.F, kf.Q = transition_matrix(0.002, R_before, accel, gyro), np.diag(process_noise(
-        0.002, est.config.accel_noise_density, est.config.gyro_noise_density, est.config.gyro_bias_walk,
+    est.predict(0.01, accel, gyro)  # one sample over a whole filter period (filter_period_s): one filter step
+    # the step's mean samples: the specific force read in the span's start frame (biases zero)
+    step = est._history[-1]
+    assert step.dt_s == 0.01 and np.allclose(step.gyro, gyro, atol=1e-15) and np.allclose(step.accel, accel, atol=0.02)
+    kf.F, kf.Q = transition_matrix(0.01, R_before, step.accel, step.gyro), np.diag(process_noise(
+        0.01, est.config.accel_noise_density, est.config.gyro_noise_density, est.config.gyro_bias_walk,
         est.config.accel_bias_walk))
     kf.predict()
     np.testing.assert_allclose(est.P, kf.P, rtol=0, atol=1e-12)
