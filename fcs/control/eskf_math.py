@@ -20,9 +20,12 @@ __all__ = [
     "coast_covariance",
     "correct_reference",
     "eskf_correct",
+    "eskf_gate",
     "eskf_innovation",
     "eskf_propagate",
     "heading",
+    "mag_measurement",
+    "mag_measurement_reference",
     "process_noise",
     "quat_exp",
     "quat_matrix",
@@ -327,6 +330,72 @@ def eskf_innovation(P, H, noise_var, PHt, S):
                 if h != 0.0:
                     acc += h * PHt[k, c]
             S[r, c] = acc + (noise_var[r] if r == c else 0.0)
+
+
+@kernel
+def eskf_gate(P, H, residual, noise_var, gate, PHt, S, variance, ratio):
+    """:func:`eskf_innovation`, then EKF2's test ratios ``residual^2 / (gate^2 variance)``; True if all are <= 1.
+
+    Parameters
+    ----------
+    P, H, noise_var, PHt, S
+        As :func:`eskf_innovation`.
+    residual : (m,) float
+        Measurement minus prediction.
+    gate : float
+        Gate, standard deviations.
+    variance, ratio : (m,) float
+        Receive the innovation variances ``diag(S)`` and the test ratios.
+    """
+    eskf_innovation(P, H, noise_var, PHt, S)
+    accepted = True
+    for r in range(H.shape[0]):
+        variance[r] = S[r, r]
+        ratio[r] = residual[r] * residual[r] / (gate * gate * S[r, r])
+        if not ratio[r] <= 1.0:
+            accepted = False
+    return accepted
+
+
+def mag_measurement_reference(x: np.ndarray, earth_field: np.ndarray, mag: np.ndarray, H: np.ndarray,
+                              residual: np.ndarray) -> None:
+    """Numpy reference of :func:`mag_measurement` (the same arguments)."""
+    m0 = quat_matrix(x[6:10]).T @ earth_field
+    H[:, _TH] = skew(m0)
+    H[:, _BM] = _I3
+    residual[:] = mag - (m0 + x[16:19])
+
+
+@kernel
+def mag_measurement(x, earth_field, mag, H, residual):
+    """The field vector's model (``fcs.control.estimator.Estimator._fuse_mag_now``): ``residual = mag - (R^T m_n
+    + b_m)`` and the non-zero blocks of ``H`` (3, 18): ``[R^T m_n]x`` on ``dtheta``, ``I`` on ``db_m``.
+
+    Parameters
+    ----------
+    x : (19,) float
+        Nominal state.
+    earth_field, mag : (3,) float
+        Earth field NED and the sample FRD, gauss.
+    H : (3, 18) float
+        Zero outside the blocks written.
+    residual : (3,) float
+        Receives the residual.
+    """
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    e0, e1, e2 = earth_field[0], earth_field[1], earth_field[2]
+    # m0 = R^T e (the columns of R dotted with e)
+    m0 = (1.0 - 2.0 * (qy * qy + qz * qz)) * e0 + 2.0 * (qx * qy + qw * qz) * e1 + 2.0 * (qx * qz - qw * qy) * e2
+    m1 = 2.0 * (qx * qy - qw * qz) * e0 + (1.0 - 2.0 * (qx * qx + qz * qz)) * e1 + 2.0 * (qy * qz + qw * qx) * e2
+    m2 = 2.0 * (qx * qz + qw * qy) * e0 + 2.0 * (qy * qz - qw * qx) * e1 + (1.0 - 2.0 * (qx * qx + qy * qy)) * e2
+    H[0, 6], H[0, 7], H[0, 8] = 0.0, -m2, m1
+    H[1, 6], H[1, 7], H[1, 8] = m2, 0.0, -m0
+    H[2, 6], H[2, 7], H[2, 8] = -m1, m0, 0.0
+    for i in range(3):
+        H[i, 15 + i] = 1.0
+    residual[0] = mag[0] - (m0 + x[16])
+    residual[1] = mag[1] - (m1 + x[17])
+    residual[2] = mag[2] - (m2 + x[18])
 
 
 @kernel

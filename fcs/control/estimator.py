@@ -46,11 +46,12 @@ from fcs.control.eskf_math import (
     coast_covariance,
     correct_reference,
     eskf_correct,
-    eskf_innovation,
+    eskf_gate,
     eskf_propagate,
+    mag_measurement,
+    mag_measurement_reference,
     process_noise,
     quat_matrix,
-    skew,
     transition_matrix,
 )
 from heliform import jit
@@ -218,6 +219,8 @@ class Estimator:
         self.P = np.eye(N_ERR)
         self.innovations = {key: Innovation() for key in ("gnss_pos", "gnss_vel", "baro", "mag")}
         self.compiled = jit.ENABLED
+        self._earth = np.array(self.config.earth_field, dtype=float)
+        self._mag_noise = np.full(3, self.config.mag_sigma ** 2)
         self._gyro = np.zeros(3)
         self._q_dt, self._q_diag = math.nan, np.zeros(N_ERR)
         self._x_out = self.nominal.copy()  # the output predictor's nominal state (module docstring)
@@ -371,18 +374,18 @@ class Estimator:
     def _update(self, key: str, t_s: float, H: np.ndarray, residual: np.ndarray, noise_var: np.ndarray,
                 gate: float) -> bool:
         """Gate, fuse, inject and reset (Sola 6.1-6.3); Joseph form for the covariance."""
-        P = self.P
+        P, m = self.P, H.shape[0]
         if self.compiled:
-            PHt = np.empty((N_ERR, H.shape[0]))
-            S = np.empty((H.shape[0], H.shape[0]))
-            eskf_innovation(P, H, noise_var, PHt, S)
+            PHt, S, variance, ratio = np.empty((N_ERR, m)), np.empty((m, m)), np.empty(m), np.empty(m)
+            accepted = eskf_gate(P, H, residual, noise_var, gate, PHt, S, variance, ratio)
         else:
             PHt = P @ H.T
             S = H @ PHt + np.diag(noise_var)
-        ratio = residual * residual / (gate * gate * np.diag(S))
-        accepted = bool(np.all(ratio <= 1.0))
-        if not self._replaying:
-            self.innovations[key] = Innovation(t_s, residual.copy(), np.diag(S).copy(), ratio, accepted)
+            variance = np.diag(S).copy()
+            ratio = residual * residual / (gate * gate * variance)
+            accepted = bool(np.all(ratio <= 1.0))
+        if not self._replaying:  # the callers' residuals are their own arrays
+            self.innovations[key] = Innovation(t_s, residual, variance, ratio, accepted)
             self.updates += 1
         if not accepted:
             return False
@@ -457,13 +460,9 @@ class Estimator:
         attitude changes (a heading-only update cannot, and leaves the hard iron in the heading).
         """
         c = self.config
-        R = quat_matrix(self.nominal[6:10])
-        m0 = R.T @ np.asarray(c.earth_field, dtype=float)
-        H = np.zeros((3, N_ERR))
-        H[:, _TH] = skew(m0)
-        H[:, _BM] = _I3
-        residual = mag - (m0 + self.nominal[16:19])
-        self._update("mag", t_s, H, residual, np.full(3, c.mag_sigma ** 2), c.mag_gate)
+        H, residual = np.zeros((3, N_ERR)), np.empty(3)
+        (mag_measurement if self.compiled else mag_measurement_reference)(self.nominal, self._earth, mag, H, residual)
+        self._update("mag", t_s, H, residual, self._mag_noise, c.mag_gate)
 
     def _fuse(self, event: tuple) -> None:
         kind, t_s, args = event
@@ -577,8 +576,8 @@ class Estimator:
     def test_ratios(self) -> dict[str, float]:
         """EKF2-style test ratios of the last updates: ``pos_horiz``, ``pos_vert``, ``vel``, ``hgt``, ``mag``."""
         def worst(key: str, rows: slice) -> float:
-            ratio = self.innovations[key].test_ratio[rows]
-            return float(np.max(ratio)) if ratio.size else 0.0
+            ratio = self.innovations[key].test_ratio[rows].tolist()  # Python's max: a hot path
+            return max(ratio) if ratio else 0.0
         return {"pos_horiz": worst("gnss_pos", slice(0, 2)), "pos_vert": worst("gnss_pos", slice(2, 3)),
                 "vel": worst("gnss_vel", slice(0, 3)), "hgt": worst("baro", slice(0, 1)),
                 "mag": worst("mag", slice(0, 3))}
