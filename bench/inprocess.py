@@ -17,9 +17,14 @@ gusts, N followers on a depth-2 tree), fmnndo, with the formation error at the e
 ``blocks``: microseconds per call of each block on its own, for one vehicle (the plant for
 the whole fleet of 4), best of several repeats: the plant step, the follower controller on
 a sample where only the filter and inner loop run, and on an outer sample (all loops); and the
-onboard estimator (ESKF, ``fcs.control.estimator``) on its compiled and its numpy path: one predict
-(an IMU sample at 500 Hz) and one GNSS fix fused 50 ms late (rewinding and re-propagating 25 steps).
+onboard estimator (ESKF, ``fcs.control.estimator``) on its compiled and its numpy path: one IMU sample
+at 500 Hz (the output predictor; the filter predicts every 10 ms, every 5th sample) and the same with one
+GNSS fix fused 50 ms late every 50 samples (rewinding and re-propagating 5 filter steps).
 ``--blocks-only`` times the blocks alone.
+
+``sensors`` (``--sensors-pair``): issue 24's in-process cost of the estimator: ``paper-rtk`` flown on
+the ``truth`` and the ``rtk`` source side by side (alternating, ``--repeats`` times each, after a
+warm-up run of each), the real-time factor of each run and the ratio of the medians, rtk / truth.
 """
 
 from __future__ import annotations
@@ -116,7 +121,8 @@ def estimator_blocks() -> list[dict]:
             est.fuse_gnss(est.t_s - 0.05, est.nominal[0:3].copy(), est.nominal[3:6].copy(), 0.01, 0.01, 0.02)
 
         path = "compiled" if compiled else "numpy"
-        out.append({"block": f"ESKF predict ({path})", "us_per_call": best_us_per_call(predict, 2000)})
+        out.append({"block": f"ESKF IMU sample, a filter step every 5th ({path})",
+                    "us_per_call": best_us_per_call(predict, 2000)})
         out.append({"block": f"ESKF per IMU sample, 10 Hz fixes 50 ms late ({path})",
                     "us_per_call": best_us_per_call(tenth_of_a_second, 20) / 50})
     return out
@@ -135,6 +141,23 @@ def runs(duration: float, repeats: int) -> list[dict]:
             "repeats": repeats, "backend": jit.backend(),
         })
     return out
+
+
+def sensor_pair(duration: float, repeats: int) -> dict:
+    """paper-rtk in process on the truth and the rtk source, alternating (module docstring)."""
+    scenario = load_scenario("paper-rtk")
+    runs_out = []
+    for source in ("truth", "rtk"):
+        run_inprocess(scenario, sensors=source, duration_s=0.2)  # warm-up: compile or load the kernels
+    for repeat in range(repeats):
+        for source in ("truth", "rtk"):  # alternating: the machine's speed drifts within minutes
+            wall = run_inprocess(scenario, sensors=source, duration_s=duration).wall_s
+            runs_out.append({"scenario": "paper-rtk", "sensors": source, "repeat": repeat, "duration_s": duration,
+                             "wall_s": wall, "real_time_factor": duration / wall})
+    median = {s: float(np.median([r["real_time_factor"] for r in runs_out if r["sensors"] == s]))
+              for s in ("truth", "rtk")}
+    return {"runs": runs_out, "median_real_time_factor": median, "ratio": median["rtk"] / median["truth"],
+            "backend": jit.backend()}
 
 
 def scale_runs(sizes: list[int], duration: float, repeats: int, directory: Path) -> list[dict]:
@@ -166,9 +189,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scale-duration", type=float, default=10.0)
     parser.add_argument("--scale-only", action="store_true", help="only the scale runs")
     parser.add_argument("--blocks-only", action="store_true", help="only the blocks")
+    parser.add_argument("--sensors-pair", action="store_true",
+                        help="only paper-rtk on truth and rtk side by side (--duration s, --repeats each)")
     args = parser.parse_args(argv)
     result: dict = {}
-    if args.blocks_only:
+    if args.sensors_pair:
+        result = {"sensors": sensor_pair(args.duration, args.repeats)}
+    elif args.blocks_only:
         result = {"blocks": blocks()}
     elif not args.scale_only:
         result = {"runs": runs(args.duration, args.repeats), "blocks": blocks()}
@@ -186,6 +213,10 @@ def main(argv: list[str] | None = None) -> int:
     for r in result.get("runs", []):
         print(f"{r['controller']:12s} RTF best {r['real_time_factor']:6.1f}, median {r['real_time_factor_median']:6.1f}"
               f"  ({r['duration_s']} s simulated, {r['backend']})")
+    if "sensors" in result:
+        pair = result["sensors"]
+        print(f"paper-rtk in process: RTF truth {pair['median_real_time_factor']['truth']:.1f}, rtk "
+              f"{pair['median_real_time_factor']['rtk']:.1f} (medians), ratio {pair['ratio']:.2f}")
     for b in result.get("blocks", []):
         print(f"{b['block']:52s} {b['us_per_call']:7.2f} us")
     return 0

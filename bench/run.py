@@ -19,14 +19,16 @@ Runs each benchmark of ``bench/`` as its own process (``--json``) and gathers:
 - ``realtime``: loop jitter and overruns of 1, 4 and 8 vehicles hovering in real time
   (``bench/realtime.py``), one process per vehicle; 8 also with ``SCHED_FIFO``;
 - ``sensors``: the estimator's cost in lockstep: ``paper-rtk`` with its 4 followers and the leader in
-  one heli-fcs, on ``--state-source truth`` and ``ekf`` side by side, alternating, twice each;
+  one heli-fcs, on ``--state-source truth`` and ``ekf`` side by side, alternating, twice each; and in
+  process: ``paper-rtk`` on the ``truth`` and ``rtk`` sensors, alternating, three times each
+  (``bench/inprocess.py --sensors-pair``);
 - ``campaign``: what ``heli-fleet campaign`` adds to a run and what a second worker buys
   (``bench/campaign.py``: a campaign run against a lone warm in-process run of the paper scenario
   with its metrics, as ``heli-fleet sim`` computes them; the wall time of the 100-seed paper
   campaign (30 s runs) on 2 local workers and on a 2-process Dask LocalCluster against 1: about
   11 minutes of the suite's time);
 - ``targets``: issue 10's (and issue 4's) acceptance figures, issue 24's estimator cost (ekf RTF at
-  least 75 % of truth's, medians) and issue 25's campaign ratios, against what was measured.
+  least 75 % of truth's, medians, in lockstep and in process) and issue 25's campaign ratios, against what was measured.
 
 It takes 17-23 minutes (``--quick``: about 6, with shorter runs). Run it on an otherwise
 idle machine; this 2-core VM's figures move by about +-30 % between runs.
@@ -88,7 +90,8 @@ def fullstack(quick: bool, offset: int) -> list[dict]:
 
 
 def sensors(quick: bool, offset: int) -> list[dict]:
-    """Lockstep RTF of paper-rtk on the truth and the ekf state source, 4 followers in one heli-fcs."""
+    """Lockstep RTF of paper-rtk on the truth and the ekf state source, 4 followers in one heli-fcs; then the
+    in-process pair (``bench/inprocess.py --sensors-pair``), one entry with ``"inprocess": true``."""
     runs = []
     for repeat in range(2):
         for j, source in enumerate(("truth", "ekf")):  # alternating: the machine's speed drifts within minutes
@@ -96,6 +99,8 @@ def sensors(quick: bool, offset: int) -> list[dict]:
                       "--duration", "5" if quick else "10", "--port-offset", str(offset + 20 * repeat + 10 * j))
             r.update(state_source=source, repeat=repeat)
             runs.append(r)
+    pair = bench("inprocess.py", "--sensors-pair", "--duration", "5" if quick else "10", "--repeats", "3")
+    runs.append({"inprocess": True, **pair.get("sensors", pair)})
     return runs
 
 
@@ -148,7 +153,9 @@ def targets(result: dict) -> list[dict]:
     row("real time, 8 vehicles: inner-loop overruns (fraction of ticks)", 0.01, best, above=False)
     by_source: dict[str, list[float]] = {}
     for r in result.get("sensors", []):
-        if r.get("real_time_factor") is not None:
+        if r.get("inprocess"):
+            row("in-process paper-rtk: RTF rtk / truth (issue 24)", 0.75, r.get("ratio"))
+        elif r.get("real_time_factor") is not None:
             by_source.setdefault(r["state_source"], []).append(r["real_time_factor"])
     ratio = None
     if by_source.get("truth") and by_source.get("ekf"):

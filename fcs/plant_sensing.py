@@ -155,9 +155,9 @@ class PlantEstimator:
 
     def _sensor(self, payload: bytes) -> None:
         t_us, accel, gyro, mag, baro = sensor_frame(payload, self.home[2])
-        if t_us <= self._last_us or not (np.isfinite(accel).all() and np.isfinite(gyro).all()
-                                         and (mag is None or np.isfinite(mag).all())
-                                         and (baro is None or math.isfinite(baro))):
+        values = accel.tolist() + gyro.tolist() + ([] if mag is None else mag.tolist())
+        values += [] if baro is None else [baro]
+        if t_us <= self._last_us or not all(map(math.isfinite, values)):  # scalar checks: a hot path
             self.rejected += 1
             return
         self._last_us = t_us

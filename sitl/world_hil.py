@@ -321,8 +321,8 @@ class HilFace:
             tau_us = t_us + sensors.preroll_us
             x = plant.x
             for p in self.participants:
-                if p.row is not None:
-                    frames[p.system_id] = self._sensor_frames(p, tau_us, x[p.row], a_rows[p.row])
+                if p.row is not None:  # rows of arrays: a list would cost the IMU kernel numba's slow typing
+                    frames[p.system_id] = self._sensor_frames(p, tau_us, x[p.row], a[p.row])
         for p in due:  # a shared connection takes its links' messages of this tick in one write
             p.link.cork()
         for p in due:

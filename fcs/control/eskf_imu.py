@@ -20,8 +20,8 @@ from fcs.control.eskf_math import quat_exp, quat_matrix, quat_mul, turn_at
 from heliform.jit import kernel
 from heliform.kinematics import quaternion_to_euler
 
-__all__ = ["eskf_imu_sample", "eskf_output", "imu_sample_reference", "integrate_nominal", "notch_step",
-           "output_reference", "quat_log", "span_means"]
+__all__ = ["eskf_imu_sample", "eskf_output", "eskf_span_means", "estimation_error_add", "imu_sample_reference",
+           "integrate_nominal", "notch_step", "output_reference", "quat_log", "span_means"]
 
 # -- the IMU rate: down-sampler and output predictor (EKF2's ImuDownSampler and OutputPredictor) ---------
 def integrate_nominal(x: np.ndarray, dt: float, accel: np.ndarray, gyro: np.ndarray, gravity: float) -> None:
@@ -72,12 +72,17 @@ def quat_log(q: np.ndarray) -> np.ndarray:
     return 2.0 * math.atan2(v, float(q[0])) / v * np.array([q[1], q[2], q[3]])
 
 
-def span_means(acc: np.ndarray, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """The span ``T`` (s) of the accumulators ``acc`` (:func:`eskf_imu_sample`) and its mean specific force and
-    rate (biases of ``x`` added back), such that a predict over ``T`` from the span's start gives its delta
-    velocity and delta angle: ``(T, dv / T + b_a, Log(dq) / T + b_g)``."""
+def span_means(acc: np.ndarray, x: np.ndarray, accel: np.ndarray, gyro: np.ndarray) -> float:
+    """The span ``T`` (s) of the accumulators ``acc`` (:func:`eskf_imu_sample`, then reset) and, into ``accel``
+    and ``gyro`` (3,), its mean specific force and rate (the biases of ``x`` added back), such that a predict over
+    ``T`` from the span's start gives its delta velocity and delta angle: ``dv / T + b_a``, ``Log(dq) / T + b_g``.
+    Numpy reference of :func:`eskf_span_means`."""
     span = float(acc[0])
-    return span, acc[1:4] / span + x[13:16], quat_log(acc[4:8]) / span + x[10:13]
+    accel[:] = acc[1:4] / span + x[13:16]
+    gyro[:] = quat_log(acc[4:8]) / span + x[10:13]
+    acc[:] = 0.0
+    acc[4] = 1.0
+    return span
 
 
 @kernel
@@ -157,6 +162,65 @@ def _rotation_at(v, k, R):
     R[2, 0] = 2.0 * (qx * qz - qw * qy)
     R[2, 1] = 2.0 * (qy * qz + qw * qx)
     R[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
+
+
+@kernel
+def eskf_span_means(acc, x, accel, gyro):
+    """:func:`span_means`, compiled (the same arguments and result)."""
+    span = acc[0]
+    v = math.sqrt(acc[5] * acc[5] + acc[6] * acc[6] + acc[7] * acc[7])
+    scale = 2.0 if v < 1e-12 else 2.0 * math.atan2(v, acc[4]) / v
+    for i in range(3):
+        accel[i] = acc[1 + i] / span + x[13 + i]
+        gyro[i] = scale * acc[5 + i] / span + x[10 + i]
+    for i in range(8):
+        acc[i] = 1.0 if i == 4 else 0.0
+    return span
+
+
+@kernel
+def estimation_error_add(t_s, x_hat, truth, after_s, counts, sq, top):
+    """One sample of :class:`fcs.control.sensing.EstimationError`: ``|p_hat - p|``, ``|v_hat - v|`` and the
+    attitude error angle (of the Z-Y-X Euler angles' quaternions) into the windows starting after ``after_s``.
+
+    Parameters
+    ----------
+    t_s : float
+        Time, s.
+    x_hat, truth : (12,) float
+        ``[p, v, euler, omega_b]``.
+    after_s : (W,) float
+        Window starts, s.
+    counts, sq, top : (W,) and (W, 3) float
+        Samples, sums of squares and maxima per window, updated.
+    """
+    dp = math.sqrt((x_hat[0] - truth[0]) ** 2 + (x_hat[1] - truth[1]) ** 2 + (x_hat[2] - truth[2]) ** 2)
+    dv = math.sqrt((x_hat[3] - truth[3]) ** 2 + (x_hat[4] - truth[4]) ** 2 + (x_hat[5] - truth[5]) ** 2)
+    qa = np.empty(4)
+    qb = np.empty(4)
+    _euler_quaternion(x_hat[6], x_hat[7], x_hat[8], qa)
+    _euler_quaternion(truth[6], truth[7], truth[8], qb)
+    dot = qa[0] * qb[0] + qa[1] * qb[1] + qa[2] * qb[2] + qa[3] * qb[3]
+    da = 2.0 * math.acos(min(1.0, abs(dot)))
+    for w in range(after_s.shape[0]):
+        if t_s > after_s[w]:
+            counts[w] += 1.0
+            for k, e in enumerate((dp, dv, da)):
+                sq[w, k] += e * e
+                if e > top[w, k]:
+                    top[w, k] = e
+
+
+@kernel
+def _euler_quaternion(phi, theta, psi, q):
+    """``q <-`` the quaternion of Z-Y-X Euler angles (``heliform.kinematics.euler_to_quaternion``)."""
+    cf, sf = math.cos(0.5 * phi), math.sin(0.5 * phi)
+    ct, st = math.cos(0.5 * theta), math.sin(0.5 * theta)
+    cp, sp = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    q[0] = cf * ct * cp + sf * st * sp
+    q[1] = sf * ct * cp - cf * st * sp
+    q[2] = cf * st * cp + sf * ct * sp
+    q[3] = cf * ct * sp - sf * st * cp
 
 
 @kernel

@@ -357,8 +357,8 @@ class Estimator:
         """Predict the filter over the span accumulated since its last step (to :attr:`t_s`; none: nothing)."""
         if self._acc[0] <= 0.0:
             return
-        span, accel, gyro = eskf_imu.span_means(self._acc, self.nominal)
-        self._acc[:] = _ACC0
+        accel, gyro, compiled = np.empty(3), np.empty(3), self.compiled
+        span = (eskf_imu.eskf_span_means if compiled else eskf_imu.span_means)(self._acc, self.nominal, accel, gyro)
         self._propagate(span, accel, gyro)
         self._remember(span, accel, gyro)
         self._x_out[:] = self.nominal
@@ -592,6 +592,8 @@ def warm_up_estimator() -> None:
         est.predict(t_s, np.array([0.0, 0.0, -9.81]), np.zeros(3))
     est.state()
     eskf_imu.notch_step(np.ones(5), np.zeros(7), np.zeros(12), 3)
+    eskf_imu.estimation_error_add(1.0, np.zeros(12), np.zeros(12), np.zeros(2), np.zeros(2), np.zeros((2, 3)),
+                                  np.zeros((2, 3)))
     est.fuse_gnss(0.008, np.zeros(3), np.zeros(3), 0.1, 0.1, 0.1)
     est.fuse_baro(0.008, 0.0)
     est.fuse_mag(0.008, np.array(est.config.earth_field))

@@ -35,9 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fcs.control.eskf_imu import notch_step
+from fcs.control.eskf_imu import estimation_error_add, notch_step
 from fcs.control.estimator import Estimator, EstimatorConfig
-from heliform.kinematics import euler_to_quaternion
 from heliform.sensor_profiles import PREROLL_S, SensorProfile
 
 __all__ = ["ALIGN_S", "GYRO_BIAS_WALK", "MAG_SIGMA_MIN", "NOTCH_BANDWIDTH_HZ", "PREROLL_S", "RATIO_GROUPS",
@@ -303,38 +302,25 @@ class EstimationError:
 
     def __init__(self, after_s: tuple[float, ...] = (0.0, 15.0)) -> None:
         self.after_s = tuple(float(a) for a in after_s)
-        self._n = [0] * len(self.after_s)
-        self._sq = [[0.0] * 3 for _ in self.after_s]
-        self._max = [[0.0] * 3 for _ in self.after_s]
+        self._after = np.array(self.after_s)
+        self._counts = np.zeros(len(self.after_s))
+        self._sq = np.zeros((len(self.after_s), 3))
+        self._top = np.zeros((len(self.after_s), 3))
 
     def add(self, t_s: float, x_hat: np.ndarray, truth: np.ndarray) -> None:
         """One sample at ``t_s``: estimate and truth ``(12,)`` ``[p, v, euler, omega_b]``."""
-        # scalar math: heli-fcs adds one sample per state, and NumPy on 3-vectors costs ~20 us here
-        a, b = x_hat.tolist(), truth.tolist()
-        qa = euler_to_quaternion(a[6], a[7], a[8])
-        qb = euler_to_quaternion(b[6], b[7], b[8])
-        dot = qa[0] * qb[0] + qa[1] * qb[1] + qa[2] * qb[2] + qa[3] * qb[3]
-        e = (math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2),
-             math.sqrt((a[3] - b[3]) ** 2 + (a[4] - b[4]) ** 2 + (a[5] - b[5]) ** 2),
-             2.0 * math.acos(min(1.0, abs(dot))))
-        for w, after in enumerate(self.after_s):
-            if t_s > after:
-                self._n[w] += 1
-                sq, top = self._sq[w], self._max[w]
-                for k in range(3):
-                    ek = e[k]
-                    sq[k] += ek * ek
-                    if ek > top[k]:
-                        top[k] = ek
+        # one compiled call: heli-fcs adds one sample per state flown (2,400 a simulated second for 4 followers)
+        estimation_error_add(float(t_s), np.ascontiguousarray(x_hat, dtype=float),
+                             np.ascontiguousarray(truth, dtype=float), self._after, self._counts, self._sq, self._top)
 
     def summary(self) -> dict:
         """``{"after_<a>s": {"samples", "<key>_rms", "<key>_max", ...}}`` per window (None values before any sample)."""
         out = {}
         for w, after in enumerate(self.after_s):
-            n = self._n[w]
+            n = int(self._counts[w])
             row: dict = {"samples": n}
             for k, key in enumerate(self.KEYS):
-                row[f"{key}_rms"] = math.sqrt(self._sq[w][k] / n) if n else None
-                row[f"{key}_max"] = self._max[w][k] if n else None
+                row[f"{key}_rms"] = math.sqrt(float(self._sq[w, k]) / n) if n else None
+                row[f"{key}_max"] = float(self._top[w, k]) if n else None
             out[f"after_{after:g}s"] = row
         return out
