@@ -19,7 +19,9 @@ the whole fleet of 4), best of several repeats: the plant step, the follower con
 a sample where only the filter and inner loop run, and on an outer sample (all loops); and the
 onboard estimator (ESKF, ``fcs.control.estimator``) on its compiled and its numpy path: one IMU sample
 at 500 Hz (the output predictor; the filter predicts every 10 ms, every 5th sample) and the same with one
-GNSS fix fused 50 ms late every 50 samples (rewinding and re-propagating 5 filter steps).
+GNSS fix fused 50 ms late every 50 samples (rewinding and re-propagating 5 filter steps); and one
+``VehicleEstimate.feed`` of the rtk profile's samples of a hovering vehicle (what an IMU sample costs
+heli-fcs or the in-process runner: filter, updates, notch, bookkeeping).
 ``--blocks-only`` times the blocks alone.
 
 ``sensors`` (``--sensors-pair``): issue 24's in-process cost of the estimator: ``paper-rtk`` flown on
@@ -33,6 +35,7 @@ import argparse
 import json
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -125,7 +128,34 @@ def estimator_blocks() -> list[dict]:
                     "us_per_call": best_us_per_call(predict, 2000)})
         out.append({"block": f"ESKF per IMU sample, 10 Hz fixes 50 ms late ({path})",
                     "us_per_call": best_us_per_call(tenth_of_a_second, 20) / 50})
-    return out
+    return [*out, feed_block()]
+
+
+def feed_block() -> dict:
+    """Microseconds of one ``VehicleEstimate.feed`` on the rtk profile's samples of a hovering vehicle (500 Hz;
+    its share of filter steps, 50 Hz baro and magnetometer, 10 Hz fixes 50 ms late, the notch), compiled."""
+    from fcs.control.sensing import vehicle_estimate
+    from gcs_tools.sim.sensing import gnss_sample
+    from heliform.sensor_profiles import load_sensor_profile
+    from sitl.sensors import FleetSensors
+
+    profile, inner_us, x = load_sensor_profile("rtk"), 2000, np.zeros(12)
+    x[2], x[8] = -10.0, 0.3
+    sensors = FleetSensors(profile, [0], 1, inner_us)
+    samples = []
+    for k in range(5000):
+        r = sensors.read(0, k * inner_us, x, np.zeros(3))
+        samples.append((k * inner_us, r.accel, r.gyro, gnss_sample(r.fix), r.baro_m, r.mag))
+    best = float("inf")
+    for _ in range(3):
+        estimate = vehicle_estimate(profile, inner_us)
+        for sample in samples[:1000]:  # the pre-roll's alignment and the first seconds
+            estimate.feed(*sample)
+        started = time.perf_counter()
+        for sample in samples[1000:]:
+            estimate.feed(*sample)
+        best = min(best, (time.perf_counter() - started) / 4000 * 1e6)
+    return {"block": "VehicleEstimate.feed, rtk, hovering (compiled)", "us_per_call": best}
 
 
 def runs(duration: float, repeats: int) -> list[dict]:
