@@ -584,8 +584,9 @@ class Estimator:
 
 
 def warm_up_estimator() -> None:
-    """One predict and one GNSS, baro and mag update: compiles (or loads) the filter's kernels, each of one
-    signature (contiguous float64 arrays), so nothing is left to compile in flight."""
+    """IMU samples with a filter step, the output state, one GNSS, baro and mag update, the notch and the error
+    against the truth: compiles (or loads) the estimator's kernels, each of one signature (contiguous float64
+    arrays), so nothing is left to compile in flight."""
     est = Estimator(EstimatorConfig(height_source="baro"))
     est.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3))
     for t_s in (0.004, 0.008, 0.012):  # a filter step and an output-predictor sample

@@ -7,8 +7,9 @@ ground station wait. :func:`warm_up_kernels` makes those first calls here, in on
 that every later process loads the kernels from the cache: a short in-process flight of each
 controller variant (plant, disturbances, laws, observers, formation: what ``heli-fleet sim`` and
 ``heli-fcs`` run), one step of a controller on its own (solo, as ``heli-fcs``'s warm-up does) and
-the onboard estimator's predict and update (:func:`fcs.control.estimator.warm_up_estimator`), the
-world's plant warm-up (:func:`sitl.world.warm_up_plant`) and one IMU sample of its sensor models
+the onboard estimator's IMU sample, filter step, updates and output
+(:func:`fcs.control.estimator.warm_up_estimator`), the world's plant warm-up
+(:func:`sitl.world.warm_up_plant`) and one IMU sample of its sensor models
 (:func:`sitl.sensors.imu_sample`). A fleet launch
 (:func:`gcs_tools.missions.flight.run_mission_fleet`, ``heli-fleet up``) calls it first.
 
@@ -111,7 +112,7 @@ def warm_up_kernels(say: Callable[[str], None] = print, variants: tuple[str, ...
         x = np.zeros(12)
         x[2] = -10.0
         solo.step(0, x, None, np.zeros(LEADER_FIELDS))
-    say("warmup: the onboard estimator's kernels (predict, update)")
+    say("warmup: the onboard estimator's kernels (IMU sample, filter step, updates, output)")
     from fcs.control.estimator import warm_up_estimator
 
     warm_up_estimator()

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from fcs.control.eskf_math import N_ERR, process_noise, transition_matrix
-from fcs.control.estimator import Estimator, align_attitude
+from fcs.control.estimator import Estimator, EstimatorConfig, align_attitude
 from fcs.control.sensing import estimator_config
 from heliform import jit
 from heliform.kinematics import rotation
@@ -350,3 +350,30 @@ def test_a_position_off_by_five_metres_is_reset_to_the_fix_after_one_second_of_r
     error = {round(t, 2): float(np.linalg.norm(e[0:3])) for t, e, _ in log}
     assert error[6.9] > 4.0  # still rejected within the second
     assert max(error[t] for t in error if t >= 7.5) < 0.03
+
+
+# -- the two rates (EKF2's down-sampler and output predictor) ---------------------------------------
+def test_a_filter_period_outside_zero_to_the_history_span_is_refused():
+    for period in (-0.001, 0.3, 1.0):
+        with pytest.raises(ValueError, match="filter_period_s"):
+            EstimatorConfig(filter_period_s=period, buffer_s=0.3)
+    assert EstimatorConfig(filter_period_s=0.0).filter_period_s == 0.0
+    assert EstimatorConfig().filter_period_s == 0.01  # EKF2_PREDICT_US
+
+
+def test_at_500_hz_the_filter_steps_every_fifth_sample_and_the_output_moves_at_every_one():
+    """Accelerating at 1 m/s^2 north: the state read after each sample moves, the history gains one entry per
+    10 ms, and at each filter step the output predictor's position is the filter's to 1e-12 m."""
+    est = Estimator(EstimatorConfig())
+    est.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3))
+    accel, gyro = np.array([1.0, 0.0, -9.81]), np.array([0.0, 0.0, 0.1])
+    north, steps = [], []
+    for k in range(1, 21):
+        est.predict(k * 0.002, accel, gyro)
+        north.append(est.state()[0])
+        steps.append(len(est._history))
+    assert all(b > a for a, b in zip(north, north[1:]))
+    assert steps == [k // 5 for k in range(1, 21)]
+    np.testing.assert_allclose(est.state()[0:3], est.nominal[0:3], rtol=0, atol=1e-12)
+    # the kinematics over 40 ms: 0.5 a t^2 north
+    assert abs(north[-1] - 0.5 * 0.04 ** 2) < 1e-6
