@@ -372,7 +372,7 @@ def test_at_500_hz_the_filter_steps_every_fifth_sample_and_the_output_moves_at_e
         est.predict(k * 0.002, accel, gyro)
         north.append(est.state()[0])
         steps.append(len(est._history))
-    assert all(b > a for a, b in zip(north, north[1:]))
+    assert np.all(np.diff(north) > 0.0)
     assert steps == [k // 5 for k in range(1, 21)]
     np.testing.assert_allclose(est.state()[0:3], est.nominal[0:3], rtol=0, atol=1e-12)
     # the kinematics over 40 ms: 0.5 a t^2 north
