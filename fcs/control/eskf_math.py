@@ -186,9 +186,9 @@ def heading(phi: float, theta: float, mag_frd: np.ndarray, earth_field: tuple[fl
 
 
 # -- compiled kernels ------------------------------------------------------------------------------
-# The predict step runs at the inner rate for every follower (and again for every step of the IMU
-# history a delayed fix rewinds), so its numpy form (a dozen small-array allocations and two dense
-# 18x18 products) dominated the cost of a sensor feed. These kernels do the same arithmetic with
+# The predict step runs every filter period for every follower (and again for every step of the
+# history a delayed fix rewinds), and its numpy form (a dozen small-array allocations and two dense
+# 18x18 products) would dominate the cost of a sensor feed. These kernels do the same arithmetic with
 # scalar loops; ``fcs.control.estimator`` calls them when ``heliform.jit`` compiles, and keeps the
 # numpy code above as the reference path otherwise (the loops would be slow as plain Python).
 # Products skip the structural zeros of F, I - K H and G: adding an exact zero changes no sum.

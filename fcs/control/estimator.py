@@ -479,7 +479,7 @@ class Estimator:
 
     def fuse_gnss(self, t_valid_s: float, p_ned: np.ndarray, v_ned: np.ndarray, eph_m: float, epv_m: float,
                   sacc_mps: float) -> None:
-        """Fuse a GNSS fix at its time of validity (rewinding the IMU history when it is past).
+        """Fuse a GNSS fix at its time of validity (rewinding the filter's history when it is past).
 
         Parameters
         ----------
