@@ -17,16 +17,22 @@ from heliform.jit import kernel
 __all__ = [
     "N_ERR",
     "align_attitude",
+    "coast_covariance",
+    "correct_reference",
     "eskf_correct",
+    "eskf_gate",
     "eskf_innovation",
     "eskf_propagate",
     "heading",
+    "mag_measurement",
+    "mag_measurement_reference",
     "process_noise",
     "quat_exp",
     "quat_matrix",
     "quat_mul",
     "skew",
     "transition_matrix",
+    "turn_at",
 ]
 
 N_ERR = 18
@@ -128,6 +134,17 @@ def process_noise(dt: float, accel_noise: float, gyro_noise: float, gyro_bias_wa
     return q
 
 
+def coast_covariance(P: np.ndarray, dt: float, accel_sigma: float, rate_sigma: float) -> np.ndarray:
+    """The covariance after ``dt`` without IMU samples: position on the velocity, velocity and attitude
+    variances grown by a 1-sigma unknown acceleration ``accel_sigma`` (m/s^2) and rate ``rate_sigma`` (rad/s)."""
+    F = np.eye(N_ERR)
+    F[_P, _V] = _I3 * dt
+    P = F @ P @ F.T
+    P[_V, _V] += _I3 * (accel_sigma * dt) ** 2
+    P[_TH, _TH] += _I3 * (rate_sigma * dt) ** 2
+    return 0.5 * (P + P.T)
+
+
 def align_attitude(accel_frd: np.ndarray, mag_frd: np.ndarray | None,
                    earth_field: tuple[float, float, float]) -> tuple[float, float, float]:
     """Attitude of a vehicle at rest from its averaged accelerometer and magnetometer.
@@ -169,9 +186,9 @@ def heading(phi: float, theta: float, mag_frd: np.ndarray, earth_field: tuple[fl
 
 
 # -- compiled kernels ------------------------------------------------------------------------------
-# The predict step runs at the inner rate for every follower (and again for every step of the IMU
-# history a delayed fix rewinds), so its numpy form (a dozen small-array allocations and two dense
-# 18x18 products) dominated the cost of a sensor feed. These kernels do the same arithmetic with
+# The predict step runs every filter period for every follower (and again for every step of the
+# history a delayed fix rewinds), and its numpy form (a dozen small-array allocations and two dense
+# 18x18 products) would dominate the cost of a sensor feed. These kernels do the same arithmetic with
 # scalar loops; ``fcs.control.estimator`` calls them when ``heliform.jit`` compiles, and keeps the
 # numpy code above as the reference path otherwise (the loops would be slow as plain Python).
 # Products skip the structural zeros of F, I - K H and G: adding an exact zero changes no sum.
@@ -316,6 +333,72 @@ def eskf_innovation(P, H, noise_var, PHt, S):
 
 
 @kernel
+def eskf_gate(P, H, residual, noise_var, gate, PHt, S, variance, ratio):
+    """:func:`eskf_innovation`, then EKF2's test ratios ``residual^2 / (gate^2 variance)``; True if all are <= 1.
+
+    Parameters
+    ----------
+    P, H, noise_var, PHt, S
+        As :func:`eskf_innovation`.
+    residual : (m,) float
+        Measurement minus prediction.
+    gate : float
+        Gate, standard deviations.
+    variance, ratio : (m,) float
+        Receive the innovation variances ``diag(S)`` and the test ratios.
+    """
+    eskf_innovation(P, H, noise_var, PHt, S)
+    accepted = True
+    for r in range(H.shape[0]):
+        variance[r] = S[r, r]
+        ratio[r] = residual[r] * residual[r] / (gate * gate * S[r, r])
+        if not ratio[r] <= 1.0:
+            accepted = False
+    return accepted
+
+
+def mag_measurement_reference(x: np.ndarray, earth_field: np.ndarray, mag: np.ndarray, H: np.ndarray,
+                              residual: np.ndarray) -> None:
+    """Numpy reference of :func:`mag_measurement` (the same arguments)."""
+    m0 = quat_matrix(x[6:10]).T @ earth_field
+    H[:, _TH] = skew(m0)
+    H[:, _BM] = _I3
+    residual[:] = mag - (m0 + x[16:19])
+
+
+@kernel
+def mag_measurement(x, earth_field, mag, H, residual):
+    """The field vector's model (``fcs.control.estimator.Estimator._fuse_mag_now``): ``residual = mag - (R^T m_n
+    + b_m)`` and the non-zero blocks of ``H`` (3, 18): ``[R^T m_n]x`` on ``dtheta``, ``I`` on ``db_m``.
+
+    Parameters
+    ----------
+    x : (19,) float
+        Nominal state.
+    earth_field, mag : (3,) float
+        Earth field NED and the sample FRD, gauss.
+    H : (3, 18) float
+        Zero outside the blocks written.
+    residual : (3,) float
+        Receives the residual.
+    """
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    e0, e1, e2 = earth_field[0], earth_field[1], earth_field[2]
+    # m0 = R^T e (the columns of R dotted with e)
+    m0 = (1.0 - 2.0 * (qy * qy + qz * qz)) * e0 + 2.0 * (qx * qy + qw * qz) * e1 + 2.0 * (qx * qz - qw * qy) * e2
+    m1 = 2.0 * (qx * qy - qw * qz) * e0 + (1.0 - 2.0 * (qx * qx + qz * qz)) * e1 + 2.0 * (qy * qz + qw * qx) * e2
+    m2 = 2.0 * (qx * qz + qw * qy) * e0 + 2.0 * (qy * qz - qw * qx) * e1 + (1.0 - 2.0 * (qx * qx + qy * qy)) * e2
+    H[0, 6], H[0, 7], H[0, 8] = 0.0, -m2, m1
+    H[1, 6], H[1, 7], H[1, 8] = m2, 0.0, -m0
+    H[2, 6], H[2, 7], H[2, 8] = -m1, m0, 0.0
+    for i in range(3):
+        H[i, 15 + i] = 1.0
+    residual[0] = mag[0] - (m0 + x[16])
+    residual[1] = mag[1] - (m1 + x[17])
+    residual[2] = mag[2] - (m2 + x[18])
+
+
+@kernel
 def eskf_correct(x, P, H, residual, noise_var, PHt, S):
     """Fuse an accepted measurement in place: gain, injection, reset (Sola 6.1-6.3), Joseph form.
 
@@ -375,6 +458,23 @@ def eskf_correct(x, P, H, residual, noise_var, PHt, S):
     _symmetrise(P)
 
 
+def correct_reference(x: np.ndarray, P: np.ndarray, H: np.ndarray, residual: np.ndarray, noise_var: np.ndarray,
+                      PHt: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """Numpy reference of :func:`eskf_correct`: ``x`` updated in place, the new covariance returned."""
+    K = np.linalg.solve(S, PHt.T).T
+    dx = K @ residual
+    IKH = np.eye(N_ERR) - K @ H
+    P = IKH @ P @ IKH.T + (K * noise_var) @ K.T
+    x[0:6] += dx[0:6]
+    q = quat_mul(x[6:10], quat_exp(dx[_TH]))
+    x[6:10] = q / math.sqrt(float(q @ q))
+    x[10:19] += dx[9:18]
+    G = np.eye(N_ERR)
+    G[_TH, _TH] = _I3 - skew(0.5 * dx[_TH])
+    P = G @ P @ G.T
+    return 0.5 * (P + P.T)
+
+
 @kernel
 def _gain_transposed(PHt, S):
     """``K^T = S^-1 (P H^T)^T``, ``(m, 18)``: Gaussian elimination with partial pivoting."""
@@ -412,17 +512,24 @@ def _gain_transposed(PHt, S):
 @kernel
 def _turn_quaternion(x, t0, t1, t2):
     """``q <- q (x) Exp(theta)`` normalised, ``q = x[6:10]`` (quat_mul of quat_exp); returns ``|theta|``."""
+    return turn_at(x, 6, t0, t1, t2)
+
+
+@kernel
+def turn_at(x, k, t0, t1, t2):
+    """``q <- q (x) Exp(theta)`` normalised, ``q = x[k:k + 4]``; returns ``|theta|``."""
     angle = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
     if angle < 1e-12:
         ew, ex, ey, ez = 1.0, 0.5 * t0, 0.5 * t1, 0.5 * t2
     else:
         s = math.sin(0.5 * angle) / angle
         ew, ex, ey, ez = math.cos(0.5 * angle), s * t0, s * t1, s * t2
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    qw, qx, qy, qz = x[k], x[k + 1], x[k + 2], x[k + 3]
     nw = qw * ew - qx * ex - qy * ey - qz * ez
     nx = qw * ex + qx * ew + qy * ez - qz * ey
     ny = qw * ey - qx * ez + qy * ew + qz * ex
     nz = qw * ez + qx * ey - qy * ex + qz * ew
     norm = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-    x[6], x[7], x[8], x[9] = nw / norm, nx / norm, ny / norm, nz / norm
+    x[k], x[k + 1], x[k + 2], x[k + 3] = nw / norm, nx / norm, ny / norm, nz / norm
     return angle
+

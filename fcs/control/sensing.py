@@ -13,9 +13,10 @@ Per IMU sample (:meth:`VehicleEstimate.feed`, the inner rate):
   :meth:`fcs.control.estimator.Estimator.align` takes the attitude from the averages (roll/pitch
   from the levelled specific force, yaw from the tilt-compensated field) and position and
   velocity from the latest fix;
-* **flying.** :meth:`~fcs.control.estimator.Estimator.predict` integrates the IMU sample, then
-  the GNSS fix delivered with it (if any) is fused at its time of validity, then the baro and the
-  magnetometer samples taken with it (if any).
+* **flying.** :meth:`~fcs.control.estimator.Estimator.predict` takes the IMU sample (its output
+  predictor integrates it; the filter predicts every ``filter_period_s``, 10 ms), then the GNSS fix
+  delivered with it (if any) is fused at its time of validity, then the baro and the magnetometer
+  samples taken with it (if any), each on the filter brought to the sample's time first.
 
 The estimator's config is :func:`estimator_config` of the profile with the
 gyro-bias random walk raised to EKF2's default (``GYRO_BIAS_WALK``) so the turn-on bias is
@@ -34,8 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fcs.control.eskf_imu import estimation_error_add, notch_step
 from fcs.control.estimator import Estimator, EstimatorConfig
-from heliform.kinematics import euler_to_quaternion
 from heliform.sensor_profiles import PREROLL_S, SensorProfile
 
 __all__ = ["ALIGN_S", "GYRO_BIAS_WALK", "MAG_SIGMA_MIN", "NOTCH_BANDWIDTH_HZ", "PREROLL_S", "RATIO_GROUPS",
@@ -127,18 +128,18 @@ class RateNotch:
         a0 = 1.0 + alpha
         self.b0, self.b1, self.b2 = 1.0 / a0, -2.0 * math.cos(w0) / a0, 1.0 / a0
         self.a1, self.a2 = -2.0 * math.cos(w0) / a0, (1.0 - alpha) / a0
-        self._z1: np.ndarray | None = None
-        self._z2 = np.zeros(3)
+        self.coef = np.array([self.b0, self.b1, self.b2, self.a1, self.a2])
+        self._z = np.zeros(7)  # the kernel's state: z1 (3), z2 (3), started
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Filter one sample ``(3,)`` (rad/s); the first sample starts the filter in its steady state."""
-        if self._z1 is None:
-            self._z2 = (self.b2 - self.a2) * x
-            self._z1 = (self.b1 - self.a1) * x + self._z2
-        y = self.b0 * x + self._z1
-        self._z1 = self.b1 * x - self.a1 * y + self._z2
-        self._z2 = self.b2 * x - self.a2 * y
+        y = np.array(x, dtype=float)
+        notch_step(self.coef, self._z, y, 0)
         return y
+
+    def filter_in_place(self, v: np.ndarray, start: int) -> None:
+        """Filter the sample ``v[start:start + 3]`` of a float64 vector in place (one compiled call)."""
+        notch_step(self.coef, self._z, v, start)
 
 
 def preroll_us(inner_us: int) -> int:
@@ -214,6 +215,7 @@ class VehicleEstimate:
         self.ratio_max = dict.fromkeys(RATIO_GROUPS, 0.0)
         self.rejected = dict.fromkeys(groups, 0)
         self._seen = dict.fromkeys(groups, math.nan)
+        self._updates_seen = 0
 
     @property
     def aligned(self) -> bool:
@@ -260,11 +262,12 @@ class VehicleEstimate:
             est.fuse_baro(tau, baro_m)
         if mag_frd is not None:
             est.fuse_mag(tau, mag_frd)
-        self.x_hat[:] = est.state()
+        est.state(self.x_hat)
         if self.notches is not None:
-            self.x_hat[3:6] = self.notches[0](self.x_hat[3:6])
-            self.x_hat[9:12] = self.notches[1](self.x_hat[9:12])
-        if record:
+            self.notches[0].filter_in_place(self.x_hat, 3)
+            self.notches[1].filter_in_place(self.x_hat, 9)
+        if record and est.updates != self._updates_seen:  # new innovations to fold in
+            self._updates_seen = est.updates
             self._note_innovations()
         return True
 
@@ -299,38 +302,25 @@ class EstimationError:
 
     def __init__(self, after_s: tuple[float, ...] = (0.0, 15.0)) -> None:
         self.after_s = tuple(float(a) for a in after_s)
-        self._n = [0] * len(self.after_s)
-        self._sq = [[0.0] * 3 for _ in self.after_s]
-        self._max = [[0.0] * 3 for _ in self.after_s]
+        self._after = np.array(self.after_s)
+        self._counts = np.zeros(len(self.after_s))
+        self._sq = np.zeros((len(self.after_s), 3))
+        self._top = np.zeros((len(self.after_s), 3))
 
     def add(self, t_s: float, x_hat: np.ndarray, truth: np.ndarray) -> None:
         """One sample at ``t_s``: estimate and truth ``(12,)`` ``[p, v, euler, omega_b]``."""
-        # scalar math: heli-fcs adds one sample per state, and NumPy on 3-vectors costs ~20 us here
-        a, b = x_hat.tolist(), truth.tolist()
-        qa = euler_to_quaternion(a[6], a[7], a[8])
-        qb = euler_to_quaternion(b[6], b[7], b[8])
-        dot = qa[0] * qb[0] + qa[1] * qb[1] + qa[2] * qb[2] + qa[3] * qb[3]
-        e = (math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2),
-             math.sqrt((a[3] - b[3]) ** 2 + (a[4] - b[4]) ** 2 + (a[5] - b[5]) ** 2),
-             2.0 * math.acos(min(1.0, abs(dot))))
-        for w, after in enumerate(self.after_s):
-            if t_s > after:
-                self._n[w] += 1
-                sq, top = self._sq[w], self._max[w]
-                for k in range(3):
-                    ek = e[k]
-                    sq[k] += ek * ek
-                    if ek > top[k]:
-                        top[k] = ek
+        # one compiled call: heli-fcs adds one sample per state flown (2,400 a simulated second for 4 followers)
+        estimation_error_add(float(t_s), np.ascontiguousarray(x_hat, dtype=float),
+                             np.ascontiguousarray(truth, dtype=float), self._after, self._counts, self._sq, self._top)
 
     def summary(self) -> dict:
         """``{"after_<a>s": {"samples", "<key>_rms", "<key>_max", ...}}`` per window (None values before any sample)."""
         out = {}
         for w, after in enumerate(self.after_s):
-            n = self._n[w]
+            n = int(self._counts[w])
             row: dict = {"samples": n}
             for k, key in enumerate(self.KEYS):
-                row[f"{key}_rms"] = math.sqrt(self._sq[w][k] / n) if n else None
-                row[f"{key}_max"] = self._max[w][k] if n else None
+                row[f"{key}_rms"] = math.sqrt(float(self._sq[w, k]) / n) if n else None
+                row[f"{key}_max"] = float(self._top[w, k]) if n else None
             out[f"after_{after:g}s"] = row
         return out
