@@ -176,10 +176,10 @@ def _one_adaptive_configuration() -> tuple:
     from heliform.controller_config import load_controller_config
 
     reference = load_controller_config()
-    observer = dataclasses.replace(reference.outer_observer, adapt_rate=60.0, adapt_leak=10.0, adapt_band=0.01,
-                                   adapt_max=12.0)
+    observer = dataclasses.replace(reference.outer_observer, adapt_rate=66.0, adapt_leak=19.0, adapt_band=0.0102,
+                                   adapt_max=12.1)
     return (("outer_nftsm", reference.outer_nftsm), ("outer_observer", observer),
-            ("inner_nftsm", reference.inner_nftsm), ("filter_L", reference.filter_L), ("filter_scale_max", 4.0))
+            ("inner_nftsm", reference.inner_nftsm), ("filter_L", reference.filter_L), ("filter_scale_max", 3.85))
 
 
 def test_one_adaptive_configuration_flies_paper_below_a_millimetre_within_the_chattering_budget() -> None:

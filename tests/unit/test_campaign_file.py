@@ -109,5 +109,5 @@ def test_the_evidence_campaign_flies_one_adaptive_configuration_on_all_three_sce
         assert configs[("turbulence", controller)] == paper == configs[("gusty", controller)]
     method = configs[("paper", "fmnndo")]
     assert method.outer_observer.adaptive and method.filter_follows_gain
-    assert (method.outer_observer.k1, method.outer_observer.k2, method.outer_observer.adapt_max) == (1.34, 1.0, 12.0)
-    assert method.filter_L == (50.0, 50.0, 50.0) and method.filter_scale_max == 4.0
+    assert (method.outer_observer.k1, method.outer_observer.k2, method.outer_observer.adapt_max) == (1.34, 1.0, 12.1)
+    assert method.filter_L == (50.0, 50.0, 50.0) and method.filter_scale_max == 3.85
