@@ -112,6 +112,10 @@ def warm_up_kernels(say: Callable[[str], None] = print, variants: tuple[str, ...
         x = np.zeros(12)
         x[2] = -10.0
         solo.step(0, x, None, np.zeros(LEADER_FIELDS))
+    # the reference gains do not adapt, so no flight above reaches the filter bound's adaptive update (theory 5.7)
+    from fcs.control.levant import follow_bound
+
+    follow_bound(np.full(3, 50.0), np.full(3, 50.0), np.full(3, 200.0), 0.0)
     say("warmup: the onboard estimator's kernels (IMU sample, filter step, updates, output)")
     from fcs.control.estimator import warm_up_estimator
 
