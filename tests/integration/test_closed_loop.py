@@ -113,9 +113,22 @@ def test_turbulence_fmnndo_rms_error_is_at_least_one_and_a_half_times_lower_than
     assert pid["formation_error_rms_after_15s_m"] >= 1.5 * fmnndo["formation_error_rms_after_15s_m"]
 
 
-def test_gusty_pid_does_as_well_or_better_than_fmnndo_as_theory_measured() -> None:
-    # theory 13.3: the gust's rate exceeds the observer's switching gain; PID / FMNNDO ~ 0.8-1.0
-    _, fmnndo = scenario_run("gusty")
+def _static_theory_gains() -> tuple:
+    """The static gains of theory 5.5/6.2/8 that turbulence and gusty flew before the adaptive default (theory 13.3,
+    17.1: a documented option), with the adaptation off."""
+    from heliform.controller_config import load_controller_config
+
+    reference = load_controller_config()
+    outer = dataclasses.replace(reference.outer_nftsm, c2=1.0, k2=0.8)
+    observer = dataclasses.replace(reference.outer_observer, k1=3.0, k2=6.0, k3=3.0, adapt_rate=0.0, adapt_leak=0.0,
+                                   adapt_max=1.0)
+    inner = dataclasses.replace(reference.inner_nftsm, c2=0.04, gamma2=1.25, k1=12.0)
+    return (("outer_nftsm", outer), ("outer_observer", observer), ("inner_nftsm", inner), ("filter_scale_max", 1.0))
+
+
+def test_gusty_pid_does_as_well_or_better_than_fmnndo_with_the_static_theory_gains() -> None:
+    # theory 13.3: the gust's rate exceeds the static observer's switching gain; PID / FMNNDO ~ 0.8-1.0
+    _, fmnndo = scenario_run("gusty", overrides=_static_theory_gains())
     _, pid = scenario_run("gusty", "pid")
     ratio = pid["formation_error_rms_after_15s_m"] / fmnndo["formation_error_rms_after_15s_m"]
     assert 0.3 < ratio < 1.2
@@ -126,8 +139,10 @@ def test_gusty_retune_with_a_faster_filter_and_a_larger_switching_gain_beats_pid
     # let the filter follow the faster command (L = 150), at the cost of ~2x the chattering budget.
     from fcs.control.fmnndo import ObserverGains
 
-    observer = ObserverGains(k1=5.2, k2=12.0, k3=3.0, Gamma=2.0)
-    _, retuned = scenario_run("gusty", overrides=(("filter_L", (150.0, 150.0, 150.0)), ("outer_observer", observer)))
+    observer = ObserverGains(k1=5.2, k2=12.0, k3=3.0, Gamma=2.0)  # static: no adaptation
+    overrides = dict(_static_theory_gains())
+    overrides.update(filter_L=(150.0, 150.0, 150.0), outer_observer=observer)
+    _, retuned = scenario_run("gusty", overrides=tuple(overrides.items()))
     _, pid = scenario_run("gusty", "pid")
     assert pid["formation_error_rms_after_15s_m"] >= 2.0 * retuned["formation_error_rms_after_15s_m"]
     assert retuned["inputs_within_limits"]
@@ -170,27 +185,18 @@ def test_controller_config_rejects_rates_that_do_not_divide_the_plant_step() -> 
         run_inprocess(scenario, config=config, duration_s=0.1)  # 2500 us is not a multiple of 1000 us
 
 
-def _one_adaptive_configuration() -> tuple:
-    """Theory 5.7 / 17.1: the reference gains plus the adaptive outer observer, the same for every scenario
-    (the scenarios' own [controller] overrides are replaced by the reference values)."""
+def test_the_default_configuration_flies_paper_below_a_millimetre_within_the_chattering_budget(paper) -> None:
     from heliform.controller_config import load_controller_config
 
-    reference = load_controller_config()
-    observer = dataclasses.replace(reference.outer_observer, adapt_rate=66.0, adapt_leak=19.0, adapt_band=0.0102,
-                                   adapt_max=12.1)
-    return (("outer_nftsm", reference.outer_nftsm), ("outer_observer", observer),
-            ("inner_nftsm", reference.inner_nftsm), ("filter_L", reference.filter_L), ("filter_scale_max", 3.85))
-
-
-def test_one_adaptive_configuration_flies_paper_below_a_millimetre_within_the_chattering_budget() -> None:
-    _, m = scenario_run("paper", overrides=_one_adaptive_configuration())
+    assert load_controller_config().outer_observer.adaptive  # theory 5.7 / 17.1: the adaptive gain is the default
+    _, m = paper
     assert m["formation_error_max_after_15s_m"] < 1e-3
     assert m["chattering_a_rad"] < 0.01 and m["chattering_b_rad"] < 0.005 and m["chattering_T_T_N"] < 0.05
     assert m["inputs_within_limits"]
 
 
-def test_the_same_adaptive_configuration_beats_pid_by_two_times_on_gusty() -> None:
-    _, adaptive = scenario_run("gusty", overrides=_one_adaptive_configuration())
+def test_the_default_configuration_beats_pid_by_two_times_on_gusty() -> None:
+    _, fmnndo = scenario_run("gusty")
     _, pid = scenario_run("gusty", "pid")
-    assert pid["formation_error_rms_after_15s_m"] >= 2.0 * adaptive["formation_error_rms_after_15s_m"]
-    assert adaptive["inputs_within_limits"]
+    assert pid["formation_error_rms_after_15s_m"] >= 2.0 * fmnndo["formation_error_rms_after_15s_m"]
+    assert fmnndo["inputs_within_limits"]
