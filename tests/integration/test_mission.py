@@ -112,11 +112,12 @@ def test_heli_fleet_demo_flies_every_step_and_prints_where_its_report_is(demo) -
 
 def test_the_demo_formation_holds_through_the_gusty_leader_path_and_ends_tight(demo) -> None:
     m = demo["report"]["metrics"]
-    # measured: 0.4321 m at worst (the 1-cosine gust at t = 50 s while the leader turned); at the end, when
-    # the line was formed to the mission's 0.1 m and the land command came, the last FORMATION sample
-    # (0.0843 m: the gated world makes both the same on every run, tests/system/test_mission_gated.py)
-    assert m["formation_error_max_during_leader_path_m"] < 0.8
-    assert m["formation_error_final_m"] < 0.15
+    # measured: 0.0338 m at worst (the 1-cosine gust at t = 50 s while the leader turned; 0.4321 m with the
+    # static reference gains); at the end, when the line was formed to the mission's 0.1 m and the land command
+    # came, the last FORMATION sample (0.0325 m; the gated world makes both the same on every run,
+    # tests/system/test_mission_gated.py)
+    assert m["formation_error_max_during_leader_path_m"] < 0.1
+    assert m["formation_error_final_m"] < 0.1
     path = next(s for s in demo["report"]["mission"]["steps"] if s["step"].startswith("leader_path"))
     assert path["detail"] == "3 of 3 waypoints reached"
 
