@@ -120,10 +120,12 @@ def test_toml_adaptive_fields_are_read_and_a_bad_one_is_named_with_its_line() ->
         load_controller_config(Table.from_text("[filter]\nscale_max = 0.9\n", source="t.toml"))
 
 
-def test_the_reference_controller_does_not_adapt_and_keeps_a_static_filter_bound() -> None:
-    config = load_controller_config()
-    assert not config.outer_observer.adaptive and not config.inner_observer.adaptive
-    assert config.filter_scale_max == 1.0 and not config.filter_follows_gain
+def test_the_default_controller_adapts_the_outer_observer_only_and_its_filter_bound_follows() -> None:
+    config = load_controller_config()  # theory 5.7 / 17.1: the Optuna study's best trial
+    o = config.outer_observer
+    assert o.adaptive and not config.inner_observer.adaptive
+    assert (o.adapt_rate, o.adapt_leak, o.adapt_band, o.adapt_max) == (66.0, 19.0, 0.0102, 12.1)
+    assert config.filter_scale_max == 3.85 and config.filter_follows_gain
 
 
 def test_filter_bound_follows_the_gain_fraction_linearly_and_clamps_to_its_range() -> None:
