@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from fcs.control.eskf_math import quat_exp, quat_matrix, quat_mul, turn_at
+from fcs.control.eskf_math import quat_exp, quat_matrix, quat_mul, rotation_at, turn_at
 from heliform.jit import kernel
 from heliform.kinematics import quaternion_to_euler
 
@@ -129,16 +129,16 @@ def eskf_imu_sample(x, acc, prev, accel, gyro, dt, gravity):
     t0, t1, t2 = (w_mid[0] - x[10]) * dt, (w_mid[1] - x[11]) * dt, (w_mid[2] - x[12]) * dt
     # the delta velocity, in the span's start frame: 0.5 (R(dq) + R(dq Exp(w dt))) a dt
     R = np.empty((3, 3))
-    _rotation_at(acc, 4, R)
+    rotation_at(acc, 4, R)
     for i in range(3):
         acc[1 + i] += 0.5 * (R[i, 0] * a0 + R[i, 1] * a1 + R[i, 2] * a2) * dt
     turn_at(acc, 4, t0, t1, t2)
-    _rotation_at(acc, 4, R)
+    rotation_at(acc, 4, R)
     for i in range(3):
         acc[1 + i] += 0.5 * (R[i, 0] * a0 + R[i, 1] * a1 + R[i, 2] * a2) * dt
     acc[0] += dt
     # the output predictor (as eskf_propagate's nominal part)
-    _rotation_at(x, 6, R)
+    rotation_at(x, 6, R)
     for i in range(3):
         a_n = R[i, 0] * a0 + R[i, 1] * a1 + R[i, 2] * a2
         if i == 2:
@@ -147,21 +147,6 @@ def eskf_imu_sample(x, acc, prev, accel, gyro, dt, gravity):
         x[3 + i] += a_n * dt
     turn_at(x, 6, t0, t1, t2)
     return acc[0]
-
-
-@kernel
-def _rotation_at(v, k, R):
-    """``R <- `` the rotation matrix of the unit quaternion ``v[k:k + 4]``."""
-    qw, qx, qy, qz = v[k], v[k + 1], v[k + 2], v[k + 3]
-    R[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
-    R[0, 1] = 2.0 * (qx * qy - qw * qz)
-    R[0, 2] = 2.0 * (qx * qz + qw * qy)
-    R[1, 0] = 2.0 * (qx * qy + qw * qz)
-    R[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
-    R[1, 2] = 2.0 * (qy * qz - qw * qx)
-    R[2, 0] = 2.0 * (qx * qz - qw * qy)
-    R[2, 1] = 2.0 * (qy * qz + qw * qx)
-    R[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
 
 
 @kernel

@@ -195,6 +195,21 @@ def heading(phi: float, theta: float, mag_frd: np.ndarray, earth_field: tuple[fl
 
 
 @kernel
+def rotation_at(v, k, R):
+    """``R <- `` the rotation matrix of the unit quaternion ``v[k:k + 4]``."""
+    qw, qx, qy, qz = v[k], v[k + 1], v[k + 2], v[k + 3]
+    R[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
+    R[0, 1] = 2.0 * (qx * qy - qw * qz)
+    R[0, 2] = 2.0 * (qx * qz + qw * qy)
+    R[1, 0] = 2.0 * (qx * qy + qw * qz)
+    R[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
+    R[1, 2] = 2.0 * (qy * qz - qw * qx)
+    R[2, 0] = 2.0 * (qx * qz - qw * qy)
+    R[2, 1] = 2.0 * (qy * qz + qw * qx)
+    R[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
+
+
+@kernel
 def eskf_propagate(x, P, dt, accel, gyro, gravity, q_diag):
     """Nominal kinematics and covariance over ``dt`` in place (Sola eqs. 260 and 269-270).
 
@@ -214,17 +229,8 @@ def eskf_propagate(x, P, dt, accel, gyro, gravity, q_diag):
         Diagonal process noise over ``dt`` (:func:`process_noise`).
     """
     n = P.shape[0]
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
     R = np.empty((3, 3))
-    R[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
-    R[0, 1] = 2.0 * (qx * qy - qw * qz)
-    R[0, 2] = 2.0 * (qx * qz + qw * qy)
-    R[1, 0] = 2.0 * (qx * qy + qw * qz)
-    R[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
-    R[1, 2] = 2.0 * (qy * qz - qw * qx)
-    R[2, 0] = 2.0 * (qx * qz - qw * qy)
-    R[2, 1] = 2.0 * (qy * qz + qw * qx)
-    R[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
+    rotation_at(x, 6, R)
     a0, a1, a2 = accel[0] - x[13], accel[1] - x[14], accel[2] - x[15]
     w0, w1, w2 = gyro[0] - x[10], gyro[1] - x[11], gyro[2] - x[12]
     for i in range(3):
