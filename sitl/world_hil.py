@@ -212,12 +212,17 @@ class HilFace:
                     s.recv(4096)
 
     def sleep_until(self, target: float) -> None:
-        """Serve the links until ``time.perf_counter() >= target`` or :meth:`stop`."""
+        """Serve the links until ``time.perf_counter() >= target`` or :meth:`stop`; a world already
+        late still reads what has arrived, so a stalled world catches up on fresh inputs."""
+        polled = False
         while not self.stopping:
             now = time.perf_counter()
             if now >= target:
+                if not polled:
+                    self.poll(0.0)
                 return
             self.poll(target - now)
+            polled = True
 
     def wait_answers(self, due: list[Participant], timeout: float, spin_s: float) -> list[Participant] | None:
         """Serve the links until every one of ``due`` has answered its tick, for ``timeout`` wall s at most.

@@ -35,6 +35,7 @@ class Flight:
     fake: FakeFleet
     logs: list[tuple[float, str]]
     gcs: list
+    ended_wall: float  # time.monotonic() when world.run returned
 
     def log_time(self, text: str) -> float:
         return next(t for t, line in self.logs if text in line)
@@ -57,7 +58,12 @@ def fly(folder: Path, duration: float | None, *, start: str = "scenario", fake: 
                   log=lambda text: logs.append((time.monotonic(), text)))
     world.open()
     result = {}
-    thread = threading.Thread(target=lambda: result.setdefault("summary", world.run(duration)), daemon=True)
+
+    def run() -> None:
+        result["summary"] = world.run(duration)
+        result["ended_wall"] = time.monotonic()
+
+    thread = threading.Thread(target=run, daemon=True)
     fake_fleet = FakeFleet(fleet, **(fake or {}))
     thread.start()
     try:
@@ -77,7 +83,7 @@ def fly(folder: Path, duration: float | None, *, start: str = "scenario", fake: 
         while select.select([gcs_sock], [], [], 0.0)[0]:
             messages += parser.parse_buffer(gcs_sock.recv(65536)) or []
         gcs_sock.close()
-    return Flight(world, result["summary"], fake_fleet, logs, messages)
+    return Flight(world, result["summary"], fake_fleet, logs, messages, result["ended_wall"])
 
 
 def wait_for(condition, timeout: float = 10.0) -> None:
@@ -297,12 +303,43 @@ def test_an_idle_fleet_on_the_ground_stays_at_z_0_and_lifts_off_with_10_percent_
     assert np.all(z < -0.02) and not up.world.plant.on_ground.any()  # 0.1 g for 0.3 s: about -0.044 m
 
 
-def test_the_realtime_clock_paces_the_world_at_1x_within_30_percent_over_1_s(tmp_path):
+def test_the_realtime_clock_paces_the_world_at_1x_within_30_percent_over_1_s_and_applies_every_answer(tmp_path):
     flight = fly(tmp_path, 1.0, clock="realtime")
     s = flight.summary
     assert s["status"] == "ok" and s["steps"] == 1000
     assert 0.7 <= s["real_time_factor"] <= 1.3
-    assert all(v["answered"] > 500 for v in s["vehicles"])
+    # How many answers the fake manages depends on how busy the machine is; what the world owes is
+    # to apply every answer that reached it: all sent 50 ms before its end, none it was not sent.
+    for v in s["vehicles"]:
+        sent = [wall for _, wall in flight.fake[v["system_id"]].answers]
+        settled = sum(wall < flight.ended_wall - 0.05 for wall in sent)
+        assert settled <= v["answered"] <= len(sent), (v["system_id"], settled, v["answered"], len(sent))
+        assert v["answered"] > 0, v
+
+
+def test_a_realtime_world_stalled_for_0p3_s_still_reads_its_links_while_it_catches_up(tmp_path):
+    heard: dict[int, int] = {}  # step -> answers the world had read from vehicle 1 when it integrated it
+
+    def stall_once(world, fake):  # what a busy machine does to a world: one long stall mid-flight
+        stepper, integrate = world.stepper, world.stepper._integrate
+
+        def slow(k):
+            heard[k] = next(p.link.counters.controls for p in world.hil.lockstep if p.system_id == 1)
+            if k == 200 and len(heard) > 1:
+                time.sleep(0.3)
+            return integrate(k)
+        stepper._integrate = slow
+
+    flight = fly(tmp_path, 1.0, clock="realtime", during=stall_once)
+    s = flight.summary
+    assert s["status"] == "ok" and s["steps"] == 1000 and s["max_late_s"] >= 0.25
+    # The catch-up takes the ~250 steps after the stall; inputs read in them are the answers to them.
+    catch_up = [heard[k] for k in range(205, 400) if k in heard]
+    assert len(set(catch_up)) > 50, catch_up[:10]
+    for v in s["vehicles"]:
+        sent = [wall for _, wall in flight.fake[v["system_id"]].answers]
+        settled = sum(wall < flight.ended_wall - 0.05 for wall in sent)
+        assert settled <= v["answered"] <= len(sent), (v["system_id"], settled, v["answered"], len(sent))
 
 
 def test_lockstep_at_speed_0_5_never_runs_ahead_of_half_real_time(tmp_path):
