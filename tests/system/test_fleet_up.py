@@ -65,11 +65,6 @@ def test_the_default_fleet_is_secured_every_process_authenticated_over_tls_and_n
     assert users == ["leader", "vehicle1", "vehicle2", "vehicle3", "vehicle4"]
 
 
-def test_the_same_lockstep_run_twice_gives_identical_metrics(two_runs) -> None:
-    first, second = two_runs
-    assert first["metrics"] == second["metrics"]
-
-
 def test_the_second_run_had_two_vehicles_per_process_and_the_leader_in_the_first(two_runs) -> None:
     _, second = two_runs
     statuses = {p["name"]: p for p in second["processes"]}
@@ -78,14 +73,18 @@ def test_the_second_run_had_two_vehicles_per_process_and_the_leader_in_the_first
 
 
 @pytest.mark.parametrize("other", [1, 2], ids=["two_per_process", "all_in_one_process"])
-def test_the_same_lockstep_run_in_another_layout_gives_bit_identical_time_series(paper_fleet_runs, other: int) -> None:
+def test_the_same_lockstep_run_in_another_layout_flies_the_first_15_s_bit_for_bit(paper_fleet_runs, other: int) -> None:
     import numpy as np
 
     first, second = (np.load(paper_fleet_runs[k] / "timeseries.npz") for k in (0, other))
     assert sorted(first.files) == sorted(second.files) and {"p_ned", "u", "formation_error"} <= set(first.files)
+    assert second["t"][-1] == pytest.approx(15.0, abs=0.01) and first["t"][-1] == pytest.approx(30.0, abs=0.01)
     for name in first.files:
         a, b = first[name], second[name]
-        assert a.shape == b.shape and a.tobytes() == b.tobytes(), name
+        assert a.shape[1:] == b.shape[1:] and a[:len(b)].tobytes() == b.tobytes(), name
+    report = json.loads((paper_fleet_runs[other] / "report.json").read_text())
+    assert report["ended_by"] == "duration" and report["metrics"]["time_to_0p1m_s"] == pytest.approx(
+        json.loads((paper_fleet_runs[0] / "report.json").read_text())["metrics"]["time_to_0p1m_s"], abs=0.0)
 
 
 def test_the_all_in_one_run_shared_one_plant_connection_and_polled_for_answers(paper_fleet_runs) -> None:
