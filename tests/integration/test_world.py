@@ -317,26 +317,31 @@ def test_the_realtime_clock_paces_the_world_at_1x_within_30_percent_over_1_s_and
         assert v["answered"] > 0, v
 
 
-def test_a_realtime_world_stalled_for_0p3_s_still_reads_its_links_while_it_catches_up(tmp_path):
-    heard: dict[int, int] = {}  # step -> answers the world had read from vehicle 1 when it integrated it
+def test_a_realtime_world_stalled_for_0p3_s_still_reads_its_links_before_every_step_of_its_catch_up(tmp_path):
+    polled: dict[int, int] = {}  # step -> times the world served its links since the step before
 
     def stall_once(world, fake):  # what a busy machine does to a world: one long stall mid-flight
-        stepper, integrate = world.stepper, world.stepper._integrate
+        stepper, integrate, hil, poll = world.stepper, world.stepper._integrate, world.hil, world.hil.poll
+        since = [0]
+
+        def counted_poll(*args, **kwargs):
+            since[0] += 1
+            return poll(*args, **kwargs)
 
         def slow(k):
-            heard[k] = next(p.link.counters.controls for p in world.hil.lockstep if p.system_id == 1)
-            if k == 200 and len(heard) > 1:
+            polled[k], since[0] = since[0], 0
+            if k == 200 and len(polled) > 1:
                 time.sleep(0.3)
             return integrate(k)
-        stepper._integrate = slow
+        hil.poll, stepper._integrate = counted_poll, slow
 
     flight = fly(tmp_path, 1.0, clock="realtime", during=stall_once)
     s = flight.summary
     assert s["status"] == "ok" and s["steps"] == 1000 and s["max_late_s"] >= 0.25
-    # The catch-up takes the ~250 steps after the stall; inputs read in them are the answers to them.
-    catch_up = [heard[k] for k in range(205, 400) if k in heard]
-    assert len(set(catch_up)) > 50, catch_up[:10]
-    for v in s["vehicles"]:
+    # The ~250 steps after the stall run late, back to back: each still reads what has arrived first.
+    catch_up = [polled[k] for k in range(201, 400) if k in polled]
+    assert len(catch_up) > 150 and min(catch_up) >= 1, catch_up[:10]
+    for v in s["vehicles"]:  # and the answers read are applied: all sent 50 ms before the end, none unsent
         sent = [wall for _, wall in flight.fake[v["system_id"]].answers]
         settled = sum(wall < flight.ended_wall - 0.05 for wall in sent)
         assert settled <= v["answered"] <= len(sent), (v["system_id"], settled, v["answered"], len(sent))
