@@ -303,11 +303,13 @@ def test_an_idle_fleet_on_the_ground_stays_at_z_0_and_lifts_off_with_10_percent_
     assert np.all(z < -0.02) and not up.world.plant.on_ground.any()  # 0.1 g for 0.3 s: about -0.044 m
 
 
-def test_the_realtime_clock_paces_the_world_at_1x_within_30_percent_over_1_s_and_applies_every_answer(tmp_path):
+def test_the_realtime_clock_never_runs_ahead_of_1x_counts_its_late_steps_and_applies_every_answer(tmp_path):
     flight = fly(tmp_path, 1.0, clock="realtime")
     s = flight.summary
     assert s["status"] == "ok" and s["steps"] == 1000
-    assert 0.7 <= s["real_time_factor"] <= 1.3
+    # Idle it flies 1.00x; a busy machine slows it, and then it must say so in its late steps.
+    rtf, late = s["real_time_factor"], s["late_steps"]
+    assert rtf <= 1.01 and (rtf >= 0.95 or late >= 10), (rtf, late)
     # How many answers the fake manages depends on how busy the machine is; what the world owes is
     # to apply every answer that reached it: all sent 50 ms before its end, none it was not sent.
     for v in s["vehicles"]:
