@@ -55,6 +55,15 @@ def _link_s(gs, sysid: int, since: int) -> float:
     return (stamps[-1] - stamps[0]) / 1000.0 if len(stamps) > 1 else 0.0
 
 
+def _pump_link_time(gs, sysid: int, since: int, link_s: float, timeout: float = 60.0) -> float:
+    """Listen until ``sysid``'s link clock covered ``link_s`` seconds since ATTITUDE index ``since`` (however
+    slowly a busy machine runs the fleet, at most ``timeout`` wall s); return the link seconds covered."""
+    end = time.monotonic() + timeout
+    while _link_s(gs, sysid, since) < link_s and time.monotonic() < end:
+        gs.pump(0.1)
+    return _link_s(gs, sysid, since)
+
+
 def _request(gs, sysid: int, command: int, *params: float, kind: str):
     """Send ``command``; return (its ACK, the first ``kind`` message from ``sysid`` after it, or None)."""
     since = len(gs.by_type[kind])
@@ -123,9 +132,8 @@ def test_message_interval_is_reported_and_the_new_streams_can_be_set(gs) -> None
     ack = gs.command(3, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HOME_POSITION, 500_000)
     assert ack.result == M.MAV_RESULT_ACCEPTED
     since, clock = len(gs.by_type["HOME_POSITION"]), len(gs.by_type["ATTITUDE"])
-    gs.pump(2.2)
-    link_s = _link_s(gs, 3, clock)
-    assert link_s > 1.0
+    link_s = _pump_link_time(gs, 3, clock, 2.0)
+    assert link_s >= 2.0
     assert abs(len(_from(gs, "HOME_POSITION", 3, since)) - 2.0 * link_s) <= 1.5  # 2 Hz of link time
     assert gs.command(3, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HOME_POSITION, 0).result == 0
     _, off = _request(gs, 3, M.MAV_CMD_GET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HOME_POSITION,
@@ -136,9 +144,8 @@ def test_message_interval_is_reported_and_the_new_streams_can_be_set(gs) -> None
 def test_on_the_ground_the_streams_say_ready_healthy_on_the_ground_with_an_rtk_fix(gs) -> None:
     start = {kind: len(gs.by_type[kind]) for kind in ("EXTENDED_SYS_STATE", "GPS_RAW_INT", "VFR_HUD", "ALTITUDE")}
     clock = len(gs.by_type["ATTITUDE"])
-    gs.pump(2.0)
-    link_s = _link_s(gs, 4, clock)
-    assert link_s > 1.0
+    link_s = _pump_link_time(gs, 4, clock, 2.0)
+    assert link_s >= 2.0
     counts = {kind: len(_from(gs, kind, 4, n)) for kind, n in start.items()}
     # 1 Hz, 5 Hz, 4 Hz, 4 Hz of link time
     for kind, hz in (("EXTENDED_SYS_STATE", 1.0), ("GPS_RAW_INT", 5.0), ("VFR_HUD", 4.0), ("ALTITUDE", 4.0)):
