@@ -103,7 +103,8 @@ def blocks() -> list[dict]:
 
 def estimator_blocks() -> list[dict]:
     """Microseconds of an ESKF predict, and per IMU sample with 10 Hz fixes 50 ms late; compiled and numpy."""
-    from fcs.control.estimator import Estimator, warm_up_estimator
+    from fcs.control.estimator import Estimator
+    from fcs.control.sensing import warm_up_estimator
 
     warm_up_estimator()
     accel, gyro = np.array([0.1, -0.2, -9.8]), np.array([0.01, 0.02, -0.01])

@@ -30,8 +30,7 @@ import math
 
 import numpy as np
 
-from fcs.control.estimator import warm_up_estimator
-from fcs.control.sensing import EstimationError, GnssSample, preroll_us, vehicle_estimate
+from fcs.control.sensing import EstimationError, GnssSample, preroll_us, vehicle_estimate, warm_up_estimator
 from heliform.geodesy import geodetic_to_ned
 from heliform.hil import MSG_HIL_GPS, MSG_HIL_SENSOR, decode_hil_gps, decode_hil_sensor
 from heliform.sensor_profiles import SensorProfile, load_sensor_profile

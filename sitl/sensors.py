@@ -86,6 +86,8 @@ IMU_BLOCK = 256
 # Packed IMU figures of :func:`imu_sample` (from :class:`heliform.sensor_profiles.ImuProfile`).
 (I_GYRO_NOISE, I_GYRO_WALK, I_GYRO_RANGE, I_ACCEL_NOISE, I_ACCEL_WALK, I_ACCEL_RANGE, I_VIB_ACCEL, I_VIB_GYRO,
  I_ROTOR_HZ, I_G, I_DT, N_IMU) = range(12)
+# One IMU's state in a row: the packed figures (N_IMU), true gyro and accel biases, scale errors, tone phases.
+S_GYRO_BIAS, S_ACCEL_BIAS, S_GYRO_SCALE, S_ACCEL_SCALE, S_PHASE, N_IMU_STATE = N_IMU, 15, 18, 21, 24, 30
 
 
 @kernel
@@ -160,6 +162,11 @@ class SensorSuite:
         Extra scheduled GNSS outages ``(start_s, end_s)`` added to the profile's.
     g : float
         Gravity, m/s^2.
+    storage : tuple of ndarray, optional
+        Where the IMU's and the GNSS's state live (:class:`FleetSensors` passes rows of its arrays):
+        the IMU state ``(N_IMU_STATE,)`` (``S_*``: the packed figures, biases, scale errors, tone phases),
+        the block of draws ``(IMU_BLOCK, IMU_DRAWS)``, the index of the next draw ``(1,)`` int64 and the
+        GNSS watch ``(2,)`` (:meth:`gnss`); arrays of its own when None.
 
     Attributes
     ----------
@@ -170,7 +177,8 @@ class SensorSuite:
     """
 
     def __init__(self, profile: SensorProfile, seed: int, dt_s: float, rotor_hz: float | None = None,
-                 outages: tuple[tuple[float, float], ...] | list[tuple[float, float]] = (), g: float = 9.81) -> None:
+                 outages: tuple[tuple[float, float], ...] | list[tuple[float, float]] = (), g: float = 9.81,
+                 storage: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
         if not dt_s > 0.0:
             raise ValueError(f"dt_s = {dt_s}: must be > 0")
         self.profile = profile
@@ -183,26 +191,33 @@ class SensorSuite:
         imu, mag = profile.imu, profile.mag
         exact = profile.exact
         turn_on = self._rng_turn_on.standard_normal(15) * (0.0 if exact else 1.0)
-        self.gyro_bias = imu.gyro_bias_sigma * turn_on[0:3]
-        self.accel_bias = imu.accel_bias_sigma * turn_on[3:6]
-        self.gyro_scale = imu.gyro_scale_sigma * turn_on[6:9]
-        self.accel_scale = imu.accel_scale_sigma * turn_on[9:12]
+        # the IMU's state in one row (S_*), which a fleet's kernel reads as a row of FleetSensors' arrays
+        state, self._imu_normals, self._imu_next, self._gnss_watch = storage or (
+            np.zeros(N_IMU_STATE), np.zeros((IMU_BLOCK, IMU_DRAWS)), np.zeros(1, dtype=np.int64), np.zeros(2))
+        self._imu_state = state
+        self._imu_prm = state[0:N_IMU]
+        self.gyro_bias, self.accel_bias = state[S_GYRO_BIAS:S_GYRO_BIAS + 3], state[S_ACCEL_BIAS:S_ACCEL_BIAS + 3]
+        self.gyro_scale, self.accel_scale = state[S_GYRO_SCALE:S_GYRO_SCALE + 3], state[S_ACCEL_SCALE:S_ACCEL_SCALE + 3]
+        self._phase = state[S_PHASE:S_PHASE + 6]
+        self.gyro_bias[:] = imu.gyro_bias_sigma * turn_on[0:3]
+        self.accel_bias[:] = imu.accel_bias_sigma * turn_on[3:6]
+        self.gyro_scale[:] = imu.gyro_scale_sigma * turn_on[6:9]
+        self.accel_scale[:] = imu.accel_scale_sigma * turn_on[9:12]
         self.hard_iron = mag.hard_iron_sigma * turn_on[12:15]
         self.rotor_hz = imu.rotor_hz if rotor_hz is None else float(rotor_hz)
-        self._phase = self._rng_turn_on.uniform(0.0, 2.0 * math.pi, 6)
-        self._imu_prm = np.zeros(N_IMU)
+        self._phase[:] = self._rng_turn_on.uniform(0.0, 2.0 * math.pi, 6)
         self._imu_prm[[I_GYRO_NOISE, I_GYRO_WALK, I_GYRO_RANGE, I_ACCEL_NOISE, I_ACCEL_WALK, I_ACCEL_RANGE,
                        I_VIB_ACCEL, I_VIB_GYRO, I_ROTOR_HZ, I_G, I_DT]] = (
             imu.gyro_noise_density, imu.gyro_bias_walk, imu.gyro_range, imu.accel_noise_density,
             imu.accel_bias_walk, imu.accel_range, imu.vibration_accel, imu.vibration_gyro, self.rotor_hz,
             self.g, self.dt_s)
-        self._imu_normals = np.zeros((0, IMU_DRAWS))
-        self._imu_next = 0
+        self._imu_next[0] = IMU_BLOCK  # no draws yet
         self.earth_field = np.array(mag.earth_field, dtype=float)
         self._R = np.zeros((3, 3))
         gnss = profile.gnss
         self.outages = tuple(gnss.outages) + tuple((float(a), float(b)) for a, b in outages)
         self._gnss_k = 0  # index of the next fix
+        self._gnss_watch[:] = (-1e-9, math.inf)  # as gnss() leaves it (the fix 0 is due at once)
         self._gnss_last_s: float | None = None
         self._gnss_markov = np.zeros(3)
         self._gnss_pending: deque[GnssFix] = deque()
@@ -235,14 +250,19 @@ class SensorSuite:
             R = self._R
             rotation(float(x[6]), float(x[7]), float(x[8]), R)
             return R.T @ np.array([a_ned[0], a_ned[1], a_ned[2] - self.g]), np.array(x[9:12], dtype=float)
-        if self._imu_next == len(self._imu_normals):
-            self._imu_normals = self._rng_imu.standard_normal((IMU_BLOCK, IMU_DRAWS))
-            self._imu_next = 0
+        self.draw_imu_normals()
         out = np.empty(6)
-        imu_sample(float(t_s), x, a_ned, self._imu_prm, self._imu_normals[self._imu_next], self.gyro_bias,
+        k = int(self._imu_next[0])
+        imu_sample(float(t_s), x, a_ned, self._imu_prm, self._imu_normals[k], self.gyro_bias,
                    self.accel_bias, self.gyro_scale, self.accel_scale, self._phase, self._R, out)
-        self._imu_next += 1
+        self._imu_next[0] = k + 1
         return out[0:3], out[3:6]
+
+    def draw_imu_normals(self) -> None:
+        """The next :data:`IMU_BLOCK` samples' draws from the IMU's stream, when the last block is used up."""
+        if self._imu_next[0] == IMU_BLOCK:
+            self._rng_imu.standard_normal((IMU_BLOCK, IMU_DRAWS), out=self._imu_normals)
+            self._imu_next[0] = 0
 
     # -- GNSS ------------------------------------------------------------------------------------
     def _in_outage(self, t_s: float) -> bool:
@@ -291,9 +311,13 @@ class SensorSuite:
             self._gnss_k = max(self._gnss_k + 1, math.floor(t_s * gnss.rate_hz + 1e-9) + 1)
             if not self._in_outage(t_s):
                 self._gnss_pending.append(self._sample_fix(t_s, x))
+        fix = None
         if self._gnss_pending and self._gnss_pending[0].t_arrival_s <= t_s + 1e-9:
-            return self._gnss_pending.popleft()
-        return None
+            fix = self._gnss_pending.popleft()
+        # when the next call does anything: a time t_s with t_s >= watch[0] or watch[1] <= t_s + 1e-9
+        self._gnss_watch[0] = self._gnss_k / gnss.rate_hz - 1e-9
+        self._gnss_watch[1] = self._gnss_pending[0].t_arrival_s if self._gnss_pending else math.inf
+        return fix
 
     # -- barometer and magnetometer --------------------------------------------------------------
     def baro(self, t_s: float, x: np.ndarray) -> float:
@@ -384,6 +408,9 @@ class FleetSensors:
     suites : list of SensorSuite
     preroll_us, baro_us, mag_us : int
         Pre-roll, baro and magnetometer periods, us (whole IMU periods).
+    imu_state, imu_normals, imu_next, gnss_watch : ndarray
+        The suites' IMU and GNSS state, a row each (:class:`SensorSuite`'s ``storage``): ``(N, N_IMU_STATE)``,
+        ``(N, IMU_BLOCK, IMU_DRAWS)``, ``(N,)`` int64 and ``(N, 2)``, for a kernel that samples every IMU at once.
     """
 
     def __init__(self, profile: SensorProfile, indices, seed: int, inner_us: int, g: float = 9.81) -> None:
@@ -394,7 +421,17 @@ class FleetSensors:
         self.profile = dataclasses.replace(profile, gnss=gnss)
         self.baro_us = _period_us(profile.baro.rate_hz, inner_us, "baro")
         self.mag_us = _period_us(profile.mag.rate_hz, inner_us, "mag")
-        self.suites = [SensorSuite(self.profile, sensor_seed(seed, i), inner_us * 1e-6, g=g) for i in indices]
+        n = len(indices)
+        self.imu_state, self.imu_next = np.zeros((n, N_IMU_STATE)), np.zeros(n, dtype=np.int64)
+        self.imu_normals, self.gnss_watch = np.zeros((n, IMU_BLOCK, IMU_DRAWS)), np.zeros((n, 2))
+        self.suites = [SensorSuite(self.profile, sensor_seed(seed, i), inner_us * 1e-6, g=g, storage=(
+            self.imu_state[r], self.imu_normals[r], self.imu_next[r:r + 1], self.gnss_watch[r]))
+            for r, i in enumerate(indices)]
+
+    def draw_imu_normals(self) -> None:
+        """Every suite's next block of IMU draws where its last is used up (:meth:`SensorSuite.draw_imu_normals`)."""
+        for suite in self.suites:
+            suite.draw_imu_normals()
 
     def read(self, row: int, tau_us: int, x: np.ndarray, a_ned: np.ndarray) -> SensorReading:
         """The sensors of vehicle ``row`` at the IMU sample ``tau_us`` (sensors' clock) of true state ``x (12,)``

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fcs.control import eskf_imu
+from fcs.control import imu_rate as ir
 from fcs.control.eskf_math import (
     N_ERR,
     align_attitude,
@@ -57,7 +58,7 @@ from fcs.control.eskf_math import (
 from heliform import jit
 from heliform.kinematics import euler_to_quaternion
 
-__all__ = ["Estimator", "EstimatorConfig", "Innovation", "align_attitude", "warm_up_estimator"]
+__all__ = ["Estimator", "EstimatorConfig", "Innovation", "align_attitude"]
 
 _V, _TH, _BM = slice(3, 6), slice(6, 9), slice(15, 18)
 _I3 = np.eye(3)
@@ -190,6 +191,8 @@ class Estimator:
     ----------
     config : EstimatorConfig
         Noise model and gates (:func:`fcs.control.sensing.estimator_config` derives one from a sensor profile).
+    row : (R_SIZE,) ndarray, optional
+        Where the IMU-rate state lives (``fcs.control.imu_rate``; a row of a fleet's array); its own when None.
 
     Attributes
     ----------
@@ -211,8 +214,10 @@ class Estimator:
         estimates to round-off (``tests/unit/test_estimator.py``).
     """
 
-    def __init__(self, config: EstimatorConfig | None = None) -> None:
-        self.config = config if config is not None else EstimatorConfig()
+    def __init__(self, config: EstimatorConfig | None = None, row: np.ndarray | None = None) -> None:
+        self.config = c = config if config is not None else EstimatorConfig()
+        self._row = r = np.zeros(ir.R_SIZE) if row is None else row
+        r[ir.R_GRAVITY], r[ir.R_FILTER_S], r[ir.R_GAP_S] = c.gravity, c.filter_period_s, c.imu_gap_s
         self.aligned, self.t_s = False, 0.0
         self.nominal = np.zeros(N_ERR + 1)
         self.nominal[6] = 1.0
@@ -221,12 +226,12 @@ class Estimator:
         self.compiled = jit.ENABLED
         self._earth = np.array(self.config.earth_field, dtype=float)
         self._mag_noise = np.full(3, self.config.mag_sigma ** 2)
-        self._gyro = np.zeros(3)
         self._q_dt, self._q_diag = math.nan, np.zeros(N_ERR)
-        self._x_out = self.nominal.copy()  # the output predictor's nominal state (module docstring)
-        self._acc = np.zeros(8)  # the filter's next span: [s, delta velocity (3), dq (4)] (eskf_imu_sample)
-        self._acc[4] = 1.0
-        self._prev = np.zeros(7)  # the last IMU sample [accel, gyro, 1.0] (0.0: none)
+        # views of the row: the output predictor's nominal state (module docstring), the filter's next span
+        # [s, delta velocity (3), dq (4)] (eskf_imu_sample), the last IMU sample [accel, gyro, 1.0] (0.0: none)
+        self._x_out, self._acc = r[ir.R_X:ir.R_X + N_ERR + 1], r[ir.R_ACC:ir.R_ACC + 8]
+        self._prev, self._gyro = r[ir.R_PREV:ir.R_PREV + 7], r[ir.R_GYRO:ir.R_GYRO + 3]
+        self._x_out[:], self._acc[:], self._prev[:], self._gyro[:] = self.nominal, _ACC0, 0.0, 0.0
         self.updates = 0  # updates gated (not replays): a change tells a reader of innovations there are new ones
         self._history: deque[_Step] = deque()
         self._last_gnss_s, self._replaying = -math.inf, False
@@ -265,7 +270,16 @@ class Estimator:
         self._last_gnss_s = -math.inf
         self._baro_offset, self._baro_offset_s = 0.0, None
         self._accepted_s.clear()
-        self.aligned = True
+        self.aligned, self._row[ir.R_ALIGNED] = True, 1.0
+
+    @property
+    def t_s(self) -> float:
+        """Time of the estimate, s (in the row: the IMU-rate kernel advances it)."""
+        return float(self._row[ir.R_T])
+
+    @t_s.setter
+    def t_s(self, value: float) -> None:
+        self._row[ir.R_T] = value
 
     def align(self, t_s: float, accel_mean_frd: np.ndarray, mag_mean_frd: np.ndarray | None,
               p_ned: np.ndarray, v_ned: np.ndarray | None = None) -> None:
@@ -331,14 +345,17 @@ class Estimator:
         # contiguous float64: one signature of the compiled kernel, whatever the caller passes
         accel = np.ascontiguousarray(accel_frd, dtype=float)
         gyro = np.ascontiguousarray(gyro_frd, dtype=float)
-        self._gyro = gyro
         t_s = float(t_s)
-        dt = t_s - self.t_s
-        if not self.aligned or dt <= 0.0:
-            self.t_s = max(self.t_s, t_s)
-            self._prev[0:3], self._prev[3:6], self._prev[6] = accel, gyro, 1.0
-            return
-        if dt > self.config.imu_gap_s:
+        step = ir.imu_rate_step if self.compiled else ir.imu_rate_reference
+        self.imu_taken(step(self._row, accel, gyro, t_s), t_s, accel, gyro)
+
+    def imu_taken(self, code: int, t_s: float, accel: np.ndarray, gyro: np.ndarray) -> None:
+        """What :func:`fcs.control.imu_rate.imu_rate_step` left of a sample ``(accel, gyro)`` at ``t_s`` (s): the
+        filter step it made due, or the coast across a gap (then the estimate at the sample's time)."""
+        if code == ir.IMU_FILTER:
+            self._filter_step()
+        elif code == ir.IMU_GAP:
+            dt = t_s - self.t_s
             self._filter_step()  # what was accumulated before the gap
             self._coast(dt)
             self._history.clear()  # no fix is rewound across the gap
@@ -346,12 +363,6 @@ class Estimator:
             self.t_s = t_s
             self._remember(dt, accel, gyro)
             self._x_out[:] = self.nominal
-            return
-        sample = eskf_imu.eskf_imu_sample if self.compiled else eskf_imu.imu_sample_reference
-        span = sample(self._x_out, self._acc, self._prev, accel, gyro, dt, self.config.gravity)
-        self.t_s = t_s
-        if span > self.config.filter_period_s - 0.5 * dt:
-            self._filter_step()
 
     def _filter_step(self) -> None:
         """Predict the filter over the span accumulated since its last step (to :attr:`t_s`; none: nothing)."""
@@ -582,19 +593,3 @@ class Estimator:
                 "vel": worst("gnss_vel", slice(0, 3)), "hgt": worst("baro", slice(0, 1)),
                 "mag": worst("mag", slice(0, 3))}
 
-
-def warm_up_estimator() -> None:
-    """IMU samples with a filter step, the output state, one GNSS, baro and mag update, the notch and the error
-    against the truth: compiles (or loads) the estimator's kernels, each of one signature (contiguous float64
-    arrays), so nothing is left to compile in flight."""
-    est = Estimator(EstimatorConfig(height_source="baro"))
-    est.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3))
-    for t_s in (0.004, 0.008, 0.012):  # a filter step and an output-predictor sample
-        est.predict(t_s, np.array([0.0, 0.0, -9.81]), np.zeros(3))
-    est.state()
-    eskf_imu.notch_step(np.ones(5), np.zeros(7), np.zeros(12), 3)
-    eskf_imu.estimation_error_add(1.0, np.zeros(12), np.zeros(12), np.zeros(2), np.zeros(2), np.zeros((2, 3)),
-                                  np.zeros((2, 3)))
-    est.fuse_gnss(0.008, np.zeros(3), np.zeros(3), 0.1, 0.1, 0.1)
-    est.fuse_baro(0.008, 0.0)
-    est.fuse_mag(0.008, np.array(est.config.earth_field))

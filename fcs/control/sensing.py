@@ -35,13 +35,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fcs.control import imu_rate as ir
 from fcs.control.eskf_imu import estimation_error_add, notch_step
 from fcs.control.estimator import Estimator, EstimatorConfig
 from heliform.sensor_profiles import PREROLL_S, SensorProfile
 
 __all__ = ["ALIGN_S", "GYRO_BIAS_WALK", "MAG_SIGMA_MIN", "NOTCH_BANDWIDTH_HZ", "PREROLL_S", "RATIO_GROUPS",
            "EstimationError", "GnssSample", "RateNotch", "VehicleEstimate", "estimator_config", "preroll_us",
-           "profile_estimator_config", "vehicle_estimate"]
+           "profile_estimator_config", "vehicle_estimate", "warm_up_estimator"]
 
 #: Span of the pre-roll over which accelerometer and magnetometer are averaged for the alignment, s.
 ALIGN_S = 0.5
@@ -102,10 +103,12 @@ def profile_estimator_config(profile: SensorProfile, g: float = 9.81) -> Estimat
     return estimator_config(profile, gyro_bias_walk=max(GYRO_BIAS_WALK, profile.imu.gyro_bias_walk), gravity=g)
 
 
-def vehicle_estimate(profile: SensorProfile, inner_us: int, g: float = 9.81) -> VehicleEstimate:
-    """The :class:`VehicleEstimate` of a vehicle on ``profile``: its estimator and the rate notch at its rotor."""
+def vehicle_estimate(profile: SensorProfile, inner_us: int, g: float = 9.81, row: np.ndarray | None = None,
+                     x_hat: np.ndarray | None = None) -> VehicleEstimate:
+    """The :class:`VehicleEstimate` of a vehicle on ``profile``: its estimator and the rate notch at its rotor
+    (``row``, ``x_hat``: :class:`VehicleEstimate`'s)."""
     notch = profile.imu.rotor_hz if NOTCH_BANDWIDTH_HZ > 0.0 else 0.0
-    return VehicleEstimate(profile_estimator_config(profile, g=g), inner_us, notch, NOTCH_BANDWIDTH_HZ)
+    return VehicleEstimate(profile_estimator_config(profile, g=g), inner_us, notch, NOTCH_BANDWIDTH_HZ, row, x_hat)
 
 
 class RateNotch:
@@ -120,16 +123,20 @@ class RateNotch:
         Notch frequency and -3 dB width, Hz.
     rate_hz : float
         Sample rate, Hz (> 2 ``f0_hz``).
+    state : (12,) ndarray, optional
+        Where the coefficients ``[b0, b1, b2, a1, a2]`` and the state ``[z1 (3), z2 (3), started]`` live (a
+        slice of a :class:`VehicleEstimate`'s row); its own when None.
     """
 
-    def __init__(self, f0_hz: float, bandwidth_hz: float, rate_hz: float) -> None:
+    def __init__(self, f0_hz: float, bandwidth_hz: float, rate_hz: float, state: np.ndarray | None = None) -> None:
         w0 = 2.0 * math.pi * f0_hz / rate_hz
         alpha = math.sin(w0) * bandwidth_hz / (2.0 * f0_hz)
         a0 = 1.0 + alpha
         self.b0, self.b1, self.b2 = 1.0 / a0, -2.0 * math.cos(w0) / a0, 1.0 / a0
         self.a1, self.a2 = -2.0 * math.cos(w0) / a0, (1.0 - alpha) / a0
-        self.coef = np.array([self.b0, self.b1, self.b2, self.a1, self.a2])
-        self._z = np.zeros(7)  # the kernel's state: z1 (3), z2 (3), started
+        state = np.zeros(12) if state is None else state
+        self.coef, self._z = state[0:5], state[5:12]  # the kernel's: coefficients; z1 (3), z2 (3), started
+        self.coef[:], self._z[:] = (self.b0, self.b1, self.b2, self.a1, self.a2), 0.0
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Filter one sample ``(3,)`` (rad/s); the first sample starts the filter in its steady state."""
@@ -183,6 +190,11 @@ class VehicleEstimate:
     notch_hz, notch_bandwidth_hz : float
         :class:`RateNotch` on the velocity and rates of :attr:`x_hat` (0: none; :func:`vehicle_estimate`: the
         rotor's).
+    row : (R_SIZE,) ndarray, optional
+        Where the IMU-rate state lives (``fcs.control.imu_rate``: the estimator's, the sample count, the
+        notches); a row of a fleet's array, or its own when None.
+    x_hat : (12,) ndarray, optional
+        The array :attr:`x_hat` is (e.g. a row of the array a fleet's controllers read); its own when None.
 
     Attributes
     ----------
@@ -198,14 +210,19 @@ class VehicleEstimate:
     """
 
     def __init__(self, config: EstimatorConfig, inner_us: int, notch_hz: float = 0.0,
-                 notch_bandwidth_hz: float = NOTCH_BANDWIDTH_HZ) -> None:
-        self.estimator = Estimator(config)
+                 notch_bandwidth_hz: float = NOTCH_BANDWIDTH_HZ, row: np.ndarray | None = None,
+                 x_hat: np.ndarray | None = None) -> None:
+        self.row = np.zeros(ir.R_SIZE) if row is None else row
+        self.estimator = Estimator(config, self.row)
         on = notch_hz > 0.0
-        self.notches = (RateNotch(notch_hz, notch_bandwidth_hz, 1e6 / inner_us),
-                        RateNotch(notch_hz, notch_bandwidth_hz, 1e6 / inner_us)) if on else None
+        notch = ir.R_NOTCH
+        self.notches = (RateNotch(notch_hz, notch_bandwidth_hz, 1e6 / inner_us, self.row[notch:notch + 12]),
+                        RateNotch(notch_hz, notch_bandwidth_hz, 1e6 / inner_us, self.row[notch + 12:notch + 24])
+                        ) if on else None
+        self.row[ir.R_NOTCH_ON] = 1.0 if on else 0.0
         self.align_us = round(ALIGN_S * 1e6 / inner_us) * inner_us
-        self.x_hat = np.zeros(12)
-        self.samples = 0
+        self.x_hat = np.zeros(12) if x_hat is None else x_hat
+        self.x_hat[:] = 0.0
         self._accel_sum = np.zeros(3)
         self._mag_sum = np.zeros(3)
         self._imu_count = 0
@@ -220,6 +237,11 @@ class VehicleEstimate:
     @property
     def aligned(self) -> bool:
         return self.estimator.aligned
+
+    @property
+    def samples(self) -> int:
+        """IMU samples fed."""
+        return int(self.row[ir.R_SAMPLES])
 
     def feed(self, tau_us: int, accel_frd: np.ndarray, gyro_frd: np.ndarray, fix: GnssSample | None = None,
              baro_m: float | None = None, mag_frd: np.ndarray | None = None, record: bool = True) -> bool:
@@ -239,8 +261,16 @@ class VehicleEstimate:
             Fold the innovations into :attr:`ratio_max` and :attr:`rejected`.
         """
         est = self.estimator
-        self.samples += 1
         tau = tau_us * 1e-6
+        if est.aligned and est.compiled:  # the kernel the in-process runner calls for a fleet at once
+            accel, gyro = np.ascontiguousarray(accel_frd, dtype=float), np.ascontiguousarray(gyro_frd, dtype=float)
+            busy = fix is not None or baro_m is not None or mag_frd is not None or self.unseen(record)
+            code = ir.vehicle_imu_sample(self.row, accel, gyro, tau, self.x_hat, busy)
+            if code != ir.VEHICLE_DONE:
+                est.imu_taken(code, tau, accel, gyro)
+                self.fuse_and_output(tau, fix, baro_m, mag_frd, record)
+            return True
+        self.row[ir.R_SAMPLES] += 1.0
         if not est.aligned:
             self._last_fix = fix if fix is not None else self._last_fix
             if tau_us < self.align_us:
@@ -256,6 +286,18 @@ class VehicleEstimate:
                 self.x_hat[:] = est.state()
             return est.aligned
         est.predict(tau, accel_frd, gyro_frd)
+        self.fuse_and_output(tau, fix, baro_m, mag_frd, record)
+        return True
+
+    def unseen(self, record: bool) -> bool:
+        """Whether a recorded sample has innovations to fold into ``ratio_max`` and ``rejected`` (the pre-roll's)."""
+        return record and self.estimator.updates != self._updates_seen
+
+    def fuse_and_output(self, tau: float, fix: GnssSample | None, baro_m: float | None, mag_frd: np.ndarray | None,
+                        record: bool) -> None:
+        """The rest of :meth:`feed` after the IMU sample at ``tau`` (s) is taken: fuse what was delivered with it,
+        write :attr:`x_hat` (notched) and fold the innovations in."""
+        est = self.estimator
         if fix is not None:
             est.fuse_gnss(fix.t_valid_s, fix.p_ned, fix.v_ned, fix.eph_m, fix.epv_m, fix.sacc_mps)
         if baro_m is not None:
@@ -266,10 +308,9 @@ class VehicleEstimate:
         if self.notches is not None:
             self.notches[0].filter_in_place(self.x_hat, 3)
             self.notches[1].filter_in_place(self.x_hat, 9)
-        if record and est.updates != self._updates_seen:  # new innovations to fold in
+        if self.unseen(record):  # new innovations to fold in
             self._updates_seen = est.updates
             self._note_innovations()
-        return True
 
     def _note_innovations(self) -> None:
         """Fold the innovations fused since the last sample into ``ratio_max`` and ``rejected``."""
@@ -324,3 +365,23 @@ class EstimationError:
                 row[f"{key}_max"] = float(self._top[w, k]) if n else None
             out[f"after_{after:g}s"] = row
         return out
+
+
+def warm_up_estimator() -> None:
+    """IMU samples with a filter step, the output state, one GNSS, baro and mag update, the notch and the error
+    against the truth: compiles (or loads) the estimator's kernels, each of one signature (contiguous float64
+    arrays), so nothing is left to compile in flight."""
+    est = Estimator(EstimatorConfig(height_source="baro"))
+    est.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3))
+    for t_s in (0.004, 0.008, 0.012):  # a filter step and an output-predictor sample
+        est.predict(t_s, np.array([0.0, 0.0, -9.81]), np.zeros(3))
+    est.state()
+    notch_step(np.ones(5), np.zeros(7), np.zeros(12), 3)
+    estimation_error_add(1.0, np.zeros(12), np.zeros(12), np.zeros(2), np.zeros(2), np.zeros((2, 3)),
+                                  np.zeros((2, 3)))
+    est.fuse_gnss(0.008, np.zeros(3), np.zeros(3), 0.1, 0.1, 0.1)
+    est.fuse_baro(0.008, 0.0)
+    est.fuse_mag(0.008, np.array(est.config.earth_field))
+    vehicle = VehicleEstimate(EstimatorConfig(), 2000, 25.0)  # the IMU-rate kernel of a whole sample
+    vehicle.estimator.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3))
+    vehicle.feed(2000, np.array([0.0, 0.0, -9.81]), np.zeros(3))

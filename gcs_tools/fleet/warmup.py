@@ -117,7 +117,7 @@ def warm_up_kernels(say: Callable[[str], None] = print, variants: tuple[str, ...
 
     follow_bound(np.full(3, 50.0), np.full(3, 50.0), np.full(3, 200.0), 0.0)
     say("warmup: the onboard estimator's kernels (IMU sample, filter step, updates, output)")
-    from fcs.control.estimator import warm_up_estimator
+    from fcs.control.sensing import warm_up_estimator
 
     warm_up_estimator()
     say("warmup: the world's plant and sensor kernels")

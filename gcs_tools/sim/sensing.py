@@ -15,6 +15,13 @@ acceleration (``FleetPlant.derivative_now``) and fed to the estimator
 delivered with it); the estimate is held until the next inner sample. Before t = 0 a pre-roll of
 ``PREROLL_S`` holds every vehicle at its start state while the estimators align
 (:mod:`fcs.control.sensing`).
+
+Cost: the sensors' and estimators' state lives in rows of fleet arrays, and one compiled call per
+sample (:func:`gcs_tools.sim.sensing_kernel.sense_fleet`) reads every IMU and runs every
+estimator's IMU rate; Python runs only what is due at a vehicle (its filter step every
+``filter_period_s``, a fix, a baro or mag sample, the alignment), with the code of
+:meth:`VehicleEstimate.feed`. Same samples, same estimates, bit for bit, as a feed per vehicle
+(``tests/unit/test_sensing_fleet.py``).
 """
 
 from __future__ import annotations
@@ -23,7 +30,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fcs.control.imu_rate import R_SIZE, VEHICLE_DONE, VEHICLE_UNALIGNED
 from fcs.control.sensing import ALIGN_S, RATIO_GROUPS, GnssSample, VehicleEstimate, vehicle_estimate
+from gcs_tools.sim.sensing_kernel import sense_fleet
 from heliform.sensor_profiles import PREROLL_S, SensorProfile, load_sensor_profile
 from sitl.fleet import FleetPlant
 from sitl.sensors import FleetSensors, GnssFix
@@ -61,15 +70,27 @@ class FleetSensing:
     estimates : list of VehicleEstimate
         Controller side, one per follower.
     x_hat : (N, 12) ndarray
-        The estimates the controllers read, ``[p, v, euler, omega_b]``; held between inner samples.
+        The estimates the controllers read, ``[p, v, euler, omega_b]``; held between inner samples (each
+        estimate's ``x_hat`` is its row).
     inner_us : int
         IMU (inner-loop) period, us.
+    rows : (N, R_SIZE) ndarray
+        The estimators' IMU-rate state (``fcs.control.imu_rate``; each estimate's ``row`` is its row).
     """
 
     sensors: FleetSensors
     estimates: list[VehicleEstimate]
     x_hat: np.ndarray
     inner_us: int
+    rows: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = len(self.estimates)
+        self._imu, self._gnss_due, self._codes = np.zeros((n, 6)), np.zeros(n, dtype=np.bool_), np.zeros(n, np.int64)
+        self._held = (np.zeros((n, 4)), np.zeros((n, 1)), np.zeros((n, 3)))  # no plant in the pre-roll
+        self._recorded = 0  # samples recorded
+        # the fused call runs the compiled kernels; the numpy reference path (no numba) feeds vehicle by vehicle
+        self._fused = all(e.estimator.compiled for e in self.estimates)
 
     @classmethod
     def build(cls, profile: SensorProfile | str, n: int, seed: int, inner_us: int, g: float = 9.81) -> FleetSensing:
@@ -77,7 +98,9 @@ class FleetSensing:
         if isinstance(profile, str):
             profile = load_sensor_profile(profile)
         sensors = FleetSensors(profile, range(n), seed, inner_us, g=g)
-        return cls(sensors, [vehicle_estimate(profile, inner_us, g=g) for _ in range(n)], np.zeros((n, 12)), inner_us)
+        rows, x_hat = np.zeros((n, R_SIZE)), np.zeros((n, 12))
+        estimates = [vehicle_estimate(profile, inner_us, g=g, row=rows[i], x_hat=x_hat[i]) for i in range(n)]
+        return cls(sensors, estimates, x_hat, inner_us, rows)
 
     @property
     def profile(self) -> SensorProfile:
@@ -103,6 +126,9 @@ class FleetSensing:
         """Align every estimator on its vehicle held at ``x0 (N, 12)`` (module docstring) and run it to t = 0."""
         still = np.zeros(3)
         for tau_us in range(0, self.preroll_us, self.inner_us):
+            if self._fused:
+                self._sense_fleet(tau_us, x0, None, record=False)
+                continue
             for i in range(len(self.estimates)):
                 self._sense(i, tau_us, x0[i], still, record=False)
         missing = [i for i, est in enumerate(self.estimates) if not est.aligned]
@@ -112,17 +138,61 @@ class FleetSensing:
     # -- the run ---------------------------------------------------------------------------------
     def step(self, t_us: int, plant: FleetPlant) -> None:
         """At an inner sample ``t_us`` (scenario time): read the sensors of every vehicle, update ``x_hat``."""
+        if self._fused:
+            self._sense_fleet(t_us + self.preroll_us, plant.x, plant, record=True)
+            return
         a_ned = plant.derivative_now()[:, 3:6]
         x = plant.x
         for i in range(len(self.estimates)):
             self._sense(i, t_us + self.preroll_us, x[i], a_ned[i], record=True)
+
+    def _sense_fleet(self, tau_us: int, x: np.ndarray, plant: FleetPlant | None, record: bool) -> None:
+        """One inner sample of every follower at sensor time ``tau_us`` (``plant`` None: held at ``x``), one
+        compiled call (:func:`sense_fleet`) and, where it leaves something, :meth:`_finish`."""
+        sensors = self.sensors
+        baro, mag = tau_us % sensors.baro_us == 0, tau_us % sensors.mag_us == 0
+        # the first recorded sample folds in the innovations of the pre-roll's last (VehicleEstimate.unseen)
+        busy = baro or mag or (record and self._recorded == 0)
+        if plant is None:
+            u, prm, d_acc = self._held
+            d_tau = d_wind = d_acc
+        else:
+            d = plant.disturbance_now()
+            u, prm, d_acc, d_tau, d_wind = plant.u_applied, plant.prm, d.acc_ned, d.tau_b, d.wind_ned
+        args = (tau_us, plant is None, x, u, prm, d_acc, d_tau, d_wind, sensors.imu_state, sensors.imu_normals,
+                sensors.imu_next, sensors.gnss_watch, self.rows, self.x_hat, busy, self._imu, self._gnss_due,
+                self._codes)
+        left = sense_fleet(*args)
+        if left < 0:  # an IMU's block of draws used up: the next blocks, then the sample
+            sensors.draw_imu_normals()
+            left = sense_fleet(*args)
+        self._recorded += record
+        if left:
+            codes = self._codes.tolist()
+            for i, code in enumerate(codes):
+                if code != VEHICLE_DONE:
+                    self._finish(i, code, tau_us, x[i], baro, mag, record)
+
+    def _finish(self, i: int, code: int, tau_us: int, x: np.ndarray, baro: bool, mag: bool, record: bool) -> None:
+        """What :func:`sense_fleet` left of follower ``i``'s sample ``code`` at ``tau_us``: its GNSS, baro and mag
+        samples (when due), then the rest of :meth:`VehicleEstimate.feed`."""
+        suite, tau = self.sensors.suites[i], tau_us * 1e-6
+        fix = gnss_sample(suite.gnss(tau, x)) if self._gnss_due[i] else None
+        baro_m = suite.baro(tau, x) if baro else None
+        mag_frd = suite.mag(tau, x) if mag else None
+        accel, gyro = self._imu[i, 0:3].copy(), self._imu[i, 3:6].copy()
+        est = self.estimates[i]
+        if code == VEHICLE_UNALIGNED:
+            est.feed(tau_us, accel, gyro, fix, baro_m, mag_frd, record=record)
+        else:
+            est.estimator.imu_taken(code, tau, accel, gyro)
+            est.fuse_and_output(tau, fix, baro_m, mag_frd, record)
 
     def _sense(self, i: int, tau_us: int, x: np.ndarray, a_ned: np.ndarray, record: bool) -> None:
         """One inner sample of follower ``i`` at sensor time ``tau_us``: read, feed."""
         r = self.sensors.read(i, tau_us, x, a_ned)
         est = self.estimates[i]
         est.feed(tau_us, r.accel, r.gyro, gnss_sample(r.fix), r.baro_m, r.mag, record=record)
-        self.x_hat[i] = est.x_hat
 
     def summary(self) -> dict:
         """What ``report.json`` carries of the sensing: the profile, test-ratio maxima, rejections."""

@@ -1,0 +1,127 @@
+"""One vehicle's estimator at the IMU rate, on one float64 row: what runs at every sample between filter steps.
+
+:class:`fcs.control.estimator.Estimator` keeps the state it touches at every IMU sample in a row of
+``R_SIZE`` floats (views of it are its output predictor's state, accumulators, last sample and gyro),
+and :class:`fcs.control.sensing.VehicleEstimate` adds its sample count and rate notches to the same
+row. :func:`imu_rate_step` is the compiled part of :meth:`Estimator.predict` (the output predictor
+and the down-sampler, :func:`fcs.control.eskf_imu.eskf_imu_sample`); it tells what is left to Python
+(a filter step, a coast across a gap). :func:`vehicle_imu_sample` is a whole
+:meth:`VehicleEstimate.feed` of a sample with nothing else delivered and no filter step due: the
+in-process runner calls it for every vehicle of a fleet from one kernel
+(``gcs_tools.sim.sensing_kernel``), heli-fcs through :meth:`Estimator.predict`; the arithmetic is the same.
+Pure math: no clocks, no I/O.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fcs.control.eskf_imu import eskf_imu_sample, eskf_output, imu_sample_reference, notch_step
+from heliform.jit import kernel
+
+__all__ = ["IMU_FILTER", "IMU_GAP", "IMU_TAKEN", "R_ACC", "R_ALIGNED", "R_FILTER_S", "R_GAP_S", "R_GRAVITY",
+           "R_GYRO", "R_NOTCH", "R_NOTCH_ON", "R_PREV", "R_SAMPLES", "R_SIZE", "R_T", "R_X", "VEHICLE_DONE",
+           "VEHICLE_UNALIGNED", "imu_rate_reference", "imu_rate_step", "vehicle_imu_sample"]
+
+# The row: time of the estimate (s), aligned (1.0), samples fed, the config's gravity (m/s^2), filter period
+# and IMU gap (s), the output predictor's nominal state (19), the accumulators (8), the last sample
+# [accel, gyro, 1.0] (7), the last gyro sample (3), two rate notches [coef (5), state (7)] and notch on (1.0).
+R_T, R_ALIGNED, R_SAMPLES, R_GRAVITY, R_FILTER_S, R_GAP_S = range(6)
+R_X, R_ACC, R_PREV, R_GYRO, R_NOTCH, R_NOTCH_ON, R_SIZE = 6, 25, 33, 40, 43, 67, 68
+
+#: :func:`imu_rate_step`: the sample is taken; a filter step is due; the samples are a gap apart (coast).
+IMU_TAKEN, IMU_FILTER, IMU_GAP = 0, 1, 2
+#: :func:`vehicle_imu_sample`: everything done (the estimate written); the estimator is not aligned yet.
+VEHICLE_DONE, VEHICLE_UNALIGNED = -1, 3
+
+
+@kernel
+def imu_rate_step(row, accel, gyro, t_s):
+    """One IMU sample at ``t_s`` (s) into the row: the output predictor and the filter's accumulators.
+
+    Parameters
+    ----------
+    row : (R_SIZE,) float
+        The estimator's row (module docstring), updated.
+    accel, gyro : (3,) float
+        Specific force m/s^2 and rate rad/s, FRD.
+    t_s : float
+        Sample time, s.
+
+    Returns
+    -------
+    int
+        :data:`IMU_TAKEN`; :data:`IMU_FILTER` when the span accumulated reaches the filter period (less half a
+        sample); :data:`IMU_GAP` when the sample is more than the IMU gap after the last (nothing taken but
+        the gyro: the caller coasts).
+    """
+    for i in range(3):
+        row[R_GYRO + i] = gyro[i]
+    dt = t_s - row[R_T]
+    if row[R_ALIGNED] == 0.0 or dt <= 0.0:
+        row[R_T] = max(row[R_T], t_s)
+        for i in range(3):
+            row[R_PREV + i] = accel[i]
+            row[R_PREV + 3 + i] = gyro[i]
+        row[R_PREV + 6] = 1.0
+        return IMU_TAKEN
+    if dt > row[R_GAP_S]:
+        return IMU_GAP
+    span = eskf_imu_sample(row[R_X:R_X + 19], row[R_ACC:R_ACC + 8], row[R_PREV:R_PREV + 7], accel, gyro, dt,
+                           row[R_GRAVITY])
+    row[R_T] = t_s
+    return IMU_FILTER if span > row[R_FILTER_S] - 0.5 * dt else IMU_TAKEN
+
+
+def imu_rate_reference(row: np.ndarray, accel: np.ndarray, gyro: np.ndarray, t_s: float) -> int:
+    """Numpy reference of :func:`imu_rate_step` (the same arguments and result)."""
+    row[R_GYRO:R_GYRO + 3] = gyro
+    dt = t_s - row[R_T]
+    if row[R_ALIGNED] == 0.0 or dt <= 0.0:
+        row[R_T] = max(row[R_T], t_s)
+        row[R_PREV:R_PREV + 3], row[R_PREV + 3:R_PREV + 6], row[R_PREV + 6] = accel, gyro, 1.0
+        return IMU_TAKEN
+    if dt > row[R_GAP_S]:
+        return IMU_GAP
+    span = imu_sample_reference(row[R_X:R_X + 19], row[R_ACC:R_ACC + 8], row[R_PREV:R_PREV + 7], accel, gyro, dt,
+                                float(row[R_GRAVITY]))
+    row[R_T] = t_s
+    return IMU_FILTER if span > row[R_FILTER_S] - 0.5 * dt else IMU_TAKEN
+
+
+@kernel
+def vehicle_imu_sample(row, accel, gyro, t_s, x_hat, busy):
+    """A :meth:`fcs.control.sensing.VehicleEstimate.feed` of one IMU sample, as far as it runs without Python.
+
+    Parameters
+    ----------
+    row : (R_SIZE,) float
+        The vehicle's row (module docstring), updated.
+    accel, gyro : (3,) float
+        Specific force m/s^2 and rate rad/s, FRD.
+    t_s : float
+        Sample time, s.
+    x_hat : (12,) float
+        The vehicle's estimate ``[p, v, euler, omega_b]``, written when the sample is done.
+    busy : bool
+        Something else was delivered with the sample (a fix, a baro or mag sample): the caller fuses it
+        and writes the estimate.
+
+    Returns
+    -------
+    int
+        :data:`VEHICLE_DONE` (the estimate written); :data:`VEHICLE_UNALIGNED` (nothing done: the caller feeds
+        the sample); otherwise the :func:`imu_rate_step` code (the sample taken, the rest the caller's:
+        ``Estimator.imu_taken``, then ``VehicleEstimate.fuse_and_output``).
+    """
+    if row[R_ALIGNED] == 0.0:
+        return VEHICLE_UNALIGNED
+    row[R_SAMPLES] += 1.0
+    code = imu_rate_step(row, accel, gyro, t_s)
+    if code != IMU_TAKEN or busy:
+        return code
+    eskf_output(row[R_X:R_X + 19], row[R_GYRO:R_GYRO + 3], x_hat)
+    if row[R_NOTCH_ON] != 0.0:
+        notch_step(row[R_NOTCH:R_NOTCH + 5], row[R_NOTCH + 5:R_NOTCH + 12], x_hat, 3)
+        notch_step(row[R_NOTCH + 12:R_NOTCH + 17], row[R_NOTCH + 17:R_NOTCH + 24], x_hat, 9)
+    return VEHICLE_DONE
