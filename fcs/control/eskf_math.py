@@ -20,9 +20,11 @@ __all__ = [
     "coast_covariance",
     "correct_reference",
     "eskf_correct",
+    "eskf_fuse_mag",
     "eskf_gate",
     "eskf_innovation",
     "eskf_propagate",
+    "eskf_update",
     "heading",
     "mag_measurement",
     "mag_measurement_reference",
@@ -539,3 +541,23 @@ def turn_at(x, k, t0, t1, t2):
     x[k], x[k + 1], x[k + 2], x[k + 3] = nw / norm, nx / norm, ny / norm, nz / norm
     return angle
 
+
+@kernel
+def eskf_update(x, P, H, residual, noise_var, gate, variance, ratio):
+    """``Estimator._update``'s compiled part: gate (:func:`eskf_gate`, ``variance`` and
+    ``ratio`` (m,) written) and, when accepted, correct ``x`` and ``P`` (``eskf_correct``); True if accepted."""
+    m, n = H.shape[0], P.shape[0]
+    PHt, S = np.empty((n, m)), np.empty((m, m))
+    accepted = eskf_gate(P, H, residual, noise_var, gate, PHt, S, variance, ratio)
+    if accepted:
+        eskf_correct(x, P, H, residual, noise_var, PHt, S)
+    return accepted
+
+
+@kernel
+def eskf_fuse_mag(x, P, earth_field, mag, noise_var, gate, residual, variance, ratio):
+    """``Estimator._fuse_mag_now``'s compiled part: the field's model (:func:`mag_measurement`, ``residual`` (3,)
+    written), then :func:`eskf_update`; True if accepted."""
+    H = np.zeros((3, P.shape[0]))
+    mag_measurement(x, earth_field, mag, H, residual)
+    return eskf_update(x, P, H, residual, noise_var, gate, variance, ratio)

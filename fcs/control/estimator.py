@@ -46,15 +46,15 @@ from fcs.control.eskf_math import (
     align_attitude,
     coast_covariance,
     correct_reference,
-    eskf_correct,
-    eskf_gate,
+    eskf_fuse_mag,
     eskf_propagate,
-    mag_measurement,
+    eskf_update,
     mag_measurement_reference,
     process_noise,
     quat_matrix,
     transition_matrix,
 )
+from fcs.control.estimator_config import EstimatorConfig
 from heliform import jit
 from heliform.kinematics import euler_to_quaternion
 
@@ -62,92 +62,10 @@ __all__ = ["Estimator", "EstimatorConfig", "Innovation", "align_attitude"]
 
 _V, _TH, _BM = slice(3, 6), slice(6, 9), slice(15, 18)
 _I3 = np.eye(3)
+#: Test-ratio key: the innovation group and the rows of it whose largest ratio it is (Estimator.test_ratios).
+_RATIO_ROWS = {"pos_horiz": ("gnss_pos", slice(0, 2)), "pos_vert": ("gnss_pos", slice(2, 3)),
+               "vel": ("gnss_vel", slice(0, 3)), "hgt": ("baro", slice(0, 1)), "mag": ("mag", slice(0, 3))}
 _ACC0 = np.array([0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])  # accumulators at a filter step: nothing, no rotation
-
-
-@dataclass(frozen=True)
-class EstimatorConfig:
-    """Noise model, gates and initial uncertainty of the filter.
-
-    Attributes
-    ----------
-    gyro_noise_density, accel_noise_density : float
-        IMU white noise, rad/s/sqrt(Hz) and m/s^2/sqrt(Hz).
-    gyro_bias_walk, accel_bias_walk, mag_bias_walk : float
-        Bias random walks, rad/s/sqrt(s), m/s^2/sqrt(s) and gauss/sqrt(s).
-    gnss_pos_sigma_min, gnss_vel_sigma_min : float
-        Floors on the fix's reported accuracies (EKF2_GPS_P_NOISE, EKF2_GPS_V_NOISE), m and m/s.
-    gnss_pos_gate, gnss_vel_gate, baro_gate, mag_gate : float
-        Innovation gates, in standard deviations (EKF2_GPS_P_GATE, ..., default 5 / 5 / 5 / 3).
-    baro_sigma : float
-        Baro altitude noise, m.
-    height_source : str
-        ``"gnss"``: the fix's altitude is the height reference and the baro is fused only when no
-        fix has been fused for ``baro_fallback_s``; ``"baro"``: the baro is, and fixes give
-        horizontal position and velocity only (EKF2_HGT_REF).
-    baro_fallback_s : float
-        See ``height_source``, s.
-    baro_offset_tau_s : float
-        Time constant of the baro offset learnt from the GNSS height (``height_source = "gnss"``), s.
-    mag_sigma : float
-        Noise of each magnetometer axis, gauss (the unit of ``earth_field``).
-    earth_field : (3,) float
-        Earth magnetic field, NED, any unit (its declination is used).
-    gravity : float
-        m/s^2.
-    buffer_s : float
-        Span of the filter's history kept for delayed fixes, s (> the GNSS latency).
-    filter_period_s : float
-        Span of the filter's prediction, s (PX4 EKF2_PREDICT_US, 10 ms by default): the IMU samples are
-        accumulated over it and the covariance is propagated once per span, and before every update; the
-        output predictor integrates every sample. 0 predicts at every sample. In ``[0, buffer_s)``.
-    gnss_reset_s : float
-        A GNSS group (position, velocity) fusing nothing this long resets its states to the fix, s.
-    imu_gap_s, gap_accel_sigma, gap_rate_sigma : float
-        IMU samples further apart than ``imu_gap_s`` (s) are not integrated across: the filter coasts
-        (:meth:`Estimator._coast`) with the unknown motion as 1-sigma acceleration (m/s^2) and rate (rad/s).
-    init_pos_sigma, init_vel_sigma, init_tilt_sigma, init_yaw_sigma, init_gyro_bias_sigma,
-    init_accel_bias_sigma, init_mag_bias_sigma : float
-        Initial 1-sigma uncertainties: m, m/s, rad, rad, rad/s, m/s^2, gauss.
-    """
-
-    gyro_noise_density: float = 3.0e-4
-    accel_noise_density: float = 3.0e-3
-    gyro_bias_walk: float = 4.0e-5
-    accel_bias_walk: float = 3.0e-4
-    mag_bias_walk: float = 0.0
-    gnss_pos_sigma_min: float = 0.005
-    gnss_vel_sigma_min: float = 0.02
-    gnss_pos_gate: float = 5.0
-    gnss_vel_gate: float = 5.0
-    baro_sigma: float = 0.5
-    baro_gate: float = 5.0
-    height_source: str = "gnss"
-    baro_fallback_s: float = 1.0
-    baro_offset_tau_s: float = 5.0
-    mag_sigma: float = 0.003
-    mag_gate: float = 3.0
-    earth_field: tuple[float, float, float] = (0.21523, 0.00771, 0.42741)  # as sitl.hil_link.MAG_NED_GAUSS
-    gravity: float = 9.81
-    buffer_s: float = 0.3
-    filter_period_s: float = 0.01
-    gnss_reset_s: float = 1.0
-    imu_gap_s: float = 0.02
-    gap_accel_sigma: float = 2.0
-    gap_rate_sigma: float = 0.1
-    init_pos_sigma: float = 0.5
-    init_vel_sigma: float = 0.3
-    init_tilt_sigma: float = 0.02
-    init_yaw_sigma: float = 0.1
-    init_gyro_bias_sigma: float = 0.01
-    init_accel_bias_sigma: float = 0.1
-    init_mag_bias_sigma: float = 0.005
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.filter_period_s < self.buffer_s:
-            raise ValueError(f"filter_period_s = {self.filter_period_s} s: must be in [0, buffer_s = {self.buffer_s})")
-        if self.height_source not in ("gnss", "baro"):
-            raise ValueError(f"height_source = {self.height_source!r}: 'gnss' or 'baro'")
 
 
 @dataclass
@@ -171,7 +89,7 @@ class Innovation:
     accepted: bool = False
 
 
-@dataclass
+@dataclass(slots=True)
 class _Step:
     """One IMU step of the history: its sample, the state after it, and the updates fused after it."""
 
@@ -304,14 +222,7 @@ class Estimator:
     # -- prediction ------------------------------------------------------------------------------
     def _propagate(self, dt: float, accel: np.ndarray, gyro: np.ndarray) -> None:
         """Nominal kinematics and covariance over ``dt`` (Sola eqs. 260 and 269-270)."""
-        c, x = self.config, self.nominal
-        # the span is the filter period but at a step an update forces early and a coast; differences of
-        # sample times differ from it in their last bits, which must not cost a recomputation each (1e-9 s)
-        if not abs(dt - self._q_dt) <= 1e-9:
-            self._q_dt = dt
-            self._q_diag = process_noise(dt, c.accel_noise_density, c.gyro_noise_density, c.gyro_bias_walk,
-                                         c.accel_bias_walk, c.mag_bias_walk)
-        q_diag = self._q_diag
+        c, x, q_diag = self.config, self.nominal, self._noise(dt)
         if self.compiled:
             eskf_propagate(x, self.P, dt, accel, gyro, c.gravity, q_diag)
             return
@@ -320,6 +231,17 @@ class Estimator:
         P = F @ self.P @ F.T
         P[np.diag_indices(N_ERR)] += q_diag
         self.P = 0.5 * (P + P.T)
+
+    def _noise(self, dt: float) -> np.ndarray:
+        """The process noise over ``dt`` (``process_noise``), recomputed only when ``dt`` changes."""
+        # the span is the filter period but at a step an update forces early and a coast; differences of
+        # sample times differ from it in their last bits, which must not cost a recomputation each (1e-9 s)
+        if not abs(dt - self._q_dt) <= 1e-9:
+            c = self.config
+            self._q_dt = dt
+            self._q_diag = process_noise(dt, c.accel_noise_density, c.gyro_noise_density, c.gyro_bias_walk,
+                                         c.accel_bias_walk, c.mag_bias_walk)
+        return self._q_diag
 
     def _coast(self, dt: float) -> None:
         """Across lost IMU samples (a cut line): position on the velocity, velocity and attitude held, their
@@ -366,19 +288,24 @@ class Estimator:
 
     def _filter_step(self) -> None:
         """Predict the filter over the span accumulated since its last step (to :attr:`t_s`; none: nothing)."""
-        if self._acc[0] <= 0.0:
+        span = float(self._acc[0])
+        if span <= 0.0:
             return
-        accel, gyro, compiled = np.empty(3), np.empty(3), self.compiled
-        span = (eskf_imu.eskf_span_means if compiled else eskf_imu.span_means)(self._acc, self.nominal, accel, gyro)
-        self._propagate(span, accel, gyro)
+        accel, gyro = np.empty(3), np.empty(3)
+        if self.compiled:  # one call: the span's means, the prediction, the output predictor restarted
+            ir.eskf_filter_step(self._acc, self.nominal, self.P, self._noise(span), self.config.gravity, accel, gyro,
+                                self._x_out)
+        else:
+            span = eskf_imu.span_means(self._acc, self.nominal, accel, gyro)
+            self._propagate(span, accel, gyro)
+            self._x_out[:] = self.nominal
         self._remember(span, accel, gyro)
-        self._x_out[:] = self.nominal
 
     def _remember(self, span: float, accel: np.ndarray, gyro: np.ndarray) -> None:
         """The filter step just taken into the history, and the steps older than ``buffer_s`` out of it."""
-        history = self._history
-        history.append(_Step(self.t_s, span, accel, gyro, self.nominal.copy(), self.P.copy()))
-        while history[0].t_s < self.t_s - self.config.buffer_s:
+        history, t_s = self._history, self.t_s
+        history.append(_Step(t_s, span, accel, gyro, self.nominal.copy(), self.P.copy()))
+        while history[0].t_s < t_s - self.config.buffer_s:
             history.popleft()
 
     # -- updates ---------------------------------------------------------------------------------
@@ -386,25 +313,25 @@ class Estimator:
                 gate: float) -> bool:
         """Gate, fuse, inject and reset (Sola 6.1-6.3); Joseph form for the covariance."""
         P, m = self.P, H.shape[0]
-        if self.compiled:
-            PHt, S, variance, ratio = np.empty((N_ERR, m)), np.empty((m, m)), np.empty(m), np.empty(m)
-            accepted = eskf_gate(P, H, residual, noise_var, gate, PHt, S, variance, ratio)
+        if self.compiled:  # gate, and correct when accepted, in one call
+            variance, ratio = np.empty(m), np.empty(m)
+            accepted = eskf_update(self.nominal, P, H, residual, noise_var, gate, variance, ratio)
         else:
             PHt = P @ H.T
             S = H @ PHt + np.diag(noise_var)
             variance = np.diag(S).copy()
             ratio = residual * residual / (gate * gate * variance)
             accepted = bool(np.all(ratio <= 1.0))
+        self._innovation(key, t_s, residual, variance, ratio, accepted)
+        if accepted and not self.compiled:
+            self.P = correct_reference(self.nominal, P, H, residual, noise_var, PHt, S)
+        return accepted
+
+    def _innovation(self, key: str, t_s: float, residual: np.ndarray, variance: np.ndarray, ratio: np.ndarray,
+                    accepted: bool) -> None:
         if not self._replaying:  # the callers' residuals are their own arrays
             self.innovations[key] = Innovation(t_s, residual, variance, ratio, accepted)
             self.updates += 1
-        if not accepted:
-            return False
-        if self.compiled:
-            eskf_correct(self.nominal, P, H, residual, noise_var, PHt, S)
-        else:
-            self.P = correct_reference(self.nominal, P, H, residual, noise_var, PHt, S)
-        return True
 
     def _fuse_gnss_now(self, t_s: float, p: np.ndarray, v: np.ndarray, eph: float, epv: float, sacc: float) -> None:
         c = self.config
@@ -471,8 +398,14 @@ class Estimator:
         attitude changes (a heading-only update cannot, and leaves the hard iron in the heading).
         """
         c = self.config
+        if self.compiled:  # model, gate and correction in one call
+            residual, variance, ratio = np.empty(3), np.empty(3), np.empty(3)
+            accepted = eskf_fuse_mag(self.nominal, self.P, self._earth, mag, self._mag_noise, c.mag_gate, residual,
+                                     variance, ratio)
+            self._innovation("mag", t_s, residual, variance, ratio, accepted)
+            return
         H, residual = np.zeros((3, N_ERR)), np.empty(3)
-        (mag_measurement if self.compiled else mag_measurement_reference)(self.nominal, self._earth, mag, H, residual)
+        mag_measurement_reference(self.nominal, self._earth, mag, H, residual)
         self._update("mag", t_s, H, residual, self._mag_noise, c.mag_gate)
 
     def _fuse(self, event: tuple) -> None:
@@ -584,12 +517,13 @@ class Estimator:
         """``(18,)`` variances of ``[dp, dv, dtheta, db_g, db_a, db_m]`` (m^2, (m/s)^2, rad^2, ..., gauss^2)."""
         return np.diag(self.P).copy()
 
-    def test_ratios(self) -> dict[str, float]:
-        """EKF2-style test ratios of the last updates: ``pos_horiz``, ``pos_vert``, ``vel``, ``hgt``, ``mag``."""
-        def worst(key: str, rows: slice) -> float:
-            ratio = self.innovations[key].test_ratio[rows].tolist()  # Python's max: a hot path
-            return max(ratio) if ratio else 0.0
-        return {"pos_horiz": worst("gnss_pos", slice(0, 2)), "pos_vert": worst("gnss_pos", slice(2, 3)),
-                "vel": worst("gnss_vel", slice(0, 3)), "hgt": worst("baro", slice(0, 1)),
-                "mag": worst("mag", slice(0, 3))}
+    def test_ratios(self, groups: set[str] | None = None) -> dict[str, float]:
+        """EKF2-style test ratios of the last updates: ``pos_horiz``, ``pos_vert``, ``vel``, ``hgt``, ``mag`` (only
+        those of the innovation groups ``groups`` when given, e.g. ``{"gnss_pos"}``)."""
+        out = {}
+        for key, (group, rows) in _RATIO_ROWS.items():
+            if groups is None or group in groups:
+                ratio = self.innovations[group].test_ratio[rows].tolist()  # Python's max: a hot path
+                out[key] = max(ratio) if ratio else 0.0
+        return out
 

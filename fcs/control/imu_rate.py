@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from fcs.control.eskf_imu import eskf_imu_sample, eskf_output, imu_sample_reference, notch_step
+from fcs.control.eskf_imu import eskf_imu_sample, eskf_output, eskf_span_means, imu_sample_reference, notch_step
+from fcs.control.eskf_math import eskf_propagate
 from heliform.jit import kernel
 
 __all__ = ["IMU_FILTER", "IMU_GAP", "IMU_TAKEN", "R_ACC", "R_ALIGNED", "R_FILTER_S", "R_GAP_S", "R_GRAVITY",
            "R_GYRO", "R_NOTCH", "R_NOTCH_ON", "R_PREV", "R_SAMPLES", "R_SIZE", "R_T", "R_X", "VEHICLE_DONE",
-           "VEHICLE_UNALIGNED", "imu_rate_reference", "imu_rate_step", "vehicle_imu_sample"]
+           "VEHICLE_UNALIGNED", "eskf_filter_step", "imu_rate_reference", "imu_rate_step",
+           "vehicle_imu_sample", "vehicle_output"]
 
 # The row: time of the estimate (s), aligned (1.0), samples fed, the config's gravity (m/s^2), filter period
 # and IMU gap (s), the output predictor's nominal state (19), the accumulators (8), the last sample
@@ -120,8 +122,30 @@ def vehicle_imu_sample(row, accel, gyro, t_s, x_hat, busy):
     code = imu_rate_step(row, accel, gyro, t_s)
     if code != IMU_TAKEN or busy:
         return code
+    vehicle_output(row, x_hat)
+    return VEHICLE_DONE
+
+
+@kernel
+def vehicle_output(row, x_hat):
+    """The estimate ``x_hat (12,) = [p, v, euler, omega_b]`` of the row's output predictor (``Estimator.state``),
+    velocity and rates through the row's notches when on (``VehicleEstimate``'s ``RateNotch`` pair)."""
     eskf_output(row[R_X:R_X + 19], row[R_GYRO:R_GYRO + 3], x_hat)
     if row[R_NOTCH_ON] != 0.0:
         notch_step(row[R_NOTCH:R_NOTCH + 5], row[R_NOTCH + 5:R_NOTCH + 12], x_hat, 3)
         notch_step(row[R_NOTCH + 12:R_NOTCH + 17], row[R_NOTCH + 17:R_NOTCH + 24], x_hat, 9)
-    return VEHICLE_DONE
+
+
+@kernel
+def eskf_filter_step(acc, x, P, q_diag, gravity, accel, gyro, x_out):
+    """One filter step over the accumulated span (``Estimator._filter_step``): the span's mean samples into
+    ``accel``, ``gyro`` (3,) (:func:`fcs.control.eskf_imu.eskf_span_means`, ``acc`` reset), the prediction of the
+    nominal state ``x`` (19,) and covariance ``P`` (18, 18) over it with the process noise ``q_diag`` (18,)
+    (:func:`fcs.control.eskf_math.eskf_propagate`), and the output predictor's state ``x_out`` (19,) restarted
+    from ``x``. Returns the span, s."""
+    span = eskf_span_means(acc, x, accel, gyro)
+    eskf_propagate(x, P, span, accel, gyro, gravity, q_diag)
+    for i in range(x.shape[0]):
+        x_out[i] = x[i]
+    return span
+

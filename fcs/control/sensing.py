@@ -304,10 +304,13 @@ class VehicleEstimate:
             est.fuse_baro(tau, baro_m)
         if mag_frd is not None:
             est.fuse_mag(tau, mag_frd)
-        est.state(self.x_hat)
-        if self.notches is not None:
-            self.notches[0].filter_in_place(self.x_hat, 3)
-            self.notches[1].filter_in_place(self.x_hat, 9)
+        if est.compiled:  # as the IMU-rate kernel writes it
+            ir.vehicle_output(self.row, self.x_hat)
+        else:
+            est.state(self.x_hat)
+            if self.notches is not None:
+                self.notches[0].filter_in_place(self.x_hat, 3)
+                self.notches[1].filter_in_place(self.x_hat, 9)
         if self.unseen(record):  # new innovations to fold in
             self._updates_seen = est.updates
             self._note_innovations()
@@ -318,10 +321,8 @@ class VehicleEstimate:
         fresh = {g for g, inn in est.innovations.items() if inn.t_s != seen[g] and not math.isnan(inn.t_s)}
         if not fresh:
             return
-        ratios = est.test_ratios()
-        for key, group in RATIO_GROUPS.items():
-            if group in fresh:
-                self.ratio_max[key] = max(self.ratio_max[key], ratios[key])
+        for key, ratio in est.test_ratios(fresh).items():
+            self.ratio_max[key] = max(self.ratio_max[key], ratio)
         for group in fresh:
             seen[group] = est.innovations[group].t_s
             self.rejected[group] += not est.innovations[group].accepted

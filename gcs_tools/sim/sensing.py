@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fcs.control.imu_rate import R_SIZE, VEHICLE_DONE, VEHICLE_UNALIGNED
+from fcs.control.imu_rate import IMU_GAP, R_SIZE, VEHICLE_DONE, VEHICLE_UNALIGNED
 from fcs.control.sensing import ALIGN_S, RATIO_GROUPS, GnssSample, VehicleEstimate, vehicle_estimate
 from gcs_tools.sim.sensing_kernel import sense_fleet
 from heliform.sensor_profiles import PREROLL_S, SensorProfile, load_sensor_profile
@@ -180,7 +180,9 @@ class FleetSensing:
         fix = gnss_sample(suite.gnss(tau, x)) if self._gnss_due[i] else None
         baro_m = suite.baro(tau, x) if baro else None
         mag_frd = suite.mag(tau, x) if mag else None
-        accel, gyro = self._imu[i, 0:3].copy(), self._imu[i, 3:6].copy()
+        accel, gyro = self._imu[i, 0:3], self._imu[i, 3:6]
+        if code == IMU_GAP:  # the coast keeps the sample in the history: its own arrays
+            accel, gyro = accel.copy(), gyro.copy()
         est = self.estimates[i]
         if code == VEHICLE_UNALIGNED:
             est.feed(tau_us, accel, gyro, fix, baro_m, mag_frd, record=record)
