@@ -8,9 +8,10 @@ that every later process loads the kernels from the cache: a short in-process fl
 controller variant (plant, disturbances, laws, observers, formation: what ``heli-fleet sim`` and
 ``heli-fcs`` run), one step of a controller on its own (solo, as ``heli-fcs``'s warm-up does) and
 the onboard estimator's IMU sample, filter step, updates and output
-(:func:`fcs.control.estimator.warm_up_estimator`), the world's plant warm-up
-(:func:`sitl.world.warm_up_plant`) and one IMU sample of its sensor models
-(:func:`sitl.sensors.imu_sample`). A fleet launch
+(:func:`fcs.control.sensing.warm_up_estimator`), the world's plant warm-up
+(:func:`sitl.world.warm_up_plant`), one IMU sample of its sensor models
+(:func:`sitl.sensors.imu_sample`) and one sample of the in-process runner's sensing of a fleet
+(:func:`gcs_tools.sim.sensing_kernel.sense_fleet`, after its pre-roll). A fleet launch
 (:func:`gcs_tools.missions.flight.run_mission_fleet`, ``heli-fleet up``) calls it first.
 
 A warm-up that completes writes a stamp into numba's cache folder (:data:`STAMP`: the kernel
@@ -127,6 +128,11 @@ def warm_up_kernels(say: Callable[[str], None] = print, variants: tuple[str, ...
 
     x = np.zeros(12)
     SensorSuite(load_sensor_profile("rtk"), 0, 2e-3).imu(0.0, x, np.zeros(3))
+    say("warmup: the in-process sensing of a fleet (its pre-roll and one sample)")
+    from gcs_tools.sim.sensing import fleet_sensing
+
+    plant = FleetPlant([scenario.true_airframe] * 2, initial_states(scenario)[:2], dt=1e-3)
+    fleet_sensing(load_sensor_profile("rtk"), plant, 1, 2000).step(0, plant)
     seconds = time.perf_counter() - started
     if cache:
         with contextlib.suppress(OSError):  # a read-only cache (a baked image) works, unstamped

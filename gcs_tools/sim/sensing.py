@@ -76,6 +76,9 @@ class FleetSensing:
         IMU (inner-loop) period, us.
     rows : (N, R_SIZE) ndarray
         The estimators' IMU-rate state (``fcs.control.imu_rate``; each estimate's ``row`` is its row).
+    fused : bool
+        One compiled call per sample for the fleet (module docstring) when the estimators run their compiled
+        kernels; False: a read and a ``feed`` per vehicle.
     """
 
     sensors: FleetSensors
@@ -83,6 +86,7 @@ class FleetSensing:
     x_hat: np.ndarray
     inner_us: int
     rows: np.ndarray
+    fused: bool = True
 
     def __post_init__(self) -> None:
         n = len(self.estimates)
@@ -90,17 +94,19 @@ class FleetSensing:
         self._held = (np.zeros((n, 4)), np.zeros((n, 1)), np.zeros((n, 3)))  # no plant in the pre-roll
         self._recorded = 0  # samples recorded
         # the fused call runs the compiled kernels; the numpy reference path (no numba) feeds vehicle by vehicle
-        self._fused = all(e.estimator.compiled for e in self.estimates)
+        self._fused = self.fused and all(e.estimator.compiled for e in self.estimates)
 
     @classmethod
-    def build(cls, profile: SensorProfile | str, n: int, seed: int, inner_us: int, g: float = 9.81) -> FleetSensing:
-        """Sensors and estimators for ``n`` followers, IMU at the inner period ``inner_us``."""
+    def build(cls, profile: SensorProfile | str, n: int, seed: int, inner_us: int, g: float = 9.81,
+              fused: bool = True) -> FleetSensing:
+        """Sensors and estimators for ``n`` followers, IMU at the inner period ``inner_us`` (``fused``: the
+        attribute)."""
         if isinstance(profile, str):
             profile = load_sensor_profile(profile)
         sensors = FleetSensors(profile, range(n), seed, inner_us, g=g)
         rows, x_hat = np.zeros((n, R_SIZE)), np.zeros((n, 12))
         estimates = [vehicle_estimate(profile, inner_us, g=g, row=rows[i], x_hat=x_hat[i]) for i in range(n)]
-        return cls(sensors, estimates, x_hat, inner_us, rows)
+        return cls(sensors, estimates, x_hat, inner_us, rows, fused)
 
     @property
     def profile(self) -> SensorProfile:
