@@ -132,11 +132,15 @@ class Estimator:
         estimates to round-off (``tests/unit/test_estimator.py``).
     """
 
-    def __init__(self, config: EstimatorConfig | None = None, row: np.ndarray | None = None) -> None:
+    def __init__(self, config: EstimatorConfig | None = None, row: np.ndarray | None = None,
+                 nominal: np.ndarray | None = None, P: np.ndarray | None = None) -> None:
         self.config = c = config if config is not None else EstimatorConfig()
         self._row = r = np.zeros(ir.R_SIZE) if row is None else row
         r[ir.R_GRAVITY], r[ir.R_FILTER_S], r[ir.R_GAP_S] = c.gravity, c.filter_period_s, c.imu_gap_s
         self.aligned, self.t_s = False, 0.0
+        # the arrays the attributes are for good (assigning them copies in): a fleet's kernel holds rows of its own
+        self._nominal = np.zeros(N_ERR + 1) if nominal is None else nominal
+        self._P = np.zeros((N_ERR, N_ERR)) if P is None else P
         self.nominal = np.zeros(N_ERR + 1)
         self.nominal[6] = 1.0
         self.P = np.eye(N_ERR)
@@ -144,7 +148,8 @@ class Estimator:
         self.compiled = jit.ENABLED
         self._earth = np.array(self.config.earth_field, dtype=float)
         self._mag_noise = np.full(3, self.config.mag_sigma ** 2)
-        self._q_dt, self._q_diag = math.nan, np.zeros(N_ERR)
+        self._q_diag = r[ir.R_Q_DIAG:ir.R_Q_DIAG + N_ERR]  # of the span r[R_Q_DT] (nan: none yet)
+        r[ir.R_Q_DT] = math.nan
         # views of the row: the output predictor's nominal state (module docstring), the filter's next span
         # [s, delta velocity (3), dq (4)] (eskf_imu_sample), the last IMU sample [accel, gyro, 1.0] (0.0: none)
         self._x_out, self._acc = r[ir.R_X:ir.R_X + N_ERR + 1], r[ir.R_ACC:ir.R_ACC + 8]
@@ -189,6 +194,24 @@ class Estimator:
         self._baro_offset, self._baro_offset_s = 0.0, None
         self._accepted_s.clear()
         self.aligned, self._row[ir.R_ALIGNED] = True, 1.0
+
+    @property
+    def nominal(self) -> np.ndarray:
+        """``(19,)`` ``[p(3), v(3), q(4), b_g(3), b_a(3), b_m(3)]`` (assigning copies into the array)."""
+        return self._nominal
+
+    @nominal.setter
+    def nominal(self, value: np.ndarray) -> None:
+        self._nominal[:] = value
+
+    @property
+    def P(self) -> np.ndarray:
+        """``(18, 18)`` error-state covariance (assigning copies into the array)."""
+        return self._P
+
+    @P.setter
+    def P(self, value: np.ndarray) -> None:
+        self._P[:] = value
 
     @property
     def t_s(self) -> float:
@@ -236,10 +259,10 @@ class Estimator:
         """The process noise over ``dt`` (``process_noise``), recomputed only when ``dt`` changes."""
         # the span is the filter period but at a step an update forces early and a coast; differences of
         # sample times differ from it in their last bits, which must not cost a recomputation each (1e-9 s)
-        if not abs(dt - self._q_dt) <= 1e-9:
+        if not abs(dt - self._row[ir.R_Q_DT]) <= 1e-9:
             c = self.config
-            self._q_dt = dt
-            self._q_diag = process_noise(dt, c.accel_noise_density, c.gyro_noise_density, c.gyro_bias_walk,
+            self._row[ir.R_Q_DT] = dt
+            self._q_diag[:] = process_noise(dt, c.accel_noise_density, c.gyro_noise_density, c.gyro_bias_walk,
                                          c.accel_bias_walk, c.mag_bias_walk)
         return self._q_diag
 
@@ -276,6 +299,9 @@ class Estimator:
         filter step it made due, or the coast across a gap (then the estimate at the sample's time)."""
         if code == ir.IMU_FILTER:
             self._filter_step()
+        elif code == ir.IMU_STEPPED:  # the kernel's filter step (vehicle_imu_sample), into the history
+            step = self._row[ir.R_STEP:ir.R_STEP + 7]
+            self._remember(float(step[0]), step[1:4].copy(), step[4:7].copy())
         elif code == ir.IMU_GAP:
             dt = t_s - self.t_s
             self._filter_step()  # what was accumulated before the gap
@@ -458,8 +484,8 @@ class Estimator:
         """Restore the state after step ``index``, fuse ``event`` there, re-propagate to now."""
         history = self._history
         step = history[index]
-        self.nominal = step.nominal.copy()
-        self.P = step.P.copy()
+        self.nominal = step.nominal  # copied in
+        self.P = step.P
         self._replaying = True
         try:
             for old in step.events:

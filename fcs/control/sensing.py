@@ -103,12 +103,13 @@ def profile_estimator_config(profile: SensorProfile, g: float = 9.81) -> Estimat
     return estimator_config(profile, gyro_bias_walk=max(GYRO_BIAS_WALK, profile.imu.gyro_bias_walk), gravity=g)
 
 
-def vehicle_estimate(profile: SensorProfile, inner_us: int, g: float = 9.81, row: np.ndarray | None = None,
-                     x_hat: np.ndarray | None = None) -> VehicleEstimate:
+def vehicle_estimate(profile: SensorProfile, inner_us: int, g: float = 9.81,
+                     arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None) -> VehicleEstimate:
     """The :class:`VehicleEstimate` of a vehicle on ``profile``: its estimator and the rate notch at its rotor
-    (``row``, ``x_hat``: :class:`VehicleEstimate`'s)."""
+    (``arrays``: :class:`VehicleEstimate`'s ``row``, ``x_hat``, ``nominal`` and ``P``; its own when None)."""
     notch = profile.imu.rotor_hz if NOTCH_BANDWIDTH_HZ > 0.0 else 0.0
-    return VehicleEstimate(profile_estimator_config(profile, g=g), inner_us, notch, NOTCH_BANDWIDTH_HZ, row, x_hat)
+    return VehicleEstimate(profile_estimator_config(profile, g=g), inner_us, notch, NOTCH_BANDWIDTH_HZ,
+                           *(arrays or ()))
 
 
 class RateNotch:
@@ -195,6 +196,8 @@ class VehicleEstimate:
         notches); a row of a fleet's array, or its own when None.
     x_hat : (12,) ndarray, optional
         The array :attr:`x_hat` is (e.g. a row of the array a fleet's controllers read); its own when None.
+    nominal, P : (19,) and (18, 18) ndarray, optional
+        The arrays of the estimator's nominal state and covariance (rows of a fleet's); its own when None.
 
     Attributes
     ----------
@@ -211,9 +214,10 @@ class VehicleEstimate:
 
     def __init__(self, config: EstimatorConfig, inner_us: int, notch_hz: float = 0.0,
                  notch_bandwidth_hz: float = NOTCH_BANDWIDTH_HZ, row: np.ndarray | None = None,
-                 x_hat: np.ndarray | None = None) -> None:
+                 x_hat: np.ndarray | None = None, nominal: np.ndarray | None = None,
+                 P: np.ndarray | None = None) -> None:
         self.row = np.zeros(ir.R_SIZE) if row is None else row
-        self.estimator = Estimator(config, self.row)
+        self.estimator = Estimator(config, self.row, nominal, P)
         on = notch_hz > 0.0
         notch = ir.R_NOTCH
         self.notches = (RateNotch(notch_hz, notch_bandwidth_hz, 1e6 / inner_us, self.row[notch:notch + 12]),
@@ -265,8 +269,10 @@ class VehicleEstimate:
         if est.aligned and est.compiled:  # the kernel the in-process runner calls for a fleet at once
             accel, gyro = np.ascontiguousarray(accel_frd, dtype=float), np.ascontiguousarray(gyro_frd, dtype=float)
             busy = fix is not None or baro_m is not None or mag_frd is not None or self.unseen(record)
-            code = ir.vehicle_imu_sample(self.row, accel, gyro, tau, self.x_hat, busy)
-            if code != ir.VEHICLE_DONE:
+            code = ir.vehicle_imu_sample(self.row, accel, gyro, tau, self.x_hat, busy, est.nominal, est.P)
+            if code == ir.VEHICLE_STEPPED:
+                est.imu_taken(ir.IMU_STEPPED, tau, accel, gyro)
+            elif code != ir.VEHICLE_DONE:
                 est.imu_taken(code, tau, accel, gyro)
                 self.fuse_and_output(tau, fix, baro_m, mag_frd, record)
             return True

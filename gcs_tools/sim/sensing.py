@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fcs.control.imu_rate import IMU_GAP, R_SIZE, VEHICLE_DONE, VEHICLE_UNALIGNED
+from fcs.control.imu_rate import IMU_GAP, IMU_STEPPED, R_SIZE, VEHICLE_DONE, VEHICLE_STEPPED, VEHICLE_UNALIGNED
 from fcs.control.sensing import ALIGN_S, RATIO_GROUPS, GnssSample, VehicleEstimate, vehicle_estimate
 from gcs_tools.sim.sensing_kernel import sense_fleet
 from heliform.sensor_profiles import PREROLL_S, SensorProfile, load_sensor_profile
@@ -76,6 +76,8 @@ class FleetSensing:
         IMU (inner-loop) period, us.
     rows : (N, R_SIZE) ndarray
         The estimators' IMU-rate state (``fcs.control.imu_rate``; each estimate's ``row`` is its row).
+    nominal, P : (N, 19) and (N, 18, 18) ndarray
+        The estimators' nominal states and covariances (each ``Estimator.nominal`` and ``P`` is its row).
     fused : bool
         One compiled call per sample for the fleet (module docstring) when the estimators run their compiled
         kernels; False: a read and a ``feed`` per vehicle.
@@ -86,6 +88,8 @@ class FleetSensing:
     x_hat: np.ndarray
     inner_us: int
     rows: np.ndarray
+    nominal: np.ndarray
+    P: np.ndarray
     fused: bool = True
 
     def __post_init__(self) -> None:
@@ -104,9 +108,10 @@ class FleetSensing:
         if isinstance(profile, str):
             profile = load_sensor_profile(profile)
         sensors = FleetSensors(profile, range(n), seed, inner_us, g=g)
-        rows, x_hat = np.zeros((n, R_SIZE)), np.zeros((n, 12))
-        estimates = [vehicle_estimate(profile, inner_us, g=g, row=rows[i], x_hat=x_hat[i]) for i in range(n)]
-        return cls(sensors, estimates, x_hat, inner_us, rows, fused)
+        rows, x_hat, nominal, P = np.zeros((n, R_SIZE)), np.zeros((n, 12)), np.zeros((n, 19)), np.zeros((n, 18, 18))
+        estimates = [vehicle_estimate(profile, inner_us, g=g, arrays=(rows[i], x_hat[i], nominal[i], P[i]))
+                     for i in range(n)]
+        return cls(sensors, estimates, x_hat, inner_us, rows, nominal, P, fused)
 
     @property
     def profile(self) -> SensorProfile:
@@ -166,8 +171,8 @@ class FleetSensing:
             d = plant.disturbance_now()
             u, prm, d_acc, d_tau, d_wind = plant.u_applied, plant.prm, d.acc_ned, d.tau_b, d.wind_ned
         args = (tau_us, plant is None, x, u, prm, d_acc, d_tau, d_wind, sensors.imu_state, sensors.imu_normals,
-                sensors.imu_next, sensors.gnss_watch, self.rows, self.x_hat, busy, self._imu, self._gnss_due,
-                self._codes)
+                sensors.imu_next, sensors.gnss_watch, self.rows, self.nominal, self.P, self.x_hat, busy, self._imu,
+                self._gnss_due, self._codes)
         left = sense_fleet(*args)
         if left < 0:  # an IMU's block of draws used up: the next blocks, then the sample
             sensors.draw_imu_normals()
@@ -176,7 +181,9 @@ class FleetSensing:
         if left:
             codes = self._codes.tolist()
             for i, code in enumerate(codes):
-                if code != VEHICLE_DONE:
+                if code == VEHICLE_STEPPED:  # the kernel's filter step into the history: the rest is done
+                    self.estimates[i].estimator.imu_taken(IMU_STEPPED, 0.0, self._imu[i, 0:3], self._imu[i, 3:6])
+                elif code != VEHICLE_DONE:
                     self._finish(i, code, tau_us, x[i], baro, mag, record)
 
     def _finish(self, i: int, code: int, tau_us: int, x: np.ndarray, baro: bool, mag: bool, record: bool) -> None:

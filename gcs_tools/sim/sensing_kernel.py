@@ -31,7 +31,7 @@ __all__ = ["sense_fleet"]
 
 @kernel
 def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normals, imu_next, gnss_watch, rows,
-                x_hat, busy, imu_out, gnss_due, codes):
+                nominal, P, x_hat, busy, imu_out, gnss_due, codes):
     """Every follower's IMU sample at ``tau_us`` and its estimator's IMU rate.
 
     Parameters
@@ -48,6 +48,8 @@ def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normal
         The sensors' rows (``sitl.sensors.FleetSensors``); updated.
     rows : (N, R_SIZE) float
         The estimators' rows (``fcs.control.imu_rate``); updated.
+    nominal, P : (N, 19) and (N, 18, 18) float
+        The estimators' nominal states and covariances (``Estimator.nominal``, ``Estimator.P``); updated.
     x_hat : (N, 12) float
         The estimates; a vehicle's row is written when its sample is done.
     busy : bool
@@ -85,7 +87,8 @@ def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normal
         imu_next[i] = k + 1
         due = t_s >= gnss_watch[i, 0] or gnss_watch[i, 1] <= t_s + 1e-9
         gnss_due[i] = due
-        codes[i] = vehicle_imu_sample(rows[i], imu_out[i, 0:3], imu_out[i, 3:6], t_s, x_hat[i], busy or due)
+        codes[i] = vehicle_imu_sample(rows[i], imu_out[i, 0:3], imu_out[i, 3:6], t_s, x_hat[i], busy or due,
+                                      nominal[i], P[i])
         if codes[i] != VEHICLE_DONE:
             left += 1
     return left
