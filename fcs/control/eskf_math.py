@@ -292,14 +292,26 @@ def _sandwich(A, P):
 
 @kernel
 def _times_transpose(X, Y, out):
-    """``out <- X Y^T`` ((r, n) by (c, n) into (r, c)), skipping the zeros of ``Y``."""
+    """``out <- X Y^T`` ((r, n) by (c, n) into (r, c)), skipping the zeros of ``Y``.
+
+    Each ``out[i, j]`` sums ``X[i, k] Y[j, k]`` over the non-zero ``Y[j, k]`` in increasing ``k`` from 0.0: the
+    columns of those are listed once per row of ``Y`` (its rows are sparse: ``F``, ``I - K H``, ``G``, ``H``)
+    rather than tested again for every ``i``; the sums are the same, term by term.
+    """
+    c, n = Y.shape[0], Y.shape[1]
+    cols = np.empty((c, n), dtype=np.int64)
+    count = np.zeros(c, dtype=np.int64)
+    for j in range(c):
+        for k in range(n):
+            if Y[j, k] != 0.0:
+                cols[j, count[j]] = k
+                count[j] += 1
     for i in range(X.shape[0]):
-        for j in range(Y.shape[0]):
+        for j in range(c):
             acc = 0.0
-            for k in range(X.shape[1]):
-                y = Y[j, k]
-                if y != 0.0:
-                    acc += X[i, k] * y
+            for q in range(count[j]):
+                k = cols[j, q]
+                acc += X[i, k] * Y[j, k]
             out[i, j] = acc
 
 
