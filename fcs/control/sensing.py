@@ -385,7 +385,7 @@ def warm_up_estimator() -> None:
     est.state()
     notch_step(np.ones(5), np.zeros(7), np.zeros(12), 3)
     estimation_error_add(1.0, np.zeros(12), np.zeros(12), np.zeros(2), np.zeros(2), np.zeros((2, 3)),
-                                  np.zeros((2, 3)))
+                         np.zeros((2, 3)))
     est.fuse_gnss(0.008, np.zeros(3), np.zeros(3), 0.1, 0.1, 0.1)
     est.fuse_baro(0.008, 0.0)
     est.fuse_mag(0.008, np.array(est.config.earth_field))
