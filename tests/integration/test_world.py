@@ -303,6 +303,15 @@ def test_an_idle_fleet_on_the_ground_stays_at_z_0_and_lifts_off_with_10_percent_
     assert np.all(z < -0.02) and not up.world.plant.on_ground.any()  # 0.1 g for 0.3 s: about -0.044 m
 
 
+def assert_every_answer_applied(flight: Flight) -> None:
+    """How many answers the fake manages depends on how busy the machine is; what the world owes is to
+    apply every answer that reached it: all those sent 50 ms before its end, none it was not sent."""
+    for v in flight.summary["vehicles"]:
+        sent = [wall for _, wall in flight.fake[v["system_id"]].answers]
+        settled = sum(wall < flight.ended_wall - 0.05 for wall in sent)
+        assert settled <= v["answered"] <= len(sent), (v["system_id"], settled, v["answered"], len(sent))
+
+
 def test_the_realtime_clock_never_runs_ahead_of_1x_counts_its_late_steps_and_applies_every_answer(tmp_path):
     flight = fly(tmp_path, 1.0, clock="realtime")
     s = flight.summary
@@ -310,13 +319,8 @@ def test_the_realtime_clock_never_runs_ahead_of_1x_counts_its_late_steps_and_app
     # Idle it flies 1.00x; a busy machine slows it, and then it must say so in its late steps.
     rtf, late = s["real_time_factor"], s["late_steps"]
     assert rtf <= 1.01 and (rtf >= 0.95 or late >= 10), (rtf, late)
-    # How many answers the fake manages depends on how busy the machine is; what the world owes is
-    # to apply every answer that reached it: all sent 50 ms before its end, none it was not sent.
-    for v in s["vehicles"]:
-        sent = [wall for _, wall in flight.fake[v["system_id"]].answers]
-        settled = sum(wall < flight.ended_wall - 0.05 for wall in sent)
-        assert settled <= v["answered"] <= len(sent), (v["system_id"], settled, v["answered"], len(sent))
-        assert v["answered"] > 0, v
+    assert_every_answer_applied(flight)
+    assert all(v["answered"] > 0 for v in s["vehicles"]), s["vehicles"]
 
 
 def test_a_realtime_world_stalled_for_0p3_s_still_reads_its_links_before_every_step_of_its_catch_up(tmp_path):
@@ -343,10 +347,7 @@ def test_a_realtime_world_stalled_for_0p3_s_still_reads_its_links_before_every_s
     # The ~250 steps after the stall run late, back to back: each still reads what has arrived first.
     catch_up = [polled[k] for k in range(201, 400) if k in polled]
     assert len(catch_up) > 150 and min(catch_up) >= 1, catch_up[:10]
-    for v in s["vehicles"]:  # and the answers read are applied: all sent 50 ms before the end, none unsent
-        sent = [wall for _, wall in flight.fake[v["system_id"]].answers]
-        settled = sum(wall < flight.ended_wall - 0.05 for wall in sent)
-        assert settled <= v["answered"] <= len(sent), (v["system_id"], settled, v["answered"], len(sent))
+    assert_every_answer_applied(flight)
 
 
 def test_lockstep_at_speed_0_5_never_runs_ahead_of_half_real_time(tmp_path):
