@@ -274,11 +274,14 @@ def test_a_controller_that_reconnects_mid_step_gets_the_step_again_and_the_run_c
         assert gone.wait(10.0)
         c = fake[1]
         old, c.sock = c.sock, None
+        # shutdown sends the FIN now: close alone waits for the fake's serving thread to leave the select
+        # that holds the socket (up to 50 ms), and a world that sees the new connection first refuses it
+        old.shutdown(socket.SHUT_RDWR)
         old.close()
         c.connect()
 
     flight = fly(tmp_path, 0.1, step_timeout_s=3.0, fake={"policies": {1: vanish_at_50_ms}}, during=during)
-    assert (flight.summary["status"], flight.summary["steps"]) == ("ok", 100)
+    assert (flight.summary["status"], flight.summary["steps"]) == ("ok", 100), flight.summary["reason"]
     assert flight.vehicle(1)["counters"]["connects"] == 2
     assert flight.fake[1].odometry_us.count(50_000) == 2
 
