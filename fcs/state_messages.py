@@ -33,6 +33,7 @@ import math
 
 import numpy as np
 
+from fcs.modes import GROUND_ALT_M
 from heliform.geodesy import EARTH_RADIUS_M, ned_to_geodetic
 from heliform.mavlink import heliform_dialect as mavlink
 from heliform.protocol import Mode
@@ -47,7 +48,6 @@ __all__ = [
     "gps_raw_int",
     "home_position",
     "landed_state",
-    "rtl_landing",
     "sensor_masks",
     "vfr_hud",
 ]
@@ -63,10 +63,6 @@ BATTERY_UNKNOWN = (UINT16_MAX, -1, -1)
 #: Above this altitude (m above the ground) a vehicle that is not flying a mode is still in the air
 #: (a forced disarm in flight): the height at which a disarm counts as airborne (fcs.commander).
 AIRBORNE_M = 0.2
-#: RTL counts as landing when within this horizontal distance of home (m) and descending faster
-#: than :data:`RTL_DESCENT_MPS` (m/s).
-RTL_AT_HOME_M = 1.0
-RTL_DESCENT_MPS = 0.1
 #: The finest position a GPS_RAW_INT can carry: 1e-7 deg of latitude, m.
 LAT_STEP_M = math.radians(1e-7) * EARTH_RADIUS_M
 
@@ -81,30 +77,22 @@ def sensor_masks(plant_up: bool, armable: bool = True) -> tuple[int, int, int]:
     return bits, bits, bits if armable else bits & ~MSG.MAV_SYS_STATUS_PREARM_CHECK
 
 
-def landed_state(mode: Mode, altitude_m: float, rtl_landing: bool = False) -> int:
+def landed_state(mode: Mode, altitude_m: float, rtl_phase: str | None = None) -> int:
     """MAV_LANDED_STATE of a vehicle in ``mode`` at ``altitude_m`` (m above the ground).
 
     On the ground (STANDBY, ARMED) ON_GROUND, or IN_AIR above :data:`AIRBORNE_M` (disarmed in the air);
-    TAKEOFF TAKEOFF; LAND LANDING until the ground is reached, then ON_GROUND (the second before the
-    disarm); RTL LANDING in its descent at home (``rtl_landing``), else IN_AIR; every other mode IN_AIR.
+    TAKEOFF TAKEOFF; LAND, and RTL in its ``"descend"`` phase over home (``rtl_phase``,
+    :attr:`fcs.modes.ModeMachine.rtl_phase`), LANDING until below :data:`fcs.modes.GROUND_ALT_M` (the
+    height the disarm rule uses), then ON_GROUND (the second before the disarm), as PX4 reports its LAND
+    setpoint and then its land detector; every other mode and RTL phase IN_AIR.
     """
     if mode in (Mode.STANDBY, Mode.ARMED):
         return MSG.MAV_LANDED_STATE_IN_AIR if altitude_m > AIRBORNE_M else MSG.MAV_LANDED_STATE_ON_GROUND
     if mode == Mode.TAKEOFF:
         return MSG.MAV_LANDED_STATE_TAKEOFF
-    if mode == Mode.LAND:
-        return MSG.MAV_LANDED_STATE_ON_GROUND if altitude_m < 0.05 else MSG.MAV_LANDED_STATE_LANDING
-    if mode == Mode.RTL and rtl_landing:
-        return MSG.MAV_LANDED_STATE_LANDING
+    if mode == Mode.LAND or (mode == Mode.RTL and rtl_phase == "descend"):
+        return MSG.MAV_LANDED_STATE_ON_GROUND if altitude_m < GROUND_ALT_M else MSG.MAV_LANDED_STATE_LANDING
     return MSG.MAV_LANDED_STATE_IN_AIR
-
-
-def rtl_landing(p_ned: np.ndarray, v_ned: np.ndarray, home_ned: np.ndarray | None) -> bool:
-    """Whether a vehicle in RTL is in its final descent: over home (:data:`RTL_AT_HOME_M`) and going down."""
-    if home_ned is None:
-        return False
-    over_home = math.hypot(float(p_ned[0] - home_ned[0]), float(p_ned[1] - home_ned[1])) < RTL_AT_HOME_M
-    return over_home and float(v_ned[2]) > RTL_DESCENT_MPS
 
 
 def extended_sys_state(landed: int):

@@ -30,7 +30,6 @@ from fcs.state_messages import (
     extended_sys_state,
     gps_raw_int,
     landed_state,
-    rtl_landing,
     sensor_masks,
     vfr_hud,
 )
@@ -150,9 +149,7 @@ class VehicleTelemetry:
 
     def _extended_sys_state(self, time_boot_ms: int):
         v = self.vehicle
-        x, mode = v.x, v.modes.mode
-        landing = mode == Mode.RTL and rtl_landing(x[0:3], x[3:6], v.home_ned)
-        return extended_sys_state(landed_state(mode, -float(x[2]), landing))
+        return extended_sys_state(landed_state(v.modes.mode, -float(v.x[2]), v.modes.rtl_phase))
 
     def _gps_raw_int(self, time_boot_ms: int):
         v = self.vehicle

@@ -211,10 +211,16 @@ def test_return_to_launch_climbs_flies_home_lands_there_and_disarms(fleet) -> No
                                                                *target, 0, 0, 0, 0, 0, 0, 0, 0))
     gs.pump(8.0)  # 4 m at TKO_SPEED 1 m/s peak: 7.5 s
     start = len(gs.by_type["LOCAL_POSITION_NED"])
+    states_from = len(gs.by_type["EXTENDED_SYS_STATE"])
     assert gs.command(4, M.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == M.MAV_RESULT_ACCEPTED
     landed = gs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 4
                          and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 60.0)
     assert landed is not None, "vehicle 4 came home, landed and disarmed itself"
+    gs.pump(1.5)  # one EXTENDED_SYS_STATE after the disarm
+    states = [m.landed_state for m in gs.by_type["EXTENDED_SYS_STATE"][states_from:] if m.get_srcSystem() == 4]
+    sequence = [s for k, s in enumerate(states) if k == 0 or states[k - 1] != s]
+    # PX4's: LANDING from the start of the descent over home (its LAND setpoint), never IN_AIR again
+    assert sequence == [M.MAV_LANDED_STATE_IN_AIR, M.MAV_LANDED_STATE_LANDING, M.MAV_LANDED_STATE_ON_GROUND]
     assert 4 << 16 | 5 << 24 in {m.custom_mode for m in heartbeats(gs, 4)}  # AUTO.RTL on the way
     track = [m for m in gs.by_type["LOCAL_POSITION_NED"][start:] if m.get_srcSystem() == 4]
     assert max(-m.z for m in track) == pytest.approx(5.0, abs=0.3)  # RTL_RETURN_ALT 5 m (it was at 2 m)

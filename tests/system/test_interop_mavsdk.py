@@ -101,6 +101,10 @@ class Client:
         with self._lock:
             return list(self.modes[sysid][start:])
 
+    def landed_since(self, sysid: int, start: int) -> list[LandedState]:
+        with self._lock:
+            return list(self.landed[sysid][start:])
+
     def close(self) -> None:
         self.mavsdk.destroy()
 
@@ -334,13 +338,16 @@ def test_goto_location_5_m_north_brings_the_follower_within_1_m_of_the_target(fl
 
 def test_return_to_launch_comes_home_lands_and_disarms(fleet) -> None:
     fly(fleet, 1)
-    start = len(fleet.client.modes[1])
+    start, landed_from = len(fleet.client.modes[1]), len(fleet.client.landed[1])
     fleet.client.action(1).return_to_launch()
     assert wait(lambda: FlightMode.RETURN_TO_LAUNCH in fleet.client.modes_since(1, start), 3.0, fleet)
     home = fleet.home_ned[1]
     assert wait(lambda: not fleet.gs.vehicles[1].armed, 60.0, fleet)
     assert math.dist(ned(fleet, 1)[:2], home[:2]) < 1.0 and height(fleet, 1) < 0.3
-    assert fleet.client.telemetry(1).landed_state() == LandedState.ON_GROUND
+    # EXTENDED_SYS_STATE comes at 1 Hz on MAVSDK's own link: ON_GROUND within a period of the disarm
+    assert wait(lambda: fleet.client.telemetry(1).landed_state() == LandedState.ON_GROUND, 2.0, fleet)
+    # LANDING from the top of the descent over home, and never IN_AIR again
+    assert fleet.client.landed_since(1, landed_from) == [LandedState.LANDING, LandedState.ON_GROUND]
 
 
 def test_land_through_mavsdk_brings_the_follower_down_within_40_s(fleet) -> None:

@@ -18,7 +18,6 @@ from fcs.state_messages import (
     gps_raw_int,
     home_position,
     landed_state,
-    rtl_landing,
     sensor_masks,
     vfr_hud,
 )
@@ -46,33 +45,25 @@ def test_home_q_is_the_heading_at_home_on_level_ground() -> None:
     assert (msg.approach_x, msg.approach_y, msg.approach_z) == (0.0, 0.0, 0.0)
 
 
-@pytest.mark.parametrize(("mode", "altitude_m", "rtl_down", "state"), [
-    (Mode.STANDBY, 0.0, False, M.MAV_LANDED_STATE_ON_GROUND),
-    (Mode.STANDBY, 5.0, False, M.MAV_LANDED_STATE_IN_AIR),  # disarmed in the air (a forced disarm)
-    (Mode.ARMED, 0.0, False, M.MAV_LANDED_STATE_ON_GROUND),
-    (Mode.TAKEOFF, 0.0, False, M.MAV_LANDED_STATE_TAKEOFF),
-    (Mode.TAKEOFF, 4.0, False, M.MAV_LANDED_STATE_TAKEOFF),
-    (Mode.HOLD, 4.0, False, M.MAV_LANDED_STATE_IN_AIR),
-    (Mode.FORMATION, 10.0, False, M.MAV_LANDED_STATE_IN_AIR),
-    (Mode.MISSION, 10.0, False, M.MAV_LANDED_STATE_IN_AIR),
-    (Mode.LAND, 3.0, False, M.MAV_LANDED_STATE_LANDING),
-    (Mode.LAND, 0.0, False, M.MAV_LANDED_STATE_ON_GROUND),  # touched down, disarming in a second
-    (Mode.RTL, 10.0, False, M.MAV_LANDED_STATE_IN_AIR),
-    (Mode.RTL, 2.0, True, M.MAV_LANDED_STATE_LANDING),
+@pytest.mark.parametrize(("mode", "altitude_m", "rtl_phase", "state"), [
+    (Mode.STANDBY, 0.0, None, M.MAV_LANDED_STATE_ON_GROUND),
+    (Mode.STANDBY, 5.0, None, M.MAV_LANDED_STATE_IN_AIR),  # disarmed in the air (a forced disarm)
+    (Mode.ARMED, 0.0, None, M.MAV_LANDED_STATE_ON_GROUND),
+    (Mode.TAKEOFF, 0.0, None, M.MAV_LANDED_STATE_TAKEOFF),
+    (Mode.TAKEOFF, 4.0, None, M.MAV_LANDED_STATE_TAKEOFF),
+    (Mode.HOLD, 4.0, None, M.MAV_LANDED_STATE_IN_AIR),
+    (Mode.FORMATION, 10.0, None, M.MAV_LANDED_STATE_IN_AIR),
+    (Mode.MISSION, 10.0, None, M.MAV_LANDED_STATE_IN_AIR),
+    (Mode.LAND, 3.0, None, M.MAV_LANDED_STATE_LANDING),
+    (Mode.LAND, 0.0, None, M.MAV_LANDED_STATE_ON_GROUND),  # touched down, disarming in a second
+    (Mode.RTL, 10.0, "climb", M.MAV_LANDED_STATE_IN_AIR),
+    (Mode.RTL, 10.0, "return", M.MAV_LANDED_STATE_IN_AIR),
+    (Mode.RTL, 10.0, "descend", M.MAV_LANDED_STATE_LANDING),  # from the top of the descent over home
+    (Mode.RTL, 0.3, "descend", M.MAV_LANDED_STATE_LANDING),  # slowing for the touchdown: still landing
+    (Mode.RTL, 0.0, "descend", M.MAV_LANDED_STATE_ON_GROUND),  # touched down at home, disarming in a second
 ])
-def test_the_landed_state_of_each_mode(mode, altitude_m, rtl_down, state) -> None:
-    assert landed_state(mode, altitude_m, rtl_down) == state
-
-
-@pytest.mark.parametrize(("p", "v", "landing"), [
-    ([0.3, 0.2, -4.0], [0.0, 0.0, 0.5], True),   # over home, descending
-    ([0.3, 0.2, -4.0], [0.0, 0.0, -0.5], False),  # over home, climbing (RTL's first leg)
-    ([5.0, 0.0, -4.0], [-1.0, 0.0, 0.5], False),  # still on the way home
-    ([0.0, 0.0, -4.0], [0.0, 0.0, 0.0], False),   # over home, not moving yet
-])
-def test_rtl_is_landing_only_over_home_and_going_down(p, v, landing) -> None:
-    assert rtl_landing(np.array(p), np.array(v), np.zeros(3)) is landing
-    assert rtl_landing(np.array(p), np.array(v), None) is False
+def test_the_landed_state_of_each_mode(mode, altitude_m, rtl_phase, state) -> None:
+    assert landed_state(mode, altitude_m, rtl_phase) == state
 
 
 def test_extended_sys_state_says_no_vtol() -> None:
