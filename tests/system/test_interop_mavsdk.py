@@ -346,8 +346,10 @@ def test_return_to_launch_comes_home_lands_and_disarms(fleet) -> None:
     assert math.dist(ned(fleet, 1)[:2], home[:2]) < 1.0 and height(fleet, 1) < 0.3
     # EXTENDED_SYS_STATE comes at 1 Hz on MAVSDK's own link: ON_GROUND within a period of the disarm
     assert wait(lambda: fleet.client.telemetry(1).landed_state() == LandedState.ON_GROUND, 2.0, fleet)
+    seen = fleet.client.landed_since(1, landed_from)  # IN_AIR first if RTL began in the takeoff
     # LANDING from the top of the descent over home, and never IN_AIR again
-    assert fleet.client.landed_since(1, landed_from) == [LandedState.LANDING, LandedState.ON_GROUND]
+    assert LandedState.LANDING in seen and seen[seen.index(LandedState.LANDING):] == [LandedState.LANDING,
+                                                                                       LandedState.ON_GROUND]
 
 
 def test_land_through_mavsdk_brings_the_follower_down_within_40_s(fleet) -> None:
