@@ -62,6 +62,9 @@ class FleetPlant:
         Number of steps taken.
     on_ground : (N,) bool
         Vehicles in contact with the ground after the last step (all False without ``ground``).
+    touched : (N,) bool
+        Vehicles in contact at some step since the caller last cleared it (the world's IMUs,
+        :mod:`sitl.contact_motion`).
     """
 
     def __init__(
@@ -112,6 +115,7 @@ class FleetPlant:
         self._x_before = np.empty_like(self.x) if self.ground else None
         if self.ground:
             ground_contact(self.x, self.x, self.u_applied, self.prm, self.on_ground)
+        self.touched = self.on_ground.copy()
 
     @property
     def n_vehicles(self) -> int:
@@ -135,6 +139,7 @@ class FleetPlant:
         rk4_step_fleet(self.x, u, self.prm, d.acc_ned, d.tau_b, d.wind_ned, self.dt, self._work)
         if self.ground:
             ground_contact(self.x, self._x_before, u, self.prm, self.on_ground)
+            np.logical_or(self.touched, self.on_ground, out=self.touched)
         self.steps += 1
         self.t = self.t0 + self.steps * self.dt
 

@@ -20,6 +20,7 @@ from heliform.busy_poll import wait_readable
 from heliform.fleet import Fleet
 from heliform.link.endpoints import SerialEndpoint, listen_endpoint
 from heliform.link_budget import check_budget, fleet_link_budget
+from sitl.contact_motion import contact_motion
 from sitl.fleet import FleetPlant
 from sitl.hil_link import HilLink
 from sitl.hil_messages import (
@@ -103,6 +104,7 @@ class HilFace:
         self.fleet = fleet
         self.sensors = sensors
         self._sensed_us = -1  # the last lockstep time the sensors were read at
+        self._imu_prev = np.empty_like(plant.x)  # the true states at that time (sitl.contact_motion)
         self.plant = plant
         self.home = home
         self.gcs = gcs
@@ -318,13 +320,18 @@ class HilFace:
             d = plant.derivative_now()
             a = d[:, 3:6]
             a[plant.on_ground] = 0.0  # the ground holds it: no acceleration
+            x = plant.x
+            if sensed:  # what the ground did since the last sample, as the IMUs integrate it
+                if self._sensed_us >= 0:
+                    x = contact_motion(x, self._imu_prev, (t_us - self._sensed_us) * 1e-6, plant.touched, a)
+                self._imu_prev[:] = plant.x
+                plant.touched[:] = False
             a_rows = a.tolist()
         rows = plant.x.tolist()
         frames: dict[int, list[bytes]] = {}
         if sensed:  # every follower's sensors are read at every IMU sample, due or not (their streams)
             self._sensed_us = t_us
             tau_us = t_us + sensors.preroll_us
-            x = plant.x
             for p in self.participants:
                 if p.row is not None:  # rows of arrays: a list would cost the IMU kernel numba's slow typing
                     frames[p.system_id] = self._sensor_frames(p, tau_us, x[p.row], a[p.row])
