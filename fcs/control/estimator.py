@@ -100,6 +100,7 @@ class _Step:
     nominal: np.ndarray
     P: np.ndarray
     events: list = field(default_factory=list)
+    q_diag: np.ndarray | None = None  # its process noise when not the span's own (a clipped span)
 
 
 class Estimator:
@@ -137,6 +138,7 @@ class Estimator:
         self.config = c = config if config is not None else EstimatorConfig()
         self._row = r = np.zeros(ir.R_SIZE) if row is None else row
         r[ir.R_GRAVITY], r[ir.R_FILTER_S], r[ir.R_GAP_S] = c.gravity, c.filter_period_s, c.imu_gap_s
+        r[ir.R_CLIP_AT] = c.accel_clip_mps2 * (1.0 - 1e-6)  # a clipped float32 field reads just below it
         self.aligned, self.t_s = False, 0.0
         # the arrays the attributes are for good (assigning them copies in): a fleet's kernel holds rows of its own
         self._nominal = np.zeros(N_ERR + 1) if nominal is None else nominal
@@ -243,9 +245,11 @@ class Estimator:
         self.reset(t_s, np.asarray(p_ned, dtype=float), np.zeros(3) if v_ned is None else v_ned, np.array(euler))
 
     # -- prediction ------------------------------------------------------------------------------
-    def _propagate(self, dt: float, accel: np.ndarray, gyro: np.ndarray) -> None:
-        """Nominal kinematics and covariance over ``dt`` (Sola eqs. 260 and 269-270)."""
-        c, x, q_diag = self.config, self.nominal, self._noise(dt)
+    def _propagate(self, dt: float, accel: np.ndarray, gyro: np.ndarray, q_diag: np.ndarray | None = None) -> None:
+        """Nominal kinematics and covariance over ``dt`` (Sola eqs. 260 and 269-270; ``q_diag`` the process
+        noise, by default ``_noise(dt)``)."""
+        c, x = self.config, self.nominal
+        q_diag = self._noise(dt) if q_diag is None else q_diag
         if self.compiled:
             eskf_propagate(x, self.P, dt, accel, gyro, c.gravity, q_diag)
             return
@@ -318,19 +322,25 @@ class Estimator:
         if span <= 0.0:
             return
         accel, gyro = np.empty(3), np.empty(3)
+        q_diag, clipped = self._noise(span), self._row[ir.R_CLIPPED] != 0.0
+        if clipped:  # the clip lost an unknown part of the span's velocity change
+            self._row[ir.R_CLIPPED] = 0.0
+            q_diag = q_diag.copy()
+            q_diag[3:6] += (self.config.clip_accel_sigma * span) ** 2
         if self.compiled:  # one call: the span's means, the prediction, the output predictor restarted
-            ir.eskf_filter_step(self._acc, self.nominal, self.P, self._noise(span), self.config.gravity, accel, gyro,
+            ir.eskf_filter_step(self._acc, self.nominal, self.P, q_diag, self.config.gravity, accel, gyro,
                                 self._x_out)
         else:
             span = eskf_imu.span_means(self._acc, self.nominal, accel, gyro)
-            self._propagate(span, accel, gyro)
+            self._propagate(span, accel, gyro, q_diag)
             self._x_out[:] = self.nominal
-        self._remember(span, accel, gyro)
+        self._remember(span, accel, gyro, q_diag if clipped else None)
 
-    def _remember(self, span: float, accel: np.ndarray, gyro: np.ndarray) -> None:
-        """The filter step just taken into the history, and the steps older than ``buffer_s`` out of it."""
+    def _remember(self, span: float, accel: np.ndarray, gyro: np.ndarray, q_diag: np.ndarray | None = None) -> None:
+        """The filter step just taken into the history (``q_diag``: its noise, when not the span's own), and
+        the steps older than ``buffer_s`` out of it."""
         history, t_s = self._history, self.t_s
-        history.append(_Step(t_s, span, accel, gyro, self.nominal.copy(), self.P.copy()))
+        history.append(_Step(t_s, span, accel, gyro, self.nominal.copy(), self.P.copy(), q_diag=q_diag))
         while history[0].t_s < t_s - self.config.buffer_s:
             history.popleft()
 
@@ -496,7 +506,7 @@ class Estimator:
             step.events.append(event)
             for k in range(index + 1, len(history)):
                 later = history[k]
-                self._propagate(later.dt_s, later.accel, later.gyro)
+                self._propagate(later.dt_s, later.accel, later.gyro, later.q_diag)
                 later.nominal = self.nominal.copy()
                 later.P = self.P.copy()
                 for old in later.events:

@@ -51,6 +51,11 @@ class EstimatorConfig:
     imu_gap_s, gap_accel_sigma, gap_rate_sigma : float
         IMU samples further apart than ``imu_gap_s`` (s) are not integrated across: the filter coasts
         (:meth:`Estimator._coast`) with the unknown motion as 1-sigma acceleration (m/s^2) and rate (rad/s).
+    accel_clip_mps2, clip_accel_sigma : float
+        The accelerometer's full scale, m/s^2 (0: never clipped): a filter step over a sample at or beyond it
+        on any axis adds a 1-sigma unknown acceleration ``clip_accel_sigma`` (m/s^2) to its velocity noise, as
+        EKF2 does on a clipping IMU (BADACC_BIAS_PNOISE, 4.9 m/s^2), so the velocity the clip lost is taken
+        from the next fixes instead of being explained by the attitude and biases.
     init_pos_sigma, init_vel_sigma, init_tilt_sigma, init_yaw_sigma, init_gyro_bias_sigma,
     init_accel_bias_sigma, init_mag_bias_sigma : float
         Initial 1-sigma uncertainties: m, m/s, rad, rad, rad/s, m/s^2, gauss.
@@ -80,6 +85,8 @@ class EstimatorConfig:
     imu_gap_s: float = 0.02
     gap_accel_sigma: float = 2.0
     gap_rate_sigma: float = 0.1
+    accel_clip_mps2: float = 0.0
+    clip_accel_sigma: float = 4.9
     init_pos_sigma: float = 0.5
     init_vel_sigma: float = 0.3
     init_tilt_sigma: float = 0.02

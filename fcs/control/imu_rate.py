@@ -20,19 +20,20 @@ from fcs.control.eskf_imu import eskf_imu_sample, eskf_output, eskf_span_means, 
 from fcs.control.eskf_math import eskf_propagate
 from heliform.jit import kernel
 
-__all__ = ["IMU_FILTER", "IMU_GAP", "IMU_STEPPED", "IMU_TAKEN", "R_ACC", "R_ALIGNED", "R_FILTER_S", "R_GAP_S",
-           "R_GRAVITY", "R_GYRO", "R_NOTCH", "R_NOTCH_ON", "R_PREV", "R_Q_DIAG", "R_Q_DT", "R_SAMPLES", "R_SIZE",
-           "R_STEP", "R_T", "R_X", "VEHICLE_DONE", "VEHICLE_STEPPED", "VEHICLE_UNALIGNED", "eskf_filter_step",
-           "imu_rate_reference", "imu_rate_step", "vehicle_imu_sample", "vehicle_output"]
+__all__ = ["IMU_FILTER", "IMU_GAP", "IMU_STEPPED", "IMU_TAKEN", "R_ACC", "R_ALIGNED", "R_CLIPPED", "R_CLIP_AT",
+           "R_FILTER_S", "R_GAP_S", "R_GRAVITY", "R_GYRO", "R_NOTCH", "R_NOTCH_ON", "R_PREV", "R_Q_DIAG", "R_Q_DT",
+           "R_SAMPLES", "R_SIZE", "R_STEP", "R_T", "R_X", "VEHICLE_DONE", "VEHICLE_STEPPED", "VEHICLE_UNALIGNED",
+           "eskf_filter_step", "imu_rate_reference", "imu_rate_step", "vehicle_imu_sample", "vehicle_output"]
 
 # The row: time of the estimate (s), aligned (1.0), samples fed, the config's gravity (m/s^2), filter period
 # and IMU gap (s), the output predictor's nominal state (19), the accumulators (8), the last sample
 # [accel, gyro, 1.0] (7), the last gyro sample (3), two rate notches [coef (5), state (7)] and notch on (1.0),
-# the span (s) whose process noise (18) is cached (Estimator._noise), and the last filter step the kernel
-# took: [span s, mean accel (3), mean gyro (3)].
+# the span (s) whose process noise (18) is cached (Estimator._noise), the last filter step the kernel
+# took: [span s, mean accel (3), mean gyro (3)], the accelerometer's full scale (m/s^2, 0: none) and whether
+# a sample of the span reached it (1.0: clipped).
 R_T, R_ALIGNED, R_SAMPLES, R_GRAVITY, R_FILTER_S, R_GAP_S = range(6)
 R_X, R_ACC, R_PREV, R_GYRO, R_NOTCH, R_NOTCH_ON = 6, 25, 33, 40, 43, 67
-R_Q_DT, R_Q_DIAG, R_STEP, R_SIZE = 68, 69, 87, 94
+R_Q_DT, R_Q_DIAG, R_STEP, R_CLIP_AT, R_CLIPPED, R_SIZE = 68, 69, 87, 94, 95, 96
 
 #: :func:`imu_rate_step`: the sample is taken; a filter step is due; the samples are a gap apart (coast);
 #: (:func:`vehicle_imu_sample`) the filter step was taken too, to be kept in the history (``R_STEP``).
@@ -64,6 +65,8 @@ def imu_rate_step(row, accel, gyro, t_s):
     """
     for i in range(3):
         row[R_GYRO + i] = gyro[i]
+        if 0.0 < row[R_CLIP_AT] <= abs(accel[i]):
+            row[R_CLIPPED] = 1.0
     dt = t_s - row[R_T]
     if row[R_ALIGNED] == 0.0 or dt <= 0.0:
         row[R_T] = max(row[R_T], t_s)
@@ -83,6 +86,8 @@ def imu_rate_step(row, accel, gyro, t_s):
 def imu_rate_reference(row: np.ndarray, accel: np.ndarray, gyro: np.ndarray, t_s: float) -> int:
     """Numpy reference of :func:`imu_rate_step` (the same arguments and result)."""
     row[R_GYRO:R_GYRO + 3] = gyro
+    if 0.0 < row[R_CLIP_AT] <= np.abs(accel).max():
+        row[R_CLIPPED] = 1.0
     dt = t_s - row[R_T]
     if row[R_ALIGNED] == 0.0 or dt <= 0.0:
         row[R_T] = max(row[R_T], t_s)
@@ -129,7 +134,8 @@ def vehicle_imu_sample(row, accel, gyro, t_s, x_hat, busy, x, P):
         return VEHICLE_UNALIGNED
     row[R_SAMPLES] += 1.0
     code = imu_rate_step(row, accel, gyro, t_s)
-    if code == IMU_FILTER and abs(row[R_ACC] - row[R_Q_DT]) <= 1e-9:  # Estimator._noise would not recompute
+    # the cached noise is the span's unless the span clipped (Estimator._filter_step raises it then)
+    if code == IMU_FILTER and abs(row[R_ACC] - row[R_Q_DT]) <= 1e-9 and row[R_CLIPPED] == 0.0:
         row[R_STEP] = eskf_filter_step(row[R_ACC:R_ACC + 8], x, P, row[R_Q_DIAG:R_Q_DIAG + 18], row[R_GRAVITY],
                                        row[R_STEP + 1:R_STEP + 4], row[R_STEP + 4:R_STEP + 7], row[R_X:R_X + 19])
         code = IMU_STEPPED

@@ -93,6 +93,7 @@ def estimator_config(profile: SensorProfile, **overrides: object) -> EstimatorCo
         "init_gyro_bias_sigma": max(imu.gyro_bias_sigma, 1e-3),
         "init_accel_bias_sigma": max(imu.accel_bias_sigma, 1e-2),
         "buffer_s": max(0.3, 2.0 * gnss.latency_s + 0.1),
+        "accel_clip_mps2": imu.accel_range,
     }
     values.update(overrides)
     return EstimatorConfig(**values)  # type: ignore[arg-type]

@@ -17,6 +17,7 @@ the world's ``ODOMETRY``; ``ekf`` on its onboard estimator, fed ``HIL_SENSOR`` a
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import random
@@ -181,3 +182,25 @@ def test_on_the_ekf_source_the_median_late_test_ratio_is_below_one(bench) -> Non
     print(f"ekf bench: {len(late)} late ESTIMATOR_STATUS, test ratio median {ratios[len(ratios) // 2]:.3f}, "
           f"max {ratios[-1]:.3f}", file=sys.stderr)
     assert ratios[len(ratios) // 2] < 1.0, ratios
+
+
+@pytest.mark.skipif(PLANT is not None, reason="measured against the SITL world's exact ODOMETRY")
+def test_on_the_ekf_source_the_estimate_stays_within_2_cm_rms_of_the_truth_through_the_flight_and_landing(
+        bench) -> None:
+    """The vehicle's own figures (its log's ``estimation:`` line, written as it stops), from t = 15 s: the
+    hover, the descent, the touchdown and the seconds on the ground. Measured 0.95-0.96 cm RMS, 2.2-2.3 cm at
+    worst, 0.42-0.49 deg RMS and no fix rejected, with the touchdown in the IMU's samples
+    (sitl.contact_motion) and its clipped part in the filter's velocity noise (docs/hil.md); 11 cm RMS,
+    0.7-0.76 m at worst and 30 fixes rejected when the IMU did not feel the ground stop it."""
+    if bench["source"] != "ekf":
+        pytest.skip("the truth source runs no estimator")
+    bench["procs"].stop(bench["fcs"])  # its last test: it logs its estimation figures as it stops
+    lines = [line for line in bench["fcs"].log_path.read_text().splitlines() if "estimation: " in line]
+    assert lines, f"no estimation line in {bench['fcs'].log_path}"
+    summary = json.loads(lines[-1].split("estimation: ", 1)[1])
+    late = summary["error"]["after_15s"]
+    print(f"ekf bench: estimation after 15 s {late}, rejected {summary['innovations_rejected']}", file=sys.stderr)
+    assert late["samples"] > 5000  # the takeoff ends near 15 s; the hover and landing follow
+    assert late["position_m_rms"] < 0.02 and late["position_m_max"] < 0.1, late
+    assert math.degrees(late["attitude_rad_rms"]) < 1.0, late
+    assert summary["innovations_rejected"]["gnss_pos"] <= 3, summary["innovations_rejected"]

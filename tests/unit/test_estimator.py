@@ -14,6 +14,7 @@ from functools import cache
 import numpy as np
 import pytest
 
+from fcs.control import imu_rate as ir
 from fcs.control.eskf_math import N_ERR, process_noise, transition_matrix
 from fcs.control.estimator import Estimator, EstimatorConfig, align_attitude
 from fcs.control.sensing import estimator_config
@@ -377,3 +378,57 @@ def test_at_500_hz_the_filter_steps_every_fifth_sample_and_the_output_moves_at_e
     np.testing.assert_allclose(est.state()[0:3], est.nominal[0:3], rtol=0, atol=1e-12)
     # the kinematics over 40 ms: 0.5 a t^2 north
     assert abs(north[-1] - 0.5 * 0.04 ** 2) < 1e-6
+
+
+def touchdown_recovery(clip_mps2: float, seed: int = 3) -> tuple[float, float]:
+    """A level vehicle descending at 0.37 m/s stops within one 2 ms sample (the world's rigid ground) and
+    rests: the stop needs -195 m/s^2 of specific force and the accelerometer clips at -156.9 (ICM-20689,
+    +-16 g), losing 0.07 m/s. Returns how long after the stop the vertical velocity error stays above
+    1 cm/s (s) and the worst tilt error after it (deg), for a filter told the full scale ``clip_mps2``
+    (0: not told)."""
+    profile = load_sensor_profile("rtk")
+    g, dt, stop_s, v0, clip = 9.81, 0.002, 4.0, 0.37, 156.9
+    est = Estimator(estimator_config(profile, accel_clip_mps2=clip_mps2, gravity=g))
+    est.reset(0.0, np.array([0.0, 0.0, -v0 * stop_s]), np.array([0.0, 0.0, v0]), np.zeros(3),
+              sigmas=np.array([0.01] * 3 + [0.02] * 3 + [0.005] * 3 + [1e-3] * 3 + [0.02] * 3 + [1e-4] * 3))
+    rng = np.random.default_rng(seed)
+    earth = np.array(est.config.earth_field)
+    last_off, worst_tilt = stop_s, 0.0
+    for k in range(1, round((stop_s + 3.0) / dt) + 1):
+        t = k * dt
+        moving = t < stop_s - 1e-9
+        z, vz = (-v0 * (stop_s - t), v0) if moving else (0.0, 0.0)
+        f_z = -g - v0 / dt if abs(t - stop_s) < 1e-9 else -g  # the stop, in the sample that ends at it
+        accel = np.array([0.0, 0.0, max(-clip, f_z)]) + 0.003 * rng.standard_normal(3)
+        est.predict(t, accel, 3e-4 * rng.standard_normal(3))
+        if k % 50 == 0:  # 10 Hz RTK fixes, valid when taken
+            est.fuse_gnss(t, np.array([0.0, 0.0, z]) + 0.005 * rng.standard_normal(3),
+                          np.array([0.0, 0.0, vz]) + 0.02 * rng.standard_normal(3), 0.01, 0.015, 0.05)
+        if k % 10 == 0:
+            est.fuse_mag(t, earth + 1e-3 * rng.standard_normal(3))
+        if t >= stop_s:
+            e = est.state()
+            worst_tilt = max(worst_tilt, math.degrees(math.hypot(e[6], e[7])))
+            if abs(e[5]) > 0.01:
+                last_off = t
+    return last_off - stop_s, worst_tilt
+
+
+def test_a_clipped_touchdown_is_taken_out_of_the_velocity_at_the_next_fix_when_the_filter_knows_the_full_scale():
+    """Told its accelerometer's full scale, the filter raises the velocity noise of the clipped step (EKF2's
+    clipping noise) and the next fix takes the 0.07 m/s the clip lost; not told, the fixes take seconds."""
+    told, tilt_told = touchdown_recovery(156.9)
+    blind, tilt_blind = touchdown_recovery(0.0)
+    print(f"after a clipped touchdown: vz error over 1 cm/s for {told:.3f} s (not told: {blind:.3f} s); "
+          f"tilt {tilt_told:.3f} deg (not told: {tilt_blind:.3f})")
+    assert told < 0.6 and blind > 4.0 * told  # measured 0.40 s and over the whole 3 s
+    assert tilt_told < 0.1
+
+
+@pytest.mark.parametrize("path", ["imu_rate_step", "imu_rate_reference"])
+@pytest.mark.parametrize(("accel_z", "clipped"), [(-156.9, True), (156.9, True), (-150.0, False), (-9.81, False)])
+def test_a_sample_at_the_accelerometers_full_scale_marks_its_span_clipped(path, accel_z, clipped) -> None:
+    est = Estimator(EstimatorConfig(accel_clip_mps2=156.9))
+    row = est._row
+    getattr(ir, path)(row, np.array([0.0, 0.0, np.float32(accel_z)], dtype=float), np.zeros(3), 0.002)
+    assert bool(row[ir.R_CLIPPED] == 1.0) is clipped
