@@ -176,7 +176,7 @@ def test_on_the_ekf_source_the_estimator_stays_aligned_on_an_rtk_fixed_fix(bench
 
 
 def test_on_the_ekf_source_the_median_late_test_ratio_is_below_one(bench) -> None:
-    """Measured 0.09-0.12 (max 10-36: the magnetometer is still rejected at times in real time, docs/hil.md)."""
+    """Measured 0.09-0.12; the largest under 0.5 since the IMU feels the touchdown (10-36 before, docs/hil.md)."""
     late = _late_estimator_status(bench)
     ratios = sorted(max(m.vel_ratio, m.pos_horiz_ratio, m.pos_vert_ratio, m.mag_ratio) for m in late)
     print(f"ekf bench: {len(late)} late ESTIMATOR_STATUS, test ratio median {ratios[len(ratios) // 2]:.3f}, "
