@@ -77,7 +77,11 @@ def contact_motion(x: np.ndarray, x_prev: np.ndarray, dt_s: float, touched: np.n
     if not touched.any():
         return x
     sensed = x.copy()
-    for i in np.flatnonzero(touched):
+    # held still since the last sample (most samples on the ground): both means are exactly zero
+    still = touched & (x[:, 3:9] == x_prev[:, 3:9]).all(axis=1)
+    a_ned[still] = 0.0
+    sensed[still, 9:12] = 0.0
+    for i in np.flatnonzero(touched & ~still):
         a_ned[i] = (x[i, 3:6] - x_prev[i, 3:6]) / dt_s
         mean_body_rate(x_prev[i, 6:9], x[i, 6:9], dt_s, sensed[i, 9:12])
     return sensed
