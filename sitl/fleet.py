@@ -122,17 +122,24 @@ class FleetPlant:
         """Number of vehicles N."""
         return self.x.shape[0]
 
-    def step(self, u_cmd: np.ndarray) -> None:
+    def step(self, u_cmd: np.ndarray, disturbance: DisturbanceSample | None = None) -> None:
         """Advance every vehicle by one step ``dt``.
 
         Parameters
         ----------
         u_cmd : (N, 4) float
             Commanded inputs ``[T_M N, T_T N, a rad, b rad]`` (through :class:`Actuators`).
+        disturbance : DisturbanceSample, optional
+            The disturbance at the current time and state when the caller has just read it
+            (:meth:`disturbance_now`, the state unchanged since): held over the step rather than sampled again.
         """
         u = self.actuators.apply(u_cmd)
         d = self.last_disturbance
-        if self.disturbance is not None:
+        if disturbance is not None:
+            np.copyto(d.acc_ned, disturbance.acc_ned)
+            np.copyto(d.tau_b, disturbance.tau_b)
+            np.copyto(d.wind_ned, disturbance.wind_ned)
+        elif self.disturbance is not None:
             self.disturbance.sample(self.t, self._p, self._v, d)
         if self.ground:
             self._x_before[:] = self.x

@@ -83,6 +83,15 @@ IMU_DRAWS = 12
 #: order, as one draw per sample: numpy's Generator fills an array element by element).
 IMU_BLOCK = 256
 
+#: Baro and magnetometer samples whose draws are taken from their streams at once (the same numbers, in the
+#: same order, as one draw at a time; a baro sample takes one or two, a magnetometer sample three).
+AUX_BLOCK = 128
+# The baro's and magnetometer's row (:func:`baro_sample`, :func:`mag_sample`): the baro's lag time constant (s),
+# drift walk (m/sqrt(s)) and noise (m), its lagged altitude (m, nan: none yet), drift (m) and last sample time
+# (s, nan: none); the hard iron (3, gauss), the earth field (3, gauss NED) and the magnetometer's noise (gauss).
+(A_BARO_TAU, A_BARO_WALK, A_BARO_NOISE, A_BARO_H, A_BARO_DRIFT, A_BARO_LAST, A_HARD_IRON, A_EARTH, A_MAG_NOISE,
+ N_AUX) = 0, 1, 2, 3, 4, 5, 6, 9, 12, 13
+
 # Packed IMU figures of :func:`imu_sample` (from :class:`heliform.sensor_profiles.ImuProfile`).
 (I_GYRO_NOISE, I_GYRO_WALK, I_GYRO_RANGE, I_ACCEL_NOISE, I_ACCEL_WALK, I_ACCEL_RANGE, I_VIB_ACCEL, I_VIB_GYRO,
  I_ROTOR_HZ, I_G, I_DT, N_IMU) = range(12)
@@ -145,6 +154,45 @@ def imu_sample(t_s, x, a_ned, prm, normals, gyro_bias, accel_bias, gyro_scale, a
         out[3 + i] = gyro
 
 
+@kernel
+def baro_sample(t_s, x, aux, normals, nxt):
+    """The barometric altitude above home at ``t_s`` (s), m: ``-z`` of the true state ``x`` (12,) through a
+    first-order lag, plus a random-walk drift and white noise (``SensorSuite.baro``).
+
+    ``aux`` is the row of :data:`N_AUX` figures and state (updated); the draws are ``normals[nxt[0]:]``, one for
+    the first sample and two (drift, noise) for each after it, and ``nxt[0]`` advances past them.
+    """
+    h = -x[2]
+    k = nxt[0]
+    if math.isnan(aux[A_BARO_H]) or math.isnan(aux[A_BARO_LAST]):
+        aux[A_BARO_H] = h
+    else:
+        dt = max(0.0, t_s - aux[A_BARO_LAST])
+        a = math.exp(-dt / aux[A_BARO_TAU]) if aux[A_BARO_TAU] > 0.0 else 0.0
+        aux[A_BARO_H] = a * aux[A_BARO_H] + (1.0 - a) * h
+        aux[A_BARO_DRIFT] += aux[A_BARO_WALK] * math.sqrt(dt) * normals[k]
+        k += 1
+    aux[A_BARO_LAST] = t_s
+    value = aux[A_BARO_H] + aux[A_BARO_DRIFT] + aux[A_BARO_NOISE] * normals[k]
+    nxt[0] = k + 1
+    return value
+
+
+@kernel
+def mag_sample(x, aux, normals, nxt, out):
+    """The magnetic field, gauss, body FRD, into ``out`` (3,): ``R^T m_ned`` of the true state ``x`` (12,) plus the
+    hard iron and white noise (``SensorSuite.mag``); the draws are ``normals[nxt[1]]`` (3,), and ``nxt[1]``
+    advances."""
+    R = np.empty((3, 3))
+    rotation(x[6], x[7], x[8], R)
+    k = nxt[1]
+    e0, e1, e2 = aux[A_EARTH], aux[A_EARTH + 1], aux[A_EARTH + 2]
+    for i in range(3):
+        m = R[0, i] * e0 + R[1, i] * e1 + R[2, i] * e2
+        out[i] = m + aux[A_HARD_IRON + i] + aux[A_MAG_NOISE] * normals[k, i]
+    nxt[1] = k + 1
+
+
 class SensorSuite:
     """The sensors of one vehicle.
 
@@ -165,8 +213,10 @@ class SensorSuite:
     storage : tuple of ndarray, optional
         Where the IMU's and the GNSS's state live (:class:`FleetSensors` passes rows of its arrays):
         the IMU state ``(N_IMU_STATE,)`` (``S_*``: the packed figures, biases, scale errors, tone phases),
-        the block of draws ``(IMU_BLOCK, IMU_DRAWS)``, the index of the next draw ``(1,)`` int64 and the
-        GNSS watch ``(2,)`` (:meth:`gnss`); arrays of its own when None.
+        the block of draws ``(IMU_BLOCK, IMU_DRAWS)``, the index of the next draw ``(1,)`` int64, the
+        GNSS watch ``(2,)`` (:meth:`gnss`), the baro's and magnetometer's row ``(N_AUX,)`` (``A_*``), their
+        blocks of draws ``(AUX_BLOCK * 2,)`` and ``(AUX_BLOCK, 3)`` and the indices of their next draws ``(2,)``
+        int64; arrays of its own when None.
 
     Attributes
     ----------
@@ -178,7 +228,7 @@ class SensorSuite:
 
     def __init__(self, profile: SensorProfile, seed: int, dt_s: float, rotor_hz: float | None = None,
                  outages: tuple[tuple[float, float], ...] | list[tuple[float, float]] = (), g: float = 9.81,
-                 storage: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
+                 storage: tuple[np.ndarray, ...] | None = None) -> None:
         if not dt_s > 0.0:
             raise ValueError(f"dt_s = {dt_s}: must be > 0")
         self.profile = profile
@@ -192,8 +242,10 @@ class SensorSuite:
         exact = profile.exact
         turn_on = self._rng_turn_on.standard_normal(15) * (0.0 if exact else 1.0)
         # the IMU's state in one row (S_*), which a fleet's kernel reads as a row of FleetSensors' arrays
-        state, self._imu_normals, self._imu_next, self._gnss_watch = storage or (
-            np.zeros(N_IMU_STATE), np.zeros((IMU_BLOCK, IMU_DRAWS)), np.zeros(1, dtype=np.int64), np.zeros(2))
+        (state, self._imu_normals, self._imu_next, self._gnss_watch, self._aux, self._baro_normals,
+         self._mag_normals, self._aux_next) = storage or (
+            np.zeros(N_IMU_STATE), np.zeros((IMU_BLOCK, IMU_DRAWS)), np.zeros(1, dtype=np.int64), np.zeros(2),
+            np.zeros(N_AUX), np.zeros(2 * AUX_BLOCK), np.zeros((AUX_BLOCK, 3)), np.zeros(2, dtype=np.int64))
         self._imu_state = state
         self._imu_prm = state[0:N_IMU]
         self.gyro_bias, self.accel_bias = state[S_GYRO_BIAS:S_GYRO_BIAS + 3], state[S_ACCEL_BIAS:S_ACCEL_BIAS + 3]
@@ -203,7 +255,8 @@ class SensorSuite:
         self.accel_bias[:] = imu.accel_bias_sigma * turn_on[3:6]
         self.gyro_scale[:] = imu.gyro_scale_sigma * turn_on[6:9]
         self.accel_scale[:] = imu.accel_scale_sigma * turn_on[9:12]
-        self.hard_iron = mag.hard_iron_sigma * turn_on[12:15]
+        self.hard_iron = self._aux[A_HARD_IRON:A_HARD_IRON + 3]
+        self.hard_iron[:] = mag.hard_iron_sigma * turn_on[12:15]
         self.rotor_hz = imu.rotor_hz if rotor_hz is None else float(rotor_hz)
         self._phase[:] = self._rng_turn_on.uniform(0.0, 2.0 * math.pi, 6)
         self._imu_prm[[I_GYRO_NOISE, I_GYRO_WALK, I_GYRO_RANGE, I_ACCEL_NOISE, I_ACCEL_WALK, I_ACCEL_RANGE,
@@ -213,6 +266,11 @@ class SensorSuite:
             self.g, self.dt_s)
         self._imu_next[0] = IMU_BLOCK  # no draws yet
         self.earth_field = np.array(mag.earth_field, dtype=float)
+        baro = profile.baro
+        self._aux[[A_BARO_TAU, A_BARO_WALK, A_BARO_NOISE, A_BARO_H, A_BARO_DRIFT, A_BARO_LAST, A_MAG_NOISE]] = (
+            baro.tau_s, baro.drift_walk, baro.noise_sigma, math.nan, 0.0, math.nan, mag.noise_sigma)
+        self._aux[A_EARTH:A_EARTH + 3] = self.earth_field
+        self._aux_next[:] = (2 * AUX_BLOCK, AUX_BLOCK)  # no draws yet
         self._R = np.zeros((3, 3))
         gnss = profile.gnss
         self.outages = tuple(gnss.outages) + tuple((float(a), float(b)) for a, b in outages)
@@ -222,9 +280,6 @@ class SensorSuite:
         self._gnss_markov = np.zeros(3)
         self._gnss_pending: deque[GnssFix] = deque()
         self._random_outage_until_s = -1.0
-        self._baro_state: float | None = None
-        self._baro_drift = 0.0
-        self._baro_last_s: float | None = None
 
     # -- IMU -------------------------------------------------------------------------------------
     def imu(self, t_s: float, x: np.ndarray, a_ned: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -321,29 +376,36 @@ class SensorSuite:
 
     # -- barometer and magnetometer --------------------------------------------------------------
     def baro(self, t_s: float, x: np.ndarray) -> float:
-        """Barometric altitude above home, m (``-z`` with lag, drift and noise)."""
-        h = -float(x[2])
+        """Barometric altitude above home, m (``-z`` with lag, drift and noise; :func:`baro_sample`)."""
         if self.profile.exact:
-            return h
-        baro, rng = self.profile.baro, self._rng_baro
-        if self._baro_state is None or self._baro_last_s is None:
-            self._baro_state = h
-        else:
-            dt = max(0.0, t_s - self._baro_last_s)
-            a = math.exp(-dt / baro.tau_s) if baro.tau_s > 0.0 else 0.0
-            self._baro_state = a * self._baro_state + (1.0 - a) * h
-            self._baro_drift += baro.drift_walk * math.sqrt(dt) * rng.standard_normal()
-        self._baro_last_s = t_s
-        return self._baro_state + self._baro_drift + baro.noise_sigma * rng.standard_normal()
+            return -float(x[2])
+        self.draw_aux_normals()
+        return baro_sample(float(t_s), x, self._aux, self._baro_normals, self._aux_next)
 
     def mag(self, t_s: float, x: np.ndarray) -> np.ndarray:
-        """Magnetic field, gauss, body FRD (``R^T m_ned`` plus hard iron and noise)."""
-        R = self._R
-        rotation(float(x[6]), float(x[7]), float(x[8]), R)
-        m = R.T @ self.earth_field
+        """Magnetic field, gauss, body FRD (``R^T m_ned`` plus hard iron and noise; :func:`mag_sample`)."""
         if self.profile.exact:
-            return m
-        return m + self.hard_iron + self.profile.mag.noise_sigma * self._rng_mag.standard_normal(3)
+            R = self._R
+            rotation(float(x[6]), float(x[7]), float(x[8]), R)
+            return R.T @ self.earth_field
+        self.draw_aux_normals()
+        out = np.empty(3)
+        mag_sample(x, self._aux, self._mag_normals, self._aux_next, out)
+        return out
+
+    def draw_aux_normals(self) -> None:
+        """The baro's and magnetometer's next draws from their streams where fewer than a sample's are left: the
+        baro's unused draws move to the front of its block and the rest is filled, so the stream's order holds."""
+        baro_next, mag_next = int(self._aux_next[0]), int(self._aux_next[1])
+        block = self._baro_normals
+        if baro_next > block.shape[0] - 2:
+            left = block.shape[0] - baro_next
+            block[0:left] = block[baro_next:]
+            self._rng_baro.standard_normal(block.shape[0] - left, out=block[left:])
+            self._aux_next[0] = 0
+        if mag_next == self._mag_normals.shape[0]:
+            self._rng_mag.standard_normal(self._mag_normals.shape, out=self._mag_normals)
+            self._aux_next[1] = 0
 
 
 def sensor_seed(seed: int, index: int) -> int:
@@ -411,6 +473,9 @@ class FleetSensors:
     imu_state, imu_normals, imu_next, gnss_watch : ndarray
         The suites' IMU and GNSS state, a row each (:class:`SensorSuite`'s ``storage``): ``(N, N_IMU_STATE)``,
         ``(N, IMU_BLOCK, IMU_DRAWS)``, ``(N,)`` int64 and ``(N, 2)``, for a kernel that samples every IMU at once.
+    aux, baro_normals, mag_normals, aux_next : ndarray
+        The suites' baro and magnetometer state and draws, a row each: ``(N, N_AUX)``, ``(N, 2 AUX_BLOCK)``,
+        ``(N, AUX_BLOCK, 3)`` and ``(N, 2)`` int64.
     """
 
     def __init__(self, profile: SensorProfile, indices, seed: int, inner_us: int, g: float = 9.81) -> None:
@@ -424,14 +489,18 @@ class FleetSensors:
         n = len(indices)
         self.imu_state, self.imu_next = np.zeros((n, N_IMU_STATE)), np.zeros(n, dtype=np.int64)
         self.imu_normals, self.gnss_watch = np.zeros((n, IMU_BLOCK, IMU_DRAWS)), np.zeros((n, 2))
+        self.aux, self.aux_next = np.zeros((n, N_AUX)), np.zeros((n, 2), dtype=np.int64)
+        self.baro_normals, self.mag_normals = np.zeros((n, 2 * AUX_BLOCK)), np.zeros((n, AUX_BLOCK, 3))
         self.suites = [SensorSuite(self.profile, sensor_seed(seed, i), inner_us * 1e-6, g=g, storage=(
-            self.imu_state[r], self.imu_normals[r], self.imu_next[r:r + 1], self.gnss_watch[r]))
-            for r, i in enumerate(indices)]
+            self.imu_state[r], self.imu_normals[r], self.imu_next[r:r + 1], self.gnss_watch[r], self.aux[r],
+            self.baro_normals[r], self.mag_normals[r], self.aux_next[r])) for r, i in enumerate(indices)]
 
     def draw_imu_normals(self) -> None:
-        """Every suite's next block of IMU draws where its last is used up (:meth:`SensorSuite.draw_imu_normals`)."""
+        """Every suite's next block of IMU draws where its last is used up (:meth:`SensorSuite.draw_imu_normals`),
+        and of baro and magnetometer draws where fewer than a sample's are left (``draw_aux_normals``)."""
         for suite in self.suites:
             suite.draw_imu_normals()
+            suite.draw_aux_normals()
 
     def read(self, row: int, tau_us: int, x: np.ndarray, a_ned: np.ndarray) -> SensorReading:
         """The sensors of vehicle ``row`` at the IMU sample ``tau_us`` (sensors' clock) of true state ``x (12,)``

@@ -25,6 +25,12 @@ with the unit quaternion ``q = (w, x, y, z)`` rotating body FRD to NED (``helifo
 * :meth:`Estimator.align` initialises at rest: roll/pitch from the averaged accelerometer, yaw from
   the tilt-compensated magnetometer, biases zero, the covariance from the config.
 
+Two paths run this (``Estimator.compiled``): with numba, every filter step, update and rewind is one
+compiled call on arrays (:mod:`fcs.control.eskf_fusion`: the book of the updates' figures, state and
+last innovations, and the history as a ring, :mod:`fcs.control.eskf_book`), so that a fleet's kernel
+runs whole samples of every vehicle at once; without it, the numpy reference path
+(:mod:`fcs.control.estimator_reference`) with a deque and numpy's products. They agree to round-off.
+
 Why 18 states: hard iron read as white heading noise is a heading error the filter cannot remove
 and hands to roll and pitch; as states with the 3-D field it is learnt (docs/theory.md section 19).
 :meth:`Estimator.state` gives the controller's ``[p, v, euler, omega_b]`` (12), the rate bias-corrected.
@@ -35,75 +41,28 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
 
 import numpy as np
 
+from fcs.control import eskf_book as eb
+from fcs.control import eskf_fusion as ef
 from fcs.control import eskf_imu
 from fcs.control import imu_rate as ir
-from fcs.control.eskf_math import (
-    N_ERR,
-    align_attitude,
-    coast_covariance,
-    correct_reference,
-    eskf_fuse_mag,
-    eskf_propagate,
-    eskf_update,
-    mag_measurement_reference,
-    process_noise,
-    quat_matrix,
-    transition_matrix,
-)
+from fcs.control.eskf_math import N_ERR, align_attitude, coast_covariance
 from fcs.control.estimator_config import EstimatorConfig
+from fcs.control.estimator_reference import Innovation, ReferencePath, _Step
 from heliform import jit
 from heliform.kinematics import euler_to_quaternion
 
 __all__ = ["Estimator", "EstimatorConfig", "Innovation", "align_attitude"]
 
-_V, _TH, _BM = slice(3, 6), slice(6, 9), slice(15, 18)
-_I3 = np.eye(3)
 #: Test-ratio key: the innovation group and the rows of it whose largest ratio it is (Estimator.test_ratios).
 _RATIO_ROWS = {"pos_horiz": ("gnss_pos", slice(0, 2)), "pos_vert": ("gnss_pos", slice(2, 3)),
                "vel": ("gnss_vel", slice(0, 3)), "hgt": ("baro", slice(0, 1)), "mag": ("mag", slice(0, 3))}
 _ACC0 = np.array([0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])  # accumulators at a filter step: nothing, no rotation
 
 
-@dataclass
-class Innovation:
-    """The last innovation of one measurement group (for ESTIMATOR_STATUS).
-
-    Attributes
-    ----------
-    t_s : float
-        Time of validity of the measurement, s (nan before the first).
-    value, variance, test_ratio : (m,) ndarray
-        Innovation (measurement minus prediction), its variance, and EKF2's test ratio.
-    accepted : bool
-        Whether the group passed the gate and was fused.
-    """
-
-    t_s: float = math.nan
-    value: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    variance: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    test_ratio: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    accepted: bool = False
-
-
-@dataclass(slots=True)
-class _Step:
-    """One IMU step of the history: its sample, the state after it, and the updates fused after it."""
-
-    t_s: float
-    dt_s: float
-    accel: np.ndarray
-    gyro: np.ndarray
-    nominal: np.ndarray
-    P: np.ndarray
-    events: list = field(default_factory=list)
-    q_diag: np.ndarray | None = None  # its process noise when not the span's own (a clipped span)
-
-
-class Estimator:
+class Estimator(ReferencePath):
     """The ESKF of one vehicle.
 
     Parameters
@@ -134,7 +93,8 @@ class Estimator:
     """
 
     def __init__(self, config: EstimatorConfig | None = None, row: np.ndarray | None = None,
-                 nominal: np.ndarray | None = None, P: np.ndarray | None = None) -> None:
+                 nominal: np.ndarray | None = None, P: np.ndarray | None = None, book: np.ndarray | None = None,
+                 history: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
         self.config = c = config if config is not None else EstimatorConfig()
         self._row = r = np.zeros(ir.R_SIZE) if row is None else row
         r[ir.R_GRAVITY], r[ir.R_FILTER_S], r[ir.R_GAP_S] = c.gravity, c.filter_period_s, c.imu_gap_s
@@ -146,8 +106,12 @@ class Estimator:
         self.nominal = np.zeros(N_ERR + 1)
         self.nominal[6] = 1.0
         self.P = np.eye(N_ERR)
-        self.innovations = {key: Innovation() for key in ("gnss_pos", "gnss_vel", "baro", "mag")}
+        self._innovations = {key: Innovation() for key in eb.GROUPS}
         self.compiled = jit.ENABLED
+        # the compiled path's book and history (fcs.control.eskf_book); the reference path's are below
+        self.book = np.zeros(eb.B_SIZE) if book is None else book
+        self._hist, self._hist_P, self._hist_ev = history or eb.new_history(
+            eb.history_capacity(c.buffer_s, c.filter_period_s))
         self._earth = np.array(self.config.earth_field, dtype=float)
         self._mag_noise = np.full(3, self.config.mag_sigma ** 2)
         self._q_diag = r[ir.R_Q_DIAG:ir.R_Q_DIAG + N_ERR]  # of the span r[R_Q_DT] (nan: none yet)
@@ -157,12 +121,45 @@ class Estimator:
         self._x_out, self._acc = r[ir.R_X:ir.R_X + N_ERR + 1], r[ir.R_ACC:ir.R_ACC + 8]
         self._prev, self._gyro = r[ir.R_PREV:ir.R_PREV + 7], r[ir.R_GYRO:ir.R_GYRO + 3]
         self._x_out[:], self._acc[:], self._prev[:], self._gyro[:] = self.nominal, _ACC0, 0.0, 0.0
-        self.updates = 0  # updates gated (not replays): a change tells a reader of innovations there are new ones
+        self._updates = 0
         self._history: deque[_Step] = deque()
         self._last_gnss_s, self._replaying = -math.inf, False
         self._accepted_s: dict[str, float] = {}  # per GNSS group, when it last fused
-        self.resets: dict[str, int] = {}
+        self._resets: dict[str, int] = {}
         self._baro_offset, self._baro_offset_s = 0.0, None
+        eb.write_figures(self.book, c)
+
+    @property
+    def updates(self) -> int:
+        """Updates gated (not replays): a change tells a reader of :attr:`innovations` there are new ones."""
+        return int(self.book[eb.B_UPDATES]) if self.compiled else self._updates
+
+    @property
+    def innovations(self) -> dict[str, Innovation]:
+        """The last innovation of each group, ``"gnss_pos"``, ``"gnss_vel"``, ``"baro"`` and ``"mag"``."""
+        if not self.compiled:
+            return self._innovations
+        return {key: Innovation(*fields) for key, fields in eb.innovations(self.book).items()}
+
+    @property
+    def resets(self) -> dict[str, int]:
+        """GNSS groups reset to a fix after ``gnss_reset_s`` without fusing, per group (only those reset)."""
+        if not self.compiled:
+            return self._resets
+        counts = self.book[eb.B_RESETS:eb.B_RESETS + 2]
+        return {key: int(n) for key, n in zip(("gnss_pos", "gnss_vel"), counts, strict=True) if n}
+
+    @property
+    def history_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The compiled path's history ``(hist, hist_P, hist_ev)`` (``fcs.control.eskf_book``)."""
+        return self._hist, self._hist_P, self._hist_ev
+
+    def history(self) -> list[_Step]:
+        """The filter steps kept for late fixes, oldest first (copies; ``events`` as ``(kind, t_s)``)."""
+        if not self.compiled:
+            return [_Step(s.t_s, s.dt_s, s.accel.copy(), s.gyro.copy(), s.nominal.copy(), s.P.copy(),
+                          [(e[0], e[1]) for e in s.events], s.q_diag) for s in self._history]
+        return [_Step(*fields) for fields in eb.history_steps(self.book, *self.history_arrays)]
 
     # -- initialisation --------------------------------------------------------------------------
     def reset(self, t_s: float, p_ned: np.ndarray, v_ned: np.ndarray, euler_rad: np.ndarray,
@@ -195,6 +192,7 @@ class Estimator:
         self._last_gnss_s = -math.inf
         self._baro_offset, self._baro_offset_s = 0.0, None
         self._accepted_s.clear()
+        eb.reset_state(self.book)
         self.aligned, self._row[ir.R_ALIGNED] = True, 1.0
 
     @property
@@ -245,31 +243,6 @@ class Estimator:
         self.reset(t_s, np.asarray(p_ned, dtype=float), np.zeros(3) if v_ned is None else v_ned, np.array(euler))
 
     # -- prediction ------------------------------------------------------------------------------
-    def _propagate(self, dt: float, accel: np.ndarray, gyro: np.ndarray, q_diag: np.ndarray | None = None) -> None:
-        """Nominal kinematics and covariance over ``dt`` (Sola eqs. 260 and 269-270; ``q_diag`` the process
-        noise, by default ``_noise(dt)``)."""
-        c, x = self.config, self.nominal
-        q_diag = self._noise(dt) if q_diag is None else q_diag
-        if self.compiled:
-            eskf_propagate(x, self.P, dt, accel, gyro, c.gravity, q_diag)
-            return
-        F = transition_matrix(dt, quat_matrix(x[6:10]), accel - x[13:16], gyro - x[10:13])
-        eskf_imu.integrate_nominal(x, dt, accel, gyro, c.gravity)
-        P = F @ self.P @ F.T
-        P[np.diag_indices(N_ERR)] += q_diag
-        self.P = 0.5 * (P + P.T)
-
-    def _noise(self, dt: float) -> np.ndarray:
-        """The process noise over ``dt`` (``process_noise``), recomputed only when ``dt`` changes."""
-        # the span is the filter period but at a step an update forces early and a coast; differences of
-        # sample times differ from it in their last bits, which must not cost a recomputation each (1e-9 s)
-        if not abs(dt - self._row[ir.R_Q_DT]) <= 1e-9:
-            c = self.config
-            self._row[ir.R_Q_DT] = dt
-            self._q_diag[:] = process_noise(dt, c.accel_noise_density, c.gyro_noise_density, c.gyro_bias_walk,
-                                         c.accel_bias_walk, c.mag_bias_walk)
-        return self._q_diag
-
     def _coast(self, dt: float) -> None:
         """Across lost IMU samples (a cut line): position on the velocity, velocity and attitude held, their
         variances grown by the unknown motion, so that the next fixes and fields pass their gates. Measured:
@@ -303,14 +276,12 @@ class Estimator:
         filter step it made due, or the coast across a gap (then the estimate at the sample's time)."""
         if code == ir.IMU_FILTER:
             self._filter_step()
-        elif code == ir.IMU_STEPPED:  # the kernel's filter step (vehicle_imu_sample), into the history
-            step = self._row[ir.R_STEP:ir.R_STEP + 7]
-            self._remember(float(step[0]), step[1:4].copy(), step[4:7].copy())
         elif code == ir.IMU_GAP:
             dt = t_s - self.t_s
             self._filter_step()  # what was accumulated before the gap
             self._coast(dt)
             self._history.clear()  # no fix is rewound across the gap
+            eb.history_clear(self.book)
             self._prev[0:3], self._prev[3:6], self._prev[6] = accel, gyro, 1.0
             self.t_s = t_s
             self._remember(dt, accel, gyro)
@@ -318,6 +289,9 @@ class Estimator:
 
     def _filter_step(self) -> None:
         """Predict the filter over the span accumulated since its last step (to :attr:`t_s`; none: nothing)."""
+        if self.compiled:  # one call: the prediction, the output predictor restarted, the step kept
+            ef.filter_step_now(self._row, self.book, self.nominal, self.P, self._hist, self._hist_P)
+            return
         span = float(self._acc[0])
         if span <= 0.0:
             return
@@ -327,135 +301,22 @@ class Estimator:
             self._row[ir.R_CLIPPED] = 0.0
             q_diag = q_diag.copy()
             q_diag[3:6] += (self.config.clip_accel_sigma * span) ** 2
-        if self.compiled:  # one call: the span's means, the prediction, the output predictor restarted
-            ir.eskf_filter_step(self._acc, self.nominal, self.P, q_diag, self.config.gravity, accel, gyro,
-                                self._x_out)
-        else:
-            span = eskf_imu.span_means(self._acc, self.nominal, accel, gyro)
-            self._propagate(span, accel, gyro, q_diag)
-            self._x_out[:] = self.nominal
+        span = eskf_imu.span_means(self._acc, self.nominal, accel, gyro)
+        self._propagate(span, accel, gyro, q_diag)
+        self._x_out[:] = self.nominal
         self._remember(span, accel, gyro, q_diag if clipped else None)
 
     def _remember(self, span: float, accel: np.ndarray, gyro: np.ndarray, q_diag: np.ndarray | None = None) -> None:
         """The filter step just taken into the history (``q_diag``: its noise, when not the span's own), and
         the steps older than ``buffer_s`` out of it."""
+        if self.compiled:  # a coast's step (imu_taken)
+            eb.history_push(self.book, self._hist, self._hist_P, self.t_s, span, accel, gyro, self.nominal, self.P,
+                            self._q_diag, False)
+            return
         history, t_s = self._history, self.t_s
         history.append(_Step(t_s, span, accel, gyro, self.nominal.copy(), self.P.copy(), q_diag=q_diag))
         while history[0].t_s < t_s - self.config.buffer_s:
             history.popleft()
-
-    # -- updates ---------------------------------------------------------------------------------
-    def _update(self, key: str, t_s: float, H: np.ndarray, residual: np.ndarray, noise_var: np.ndarray,
-                gate: float) -> bool:
-        """Gate, fuse, inject and reset (Sola 6.1-6.3); Joseph form for the covariance."""
-        P, m = self.P, H.shape[0]
-        if self.compiled:  # gate, and correct when accepted, in one call
-            variance, ratio = np.empty(m), np.empty(m)
-            accepted = eskf_update(self.nominal, P, H, residual, noise_var, gate, variance, ratio)
-        else:
-            PHt = P @ H.T
-            S = H @ PHt + np.diag(noise_var)
-            variance = np.diag(S).copy()
-            ratio = residual * residual / (gate * gate * variance)
-            accepted = bool(np.all(ratio <= 1.0))
-        self._innovation(key, t_s, residual, variance, ratio, accepted)
-        if accepted and not self.compiled:
-            self.P = correct_reference(self.nominal, P, H, residual, noise_var, PHt, S)
-        return accepted
-
-    def _innovation(self, key: str, t_s: float, residual: np.ndarray, variance: np.ndarray, ratio: np.ndarray,
-                    accepted: bool) -> None:
-        if not self._replaying:  # the callers' residuals are their own arrays
-            self.innovations[key] = Innovation(t_s, residual, variance, ratio, accepted)
-            self.updates += 1
-
-    def _fuse_gnss_now(self, t_s: float, p: np.ndarray, v: np.ndarray, eph: float, epv: float, sacc: float) -> None:
-        c = self.config
-        ph = max(eph, c.gnss_pos_sigma_min)
-        pv = max(epv, c.gnss_pos_sigma_min)
-        sv = max(sacc, c.gnss_vel_sigma_min)
-        rows = 3 if c.height_source == "gnss" else 2
-        H = np.zeros((rows, N_ERR))
-        H[:, 0:rows] = np.eye(rows)
-        noise = np.array([ph * ph, ph * ph, pv * pv][:rows])
-        fused = self._update("gnss_pos", t_s, H, p[:rows] - self.nominal[0:rows], noise, c.gnss_pos_gate)
-        fused = self._reset_if_timed_out("gnss_pos", fused, t_s, slice(0, rows), p[:rows], noise) or fused
-        H = np.zeros((3, N_ERR))
-        H[:, _V] = _I3
-        noise = np.full(3, sv * sv)
-        fused_v = self._update("gnss_vel", t_s, H, v - self.nominal[3:6], noise, c.gnss_vel_gate)
-        fused_v = self._reset_if_timed_out("gnss_vel", fused_v, t_s, _V, v, noise) or fused_v
-        if fused or fused_v:
-            self._last_gnss_s = max(self._last_gnss_s, t_s)
-
-    def _reset_if_timed_out(self, key: str, accepted: bool, t_s: float, rows: slice, value: np.ndarray,
-                            variance: np.ndarray) -> bool:
-        """When group ``key`` has fused nothing for ``gnss_reset_s``: its states and covariance to the
-        measurement's, uncorrelated (EKF2's reset of a timed-out aiding source); True if it did."""
-        last = self._accepted_s.get(key)
-        if accepted or last is None:
-            self._accepted_s[key] = t_s if last is None else max(last, t_s)
-            return False
-        if t_s - last < self.config.gnss_reset_s:
-            return False
-        self.nominal[rows] = value
-        self.P[rows, :], self.P[:, rows] = 0.0, 0.0
-        self.P[rows, rows] = np.diag(variance)
-        self._accepted_s[key] = t_s
-        if not self._replaying:
-            self.resets[key] = self.resets.get(key, 0) + 1
-        return True
-
-    def _fuse_baro_now(self, t_s: float, altitude_m: float) -> None:
-        c = self.config
-        if c.height_source == "gnss":
-            if t_s - self._last_gnss_s < c.baro_fallback_s:
-                # learn the baro's offset from the GNSS height (its drift), as EKF2 does for a
-                # secondary height source; a first-order filter of time constant baro_offset_tau_s
-                offset = altitude_m + self.nominal[2]
-                if self._baro_offset_s is None:
-                    self._baro_offset = offset
-                else:
-                    gain = min(1.0, (t_s - self._baro_offset_s) / c.baro_offset_tau_s)
-                    self._baro_offset += gain * (offset - self._baro_offset)
-                self._baro_offset_s = t_s
-                return
-            altitude_m -= self._baro_offset
-        H = np.zeros((1, N_ERR))
-        H[0, 2] = -1.0
-        residual = np.array([altitude_m + self.nominal[2]])
-        self._update("baro", t_s, H, residual, np.array([c.baro_sigma ** 2]), c.baro_gate)
-
-    def _fuse_mag_now(self, t_s: float, mag: np.ndarray) -> None:
-        """The field vector: ``y = m - (R^T m_n + b_m)``, ``H = [0, 0, [R^T m_n]x, 0, 0, I]`` (EKF2's 3-D fusion).
-
-        To first order ``R_true^T = (I - [dtheta]x) R^T``, so the predicted field moves by
-        ``[R^T m_n]x dtheta + db_m``: the tilt and heading errors and the hard iron are told apart as the
-        attitude changes (a heading-only update cannot, and leaves the hard iron in the heading).
-        """
-        c = self.config
-        if self.compiled:  # model, gate and correction in one call
-            residual, variance, ratio = np.empty(3), np.empty(3), np.empty(3)
-            accepted = eskf_fuse_mag(self.nominal, self.P, self._earth, mag, self._mag_noise, c.mag_gate, residual,
-                                     variance, ratio)
-            self._innovation("mag", t_s, residual, variance, ratio, accepted)
-            return
-        H, residual = np.zeros((3, N_ERR)), np.empty(3)
-        mag_measurement_reference(self.nominal, self._earth, mag, H, residual)
-        self._update("mag", t_s, H, residual, self._mag_noise, c.mag_gate)
-
-    def _fuse(self, event: tuple) -> None:
-        kind, t_s, args = event
-        if kind == "gnss":
-            self._fuse_gnss_now(t_s, *args)
-        elif kind == "baro":
-            self._fuse_baro_now(t_s, *args)
-        else:
-            self._fuse_mag_now(t_s, *args)
-
-    def _record(self, event: tuple) -> None:
-        if self._history:
-            self._history[-1].events.append(event)
 
     def fuse_gnss(self, t_valid_s: float, p_ned: np.ndarray, v_ned: np.ndarray, eph_m: float, epv_m: float,
                   sacc_mps: float) -> None:
@@ -471,6 +332,12 @@ class Estimator:
             Reported 1-sigma accuracies (floored by the config).
         """
         if not self.aligned:
+            return
+        if self.compiled:
+            fix = np.empty(eb.EW)
+            fix[0:2] = eb.EV_GNSS, t_valid_s
+            fix[2:5], fix[5:8], fix[8:11] = p_ned, v_ned, (eph_m, epv_m, sacc_mps)
+            ef.fuse_gnss_fix(self._row, self.book, self.nominal, self.P, self._hist, self._hist_P, self._hist_ev, fix)
             return
         self._filter_step()  # the filter to now: the fix fuses on a current state and history
         event = ("gnss", float(t_valid_s), (np.asarray(p_ned, float), np.asarray(v_ned, float),
@@ -490,44 +357,21 @@ class Estimator:
             self._rewind_and_fuse(index, event)
         self._x_out[:] = self.nominal
 
-    def _rewind_and_fuse(self, index: int, event: tuple) -> None:
-        """Restore the state after step ``index``, fuse ``event`` there, re-propagate to now."""
-        history = self._history
-        step = history[index]
-        self.nominal = step.nominal  # copied in
-        self.P = step.P
-        self._replaying = True
-        try:
-            for old in step.events:
-                self._fuse(old)
-            self._replaying = False
-            self._fuse(event)
-            self._replaying = True
-            step.events.append(event)
-            for k in range(index + 1, len(history)):
-                later = history[k]
-                self._propagate(later.dt_s, later.accel, later.gyro, later.q_diag)
-                later.nominal = self.nominal.copy()
-                later.P = self.P.copy()
-                for old in later.events:
-                    self._fuse(old)
-        finally:
-            self._replaying = False
-
     def fuse_baro(self, t_s: float, altitude_m: float) -> None:
         """Fuse a barometric altitude above home, m (taken as valid now; see ``height_source``)."""
+        if self.compiled:
+            ef.fuse_sample(self._row, self.book, self.nominal, self.P, self._hist, self._hist_P, self._hist_ev,
+                           eb.EV_BARO, float(t_s), np.full(1, float(altitude_m)))
+            return
         self._now(("baro", float(t_s), (float(altitude_m),)))
 
     def fuse_mag(self, t_s: float, mag_frd: np.ndarray) -> None:
         """Fuse a magnetometer sample (FRD, the unit of ``config.earth_field``): field vector and hard iron."""
+        if self.compiled:
+            ef.fuse_sample(self._row, self.book, self.nominal, self.P, self._hist, self._hist_P, self._hist_ev,
+                           eb.EV_MAG, float(t_s), np.ascontiguousarray(mag_frd, dtype=float))
+            return
         self._now(("mag", float(t_s), (np.asarray(mag_frd, dtype=float),)))
-
-    def _now(self, event: tuple) -> None:
-        if self.aligned:
-            self._filter_step()  # the filter to now, so the sample fuses on a current state and covariance
-            self._fuse(event)
-            self._record(event)
-            self._x_out[:] = self.nominal
 
     # -- outputs ---------------------------------------------------------------------------------
     def state(self, out: np.ndarray | None = None) -> np.ndarray:

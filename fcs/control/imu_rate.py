@@ -4,43 +4,38 @@
 ``R_SIZE`` floats (views of it are its output predictor's state, accumulators, last sample and gyro),
 and :class:`fcs.control.sensing.VehicleEstimate` adds its sample count and rate notches to the same
 row. :func:`imu_rate_step` is the compiled part of :meth:`Estimator.predict` (the output predictor
-and the down-sampler, :func:`fcs.control.eskf_imu.eskf_imu_sample`); it tells what is left to Python
-(a filter step, a coast across a gap). :func:`vehicle_imu_sample` is a whole
-:meth:`VehicleEstimate.feed` of a sample with nothing else delivered and no filter step due: the
-in-process runner calls it for every vehicle of a fleet from one kernel
-(``gcs_tools.sim.sensing_kernel``), heli-fcs through :meth:`Estimator.predict`; the arithmetic is the same.
-Pure math: no clocks, no I/O.
+and the down-sampler, :func:`fcs.control.eskf_imu.eskf_imu_sample`); it tells what is left (a filter
+step, a coast across a gap); :func:`eskf_filter_step` is the filter step's arithmetic. A whole
+sample, filter step and updates included, is :mod:`fcs.control.eskf_fusion`'s. Pure math: no clocks, no I/O.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from fcs.control.eskf_imu import eskf_imu_sample, eskf_output, eskf_span_means, imu_sample_reference, notch_step
+from fcs.control.eskf_imu import eskf_imu_sample, eskf_span_means, imu_sample_reference
 from fcs.control.eskf_math import eskf_propagate
 from heliform.jit import kernel
 
-__all__ = ["IMU_FILTER", "IMU_GAP", "IMU_STEPPED", "IMU_TAKEN", "R_ACC", "R_ALIGNED", "R_CLIPPED", "R_CLIP_AT",
-           "R_FILTER_S", "R_GAP_S", "R_GRAVITY", "R_GYRO", "R_NOTCH", "R_NOTCH_ON", "R_PREV", "R_Q_DIAG", "R_Q_DT",
-           "R_SAMPLES", "R_SIZE", "R_STEP", "R_T", "R_X", "VEHICLE_DONE", "VEHICLE_STEPPED", "VEHICLE_UNALIGNED",
-           "eskf_filter_step", "imu_rate_reference", "imu_rate_step", "vehicle_imu_sample", "vehicle_output"]
+__all__ = ["IMU_FILTER", "IMU_GAP", "IMU_TAKEN", "R_ACC", "R_ALIGNED", "R_CLIPPED", "R_CLIP_AT", "R_FILTER_S",
+           "R_GAP_S", "R_GRAVITY", "R_GYRO", "R_NOTCH", "R_NOTCH_ON", "R_PREV", "R_Q_DIAG", "R_Q_DT", "R_SAMPLES",
+           "R_SIZE", "R_T", "R_X", "VEHICLE_DONE", "VEHICLE_UNALIGNED", "eskf_filter_step", "imu_rate_reference",
+           "imu_rate_step"]
 
 # The row: time of the estimate (s), aligned (1.0), samples fed, the config's gravity (m/s^2), filter period
 # and IMU gap (s), the output predictor's nominal state (19), the accumulators (8), the last sample
 # [accel, gyro, 1.0] (7), the last gyro sample (3), two rate notches [coef (5), state (7)] and notch on (1.0),
-# the span (s) whose process noise (18) is cached (Estimator._noise), the last filter step the kernel
-# took: [span s, mean accel (3), mean gyro (3)], the accelerometer's full scale (m/s^2, 0: none) and whether
-# a sample of the span reached it (1.0: clipped).
+# the span (s) whose process noise (18) is cached (Estimator._noise), the accelerometer's full scale (m/s^2,
+# 0: none) and whether a sample of the span reached it (1.0: clipped).
 R_T, R_ALIGNED, R_SAMPLES, R_GRAVITY, R_FILTER_S, R_GAP_S = range(6)
 R_X, R_ACC, R_PREV, R_GYRO, R_NOTCH, R_NOTCH_ON = 6, 25, 33, 40, 43, 67
-R_Q_DT, R_Q_DIAG, R_STEP, R_CLIP_AT, R_CLIPPED, R_SIZE = 68, 69, 87, 94, 95, 96
+R_Q_DT, R_Q_DIAG, R_CLIP_AT, R_CLIPPED, R_SIZE = 68, 69, 87, 88, 89
 
-#: :func:`imu_rate_step`: the sample is taken; a filter step is due; the samples are a gap apart (coast);
-#: (:func:`vehicle_imu_sample`) the filter step was taken too, to be kept in the history (``R_STEP``).
-IMU_TAKEN, IMU_FILTER, IMU_GAP, IMU_STEPPED = 0, 1, 2, 3
-#: :func:`vehicle_imu_sample`: everything done (the estimate written); done but the filter step taken is to
-#: be kept in the history; the estimator is not aligned yet.
-VEHICLE_DONE, VEHICLE_STEPPED, VEHICLE_UNALIGNED = -1, -2, 4
+#: :func:`imu_rate_step`: the sample is taken; a filter step is due; the samples are a gap apart (coast).
+IMU_TAKEN, IMU_FILTER, IMU_GAP = 0, 1, 2
+#: ``fcs.control.eskf_fusion.vehicle_imu_sample``: everything done (the estimate written); the estimator is not
+#: aligned yet.
+VEHICLE_DONE, VEHICLE_UNALIGNED = -1, 4
 
 
 @kernel
@@ -99,60 +94,6 @@ def imu_rate_reference(row: np.ndarray, accel: np.ndarray, gyro: np.ndarray, t_s
                                 float(row[R_GRAVITY]))
     row[R_T] = t_s
     return IMU_FILTER if span > row[R_FILTER_S] - 0.5 * dt else IMU_TAKEN
-
-
-@kernel
-def vehicle_imu_sample(row, accel, gyro, t_s, x_hat, busy, x, P):
-    """A :meth:`fcs.control.sensing.VehicleEstimate.feed` of one IMU sample, as far as it runs without Python.
-
-    Parameters
-    ----------
-    row : (R_SIZE,) float
-        The vehicle's row (module docstring), updated.
-    accel, gyro : (3,) float
-        Specific force m/s^2 and rate rad/s, FRD.
-    t_s : float
-        Sample time, s.
-    x_hat : (12,) float
-        The vehicle's estimate ``[p, v, euler, omega_b]``, written when the sample is done.
-    busy : bool
-        Something else was delivered with the sample (a fix, a baro or mag sample): the caller fuses it
-        and writes the estimate.
-    x, P : (19,) and (18, 18) float
-        The filter's nominal state and covariance (``Estimator.nominal``, ``Estimator.P``): a filter step due
-        is taken here (``Estimator._filter_step``) when the process noise of its span is the cached one.
-
-    Returns
-    -------
-    int
-        :data:`VEHICLE_DONE` (the estimate written); :data:`VEHICLE_STEPPED` (the same, and the filter step
-        taken is the caller's to keep: ``Estimator.imu_taken``); :data:`VEHICLE_UNALIGNED` (nothing done: the
-        caller feeds the sample); otherwise the :func:`imu_rate_step` code or :data:`IMU_STEPPED` (the sample
-        taken, the rest the caller's: ``Estimator.imu_taken``, then ``VehicleEstimate.fuse_and_output``).
-    """
-    if row[R_ALIGNED] == 0.0:
-        return VEHICLE_UNALIGNED
-    row[R_SAMPLES] += 1.0
-    code = imu_rate_step(row, accel, gyro, t_s)
-    # the cached noise is the span's unless the span clipped (Estimator._filter_step raises it then)
-    if code == IMU_FILTER and abs(row[R_ACC] - row[R_Q_DT]) <= 1e-9 and row[R_CLIPPED] == 0.0:
-        row[R_STEP] = eskf_filter_step(row[R_ACC:R_ACC + 8], x, P, row[R_Q_DIAG:R_Q_DIAG + 18], row[R_GRAVITY],
-                                       row[R_STEP + 1:R_STEP + 4], row[R_STEP + 4:R_STEP + 7], row[R_X:R_X + 19])
-        code = IMU_STEPPED
-    if busy or code in (IMU_FILTER, IMU_GAP):
-        return code
-    vehicle_output(row, x_hat)
-    return VEHICLE_STEPPED if code == IMU_STEPPED else VEHICLE_DONE
-
-
-@kernel
-def vehicle_output(row, x_hat):
-    """The estimate ``x_hat (12,) = [p, v, euler, omega_b]`` of the row's output predictor (``Estimator.state``),
-    velocity and rates through the row's notches when on (``VehicleEstimate``'s ``RateNotch`` pair)."""
-    eskf_output(row[R_X:R_X + 19], row[R_GYRO:R_GYRO + 3], x_hat)
-    if row[R_NOTCH_ON] != 0.0:
-        notch_step(row[R_NOTCH:R_NOTCH + 5], row[R_NOTCH + 5:R_NOTCH + 12], x_hat, 3)
-        notch_step(row[R_NOTCH + 12:R_NOTCH + 17], row[R_NOTCH + 17:R_NOTCH + 24], x_hat, 9)
 
 
 @kernel

@@ -35,6 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fcs.control import eskf_book as eb
+from fcs.control import eskf_fusion as ef
 from fcs.control import imu_rate as ir
 from fcs.control.eskf_imu import estimation_error_add, notch_step
 from fcs.control.estimator import Estimator, EstimatorConfig
@@ -105,12 +107,14 @@ def profile_estimator_config(profile: SensorProfile, g: float = 9.81) -> Estimat
 
 
 def vehicle_estimate(profile: SensorProfile, inner_us: int, g: float = 9.81,
-                     arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None) -> VehicleEstimate:
+                     arrays: tuple[np.ndarray, ...] | None = None) -> VehicleEstimate:
     """The :class:`VehicleEstimate` of a vehicle on ``profile``: its estimator and the rate notch at its rotor
-    (``arrays``: :class:`VehicleEstimate`'s ``row``, ``x_hat``, ``nominal`` and ``P``; its own when None)."""
+    (``arrays``: :class:`VehicleEstimate`'s ``row``, ``x_hat``, ``nominal``, ``P``, ``book`` and ``history``; its
+    own when None)."""
     notch = profile.imu.rotor_hz if NOTCH_BANDWIDTH_HZ > 0.0 else 0.0
-    return VehicleEstimate(profile_estimator_config(profile, g=g), inner_us, notch, NOTCH_BANDWIDTH_HZ,
-                           *(arrays or ()))
+    row, x_hat, nominal, P, book, *history = arrays or (None,) * 5
+    return VehicleEstimate(profile_estimator_config(profile, g=g), inner_us, notch, NOTCH_BANDWIDTH_HZ, row, x_hat,
+                           nominal, P, book, tuple(history) or None)
 
 
 class RateNotch:
@@ -199,6 +203,8 @@ class VehicleEstimate:
         The array :attr:`x_hat` is (e.g. a row of the array a fleet's controllers read); its own when None.
     nominal, P : (19,) and (18, 18) ndarray, optional
         The arrays of the estimator's nominal state and covariance (rows of a fleet's); its own when None.
+    book, history : ndarray and tuple of ndarray, optional
+        The estimator's book and history (``fcs.control.eskf_book``; rows of a fleet's); its own when None.
 
     Attributes
     ----------
@@ -216,9 +222,10 @@ class VehicleEstimate:
     def __init__(self, config: EstimatorConfig, inner_us: int, notch_hz: float = 0.0,
                  notch_bandwidth_hz: float = NOTCH_BANDWIDTH_HZ, row: np.ndarray | None = None,
                  x_hat: np.ndarray | None = None, nominal: np.ndarray | None = None,
-                 P: np.ndarray | None = None) -> None:
+                 P: np.ndarray | None = None, book: np.ndarray | None = None,
+                 history: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
         self.row = np.zeros(ir.R_SIZE) if row is None else row
-        self.estimator = Estimator(config, self.row, nominal, P)
+        self.estimator = Estimator(config, self.row, nominal, P, book, history)
         on = notch_hz > 0.0
         notch = ir.R_NOTCH
         self.notches = (RateNotch(notch_hz, notch_bandwidth_hz, 1e6 / inner_us, self.row[notch:notch + 12]),
@@ -234,10 +241,26 @@ class VehicleEstimate:
         self._mag_count = 0
         self._last_fix: GnssSample | None = None
         groups = sorted(set(RATIO_GROUPS.values()))
-        self.ratio_max = dict.fromkeys(RATIO_GROUPS, 0.0)
-        self.rejected = dict.fromkeys(groups, 0)
+        self._ratio_max = dict.fromkeys(RATIO_GROUPS, 0.0)
+        self._rejected = dict.fromkeys(groups, 0)
         self._seen = dict.fromkeys(groups, math.nan)
         self._updates_seen = 0
+        self._baro_in, self._mag_in = np.full(1, math.nan), np.full(3, math.nan)  # the compiled feed's samples
+
+    @property
+    def ratio_max(self) -> dict[str, float]:
+        """Largest innovation test ratio seen per :data:`RATIO_GROUPS` key (recorded samples only)."""
+        if not self.estimator.compiled:
+            return self._ratio_max
+        return {key: float(self.estimator.book[eb.B_RATIO_MAX + k]) for k, key in enumerate(eb.RATIO_KEYS)}
+
+    @property
+    def rejected(self) -> dict[str, int]:
+        """Innovations rejected by their gate per group (recorded samples only)."""
+        if not self.estimator.compiled:
+            return self._rejected
+        counts = {key: int(self.estimator.book[eb.B_REJECTED + g]) for g, key in enumerate(eb.GROUPS)}
+        return {key: counts[key] for key in self._rejected}
 
     @property
     def aligned(self) -> bool:
@@ -267,13 +290,17 @@ class VehicleEstimate:
         """
         est = self.estimator
         tau = tau_us * 1e-6
-        if est.aligned and est.compiled:  # the kernel the in-process runner calls for a fleet at once
+        if est.aligned and est.compiled:  # the kernels the in-process runner calls for a fleet at once
             accel, gyro = np.ascontiguousarray(accel_frd, dtype=float), np.ascontiguousarray(gyro_frd, dtype=float)
-            busy = fix is not None or baro_m is not None or mag_frd is not None or self.unseen(record)
-            code = ir.vehicle_imu_sample(self.row, accel, gyro, tau, self.x_hat, busy, est.nominal, est.P)
-            if code == ir.VEHICLE_STEPPED:
-                est.imu_taken(ir.IMU_STEPPED, tau, accel, gyro)
-            elif code != ir.VEHICLE_DONE:
+            if fix is None:  # the whole sample in one call
+                self._baro_in[0] = math.nan if baro_m is None else baro_m
+                self._mag_in[:] = math.nan if mag_frd is None else mag_frd
+                code = ef.vehicle_sample(self.row, est.book, est.nominal, est.P, *est.history_arrays, accel, gyro,
+                                         tau, self.x_hat, self._baro_in, self._mag_in, False, record)
+            else:
+                code = ef.vehicle_imu_sample(self.row, est.book, est.nominal, est.P, *est.history_arrays[0:2], accel,
+                                             gyro, tau, self.x_hat, True)
+            if code != ir.VEHICLE_DONE:  # a fix to fuse, or a gap to coast first
                 est.imu_taken(code, tau, accel, gyro)
                 self.fuse_and_output(tau, fix, baro_m, mag_frd, record)
             return True
@@ -298,7 +325,9 @@ class VehicleEstimate:
 
     def unseen(self, record: bool) -> bool:
         """Whether a recorded sample has innovations to fold into ``ratio_max`` and ``rejected`` (the pre-roll's)."""
-        return record and self.estimator.updates != self._updates_seen
+        est = self.estimator
+        seen = int(est.book[eb.B_UPDATES_SEEN]) if est.compiled else self._updates_seen
+        return record and est.updates != seen
 
     def fuse_and_output(self, tau: float, fix: GnssSample | None, baro_m: float | None, mag_frd: np.ndarray | None,
                         record: bool) -> None:
@@ -311,13 +340,15 @@ class VehicleEstimate:
             est.fuse_baro(tau, baro_m)
         if mag_frd is not None:
             est.fuse_mag(tau, mag_frd)
-        if est.compiled:  # as the IMU-rate kernel writes it
-            ir.vehicle_output(self.row, self.x_hat)
-        else:
-            est.state(self.x_hat)
-            if self.notches is not None:
-                self.notches[0].filter_in_place(self.x_hat, 3)
-                self.notches[1].filter_in_place(self.x_hat, 9)
+        if est.compiled:  # as the IMU-rate kernel writes it, and its record of the innovations
+            ef.vehicle_output(self.row, self.x_hat)
+            if record:
+                ef.note_innovations(est.book)
+            return
+        est.state(self.x_hat)
+        if self.notches is not None:
+            self.notches[0].filter_in_place(self.x_hat, 3)
+            self.notches[1].filter_in_place(self.x_hat, 9)
         if self.unseen(record):  # new innovations to fold in
             self._updates_seen = est.updates
             self._note_innovations()
@@ -329,10 +360,10 @@ class VehicleEstimate:
         if not fresh:
             return
         for key, ratio in est.test_ratios(fresh).items():
-            self.ratio_max[key] = max(self.ratio_max[key], ratio)
+            self._ratio_max[key] = max(self._ratio_max[key], ratio)
         for group in fresh:
             seen[group] = est.innovations[group].t_s
-            self.rejected[group] += not est.innovations[group].accepted
+            self._rejected[group] += not est.innovations[group].accepted
 
 
 class EstimationError:
@@ -393,3 +424,6 @@ def warm_up_estimator() -> None:
     vehicle = VehicleEstimate(EstimatorConfig(), 2000, 25.0)  # the IMU-rate kernel of a whole sample
     vehicle.estimator.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3))
     vehicle.feed(2000, np.array([0.0, 0.0, -9.81]), np.zeros(3))
+    vehicle.feed(4000, np.array([0.0, 0.0, -9.81]), np.zeros(3), baro_m=0.0, mag_frd=np.array(est.config.earth_field))
+    fix = GnssSample(0.002, np.zeros(3), np.zeros(3), 0.1, 0.1, 0.1)  # past: a rewind
+    vehicle.feed(6000, np.array([0.0, 0.0, -9.81]), np.zeros(3), fix=fix)

@@ -374,8 +374,9 @@ def _fly(plant: FleetPlant, controllers: list[FollowerController], buffers: Flee
         t_us = k * plant_us
         outer_due = t_us % outer_us == 0
         inner_due = t_us % inner_us == 0
+        d_now = None  # the disturbance the sensing read now, which the plant's step holds
         if sensing is not None and inner_due:
-            sensing.step(t_us, plant)
+            d_now = sensing.step(t_us, plant)
         if outer_due:
             tick.form(trajectory, t_us, xs, controllers)
         if outer_due or inner_due or t_us % filter_us == 0:  # otherwise every input is held
@@ -385,11 +386,14 @@ def _fly(plant: FleetPlant, controllers: list[FollowerController], buffers: Flee
         if outer_due:
             tick.advance()
         trace.record(k, x, outer_due, inner_due)
-        if x_hat is not None:
+        if x_hat is not None and inner_due:  # held between inner samples: filled in after the loop
             x_hat[k] = xs
-        plant.step(u_cmd)
+        plant.step(u_cmd, d_now)
         if progress is not None and k % report_every == 0:
             progress(k / steps)
+    if x_hat is not None:  # every step holds the estimate of the last inner sample (k = 0 is one)
+        inner = np.arange(steps) * plant_us % inner_us == 0
+        x_hat[:] = x_hat[np.maximum.accumulate(np.where(inner, np.arange(steps), 0))]
 
 
 def _slot_series(slots: FormationSlots, t_axis: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

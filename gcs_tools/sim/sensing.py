@@ -30,10 +30,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fcs.control.imu_rate import IMU_GAP, IMU_STEPPED, R_SIZE, VEHICLE_DONE, VEHICLE_STEPPED, VEHICLE_UNALIGNED
-from fcs.control.sensing import ALIGN_S, RATIO_GROUPS, GnssSample, VehicleEstimate, vehicle_estimate
+from fcs.control import eskf_book as eb
+from fcs.control.imu_rate import IMU_GAP, R_SIZE, VEHICLE_DONE, VEHICLE_UNALIGNED
+from fcs.control.sensing import (
+    ALIGN_S,
+    RATIO_GROUPS,
+    GnssSample,
+    VehicleEstimate,
+    profile_estimator_config,
+    vehicle_estimate,
+)
 from gcs_tools.sim.sensing_kernel import sense_fleet
 from heliform.sensor_profiles import PREROLL_S, SensorProfile, load_sensor_profile
+from sitl.disturbances import DisturbanceSample
 from sitl.fleet import FleetPlant
 from sitl.sensors import FleetSensors, GnssFix
 
@@ -78,6 +87,8 @@ class FleetSensing:
         The estimators' IMU-rate state (``fcs.control.imu_rate``; each estimate's ``row`` is its row).
     nominal, P : (N, 19) and (N, 18, 18) ndarray
         The estimators' nominal states and covariances (each ``Estimator.nominal`` and ``P`` is its row).
+    book, hist, hist_P, hist_ev : ndarray
+        The estimators' books and histories (``fcs.control.eskf_book``; each estimator's are its rows).
     fused : bool
         One compiled call per sample for the fleet (module docstring) when the estimators run their compiled
         kernels; False: a read and a ``feed`` per vehicle.
@@ -90,13 +101,18 @@ class FleetSensing:
     rows: np.ndarray
     nominal: np.ndarray
     P: np.ndarray
+    book: np.ndarray
+    hist: np.ndarray
+    hist_P: np.ndarray
+    hist_ev: np.ndarray
     fused: bool = True
 
     def __post_init__(self) -> None:
         n = len(self.estimates)
         self._imu, self._gnss_due, self._codes = np.zeros((n, 6)), np.zeros(n, dtype=np.bool_), np.zeros(n, np.int64)
+        self._aux = np.zeros((n, 4))  # the baro and magnetometer samples the fleet's call took
+        self._gnss_delayed = self.sensors.profile.gnss.latency_s > 1e-9  # a fix never arrives when it is taken
         self._held = (np.zeros((n, 4)), np.zeros((n, 1)), np.zeros((n, 3)))  # no plant in the pre-roll
-        self._recorded = 0  # samples recorded
         # the fused call runs the compiled kernels; the numpy reference path (no numba) feeds vehicle by vehicle
         self._fused = self.fused and all(e.estimator.compiled for e in self.estimates)
 
@@ -109,9 +125,13 @@ class FleetSensing:
             profile = load_sensor_profile(profile)
         sensors = FleetSensors(profile, range(n), seed, inner_us, g=g)
         rows, x_hat, nominal, P = np.zeros((n, R_SIZE)), np.zeros((n, 12)), np.zeros((n, 19)), np.zeros((n, 18, 18))
-        estimates = [vehicle_estimate(profile, inner_us, g=g, arrays=(rows[i], x_hat[i], nominal[i], P[i]))
-                     for i in range(n)]
-        return cls(sensors, estimates, x_hat, inner_us, rows, nominal, P, fused)
+        config = profile_estimator_config(profile, g=g)
+        k = eb.history_capacity(config.buffer_s, config.filter_period_s)
+        book, hist = np.zeros((n, eb.B_SIZE)), np.zeros((n, k, eb.HW))
+        hist_P, hist_ev = np.zeros((n, k, 18, 18)), np.zeros((n, k, eb.EVENTS, eb.EW))
+        estimates = [vehicle_estimate(profile, inner_us, g=g, arrays=(
+            rows[i], x_hat[i], nominal[i], P[i], book[i], hist[i], hist_P[i], hist_ev[i])) for i in range(n)]
+        return cls(sensors, estimates, x_hat, inner_us, rows, nominal, P, book, hist, hist_P, hist_ev, fused)
 
     @property
     def profile(self) -> SensorProfile:
@@ -147,23 +167,25 @@ class FleetSensing:
             raise RuntimeError(f"followers {missing}: no GNSS fix in the {PREROLL_S} s pre-roll to align on")
 
     # -- the run ---------------------------------------------------------------------------------
-    def step(self, t_us: int, plant: FleetPlant) -> None:
-        """At an inner sample ``t_us`` (scenario time): read the sensors of every vehicle, update ``x_hat``."""
+    def step(self, t_us: int, plant: FleetPlant) -> DisturbanceSample:
+        """At an inner sample ``t_us`` (scenario time): read the sensors of every vehicle, update ``x_hat``; returns
+        the plant's disturbance now (``FleetPlant.disturbance_now``), which its next step may hold."""
         if self._fused:
-            self._sense_fleet(t_us + self.preroll_us, plant.x, plant, record=True)
-            return
+            return self._sense_fleet(t_us + self.preroll_us, plant.x, plant, record=True)
         a_ned = plant.derivative_now()[:, 3:6]
         x = plant.x
         for i in range(len(self.estimates)):
             self._sense(i, t_us + self.preroll_us, x[i], a_ned[i], record=True)
+        return plant.disturbance_now()
 
-    def _sense_fleet(self, tau_us: int, x: np.ndarray, plant: FleetPlant | None, record: bool) -> None:
+    def _sense_fleet(self, tau_us: int, x: np.ndarray, plant: FleetPlant | None,
+                     record: bool) -> DisturbanceSample | None:
         """One inner sample of every follower at sensor time ``tau_us`` (``plant`` None: held at ``x``), one
-        compiled call (:func:`sense_fleet`) and, where it leaves something, :meth:`_finish`."""
+        compiled call (:func:`sense_fleet`) and, where it leaves something, :meth:`_finish`; the plant's
+        disturbance now (None in the pre-roll)."""
         sensors = self.sensors
         baro, mag = tau_us % sensors.baro_us == 0, tau_us % sensors.mag_us == 0
-        # the first recorded sample folds in the innovations of the pre-roll's last (VehicleEstimate.unseen)
-        busy = baro or mag or (record and self._recorded == 0)
+        d = None
         if plant is None:
             u, prm, d_acc = self._held
             d_tau = d_wind = d_acc
@@ -171,28 +193,32 @@ class FleetSensing:
             d = plant.disturbance_now()
             u, prm, d_acc, d_tau, d_wind = plant.u_applied, plant.prm, d.acc_ned, d.tau_b, d.wind_ned
         args = (tau_us, plant is None, x, u, prm, d_acc, d_tau, d_wind, sensors.imu_state, sensors.imu_normals,
-                sensors.imu_next, sensors.gnss_watch, self.rows, self.nominal, self.P, self.x_hat, busy, self._imu,
-                self._gnss_due, self._codes)
+                sensors.imu_next, sensors.gnss_watch, sensors.aux, (sensors.baro_normals, sensors.mag_normals),
+                sensors.aux_next, baro, mag, self._gnss_delayed, self.rows, self.book, self.nominal, self.P,
+                self.hist, self.hist_P, self.hist_ev, self.x_hat, record, self._imu, self._aux, self._gnss_due,
+                self._codes)
         left = sense_fleet(*args)
         if left < 0:  # an IMU's block of draws used up: the next blocks, then the sample
             sensors.draw_imu_normals()
             left = sense_fleet(*args)
-        self._recorded += record
         if left:
-            codes = self._codes.tolist()
+            codes, gnss_due = self._codes.tolist(), self._gnss_due.tolist()
             for i, code in enumerate(codes):
-                if code == VEHICLE_STEPPED:  # the kernel's filter step into the history: the rest is done
-                    self.estimates[i].estimator.imu_taken(IMU_STEPPED, 0.0, self._imu[i, 0:3], self._imu[i, 3:6])
-                elif code != VEHICLE_DONE:
+                if code != VEHICLE_DONE or gnss_due[i]:
                     self._finish(i, code, tau_us, x[i], baro, mag, record)
+        return d
 
     def _finish(self, i: int, code: int, tau_us: int, x: np.ndarray, baro: bool, mag: bool, record: bool) -> None:
-        """What :func:`sense_fleet` left of follower ``i``'s sample ``code`` at ``tau_us``: its GNSS, baro and mag
-        samples (when due), then the rest of :meth:`VehicleEstimate.feed`."""
+        """What :func:`sense_fleet` left of follower ``i``'s sample ``code`` at ``tau_us``: its GNSS fix (when due)
+        and the baro and mag samples the call took, then the rest of :meth:`VehicleEstimate.feed`."""
         suite, tau = self.sensors.suites[i], tau_us * 1e-6
         fix = gnss_sample(suite.gnss(tau, x)) if self._gnss_due[i] else None
-        baro_m = suite.baro(tau, x) if baro else None
-        mag_frd = suite.mag(tau, x) if mag else None
+        if code == VEHICLE_DONE:  # the sample is done: the world took a fix that arrives later
+            if fix is not None:
+                raise RuntimeError(f"follower {i}: a fix arrived at {tau} s, when it was taken (latency 0)")
+            return
+        baro_m = float(self._aux[i, 0]) if baro else None
+        mag_frd = self._aux[i, 1:4].copy() if mag else None
         accel, gyro = self._imu[i, 0:3], self._imu[i, 3:6]
         if code == IMU_GAP:  # the coast keeps the sample in the history: its own arrays
             accel, gyro = accel.copy(), gyro.copy()

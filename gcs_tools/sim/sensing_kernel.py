@@ -4,16 +4,22 @@
 vehicle in Python at every inner sample, with the same kernels: the true acceleration
 (:func:`sitl.model.derivative`, as ``FleetPlant.derivative_now``), the IMU sample
 (:func:`sitl.sensors.imu_sample`), whether the GNSS has anything to do (the suite's watch, see
-``SensorSuite.gnss``) and the estimator's IMU rate (:func:`fcs.control.imu_rate.vehicle_imu_sample`,
-what ``VehicleEstimate.feed`` runs in heli-fcs). What is left (a filter step, a fix, baro or mag
-sample, the alignment) the caller runs in Python for the vehicles it is told. Pure math on arrays.
+``SensorSuite.gnss``), the baro and magnetometer samples when due (:func:`sitl.sensors.baro_sample`,
+:func:`sitl.sensors.mag_sample`) and the estimator's whole sample: IMU rate, filter step, baro and
+magnetometer updates, the estimate and the record of the innovations
+(:func:`fcs.control.eskf_fusion.vehicle_sample`, what ``VehicleEstimate.feed`` runs in heli-fcs). What is
+left (a GNSS fix, a coast across a gap, the alignment) the caller runs in Python for the vehicles it is
+told. Pure math on arrays.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from fcs.control.imu_rate import VEHICLE_DONE, vehicle_imu_sample
+from fcs.control.eskf_fusion import vehicle_imu_sample, vehicle_sample
+from fcs.control.imu_rate import VEHICLE_DONE
 from heliform.jit import kernel
 from sitl.model import derivative
 from sitl.sensors import (
@@ -23,16 +29,25 @@ from sitl.sensors import (
     S_GYRO_BIAS,
     S_GYRO_SCALE,
     S_PHASE,
+    baro_sample,
     imu_sample,
+    mag_sample,
 )
 
 __all__ = ["sense_fleet"]
 
 
 @kernel
-def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normals, imu_next, gnss_watch, rows,
-                nominal, P, x_hat, busy, imu_out, gnss_due, codes):
-    """Every follower's IMU sample at ``tau_us`` and its estimator's IMU rate.
+def _used_up(imu_left, baro_left, mag_left, baro, mag):
+    """Whether a vehicle's IMU, or its baro or magnetometer when due, has fewer draws left than a sample takes."""
+    return imu_left < 1 or (baro and baro_left < 2) or (mag and mag_left < 1)
+
+
+@kernel
+def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normals, imu_next, gnss_watch, aux,
+                aux_normals, aux_next, baro, mag, gnss_delayed, rows, book, nominal, P, hist, hist_P, hist_ev, x_hat,
+                record, imu_out, aux_out, gnss_due, codes):
+    """Every follower's sensors at ``tau_us`` and its estimator's sample (module docstring).
 
     Parameters
     ----------
@@ -40,37 +55,43 @@ def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normal
         Sample time on the sensors' clock, us.
     held : bool
         The vehicles are held at ``x`` (the pre-roll): zero acceleration, ``u`` to ``d_wind`` unused.
-    x, u, prm : (N, 12), (N, 4), (N, P) float
-        True states, applied inputs and true airframes (``FleetPlant.x``, ``u_applied``, ``prm``).
-    d_acc, d_tau, d_wind : (N, 3) float
-        The disturbance at the current time and state (``FleetPlant.disturbance_now``).
-    imu_state, normals, imu_next, gnss_watch : ndarray
-        The sensors' rows (``sitl.sensors.FleetSensors``); updated.
-    rows : (N, R_SIZE) float
-        The estimators' rows (``fcs.control.imu_rate``); updated.
-    nominal, P : (N, 19) and (N, 18, 18) float
-        The estimators' nominal states and covariances (``Estimator.nominal``, ``Estimator.P``); updated.
+    x, u, prm, d_acc, d_tau, d_wind : ndarray
+        True states, applied inputs, true airframes and the disturbance at the current time and state
+        (``FleetPlant.x``, ``u_applied``, ``prm``, ``disturbance_now``).
+    imu_state, normals, imu_next, gnss_watch, aux, aux_normals, aux_next : ndarray
+        The sensors' rows (``sitl.sensors.FleetSensors``; ``aux_normals`` its ``(baro_normals, mag_normals)``).
+    baro, mag : bool
+        A baro and a magnetometer sample are due.
+    gnss_delayed : bool
+        Every fix arrives after the sample it is taken at (a latency > 0): at a sample that only takes one, the
+        estimator's part is done here and the caller takes the fix.
+    rows, book, nominal, P, hist, hist_P, hist_ev : ndarray
+        The estimators' IMU-rate rows (``fcs.control.imu_rate``), books, nominal states and covariances, and
+        histories (``fcs.control.eskf_book``), a row each (``FleetSensing``'s); updated.
     x_hat : (N, 12) float
         The estimates; a vehicle's row is written when its sample is done.
-    busy : bool
-        Every vehicle has more to do at this sample (a baro or mag sample, innovations to fold in).
-    imu_out : (N, 6) float
-        Receives each IMU sample ``[accel m/s^2, gyro rad/s]``, FRD.
+    record : bool
+        Fold the innovations into each estimator's record (``VehicleEstimate.ratio_max``, ``rejected``).
+    imu_out, aux_out : (N, 6) and (N, 4) float
+        Receive each IMU sample ``[accel m/s^2, gyro rad/s]``, FRD, and each baro (m) and magnetometer sample
+        (3, gauss FRD; nan when not due).
     gnss_due : (N,) bool
-        Receives whether the vehicle's GNSS has something to do at this sample (call its ``gnss``).
+        Receives whether the vehicle's GNSS has something to do at this sample (call its ``gnss``; a vehicle done
+        with it due is left to the caller too).
     codes : (N,) int64
-        Receives each vehicle's :func:`fcs.control.imu_rate.vehicle_imu_sample` code.
+        Receives each vehicle's :func:`fcs.control.eskf_fusion.vehicle_imu_sample` code.
 
     Returns
     -------
     int
-        Vehicles left to the caller (code not ``VEHICLE_DONE``); -1 when some IMU's block of draws is used
-        up (nothing done: draw the next blocks and call again).
+        Vehicles left to the caller (code not ``VEHICLE_DONE``, or the GNSS due); -1 when some sensor's block of
+        draws is used up (nothing done: draw the next blocks and call again).
     """
     n = x.shape[0]
-    block = normals.shape[1]
+    baro_normals, mag_normals = aux_normals
     for i in range(n):
-        if imu_next[i] >= block:
+        if _used_up(normals.shape[1] - imu_next[i], baro_normals.shape[1] - aux_next[i, 0],
+                    mag_normals.shape[1] - aux_next[i, 1], baro, mag):
             return -1
     t_s = tau_us * 1e-6
     xdot = np.zeros(12)
@@ -85,10 +106,21 @@ def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normal
                    s[S_ACCEL_BIAS:S_ACCEL_BIAS + 3], s[S_GYRO_SCALE:S_GYRO_SCALE + 3],
                    s[S_ACCEL_SCALE:S_ACCEL_SCALE + 3], s[S_PHASE:S_PHASE + 6], R, imu_out[i])
         imu_next[i] = k + 1
-        due = t_s >= gnss_watch[i, 0] or gnss_watch[i, 1] <= t_s + 1e-9
-        gnss_due[i] = due
-        codes[i] = vehicle_imu_sample(rows[i], imu_out[i, 0:3], imu_out[i, 3:6], t_s, x_hat[i], busy or due,
-                                      nominal[i], P[i])
-        if codes[i] != VEHICLE_DONE:
+        taken, arrives = t_s >= gnss_watch[i, 0], gnss_watch[i, 1] <= t_s + 1e-9
+        gnss_due[i] = taken or arrives
+        a = aux_out[i]
+        a[:] = math.nan
+        if baro:
+            a[0] = baro_sample(t_s, x[i], aux[i], baro_normals[i], aux_next[i])
+        if mag:
+            mag_sample(x[i], aux[i], mag_normals[i], aux_next[i], a[1:4])
+        if arrives or (taken and not gnss_delayed):  # the caller fuses the fix, before the baro and mag samples
+            codes[i] = vehicle_imu_sample(rows[i], book[i], nominal[i], P[i], hist[i], hist_P[i], imu_out[i, 0:3],
+                                          imu_out[i, 3:6], t_s, x_hat[i], True)
+        else:
+            codes[i] = vehicle_sample(rows[i], book[i], nominal[i], P[i], hist[i], hist_P[i], hist_ev[i],
+                                      imu_out[i, 0:3], imu_out[i, 3:6], t_s, x_hat[i], a[0:1], a[1:4], False,
+                                      record)
+        if codes[i] != VEHICLE_DONE or gnss_due[i]:
             left += 1
     return left

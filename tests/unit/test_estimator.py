@@ -134,7 +134,7 @@ def test_one_predict_and_update_match_filterpy():
     prior = est.nominal.copy()
     est.predict(0.01, accel, gyro)  # one sample over a whole filter period (filter_period_s): one filter step
     # the step's mean samples: the specific force read in the span's start frame (biases zero)
-    step = est._history[-1]
+    step = est.history()[-1]
     assert step.dt_s == 0.01 and np.allclose(step.gyro, gyro, atol=1e-15) and np.allclose(step.accel, accel, atol=0.02)
     kf.F, kf.Q = transition_matrix(0.01, R_before, step.accel, step.gyro), np.diag(process_noise(
         0.01, est.config.accel_noise_density, est.config.gyro_noise_density, est.config.gyro_bias_walk,
@@ -372,7 +372,7 @@ def test_at_500_hz_the_filter_steps_every_fifth_sample_and_the_output_moves_at_e
     for k in range(1, 21):
         est.predict(k * 0.002, accel, gyro)
         north.append(est.state()[0])
-        steps.append(len(est._history))
+        steps.append(len(est.history()))
     assert np.all(np.diff(north) > 0.0)
     assert steps == [k // 5 for k in range(1, 21)]
     np.testing.assert_allclose(est.state()[0:3], est.nominal[0:3], rtol=0, atol=1e-12)
