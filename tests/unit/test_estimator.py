@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from fcs.control import imu_rate as ir
+from fcs.control.eskf_book import history_capacity
 from fcs.control.eskf_math import N_ERR, process_noise, transition_matrix
 from fcs.control.estimator import Estimator, EstimatorConfig, align_attitude
 from fcs.control.sensing import estimator_config
@@ -432,3 +433,22 @@ def test_a_sample_at_the_accelerometers_full_scale_marks_its_span_clipped(path, 
     row = est._row
     getattr(ir, path)(row, np.array([0.0, 0.0, np.float32(accel_z)], dtype=float), np.zeros(3), 0.002)
     assert bool(row[ir.R_CLIPPED] == 1.0) is clipped
+
+
+@pytest.mark.skipif(not jit.ENABLED, reason="the ring is the compiled path's")
+def test_the_compiled_history_keeps_its_capacity_of_steps_when_an_update_at_every_sample_steps_the_filter():
+    """A baro sample at every 500 Hz IMU sample forces a filter step at each: the reference path's deque keeps the
+    0.3 s of them (151), the compiled ring its 68 slots (``history_capacity``: twice the 10 ms steps of 0.3 s plus 8),
+    the newest, contiguous up to now."""
+    logs = {}
+    for compiled in (True, False):
+        est = Estimator(EstimatorConfig(height_source="baro"))
+        est.compiled = compiled
+        est.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3))
+        for k in range(1, 501):
+            est.predict(k * 0.002, np.array([0.0, 0.0, -9.81]), np.zeros(3))
+            est.fuse_baro(k * 0.002, 0.0)
+        logs[compiled] = [s.t_s for s in est.history()]
+    assert history_capacity(0.3, 0.01) == 68
+    assert len(logs[False]) == 151 and len(logs[True]) == 68
+    np.testing.assert_allclose(logs[True], logs[False][-68:], rtol=0, atol=1e-12)

@@ -249,6 +249,37 @@ def test_the_imu_kernel_reads_what_the_imu_model_written_in_numpy_reads_from_the
     assert np.array_equal(suite.gyro_bias, gb) and np.array_equal(suite.accel_bias, ab)
 
 
+def test_the_baro_and_magnetometer_kernels_read_what_their_models_in_numpy_read_one_draw_at_a_time() -> None:
+    """400 samples of each (past the baro's 256-draw block with one draw left over, and three of the
+    magnetometer's 128-sample blocks): the models of ``docs/plant.md`` section 8 written out in NumPy, one
+    draw at a time from the vehicle's baro and magnetometer streams, against the suite's kernels."""
+    prof, seed, dt = load_sensor_profile("standard"), 11, 0.02
+    baro, mag = prof.baro, prof.mag
+    suite = SensorSuite(prof, seed, 0.002)
+    streams = np.random.SeedSequence(seed).spawn(5)
+    rng_baro, rng_mag = np.random.default_rng(streams[2]), np.random.default_rng(streams[3])
+    rng_x = np.random.default_rng(5)
+    lagged, drift, worst_baro, worst_mag = None, 0.0, 0.0, 0.0
+    for k in range(400):
+        t = k * dt
+        x = np.concatenate([rng_x.normal(0.0, 5.0, 6), rng_x.normal(0.0, 0.3, 3), np.zeros(3)])
+        h = -x[2]
+        if lagged is None:
+            lagged = h
+        else:
+            a = math.exp(-dt / baro.tau_s)
+            lagged = a * lagged + (1.0 - a) * h
+            drift += baro.drift_walk * math.sqrt(dt) * rng_baro.standard_normal()
+        want_baro = lagged + drift + baro.noise_sigma * rng_baro.standard_normal()
+        R = np.zeros((3, 3))
+        rotation(x[6], x[7], x[8], R)
+        want_mag = R.T @ suite.earth_field + suite.hard_iron + mag.noise_sigma * rng_mag.standard_normal(3)
+        worst_baro = max(worst_baro, abs(suite.baro(t, x) - want_baro))
+        worst_mag = max(worst_mag, float(np.max(np.abs(suite.mag(t, x) - want_mag))))
+    assert worst_baro < 1e-12 and worst_mag < 1e-15, (worst_baro, worst_mag)
+    assert abs(drift) > 0.0 and np.linalg.norm(suite.hard_iron) > 0.0  # both the drift and the offset are in it
+
+
 @pytest.mark.skipif(not jit.ENABLED, reason="numba is not in use: one path only")
 def test_the_compiled_imu_kernel_matches_its_python_source_to_1e_12() -> None:
     rng = np.random.default_rng(11)
