@@ -78,6 +78,16 @@ def kernel(fn: F) -> F:
     return _numba.njit(cache=True, fastmath=False, nogil=True)(fn)  # type: ignore[return-value]
 
 
+def inlined_kernel(fn: F) -> F:
+    """:func:`kernel` for a small helper of other kernels, inlined into its compiled callers at numba's IR
+    level (``inline="always"``) rather than compiled as a module of its own: numba's pipeline costs a
+    fraction of a second per compiled function, which a tree of many small ones pays on a cold cache.
+    Called from Python it is an ordinary kernel."""
+    if _numba is None:
+        return fn
+    return _numba.njit(cache=True, fastmath=False, nogil=True, inline="always")(fn)  # type: ignore[return-value]
+
+
 def backend() -> str:
     """Name of the kernel backend in use: ``"numba"`` or ``"python"``."""
     return "numba" if ENABLED else "python"

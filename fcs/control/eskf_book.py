@@ -32,7 +32,7 @@ import math
 import numpy as np
 
 from fcs.control.estimator_config import EstimatorConfig
-from heliform.jit import kernel
+from heliform.jit import inlined_kernel, kernel
 
 __all__ = ["B_SIZE", "EVENTS", "EV_BARO", "EV_GNSS", "EV_MAG", "EW", "GROUPS", "HW", "IW", "RATIO_KEYS",
            "history_capacity", "history_clear", "history_push", "history_record", "history_steps", "innovations",
@@ -121,7 +121,7 @@ def history_push(book, hist, hist_P, t_s, span, accel, gyro, x, P, q_diag, own_q
     book[B_HEAD], book[B_COUNT] = float(head), float(count)
 
 
-@kernel
+@inlined_kernel
 def history_record(book, hist, hist_ev, slot, kind, t_s, values, n):
     """Keep the update ``kind`` at ``t_s`` with its ``values[0:n]`` after the step in ring slot ``slot`` (-1: the
     newest; nothing when the history is empty or the step holds ``EVENTS`` already)."""

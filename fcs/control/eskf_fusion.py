@@ -30,13 +30,14 @@ from fcs.control import eskf_book as eb
 from fcs.control import imu_rate as ir
 from fcs.control.eskf_imu import eskf_output, notch_step
 from fcs.control.eskf_math import eskf_fuse_mag, eskf_propagate, eskf_update
-from heliform.jit import kernel
+from heliform.jit import inlined_kernel, kernel
 
-__all__ = ["filter_step_now", "fuse_baro_now", "fuse_gnss_fix", "fuse_gnss_now", "fuse_mag_now", "fuse_sample",
-           "note_innovations", "process_noise_cached", "vehicle_imu_sample", "vehicle_output", "vehicle_sample"]
+__all__ = ["filter_step_now", "fuse_baro_now", "fuse_event", "fuse_gnss_fix", "fuse_gnss_now", "fuse_mag_now",
+           "fuse_sample", "note_innovations", "process_noise_cached", "vehicle_finish", "vehicle_imu_sample",
+           "vehicle_output", "vehicle_sample"]
 
 
-@kernel
+@inlined_kernel
 def process_noise_cached(row, book, dt):
     """The process noise over ``dt`` (``fcs.control.eskf_math.process_noise``) in the row's cache, recomputed
     only when ``dt`` differs from the cached span by more than 1e-9 s (``Estimator._noise``); the cache (18,)."""
@@ -74,7 +75,7 @@ def filter_step_now(row, book, x, P, hist, hist_P):
     eb.history_push(book, hist, hist_P, row[ir.R_T], span, accel, gyro, x, P, q, clipped)
 
 
-@kernel
+@inlined_kernel
 def _innovation(book, group, t_s, m, residual, variance, ratio, accepted):
     """The last innovation of ``group`` into the book (not while replaying)."""
     if book[eb.B_REPLAYING] != 0.0:
@@ -88,7 +89,7 @@ def _innovation(book, group, t_s, m, residual, variance, ratio, accepted):
     book[eb.B_UPDATES] += 1.0
 
 
-@kernel
+@inlined_kernel
 def _reset_if_timed_out(book, group, accepted, t_s, start, rows, value, variance, x, P):
     """``Estimator._reset_if_timed_out`` of GNSS group ``group`` (states ``start:start + rows``)."""
     last = book[eb.B_ACCEPTED_S + group]
@@ -263,7 +264,7 @@ def fuse_sample(row, book, x, P, hist, hist_P, hist_ev, kind, t_s, values):
         row[ir.R_X + i] = x[i]
 
 
-@kernel
+@inlined_kernel
 def note_innovations(book):
     """``VehicleEstimate._note_innovations``: the innovations fused since the last call into the largest test
     ratio per key and the rejections per group (nothing when no update was gated since)."""
@@ -297,7 +298,7 @@ def note_innovations(book):
                 book[eb.B_REJECTED + g] += 1.0
 
 
-@kernel
+@inlined_kernel
 def vehicle_output(row, x_hat):
     """The estimate ``x_hat (12,) = [p, v, euler, omega_b]`` of the row's output predictor (``Estimator.state``),
     velocity and rates through the row's notches when on (``VehicleEstimate``'s ``RateNotch`` pair)."""
@@ -351,21 +352,35 @@ def vehicle_imu_sample(row, book, x, P, hist, hist_P, accel, gyro, t_s, x_hat, b
 
 
 @kernel
-def vehicle_sample(row, book, x, P, hist, hist_P, hist_ev, accel, gyro, t_s, x_hat, baro, mag, busy, record):
+def vehicle_sample(row, book, x, P, hist, hist_P, hist_ev, accel, gyro, t_s, x_hat, baro, mag, fix_due, record):
     """:func:`vehicle_imu_sample` with the baro and magnetometer samples taken with it (``baro (1,)`` m and ``mag
-    (3,)`` gauss; nan: none) fused, the estimate written and (``record``) the innovations noted; the same codes
-    (``busy``: a fix came too, the caller fuses it and writes the estimate)."""
-    has_baro, has_mag = not math.isnan(baro[0]), not math.isnan(mag[0])
+    (3,)`` gauss; nan: none) fused, the estimate written and (``record``) the innovations noted: the same codes.
+    ``fix_due``: a fix came too, which fuses first: only the IMU sample is taken (``IMU_TAKEN``), the rest is the
+    caller's (:func:`fuse_event` for each update, then :func:`vehicle_finish`)."""
     code = vehicle_imu_sample(row, book, x, P, hist, hist_P, accel, gyro, t_s, x_hat, True)
-    if code != ir.IMU_TAKEN:
+    if code != ir.IMU_TAKEN or fix_due:
         return code
-    if has_baro:
+    if not math.isnan(baro[0]):
         fuse_sample(row, book, x, P, hist, hist_P, hist_ev, eb.EV_BARO, t_s, baro)
-    if has_mag:
+    if not math.isnan(mag[0]):
         fuse_sample(row, book, x, P, hist, hist_P, hist_ev, eb.EV_MAG, t_s, mag)
-    if busy:
-        return ir.IMU_TAKEN
+    vehicle_finish(row, book, x_hat, record)
+    return ir.VEHICLE_DONE
+
+
+@kernel
+def vehicle_finish(row, book, x_hat, record):
+    """The estimate written (:func:`vehicle_output`) and, when ``record``, the innovations noted."""
     vehicle_output(row, x_hat)
     if record:
         note_innovations(book)
-    return ir.VEHICLE_DONE
+
+
+@kernel
+def fuse_event(row, book, x, P, hist, hist_P, hist_ev, event):
+    """One update (EW,) ``[kind, t_s, values]``: a GNSS fix at its time of validity (:func:`fuse_gnss_fix`), a baro
+    or magnetometer sample now (:func:`fuse_sample`): ``Estimator.fuse_gnss``, ``fuse_baro``, ``fuse_mag``."""
+    if event[0] == eb.EV_GNSS:
+        fuse_gnss_fix(row, book, x, P, hist, hist_P, hist_ev, event)
+    else:
+        fuse_sample(row, book, x, P, hist, hist_P, hist_ev, event[0], event[1], event[2:5])

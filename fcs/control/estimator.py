@@ -337,7 +337,7 @@ class Estimator(ReferencePath):
             fix = np.empty(eb.EW)
             fix[0:2] = eb.EV_GNSS, t_valid_s
             fix[2:5], fix[5:8], fix[8:11] = p_ned, v_ned, (eph_m, epv_m, sacc_mps)
-            ef.fuse_gnss_fix(self._row, self.book, self.nominal, self.P, self._hist, self._hist_P, self._hist_ev, fix)
+            ef.fuse_event(self._row, self.book, self.nominal, self.P, self._hist, self._hist_P, self._hist_ev, fix)
             return
         self._filter_step()  # the filter to now: the fix fuses on a current state and history
         event = ("gnss", float(t_valid_s), (np.asarray(p_ned, float), np.asarray(v_ned, float),
@@ -357,19 +357,24 @@ class Estimator(ReferencePath):
             self._rewind_and_fuse(index, event)
         self._x_out[:] = self.nominal
 
+    def _fuse_event(self, kind: float, t_s: float, values) -> None:
+        """The compiled path's baro or magnetometer update (``values`` (3,): the altitude and two zeros, or the
+        field)."""
+        event = np.zeros(eb.EW)
+        event[0], event[1], event[2:5] = kind, t_s, values
+        ef.fuse_event(self._row, self.book, self.nominal, self.P, self._hist, self._hist_P, self._hist_ev, event)
+
     def fuse_baro(self, t_s: float, altitude_m: float) -> None:
         """Fuse a barometric altitude above home, m (taken as valid now; see ``height_source``)."""
         if self.compiled:
-            ef.fuse_sample(self._row, self.book, self.nominal, self.P, self._hist, self._hist_P, self._hist_ev,
-                           eb.EV_BARO, float(t_s), np.full(1, float(altitude_m)))
+            self._fuse_event(eb.EV_BARO, t_s, (altitude_m, 0.0, 0.0))
             return
         self._now(("baro", float(t_s), (float(altitude_m),)))
 
     def fuse_mag(self, t_s: float, mag_frd: np.ndarray) -> None:
         """Fuse a magnetometer sample (FRD, the unit of ``config.earth_field``): field vector and hard iron."""
         if self.compiled:
-            ef.fuse_sample(self._row, self.book, self.nominal, self.P, self._hist, self._hist_P, self._hist_ev,
-                           eb.EV_MAG, float(t_s), np.ascontiguousarray(mag_frd, dtype=float))
+            self._fuse_event(eb.EV_MAG, t_s, mag_frd)
             return
         self._now(("mag", float(t_s), (np.asarray(mag_frd, dtype=float),)))
 

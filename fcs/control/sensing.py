@@ -292,14 +292,11 @@ class VehicleEstimate:
         tau = tau_us * 1e-6
         if est.aligned and est.compiled:  # the kernels the in-process runner calls for a fleet at once
             accel, gyro = np.ascontiguousarray(accel_frd, dtype=float), np.ascontiguousarray(gyro_frd, dtype=float)
-            if fix is None:  # the whole sample in one call
-                self._baro_in[0] = math.nan if baro_m is None else baro_m
-                self._mag_in[:] = math.nan if mag_frd is None else mag_frd
-                code = ef.vehicle_sample(self.row, est.book, est.nominal, est.P, *est.history_arrays, accel, gyro,
-                                         tau, self.x_hat, self._baro_in, self._mag_in, False, record)
-            else:
-                code = ef.vehicle_imu_sample(self.row, est.book, est.nominal, est.P, *est.history_arrays[0:2], accel,
-                                             gyro, tau, self.x_hat, True)
+            # the whole sample in one call; with a fix (it fuses first) only the IMU sample
+            self._baro_in[0] = math.nan if baro_m is None else baro_m
+            self._mag_in[:] = math.nan if mag_frd is None else mag_frd
+            code = ef.vehicle_sample(self.row, est.book, est.nominal, est.P, *est.history_arrays, accel, gyro, tau,
+                                     self.x_hat, self._baro_in, self._mag_in, fix is not None, record)
             if code != ir.VEHICLE_DONE:  # a fix to fuse, or a gap to coast first
                 est.imu_taken(code, tau, accel, gyro)
                 self.fuse_and_output(tau, fix, baro_m, mag_frd, record)
@@ -341,9 +338,7 @@ class VehicleEstimate:
         if mag_frd is not None:
             est.fuse_mag(tau, mag_frd)
         if est.compiled:  # as the IMU-rate kernel writes it, and its record of the innovations
-            ef.vehicle_output(self.row, self.x_hat)
-            if record:
-                ef.note_innovations(est.book)
+            ef.vehicle_finish(self.row, est.book, self.x_hat, record)
             return
         est.state(self.x_hat)
         if self.notches is not None:

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from fcs.control.eskf_fusion import vehicle_imu_sample, vehicle_sample
+from fcs.control.eskf_fusion import vehicle_sample
 from fcs.control.imu_rate import VEHICLE_DONE
 from heliform.jit import kernel
 from sitl.model import derivative
@@ -79,7 +79,7 @@ def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normal
         Receives whether the vehicle's GNSS has something to do at this sample (call its ``gnss``; a vehicle done
         with it due is left to the caller too).
     codes : (N,) int64
-        Receives each vehicle's :func:`fcs.control.eskf_fusion.vehicle_imu_sample` code.
+        Receives each vehicle's :func:`fcs.control.eskf_fusion.vehicle_sample` code.
 
     Returns
     -------
@@ -114,13 +114,10 @@ def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normal
             a[0] = baro_sample(t_s, x[i], aux[i], baro_normals[i], aux_next[i])
         if mag:
             mag_sample(x[i], aux[i], mag_normals[i], aux_next[i], a[1:4])
-        if arrives or (taken and not gnss_delayed):  # the caller fuses the fix, before the baro and mag samples
-            codes[i] = vehicle_imu_sample(rows[i], book[i], nominal[i], P[i], hist[i], hist_P[i], imu_out[i, 0:3],
-                                          imu_out[i, 3:6], t_s, x_hat[i], True)
-        else:
-            codes[i] = vehicle_sample(rows[i], book[i], nominal[i], P[i], hist[i], hist_P[i], hist_ev[i],
-                                      imu_out[i, 0:3], imu_out[i, 3:6], t_s, x_hat[i], a[0:1], a[1:4], False,
-                                      record)
+        # with a fix to fuse the caller fuses it, before the baro and magnetometer samples
+        fix_due = arrives or (taken and not gnss_delayed)
+        codes[i] = vehicle_sample(rows[i], book[i], nominal[i], P[i], hist[i], hist_P[i], hist_ev[i], imu_out[i, 0:3],
+                                  imu_out[i, 3:6], t_s, x_hat[i], a[0:1], a[1:4], fix_due, record)
         if codes[i] != VEHICLE_DONE or gnss_due[i]:
             left += 1
     return left
