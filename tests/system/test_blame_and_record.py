@@ -31,6 +31,9 @@ from tests.support import ROOT, fleet_ports
 from tests.support.fleet_logs import wait_log, wait_sim_time
 from tests.support.mavlink_recorder import MavlinkRecorder
 
+# processes killed and hung in a flying fleet: the faults tier (CI's step of its own), out of the default run
+pytestmark = pytest.mark.faults
+
 _CASES = {  # victim -> (its process, the signal, its label, its out-neighbours' processes, what they log)
     # killed: its liveliness token goes at once, 2 and 3 hold (without 1 the leader cannot reach them)
     "follower killed": ("fcs1", signal.SIGKILL, "vehicle 1", ("fcs2", "fcs3"), ": holding"),

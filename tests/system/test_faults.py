@@ -355,7 +355,10 @@ def test_floods_on_a_vehicles_gcs_port_and_on_a_neighbours_zenoh_key_leave_the_f
         flood_to = sim_time(world.log_path)
         # after the flood the port serves again (during it, the kernel drops what overflows its buffer)
         answered = gs.command(2, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, timeout=3.0)
-        gs.pump(1.0)
+        # its counts catch up as it works through what was queued: a CI run read 465 refused payloads of 2299
+        # in the SYS_STATUS of 1 s after the flood, when locally all are counted by then
+        gs.wait_for(lambda m: m.get_type() == "SYS_STATUS" and m.get_srcSystem() == 2 and m.errors_count3 > 500
+                    and m.errors_comm > 1000, timeout=6.0)
         assert world.process.wait(120) == 0, world.log_path.read_text()[-2000:]
     status = [m for m in gs.by_type["SYS_STATUS"] if m.get_srcSystem() == 2]
     print(f"flood: sent {sent}, t = {flood_from} .. {flood_to} s; vehicle 2 errors_comm {status[-1].errors_comm}, "
