@@ -13,11 +13,14 @@ two paths agree to round-off: ``tests/unit/test_estimator.py``):
 * :func:`fuse_gnss_fix` (``Estimator.fuse_gnss``): a fix at its time of validity, fused now or, when it
   is past, at the history's step nearest it and re-propagated to now (:func:`rewind_and_fuse`, the
   updates of those steps re-fused); :func:`fuse_sample` (``Estimator.fuse_baro``, ``fuse_mag``);
-* :func:`vehicle_imu_sample`, :func:`vehicle_sample`: a whole ``VehicleEstimate.feed`` of one IMU sample
-  (with a baro and a magnetometer sample), as the in-process runner calls it for every vehicle of a fleet
-  from one kernel and heli-fcs for its own; :func:`note_innovations` is ``VehicleEstimate``'s record.
+* :func:`vehicle_sample`: a whole ``VehicleEstimate.feed`` of one IMU sample (:func:`vehicle_imu_sample`)
+  with the baro and magnetometer samples taken with it, as the in-process runner calls it for every
+  vehicle of a fleet from one kernel and heli-fcs for its own; with a fix, :func:`fuse_event` for each
+  update and :func:`vehicle_finish` (the estimate and :func:`note_innovations`, ``VehicleEstimate``'s
+  record) after it.
 
-Pure math: no clocks, no I/O.
+The small helpers are inlined into their callers (``heliform.jit.inlined_kernel``); the estimator's kernels
+still take about 45 s to compile on a cold cache (``heli-fleet warmup``). Pure math: no clocks, no I/O.
 """
 
 from __future__ import annotations

@@ -15,10 +15,13 @@ the onboard estimator's IMU sample, filter step, updates and output
 (:func:`gcs_tools.missions.flight.run_mission_fleet`, ``heli-fleet up``) calls it first.
 
 A warm-up that completes writes a stamp into numba's cache folder (:data:`STAMP`: the kernel
-sources' digest, the numba and Python versions and the variants flown). The folder is named by
-the same digest (:mod:`heliform.jit`), so any edit of a kernel source starts a new folder
-without a stamp. A later launch that finds a matching stamp skips the calls: every kernel it
-needs is in that cache already, and each process loads its own at its first call.
+sources' digest, the checkout's path, the numba and Python versions and the variants flown). The
+folder is named by the same digest (:mod:`heliform.jit`), so any edit of a kernel source starts a
+new folder without a stamp; the path is in the stamp because numba files each kernel's entries
+under the path of its source's folder, so another checkout of the same code (a second clone)
+shares the folder but none of its entries. A later launch that finds a matching stamp skips the
+calls: every kernel it needs is in that cache already, and each process loads its own at its
+first call.
 ``heli-fleet warmup`` always makes the calls.
 """
 
@@ -46,7 +49,10 @@ def _stamp(variants: tuple[str, ...]) -> dict:
 
     from heliform import jit
 
-    return {"sources": jit._source_digest(), "numba": numba.__version__, "python": sys.version,
+    # numba files a kernel's entries under the absolute path of its source's folder: a checkout elsewhere with the
+    # same sources shares the folder the digest names but finds none of its entries there
+    root = str(Path(jit.__file__).resolve().parent.parent)
+    return {"sources": jit._source_digest(), "root": root, "numba": numba.__version__, "python": sys.version,
             "variants": sorted(variants)}
 
 
@@ -58,7 +64,7 @@ def _stamped(cache: str | None, want: dict) -> bool:
         have = json.loads((Path(cache) / STAMP).read_text())
     except (OSError, ValueError):
         return False
-    return (isinstance(have, dict) and all(have.get(k) == want[k] for k in ("sources", "numba", "python"))
+    return (isinstance(have, dict) and all(have.get(k) == want[k] for k in ("sources", "root", "numba", "python"))
             and set(want["variants"]) <= set(have.get("variants") or ()))
 
 

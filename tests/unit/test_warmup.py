@@ -27,6 +27,7 @@ def test_a_cache_with_the_stamp_of_this_installation_skips_the_calls(tmp_path, m
     ({}, True),
     ({"variants": ["fmnndo"]}, False),             # warmed for fewer variants than the launch needs
     ({"sources": "0123456789abcdef"}, False),      # another version of the kernel sources
+    ({"root": "/elsewhere/heliform"}, False),      # the same sources in another checkout: none of its entries
     ({"numba": "0.1.0"}, False),
     ({"python": "2.7.18"}, False),
 ])
