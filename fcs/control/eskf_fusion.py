@@ -312,8 +312,8 @@ def vehicle_output(row, x_hat):
 
 
 @kernel
-def vehicle_imu_sample(row, book, x, P, hist, hist_P, accel, gyro, t_s, x_hat, busy):
-    """A :meth:`fcs.control.sensing.VehicleEstimate.feed` of one IMU sample, as far as it runs without Python.
+def vehicle_imu_sample(row, book, x, P, hist, hist_P, accel, gyro, t_s):
+    """The IMU part of a :meth:`fcs.control.sensing.VehicleEstimate.feed`: the sample taken, a filter step due.
 
     Parameters
     ----------
@@ -326,20 +326,13 @@ def vehicle_imu_sample(row, book, x, P, hist, hist_P, accel, gyro, t_s, x_hat, b
         Specific force m/s^2 and rate rad/s, FRD.
     t_s : float
         Sample time, s.
-    x_hat : (12,) float
-        The vehicle's estimate ``[p, v, euler, omega_b]``, written when the sample is done.
-    busy : bool
-        Something else was delivered with the sample (a fix, a baro or mag sample): the caller fuses it
-        and writes the estimate.
 
     Returns
     -------
     int
-        :data:`~fcs.control.imu_rate.VEHICLE_DONE` (the estimate written);
         :data:`~fcs.control.imu_rate.VEHICLE_UNALIGNED` (nothing done: the caller feeds the sample);
-        :data:`~fcs.control.imu_rate.IMU_TAKEN` (the sample taken: the caller fuses what came with it and
-        writes the estimate, ``VehicleEstimate.fuse_and_output``) or :data:`~fcs.control.imu_rate.IMU_GAP`
-        (the caller coasts first: ``Estimator.imu_taken``).
+        :data:`~fcs.control.imu_rate.IMU_TAKEN` (the sample taken: the updates and the estimate follow) or
+        :data:`~fcs.control.imu_rate.IMU_GAP` (the caller coasts first: ``Estimator.imu_taken``).
     """
     if row[ir.R_ALIGNED] == 0.0:
         return ir.VEHICLE_UNALIGNED
@@ -348,10 +341,7 @@ def vehicle_imu_sample(row, book, x, P, hist, hist_P, accel, gyro, t_s, x_hat, b
     if code == ir.IMU_FILTER:
         filter_step_now(row, book, x, P, hist, hist_P)
         code = ir.IMU_TAKEN
-    if busy or code == ir.IMU_GAP:
-        return code
-    vehicle_output(row, x_hat)
-    return ir.VEHICLE_DONE
+    return code
 
 
 @kernel
@@ -360,7 +350,7 @@ def vehicle_sample(row, book, x, P, hist, hist_P, hist_ev, accel, gyro, t_s, x_h
     (3,)`` gauss; nan: none) fused, the estimate written and (``record``) the innovations noted: the same codes.
     ``fix_due``: a fix came too, which fuses first: only the IMU sample is taken (``IMU_TAKEN``), the rest is the
     caller's (:func:`fuse_event` for each update, then :func:`vehicle_finish`)."""
-    code = vehicle_imu_sample(row, book, x, P, hist, hist_P, accel, gyro, t_s, x_hat, True)
+    code = vehicle_imu_sample(row, book, x, P, hist, hist_P, accel, gyro, t_s)
     if code != ir.IMU_TAKEN or fix_due:
         return code
     if not math.isnan(baro[0]):

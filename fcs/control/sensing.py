@@ -321,10 +321,9 @@ class VehicleEstimate:
         return True
 
     def unseen(self, record: bool) -> bool:
-        """Whether a recorded sample has innovations to fold into ``ratio_max`` and ``rejected`` (the pre-roll's)."""
-        est = self.estimator
-        seen = int(est.book[eb.B_UPDATES_SEEN]) if est.compiled else self._updates_seen
-        return record and est.updates != seen
+        """Whether a recorded sample has innovations to fold into ``ratio_max`` and ``rejected`` (the pre-roll's; the
+        reference path's: the compiled one's record is ``eskf_fusion.note_innovations``)."""
+        return record and self.estimator.updates != self._updates_seen
 
     def fuse_and_output(self, tau: float, fix: GnssSample | None, baro_m: float | None, mag_frd: np.ndarray | None,
                         record: bool) -> None:
