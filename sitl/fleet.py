@@ -135,7 +135,10 @@ class FleetPlant:
         """
         u = self.actuators.apply(u_cmd)
         d = self.last_disturbance
-        if disturbance is not None:
+        if disturbance is self._now:  # this plant's own, from disturbance_now: taken, and its buffer swapped
+            self.last_disturbance, self._now = disturbance, d
+            d = disturbance
+        elif disturbance is not None:
             np.copyto(d.acc_ned, disturbance.acc_ned)
             np.copyto(d.tau_b, disturbance.tau_b)
             np.copyto(d.wind_ned, disturbance.wind_ned)

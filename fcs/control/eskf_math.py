@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from fcs.control.eskf_linalg import gain_transposed, sandwich_rows, symmetrise, times_transpose
 from heliform.jit import kernel
 
 __all__ = [
@@ -243,21 +244,25 @@ def eskf_propagate(x, P, dt, accel, gyro, gravity, q_diag):
         x[3 + i] += a_n * dt
     t0, t1, t2 = w0 * dt, w1 * dt, w2 * dt
     angle = _turn_quaternion(x, t0, t1, t2)
-    # F (Sola eq. 269): identity plus the blocks of transition_matrix
-    F = np.zeros((n, n))
-    for i in range(n):
-        F[i, i] = 1.0
+    # F (Sola eq. 269) is the identity but for its rows 0-8, kept sparse: row i's entries F[i, cols[i, :]]
+    cols = np.empty((9, 7), dtype=np.int64)
+    vals = np.empty((9, 7))
+    count = np.empty(9, dtype=np.int64)
     K = np.empty((3, 3))  # skew(a_b)
     K[0, 0], K[0, 1], K[0, 2] = 0.0, -a2, a1
     K[1, 0], K[1, 1], K[1, 2] = a2, 0.0, -a0
     K[2, 0], K[2, 1], K[2, 2] = -a1, a0, 0.0
     for i in range(3):
-        F[i, 3 + i] = dt
-        F[6 + i, 9 + i] = -dt
+        cols[i, 0], vals[i, 0], cols[i, 1], vals[i, 1] = i, 1.0, 3 + i, dt
+        count[i] = 2
+        cols[3 + i, 0], vals[3 + i, 0] = 3 + i, 1.0
         for j in range(3):
-            F[3 + i, 6 + j] = -(R[i, 0] * K[0, j] + R[i, 1] * K[1, j] + R[i, 2] * K[2, j]) * dt
-            F[3 + i, 12 + j] = -R[i, j] * dt
-    # Exp([w dt]x)^T (Rodrigues)
+            cols[3 + i, 1 + j] = 6 + j
+            vals[3 + i, 1 + j] = -(R[i, 0] * K[0, j] + R[i, 1] * K[1, j] + R[i, 2] * K[2, j]) * dt
+            cols[3 + i, 4 + j] = 12 + j
+            vals[3 + i, 4 + j] = -R[i, j] * dt
+        count[3 + i] = 7
+    # rows 6-8: Exp([w dt]x)^T (Rodrigues) on dtheta, -dt on the gyro bias
     K[0, 0], K[0, 1], K[0, 2] = 0.0, -t2, t1
     K[1, 0], K[1, 1], K[1, 2] = t2, 0.0, -t0
     K[2, 0], K[2, 1], K[2, 2] = -t1, t0, 0.0
@@ -265,65 +270,17 @@ def eskf_propagate(x, P, dt, accel, gyro, gravity, q_diag):
         c1, c2 = 1.0, 0.0
     else:
         c1, c2 = math.sin(angle) / angle, (1.0 - math.cos(angle)) / (angle * angle)
-    for i in range(3):
-        for j in range(3):
+    for j in range(3):
+        for i in range(3):
             kk = K[i, 0] * K[0, j] + K[i, 1] * K[1, j] + K[i, 2] * K[2, j]
-            e = (1.0 if i == j else 0.0) + c1 * K[i, j] + c2 * kk
-            F[6 + j, 6 + i] = e
-    _sandwich(F, P)
+            cols[6 + j, i] = 6 + i
+            vals[6 + j, i] = (1.0 if i == j else 0.0) + c1 * K[i, j] + c2 * kk
+        cols[6 + j, 3], vals[6 + j, 3] = 9 + j, -dt
+        count[6 + j] = 4
+    sandwich_rows(0, cols, vals, count, P)
     for i in range(n):
         P[i, i] += q_diag[i]
-    _symmetrise(P)
-
-
-@kernel
-def _sandwich(A, P):
-    """``P <- A P A^T`` in place, skipping the zeros of ``A`` (n x n)."""
-    n = P.shape[0]
-    AP = np.zeros((n, n))
-    for i in range(n):
-        for k in range(n):
-            a = A[i, k]
-            if a != 0.0:
-                for j in range(n):
-                    AP[i, j] += a * P[k, j]
-    _times_transpose(AP, A, P)
-
-
-@kernel
-def _times_transpose(X, Y, out):
-    """``out <- X Y^T`` ((r, n) by (c, n) into (r, c)), skipping the zeros of ``Y``.
-
-    Each ``out[i, j]`` sums ``X[i, k] Y[j, k]`` over the non-zero ``Y[j, k]`` in increasing ``k`` from 0.0: the
-    columns of those are listed once per row of ``Y`` (its rows are sparse: ``F``, ``I - K H``, ``G``, ``H``)
-    rather than tested again for every ``i``; the sums are the same, term by term.
-    """
-    c, n = Y.shape[0], Y.shape[1]
-    cols = np.empty((c, n), dtype=np.int64)
-    count = np.zeros(c, dtype=np.int64)
-    for j in range(c):
-        for k in range(n):
-            if Y[j, k] != 0.0:
-                cols[j, count[j]] = k
-                count[j] += 1
-    for i in range(X.shape[0]):
-        for j in range(c):
-            acc = 0.0
-            for q in range(count[j]):
-                k = cols[j, q]
-                acc += X[i, k] * Y[j, k]
-            out[i, j] = acc
-
-
-@kernel
-def _symmetrise(P):
-    """``P <- (P + P^T) / 2`` in place."""
-    n = P.shape[0]
-    for i in range(n):
-        for j in range(i + 1, n):
-            m = 0.5 * (P[i, j] + P[j, i])
-            P[i, j] = m
-            P[j, i] = m
+    symmetrise(P)
 
 
 @kernel
@@ -341,7 +298,7 @@ def eskf_innovation(P, H, noise_var, PHt, S):
         Receives ``S``.
     """
     n, m = P.shape[0], H.shape[0]
-    _times_transpose(P, H, PHt)
+    times_transpose(P, H, PHt)
     for r in range(m):
         for c in range(m):
             acc = 0.0
@@ -434,31 +391,33 @@ def eskf_correct(x, P, H, residual, noise_var, PHt, S):
         As given by :func:`eskf_innovation`.
     """
     n, m = P.shape[0], H.shape[0]
-    B = _gain_transposed(PHt, S)  # K^T (m, n)
+    B = gain_transposed(PHt, S)  # K^T (m, n)
     dx = np.zeros(n)
     for i in range(n):
         acc = 0.0
         for r in range(m):
             acc += B[r, i] * residual[r]
         dx[i] = acc
-    IKH = np.zeros((n, n))
+    # Joseph form (I - K H) P (I - K H)^T + K R K^T, in O(m n^2): M = (I - K H) P = P - K (P H^T)^T (P is
+    # symmetric), then M (I - K H)^T + K R K^T = M - (M H^T - K R) K^T
+    M = np.empty((n, n))
     for i in range(n):
         for j in range(n):
-            acc = 0.0
+            acc = P[i, j]
             for r in range(m):
-                acc += B[r, i] * H[r, j]
-            IKH[i, j] = (1.0 if i == j else 0.0) - acc
-    KRKt = np.empty((n, n))
+                acc -= B[r, i] * PHt[j, r]
+            M[i, j] = acc
+    C = np.empty((n, m))
+    times_transpose(M, H, C)
+    for i in range(n):
+        for r in range(m):
+            C[i, r] -= B[r, i] * noise_var[r]
     for i in range(n):
         for j in range(n):
-            acc = 0.0
+            acc = M[i, j]
             for r in range(m):
-                acc += B[r, i] * noise_var[r] * B[r, j]
-            KRKt[i, j] = acc
-    _sandwich(IKH, P)
-    for i in range(n):
-        for j in range(n):
-            P[i, j] += KRKt[i, j]
+                acc -= C[i, r] * B[r, j]
+            P[i, j] = acc
     # injection
     for i in range(6):
         x[i] += dx[i]
@@ -466,16 +425,19 @@ def eskf_correct(x, P, H, residual, noise_var, PHt, S):
     _turn_quaternion(x, t0, t1, t2)
     for i in range(n - 9):  # the biases: gyro, accel, hard iron
         x[10 + i] += dx[9 + i]
-    # reset Jacobian G = I with I - [dtheta/2]x in the attitude block
-    G = np.zeros((n, n))
-    for i in range(n):
-        G[i, i] = 1.0
+    # reset Jacobian G = I with I - [dtheta/2]x in the attitude block: G P G^T changes rows and columns 6-8 only
     h0, h1, h2 = 0.5 * t0, 0.5 * t1, 0.5 * t2
-    G[6, 7], G[6, 8] = h2, -h1
-    G[7, 6], G[7, 8] = -h2, h0
-    G[8, 6], G[8, 7] = h1, -h0
-    _sandwich(G, P)
-    _symmetrise(P)
+    cols = np.empty((3, 3), dtype=np.int64)
+    vals = np.empty((3, 3))
+    count = np.full(3, 3, dtype=np.int64)
+    for a in range(3):
+        for b in range(3):
+            cols[a, b] = 6 + b
+    vals[0, 0], vals[0, 1], vals[0, 2] = 1.0, h2, -h1
+    vals[1, 0], vals[1, 1], vals[1, 2] = -h2, 1.0, h0
+    vals[2, 0], vals[2, 1], vals[2, 2] = h1, -h0, 1.0
+    sandwich_rows(6, cols, vals, count, P)
+    symmetrise(P)
 
 
 def correct_reference(x: np.ndarray, P: np.ndarray, H: np.ndarray, residual: np.ndarray, noise_var: np.ndarray,
@@ -493,40 +455,6 @@ def correct_reference(x: np.ndarray, P: np.ndarray, H: np.ndarray, residual: np.
     G[_TH, _TH] = _I3 - skew(0.5 * dx[_TH])
     P = G @ P @ G.T
     return 0.5 * (P + P.T)
-
-
-@kernel
-def _gain_transposed(PHt, S):
-    """``K^T = S^-1 (P H^T)^T``, ``(m, 18)``: Gaussian elimination with partial pivoting."""
-    n, m = PHt.shape[0], PHt.shape[1]
-    A = S.copy()
-    B = np.empty((m, n))
-    for r in range(m):
-        for i in range(n):
-            B[r, i] = PHt[i, r]
-    for col in range(m):
-        piv = col
-        for r in range(col + 1, m):
-            if abs(A[r, col]) > abs(A[piv, col]):
-                piv = r
-        if piv != col:
-            for c in range(m):
-                A[col, c], A[piv, c] = A[piv, c], A[col, c]
-            for i in range(n):
-                B[col, i], B[piv, i] = B[piv, i], B[col, i]
-        for r in range(col + 1, m):
-            f = A[r, col] / A[col, col]
-            for c in range(col, m):
-                A[r, c] -= f * A[col, c]
-            for i in range(n):
-                B[r, i] -= f * B[col, i]
-    for col in range(m - 1, -1, -1):
-        for i in range(n):
-            acc = B[col, i]
-            for c in range(col + 1, m):
-                acc -= A[col, c] * B[c, i]
-            B[col, i] = acc / A[col, col]
-    return B
 
 
 @kernel

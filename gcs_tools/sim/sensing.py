@@ -115,6 +115,13 @@ class FleetSensing:
         self._held = (np.zeros((n, 4)), np.zeros((n, 1)), np.zeros((n, 3)))  # no plant in the pre-roll
         # the fused call runs the compiled kernels; the numpy reference path (no numba) feeds vehicle by vehicle
         self._fused = self.fused and all(e.estimator.compiled for e in self.estimates)
+        s = self.sensors  # the arguments of sense_fleet that are the same arrays at every call
+        self._fixed_args = (
+            (s.imu_state, s.imu_normals, s.imu_next, s.gnss_watch, s.aux, (s.baro_normals, s.mag_normals), s.aux_next),
+            (self._gnss_delayed, self.rows, self.book, self.nominal, self.P, self.hist, self.hist_P, self.hist_ev,
+             self.x_hat),
+            (self._imu, self._aux, self._gnss_due, self._codes))
+        self._preroll_us = s.preroll_us
 
     @classmethod
     def build(cls, profile: SensorProfile | str, n: int, seed: int, inner_us: int, g: float = 9.81,
@@ -171,7 +178,7 @@ class FleetSensing:
         """At an inner sample ``t_us`` (scenario time): read the sensors of every vehicle, update ``x_hat``; returns
         the plant's disturbance now (``FleetPlant.disturbance_now``), which its next step may hold."""
         if self._fused:
-            return self._sense_fleet(t_us + self.preroll_us, plant.x, plant, record=True)
+            return self._sense_fleet(t_us + self._preroll_us, plant.x, plant, record=True)
         a_ned = plant.derivative_now()[:, 3:6]
         x = plant.x
         for i in range(len(self.estimates)):
@@ -192,11 +199,9 @@ class FleetSensing:
         else:
             d = plant.disturbance_now()
             u, prm, d_acc, d_tau, d_wind = plant.u_applied, plant.prm, d.acc_ned, d.tau_b, d.wind_ned
-        args = (tau_us, plant is None, x, u, prm, d_acc, d_tau, d_wind, sensors.imu_state, sensors.imu_normals,
-                sensors.imu_next, sensors.gnss_watch, sensors.aux, (sensors.baro_normals, sensors.mag_normals),
-                sensors.aux_next, baro, mag, self._gnss_delayed, self.rows, self.book, self.nominal, self.P,
-                self.hist, self.hist_P, self.hist_ev, self.x_hat, record, self._imu, self._aux, self._gnss_due,
-                self._codes)
+        fixed = self._fixed_args
+        args = (tau_us, plant is None, x, u, prm, d_acc, d_tau, d_wind) + fixed[0] + (baro, mag) + fixed[1] + (
+            record,) + fixed[2]
         left = sense_fleet(*args)
         if left < 0:  # an IMU's block of draws used up: the next blocks, then the sample
             sensors.draw_imu_normals()
