@@ -67,15 +67,6 @@ class GnssFix:
         return ned_to_geodetic(self.p_ned, home_lat_deg, home_lon_deg, home_alt_m)
 
 
-def _markov_step(e: np.ndarray, sigma: np.ndarray, tau_s: float, dt_s: float, rng: np.random.Generator) -> None:
-    """First-order Gauss-Markov ``e <- a e + sigma sqrt(1 - a^2) n``, ``a = exp(-dt/tau)``, in place."""
-    if tau_s <= 0.0:
-        return
-    a = math.exp(-dt_s / tau_s)
-    e *= a
-    e += sigma * math.sqrt(max(0.0, 1.0 - a * a)) * rng.standard_normal(3)
-
-
 #: Standard normals one IMU sample draws from its stream, in this order: gyro bias walk (3),
 #: accel bias walk (3), white noise of the accelerometer (3) and of the gyro (3).
 IMU_DRAWS = 12
@@ -278,6 +269,11 @@ class SensorSuite:
         self._gnss_watch[:] = (-1e-9, math.inf)  # as gnss() leaves it (the fix 0 is due at once)
         self._gnss_last_s: float | None = None
         self._gnss_markov = np.zeros(3)
+        # the fix's Gauss-Markov and white sigmas (3, m: horizontal twice, vertical) and its reported accuracies
+        self._gnss_figures = (np.array([gnss.horizontal_markov_sigma] * 2 + [gnss.vertical_markov_sigma]),
+                              np.array([gnss.horizontal_sigma] * 2 + [gnss.vertical_sigma]),
+                              math.hypot(gnss.horizontal_sigma, gnss.horizontal_markov_sigma),
+                              math.hypot(gnss.vertical_sigma, gnss.vertical_markov_sigma))
         self._gnss_pending: deque[GnssFix] = deque()
         self._random_outage_until_s = -1.0
 
@@ -334,23 +330,28 @@ class SensorSuite:
         return False
 
     def _sample_fix(self, t_s: float, x: np.ndarray) -> GnssFix:
+        """The fix valid at ``t_s`` of the true state ``x``: the Gauss-Markov error ``e <- a e + sigma sqrt(1 -
+        a^2) n`` (``a = exp(-dt / tau)``; the first in its steady state, ``sigma n``), white position noise, white
+        velocity noise. Their draws are taken in one call, in that order (the same numbers as one call each)."""
         gnss = self.profile.gnss
         p = np.array(x[0:3], dtype=float)
         v = np.array(x[3:6], dtype=float)
         if self.profile.exact:
             return GnssFix(t_s, t_s, p, v, gnss.fix_type, 0.0, 0.0, 0.0, gnss.satellites)
-        rng = self._rng_gnss
-        sigma_m = np.array([gnss.horizontal_markov_sigma] * 2 + [gnss.vertical_markov_sigma])
-        if self._gnss_last_s is None:
-            self._gnss_markov = sigma_m * rng.standard_normal(3)  # start in steady state
-        else:
-            _markov_step(self._gnss_markov, sigma_m, gnss.markov_tau_s, t_s - self._gnss_last_s, rng)
+        sigma_m, sigma_w, eph, epv = self._gnss_figures
+        first, tau = self._gnss_last_s is None, gnss.markov_tau_s
+        markov = first or tau > 0.0
+        n = self._rng_gnss.standard_normal(9 if markov else 6)
+        if first:
+            self._gnss_markov = sigma_m * n[0:3]  # start in steady state
+        elif markov:
+            a = math.exp(-(t_s - self._gnss_last_s) / tau)
+            self._gnss_markov *= a
+            self._gnss_markov += sigma_m * math.sqrt(max(0.0, 1.0 - a * a)) * n[0:3]
         self._gnss_last_s = t_s
-        sigma_w = np.array([gnss.horizontal_sigma] * 2 + [gnss.vertical_sigma])
-        p = p + self._gnss_markov + sigma_w * rng.standard_normal(3)
-        v = v + gnss.velocity_sigma * rng.standard_normal(3)
-        eph = math.hypot(gnss.horizontal_sigma, gnss.horizontal_markov_sigma)
-        epv = math.hypot(gnss.vertical_sigma, gnss.vertical_markov_sigma)
+        k = 3 if markov else 0
+        p = p + self._gnss_markov + sigma_w * n[k:k + 3]
+        v = v + gnss.velocity_sigma * n[k + 3:k + 6]
         return GnssFix(t_s, t_s + gnss.latency_s, p, v, gnss.fix_type, eph, epv, gnss.velocity_sigma,
                        gnss.satellites)
 

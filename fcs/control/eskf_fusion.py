@@ -36,8 +36,8 @@ from fcs.control.eskf_math import eskf_fuse_mag, eskf_propagate, eskf_update
 from heliform.jit import inlined_kernel, kernel
 
 __all__ = ["filter_step_now", "fuse_baro_now", "fuse_event", "fuse_gnss_fix", "fuse_gnss_now", "fuse_mag_now",
-           "fuse_sample", "note_innovations", "process_noise_cached", "vehicle_finish", "vehicle_imu_sample",
-           "vehicle_output", "vehicle_sample"]
+           "fuse_sample", "note_innovations", "process_noise_cached", "vehicle_finish", "vehicle_fix",
+           "vehicle_imu_sample", "vehicle_output", "vehicle_sample"]
 
 
 @inlined_kernel
@@ -349,7 +349,7 @@ def vehicle_sample(row, book, x, P, hist, hist_P, hist_ev, accel, gyro, t_s, x_h
     """:func:`vehicle_imu_sample` with the baro and magnetometer samples taken with it (``baro (1,)`` m and ``mag
     (3,)`` gauss; nan: none) fused, the estimate written and (``record``) the innovations noted: the same codes.
     ``fix_due``: a fix came too, which fuses first: only the IMU sample is taken (``IMU_TAKEN``), the rest is the
-    caller's (:func:`fuse_event` for each update, then :func:`vehicle_finish`)."""
+    caller's (:func:`vehicle_fix`)."""
     code = vehicle_imu_sample(row, book, x, P, hist, hist_P, accel, gyro, t_s)
     if code != ir.IMU_TAKEN or fix_due:
         return code
@@ -377,3 +377,17 @@ def fuse_event(row, book, x, P, hist, hist_P, hist_ev, event):
         fuse_gnss_fix(row, book, x, P, hist, hist_P, hist_ev, event)
     else:
         fuse_sample(row, book, x, P, hist, hist_P, hist_ev, event[0], event[1], event[2:5])
+
+
+@kernel
+def vehicle_fix(row, book, x, P, hist, hist_P, hist_ev, fix, t_s, baro, mag, x_hat, record):
+    """The rest of a sample at ``t_s`` (s) after its IMU part (``VehicleEstimate.fuse_and_output``): the fix (EW,)
+    (:func:`fuse_gnss_fix`; ``fix[0]`` not ``EV_GNSS``: none), the baro ``(1,)`` m and magnetometer ``(3,)``
+    gauss samples taken with it (nan: none; :func:`fuse_sample`), then :func:`vehicle_finish`."""
+    if fix[0] == eb.EV_GNSS:
+        fuse_gnss_fix(row, book, x, P, hist, hist_P, hist_ev, fix)
+    if not math.isnan(baro[0]):
+        fuse_sample(row, book, x, P, hist, hist_P, hist_ev, eb.EV_BARO, t_s, baro)
+    if not math.isnan(mag[0]):
+        fuse_sample(row, book, x, P, hist, hist_P, hist_ev, eb.EV_MAG, t_s, mag)
+    vehicle_finish(row, book, x_hat, record)

@@ -246,6 +246,7 @@ class VehicleEstimate:
         self._seen = dict.fromkeys(groups, math.nan)
         self._updates_seen = 0
         self._baro_in, self._mag_in = np.full(1, math.nan), np.full(3, math.nan)  # the compiled feed's samples
+        self._fix_in = np.zeros(eb.EW)  # and its fix, an update of the history's (fcs.control.eskf_book)
 
     @property
     def ratio_max(self) -> dict[str, float]:
@@ -330,15 +331,23 @@ class VehicleEstimate:
         """The rest of :meth:`feed` after the IMU sample at ``tau`` (s) is taken: fuse what was delivered with it,
         write :attr:`x_hat` (notched) and fold the innovations in."""
         est = self.estimator
+        if est.compiled:  # one call: the updates, the estimate as the IMU-rate kernel writes it, the record
+            ev = self._fix_in
+            ev[0] = 0.0
+            if fix is not None:
+                ev[0], ev[1] = eb.EV_GNSS, fix.t_valid_s
+                ev[2:5], ev[5:8], ev[8:11] = fix.p_ned, fix.v_ned, (fix.eph_m, fix.epv_m, fix.sacc_mps)
+            self._baro_in[0] = math.nan if baro_m is None else baro_m
+            self._mag_in[:] = math.nan if mag_frd is None else mag_frd
+            ef.vehicle_fix(self.row, est.book, est.nominal, est.P, *est.history_arrays, ev, tau, self._baro_in,
+                           self._mag_in, self.x_hat, record)
+            return
         if fix is not None:
             est.fuse_gnss(fix.t_valid_s, fix.p_ned, fix.v_ned, fix.eph_m, fix.epv_m, fix.sacc_mps)
         if baro_m is not None:
             est.fuse_baro(tau, baro_m)
         if mag_frd is not None:
             est.fuse_mag(tau, mag_frd)
-        if est.compiled:  # as the IMU-rate kernel writes it, and its record of the innovations
-            ef.vehicle_finish(self.row, est.book, self.x_hat, record)
-            return
         est.state(self.x_hat)
         if self.notches is not None:
             self.notches[0].filter_in_place(self.x_hat, 3)

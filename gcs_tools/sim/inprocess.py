@@ -201,12 +201,14 @@ def run_inprocess(
     trace = _Trace.allocate(buffers, n, steps, len(outer_samples), len(inner_samples), observers=variant != "pid")
     tick = _NeighbourTick.allocate(n, config.neighbour_tick == "previous", outer_us * 1e-6)
     start = time.perf_counter()
-    x_hat = None if sensing is None else np.empty((steps, n, 12))  # the estimates flown on
+    x_hat = None if sensing is None else np.empty((len(inner_samples), n, 12))  # the estimates flown on
     _fly(plant, controllers, buffers, trajectory, tick, trace, plant_us, config.rates.periods_us(), steps, progress,
          sensing, x_hat)
     wall = time.perf_counter() - start
     if progress is not None:
         progress(1.0)
+    if x_hat is not None:  # every step holds the estimate of the last inner sample (k = 0 is one)
+        x_hat = x_hat[np.searchsorted(inner_samples, np.arange(steps), side="right") - 1]
 
     t_axis = np.arange(steps) * dt
     delta, delta_dot = _slot_series(slots, t_axis, n)
@@ -362,7 +364,7 @@ def _fly(plant: FleetPlant, controllers: list[FollowerController], buffers: Flee
          x_hat: np.ndarray | None = None) -> None:
     """The loop: ``steps`` plant steps of ``plant_us`` us, the loops due at each (module docstring).
 
-    With ``sensing`` the controllers read its estimates, recorded into ``x_hat (steps, N, 12)``.
+    With ``sensing`` the controllers read its estimates, recorded at each inner sample into ``x_hat (K, N, 12)``.
     """
     inner_us, outer_us, filter_us = periods_us
     neighbour_index = [c.neighbours for c in controllers]
@@ -370,6 +372,7 @@ def _fly(plant: FleetPlant, controllers: list[FollowerController], buffers: Flee
     x = plant.x
     xs = x if sensing is None else sensing.x_hat  # what the controllers read
     report_every = max(1, steps // 100)
+    inner = 0  # inner samples recorded
     for k in range(steps):
         t_us = k * plant_us
         outer_due = t_us % outer_us == 0
@@ -386,14 +389,12 @@ def _fly(plant: FleetPlant, controllers: list[FollowerController], buffers: Flee
         if outer_due:
             tick.advance()
         trace.record(k, x, outer_due, inner_due)
-        if x_hat is not None and inner_due:  # held between inner samples: filled in after the loop
-            x_hat[k] = xs
+        if x_hat is not None and inner_due:
+            x_hat[inner] = xs
+            inner += 1
         plant.step(u_cmd, d_now)
         if progress is not None and k % report_every == 0:
             progress(k / steps)
-    if x_hat is not None:  # every step holds the estimate of the last inner sample (k = 0 is one)
-        inner = np.arange(steps) * plant_us % inner_us == 0
-        x_hat[:] = x_hat[np.maximum.accumulate(np.where(inner, np.arange(steps), 0))]
 
 
 def _slot_series(slots: FormationSlots, t_axis: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

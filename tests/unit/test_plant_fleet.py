@@ -55,6 +55,21 @@ def test_step_holds_the_disturbance_sampled_at_the_start_of_the_step():
     np.testing.assert_array_equal(plant.last_disturbance.tau_b, expected.tau_b)
 
 
+def test_a_step_handed_the_plants_own_disturbance_now_holds_it_and_the_next_sample_leaves_it_intact():
+    plant = hover_fleet(disturbance=Sum([PaperGust(), PaperTorque()]))
+    for _ in range(10):
+        plant.step(trim_inputs())
+    now = plant.disturbance_now()
+    expected = now.copy()
+    plant.step(trim_inputs(), now)
+    np.testing.assert_array_equal(plant.last_disturbance.acc_ned, expected.acc_ned)
+    np.testing.assert_array_equal(plant.last_disturbance.tau_b, expected.tau_b)
+    later = plant.disturbance_now()  # a new sample must not overwrite what the last step held
+    assert later is not plant.last_disturbance
+    np.testing.assert_array_equal(plant.last_disturbance.acc_ned, expected.acc_ned)
+    assert not np.array_equal(later.acc_ned, expected.acc_ned)
+
+
 def test_derivative_now_matches_the_reference_with_the_current_disturbance():
     airframe = dataclasses.replace(AIRFRAME, drag_kg_per_m=0.8)
     d = Sum([PaperGust(), PaperTorque(), SteadyWind([3.0, -2.0, 0.0])])
