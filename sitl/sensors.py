@@ -359,20 +359,29 @@ class SensorSuite:
         """The GNSS fix delivered at ``t_s``, or None when none is due (or in an outage).
 
         Call every step with the true state at ``t_s``: a fix is sampled from it when one is
-        valid (every ``1 / rate_hz``) and delivered ``latency_s`` later.
+        valid (every ``1 / rate_hz``, :meth:`take_fix`) and delivered ``latency_s`` later.
         """
+        taken = self.take_fix(t_s, x)
+        if taken is not None:
+            self._gnss_pending.append(taken)
+        fix = None
+        if self._gnss_pending and self._gnss_pending[0].t_arrival_s <= t_s + 1e-9:
+            fix = self._gnss_pending.popleft()
+        self._gnss_watch[1] = self._gnss_pending[0].t_arrival_s if self._gnss_pending else math.inf
+        return fix
+
+    def take_fix(self, t_s: float, x: np.ndarray) -> GnssFix | None:
+        """The fix valid at ``t_s`` when one is due (every ``1 / rate_hz``; None otherwise, or in an outage), of the
+        true state ``x`` at ``t_s``; its delivery at ``t_arrival_s`` is the caller's (:meth:`gnss` queues it).
+        ``gnss_watch[0]`` holds the time of the next (less 1e-9 s): nothing is due before it."""
         gnss = self.profile.gnss
+        fix = None
         if t_s >= self._gnss_k / gnss.rate_hz - 1e-9:
             # skip the fixes of any missed periods; the k-th is valid at k / rate (no drift)
             self._gnss_k = max(self._gnss_k + 1, math.floor(t_s * gnss.rate_hz + 1e-9) + 1)
             if not self._in_outage(t_s):
-                self._gnss_pending.append(self._sample_fix(t_s, x))
-        fix = None
-        if self._gnss_pending and self._gnss_pending[0].t_arrival_s <= t_s + 1e-9:
-            fix = self._gnss_pending.popleft()
-        # when the next call does anything: a time t_s with t_s >= watch[0] or watch[1] <= t_s + 1e-9
+                fix = self._sample_fix(t_s, x)
         self._gnss_watch[0] = self._gnss_k / gnss.rate_hz - 1e-9
-        self._gnss_watch[1] = self._gnss_pending[0].t_arrival_s if self._gnss_pending else math.inf
         return fix
 
     # -- barometer and magnetometer --------------------------------------------------------------

@@ -26,6 +26,7 @@ estimator's IMU rate; Python runs only what is due at a vehicle (its filter step
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,7 +41,7 @@ from fcs.control.sensing import (
     profile_estimator_config,
     vehicle_estimate,
 )
-from gcs_tools.sim.sensing_kernel import sense_fleet
+from gcs_tools.sim.sensing_kernel import GNSS_TAKEN, sense_fleet
 from heliform.sensor_profiles import PREROLL_S, SensorProfile, load_sensor_profile
 from sitl.disturbances import DisturbanceSample
 from sitl.fleet import FleetPlant
@@ -109,7 +110,11 @@ class FleetSensing:
 
     def __post_init__(self) -> None:
         n = len(self.estimates)
-        self._imu, self._gnss_due, self._codes = np.zeros((n, 6)), np.zeros(n, dtype=np.bool_), np.zeros(n, np.int64)
+        self._imu, self._gnss_due, self._codes = np.zeros((n, 6)), np.zeros(n, np.int64), np.zeros(n, np.int64)
+        # the fixes taken and not yet delivered, a ring per vehicle: [t_arrival s, the update (EW,)], first, count
+        gnss = self.sensors.profile.gnss
+        self._pending = np.zeros((n, math.ceil(gnss.latency_s * gnss.rate_hz) + 2, 1 + eb.EW))
+        self._pending_at = np.zeros((n, 2), dtype=np.int64)
         self._aux = np.zeros((n, 4))  # the baro and magnetometer samples the fleet's call took
         self._gnss_delayed = self.sensors.profile.gnss.latency_s > 1e-9  # a fix never arrives when it is taken
         self._held = (np.zeros((n, 4)), np.zeros((n, 1)), np.zeros((n, 3)))  # no plant in the pre-roll
@@ -118,8 +123,8 @@ class FleetSensing:
         s = self.sensors  # the arguments of sense_fleet that are the same arrays at every call
         self._fixed_args = (
             (s.imu_state, s.imu_normals, s.imu_next, s.gnss_watch, s.aux, (s.baro_normals, s.mag_normals), s.aux_next),
-            (self._gnss_delayed, self.rows, self.book, self.nominal, self.P, self.hist, self.hist_P, self.hist_ev,
-             self.x_hat),
+            (self._gnss_delayed, self._pending, self._pending_at, self.rows, self.book, self.nominal, self.P,
+             self.hist, self.hist_P, self.hist_ev, self.x_hat),
             (self._imu, self._aux, self._gnss_due, self._codes))
         self._preroll_us = s.preroll_us
 
@@ -214,10 +219,15 @@ class FleetSensing:
         return d
 
     def _finish(self, i: int, code: int, tau_us: int, x: np.ndarray, baro: bool, mag: bool, record: bool) -> None:
-        """What :func:`sense_fleet` left of follower ``i``'s sample ``code`` at ``tau_us``: its GNSS fix (when due)
-        and the baro and mag samples the call took, then the rest of :meth:`VehicleEstimate.feed`."""
-        suite, tau = self.sensors.suites[i], tau_us * 1e-6
-        fix = gnss_sample(suite.gnss(tau, x)) if self._gnss_due[i] else None
+        """What :func:`sense_fleet` left of follower ``i``'s sample ``code`` at ``tau_us``: the fix the world takes
+        (when due) and the one delivered (when due and not fused there), the baro and mag samples the call took,
+        then the rest of :meth:`VehicleEstimate.feed`."""
+        tau = tau_us * 1e-6
+        if self._gnss_due[i] & GNSS_TAKEN:
+            taken = self.sensors.suites[i].take_fix(tau, x)
+            if taken is not None:
+                self._queue(i, taken)
+        fix = self._delivered(i, tau)
         if code == VEHICLE_DONE:  # the sample is done: the world took a fix that arrives later
             if fix is not None:
                 raise RuntimeError(f"follower {i}: a fix arrived at {tau} s, when it was taken (latency 0)")
@@ -233,6 +243,26 @@ class FleetSensing:
         else:
             est.estimator.imu_taken(code, tau, accel, gyro)
             est.fuse_and_output(tau, fix, baro_m, mag_frd, record)
+
+    def _queue(self, i: int, fix: GnssFix) -> None:
+        """A fix taken, into follower ``i``'s ring of fixes to deliver (as ``SensorSuite.gnss`` queues it)."""
+        ring, (first, count) = self._pending[i], self._pending_at[i].tolist()
+        if count == ring.shape[0]:
+            raise RuntimeError(f"follower {i}: more than {count} GNSS fixes in flight")
+        row = ring[(first + count) % ring.shape[0]]
+        row[0:3] = fix.t_arrival_s, eb.EV_GNSS, fix.t_valid_s
+        row[3:6], row[6:9], row[9:12] = fix.p_ned, fix.v_ned, (fix.eph_m, fix.epv_m, fix.sacc_mps)
+        self._pending_at[i, 1] = count + 1
+
+    def _delivered(self, i: int, tau: float) -> GnssSample | None:
+        """The first fix of follower ``i``'s ring when it is delivered by ``tau`` (s), taken off it; else None."""
+        ring, (first, count) = self._pending[i], self._pending_at[i].tolist()
+        if count == 0 or ring[first, 0] > tau + 1e-9:
+            return None
+        row = ring[first]
+        self._pending_at[i] = (first + 1) % ring.shape[0], count - 1
+        return GnssSample(float(row[2]), row[3:6].copy(), row[6:9].copy(), float(row[9]), float(row[10]),
+                          float(row[11]))
 
     def _sense(self, i: int, tau_us: int, x: np.ndarray, a_ned: np.ndarray, record: bool) -> None:
         """One inner sample of follower ``i`` at sensor time ``tau_us``: read, feed."""
