@@ -24,6 +24,7 @@ from heliform.geodesy import ned_to_geodetic
 from heliform.jit import kernel
 from heliform.kinematics import rotation
 from heliform.sensor_profiles import PREROLL_S, SENSOR_STREAM, SensorProfile
+from sitl.gnss_model import DROP_BLOCK, G_K, GNSS_BLOCK, fill_block, gnss_draws_short, gnss_row, gnss_take, gnss_width
 
 __all__ = ["FleetSensors", "GnssFix", "SensorReading", "SensorSuite", "sensor_seed"]
 
@@ -206,8 +207,9 @@ class SensorSuite:
         the IMU state ``(N_IMU_STATE,)`` (``S_*``: the packed figures, biases, scale errors, tone phases),
         the block of draws ``(IMU_BLOCK, IMU_DRAWS)``, the index of the next draw ``(1,)`` int64, the
         GNSS watch ``(2,)`` (:meth:`gnss`), the baro's and magnetometer's row ``(N_AUX,)`` (``A_*``), their
-        blocks of draws ``(AUX_BLOCK * 2,)`` and ``(AUX_BLOCK, 3)`` and the indices of their next draws ``(2,)``
-        int64; arrays of its own when None.
+        blocks of draws ``(AUX_BLOCK * 2,)`` and ``(AUX_BLOCK, 3)``, the indices of the next draws of those
+        and of the GNSS's two blocks ``(4,)`` int64, the GNSS receiver's row ``(gnss_width(outages),)`` and
+        its blocks ``(GNSS_BLOCK,)`` and ``(DROP_BLOCK,)`` (``sitl.gnss_model``); arrays of its own when None.
 
     Attributes
     ----------
@@ -225,18 +227,20 @@ class SensorSuite:
         self.profile = profile
         self.dt_s = float(dt_s)
         self.g = float(g)
-        streams = np.random.SeedSequence(seed).spawn(5)
-        self._rng_imu, self._rng_gnss, self._rng_baro, self._rng_mag, self._rng_turn_on = (
+        streams = np.random.SeedSequence(seed).spawn(6)
+        self._rng_imu, self._rng_gnss, self._rng_baro, self._rng_mag, self._rng_turn_on, self._rng_dropout = (
             np.random.default_rng(s) for s in streams
         )
         imu, mag = profile.imu, profile.mag
         exact = profile.exact
         turn_on = self._rng_turn_on.standard_normal(15) * (0.0 if exact else 1.0)
         # the IMU's state in one row (S_*), which a fleet's kernel reads as a row of FleetSensors' arrays
+        all_outages = tuple(profile.gnss.outages) + tuple((float(a), float(b)) for a, b in outages)
         (state, self._imu_normals, self._imu_next, self._gnss_watch, self._aux, self._baro_normals,
-         self._mag_normals, self._aux_next) = storage or (
+         self._mag_normals, self._aux_next, self._gnss, self._gnss_normals, self._drop_uniforms) = storage or (
             np.zeros(N_IMU_STATE), np.zeros((IMU_BLOCK, IMU_DRAWS)), np.zeros(1, dtype=np.int64), np.zeros(2),
-            np.zeros(N_AUX), np.zeros(2 * AUX_BLOCK), np.zeros((AUX_BLOCK, 3)), np.zeros(2, dtype=np.int64))
+            np.zeros(N_AUX), np.zeros(2 * AUX_BLOCK), np.zeros((AUX_BLOCK, 3)), np.zeros(4, dtype=np.int64),
+            np.zeros(gnss_width(len(all_outages))), np.zeros(GNSS_BLOCK), np.zeros(DROP_BLOCK))
         self._imu_state = state
         self._imu_prm = state[0:N_IMU]
         self.gyro_bias, self.accel_bias = state[S_GYRO_BIAS:S_GYRO_BIAS + 3], state[S_ACCEL_BIAS:S_ACCEL_BIAS + 3]
@@ -261,21 +265,13 @@ class SensorSuite:
         self._aux[[A_BARO_TAU, A_BARO_WALK, A_BARO_NOISE, A_BARO_H, A_BARO_DRIFT, A_BARO_LAST, A_MAG_NOISE]] = (
             baro.tau_s, baro.drift_walk, baro.noise_sigma, math.nan, 0.0, math.nan, mag.noise_sigma)
         self._aux[A_EARTH:A_EARTH + 3] = self.earth_field
-        self._aux_next[:] = (2 * AUX_BLOCK, AUX_BLOCK)  # no draws yet
+        self._aux_next[:] = (2 * AUX_BLOCK, AUX_BLOCK, GNSS_BLOCK, DROP_BLOCK)  # no draws yet
         self._R = np.zeros((3, 3))
-        gnss = profile.gnss
-        self.outages = tuple(gnss.outages) + tuple((float(a), float(b)) for a, b in outages)
-        self._gnss_k = 0  # index of the next fix
+        self.outages = all_outages
+        gnss_row(profile.gnss, all_outages, self._gnss)
         self._gnss_watch[:] = (-1e-9, math.inf)  # as gnss() leaves it (the fix 0 is due at once)
-        self._gnss_last_s: float | None = None
-        self._gnss_markov = np.zeros(3)
-        # the fix's Gauss-Markov and white sigmas (3, m: horizontal twice, vertical) and its reported accuracies
-        self._gnss_figures = (np.array([gnss.horizontal_markov_sigma] * 2 + [gnss.vertical_markov_sigma]),
-                              np.array([gnss.horizontal_sigma] * 2 + [gnss.vertical_sigma]),
-                              math.hypot(gnss.horizontal_sigma, gnss.horizontal_markov_sigma),
-                              math.hypot(gnss.vertical_sigma, gnss.vertical_markov_sigma))
+        self._fix_out = np.zeros(11)
         self._gnss_pending: deque[GnssFix] = deque()
-        self._random_outage_until_s = -1.0
 
     # -- IMU -------------------------------------------------------------------------------------
     def imu(self, t_s: float, x: np.ndarray, a_ned: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -316,45 +312,6 @@ class SensorSuite:
             self._imu_next[0] = 0
 
     # -- GNSS ------------------------------------------------------------------------------------
-    def _in_outage(self, t_s: float) -> bool:
-        if any(start <= t_s < end for start, end in self.outages):
-            return True
-        gnss = self.profile.gnss
-        if t_s < self._random_outage_until_s:
-            return True
-        # one Bernoulli draw per fix: P(an outage starts within one fix period)
-        random = gnss.dropout_rate_hz > 0.0 and not self.profile.exact
-        if random and self._rng_gnss.random() < 1.0 - math.exp(-gnss.dropout_rate_hz / gnss.rate_hz):
-            self._random_outage_until_s = t_s + self._rng_gnss.exponential(gnss.dropout_mean_s)
-            return True
-        return False
-
-    def _sample_fix(self, t_s: float, x: np.ndarray) -> GnssFix:
-        """The fix valid at ``t_s`` of the true state ``x``: the Gauss-Markov error ``e <- a e + sigma sqrt(1 -
-        a^2) n`` (``a = exp(-dt / tau)``; the first in its steady state, ``sigma n``), white position noise, white
-        velocity noise. Their draws are taken in one call, in that order (the same numbers as one call each)."""
-        gnss = self.profile.gnss
-        p = np.array(x[0:3], dtype=float)
-        v = np.array(x[3:6], dtype=float)
-        if self.profile.exact:
-            return GnssFix(t_s, t_s, p, v, gnss.fix_type, 0.0, 0.0, 0.0, gnss.satellites)
-        sigma_m, sigma_w, eph, epv = self._gnss_figures
-        first, tau = self._gnss_last_s is None, gnss.markov_tau_s
-        markov = first or tau > 0.0
-        n = self._rng_gnss.standard_normal(9 if markov else 6)
-        if first:
-            self._gnss_markov = sigma_m * n[0:3]  # start in steady state
-        elif markov:
-            a = math.exp(-(t_s - self._gnss_last_s) / tau)
-            self._gnss_markov *= a
-            self._gnss_markov += sigma_m * math.sqrt(max(0.0, 1.0 - a * a)) * n[0:3]
-        self._gnss_last_s = t_s
-        k = 3 if markov else 0
-        p = p + self._gnss_markov + sigma_w * n[k:k + 3]
-        v = v + gnss.velocity_sigma * n[k + 3:k + 6]
-        return GnssFix(t_s, t_s + gnss.latency_s, p, v, gnss.fix_type, eph, epv, gnss.velocity_sigma,
-                       gnss.satellites)
-
     def gnss(self, t_s: float, x: np.ndarray) -> GnssFix | None:
         """The GNSS fix delivered at ``t_s``, or None when none is due (or in an outage).
 
@@ -372,17 +329,34 @@ class SensorSuite:
 
     def take_fix(self, t_s: float, x: np.ndarray) -> GnssFix | None:
         """The fix valid at ``t_s`` when one is due (every ``1 / rate_hz``; None otherwise, or in an outage), of the
-        true state ``x`` at ``t_s``; its delivery at ``t_arrival_s`` is the caller's (:meth:`gnss` queues it).
-        ``gnss_watch[0]`` holds the time of the next (less 1e-9 s): nothing is due before it."""
-        gnss = self.profile.gnss
+        true state ``x`` at ``t_s`` (:func:`sitl.gnss_model.gnss_take`; the profile ``truth``: exact); its delivery
+        at ``t_arrival_s`` is the caller's (:meth:`gnss` queues it). ``gnss_watch[0]`` holds the time of the next
+        (less 1e-9 s): nothing is due before it."""
+        gnss, g = self.profile.gnss, self._gnss
         fix = None
-        if t_s >= self._gnss_k / gnss.rate_hz - 1e-9:
-            # skip the fixes of any missed periods; the k-th is valid at k / rate (no drift)
-            self._gnss_k = max(self._gnss_k + 1, math.floor(t_s * gnss.rate_hz + 1e-9) + 1)
-            if not self._in_outage(t_s):
-                fix = self._sample_fix(t_s, x)
-        self._gnss_watch[0] = self._gnss_k / gnss.rate_hz - 1e-9
+        if t_s >= self._gnss_watch[0]:
+            if self.profile.exact:
+                g[G_K] = max(g[G_K] + 1.0, math.floor(t_s * gnss.rate_hz + 1e-9) + 1.0)
+                if not any(start <= t_s < end for start, end in self.outages):
+                    p, v = np.array(x[0:3], dtype=float), np.array(x[3:6], dtype=float)
+                    fix = GnssFix(t_s, t_s, p, v, gnss.fix_type, 0.0, 0.0, 0.0, gnss.satellites)
+            else:
+                self.draw_gnss_draws()
+                o = self._fix_out
+                if gnss_take(float(t_s), np.ascontiguousarray(x, dtype=float), g, self._gnss_normals,
+                             self._drop_uniforms, self._aux_next, o):
+                    fix = GnssFix(float(o[0]), float(o[1]), o[2:5].copy(), o[5:8].copy(), gnss.fix_type,
+                                  float(o[8]), float(o[9]), float(o[10]), gnss.satellites)
+        self._gnss_watch[0] = g[G_K] / gnss.rate_hz - 1e-9
         return fix
+
+    def draw_gnss_draws(self) -> None:
+        """The GNSS's blocks refilled (the unused draws first) where fewer than a fix may take are left."""
+        nxt = self._aux_next
+        if gnss_draws_short(self._gnss, self._gnss_normals, self._drop_uniforms, nxt):
+            fill_block(self._gnss_normals, int(nxt[2]), self._rng_gnss.standard_normal)
+            fill_block(self._drop_uniforms, int(nxt[3]), self._rng_dropout.random)
+            nxt[2:4] = 0
 
     # -- barometer and magnetometer --------------------------------------------------------------
     def baro(self, t_s: float, x: np.ndarray) -> float:
@@ -485,7 +459,10 @@ class FleetSensors:
         ``(N, IMU_BLOCK, IMU_DRAWS)``, ``(N,)`` int64 and ``(N, 2)``, for a kernel that samples every IMU at once.
     aux, baro_normals, mag_normals, aux_next : ndarray
         The suites' baro and magnetometer state and draws, a row each: ``(N, N_AUX)``, ``(N, 2 AUX_BLOCK)``,
-        ``(N, AUX_BLOCK, 3)`` and ``(N, 2)`` int64.
+        ``(N, AUX_BLOCK, 3)`` and ``(N, 4)`` int64 (the next draws of those two and of the GNSS's two blocks).
+    gnss, gnss_normals, drop_uniforms : ndarray
+        The suites' GNSS receivers (``sitl.gnss_model``), a row each: ``(N, gnss_width(outages))``,
+        ``(N, GNSS_BLOCK)`` and ``(N, DROP_BLOCK)``.
     """
 
     def __init__(self, profile: SensorProfile, indices, seed: int, inner_us: int, g: float = 9.81) -> None:
@@ -499,11 +476,14 @@ class FleetSensors:
         n = len(indices)
         self.imu_state, self.imu_next = np.zeros((n, N_IMU_STATE)), np.zeros(n, dtype=np.int64)
         self.imu_normals, self.gnss_watch = np.zeros((n, IMU_BLOCK, IMU_DRAWS)), np.zeros((n, 2))
-        self.aux, self.aux_next = np.zeros((n, N_AUX)), np.zeros((n, 2), dtype=np.int64)
+        self.aux, self.aux_next = np.zeros((n, N_AUX)), np.zeros((n, 4), dtype=np.int64)
         self.baro_normals, self.mag_normals = np.zeros((n, 2 * AUX_BLOCK)), np.zeros((n, AUX_BLOCK, 3))
+        self.gnss = np.zeros((n, gnss_width(len(gnss.outages))))
+        self.gnss_normals, self.drop_uniforms = np.zeros((n, GNSS_BLOCK)), np.zeros((n, DROP_BLOCK))
         self.suites = [SensorSuite(self.profile, sensor_seed(seed, i), inner_us * 1e-6, g=g, storage=(
             self.imu_state[r], self.imu_normals[r], self.imu_next[r:r + 1], self.gnss_watch[r], self.aux[r],
-            self.baro_normals[r], self.mag_normals[r], self.aux_next[r])) for r, i in enumerate(indices)]
+            self.baro_normals[r], self.mag_normals[r], self.aux_next[r], self.gnss[r], self.gnss_normals[r],
+            self.drop_uniforms[r])) for r, i in enumerate(indices)]
 
     def draw_imu_normals(self) -> None:
         """Every suite's next block of IMU draws where its last is used up (:meth:`SensorSuite.draw_imu_normals`),
@@ -511,6 +491,7 @@ class FleetSensors:
         for suite in self.suites:
             suite.draw_imu_normals()
             suite.draw_aux_normals()
+            suite.draw_gnss_draws()
 
     def read(self, row: int, tau_us: int, x: np.ndarray, a_ned: np.ndarray) -> SensorReading:
         """The sensors of vehicle ``row`` at the IMU sample ``tau_us`` (sensors' clock) of true state ``x (12,)``

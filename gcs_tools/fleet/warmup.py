@@ -133,7 +133,9 @@ def warm_up_kernels(say: Callable[[str], None] = print, variants: tuple[str, ...
     from sitl.sensors import SensorSuite
 
     x = np.zeros(12)
-    SensorSuite(load_sensor_profile("rtk"), 0, 2e-3).imu(0.0, x, np.zeros(3))
+    suite = SensorSuite(load_sensor_profile("rtk"), 0, 2e-3)
+    suite.imu(0.0, x, np.zeros(3))
+    suite.gnss(0.0, x)
     say("warmup: the in-process sensing of a fleet (its pre-roll and one sample)")
     from gcs_tools.sim.sensing import fleet_sensing
 

@@ -207,8 +207,6 @@ def run_inprocess(
     wall = time.perf_counter() - start
     if progress is not None:
         progress(1.0)
-    if x_hat is not None:  # every step holds the estimate of the last inner sample (k = 0 is one)
-        x_hat = x_hat[np.searchsorted(inner_samples, np.arange(steps), side="right") - 1]
 
     t_axis = np.arange(steps) * dt
     delta, delta_dot = _slot_series(slots, t_axis, n)
@@ -221,8 +219,13 @@ def run_inprocess(
         outer_w_norm=np.sqrt(trace.out_w2), outer_rho=trace.out_rho, inner_w_norm=np.sqrt(trace.in_w2),
         inner_rho=trace.in_rho, graph=graph, limits=_input_limits(scenario), inner_period_s=inner_us * 1e-6,
         outer_period_s=outer_us * 1e-6, wall_s=wall, info=_info(variant, seed, duration, dt, config, sensing, sensors),
-        x_hat=x_hat,
+        x_hat=None if x_hat is None else _held(x_hat, inner_samples, steps),
     )
+
+
+def _held(at_inner: np.ndarray, inner_samples: list[int], steps: int) -> np.ndarray:
+    """``(steps, ...)``: at every step the row of ``at_inner`` of its last inner sample (step 0 is one)."""
+    return at_inner[np.searchsorted(inner_samples, np.arange(steps), side="right") - 1]
 
 
 def _info(variant: str, seed: int, duration: float, dt: float, config: ControllerConfig,

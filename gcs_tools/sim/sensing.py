@@ -41,7 +41,7 @@ from fcs.control.sensing import (
     profile_estimator_config,
     vehicle_estimate,
 )
-from gcs_tools.sim.sensing_kernel import GNSS_TAKEN, sense_fleet
+from gcs_tools.sim.sensing_kernel import sense_fleet
 from heliform.sensor_profiles import PREROLL_S, SensorProfile, load_sensor_profile
 from sitl.disturbances import DisturbanceSample
 from sitl.fleet import FleetPlant
@@ -116,15 +116,15 @@ class FleetSensing:
         self._pending = np.zeros((n, math.ceil(gnss.latency_s * gnss.rate_hz) + 2, 1 + eb.EW))
         self._pending_at = np.zeros((n, 2), dtype=np.int64)
         self._aux = np.zeros((n, 4))  # the baro and magnetometer samples the fleet's call took
-        self._gnss_delayed = self.sensors.profile.gnss.latency_s > 1e-9  # a fix never arrives when it is taken
         self._held = (np.zeros((n, 4)), np.zeros((n, 1)), np.zeros((n, 3)))  # no plant in the pre-roll
         # the fused call runs the compiled kernels; the numpy reference path (no numba) feeds vehicle by vehicle
         self._fused = self.fused and all(e.estimator.compiled for e in self.estimates)
         s = self.sensors  # the arguments of sense_fleet that are the same arrays at every call
         self._fixed_args = (
-            (s.imu_state, s.imu_normals, s.imu_next, s.gnss_watch, s.aux, (s.baro_normals, s.mag_normals), s.aux_next),
-            (self._gnss_delayed, self._pending, self._pending_at, self.rows, self.book, self.nominal, self.P,
-             self.hist, self.hist_P, self.hist_ev, self.x_hat),
+            (s.imu_state, s.imu_normals, s.imu_next, s.gnss_watch, s.aux,
+             (s.baro_normals, s.mag_normals, s.gnss_normals, s.drop_uniforms), s.aux_next, s.gnss),
+            (self._pending, self._pending_at, self.rows, self.book, self.nominal, self.P, self.hist, self.hist_P,
+             self.hist_ev, self.x_hat),
             (self._imu, self._aux, self._gnss_due, self._codes))
         self._preroll_us = s.preroll_us
 
@@ -212,26 +212,17 @@ class FleetSensing:
             sensors.draw_imu_normals()
             left = sense_fleet(*args)
         if left:
-            codes, gnss_due = self._codes.tolist(), self._gnss_due.tolist()
-            for i, code in enumerate(codes):
-                if code != VEHICLE_DONE or gnss_due[i]:
-                    self._finish(i, code, tau_us, x[i], baro, mag, record)
+            for i, code in enumerate(self._codes.tolist()):
+                if code != VEHICLE_DONE:
+                    self._finish(i, code, tau_us, baro, mag, record)
         return d
 
-    def _finish(self, i: int, code: int, tau_us: int, x: np.ndarray, baro: bool, mag: bool, record: bool) -> None:
-        """What :func:`sense_fleet` left of follower ``i``'s sample ``code`` at ``tau_us``: the fix the world takes
-        (when due) and the one delivered (when due and not fused there), the baro and mag samples the call took,
-        then the rest of :meth:`VehicleEstimate.feed`."""
+    def _finish(self, i: int, code: int, tau_us: int, baro: bool, mag: bool, record: bool) -> None:
+        """What :func:`sense_fleet` left of follower ``i``'s sample ``code`` at ``tau_us`` (a coast across a gap, the
+        alignment): the fix delivered with it, the baro and mag samples the call took, the rest of
+        :meth:`VehicleEstimate.feed`."""
         tau = tau_us * 1e-6
-        if self._gnss_due[i] & GNSS_TAKEN:
-            taken = self.sensors.suites[i].take_fix(tau, x)
-            if taken is not None:
-                self._queue(i, taken)
-        fix = self._delivered(i, tau)
-        if code == VEHICLE_DONE:  # the sample is done: the world took a fix that arrives later
-            if fix is not None:
-                raise RuntimeError(f"follower {i}: a fix arrived at {tau} s, when it was taken (latency 0)")
-            return
+        fix = self._delivered(i, tau) if self._gnss_due[i] else None
         baro_m = float(self._aux[i, 0]) if baro else None
         mag_frd = self._aux[i, 1:4].copy() if mag else None
         accel, gyro = self._imu[i, 0:3], self._imu[i, 3:6]
@@ -243,16 +234,6 @@ class FleetSensing:
         else:
             est.estimator.imu_taken(code, tau, accel, gyro)
             est.fuse_and_output(tau, fix, baro_m, mag_frd, record)
-
-    def _queue(self, i: int, fix: GnssFix) -> None:
-        """A fix taken, into follower ``i``'s ring of fixes to deliver (as ``SensorSuite.gnss`` queues it)."""
-        ring, (first, count) = self._pending[i], self._pending_at[i].tolist()
-        if count == ring.shape[0]:
-            raise RuntimeError(f"follower {i}: more than {count} GNSS fixes in flight")
-        row = ring[(first + count) % ring.shape[0]]
-        row[0:3] = fix.t_arrival_s, eb.EV_GNSS, fix.t_valid_s
-        row[3:6], row[6:9], row[9:12] = fix.p_ned, fix.v_ned, (fix.eph_m, fix.epv_m, fix.sacc_mps)
-        self._pending_at[i, 1] = count + 1
 
     def _delivered(self, i: int, tau: float) -> GnssSample | None:
         """The first fix of follower ``i``'s ring when it is delivered by ``tau`` (s), taken off it; else None."""

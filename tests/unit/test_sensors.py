@@ -299,3 +299,49 @@ def test_the_compiled_imu_kernel_matches_its_python_source_to_1e_12() -> None:
             outs.append(np.concatenate([out, copies[5], copies[6]]))
         worst = max(worst, float(np.max(np.abs(outs[0] - outs[1]))))
     assert worst < 1e-12, worst
+
+
+def _gnss_fixes_in_numpy(prof, seed: int, times: list[float], outages: tuple) -> list[tuple]:
+    """The GNSS model of ``sitl.gnss_model`` written out in NumPy, one call to the GNSS stream per fix (its 9 or 6
+    normals, in the order Markov, white position, white velocity): ``(t_valid, t_arrival, p, v)`` per fix."""
+    g = prof.gnss
+    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(6)[1])  # the GNSS's stream
+    sm = np.array([g.horizontal_markov_sigma] * 2 + [g.vertical_markov_sigma])
+    sw = np.array([g.horizontal_sigma] * 2 + [g.vertical_sigma])
+    k, last, e, fixes = 0, None, np.zeros(3), []
+    for t in times:
+        if t < k / g.rate_hz - 1e-9:
+            continue
+        k = max(k + 1, math.floor(t * g.rate_hz + 1e-9) + 1)
+        if any(a <= t < b for a, b in outages):
+            continue
+        markov = last is None or g.markov_tau_s > 0.0
+        n = rng.standard_normal(9 if markov else 6)
+        if last is None:
+            e = sm * n[0:3]
+        elif markov:
+            a = math.exp(-(t - last) / g.markov_tau_s)
+            e = e * a + sm * math.sqrt(1.0 - a * a) * n[0:3]
+        last = t
+        w = 3 if markov else 0
+        fixes.append((t, t + g.latency_s, X[0:3] + e + sw * n[w:w + 3], X[3:6] + g.velocity_sigma * n[w + 3:w + 6]))
+    return fixes
+
+
+@pytest.mark.parametrize(("profile", "markov_tau_s"), [("rtk", None), ("standard", None), ("standard", 0.0)])
+def test_the_gnss_kernel_takes_the_fixes_its_model_in_numpy_takes_from_the_same_stream(profile, markov_tau_s) -> None:
+    """200 s of fixes at 10 or 5 Hz (past several of the kernel's blocks of draws), with a scheduled outage,
+    through ``SensorSuite.take_fix``, against the model drawn one fix at a time (bit for bit)."""
+    prof = load_sensor_profile(profile)
+    if markov_tau_s is not None:
+        prof = dataclasses.replace(prof, gnss=dataclasses.replace(prof.gnss, markov_tau_s=markov_tau_s))
+    outages = ((20.0, 25.5),)
+    suite = SensorSuite(prof, 11, DT, outages=outages)
+    times = [k * 0.01 for k in range(20000)]
+    got = [(f.t_valid_s, f.t_arrival_s, f.p_ned, f.v_ned) for t in times if (f := suite.take_fix(t, X)) is not None]
+    want = _gnss_fixes_in_numpy(prof, 11, times, outages)
+    assert len(got) == len(want) > 900
+    for (t, ta, p, v), (t_ref, ta_ref, p_ref, v_ref) in zip(got, want, strict=True):
+        assert (t, ta) == (t_ref, ta_ref)
+        np.testing.assert_array_equal(p, p_ref)
+        np.testing.assert_array_equal(v, v_ref)
