@@ -1,7 +1,8 @@
 """The small products of the error-state Kalman filter's covariance (``fcs.control.eskf_math``): a sandwich
-``F P F^T`` with ``F`` the identity but for a few sparse rows, a product with a sparse matrix's transpose, the
-symmetrisation, and the gain's linear solve. Each sum runs over its terms in a fixed order, so the compiled and
-the plain-Python paths agree term by term. Plain float/ndarray code.
+``F P F^T`` with ``F`` the identity but for a diagonal block (the error reset's) or for the transition's rows
+(written out), a product with a sparse matrix's transpose, the symmetrisation, and the gain's linear solve.
+Each sum runs over its terms in a fixed order, so the compiled and the plain-Python paths agree term by term.
+Plain float/ndarray code.
 """
 
 from __future__ import annotations
@@ -10,37 +11,29 @@ import numpy as np
 
 from heliform.jit import kernel
 
-__all__ = ["gain_transposed", "sandwich_rows", "symmetrise", "times_transpose"]
+__all__ = ["gain_transposed", "sandwich_block", "sandwich_transition", "symmetrise", "times_transpose"]
 
 
 @kernel
-def sandwich_rows(first, cols, vals, count, P):
-    """``P <- F P F^T`` in place, ``F`` (n x n) the identity but for its rows ``first + i`` (``i < r``, ``r`` the
-    rows of ``cols``), each holding ``vals[i, :count[i]]`` at columns ``cols[i, :count[i]]`` (increasing).
-
-    Only those rows of ``F P``, and then those columns of its product with ``F^T``, differ from ``P``; each of
-    their sums runs over the row's entries in order from 0.0, as a dense product skipping zeros would.
-    """
-    n, r = P.shape[0], cols.shape[0]
-    FP = np.empty((r, n))
-    for i in range(r):
-        for j in range(n):
-            acc = 0.0
-            for q in range(count[i]):
-                acc += vals[i, q] * P[cols[i, q], j]
-            FP[i, j] = acc
-    for i in range(r):
-        for j in range(n):
-            P[first + i, j] = FP[i, j]
-    row = np.empty(r)
-    for i in range(n):
-        for j in range(r):
-            acc = 0.0
-            for q in range(count[j]):
-                acc += P[i, cols[j, q]] * vals[j, q]
-            row[j] = acc
-        for j in range(r):
-            P[i, first + j] = row[j]
+def sandwich_block(first, G, P):
+    """``P <- F P F^T`` in place, ``F`` (n x n) the identity but for its diagonal block ``G`` (3 x 3) at rows and
+    columns ``first:first + 3``: only those rows of ``F P``, then those columns of the product with ``F^T``, differ
+    from ``P``; each of their sums runs over the block's row in order from 0.0."""
+    n = P.shape[0]
+    T = np.empty((3, n))
+    for c in range(n):
+        p0, p1, p2 = P[first, c], P[first + 1, c], P[first + 2, c]
+        for a in range(3):
+            T[a, c] = ((0.0 + G[a, 0] * p0) + G[a, 1] * p1) + G[a, 2] * p2
+    for a in range(3):
+        for c in range(n):
+            P[first + a, c] = T[a, c]
+    for r in range(n):
+        q0, q1, q2 = P[r, first], P[r, first + 1], P[r, first + 2]
+        for a in range(3):
+            T[a, 0] = ((0.0 + q0 * G[a, 0]) + q1 * G[a, 1]) + q2 * G[a, 2]
+        for a in range(3):
+            P[r, first + a] = T[a, 0]
 
 
 @kernel
@@ -111,3 +104,36 @@ def gain_transposed(PHt, S):
                 acc -= A[col, c] * B[c, i]
             B[col, i] = acc / A[col, col]
     return B
+
+
+@kernel
+def sandwich_transition(P, dt, A, B, E):
+    """``P <- F P F^T`` in place for the transition ``F`` of ``fcs.control.eskf_math.eskf_propagate`` (18 x 18):
+    the identity but for its rows 0-8, ``F[i, 3 + i] = dt``; ``F[3 + i, 6:9] = A[i]``, ``F[3 + i, 12:15] = B[i]``;
+    ``F[6 + j, 6:9] = E[j]``, ``F[6 + j, 9 + j] = -dt`` (``A``, ``B``, ``E`` (3, 3)).
+
+    Each sum runs over the row's entries in increasing column from 0.0, as a dense product would, written out
+    without index arrays (the loops over the columns then vectorise).
+    """
+    n = P.shape[0]
+    T = np.empty((9, n))
+    for c in range(n):
+        for i in range(3):
+            T[i, c] = (0.0 + 1.0 * P[i, c]) + dt * P[3 + i, c]
+            T[3 + i, c] = ((((((0.0 + 1.0 * P[3 + i, c]) + A[i, 0] * P[6, c]) + A[i, 1] * P[7, c]) + A[i, 2] * P[8, c])
+                            + B[i, 0] * P[12, c]) + B[i, 1] * P[13, c]) + B[i, 2] * P[14, c]
+            T[6 + i, c] = (((0.0 + E[i, 0] * P[6, c]) + E[i, 1] * P[7, c]) + E[i, 2] * P[8, c]) + (-dt) * P[9 + i, c]
+    for r in range(9):
+        for c in range(n):
+            P[r, c] = T[r, c]
+    for r in range(n):
+        q6, q7, q8 = P[r, 6], P[r, 7], P[r, 8]
+        q12, q13, q14 = P[r, 12], P[r, 13], P[r, 14]
+        o = np.empty(9)
+        for j in range(3):
+            o[j] = (0.0 + P[r, j] * 1.0) + P[r, 3 + j] * dt
+            o[3 + j] = ((((((0.0 + P[r, 3 + j] * 1.0) + q6 * A[j, 0]) + q7 * A[j, 1]) + q8 * A[j, 2]) + q12 * B[j, 0])
+                        + q13 * B[j, 1]) + q14 * B[j, 2]
+            o[6 + j] = (((0.0 + q6 * E[j, 0]) + q7 * E[j, 1]) + q8 * E[j, 2]) + P[r, 9 + j] * (-dt)
+        for j in range(9):
+            P[r, j] = o[j]

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from fcs.control.eskf_linalg import gain_transposed, sandwich_rows, symmetrise, times_transpose
+from fcs.control.eskf_linalg import gain_transposed, sandwich_block, sandwich_transition, symmetrise, times_transpose
 from heliform.jit import kernel
 
 __all__ = [
@@ -244,25 +244,17 @@ def eskf_propagate(x, P, dt, accel, gyro, gravity, q_diag):
         x[3 + i] += a_n * dt
     t0, t1, t2 = w0 * dt, w1 * dt, w2 * dt
     angle = _turn_quaternion(x, t0, t1, t2)
-    # F (Sola eq. 269) is the identity but for its rows 0-8, kept sparse: row i's entries F[i, cols[i, :]]
-    cols = np.empty((9, 7), dtype=np.int64)
-    vals = np.empty((9, 7))
-    count = np.empty(9, dtype=np.int64)
+    # F (Sola eq. 269) is the identity but for its rows 0-8: dt on dv (rows 0-2), A = -R [a_b]x dt on dtheta and
+    # B = -R dt on db_a (rows 3-5), E = Exp([w dt]x)^T on dtheta and -dt on db_g (rows 6-8)
+    A, B, E = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     K = np.empty((3, 3))  # skew(a_b)
     K[0, 0], K[0, 1], K[0, 2] = 0.0, -a2, a1
     K[1, 0], K[1, 1], K[1, 2] = a2, 0.0, -a0
     K[2, 0], K[2, 1], K[2, 2] = -a1, a0, 0.0
     for i in range(3):
-        cols[i, 0], vals[i, 0], cols[i, 1], vals[i, 1] = i, 1.0, 3 + i, dt
-        count[i] = 2
-        cols[3 + i, 0], vals[3 + i, 0] = 3 + i, 1.0
         for j in range(3):
-            cols[3 + i, 1 + j] = 6 + j
-            vals[3 + i, 1 + j] = -(R[i, 0] * K[0, j] + R[i, 1] * K[1, j] + R[i, 2] * K[2, j]) * dt
-            cols[3 + i, 4 + j] = 12 + j
-            vals[3 + i, 4 + j] = -R[i, j] * dt
-        count[3 + i] = 7
-    # rows 6-8: Exp([w dt]x)^T (Rodrigues) on dtheta, -dt on the gyro bias
+            A[i, j] = -(R[i, 0] * K[0, j] + R[i, 1] * K[1, j] + R[i, 2] * K[2, j]) * dt
+            B[i, j] = -R[i, j] * dt
     K[0, 0], K[0, 1], K[0, 2] = 0.0, -t2, t1
     K[1, 0], K[1, 1], K[1, 2] = t2, 0.0, -t0
     K[2, 0], K[2, 1], K[2, 2] = -t1, t0, 0.0
@@ -270,14 +262,11 @@ def eskf_propagate(x, P, dt, accel, gyro, gravity, q_diag):
         c1, c2 = 1.0, 0.0
     else:
         c1, c2 = math.sin(angle) / angle, (1.0 - math.cos(angle)) / (angle * angle)
-    for j in range(3):
+    for j in range(3):  # Rodrigues
         for i in range(3):
             kk = K[i, 0] * K[0, j] + K[i, 1] * K[1, j] + K[i, 2] * K[2, j]
-            cols[6 + j, i] = 6 + i
-            vals[6 + j, i] = (1.0 if i == j else 0.0) + c1 * K[i, j] + c2 * kk
-        cols[6 + j, 3], vals[6 + j, 3] = 9 + j, -dt
-        count[6 + j] = 4
-    sandwich_rows(0, cols, vals, count, P)
+            E[j, i] = (1.0 if i == j else 0.0) + c1 * K[i, j] + c2 * kk
+    sandwich_transition(P, dt, A, B, E)
     for i in range(n):
         P[i, i] += q_diag[i]
     symmetrise(P)
@@ -400,13 +389,14 @@ def eskf_correct(x, P, H, residual, noise_var, PHt, S):
         dx[i] = acc
     # Joseph form (I - K H) P (I - K H)^T + K R K^T, in O(m n^2): M = (I - K H) P = P - K (P H^T)^T (P is
     # symmetric), then M (I - K H)^T + K R K^T = M - (M H^T - K R) K^T
-    M = np.empty((n, n))
+    # (each element's terms are taken in increasing r; the loops over j run along rows, and vectorise)
+    HP = PHt.T.copy()  # (m, n)
+    M = P.copy()
     for i in range(n):
-        for j in range(n):
-            acc = P[i, j]
-            for r in range(m):
-                acc -= B[r, i] * PHt[j, r]
-            M[i, j] = acc
+        for r in range(m):
+            b = B[r, i]
+            for j in range(n):
+                M[i, j] -= b * HP[r, j]
     C = np.empty((n, m))
     times_transpose(M, H, C)
     for i in range(n):
@@ -414,10 +404,11 @@ def eskf_correct(x, P, H, residual, noise_var, PHt, S):
             C[i, r] -= B[r, i] * noise_var[r]
     for i in range(n):
         for j in range(n):
-            acc = M[i, j]
-            for r in range(m):
-                acc -= C[i, r] * B[r, j]
-            P[i, j] = acc
+            P[i, j] = M[i, j]
+        for r in range(m):
+            c = C[i, r]
+            for j in range(n):
+                P[i, j] -= c * B[r, j]
     # injection
     for i in range(6):
         x[i] += dx[i]
@@ -427,16 +418,11 @@ def eskf_correct(x, P, H, residual, noise_var, PHt, S):
         x[10 + i] += dx[9 + i]
     # reset Jacobian G = I with I - [dtheta/2]x in the attitude block: G P G^T changes rows and columns 6-8 only
     h0, h1, h2 = 0.5 * t0, 0.5 * t1, 0.5 * t2
-    cols = np.empty((3, 3), dtype=np.int64)
-    vals = np.empty((3, 3))
-    count = np.full(3, 3, dtype=np.int64)
-    for a in range(3):
-        for b in range(3):
-            cols[a, b] = 6 + b
-    vals[0, 0], vals[0, 1], vals[0, 2] = 1.0, h2, -h1
-    vals[1, 0], vals[1, 1], vals[1, 2] = -h2, 1.0, h0
-    vals[2, 0], vals[2, 1], vals[2, 2] = h1, -h0, 1.0
-    sandwich_rows(6, cols, vals, count, P)
+    G = np.empty((3, 3))
+    G[0, 0], G[0, 1], G[0, 2] = 1.0, h2, -h1
+    G[1, 0], G[1, 1], G[1, 2] = -h2, 1.0, h0
+    G[2, 0], G[2, 1], G[2, 2] = h1, -h0, 1.0
+    sandwich_block(6, G, P)
     symmetrise(P)
 
 

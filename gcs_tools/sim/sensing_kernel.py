@@ -76,8 +76,8 @@ def _world_fix(t_s, x, gnss, gnss_normals, drop_uniforms, aux_next, gnss_watch, 
 
 @kernel
 def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normals, imu_next, gnss_watch, aux,
-                aux_normals, aux_next, gnss, baro, mag, pending, pending_at, rows, book, nominal, P, hist, hist_P,
-                hist_ev, x_hat, record, imu_out, aux_out, gnss_due, codes):
+                baro_normals, mag_normals, gnss_normals, drop_uniforms, aux_next, gnss, baro, mag, pending, pending_at,
+                rows, book, nominal, P, hist, hist_P, hist_ev, x_hat, record, imu_out, aux_out, gnss_due, codes):
     """Every follower's sensors at ``tau_us`` and its estimator's sample (module docstring).
 
     Parameters
@@ -89,9 +89,9 @@ def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normal
     x, u, prm, d_acc, d_tau, d_wind : ndarray
         True states, applied inputs, true airframes and the disturbance at the current time and state
         (``FleetPlant.x``, ``u_applied``, ``prm``, ``disturbance_now``).
-    imu_state, normals, imu_next, gnss_watch, aux, aux_normals, aux_next, gnss : ndarray
-        The sensors' rows (``sitl.sensors.FleetSensors``; ``aux_normals`` its ``(baro_normals, mag_normals,
-        gnss_normals, drop_uniforms)``): the world's fix is taken here (``sitl.gnss_model.gnss_take``).
+    imu_state, normals, imu_next, gnss_watch, aux, baro_normals, mag_normals, gnss_normals, drop_uniforms : ndarray
+        The sensors' rows and blocks of draws (``sitl.sensors.FleetSensors``), with ``aux_next`` and ``gnss``:
+        the world's fix is taken here (``sitl.gnss_model.gnss_take``).
     baro, mag : bool
         A baro and a magnetometer sample are due.
     pending, pending_at : (N, M, 1 + EW) float and (N, 2) int
@@ -115,9 +115,9 @@ def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normal
         (nothing done: draw the next blocks and call again).
     """
     t_s = tau_us * 1e-6
-    if _short_of_draws(t_s, normals, imu_next, aux_normals, aux_next, gnss_watch, gnss, baro, mag):
+    if _short_of_draws(t_s, normals, imu_next, (baro_normals, mag_normals, gnss_normals, drop_uniforms), aux_next,
+                       gnss_watch, gnss, baro, mag):
         return -1
-    baro_normals, mag_normals, gnss_normals, drop_uniforms = aux_normals
     fix = np.empty(11)
     xdot = np.zeros(12)
     R = np.empty((3, 3))
