@@ -41,6 +41,7 @@ from fcs.control.sensing import (
     profile_estimator_config,
     vehicle_estimate,
 )
+from gcs_tools.sim import sensing_kernel as sk
 from gcs_tools.sim.sensing_kernel import sense_fleet
 from heliform.sensor_profiles import PREROLL_S, SensorProfile, load_sensor_profile
 from sitl.disturbances import DisturbanceSample
@@ -93,6 +94,9 @@ class FleetSensing:
     fused : bool
         One compiled call per sample for the fleet (module docstring) when the estimators run their compiled
         kernels; False: a read and a ``feed`` per vehicle.
+    est : (N, EST_WIDTH) ndarray
+        The buffer ``rows``, ``book``, ``nominal`` and ``x_hat`` are views of (``build`` makes it): the compiled
+        call reads a vehicle's from one row of it (``gcs_tools.sim.sensing_kernel.O_*``).
     """
 
     sensors: FleetSensors
@@ -107,15 +111,20 @@ class FleetSensing:
     hist_P: np.ndarray
     hist_ev: np.ndarray
     fused: bool = True
+    est: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.estimates)
-        self._imu, self._gnss_due, self._codes = np.zeros((n, 6)), np.zeros(n, np.int64), np.zeros(n, np.int64)
-        # the fixes taken and not yet delivered, a ring per vehicle: [t_arrival s, the update (EW,)], first, count
+        if self.est is None or self.rows.base is not self.est:
+            raise ValueError("FleetSensing: rows, book, nominal and x_hat must be views of est (FleetSensing.build)")
+        self._imu = self.est[:, sk.O_IMU:sk.O_IMU + 6]  # the IMU, baro and magnetometer samples the call took
+        self._aux = self.est[:, sk.O_AUX:sk.O_AUX + 4]
+        # the fixes taken and not yet delivered, a ring per vehicle: [t_arrival s, the update (EW,)]; its first slot
+        # and length, the GNSS flag and the code of each vehicle's sample (sense_fleet)
         gnss = self.sensors.profile.gnss
         self._pending = np.zeros((n, math.ceil(gnss.latency_s * gnss.rate_hz) + 2, 1 + eb.EW))
-        self._pending_at = np.zeros((n, 2), dtype=np.int64)
-        self._aux = np.zeros((n, 4))  # the baro and magnetometer samples the fleet's call took
+        self._ints = np.zeros((n, 4), dtype=np.int64)
+        self._pending_at, self._gnss_due, self._codes = self._ints[:, 0:2], self._ints[:, 2], self._ints[:, 3]
         self._held = (np.zeros((n, 4)), np.zeros((n, 1)), np.zeros((n, 3)))  # no plant in the pre-roll
         # the fused call runs the compiled kernels; the numpy reference path (no numba) feeds vehicle by vehicle
         self._fused = self.fused and all(e.estimator.compiled for e in self.estimates)
@@ -123,9 +132,7 @@ class FleetSensing:
         self._fixed_args = (
             (s.imu_state, s.imu_normals, s.imu_next, s.gnss_watch, s.aux, s.baro_normals, s.mag_normals, s.gnss_normals,
              s.drop_uniforms, s.aux_next, s.gnss),
-            (self._pending, self._pending_at, self.rows, self.book, self.nominal, self.P, self.hist, self.hist_P,
-             self.hist_ev, self.x_hat),
-            (self._imu, self._aux, self._gnss_due, self._codes))
+            (self._pending, self._ints, self.est, self.P, self.hist, self.hist_P, self.hist_ev))
         self._preroll_us = s.preroll_us
 
     @classmethod
@@ -136,14 +143,17 @@ class FleetSensing:
         if isinstance(profile, str):
             profile = load_sensor_profile(profile)
         sensors = FleetSensors(profile, range(n), seed, inner_us, g=g)
-        rows, x_hat, nominal, P = np.zeros((n, R_SIZE)), np.zeros((n, 12)), np.zeros((n, 19)), np.zeros((n, 18, 18))
+        est = np.zeros((n, sk.EST_WIDTH))  # every vehicle's rows side by side: sense_fleet reads one row of it
+        rows, book = est[:, sk.O_ROW:sk.O_ROW + R_SIZE], est[:, sk.O_BOOK:sk.O_BOOK + eb.B_SIZE]
+        nominal, x_hat = est[:, sk.O_NOMINAL:sk.O_NOMINAL + 19], est[:, sk.O_X_HAT:sk.O_X_HAT + 12]
+        P = np.zeros((n, 18, 18))
         config = profile_estimator_config(profile, g=g)
         k = eb.history_capacity(config.buffer_s, config.filter_period_s)
-        book, hist = np.zeros((n, eb.B_SIZE)), np.zeros((n, k, eb.HW))
+        hist = np.zeros((n, k, eb.HW))
         hist_P, hist_ev = np.zeros((n, k, 18, 18)), np.zeros((n, k, eb.EVENTS, eb.EW))
         estimates = [vehicle_estimate(profile, inner_us, g=g, arrays=(
             rows[i], x_hat[i], nominal[i], P[i], book[i], hist[i], hist_P[i], hist_ev[i])) for i in range(n)]
-        return cls(sensors, estimates, x_hat, inner_us, rows, nominal, P, book, hist, hist_P, hist_ev, fused)
+        return cls(sensors, estimates, x_hat, inner_us, rows, nominal, P, book, hist, hist_P, hist_ev, fused, est)
 
     @property
     def profile(self) -> SensorProfile:
@@ -206,7 +216,7 @@ class FleetSensing:
             u, prm, d_acc, d_tau, d_wind = plant.u_applied, plant.prm, d.acc_ned, d.tau_b, d.wind_ned
         fixed = self._fixed_args
         args = (tau_us, plant is None, x, u, prm, d_acc, d_tau, d_wind) + fixed[0] + (baro, mag) + fixed[1] + (
-            record,) + fixed[2]
+            record,)
         left = sense_fleet(*args)
         if left < 0:  # an IMU's block of draws used up: the next blocks, then the sample
             sensors.draw_imu_normals()

@@ -19,9 +19,9 @@ import math
 
 import numpy as np
 
-from fcs.control.eskf_book import EV_GNSS
+from fcs.control.eskf_book import B_SIZE, EV_GNSS
 from fcs.control.eskf_fusion import vehicle_fix, vehicle_sample
-from fcs.control.imu_rate import IMU_TAKEN, VEHICLE_DONE
+from fcs.control.imu_rate import IMU_TAKEN, R_SIZE, VEHICLE_DONE
 from heliform.jit import kernel
 from sitl.gnss_model import G_K, G_RATE, gnss_draws_short, gnss_take
 from sitl.model import derivative
@@ -37,10 +37,20 @@ from sitl.sensors import (
     mag_sample,
 )
 
-__all__ = ["GNSS_DELIVERED", "sense_fleet"]
+__all__ = ["EST_WIDTH", "GNSS_DELIVERED", "O_AUX", "O_BOOK", "O_IMU", "O_NOMINAL", "O_ROW", "O_X_HAT", "sense_fleet"]
 
-#: The flag of ``gnss_due``: a fix is delivered and left to the caller.
+#: The flag of a vehicle's GNSS (``ints[:, 2]``): a fix is delivered and left to the caller.
 GNSS_DELIVERED = 1
+#: A vehicle's row of ``est``: its estimator's IMU-rate row (``fcs.control.imu_rate``), book
+#: (``fcs.control.eskf_book``), nominal state (19), estimate (12), and the IMU (6: accel, gyro) and baro and
+#: magnetometer samples (4) the call took; one row, so that the call reads a vehicle's from one place.
+O_ROW = 0
+O_BOOK = O_ROW + R_SIZE
+O_NOMINAL = O_BOOK + B_SIZE
+O_X_HAT = O_NOMINAL + 19
+O_IMU = O_X_HAT + 12
+O_AUX = O_IMU + 6
+EST_WIDTH = O_AUX + 4
 
 
 @kernel
@@ -76,8 +86,8 @@ def _world_fix(t_s, x, gnss, gnss_normals, drop_uniforms, aux_next, gnss_watch, 
 
 @kernel
 def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normals, imu_next, gnss_watch, aux,
-                baro_normals, mag_normals, gnss_normals, drop_uniforms, aux_next, gnss, baro, mag, pending, pending_at,
-                rows, book, nominal, P, hist, hist_P, hist_ev, x_hat, record, imu_out, aux_out, gnss_due, codes):
+                baro_normals, mag_normals, gnss_normals, drop_uniforms, aux_next, gnss, baro, mag, pending, ints, est,
+                P, hist, hist_P, hist_ev, record):
     """Every follower's sensors at ``tau_us`` and its estimator's sample (module docstring).
 
     Parameters
@@ -94,19 +104,16 @@ def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normal
         the world's fix is taken here (``sitl.gnss_model.gnss_take``).
     baro, mag : bool
         A baro and a magnetometer sample are due.
-    pending, pending_at : (N, M, 1 + EW) float and (N, 2) int
-        Each vehicle's ring of fixes in flight ``[t_arrival s, the update (EW,)]``, its first slot and length: a
-        fix delivered at a sample taken whole is fused here (:func:`fcs.control.eskf_fusion.vehicle_fix`).
-    rows, book, nominal, P, hist, hist_P, hist_ev, x_hat : ndarray
-        The estimators' IMU-rate rows, books, nominal states, covariances, histories and estimates, a row each
-        (``FleetSensing``'s); updated (``x_hat`` when the vehicle's sample is done).
+    pending, ints : (N, M, 1 + EW) float and (N, 4) int
+        Each vehicle's ring of fixes in flight ``[t_arrival s, the update (EW,)]``; its first slot and length, and
+        receives its GNSS flag (:data:`GNSS_DELIVERED`: a fix delivered and not fused here, for a coast across a
+        gap or the alignment, the caller's) and its :func:`fcs.control.eskf_fusion.vehicle_sample` code. A fix
+        delivered at a sample taken whole is fused here (:func:`fcs.control.eskf_fusion.vehicle_fix`).
+    est, P, hist, hist_P, hist_ev : ndarray
+        The estimators' rows (``O_*``: IMU-rate row, book, nominal, estimate, the samples taken), covariances and
+        histories, a row each (``FleetSensing``'s); updated (the estimate when the vehicle's sample is done).
     record : bool
         Fold the innovations into each estimator's record (``VehicleEstimate.ratio_max``, ``rejected``).
-    imu_out, aux_out : (N, 6) and (N, 4) float
-        Receive each IMU sample ``[accel m/s^2, gyro rad/s]`` FRD, baro (m) and magnetometer sample (gauss FRD).
-    gnss_due, codes : (N,) int64
-        Receive :data:`GNSS_DELIVERED` where a fix is delivered and not fused here (a coast across a gap, the
-        alignment: the caller's), else 0; each vehicle's :func:`fcs.control.eskf_fusion.vehicle_sample` code.
 
     Returns
     -------
@@ -126,31 +133,32 @@ def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normal
         if not held:
             derivative(x[i], u[i], prm[i], d_acc[i], d_tau[i], d_wind[i], xdot)
         k = imu_next[i]
-        s = imu_state[i]
+        s, e, n = imu_state[i], est[i], ints[i]
+        imu, a = e[O_IMU:O_IMU + 6], e[O_AUX:O_AUX + 4]
         imu_sample(t_s, x[i], xdot[3:6], s[0:N_IMU], normals[i, k], s[S_GYRO_BIAS:S_GYRO_BIAS + 3],
                    s[S_ACCEL_BIAS:S_ACCEL_BIAS + 3], s[S_GYRO_SCALE:S_GYRO_SCALE + 3],
-                   s[S_ACCEL_SCALE:S_ACCEL_SCALE + 3], s[S_PHASE:S_PHASE + 6], R, imu_out[i])
+                   s[S_ACCEL_SCALE:S_ACCEL_SCALE + 3], s[S_PHASE:S_PHASE + 6], R, imu)
         imu_next[i] = k + 1
         _world_fix(t_s, x[i], gnss[i], gnss_normals[i], drop_uniforms[i], aux_next[i], gnss_watch[i], pending[i],
-                   pending_at[i], fix)
-        first, count = pending_at[i, 0], pending_at[i, 1]
+                   n[0:2], fix)
+        first, count = n[0], n[1]
         arrives = count > 0 and pending[i, first, 0] <= t_s + 1e-9
-        a = aux_out[i]
         a[:] = math.nan
         if baro:
             a[0] = baro_sample(t_s, x[i], aux[i], baro_normals[i], aux_next[i])
         if mag:
             mag_sample(x[i], aux[i], mag_normals[i], aux_next[i], a[1:4])
         # a fix fuses first, before the baro and magnetometer samples: here when delivered from the ring
-        code = vehicle_sample(rows[i], book[i], nominal[i], P[i], hist[i], hist_P[i], hist_ev[i], imu_out[i, 0:3],
-                              imu_out[i, 3:6], t_s, x_hat[i], a[0:1], a[1:4], arrives, record)
+        row, book, nominal = e[O_ROW:O_ROW + R_SIZE], e[O_BOOK:O_BOOK + B_SIZE], e[O_NOMINAL:O_NOMINAL + 19]
+        x_hat = e[O_X_HAT:O_X_HAT + 12]
+        code = vehicle_sample(row, book, nominal, P[i], hist[i], hist_P[i], hist_ev[i], imu[0:3], imu[3:6], t_s, x_hat,
+                              a[0:1], a[1:4], arrives, record)
         if arrives and code == IMU_TAKEN:
-            vehicle_fix(rows[i], book[i], nominal[i], P[i], hist[i], hist_P[i], hist_ev[i], pending[i, first, 1:],
-                        t_s, a[0:1], a[1:4], x_hat[i], record)
-            pending_at[i, 0], pending_at[i, 1] = (first + 1) % pending.shape[1], count - 1
+            vehicle_fix(row, book, nominal, P[i], hist[i], hist_P[i], hist_ev[i], pending[i, first, 1:], t_s, a[0:1],
+                        a[1:4], x_hat, record)
+            n[0], n[1] = (first + 1) % pending.shape[1], count - 1
             arrives, code = False, VEHICLE_DONE
-        codes[i] = code
-        gnss_due[i] = GNSS_DELIVERED if arrives else 0
-        if code != VEHICLE_DONE or gnss_due[i] != 0:
+        n[2], n[3] = GNSS_DELIVERED if arrives else 0, code
+        if code != VEHICLE_DONE or arrives:
             left += 1
     return left
