@@ -89,6 +89,14 @@ AUX_BLOCK = 128
  I_ROTOR_HZ, I_G, I_DT, N_IMU) = range(12)
 # One IMU's state in a row: the packed figures (N_IMU), true gyro and accel biases, scale errors, tone phases.
 S_GYRO_BIAS, S_ACCEL_BIAS, S_GYRO_SCALE, S_ACCEL_SCALE, S_PHASE, N_IMU_STATE = N_IMU, 15, 18, 21, 24, 30
+# A vehicle's row of FleetSensors.world: its IMU state, GNSS watch, baro and magnetometer row, the baro's, GNSS's
+# and dropout's blocks of draws, and the GNSS receiver's row (its width varies with the outages: last).
+W_IMU, W_WATCH = 0, N_IMU_STATE
+W_AUX = W_WATCH + 2
+W_BARO_DRAWS = W_AUX + N_AUX
+W_GNSS_DRAWS = W_BARO_DRAWS + 2 * AUX_BLOCK
+W_DROP = W_GNSS_DRAWS + GNSS_BLOCK
+W_GNSS = W_DROP + DROP_BLOCK
 
 
 @kernel
@@ -454,15 +462,15 @@ class FleetSensors:
     suites : list of SensorSuite
     preroll_us, baro_us, mag_us : int
         Pre-roll, baro and magnetometer periods, us (whole IMU periods).
-    imu_state, imu_normals, imu_next, gnss_watch : ndarray
-        The suites' IMU and GNSS state, a row each (:class:`SensorSuite`'s ``storage``): ``(N, N_IMU_STATE)``,
-        ``(N, IMU_BLOCK, IMU_DRAWS)``, ``(N,)`` int64 and ``(N, 2)``, for a kernel that samples every IMU at once.
-    aux, baro_normals, mag_normals, aux_next : ndarray
-        The suites' baro and magnetometer state and draws, a row each: ``(N, N_AUX)``, ``(N, 2 AUX_BLOCK)``,
-        ``(N, AUX_BLOCK, 3)`` and ``(N, 4)`` int64 (the next draws of those two and of the GNSS's two blocks).
-    gnss, gnss_normals, drop_uniforms : ndarray
-        The suites' GNSS receivers (``sitl.gnss_model``), a row each: ``(N, gnss_width(outages))``,
-        ``(N, GNSS_BLOCK)`` and ``(N, DROP_BLOCK)``.
+    world, imu_normals, mag_normals, counts : ndarray
+        The suites' state (:class:`SensorSuite`'s ``storage``), a row each, for a kernel that samples every
+        vehicle at once: ``world (N, W_GNSS + gnss_width(outages))`` holds a vehicle's IMU state, GNSS watch, baro
+        and magnetometer row, the baro's, GNSS's and dropout's blocks of draws and the GNSS receiver's row side by
+        side (``W_*``); ``(N, IMU_BLOCK, IMU_DRAWS)`` and ``(N, AUX_BLOCK, 3)`` the IMU's and magnetometer's
+        blocks; ``counts (N, 5)`` int64 the next draw of the IMU, baro, magnetometer, GNSS and dropout blocks.
+    imu_state, gnss_watch, aux, baro_normals, gnss_normals, drop_uniforms, gnss, imu_next, aux_next : ndarray
+        Views of those, per part: ``(N, N_IMU_STATE)``, ``(N, 2)``, ``(N, N_AUX)``, ``(N, 2 AUX_BLOCK)``,
+        ``(N, GNSS_BLOCK)``, ``(N, DROP_BLOCK)``, ``(N, gnss_width(outages))``, ``(N,)`` and ``(N, 4)``.
     """
 
     def __init__(self, profile: SensorProfile, indices, seed: int, inner_us: int, g: float = 9.81) -> None:
@@ -474,14 +482,16 @@ class FleetSensors:
         self.baro_us = _period_us(profile.baro.rate_hz, inner_us, "baro")
         self.mag_us = _period_us(profile.mag.rate_hz, inner_us, "mag")
         n = len(indices)
-        self.imu_state, self.imu_next = np.zeros((n, N_IMU_STATE)), np.zeros(n, dtype=np.int64)
-        self.imu_normals, self.gnss_watch = np.zeros((n, IMU_BLOCK, IMU_DRAWS)), np.zeros((n, 2))
-        self.aux, self.aux_next = np.zeros((n, N_AUX)), np.zeros((n, 4), dtype=np.int64)
-        self.baro_normals, self.mag_normals = np.zeros((n, 2 * AUX_BLOCK)), np.zeros((n, AUX_BLOCK, 3))
-        self.gnss = np.zeros((n, gnss_width(len(gnss.outages))))
-        self.gnss_normals, self.drop_uniforms = np.zeros((n, GNSS_BLOCK)), np.zeros((n, DROP_BLOCK))
+        self.world = np.zeros((n, W_GNSS + gnss_width(len(gnss.outages))))
+        self.imu_normals, self.mag_normals = np.zeros((n, IMU_BLOCK, IMU_DRAWS)), np.zeros((n, AUX_BLOCK, 3))
+        self.counts = np.zeros((n, 5), dtype=np.int64)
+        w = self.world
+        self.imu_state, self.gnss_watch = w[:, W_IMU:W_IMU + N_IMU_STATE], w[:, W_WATCH:W_WATCH + 2]
+        self.aux, self.baro_normals = w[:, W_AUX:W_AUX + N_AUX], w[:, W_BARO_DRAWS:W_BARO_DRAWS + 2 * AUX_BLOCK]
+        self.gnss_normals, self.drop_uniforms = w[:, W_GNSS_DRAWS:W_GNSS_DRAWS + GNSS_BLOCK], w[:, W_DROP:W_GNSS]
+        self.gnss, self.imu_next, self.aux_next = w[:, W_GNSS:], self.counts[:, 0], self.counts[:, 1:5]
         self.suites = [SensorSuite(self.profile, sensor_seed(seed, i), inner_us * 1e-6, g=g, storage=(
-            self.imu_state[r], self.imu_normals[r], self.imu_next[r:r + 1], self.gnss_watch[r], self.aux[r],
+            self.imu_state[r], self.imu_normals[r], self.counts[r, 0:1], self.gnss_watch[r], self.aux[r],
             self.baro_normals[r], self.mag_normals[r], self.aux_next[r], self.gnss[r], self.gnss_normals[r],
             self.drop_uniforms[r])) for r, i in enumerate(indices)]
 

@@ -130,8 +130,7 @@ class FleetSensing:
         self._fused = self.fused and all(e.estimator.compiled for e in self.estimates)
         s = self.sensors  # the arguments of sense_fleet that are the same arrays at every call
         self._fixed_args = (
-            (s.imu_state, s.imu_normals, s.imu_next, s.gnss_watch, s.aux, s.baro_normals, s.mag_normals, s.gnss_normals,
-             s.drop_uniforms, s.aux_next, s.gnss),
+            (s.world, s.imu_normals, s.mag_normals, s.counts),
             (self._pending, self._ints, self.est, self.P, self.hist, self.hist_P, self.hist_ev))
         self._preroll_us = s.preroll_us
 

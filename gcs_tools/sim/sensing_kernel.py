@@ -23,15 +23,25 @@ from fcs.control.eskf_book import B_SIZE, EV_GNSS
 from fcs.control.eskf_fusion import vehicle_fix, vehicle_sample
 from fcs.control.imu_rate import IMU_TAKEN, R_SIZE, VEHICLE_DONE
 from heliform.jit import kernel
-from sitl.gnss_model import G_K, G_RATE, gnss_draws_short, gnss_take
+from sitl.gnss_model import DROP_BLOCK, G_K, G_RATE, GNSS_BLOCK, gnss_draws_short, gnss_take
 from sitl.model import derivative
 from sitl.sensors import (
+    AUX_BLOCK,
+    N_AUX,
     N_IMU,
+    N_IMU_STATE,
     S_ACCEL_BIAS,
     S_ACCEL_SCALE,
     S_GYRO_BIAS,
     S_GYRO_SCALE,
     S_PHASE,
+    W_AUX,
+    W_BARO_DRAWS,
+    W_DROP,
+    W_GNSS,
+    W_GNSS_DRAWS,
+    W_IMU,
+    W_WATCH,
     baro_sample,
     imu_sample,
     mag_sample,
@@ -54,15 +64,17 @@ EST_WIDTH = O_AUX + 4
 
 
 @kernel
-def _short_of_draws(t_s, normals, imu_next, aux_normals, aux_next, gnss_watch, gnss, baro, mag):
+def _short_of_draws(t_s, world, imu_normals, mag_normals, counts, baro, mag):
     """Whether a vehicle's IMU, its baro or magnetometer when due, or its GNSS when due has fewer draws left in its
-    blocks than a sample takes."""
-    baro_normals, mag_normals, gnss_normals, drop_uniforms = aux_normals
-    for i in range(normals.shape[0]):
-        if (normals.shape[1] - imu_next[i] < 1 or (baro and baro_normals.shape[1] - aux_next[i, 0] < 2)
-                or (mag and mag_normals.shape[1] - aux_next[i, 1] < 1)):
+    blocks than a sample takes (the arguments of :func:`sense_fleet`)."""
+    for i in range(world.shape[0]):
+        c = counts[i]
+        if (imu_normals.shape[1] - c[0] < 1 or (baro and 2 * AUX_BLOCK - c[1] < 2)
+                or (mag and mag_normals.shape[1] - c[2] < 1)):
             return True
-        if t_s >= gnss_watch[i, 0] and gnss_draws_short(gnss[i], gnss_normals[i], drop_uniforms[i], aux_next[i]):
+        w = world[i]
+        if t_s >= w[W_WATCH] and gnss_draws_short(w[W_GNSS:], w[W_GNSS_DRAWS:W_GNSS_DRAWS + GNSS_BLOCK],
+                                                  w[W_DROP:W_DROP + DROP_BLOCK], c[1:5]):
             return True
     return False
 
@@ -85,9 +97,8 @@ def _world_fix(t_s, x, gnss, gnss_normals, drop_uniforms, aux_next, gnss_watch, 
 
 
 @kernel
-def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normals, imu_next, gnss_watch, aux,
-                baro_normals, mag_normals, gnss_normals, drop_uniforms, aux_next, gnss, baro, mag, pending, ints, est,
-                P, hist, hist_P, hist_ev, record):
+def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, world, imu_normals, mag_normals, counts, baro, mag,
+                pending, ints, est, P, hist, hist_P, hist_ev, record):
     """Every follower's sensors at ``tau_us`` and its estimator's sample (module docstring).
 
     Parameters
@@ -99,9 +110,9 @@ def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normal
     x, u, prm, d_acc, d_tau, d_wind : ndarray
         True states, applied inputs, true airframes and the disturbance at the current time and state
         (``FleetPlant.x``, ``u_applied``, ``prm``, ``disturbance_now``).
-    imu_state, normals, imu_next, gnss_watch, aux, baro_normals, mag_normals, gnss_normals, drop_uniforms : ndarray
-        The sensors' rows and blocks of draws (``sitl.sensors.FleetSensors``), with ``aux_next`` and ``gnss``:
-        the world's fix is taken here (``sitl.gnss_model.gnss_take``).
+    world, imu_normals, mag_normals, counts : ndarray
+        The sensors' rows, blocks of draws and the next draw of each (``sitl.sensors.FleetSensors``): the world's
+        fix is taken here too (``sitl.gnss_model.gnss_take``).
     baro, mag : bool
         A baro and a magnetometer sample are due.
     pending, ints : (N, M, 1 + EW) float and (N, 4) int
@@ -122,8 +133,7 @@ def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normal
         (nothing done: draw the next blocks and call again).
     """
     t_s = tau_us * 1e-6
-    if _short_of_draws(t_s, normals, imu_next, (baro_normals, mag_normals, gnss_normals, drop_uniforms), aux_next,
-                       gnss_watch, gnss, baro, mag):
+    if _short_of_draws(t_s, world, imu_normals, mag_normals, counts, baro, mag):
         return -1
     fix = np.empty(11)
     xdot = np.zeros(12)
@@ -132,22 +142,22 @@ def sense_fleet(tau_us, held, x, u, prm, d_acc, d_tau, d_wind, imu_state, normal
     for i in range(x.shape[0]):
         if not held:
             derivative(x[i], u[i], prm[i], d_acc[i], d_tau[i], d_wind[i], xdot)
-        k = imu_next[i]
-        s, e, n = imu_state[i], est[i], ints[i]
+        w, c, e, n = world[i], counts[i], est[i], ints[i]
+        s, aux, nxt = w[W_IMU:W_IMU + N_IMU_STATE], w[W_AUX:W_AUX + N_AUX], c[1:5]
         imu, a = e[O_IMU:O_IMU + 6], e[O_AUX:O_AUX + 4]
-        imu_sample(t_s, x[i], xdot[3:6], s[0:N_IMU], normals[i, k], s[S_GYRO_BIAS:S_GYRO_BIAS + 3],
+        imu_sample(t_s, x[i], xdot[3:6], s[0:N_IMU], imu_normals[i, c[0]], s[S_GYRO_BIAS:S_GYRO_BIAS + 3],
                    s[S_ACCEL_BIAS:S_ACCEL_BIAS + 3], s[S_GYRO_SCALE:S_GYRO_SCALE + 3],
                    s[S_ACCEL_SCALE:S_ACCEL_SCALE + 3], s[S_PHASE:S_PHASE + 6], R, imu)
-        imu_next[i] = k + 1
-        _world_fix(t_s, x[i], gnss[i], gnss_normals[i], drop_uniforms[i], aux_next[i], gnss_watch[i], pending[i],
-                   n[0:2], fix)
+        c[0] += 1
+        _world_fix(t_s, x[i], w[W_GNSS:], w[W_GNSS_DRAWS:W_GNSS_DRAWS + GNSS_BLOCK], w[W_DROP:W_DROP + DROP_BLOCK],
+                   nxt, w[W_WATCH:W_WATCH + 2], pending[i], n[0:2], fix)
         first, count = n[0], n[1]
         arrives = count > 0 and pending[i, first, 0] <= t_s + 1e-9
         a[:] = math.nan
         if baro:
-            a[0] = baro_sample(t_s, x[i], aux[i], baro_normals[i], aux_next[i])
+            a[0] = baro_sample(t_s, x[i], aux, w[W_BARO_DRAWS:W_BARO_DRAWS + 2 * AUX_BLOCK], nxt)
         if mag:
-            mag_sample(x[i], aux[i], mag_normals[i], aux_next[i], a[1:4])
+            mag_sample(x[i], aux, mag_normals[i], nxt, a[1:4])
         # a fix fuses first, before the baro and magnetometer samples: here when delivered from the ring
         row, book, nominal = e[O_ROW:O_ROW + R_SIZE], e[O_BOOK:O_BOOK + B_SIZE], e[O_NOMINAL:O_NOMINAL + 19]
         x_hat = e[O_X_HAT:O_X_HAT + 12]
