@@ -20,7 +20,7 @@ Runs each benchmark of ``bench/`` as its own process (``--json``) and gathers:
   (``bench/realtime.py``), one process per vehicle; 8 also with ``SCHED_FIFO``;
 - ``sensors``: the estimator's cost in lockstep: ``paper-rtk`` with its 4 followers and the leader in
   one heli-fcs, on ``--state-source truth`` and ``ekf`` side by side, alternating, twice each; and in
-  process: ``paper-rtk`` on the ``truth`` and ``rtk`` sensors, alternating, three times each
+  process: ``paper-rtk`` on the ``truth`` and ``rtk`` sensors, alternating, five times each
   (``bench/inprocess.py --sensors-pair``);
 - ``campaign``: what ``heli-fleet campaign`` adds to a run and what a second worker buys
   (``bench/campaign.py``: a campaign run against a lone warm in-process run of the paper scenario
@@ -99,7 +99,7 @@ def sensors(quick: bool, offset: int) -> list[dict]:
                       "--duration", "5" if quick else "10", "--port-offset", str(offset + 20 * repeat + 10 * j))
             r.update(state_source=source, repeat=repeat)
             runs.append(r)
-    pair = bench("inprocess.py", "--sensors-pair", "--duration", "5" if quick else "10", "--repeats", "3")
+    pair = bench("inprocess.py", "--sensors-pair", "--duration", "5" if quick else "10", "--repeats", "5")
     runs.append({"inprocess": True, **pair.get("sensors", pair)})
     return runs
 
