@@ -497,7 +497,8 @@ class FleetSensors:
 
     def draw_imu_normals(self) -> None:
         """Every suite's next block of IMU draws where its last is used up (:meth:`SensorSuite.draw_imu_normals`),
-        and of baro and magnetometer draws where fewer than a sample's are left (``draw_aux_normals``)."""
+        and of baro, magnetometer and GNSS draws where fewer than a sample's are left (``draw_aux_normals``,
+        ``draw_gnss_draws``)."""
         for suite in self.suites:
             suite.draw_imu_normals()
             suite.draw_aux_normals()

@@ -16,10 +16,11 @@ delivered with it); the estimate is held until the next inner sample. Before t =
 ``PREROLL_S`` holds every vehicle at its start state while the estimators align
 (:mod:`fcs.control.sensing`).
 
-Cost: the sensors' and estimators' state lives in rows of fleet arrays, and one compiled call per
-sample (:func:`gcs_tools.sim.sensing_kernel.sense_fleet`) reads every IMU and runs every
-estimator's IMU rate; Python runs only what is due at a vehicle (its filter step every
-``filter_period_s``, a fix, a baro or mag sample, the alignment), with the code of
+Cost: the sensors' and estimators' state lives in rows of fleet arrays (a vehicle's side by side:
+``FleetSensors.world``, :attr:`FleetSensing.est`), and one compiled call per sample
+(:func:`gcs_tools.sim.sensing_kernel.sense_fleet`) reads every vehicle's sensors, takes the world's
+GNSS fixes into a ring of fixes in flight, and runs every estimator's whole sample with the fix
+delivered at it; Python runs only a coast across an IMU gap and the alignment, with the code of
 :meth:`VehicleEstimate.feed`. Same samples, same estimates, bit for bit, as a feed per vehicle
 (``tests/unit/test_sensing_fleet.py``).
 """

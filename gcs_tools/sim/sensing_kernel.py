@@ -1,16 +1,15 @@
-"""One compiled call per IMU sample for a whole fleet: the world's IMUs and the estimators' IMU rate.
+"""One compiled call per IMU sample for a whole fleet: the world's sensors and the estimators' samples.
 
-:func:`sense_fleet` runs, for every follower, what :class:`gcs_tools.sim.sensing.FleetSensing` did per
+:func:`sense_fleet` runs, for every follower, what :class:`gcs_tools.sim.sensing.FleetSensing` would do per
 vehicle in Python at every inner sample, with the same kernels: the true acceleration
 (:func:`sitl.model.derivative`, as ``FleetPlant.derivative_now``), the IMU sample
-(:func:`sitl.sensors.imu_sample`), whether the GNSS has anything to do (the suite's watch, see
-``SensorSuite.gnss``), the baro and magnetometer samples when due (:func:`sitl.sensors.baro_sample`,
-:func:`sitl.sensors.mag_sample`) and the estimator's whole sample: IMU rate, filter step, baro and
-magnetometer updates, the estimate and the record of the innovations
-(:func:`fcs.control.eskf_fusion.vehicle_sample`, what ``VehicleEstimate.feed`` runs in heli-fcs), and the
-fix delivered at the sample from the ring of fixes in flight (:func:`fcs.control.eskf_fusion.vehicle_fix`).
-The world's fix is taken here too (``sitl.gnss_model.gnss_take``) into a ring of fixes in flight. What is
-left (a coast across a gap, the alignment) the caller runs in Python for the vehicles it is told. Pure math on arrays.
+(:func:`sitl.sensors.imu_sample`), the world's GNSS fix when one is due (``sitl.gnss_model.gnss_take``, as
+``SensorSuite.take_fix``) into the vehicle's ring of fixes in flight, the baro and magnetometer samples when
+due (:func:`sitl.sensors.baro_sample`, :func:`sitl.sensors.mag_sample`) and the estimator's whole sample: IMU
+rate, filter step, the fix delivered at the sample, baro and magnetometer updates, the estimate and the record
+of the innovations (:func:`fcs.control.eskf_fusion.vehicle_sample` and ``vehicle_fix``, what
+``VehicleEstimate.feed`` runs in heli-fcs). What is left (a coast across a gap, the alignment) the caller
+runs in Python for the vehicles it is told. Pure math on arrays.
 """
 
 from __future__ import annotations
