@@ -31,9 +31,7 @@ def sandwich_block(first, G, P):
     for r in range(n):
         q0, q1, q2 = P[r, first], P[r, first + 1], P[r, first + 2]
         for a in range(3):
-            T[a, 0] = ((0.0 + q0 * G[a, 0]) + q1 * G[a, 1]) + q2 * G[a, 2]
-        for a in range(3):
-            P[r, first + a] = T[a, 0]
+            P[r, first + a] = ((0.0 + q0 * G[a, 0]) + q1 * G[a, 1]) + q2 * G[a, 2]
 
 
 @kernel
@@ -126,10 +124,10 @@ def sandwich_transition(P, dt, A, B, E):
     for r in range(9):
         for c in range(n):
             P[r, c] = T[r, c]
+    o = np.empty(9)
     for r in range(n):
         q6, q7, q8 = P[r, 6], P[r, 7], P[r, 8]
         q12, q13, q14 = P[r, 12], P[r, 13], P[r, 14]
-        o = np.empty(9)
         for j in range(3):
             o[j] = (0.0 + P[r, j] * 1.0) + P[r, 3 + j] * dt
             o[3 + j] = ((((((0.0 + P[r, 3 + j] * 1.0) + q6 * A[j, 0]) + q7 * A[j, 1]) + q8 * A[j, 2]) + q12 * B[j, 0])

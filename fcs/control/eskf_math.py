@@ -387,24 +387,21 @@ def eskf_correct(x, P, H, residual, noise_var, PHt, S):
         for r in range(m):
             acc += B[r, i] * residual[r]
         dx[i] = acc
-    # Joseph form (I - K H) P (I - K H)^T + K R K^T, in O(m n^2): M = (I - K H) P = P - K (P H^T)^T (P is
-    # symmetric), then M (I - K H)^T + K R K^T = M - (M H^T - K R) K^T
+    # Joseph form (I - K H) P (I - K H)^T + K R K^T, in O(m n^2) and in place: M = (I - K H) P = P - K (P H^T)^T
+    # (P is symmetric; H P kept aside), then M (I - K H)^T + K R K^T = M - (M H^T - K R) K^T
     # (each element's terms are taken in increasing r; the loops over j run along rows, and vectorise)
     HP = PHt.T.copy()  # (m, n)
-    M = P.copy()
     for i in range(n):
         for r in range(m):
             b = B[r, i]
             for j in range(n):
-                M[i, j] -= b * HP[r, j]
+                P[i, j] -= b * HP[r, j]
     C = np.empty((n, m))
-    times_transpose(M, H, C)
+    times_transpose(P, H, C)
     for i in range(n):
         for r in range(m):
             C[i, r] -= B[r, i] * noise_var[r]
     for i in range(n):
-        for j in range(n):
-            P[i, j] = M[i, j]
         for r in range(m):
             c = C[i, r]
             for j in range(n):
