@@ -35,8 +35,8 @@ from fcs.control.estimator_config import EstimatorConfig
 from heliform.jit import inlined_kernel, kernel
 
 __all__ = ["B_SIZE", "EVENTS", "EV_BARO", "EV_GNSS", "EV_MAG", "EW", "GROUPS", "HW", "IW", "RATIO_KEYS",
-           "history_capacity", "history_clear", "history_push", "history_record", "history_steps", "innovations",
-           "new_history", "reset_state", "write_figures"]
+           "gnss_event", "history_capacity", "history_clear", "history_push", "history_record", "history_steps",
+           "innovations", "new_history", "reset_state", "write_figures"]
 
 #: Innovation groups in book order.
 GROUPS = ("gnss_pos", "gnss_vel", "baro", "mag")
@@ -138,6 +138,15 @@ def history_record(book, hist, hist_ev, slot, kind, t_s, values, n):
     for i in range(EW - 2):
         e[2 + i] = values[i] if i < n else 0.0
     hist[slot, H_EVENTS] = k + 1.0
+
+
+def gnss_event(out: np.ndarray, t_valid_s: float, p_ned, v_ned, eph_m: float, epv_m: float,
+               sacc_mps: float) -> np.ndarray:
+    """A fix as an update of the history, ``out (EW,) = [EV_GNSS, t_valid s, p (3) m, v (3) m/s, eph, epv, sacc]``
+    (written and returned)."""
+    out[0:2] = EV_GNSS, t_valid_s
+    out[2:5], out[5:8], out[8:11] = p_ned, v_ned, (eph_m, epv_m, sacc_mps)
+    return out
 
 
 def write_figures(book: np.ndarray, c: EstimatorConfig) -> None:

@@ -15,9 +15,9 @@ two paths agree to round-off: ``tests/unit/test_estimator.py``):
   updates of those steps re-fused); :func:`fuse_sample` (``Estimator.fuse_baro``, ``fuse_mag``);
 * :func:`vehicle_sample`: a whole ``VehicleEstimate.feed`` of one IMU sample (:func:`vehicle_imu_sample`)
   with the baro and magnetometer samples taken with it, as the in-process runner calls it for every
-  vehicle of a fleet from one kernel and heli-fcs for its own; with a fix, :func:`fuse_event` for each
-  update and :func:`vehicle_finish` (the estimate and :func:`note_innovations`, ``VehicleEstimate``'s
-  record) after it.
+  vehicle of a fleet from one kernel and heli-fcs for its own; with a fix, :func:`vehicle_fix` the rest:
+  the fix, the baro and magnetometer samples, then :func:`vehicle_finish` (the estimate and
+  :func:`note_innovations`, ``VehicleEstimate``'s record).
 
 The small helpers are inlined into their callers (``heliform.jit.inlined_kernel``); the estimator's kernels
 still take about 45 s to compile on a cold cache (``heli-fleet warmup``). Pure math: no clocks, no I/O.

@@ -334,9 +334,7 @@ class Estimator(ReferencePath):
         if not self.aligned:
             return
         if self.compiled:
-            fix = np.empty(eb.EW)
-            fix[0:2] = eb.EV_GNSS, t_valid_s
-            fix[2:5], fix[5:8], fix[8:11] = p_ned, v_ned, (eph_m, epv_m, sacc_mps)
+            fix = eb.gnss_event(np.empty(eb.EW), t_valid_s, p_ned, v_ned, eph_m, epv_m, sacc_mps)
             ef.fuse_event(self._row, self.book, self.nominal, self.P, self._hist, self._hist_P, self._hist_ev, fix)
             return
         self._filter_step()  # the filter to now: the fix fuses on a current state and history

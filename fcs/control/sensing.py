@@ -294,13 +294,12 @@ class VehicleEstimate:
         if est.aligned and est.compiled:  # the kernels the in-process runner calls for a fleet at once
             accel, gyro = np.ascontiguousarray(accel_frd, dtype=float), np.ascontiguousarray(gyro_frd, dtype=float)
             # the whole sample in one call; with a fix (it fuses first) only the IMU sample
-            self._baro_in[0] = math.nan if baro_m is None else baro_m
-            self._mag_in[:] = math.nan if mag_frd is None else mag_frd
+            self._stage(baro_m, mag_frd)
             code = ef.vehicle_sample(self.row, est.book, est.nominal, est.P, *est.history_arrays, accel, gyro, tau,
                                      self.x_hat, self._baro_in, self._mag_in, fix is not None, record)
             if code != ir.VEHICLE_DONE:  # a fix to fuse, or a gap to coast first
                 est.imu_taken(code, tau, accel, gyro)
-                self.fuse_and_output(tau, fix, baro_m, mag_frd, record)
+                self._fuse_staged(tau, fix, record)
             return True
         self.row[ir.R_SAMPLES] += 1.0
         if not est.aligned:
@@ -331,16 +330,9 @@ class VehicleEstimate:
         """The rest of :meth:`feed` after the IMU sample at ``tau`` (s) is taken: fuse what was delivered with it,
         write :attr:`x_hat` (notched) and fold the innovations in."""
         est = self.estimator
-        if est.compiled:  # one call: the updates, the estimate as the IMU-rate kernel writes it, the record
-            ev = self._fix_in
-            ev[0] = 0.0
-            if fix is not None:
-                ev[0], ev[1] = eb.EV_GNSS, fix.t_valid_s
-                ev[2:5], ev[5:8], ev[8:11] = fix.p_ned, fix.v_ned, (fix.eph_m, fix.epv_m, fix.sacc_mps)
-            self._baro_in[0] = math.nan if baro_m is None else baro_m
-            self._mag_in[:] = math.nan if mag_frd is None else mag_frd
-            ef.vehicle_fix(self.row, est.book, est.nominal, est.P, *est.history_arrays, ev, tau, self._baro_in,
-                           self._mag_in, self.x_hat, record)
+        if est.compiled:
+            self._stage(baro_m, mag_frd)
+            self._fuse_staged(tau, fix, record)
             return
         if fix is not None:
             est.fuse_gnss(fix.t_valid_s, fix.p_ned, fix.v_ned, fix.eph_m, fix.epv_m, fix.sacc_mps)
@@ -355,6 +347,21 @@ class VehicleEstimate:
         if self.unseen(record):  # new innovations to fold in
             self._updates_seen = est.updates
             self._note_innovations()
+
+    def _stage(self, baro_m: float | None, mag_frd: np.ndarray | None) -> None:
+        """The baro (m) and magnetometer (gauss FRD) samples into the compiled calls' inputs (nan: none)."""
+        self._baro_in[0] = math.nan if baro_m is None else baro_m
+        self._mag_in[:] = math.nan if mag_frd is None else mag_frd
+
+    def _fuse_staged(self, tau: float, fix: GnssSample | None, record: bool) -> None:
+        """The compiled rest of a sample at ``tau`` (s) with its samples staged (:meth:`_stage`): one call for the
+        updates, the estimate as the IMU-rate kernel writes it, and the record (``eskf_fusion.vehicle_fix``)."""
+        est, ev = self.estimator, self._fix_in
+        ev[0] = 0.0
+        if fix is not None:
+            eb.gnss_event(ev, fix.t_valid_s, fix.p_ned, fix.v_ned, fix.eph_m, fix.epv_m, fix.sacc_mps)
+        ef.vehicle_fix(self.row, est.book, est.nominal, est.P, *est.history_arrays, ev, tau, self._baro_in,
+                       self._mag_in, self.x_hat, record)
 
     def _note_innovations(self) -> None:
         """Fold the innovations fused since the last sample into ``ratio_max`` and ``rejected``."""
