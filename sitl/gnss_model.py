@@ -24,8 +24,8 @@ import numpy as np
 from heliform.jit import kernel
 from heliform.sensor_profiles import GnssProfile
 
-__all__ = ["DROP_BLOCK", "GNSS_BLOCK", "GNSS_DRAWS", "G_K", "G_RATE", "N_GNSS", "gnss_row", "gnss_take",
-           "gnss_width"]
+__all__ = ["DROP_BLOCK", "GNSS_BLOCK", "GNSS_DRAWS", "G_K", "G_RATE", "N_GNSS", "fill_block", "fix_due",
+           "gnss_draws_short", "gnss_row", "gnss_take", "gnss_width", "in_scheduled_outage"]
 
 #: Normals a fix draws at most, and the normals and uniforms a block holds.
 GNSS_DRAWS = 9
@@ -71,11 +71,30 @@ def gnss_draws_short(g, normals, uniforms, nxt):
 
 
 @kernel
-def _in_outage(t_s, g, uniforms, nxt):
-    """Inside a scheduled outage, inside a random one, or one starts now (its draws taken)."""
-    for j in range(int(g[G_N_OUT])):
+def fix_due(t_s, g):
+    """Whether a fix is due at ``t_s`` (s), the receiver's next fix then advanced past it: the k-th is valid at
+    ``k / rate_hz``, and the fixes of missed periods are skipped (no drift)."""
+    rate = g[G_RATE]
+    if not t_s >= g[G_K] / rate - 1e-9:
+        return False
+    g[G_K] = max(g[G_K] + 1.0, math.floor(t_s * rate + 1e-9) + 1.0)
+    return True
+
+
+@kernel
+def in_scheduled_outage(t_s, g):
+    """Whether ``t_s`` (s) is inside one of the receiver's scheduled outages ``[start, end)``."""
+    for j in range(int(g[G_N_OUT])):  # noqa: SIM110 - a loop: numba compiles no generator inside any()
         if g[N_GNSS + 2 * j] <= t_s < g[N_GNSS + 2 * j + 1]:
             return True
+    return False
+
+
+@kernel
+def _in_outage(t_s, g, uniforms, nxt):
+    """Inside a scheduled outage, inside a random one, or one starts now (its draws taken)."""
+    if in_scheduled_outage(t_s, g):
+        return True
     if t_s < g[G_UNTIL]:
         return True
     p = g[G_DROP_P]
@@ -112,11 +131,7 @@ def gnss_take(t_s, x, g, normals, uniforms, nxt, out):
     bool
         A fix was taken.
     """
-    rate = g[G_RATE]
-    if not t_s >= g[G_K] / rate - 1e-9:
-        return False
-    g[G_K] = max(g[G_K] + 1.0, math.floor(t_s * rate + 1e-9) + 1.0)
-    if _in_outage(t_s, g, uniforms, nxt):
+    if not fix_due(t_s, g) or _in_outage(t_s, g, uniforms, nxt):
         return False
     k, tau = nxt[2], g[G_TAU]
     first = math.isnan(g[G_LAST])

@@ -24,7 +24,18 @@ from heliform.geodesy import ned_to_geodetic
 from heliform.jit import kernel
 from heliform.kinematics import rotation
 from heliform.sensor_profiles import PREROLL_S, SENSOR_STREAM, SensorProfile
-from sitl.gnss_model import DROP_BLOCK, G_K, GNSS_BLOCK, fill_block, gnss_draws_short, gnss_row, gnss_take, gnss_width
+from sitl.gnss_model import (
+    DROP_BLOCK,
+    G_K,
+    GNSS_BLOCK,
+    fill_block,
+    fix_due,
+    gnss_draws_short,
+    gnss_row,
+    gnss_take,
+    gnss_width,
+    in_scheduled_outage,
+)
 
 __all__ = ["FleetSensors", "GnssFix", "SensorReading", "SensorSuite", "sensor_seed"]
 
@@ -344,8 +355,7 @@ class SensorSuite:
         fix = None
         if t_s >= self._gnss_watch[0]:
             if self.profile.exact:
-                g[G_K] = max(g[G_K] + 1.0, math.floor(t_s * gnss.rate_hz + 1e-9) + 1.0)
-                if not any(start <= t_s < end for start, end in self.outages):
+                if fix_due(float(t_s), g) and not in_scheduled_outage(float(t_s), g):
                     p, v = np.array(x[0:3], dtype=float), np.array(x[3:6], dtype=float)
                     fix = GnssFix(t_s, t_s, p, v, gnss.fix_type, 0.0, 0.0, 0.0, gnss.satellites)
             else:
@@ -389,11 +399,8 @@ class SensorSuite:
         """The baro's and magnetometer's next draws from their streams where fewer than a sample's are left: the
         baro's unused draws move to the front of its block and the rest is filled, so the stream's order holds."""
         baro_next, mag_next = int(self._aux_next[0]), int(self._aux_next[1])
-        block = self._baro_normals
-        if baro_next > block.shape[0] - 2:
-            left = block.shape[0] - baro_next
-            block[0:left] = block[baro_next:]
-            self._rng_baro.standard_normal(block.shape[0] - left, out=block[left:])
+        if baro_next > self._baro_normals.shape[0] - 2:
+            fill_block(self._baro_normals, baro_next, self._rng_baro.standard_normal)
             self._aux_next[0] = 0
         if mag_next == self._mag_normals.shape[0]:
             self._rng_mag.standard_normal(self._mag_normals.shape, out=self._mag_normals)
