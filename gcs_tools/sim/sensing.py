@@ -71,6 +71,12 @@ def fleet_sensing(profile: SensorProfile | str, plant: FleetPlant, seed: int, in
     return sensing
 
 
+def _est_views(est: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The estimators' IMU-rate rows, books, nominal states and estimates: views of ``est (N, EST_WIDTH)``."""
+    return (est[:, sk.O_ROW:sk.O_ROW + R_SIZE], est[:, sk.O_BOOK:sk.O_BOOK + eb.B_SIZE],
+            est[:, sk.O_NOMINAL:sk.O_NOMINAL + 19], est[:, sk.O_X_HAT:sk.O_X_HAT + 12])
+
+
 @dataclass
 class FleetSensing:
     """Sensors and estimators of every follower, and what they recorded.
@@ -81,43 +87,38 @@ class FleetSensing:
         World side.
     estimates : list of VehicleEstimate
         Controller side, one per follower.
-    x_hat : (N, 12) ndarray
-        The estimates the controllers read, ``[p, v, euler, omega_b]``; held between inner samples (each
-        estimate's ``x_hat`` is its row).
     inner_us : int
         IMU (inner-loop) period, us.
-    rows : (N, R_SIZE) ndarray
-        The estimators' IMU-rate state (``fcs.control.imu_rate``; each estimate's ``row`` is its row).
-    nominal, P : (N, 19) and (N, 18, 18) ndarray
-        The estimators' nominal states and covariances (each ``Estimator.nominal`` and ``P`` is its row).
-    book, hist, hist_P, hist_ev : ndarray
-        The estimators' books and histories (``fcs.control.eskf_book``; each estimator's are its rows).
+    est : (N, EST_WIDTH) ndarray
+        Each estimator's rows side by side, a row per follower (``gcs_tools.sim.sensing_kernel.O_*``): the
+        compiled call reads a vehicle's from one row; ``rows``, ``book``, ``nominal`` and ``x_hat`` are views of it.
+    P, hist, hist_P, hist_ev : ndarray
+        The estimators' covariances ``(N, 18, 18)`` and histories (``fcs.control.eskf_book``), a row each (each
+        estimator's ``P`` and history are its rows).
     fused : bool
         One compiled call per sample for the fleet (module docstring) when the estimators run their compiled
         kernels; False: a read and a ``feed`` per vehicle.
-    est : (N, EST_WIDTH) ndarray
-        The buffer ``rows``, ``book``, ``nominal`` and ``x_hat`` are views of (``build`` makes it): the compiled
-        call reads a vehicle's from one row of it (``gcs_tools.sim.sensing_kernel.O_*``).
+    x_hat : (N, 12) ndarray
+        The estimates the controllers read, ``[p, v, euler, omega_b]``; held between inner samples (each
+        estimate's ``x_hat`` is its row).
+    rows, book, nominal : ndarray
+        The estimators' IMU-rate rows (``fcs.control.imu_rate``), books and nominal states ``(N, 19)`` (each
+        estimate's ``row``, ``Estimator.book`` and ``Estimator.nominal`` is its row).
     """
 
     sensors: FleetSensors
     estimates: list[VehicleEstimate]
-    x_hat: np.ndarray
     inner_us: int
-    rows: np.ndarray
-    nominal: np.ndarray
+    est: np.ndarray
     P: np.ndarray
-    book: np.ndarray
     hist: np.ndarray
     hist_P: np.ndarray
     hist_ev: np.ndarray
     fused: bool = True
-    est: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.estimates)
-        if self.est is None or self.rows.base is not self.est:
-            raise ValueError("FleetSensing: rows, book, nominal and x_hat must be views of est (FleetSensing.build)")
+        self.rows, self.book, self.nominal, self.x_hat = _est_views(self.est)
         self._imu = self.est[:, sk.O_IMU:sk.O_IMU + 6]  # the IMU, baro and magnetometer samples the call took
         self._aux = self.est[:, sk.O_AUX:sk.O_AUX + 4]
         # the fixes taken and not yet delivered, a ring per vehicle: [t_arrival s, the update (EW,)]; its first slot
@@ -143,17 +144,15 @@ class FleetSensing:
         if isinstance(profile, str):
             profile = load_sensor_profile(profile)
         sensors = FleetSensors(profile, range(n), seed, inner_us, g=g)
-        est = np.zeros((n, sk.EST_WIDTH))  # every vehicle's rows side by side: sense_fleet reads one row of it
-        rows, book = est[:, sk.O_ROW:sk.O_ROW + R_SIZE], est[:, sk.O_BOOK:sk.O_BOOK + eb.B_SIZE]
-        nominal, x_hat = est[:, sk.O_NOMINAL:sk.O_NOMINAL + 19], est[:, sk.O_X_HAT:sk.O_X_HAT + 12]
-        P = np.zeros((n, 18, 18))
+        est, P = np.zeros((n, sk.EST_WIDTH)), np.zeros((n, 18, 18))
+        rows, book, nominal, x_hat = _est_views(est)
         config = profile_estimator_config(profile, g=g)
         k = eb.history_capacity(config.buffer_s, config.filter_period_s)
         hist = np.zeros((n, k, eb.HW))
         hist_P, hist_ev = np.zeros((n, k, 18, 18)), np.zeros((n, k, eb.EVENTS, eb.EW))
         estimates = [vehicle_estimate(profile, inner_us, g=g, arrays=(
             rows[i], x_hat[i], nominal[i], P[i], book[i], hist[i], hist_P[i], hist_ev[i])) for i in range(n)]
-        return cls(sensors, estimates, x_hat, inner_us, rows, nominal, P, book, hist, hist_P, hist_ev, fused, est)
+        return cls(sensors, estimates, inner_us, est, P, hist, hist_P, hist_ev, fused)
 
     @property
     def profile(self) -> SensorProfile:
